@@ -1,0 +1,1 @@
+//! The quadrotor environment, its cascaded controller, tasks, rollouts and evaluation.

@@ -1,0 +1,1 @@
+//! PPO learner: losses and gradients, optimiser, checkpoints and metrics.

@@ -1,0 +1,1 @@
+//! Helpers for cross-process tests: locating binaries, watchdogs, temporary run directories.

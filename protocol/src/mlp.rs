@@ -1,0 +1,492 @@
+//! Forward pass of the policy and value MLPs over the flat parameter vector, generic over float.
+//!
+//! Two paths with identical results (up to float rounding):
+//! - **single observation** ([`policy_mean`], [`value`], [`deterministic_action`]): the actor's
+//!   per-step cost; plain column-axpy loops over fixed sizes into a stack [`ForwardScratch`],
+//!   no allocation, no nalgebra dispatch overhead.
+//! - **batch** ([`BatchScratch::forward_policy`], [`BatchScratch::forward_value`]): nalgebra
+//!   views over the flat slice and `gemm` into preallocated matrices. Observations are the
+//!   columns of a `6 × n` column-major matrix, i.e. `n` observations back to back. Layers whose
+//!   output has more than five rows reach matrixmultiply's SIMD kernels (nalgebra's threshold);
+//!   the one-row value head is a hand-written dot product instead.
+//!
+//! The float type is anything implementing [`Float`] (`f32` in production, `f64` for gradient
+//! checks). See [`crate::layout`] for the parameter order and storage order.
+
+use nalgebra::{DMatrix, DMatrixView, DMatrixViewMut, RealField};
+
+use crate::layout::{Group, HIDDEN, LAYOUT, MlpLayout};
+use crate::{ACT_DIM, OBS_DIM};
+
+/// The float types the networks run in: `f32` and `f64`.
+pub trait Float: RealField + Copy + 'static {
+    /// Conversion from `f64` (rounding for `f32`).
+    fn of_f64(x: f64) -> Self;
+    /// Conversion to `f64` (exact for both implementations).
+    fn into_f64(self) -> f64;
+}
+
+impl Float for f32 {
+    #[inline]
+    fn of_f64(x: f64) -> Self {
+        x as f32
+    }
+    #[inline]
+    fn into_f64(self) -> f64 {
+        f64::from(self)
+    }
+}
+
+impl Float for f64 {
+    #[inline]
+    fn of_f64(x: f64) -> Self {
+        x
+    }
+    #[inline]
+    fn into_f64(self) -> f64 {
+        self
+    }
+}
+
+/// `0.5 · ln(2π)`, the per-dimension constant of the Gaussian log-density.
+pub const HALF_LN_2PI: f64 = 0.918_938_533_204_672_7;
+
+/// Hidden activations of one single-observation forward pass; reuse it across calls.
+#[derive(Debug, Clone)]
+pub struct ForwardScratch<T> {
+    h1: [T; HIDDEN],
+    h2: [T; HIDDEN],
+}
+
+impl<T: Float> ForwardScratch<T> {
+    /// A zeroed scratch.
+    pub fn new() -> Self {
+        Self {
+            h1: [T::zero(); HIDDEN],
+            h2: [T::zero(); HIDDEN],
+        }
+    }
+}
+
+impl<T: Float> Default for ForwardScratch<T> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// `y = W·x + b` for one input vector; `w` is `OUT × IN` column-major.
+#[inline(always)]
+fn dense<T: Float, const IN: usize, const OUT: usize>(
+    w: &[T],
+    b: &[T],
+    x: &[T; IN],
+    y: &mut [T; OUT],
+) {
+    let w = &w[..IN * OUT];
+    y.copy_from_slice(&b[..OUT]);
+    for (col, &xj) in w.chunks_exact(OUT).zip(x.iter()) {
+        for (yi, &wij) in y.iter_mut().zip(col) {
+            *yi += wij * xj;
+        }
+    }
+}
+
+#[inline(always)]
+fn tanh_in_place<T: Float>(v: &mut [T]) {
+    for x in v {
+        *x = x.tanh();
+    }
+}
+
+#[inline(always)]
+fn group<'a, T>(params: &'a [T], g: &Group) -> &'a [T] {
+    &params[g.range()]
+}
+
+/// The two hidden layers of one net for one observation, left in `scratch.h2`.
+#[inline(always)]
+fn hidden<T: Float>(
+    net: &MlpLayout,
+    params: &[T],
+    obs: &[T; OBS_DIM],
+    scratch: &mut ForwardScratch<T>,
+) {
+    dense(
+        group(params, &net.w1),
+        group(params, &net.b1),
+        obs,
+        &mut scratch.h1,
+    );
+    tanh_in_place(&mut scratch.h1);
+    dense(
+        group(params, &net.w2),
+        group(params, &net.b2),
+        &scratch.h1,
+        &mut scratch.h2,
+    );
+    tanh_in_place(&mut scratch.h2);
+}
+
+/// The policy's action mean `μ(obs)` for one observation (unclipped).
+///
+/// # Panics
+/// If `params` is shorter than `LAYOUT.policy_range().end` (the value net may be absent).
+#[inline]
+pub fn policy_mean<T: Float>(
+    params: &[T],
+    obs: &[T; OBS_DIM],
+    scratch: &mut ForwardScratch<T>,
+    out: &mut [T; ACT_DIM],
+) {
+    let net = &LAYOUT.policy;
+    hidden(net, params, obs, scratch);
+    dense(
+        group(params, &net.w3),
+        group(params, &net.b3),
+        &scratch.h2,
+        out,
+    );
+}
+
+/// The value estimate `V(obs)` for one observation.
+///
+/// # Panics
+/// If `params.len() < N_PARAMS`.
+#[inline]
+pub fn value<T: Float>(params: &[T], obs: &[T; OBS_DIM], scratch: &mut ForwardScratch<T>) -> T {
+    let net = &LAYOUT.value;
+    hidden(net, params, obs, scratch);
+    let mut v = [T::zero(); 1];
+    dense(
+        group(params, &net.w3),
+        group(params, &net.b3),
+        &scratch.h2,
+        &mut v,
+    );
+    v[0]
+}
+
+/// The deterministic action: the policy mean clipped to `[-1, 1]` (SPEC 1.4, evaluation).
+///
+/// # Panics
+/// As [`policy_mean`].
+#[inline]
+pub fn deterministic_action<T: Float>(
+    params: &[T],
+    obs: &[T; OBS_DIM],
+    scratch: &mut ForwardScratch<T>,
+    out: &mut [T; ACT_DIM],
+) {
+    policy_mean(params, obs, scratch, out);
+    clip_action(out);
+}
+
+/// Clips every entry of an action to `[-1, 1]` (what the environment receives).
+#[inline]
+pub fn clip_action<T: Float>(action: &mut [T; ACT_DIM]) {
+    for a in action {
+        *a = a.clamp(-T::one(), T::one());
+    }
+}
+
+/// The state-independent log standard deviations of the policy.
+///
+/// # Panics
+/// If `params` is shorter than `LAYOUT.policy_range().end`.
+#[inline]
+pub fn log_std<T: Float>(params: &[T]) -> &[T] {
+    group(params, &LAYOUT.log_std)
+}
+
+/// Log-density of `action` under the diagonal Gaussian `N(mean, diag(exp(log_std))²)`:
+/// `Σᵢ −(aᵢ − μᵢ)²/(2σᵢ²) − log σᵢ − ½ ln 2π`.
+#[inline]
+pub fn log_prob<T: Float>(action: &[T], mean: &[T], log_std: &[T]) -> T {
+    let half_ln_2pi = T::of_f64(HALF_LN_2PI);
+    let two = T::one() + T::one();
+    let mut lp = T::zero();
+    for ((&a, &m), &ls) in action.iter().zip(mean).zip(log_std) {
+        let z = (a - m) / ls.exp();
+        lp -= z * z / two + ls + half_ln_2pi;
+    }
+    lp
+}
+
+/// Entropy of the diagonal Gaussian: `Σᵢ ½ + ½ ln 2π + log σᵢ` (independent of the state).
+#[inline]
+pub fn entropy<T: Float>(log_std: &[T]) -> T {
+    let c = T::of_f64(0.5 + HALF_LN_2PI);
+    log_std.iter().fold(T::zero(), |acc, &ls| acc + c + ls)
+}
+
+/// Column-major view of a weight group as an `rows × cols` matrix.
+#[inline]
+pub fn weight_view<'a, T: Float>(params: &'a [T], g: &Group) -> DMatrixView<'a, T> {
+    DMatrixView::from_slice(&params[g.range()], g.rows, g.cols)
+}
+
+/// Activations of one MLP over a batch, preallocated for up to `capacity` observations.
+///
+/// Column `j` of each matrix belongs to observation `j`; only the first `n` columns of the
+/// last forward pass are meaningful.
+#[derive(Debug, Clone)]
+pub struct MlpActivations<T: Float> {
+    /// `tanh(W1·x + b1)`, `64 × capacity`.
+    pub h1: DMatrix<T>,
+    /// `tanh(W2·h1 + b2)`, `64 × capacity`.
+    pub h2: DMatrix<T>,
+    /// `W3·h2 + b3`, `out × capacity`.
+    pub out: DMatrix<T>,
+}
+
+impl<T: Float> MlpActivations<T> {
+    fn new(output: usize, capacity: usize) -> Self {
+        Self {
+            h1: DMatrix::zeros(HIDDEN, capacity),
+            h2: DMatrix::zeros(HIDDEN, capacity),
+            out: DMatrix::zeros(output, capacity),
+        }
+    }
+
+    /// Runs the net on the `in × n` input `x`, overwriting the first `n` columns.
+    fn forward(&mut self, net: &MlpLayout, params: &[T], x: &DMatrixView<'_, T>) {
+        let n = x.ncols();
+        dense_batch(
+            &weight_view(params, &net.w1),
+            group(params, &net.b1),
+            x,
+            &mut self.h1.columns_mut(0, n),
+        );
+        self.h1.columns_mut(0, n).apply(|v| *v = v.tanh());
+        dense_batch(
+            &weight_view(params, &net.w2),
+            group(params, &net.b2),
+            &self.h1.columns(0, n),
+            &mut self.h2.columns_mut(0, n),
+        );
+        self.h2.columns_mut(0, n).apply(|v| *v = v.tanh());
+        dense_batch(
+            &weight_view(params, &net.w3),
+            group(params, &net.b3),
+            &self.h2.columns(0, n),
+            &mut self.out.columns_mut(0, n),
+        );
+    }
+}
+
+/// `Y = W·X + b·1ᵀ` into a preallocated `Y`.
+///
+/// Outputs with more than five rows use nalgebra's `gemm`, which hands dynamically sized
+/// operands above that size to matrixmultiply; narrower outputs (the value head) use dot
+/// products, which is what nalgebra's fallback would do less directly.
+#[inline]
+pub fn dense_batch<T: Float>(
+    w: &DMatrixView<'_, T>,
+    b: &[T],
+    x: &DMatrixView<'_, T>,
+    y: &mut DMatrixViewMut<'_, T>,
+) {
+    assert_eq!(w.ncols(), x.nrows(), "dense_batch: W columns vs X rows");
+    assert_eq!(
+        (y.nrows(), y.ncols()),
+        (w.nrows(), x.ncols()),
+        "dense_batch: output shape"
+    );
+    assert_eq!(b.len(), w.nrows(), "dense_batch: bias length");
+    for mut col in y.column_iter_mut() {
+        col.copy_from_slice(b);
+    }
+    if w.nrows() > 5 {
+        y.gemm(T::one(), w, x, T::one());
+    } else {
+        for (mut ycol, xcol) in y.column_iter_mut().zip(x.column_iter()) {
+            for (r, yr) in ycol.iter_mut().enumerate() {
+                let mut acc = T::zero();
+                for (k, &xk) in xcol.iter().enumerate() {
+                    acc += w[(r, k)] * xk;
+                }
+                *yr += acc;
+            }
+        }
+    }
+}
+
+/// Preallocated activations for batched forward passes of both networks.
+#[derive(Debug, Clone)]
+pub struct BatchScratch<T: Float> {
+    /// Policy net activations; `out` is the action mean, `6 × capacity`.
+    pub policy: MlpActivations<T>,
+    /// Value net activations; `out` is the value, `1 × capacity`.
+    pub value: MlpActivations<T>,
+}
+
+impl<T: Float> BatchScratch<T> {
+    /// Room for batches of up to `capacity` observations.
+    pub fn new(capacity: usize) -> Self {
+        Self {
+            policy: MlpActivations::new(ACT_DIM, capacity),
+            value: MlpActivations::new(1, capacity),
+        }
+    }
+
+    /// The largest batch this scratch holds.
+    pub fn capacity(&self) -> usize {
+        self.policy.h1.ncols()
+    }
+
+    fn obs_view<'a>(&self, obs: &'a [T]) -> DMatrixView<'a, T> {
+        assert_eq!(obs.len() % OBS_DIM, 0, "observations come in groups of 6");
+        let n = obs.len() / OBS_DIM;
+        assert!(
+            n <= self.capacity(),
+            "batch of {n} exceeds scratch capacity {}",
+            self.capacity()
+        );
+        DMatrixView::from_slice(obs, OBS_DIM, n)
+    }
+
+    /// Action means of `n = obs.len() / 6` observations (stored back to back); returns the
+    /// `6 × n` mean matrix (column `j` = observation `j`).
+    ///
+    /// # Panics
+    /// If `obs.len()` is not a multiple of 6, `n > capacity`, or `params` is shorter than
+    /// `LAYOUT.policy_range().end`.
+    pub fn forward_policy(&mut self, params: &[T], obs: &[T]) -> DMatrixView<'_, T> {
+        let x = self.obs_view(obs);
+        let n = x.ncols();
+        self.policy.forward(&LAYOUT.policy, params, &x);
+        self.policy.out.columns(0, n)
+    }
+
+    /// Values of `n = obs.len() / 6` observations; returns the `1 × n` value row.
+    ///
+    /// # Panics
+    /// As [`Self::forward_policy`], and if `params.len() < N_PARAMS`.
+    pub fn forward_value(&mut self, params: &[T], obs: &[T]) -> DMatrixView<'_, T> {
+        let x = self.obs_view(obs);
+        let n = x.ncols();
+        self.value.forward(&LAYOUT.value, params, &x);
+        self.value.out.columns(0, n)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::layout::N_PARAMS;
+
+    /// Deterministic pseudo-random parameters in roughly ±0.3 (a splitmix-style hash).
+    fn params(seed: u64) -> Vec<f64> {
+        (0..N_PARAMS as u64)
+            .map(|i| {
+                let mut z = (i + 1).wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ seed;
+                z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+                z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+                ((z >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 0.6
+            })
+            .collect()
+    }
+
+    /// Straightforward reference: index the flat vector by the documented formula.
+    fn reference(net: &MlpLayout, p: &[f64], x: &[f64]) -> Vec<f64> {
+        let layer = |w: &Group, b: &Group, x: &[f64], act: bool| -> Vec<f64> {
+            (0..w.rows)
+                .map(|i| {
+                    let s: f64 =
+                        p[b.offset + i] + (0..w.cols).map(|j| p[w.index(i, j)] * x[j]).sum::<f64>();
+                    if act { s.tanh() } else { s }
+                })
+                .collect()
+        };
+        let h1 = layer(&net.w1, &net.b1, x, true);
+        let h2 = layer(&net.w2, &net.b2, &h1, true);
+        layer(&net.w3, &net.b3, &h2, false)
+    }
+
+    fn obs(k: usize) -> [f64; 6] {
+        core::array::from_fn(|i| ((k * 7 + i * 3) % 11) as f64 / 5.0 - 1.0)
+    }
+
+    #[test]
+    fn single_matches_reference() {
+        let p = params(1);
+        let mut s = ForwardScratch::new();
+        for k in 0..5 {
+            let o = obs(k);
+            let mut mean = [0.0; 6];
+            policy_mean(&p, &o, &mut s, &mut mean);
+            let r = reference(&LAYOUT.policy, &p, &o);
+            for i in 0..6 {
+                assert!((mean[i] - r[i]).abs() < 1e-12, "{i}: {} vs {}", mean[i], r[i]);
+            }
+            let v = value(&p, &o, &mut s);
+            let rv = reference(&LAYOUT.value, &p, &o)[0];
+            assert!((v - rv).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn batch_matches_single_f64_and_f32() {
+        let p = params(2);
+        let n = 70;
+        let flat: Vec<f64> = (0..n).flat_map(obs).collect();
+        let mut b = BatchScratch::new(80);
+        let mut s = ForwardScratch::new();
+        let means = b.forward_policy(&p, &flat).clone_owned();
+        let values = b.forward_value(&p, &flat).clone_owned();
+        assert_eq!(means.shape(), (6, n));
+        for k in 0..n {
+            let mut m = [0.0; 6];
+            policy_mean(&p, &obs(k), &mut s, &mut m);
+            for i in 0..6 {
+                assert!((means[(i, k)] - m[i]).abs() < 1e-12);
+            }
+            assert!((values[(0, k)] - value(&p, &obs(k), &mut s)).abs() < 1e-12);
+        }
+        // f32 agrees with f64 to f32 precision.
+        let p32: Vec<f32> = p.iter().map(|&x| x as f32).collect();
+        let flat32: Vec<f32> = flat.iter().map(|&x| x as f32).collect();
+        let mut b32 = BatchScratch::<f32>::new(n);
+        let m32 = b32.forward_policy(&p32, &flat32).clone_owned();
+        for k in 0..n {
+            for i in 0..6 {
+                assert!((f64::from(m32[(i, k)]) - means[(i, k)]).abs() < 1e-5);
+            }
+        }
+    }
+
+    #[test]
+    fn deterministic_action_is_clipped_mean() {
+        let mut p = params(3);
+        // Large output bias pushes some means outside [-1, 1].
+        let b3 = LAYOUT.policy.b3;
+        p[b3.offset] = 5.0;
+        p[b3.offset + 1] = -5.0;
+        let mut s = ForwardScratch::new();
+        let (mut m, mut a) = ([0.0; 6], [0.0; 6]);
+        policy_mean(&p, &obs(0), &mut s, &mut m);
+        deterministic_action(&p, &obs(0), &mut s, &mut a);
+        assert!(m[0] > 1.0 && m[1] < -1.0);
+        assert_eq!(a[0], 1.0);
+        assert_eq!(a[1], -1.0);
+        for i in 2..6 {
+            assert_eq!(a[i], m[i].clamp(-1.0, 1.0));
+        }
+    }
+
+    #[test]
+    fn log_prob_and_entropy_of_standard_normal() {
+        // N(0, 1) in 6 dims at 0: −6·½ln2π; at a = 1 in every entry: extra −6·½.
+        let zero = [0.0; 6];
+        let lp0 = log_prob(&zero, &zero, &zero);
+        assert!((lp0 + 6.0 * HALF_LN_2PI).abs() < 1e-12);
+        let lp1 = log_prob(&[1.0; 6], &zero, &zero);
+        assert!((lp1 - lp0 + 3.0).abs() < 1e-12);
+        // σ = e: −(a−μ)²/(2e²) − 1 − ½ln2π per dim.
+        let lp = log_prob(&[1.0], &[0.0], &[1.0]);
+        let e2 = std::f64::consts::E.powi(2);
+        assert!((lp - (-1.0 / (2.0 * e2) - 1.0 - HALF_LN_2PI)).abs() < 1e-12);
+        assert!((entropy(&zero) - 6.0 * (0.5 + HALF_LN_2PI)).abs() < 1e-12);
+        assert!((HALF_LN_2PI - 0.5 * (2.0 * std::f64::consts::PI).ln()).abs() < 1e-15);
+    }
+}

@@ -417,7 +417,12 @@ mod tests {
             policy_mean(&p, &o, &mut s, &mut mean);
             let r = reference(&LAYOUT.policy, &p, &o);
             for i in 0..6 {
-                assert!((mean[i] - r[i]).abs() < 1e-12, "{i}: {} vs {}", mean[i], r[i]);
+                assert!(
+                    (mean[i] - r[i]).abs() < 1e-12,
+                    "{i}: {} vs {}",
+                    mean[i],
+                    r[i]
+                );
             }
             let v = value(&p, &o, &mut s);
             let rv = reference(&LAYOUT.value, &p, &o)[0];

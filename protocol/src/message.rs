@@ -1,0 +1,626 @@
+//! Zero-copy message layouts exchanged over iceoryx2, and their validation on receipt.
+//!
+//! Every message starts with the same [`MsgHeader`]; payloads are `#[repr(C)]` plain data so an
+//! actor writes straight into a loaned shared-memory sample and the learner reads it in place.
+//! Nothing here trusts the bytes it is handed: [`validate_fragment`], [`validate_weights`] and
+//! [`validate_control`] turn every malformed, foreign or inconsistent message into a
+//! [`RejectReason`] (counted by the receiver), never a panic.
+
+use iceoryx2::prelude::ZeroCopySend;
+
+/// Protocol version carried by every message; a receiver rejects any other.
+pub const PROTOCOL_VERSION: u32 = 1;
+/// Largest number of environments one actor may step (bounds the fragment header).
+pub const MAX_ENVS_PER_ACTOR: usize = 32;
+/// Largest number of steps per environment in one fragment.
+pub const MAX_STEPS_PER_FRAGMENT: usize = 8192;
+
+/// Magic of a trajectory fragment (`QGFR`).
+pub const MAGIC_FRAGMENT: u32 = u32::from_le_bytes(*b"QGFR");
+/// Magic of a weight broadcast (`QGWT`).
+pub const MAGIC_WEIGHTS: u32 = u32::from_le_bytes(*b"QGWT");
+/// Magic of a control message (`QGCT`).
+pub const MAGIC_CONTROL: u32 = u32::from_le_bytes(*b"QGCT");
+/// Magic of a membership message (`QGMB`).
+pub const MAGIC_MEMBER: u32 = u32::from_le_bytes(*b"QGMB");
+
+/// Sender id used by the learner in message headers.
+pub const LEARNER_SENDER: u32 = u32::MAX;
+
+/// Episode outcome codes written into [`StepRecord::outcome`].
+pub mod outcome {
+    /// The episode goes on.
+    pub const NONE: u8 = 0;
+    /// Reached the goal at rest (SPEC 1.4).
+    pub const SUCCESS: u8 = 1;
+    /// Strayed more than 10 m from the reference.
+    pub const DEVIATION: u8 = 2;
+    /// Ran past 1.2 × the expected time.
+    pub const TIMEOUT: u8 = 3;
+}
+
+/// 64-bit key of a run id string (FNV-1a), carried in every header.
+pub fn run_key(run_id: &str) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in run_id.as_bytes() {
+        h ^= u64::from(*b);
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    h
+}
+
+/// Common header of every message.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("quadgain::MsgHeader")]
+#[repr(C)]
+pub struct MsgHeader {
+    /// One of the `MAGIC_*` constants; tells the kind of message.
+    pub magic: u32,
+    /// [`PROTOCOL_VERSION`] of the sender.
+    pub protocol_version: u32,
+    /// [`run_key`] of the sender's run id.
+    pub run_key: u64,
+    /// Actor id of the sender, or [`LEARNER_SENDER`].
+    pub sender: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+    /// Policy version the message was made with (fragments) or carries (weights).
+    pub policy_version: u64,
+    /// Per-sender sequence number, starting at 0 and rising by one per message of a kind.
+    pub seq: u64,
+    /// Sender's `CLOCK_MONOTONIC` time at send, ns (for latency figures).
+    pub sent_at_ns: u64,
+}
+
+impl MsgHeader {
+    /// A header for a message of kind `magic` in run `run_key`.
+    pub fn new(magic: u32, run_key: u64, sender: u32, policy_version: u64, seq: u64) -> Self {
+        Self {
+            magic,
+            protocol_version: PROTOCOL_VERSION,
+            run_key,
+            sender,
+            reserved: 0,
+            policy_version,
+            seq,
+            sent_at_ns: monotonic_ns(),
+        }
+    }
+}
+
+/// `CLOCK_MONOTONIC` in nanoseconds: comparable across processes of one host.
+pub fn monotonic_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec and CLOCK_MONOTONIC exists on every Linux.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    if rc != 0 {
+        return 0;
+    }
+    (ts.tv_sec as u64) * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// One environment step as an actor records it (72 bytes).
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("quadgain::StepRecord")]
+#[repr(C)]
+pub struct StepRecord {
+    /// Observation the action was chosen from.
+    pub obs: [f32; 6],
+    /// The sampled action, unclipped (the environment saw it clipped to [-1, 1]).
+    pub action: [f32; 6],
+    /// Log-probability of `action` under the behaviour policy.
+    pub log_prob: f32,
+    /// Reward of the step.
+    pub reward: f32,
+    /// Return of the episode that ended on this step (0 unless `done`).
+    pub episode_return: f32,
+    /// Length in steps of the episode that ended on this step (0 unless `done`).
+    pub episode_len: u32,
+    /// 1 when the episode ended on this step (a termination), else 0.
+    pub done: u8,
+    /// One of the [`outcome`] codes; not `NONE` exactly when `done`.
+    pub outcome: u8,
+    /// Reserved, zero.
+    pub reserved: [u8; 6],
+}
+
+/// User header of a trajectory fragment: one actor's rollout of `n_envs × n_steps` steps.
+///
+/// The payload is a `[StepRecord]` slice, environment-major: record `e * n_steps + t` is step
+/// `t` of environment `e`.
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("quadgain::FragmentHeader")]
+#[repr(C)]
+pub struct FragmentHeader {
+    /// Common header (magic [`MAGIC_FRAGMENT`]).
+    pub msg: MsgHeader,
+    /// Environments in this fragment, 1..=[`MAX_ENVS_PER_ACTOR`].
+    pub n_envs: u32,
+    /// Steps per environment, 1..=[`MAX_STEPS_PER_FRAGMENT`].
+    pub n_steps: u32,
+    /// Environment steps this actor had taken before this fragment, all envs together.
+    pub actor_env_steps: u64,
+    /// Observation after the last step of each environment, for the GAE bootstrap.
+    pub bootstrap_obs: [[f32; 6]; MAX_ENVS_PER_ACTOR],
+}
+
+impl Default for FragmentHeader {
+    fn default() -> Self {
+        Self {
+            msg: MsgHeader::default(),
+            n_envs: 0,
+            n_steps: 0,
+            actor_env_steps: 0,
+            bootstrap_obs: [[0.0; 6]; MAX_ENVS_PER_ACTOR],
+        }
+    }
+}
+
+/// User header of a weight broadcast; the payload is the flat `[f32]` parameter vector.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("quadgain::WeightsHeader")]
+#[repr(C)]
+pub struct WeightsHeader {
+    /// Common header (magic [`MAGIC_WEIGHTS`]); `policy_version` is the version carried.
+    pub msg: MsgHeader,
+    /// Parameter layout id the vector follows.
+    pub layout_id: u64,
+    /// Number of parameters in the payload.
+    pub n_params: u32,
+    /// CRC32 of the payload bytes.
+    pub crc32: u32,
+}
+
+/// Run state announced on the control service.
+pub mod run_state {
+    /// Training goes on.
+    pub const RUNNING: u32 = 1;
+    /// Training is over: actors exit 0.
+    pub const SHUTDOWN: u32 = 2;
+}
+
+/// Collection modes.
+pub mod mode {
+    /// Every sample of an update comes from the newest policy.
+    pub const SYNC: u32 = 0;
+    /// Actors keep collecting during the update; samples at most one version old.
+    pub const ASYNC: u32 = 1;
+}
+
+/// Control message (learner → every actor, latest value kept for late joiners): what an actor
+/// needs to join a run with only `--run-id`, and the shutdown order.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("quadgain::ControlMsg")]
+#[repr(C)]
+pub struct ControlMsg {
+    /// Common header (magic [`MAGIC_CONTROL`]).
+    pub msg: MsgHeader,
+    /// One of [`run_state`].
+    pub state: u32,
+    /// One of [`mode`].
+    pub mode: u32,
+    /// Run seed; actors seed their samplers from (seed, actor id, env id).
+    pub seed: u64,
+    /// Steps per environment in one fragment.
+    pub n_steps: u32,
+    /// Parameter count of the weights.
+    pub n_params: u32,
+    /// Parameter layout id of the weights.
+    pub layout_id: u64,
+    /// Total environment steps of the run.
+    pub total_steps: u64,
+}
+
+/// Membership kinds.
+pub mod member_kind {
+    /// An actor has attached its subscribers and wants weights.
+    pub const JOIN: u32 = 1;
+    /// An actor is leaving cleanly.
+    pub const LEAVE: u32 = 2;
+}
+
+/// Membership message (actor → learner).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("quadgain::MemberMsg")]
+#[repr(C)]
+pub struct MemberMsg {
+    /// Common header (magic [`MAGIC_MEMBER`]).
+    pub msg: MsgHeader,
+    /// One of [`member_kind`].
+    pub kind: u32,
+    /// Environments this actor steps.
+    pub n_envs: u32,
+    /// OS process id of the actor.
+    pub pid: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+}
+
+/// Why a received message was rejected; each reason is counted separately.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, thiserror::Error)]
+pub enum RejectReason {
+    /// The magic is not the one of this service.
+    #[error("wrong magic")]
+    BadMagic,
+    /// Another protocol version.
+    #[error("wrong protocol version")]
+    BadVersion,
+    /// A message of another run.
+    #[error("foreign run")]
+    ForeignRun,
+    /// Sizes in the header disagree with the payload or the run's settings.
+    #[error("wrong shape")]
+    BadShape,
+    /// NaN or infinity in the payload or header.
+    #[error("non-finite number")]
+    NonFinite,
+    /// A flag or code outside its allowed values.
+    #[error("invalid field")]
+    BadField,
+    /// Sequence number not above the last one seen from that sender (replay or duplicate).
+    #[error("stale or duplicate sequence number")]
+    StaleSequence,
+    /// Made with a policy older than the learner accepts.
+    #[error("stale policy version")]
+    StalePolicy,
+    /// Sender is not a known member of the run.
+    #[error("unknown sender")]
+    UnknownSender,
+    /// Weights whose checksum does not match.
+    #[error("checksum mismatch")]
+    BadChecksum,
+}
+
+impl RejectReason {
+    /// Every reason, in counter order.
+    pub const ALL: [RejectReason; 10] = [
+        RejectReason::BadMagic,
+        RejectReason::BadVersion,
+        RejectReason::ForeignRun,
+        RejectReason::BadShape,
+        RejectReason::NonFinite,
+        RejectReason::BadField,
+        RejectReason::StaleSequence,
+        RejectReason::StalePolicy,
+        RejectReason::UnknownSender,
+        RejectReason::BadChecksum,
+    ];
+
+    /// Index into a counter array.
+    pub fn index(self) -> usize {
+        self as usize
+    }
+
+    /// Short snake_case name for logs and metrics.
+    pub fn name(self) -> &'static str {
+        match self {
+            RejectReason::BadMagic => "bad_magic",
+            RejectReason::BadVersion => "bad_version",
+            RejectReason::ForeignRun => "foreign_run",
+            RejectReason::BadShape => "bad_shape",
+            RejectReason::NonFinite => "non_finite",
+            RejectReason::BadField => "bad_field",
+            RejectReason::StaleSequence => "stale_sequence",
+            RejectReason::StalePolicy => "stale_policy",
+            RejectReason::UnknownSender => "unknown_sender",
+            RejectReason::BadChecksum => "bad_checksum",
+        }
+    }
+}
+
+/// Counts of rejected messages per [`RejectReason`]; the first of each kind is to be logged.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct RejectCounters {
+    counts: [u64; RejectReason::ALL.len()],
+}
+
+impl RejectCounters {
+    /// Count one rejection; returns true when it is the first of its kind (log it then).
+    pub fn record(&mut self, reason: RejectReason) -> bool {
+        let c = &mut self.counts[reason.index()];
+        *c += 1;
+        *c == 1
+    }
+
+    /// Rejections of one kind.
+    pub fn get(&self, reason: RejectReason) -> u64 {
+        self.counts[reason.index()]
+    }
+
+    /// All rejections.
+    pub fn total(&self) -> u64 {
+        self.counts.iter().sum()
+    }
+
+    /// `(name, count)` of every reason seen at least once.
+    pub fn nonzero(&self) -> impl Iterator<Item = (&'static str, u64)> + '_ {
+        RejectReason::ALL
+            .iter()
+            .filter(|r| self.counts[r.index()] > 0)
+            .map(|r| (r.name(), self.counts[r.index()]))
+    }
+}
+
+fn check_common(h: &MsgHeader, magic: u32, run_key: u64) -> Result<(), RejectReason> {
+    if h.magic != magic {
+        return Err(RejectReason::BadMagic);
+    }
+    if h.protocol_version != PROTOCOL_VERSION {
+        return Err(RejectReason::BadVersion);
+    }
+    if h.run_key != run_key {
+        return Err(RejectReason::ForeignRun);
+    }
+    Ok(())
+}
+
+fn all_finite(xs: &[f32]) -> bool {
+    xs.iter().all(|x| x.is_finite())
+}
+
+/// What a fragment must look like to be accepted.
+#[derive(Debug, Clone, Copy)]
+pub struct FragmentExpectation {
+    /// [`run_key`] of the receiver's run.
+    pub run_key: u64,
+    /// Steps per environment the run uses.
+    pub n_steps: u32,
+}
+
+/// Check a received fragment's header and payload: magic, version, run, shape, finiteness and
+/// flag consistency. Sequence and policy-version checks need the receiver's state and are done by
+/// the caller.
+pub fn validate_fragment(
+    header: &FragmentHeader,
+    records: &[StepRecord],
+    expect: &FragmentExpectation,
+) -> Result<(), RejectReason> {
+    check_common(&header.msg, MAGIC_FRAGMENT, expect.run_key)?;
+    let n_envs = header.n_envs as usize;
+    if n_envs == 0
+        || n_envs > MAX_ENVS_PER_ACTOR
+        || header.n_steps != expect.n_steps
+        || header.n_steps == 0
+        || header.n_steps as usize > MAX_STEPS_PER_FRAGMENT
+        || records.len() != n_envs * header.n_steps as usize
+    {
+        return Err(RejectReason::BadShape);
+    }
+    if header.msg.sender == LEARNER_SENDER {
+        return Err(RejectReason::BadField);
+    }
+    for obs in &header.bootstrap_obs[..n_envs] {
+        if !all_finite(obs) {
+            return Err(RejectReason::NonFinite);
+        }
+    }
+    for r in records {
+        if !all_finite(&r.obs)
+            || !all_finite(&r.action)
+            || !r.log_prob.is_finite()
+            || !r.reward.is_finite()
+            || !r.episode_return.is_finite()
+        {
+            return Err(RejectReason::NonFinite);
+        }
+        let valid_outcome = match r.done {
+            0 => r.outcome == outcome::NONE,
+            1 => matches!(
+                r.outcome,
+                outcome::SUCCESS | outcome::DEVIATION | outcome::TIMEOUT
+            ),
+            _ => false,
+        };
+        if !valid_outcome {
+            return Err(RejectReason::BadField);
+        }
+    }
+    Ok(())
+}
+
+/// CRC32 (IEEE) of a parameter vector's little-endian bytes, as in [`WeightsHeader::crc32`].
+pub fn weights_crc32(params: &[f32]) -> u32 {
+    let mut h = crc32fast::Hasher::new();
+    for p in params {
+        h.update(&p.to_le_bytes());
+    }
+    h.finalize()
+}
+
+/// Check a received weight broadcast against the run and the expected layout.
+pub fn validate_weights(
+    header: &WeightsHeader,
+    params: &[f32],
+    run_key: u64,
+    layout_id: u64,
+    n_params: usize,
+) -> Result<(), RejectReason> {
+    check_common(&header.msg, MAGIC_WEIGHTS, run_key)?;
+    if header.msg.sender != LEARNER_SENDER {
+        return Err(RejectReason::UnknownSender);
+    }
+    if header.layout_id != layout_id || header.n_params as usize != n_params || params.len() != n_params
+    {
+        return Err(RejectReason::BadShape);
+    }
+    if !all_finite(params) {
+        return Err(RejectReason::NonFinite);
+    }
+    if weights_crc32(params) != header.crc32 {
+        return Err(RejectReason::BadChecksum);
+    }
+    Ok(())
+}
+
+/// Check a received control message.
+pub fn validate_control(msg: &ControlMsg, run_key: u64) -> Result<(), RejectReason> {
+    check_common(&msg.msg, MAGIC_CONTROL, run_key)?;
+    if msg.msg.sender != LEARNER_SENDER {
+        return Err(RejectReason::UnknownSender);
+    }
+    if !matches!(msg.state, run_state::RUNNING | run_state::SHUTDOWN)
+        || !matches!(msg.mode, mode::SYNC | mode::ASYNC)
+    {
+        return Err(RejectReason::BadField);
+    }
+    if msg.n_steps == 0 || msg.n_steps as usize > MAX_STEPS_PER_FRAGMENT {
+        return Err(RejectReason::BadShape);
+    }
+    Ok(())
+}
+
+/// Check a received membership message.
+pub fn validate_member(msg: &MemberMsg, run_key: u64) -> Result<(), RejectReason> {
+    check_common(&msg.msg, MAGIC_MEMBER, run_key)?;
+    if msg.msg.sender == LEARNER_SENDER {
+        return Err(RejectReason::BadField);
+    }
+    if !matches!(msg.kind, member_kind::JOIN | member_kind::LEAVE) {
+        return Err(RejectReason::BadField);
+    }
+    if msg.n_envs == 0 || msg.n_envs as usize > MAX_ENVS_PER_ACTOR {
+        return Err(RejectReason::BadShape);
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const KEY: u64 = 0x1234;
+
+    fn fragment(n_envs: u32, n_steps: u32) -> (FragmentHeader, Vec<StepRecord>) {
+        let mut h = FragmentHeader {
+            msg: MsgHeader::new(MAGIC_FRAGMENT, KEY, 0, 3, 0),
+            n_envs,
+            n_steps,
+            ..FragmentHeader::default()
+        };
+        h.bootstrap_obs[0] = [0.5; 6];
+        let mut recs = vec![StepRecord::default(); (n_envs * n_steps) as usize];
+        recs[2].done = 1;
+        recs[2].outcome = outcome::SUCCESS;
+        (h, recs)
+    }
+
+    fn expect() -> FragmentExpectation {
+        FragmentExpectation {
+            run_key: KEY,
+            n_steps: 4,
+        }
+    }
+
+    #[test]
+    fn sizes_are_stable() {
+        // These sizes are part of the wire format: a change must bump PROTOCOL_VERSION.
+        assert_eq!(core::mem::size_of::<StepRecord>(), 72);
+        assert_eq!(core::mem::size_of::<MsgHeader>(), 48);
+        assert_eq!(core::mem::size_of::<FragmentHeader>(), 48 + 16 + 32 * 24);
+    }
+
+    #[test]
+    fn valid_fragment_passes() {
+        let (h, r) = fragment(2, 4);
+        assert_eq!(validate_fragment(&h, &r, &expect()), Ok(()));
+    }
+
+    #[test]
+    fn each_defect_has_its_reason() {
+        let (h, r) = fragment(2, 4);
+        let e = expect();
+        let mut b = h;
+        b.msg.magic = MAGIC_WEIGHTS;
+        assert_eq!(validate_fragment(&b, &r, &e), Err(RejectReason::BadMagic));
+        let mut b = h;
+        b.msg.protocol_version = 99;
+        assert_eq!(validate_fragment(&b, &r, &e), Err(RejectReason::BadVersion));
+        let mut b = h;
+        b.msg.run_key = 7;
+        assert_eq!(validate_fragment(&b, &r, &e), Err(RejectReason::ForeignRun));
+        let mut b = h;
+        b.n_envs = 3;
+        assert_eq!(validate_fragment(&b, &r, &e), Err(RejectReason::BadShape));
+        let mut b = h;
+        b.n_envs = 1000;
+        assert_eq!(validate_fragment(&b, &r, &e), Err(RejectReason::BadShape));
+        assert_eq!(
+            validate_fragment(&h, &r[..7], &e),
+            Err(RejectReason::BadShape)
+        );
+        let mut b = h;
+        b.bootstrap_obs[1][3] = f32::NAN;
+        assert_eq!(validate_fragment(&b, &r, &e), Err(RejectReason::NonFinite));
+        let mut rr = r.clone();
+        rr[5].reward = f32::INFINITY;
+        assert_eq!(validate_fragment(&h, &rr, &e), Err(RejectReason::NonFinite));
+        let mut rr = r.clone();
+        rr[5].done = 2;
+        assert_eq!(validate_fragment(&h, &rr, &e), Err(RejectReason::BadField));
+        let mut rr = r.clone();
+        rr[2].outcome = outcome::NONE;
+        assert_eq!(validate_fragment(&h, &rr, &e), Err(RejectReason::BadField));
+        let mut rr = r;
+        rr[1].outcome = outcome::TIMEOUT;
+        assert_eq!(validate_fragment(&h, &rr, &e), Err(RejectReason::BadField));
+    }
+
+    #[test]
+    fn weights_checksum_and_shape() {
+        let params: Vec<f32> = (0..10).map(|i| i as f32 * 0.5).collect();
+        let h = WeightsHeader {
+            msg: MsgHeader::new(MAGIC_WEIGHTS, KEY, LEARNER_SENDER, 1, 0),
+            layout_id: 9,
+            n_params: 10,
+            crc32: weights_crc32(&params),
+        };
+        assert_eq!(validate_weights(&h, &params, KEY, 9, 10), Ok(()));
+        let mut bad = params.clone();
+        bad[3] = 7.0;
+        assert_eq!(
+            validate_weights(&h, &bad, KEY, 9, 10),
+            Err(RejectReason::BadChecksum)
+        );
+        assert_eq!(
+            validate_weights(&h, &params, KEY, 8, 10),
+            Err(RejectReason::BadShape)
+        );
+        assert_eq!(
+            validate_weights(&h, &params, KEY + 1, 9, 10),
+            Err(RejectReason::ForeignRun)
+        );
+    }
+
+    #[test]
+    fn crc32_matches_the_standard_check_value() {
+        // CRC32/IEEE of "123456789" is 0xCBF43926; pack those bytes as two f32 words plus one.
+        let bytes = *b"12345678";
+        let words = [
+            f32::from_le_bytes([bytes[0], bytes[1], bytes[2], bytes[3]]),
+            f32::from_le_bytes([bytes[4], bytes[5], bytes[6], bytes[7]]),
+        ];
+        // Reference value of CRC32/IEEE("12345678") = 0x9AE0DAAF.
+        assert_eq!(weights_crc32(&words), 0x9AE0_DAAF);
+    }
+
+    #[test]
+    fn run_keys_differ() {
+        assert_ne!(run_key("a"), run_key("b"));
+        assert_eq!(run_key(""), 0xcbf2_9ce4_8422_2325);
+    }
+
+    #[test]
+    fn counters_report_first_of_each_kind() {
+        let mut c = RejectCounters::default();
+        assert!(c.record(RejectReason::ForeignRun));
+        assert!(!c.record(RejectReason::ForeignRun));
+        assert!(c.record(RejectReason::NonFinite));
+        assert_eq!(c.total(), 3);
+        assert_eq!(c.get(RejectReason::ForeignRun), 2);
+        let v: Vec<_> = c.nonzero().collect();
+        assert_eq!(v, vec![("foreign_run", 2), ("non_finite", 1)]);
+    }
+}

@@ -1,0 +1,515 @@
+//! The iceoryx2 services of one run, isolated per run id, and the ports each process opens.
+//!
+//! A run lives in its own iceoryx2 domain: a [`Config`] whose `global.prefix` and short
+//! `global.root_path` are derived from the run id, so two runs on one host share no shared-memory
+//! segment, node record or event socket. Inside that domain:
+//!
+//! | service | pattern | direction | what |
+//! |---|---|---|---|
+//! | `fragments` | pub/sub `[StepRecord]` + [`FragmentHeader`] | actors → learner | trajectory fragments |
+//! | `members` | pub/sub [`MemberMsg`] | actors → learner | join / leave |
+//! | `weights` | pub/sub `[f32]` + [`WeightsHeader`], history 1 | learner → actors | newest policy |
+//! | `control` | pub/sub [`ControlMsg`], history 1 | learner → actors | run settings, shutdown |
+//! | `wake_learner` | event | actors → learner | "a fragment or member message is waiting" |
+//! | `wake_actors` | event | learner → actors | "new weights or control are waiting" |
+//!
+//! Every receiver blocks on its event listener with a timeout (no polling). Fragments use
+//! no safe-overflow and `DiscardData`, so a full buffer is an error the sender sees, never a
+//! silent loss; the application's flow control keeps at most two fragments per actor in flight.
+
+use core::time::Duration;
+
+use iceoryx2::node::NodeView;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::prelude::*;
+
+use crate::message::{ControlMsg, FragmentHeader, MemberMsg, StepRecord, WeightsHeader, run_key};
+
+/// Largest number of actor processes in one run.
+pub const MAX_ACTORS: usize = 64;
+/// Extra ports for tools beside the actors (a live evaluator, a test publisher).
+const EXTRA_PORTS: usize = 4;
+/// Fragments that may wait per actor connection (flow control keeps it at 2).
+const FRAGMENT_BUFFER: usize = 4;
+
+/// The ipc service flavour used everywhere (ports stay in their thread).
+pub type Ipc = ipc::Service;
+/// Publisher of trajectory fragments.
+pub type FragmentPublisher = Publisher<Ipc, [StepRecord], FragmentHeader>;
+/// Subscriber of trajectory fragments.
+pub type FragmentSubscriber = Subscriber<Ipc, [StepRecord], FragmentHeader>;
+/// Publisher of weights.
+pub type WeightsPublisher = Publisher<Ipc, [f32], WeightsHeader>;
+/// Subscriber of weights.
+pub type WeightsSubscriber = Subscriber<Ipc, [f32], WeightsHeader>;
+/// Publisher of control messages.
+pub type ControlPublisher = Publisher<Ipc, ControlMsg, ()>;
+/// Subscriber of control messages.
+pub type ControlSubscriber = Subscriber<Ipc, ControlMsg, ()>;
+/// Publisher of membership messages.
+pub type MemberPublisher = Publisher<Ipc, MemberMsg, ()>;
+/// Subscriber of membership messages.
+pub type MemberSubscriber = Subscriber<Ipc, MemberMsg, ()>;
+
+/// Errors of opening a run's transport.
+#[derive(Debug, thiserror::Error)]
+pub enum TransportError {
+    /// The run id has characters or a length iceoryx2 names cannot hold.
+    #[error(
+        "run id {0:?} is invalid: use 1 to 64 characters from A-Z a-z 0-9 . _ - (it names the run's shared-memory resources)"
+    )]
+    BadRunId(String),
+    /// iceoryx2 refused an operation.
+    #[error("iceoryx2: {what}: {detail}")]
+    Ipc {
+        /// What was being done.
+        what: &'static str,
+        /// iceoryx2's error, formatted.
+        detail: String,
+    },
+    /// The learner's services do not exist (yet).
+    #[error("no learner serves run {0:?} (its services do not exist); start the learner first")]
+    NoLearner(String),
+}
+
+fn ipc_err<E: core::fmt::Debug>(what: &'static str) -> impl FnOnce(E) -> TransportError {
+    move |e| TransportError::Ipc {
+        what,
+        detail: format!("{e:?}"),
+    }
+}
+
+/// One run's iceoryx2 domain: the run id, its key and the per-run config.
+#[derive(Debug, Clone)]
+pub struct RunDomain {
+    run_id: String,
+    key: u64,
+    config: Config,
+}
+
+impl RunDomain {
+    /// The domain of run `run_id` (1–64 characters from `A-Za-z0-9._-`).
+    pub fn new(run_id: &str) -> Result<Self, TransportError> {
+        let ok = !run_id.is_empty()
+            && run_id.len() <= 64
+            && run_id
+                .bytes()
+                .all(|b| b.is_ascii_alphanumeric() || matches!(b, b'.' | b'_' | b'-'));
+        if !ok {
+            return Err(TransportError::BadRunId(run_id.to_owned()));
+        }
+        let key = run_key(run_id);
+        let mut config = Config::default();
+        let prefix = format!("qg{:012x}_", key >> 16);
+        config.global.prefix = FileName::new(prefix.as_bytes()).map_err(ipc_err("prefix"))?;
+        // Short root: Unix socket paths are limited to 108 bytes.
+        let root = format!("/tmp/quadgain/{key:016x}/");
+        config
+            .global
+            .set_root_path(&Path::new(root.as_bytes()).map_err(ipc_err("root path"))?);
+        Ok(Self {
+            run_id: run_id.to_owned(),
+            key,
+            config,
+        })
+    }
+
+    /// The run id.
+    pub fn run_id(&self) -> &str {
+        &self.run_id
+    }
+
+    /// The run key carried in every header.
+    pub fn key(&self) -> u64 {
+        self.key
+    }
+
+    /// The per-run iceoryx2 config.
+    pub fn config(&self) -> &Config {
+        &self.config
+    }
+
+    /// A node named `name` in this domain. iceoryx2's own signal handling is off: the
+    /// processes handle SIGINT/SIGTERM themselves.
+    pub fn node(&self, name: &str) -> Result<Node<Ipc>, TransportError> {
+        let node_name = NodeName::new(name).map_err(ipc_err("node name"))?;
+        NodeBuilder::new()
+            .name(&node_name)
+            .config(&self.config)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<Ipc>()
+            .map_err(ipc_err("create node"))
+    }
+
+    /// Names of the alive nodes of this domain; dead nodes' resources are removed on the way.
+    pub fn alive_nodes(&self) -> Result<Vec<String>, TransportError> {
+        let mut alive = Vec::new();
+        Node::<Ipc>::list(&self.config, |state| {
+            match state {
+                NodeState::Alive(view) => {
+                    if let Some(d) = view.details() {
+                        alive.push(d.name().to_string());
+                    }
+                }
+                NodeState::Dead(view) => {
+                    // A crashed process: free its ports and shared memory now.
+                    let _ = view.try_remove_stale_resources();
+                }
+                NodeState::Inaccessible(_) | NodeState::Undefined(_) => {}
+            }
+            CallbackProgression::Continue
+        })
+        .map_err(ipc_err("list nodes"))?;
+        Ok(alive)
+    }
+}
+
+fn service_name(name: &str) -> Result<ServiceName, TransportError> {
+    ServiceName::new(name).map_err(ipc_err("service name"))
+}
+
+/// Node name of actor `id`.
+pub fn actor_node_name(id: u32) -> String {
+    format!("actor-{id}")
+}
+
+/// Node name of the learner.
+pub const LEARNER_NODE: &str = "learner";
+
+/// Parse an actor id out of a node name made by [`actor_node_name`].
+pub fn actor_id_of_node(name: &str) -> Option<u32> {
+    name.strip_prefix("actor-")?.parse().ok()
+}
+
+/// Wait on `listener` up to `timeout` and drain every pending activation. Returns whether any
+/// event arrived. Blocking, never a poll.
+pub fn wait_events(listener: &Listener<Ipc>, timeout: Duration) -> Result<bool, TransportError> {
+    let mut any = false;
+    listener
+        .timed_wait(|_| any = true, timeout)
+        .map_err(ipc_err("wait for events"))?;
+    // Events coalesce: drain what else is pending so the next wait blocks again.
+    listener
+        .try_wait(|_| any = true)
+        .map_err(ipc_err("drain events"))?;
+    Ok(any)
+}
+
+/// The ports of the learner.
+pub struct LearnerPorts {
+    /// The learner's node.
+    pub node: Node<Ipc>,
+    /// Receives fragments.
+    pub fragments: FragmentSubscriber,
+    /// Receives join/leave.
+    pub members: MemberSubscriber,
+    /// Broadcasts weights (history 1).
+    pub weights: WeightsPublisher,
+    /// Broadcasts run settings and shutdown (history 1).
+    pub control: ControlPublisher,
+    /// Woken by actors.
+    pub wake: Listener<Ipc>,
+    /// Wakes actors.
+    pub wake_actors: Notifier<Ipc>,
+}
+
+impl LearnerPorts {
+    /// Create the run's services (the learner owns them) and its ports; `n_params` sizes the
+    /// weight samples (fragment samples are sized by each actor's publisher).
+    pub fn create(domain: &RunDomain, n_params: usize) -> Result<Self, TransportError> {
+        let node = domain.node(LEARNER_NODE)?;
+        let max_nodes = MAX_ACTORS + EXTRA_PORTS + 1;
+        let fragments = node
+            .service_builder(&service_name("fragments")?)
+            .publish_subscribe::<[StepRecord]>()
+            .user_header::<FragmentHeader>()
+            .max_publishers(MAX_ACTORS + EXTRA_PORTS)
+            .max_subscribers(2)
+            .max_nodes(max_nodes)
+            .subscriber_max_buffer_size(FRAGMENT_BUFFER)
+            .subscriber_max_borrowed_samples(2)
+            .history_size(0)
+            .enable_safe_overflow(false)
+            .open_or_create()
+            .map_err(ipc_err("fragments service"))?;
+        let members = node
+            .service_builder(&service_name("members")?)
+            .publish_subscribe::<MemberMsg>()
+            .max_publishers(MAX_ACTORS + EXTRA_PORTS)
+            .max_subscribers(2)
+            .max_nodes(max_nodes)
+            .subscriber_max_buffer_size(16)
+            .history_size(0)
+            .enable_safe_overflow(false)
+            .open_or_create()
+            .map_err(ipc_err("members service"))?;
+        let weights = node
+            .service_builder(&service_name("weights")?)
+            .publish_subscribe::<[f32]>()
+            .user_header::<WeightsHeader>()
+            .max_publishers(1)
+            .max_subscribers(MAX_ACTORS + EXTRA_PORTS)
+            .max_nodes(max_nodes)
+            .subscriber_max_buffer_size(1)
+            .history_size(1)
+            .enable_safe_overflow(true)
+            .open_or_create()
+            .map_err(ipc_err("weights service"))?;
+        let control = node
+            .service_builder(&service_name("control")?)
+            .publish_subscribe::<ControlMsg>()
+            .max_publishers(1)
+            .max_subscribers(MAX_ACTORS + EXTRA_PORTS)
+            .max_nodes(max_nodes)
+            .subscriber_max_buffer_size(1)
+            .history_size(1)
+            .enable_safe_overflow(true)
+            .open_or_create()
+            .map_err(ipc_err("control service"))?;
+        let wake_learner = node
+            .service_builder(&service_name("wake_learner")?)
+            .event()
+            .max_notifiers(MAX_ACTORS + EXTRA_PORTS)
+            .max_listeners(2)
+            .max_nodes(max_nodes)
+            .open_or_create()
+            .map_err(ipc_err("wake_learner service"))?;
+        let wake_actors = node
+            .service_builder(&service_name("wake_actors")?)
+            .event()
+            .max_notifiers(2)
+            .max_listeners(MAX_ACTORS + EXTRA_PORTS)
+            .max_nodes(max_nodes)
+            .open_or_create()
+            .map_err(ipc_err("wake_actors service"))?;
+        Ok(Self {
+            fragments: fragments
+                .subscriber_builder()
+                .buffer_size(FRAGMENT_BUFFER)
+                .create()
+                .map_err(ipc_err("fragment subscriber"))?,
+            members: members
+                .subscriber_builder()
+                .create()
+                .map_err(ipc_err("member subscriber"))?,
+            weights: weights
+                .publisher_builder()
+                .initial_max_slice_len(n_params)
+                .allocation_strategy(AllocationStrategy::Static)
+                .create()
+                .map_err(ipc_err("weights publisher"))?,
+            control: control
+                .publisher_builder()
+                .create()
+                .map_err(ipc_err("control publisher"))?,
+            wake: wake_learner
+                .listener_builder()
+                .create()
+                .map_err(ipc_err("learner listener"))?,
+            wake_actors: wake_actors
+                .notifier_builder()
+                .create()
+                .map_err(ipc_err("actor notifier"))?,
+            node,
+        })
+    }
+
+    /// Connect newly joined subscribers so they receive the latest weights and control
+    /// (iceoryx2 delivers history only when the publisher updates its connections).
+    pub fn update_broadcast_connections(&self) -> Result<(), TransportError> {
+        self.weights
+            .update_connections()
+            .map_err(ipc_err("weights connections"))?;
+        self.control
+            .update_connections()
+            .map_err(ipc_err("control connections"))?;
+        Ok(())
+    }
+}
+
+/// The ports of an actor (or of a test publisher posing as one).
+pub struct ActorPorts {
+    /// The actor's node.
+    pub node: Node<Ipc>,
+    /// Sends fragments.
+    pub fragments: FragmentPublisher,
+    /// Sends join/leave.
+    pub members: MemberPublisher,
+    /// Receives the newest weights.
+    pub weights: WeightsSubscriber,
+    /// Receives run settings and shutdown.
+    pub control: ControlSubscriber,
+    /// Woken by the learner.
+    pub wake: Listener<Ipc>,
+    /// Wakes the learner.
+    pub wake_learner: Notifier<Ipc>,
+}
+
+impl ActorPorts {
+    /// Open the learner's services as actor `node_name`; fragment samples hold up to
+    /// `max_records` step records. Fails with [`TransportError::NoLearner`] when the run's
+    /// services do not exist.
+    pub fn open(
+        domain: &RunDomain,
+        node_name: &str,
+        max_records: usize,
+    ) -> Result<Self, TransportError> {
+        let node = domain.node(node_name)?;
+        let no_learner = || TransportError::NoLearner(domain.run_id().to_owned());
+        let fragments = node
+            .service_builder(&service_name("fragments")?)
+            .publish_subscribe::<[StepRecord]>()
+            .user_header::<FragmentHeader>()
+            .open()
+            .map_err(|_| no_learner())?;
+        let members = node
+            .service_builder(&service_name("members")?)
+            .publish_subscribe::<MemberMsg>()
+            .open()
+            .map_err(|_| no_learner())?;
+        let weights = node
+            .service_builder(&service_name("weights")?)
+            .publish_subscribe::<[f32]>()
+            .user_header::<WeightsHeader>()
+            .open()
+            .map_err(|_| no_learner())?;
+        let control = node
+            .service_builder(&service_name("control")?)
+            .publish_subscribe::<ControlMsg>()
+            .open()
+            .map_err(|_| no_learner())?;
+        let wake_learner = node
+            .service_builder(&service_name("wake_learner")?)
+            .event()
+            .open()
+            .map_err(|_| no_learner())?;
+        let wake_actors = node
+            .service_builder(&service_name("wake_actors")?)
+            .event()
+            .open()
+            .map_err(|_| no_learner())?;
+        Ok(Self {
+            weights: weights
+                .subscriber_builder()
+                .create()
+                .map_err(ipc_err("weights subscriber"))?,
+            control: control
+                .subscriber_builder()
+                .create()
+                .map_err(ipc_err("control subscriber"))?,
+            fragments: fragments
+                .publisher_builder()
+                .initial_max_slice_len(max_records.max(1))
+                .allocation_strategy(AllocationStrategy::Static)
+                .max_loaned_samples(2)
+                .backpressure_strategy(BackpressureStrategy::DiscardData)
+                .create()
+                .map_err(ipc_err("fragment publisher"))?,
+            members: members
+                .publisher_builder()
+                .backpressure_strategy(BackpressureStrategy::DiscardData)
+                .create()
+                .map_err(ipc_err("member publisher"))?,
+            wake: wake_actors
+                .listener_builder()
+                .create()
+                .map_err(ipc_err("actor listener"))?,
+            wake_learner: wake_learner
+                .notifier_builder()
+                .create()
+                .map_err(ipc_err("learner notifier"))?,
+            node,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn run_ids_are_checked() {
+        assert!(RunDomain::new("run-1.a_b").is_ok());
+        for bad in ["", "a/b", "a b", &"x".repeat(65)] {
+            let err = RunDomain::new(bad).unwrap_err().to_string();
+            assert!(err.contains("run id"), "{err}");
+        }
+    }
+
+    #[test]
+    fn domains_of_different_runs_differ() {
+        let a = RunDomain::new("alpha").unwrap();
+        let b = RunDomain::new("beta").unwrap();
+        assert_ne!(a.config().global.prefix, b.config().global.prefix);
+        assert_ne!(a.config().global.root_path(), b.config().global.root_path());
+        assert!(a.config().global.root_path().len() < 40);
+    }
+
+    #[test]
+    fn fragment_weights_and_control_travel_between_ports() {
+        use crate::message::*;
+        let domain = RunDomain::new(&format!("unit-{}", std::process::id())).unwrap();
+        let learner = LearnerPorts::create(&domain, 10).unwrap();
+        let actor = ActorPorts::open(&domain, &actor_node_name(3), 8).unwrap();
+
+        // Actor -> learner: one fragment written in place into the loaned sample.
+        let mut sample = actor.fragments.loan_slice(8).unwrap();
+        let h = sample.user_header_mut();
+        h.msg = MsgHeader::new(MAGIC_FRAGMENT, domain.key(), 3, 0, 0);
+        h.n_envs = 2;
+        h.n_steps = 4;
+        for (i, r) in sample.payload_mut().iter_mut().enumerate() {
+            r.reward = i as f32;
+        }
+        assert_eq!(sample.send().unwrap(), 1, "the learner's subscriber is connected");
+        actor.wake_learner.notify().unwrap();
+        assert!(wait_events(&learner.wake, Duration::from_secs(2)).unwrap());
+        let got = learner.fragments.receive().unwrap().expect("fragment arrives");
+        assert_eq!(got.payload().len(), 8);
+        assert_eq!(got.payload()[7].reward, 7.0);
+        let expect = FragmentExpectation {
+            run_key: domain.key(),
+            n_steps: 4,
+        };
+        assert_eq!(validate_fragment(got.user_header(), got.payload(), &expect), Ok(()));
+
+        // Learner -> actor: the newest weights reach a subscriber that joined earlier.
+        learner.update_broadcast_connections().unwrap();
+        let mut w = learner.weights.loan_slice(10).unwrap();
+        w.payload_mut().copy_from_slice(&[0.25; 10]);
+        w.user_header_mut().msg = MsgHeader::new(MAGIC_WEIGHTS, domain.key(), LEARNER_SENDER, 5, 0);
+        w.send().unwrap();
+        learner.wake_actors.notify().unwrap();
+        assert!(wait_events(&actor.wake, Duration::from_secs(2)).unwrap());
+        let got = actor.weights.receive().unwrap().expect("weights arrive");
+        assert_eq!(got.user_header().msg.policy_version, 5);
+        assert_eq!(got.payload(), &[0.25; 10]);
+    }
+
+    #[test]
+    fn a_waiting_listener_times_out_without_events() {
+        let domain = RunDomain::new(&format!("idle-{}", std::process::id())).unwrap();
+        let learner = LearnerPorts::create(&domain, 4).unwrap();
+        let t0 = std::time::Instant::now();
+        assert!(!wait_events(&learner.wake, Duration::from_millis(100)).unwrap());
+        assert!(t0.elapsed() >= Duration::from_millis(90));
+    }
+
+    #[test]
+    fn actors_without_a_learner_get_a_clear_error() {
+        let domain = RunDomain::new(&format!("none-{}", std::process::id())).unwrap();
+        let err = ActorPorts::open(&domain, "actor-0", 8).err().unwrap().to_string();
+        assert!(err.contains("no learner"), "{err}");
+    }
+
+    #[test]
+    fn actor_ids_round_trip_through_node_names() {
+        assert_eq!(actor_id_of_node(&actor_node_name(17)), Some(17));
+        assert_eq!(actor_id_of_node("learner"), None);
+        assert_eq!(actor_id_of_node("actor-x"), None);
+    }
+}

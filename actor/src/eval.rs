@@ -1,0 +1,304 @@
+//! The evaluation job (SPEC 1.5) and the safety envelope (SPEC 5.1), for any gain controller.
+
+use crate::env::QuadEnv;
+use crate::gains::Gains;
+use crate::params::QuadParams;
+use crate::task::Task;
+use serde::{Deserialize, Serialize};
+use std::f64::consts::PI;
+
+/// Anything that chooses the six gains from the observation, once per control step.
+pub trait Controller {
+    /// Gains for the next step, given the current observation `[e_x, e_vx, e_θ, e_ω, e_y, e_vy]`.
+    fn gains(&mut self, observation: &[f64; 6]) -> Gains;
+
+    /// Called before each evaluated flight (trajectory or safety step); default: nothing.
+    fn reset(&mut self) {}
+}
+
+/// The same gains at every step — the baseline or any other static tuning.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StaticGains(pub Gains);
+
+impl StaticGains {
+    /// The baseline controller (SPEC 1.3).
+    pub fn baseline() -> Self {
+        StaticGains(Gains::baseline())
+    }
+}
+
+impl Controller for StaticGains {
+    fn gains(&mut self, _observation: &[f64; 6]) -> Gains {
+        self.0
+    }
+}
+
+/// Which controller an evaluation runs; a later `Policy(checkpoint)` variant slots in here.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ControllerChoice {
+    /// The baseline static gains.
+    Baseline,
+    /// User-given static gains (validated).
+    Static(Gains),
+}
+
+impl ControllerChoice {
+    /// Label in reports: `baseline` or `static`.
+    pub fn label(&self) -> &'static str {
+        match self {
+            ControllerChoice::Baseline => "baseline",
+            ControllerChoice::Static(_) => "static",
+        }
+    }
+
+    /// The controller to drive.
+    pub fn build(&self) -> Box<dyn Controller> {
+        match self {
+            ControllerChoice::Baseline => Box::new(StaticGains::baseline()),
+            ControllerChoice::Static(g) => Box::new(StaticGains(*g)),
+        }
+    }
+}
+
+/// Per-step record of one flight, for plots: entry `k` is after step `k + 1`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Trace {
+    /// Time after the step, s.
+    pub t: Vec<f64>,
+    /// Flown x, m.
+    pub px: Vec<f64>,
+    /// Flown y, m.
+    pub py: Vec<f64>,
+    /// Reference x at `t`, m.
+    pub x_ref: Vec<f64>,
+    /// Reference y at `t`, m.
+    pub y_ref: Vec<f64>,
+    /// Gains used on the step, action order `[Kpx, KpVx, Kpθ, Kpω, Kpy, KpVy]`.
+    pub gains: Vec<[f64; 6]>,
+}
+
+/// Score of one controller on one trajectory, against the baseline.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrajectoryScore {
+    /// `waypoints`, `circle` or `figure_eight`.
+    pub name: String,
+    /// Steps flown (horizon `T + 3 s`).
+    pub steps: u32,
+    /// Controller's `Σ d²·dt`, m²·s.
+    pub ise: f64,
+    /// Controller's `Σ t·d²·dt`, m²·s².
+    pub itse: f64,
+    /// Baseline's ISE, m²·s.
+    pub baseline_ise: f64,
+    /// Baseline's ITSE, m²·s².
+    pub baseline_itse: f64,
+    /// `100·(ise − baseline_ise)/baseline_ise`, % (negative = better).
+    pub ise_change_pct: f64,
+    /// `100·(itse − baseline_itse)/baseline_itse`, %.
+    pub itse_change_pct: f64,
+    /// The controller's flight, when recorded.
+    #[serde(skip)]
+    pub trace: Option<Trace>,
+}
+
+/// Result of [`evaluate`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EvalReport {
+    /// Controller label (`baseline`, `static`, `policy`), set by the caller.
+    pub controller: String,
+    /// One score per evaluation trajectory, in the table order.
+    pub trajectories: Vec<TrajectoryScore>,
+}
+
+/// Errors of one fixed-horizon flight.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Flight {
+    /// Steps flown.
+    pub steps: u32,
+    /// `Σ d²·dt`, m²·s.
+    pub ise: f64,
+    /// `Σ t·d²·dt`, m²·s².
+    pub itse: f64,
+    /// Largest `d` seen after any step, m (NaN if the state went non-finite).
+    pub max_distance_m: f64,
+}
+
+/// Fly `task` for exactly `steps` steps from its reset, ignoring terminations; optionally
+/// record a [`Trace`].
+pub fn fly(
+    ctrl: &mut dyn Controller,
+    params: &QuadParams,
+    task: Task,
+    steps: u32,
+    mut trace: Option<&mut Trace>,
+) -> Flight {
+    ctrl.reset();
+    let mut env = QuadEnv::new(*params, task);
+    let mut obs = env.reset(0);
+    let mut max_d: f64 = 0.0;
+    for _ in 0..steps {
+        let g = ctrl.gains(&obs);
+        obs = env.step_gains(&g).observation;
+        let d = env.distance_m();
+        // NaN is sticky: `f64::max` would drop it.
+        max_d = if d.is_nan() || max_d.is_nan() {
+            f64::NAN
+        } else {
+            max_d.max(d)
+        };
+        if let Some(tr) = trace.as_deref_mut() {
+            tr.t.push(env.time_s());
+            tr.px.push(env.state().px);
+            tr.py.push(env.state().py);
+            tr.x_ref.push(env.reference().x_m);
+            tr.y_ref.push(env.reference().y_m);
+            tr.gains.push(g.to_array());
+        }
+    }
+    Flight {
+        steps,
+        ise: env.ise(),
+        itse: env.itse(),
+        max_distance_m: max_d,
+    }
+}
+
+fn change_pct(value: f64, baseline: f64) -> f64 {
+    100.0 * (value - baseline) / baseline
+}
+
+/// SPEC 1.5: fly `ctrl` and the baseline on the three trajectories for `T + 3 s` each.
+/// `record` keeps the controller's [`Trace`]. The report's `controller` label is empty.
+pub fn evaluate(ctrl: &mut dyn Controller, params: &QuadParams, record: bool) -> EvalReport {
+    let trajectories = Task::evaluation_set()
+        .into_iter()
+        .map(|task| {
+            let steps = task.eval_horizon_steps();
+            let base = fly(&mut StaticGains::baseline(), params, task, steps, None);
+            let mut trace = record.then(Trace::default);
+            let own = fly(ctrl, params, task, steps, trace.as_mut());
+            TrajectoryScore {
+                name: task.name.to_string(),
+                steps,
+                ise: own.ise,
+                itse: own.itse,
+                baseline_ise: base.ise,
+                baseline_itse: base.itse,
+                ise_change_pct: change_pct(own.ise, base.ise),
+                itse_change_pct: change_pct(own.itse, base.itse),
+                trace,
+            }
+        })
+        .collect();
+    EvalReport {
+        controller: String::new(),
+        trajectories,
+    }
+}
+
+/// Step sizes of the safety envelope, m.
+pub const SAFETY_DISTANCES_M: [f64; 5] = [0.5, 1.0, 1.5, 2.0, 2.5];
+/// Directions of the safety envelope (angles `2πj/16`).
+pub const SAFETY_DIRECTIONS: usize = 16;
+/// Steps each safety setpoint is flown (5 s, no early end).
+pub const SAFETY_STEPS: u32 = 500;
+/// A flight diverges if `d` exceeds this at any step, m.
+pub const SAFETY_DIVERGENCE_M: f64 = 10.0;
+
+/// The 80 setpoint steps of SPEC 5.1, distance-major: `(distance, angle 2πj/16)`.
+pub fn safety_tasks() -> impl Iterator<Item = Task> {
+    SAFETY_DISTANCES_M.into_iter().flat_map(|r| {
+        (0..SAFETY_DIRECTIONS).map(move |j| {
+            let a = 2.0 * PI * j as f64 / SAFETY_DIRECTIONS as f64;
+            Task::step_to(r * a.cos(), r * a.sin())
+        })
+    })
+}
+
+/// Total number of safety-envelope steps (80).
+pub fn safety_task_count() -> usize {
+    SAFETY_DISTANCES_M.len() * SAFETY_DIRECTIONS
+}
+
+/// SPEC 5.1: on how many of the 80 setpoint steps `ctrl` diverges (`d > 10 m` at any step
+/// of the 5 s, or a non-finite state).
+pub fn safety_divergences(ctrl: &mut dyn Controller, params: &QuadParams) -> usize {
+    safety_tasks()
+        .filter(|&task| {
+            let f = fly(ctrl, params, task, SAFETY_STEPS, None);
+            f.max_distance_m.is_nan() || f.max_distance_m > SAFETY_DIVERGENCE_M
+        })
+        .count()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn baseline_against_itself_changes_nothing() {
+        let r = evaluate(&mut StaticGains::baseline(), &QuadParams::default(), false);
+        let names: Vec<_> = r.trajectories.iter().map(|t| t.name.as_str()).collect();
+        assert_eq!(names, ["waypoints", "circle", "figure_eight"]);
+        for t in &r.trajectories {
+            assert_eq!((t.ise, t.itse), (t.baseline_ise, t.baseline_itse));
+            assert_eq!((t.ise_change_pct, t.itse_change_pct), (0.0, 0.0));
+            assert!(t.trace.is_none());
+        }
+    }
+
+    #[test]
+    fn trace_has_one_entry_per_step() {
+        let mut c = StaticGains(Gains::from_action(&[0.2; 6]));
+        let r = evaluate(&mut c, &QuadParams::default(), true);
+        for t in &r.trajectories {
+            let tr = t.trace.as_ref().expect("record = true keeps the trace");
+            assert_eq!(tr.t.len(), t.steps as usize);
+            assert_eq!(tr.gains.len(), t.steps as usize);
+            assert_eq!(tr.gains[0], c.0.to_array());
+            assert_eq!(*tr.t.last().unwrap(), t.steps as f64 * 0.01);
+        }
+    }
+
+    #[test]
+    fn safety_envelope_of_spec_5_1() {
+        let p = QuadParams::default();
+        assert_eq!(safety_divergences(&mut StaticGains::baseline(), &p), 0);
+        let corner = Gains::try_new([2.0, -0.5, 10.0, 10.0, 3.0, 15.0], &crate::GainRanges::SPEC)
+            .expect("the corner is inside the SPEC ranges (inclusive)");
+        assert_eq!(safety_divergences(&mut StaticGains(corner), &p), 12);
+    }
+
+    #[test]
+    fn non_finite_flight_counts_as_divergence() {
+        let nan = Gains {
+            kpw: f64::NAN,
+            ..Gains::baseline()
+        };
+        let f = fly(
+            &mut StaticGains(nan),
+            &QuadParams::default(),
+            Task::step_to(1.0, 0.0),
+            50,
+            None,
+        );
+        assert!(f.max_distance_m.is_nan());
+        assert_eq!(
+            safety_divergences(&mut StaticGains(nan), &QuadParams::default()),
+            80
+        );
+    }
+
+    #[test]
+    fn safety_grid_is_80_steps() {
+        let tasks: Vec<Task> = safety_tasks().collect();
+        assert_eq!(tasks.len(), 80);
+        assert_eq!(safety_task_count(), 80);
+        assert_eq!(tasks[0].goal(), (0.5, 0.0));
+        let (x, y) = tasks[79].goal(); // 2.5 m at angle 2π·15/16
+        assert!(
+            (x - 2.5 * (PI / 8.0).cos()).abs() < 1e-12
+                && (y + 2.5 * (PI / 8.0).sin()).abs() < 1e-12
+        );
+    }
+}

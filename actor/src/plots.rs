@@ -1,0 +1,206 @@
+//! PNG plots of evaluated flights: x–y path against the reference, and the gains over time.
+
+use crate::eval::{EvalReport, Trace};
+use crate::gains::GAIN_NAMES;
+use plotters::prelude::*;
+use plotters::style::FontStyle;
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+use thiserror::Error;
+
+/// DejaVu Sans, embedded so plots render the same on every machine.
+static FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
+
+/// Plot size, pixels.
+const SIZE: (u32, u32) = (900, 800);
+
+/// Units of the gains, action order.
+const GAIN_UNITS: [&str; 6] = ["1/s", "rad·s/m", "1/s", "N·s/rad", "1/s", "N·s/m"];
+
+/// Why a plot could not be written.
+#[derive(Debug, Error)]
+pub enum PlotError {
+    /// The embedded font was rejected by plotters.
+    #[error("the embedded DejaVuSans.ttf could not be registered as a font")]
+    Font,
+    /// A trajectory was evaluated without `record`, so it has no trace.
+    #[error("trajectory {0} has no recorded trace (evaluate with record = true)")]
+    MissingTrace(String),
+    /// A trace has no steps.
+    #[error("trajectory {0} has an empty trace")]
+    EmptyTrace(String),
+    /// The output directory could not be created.
+    #[error("cannot create plot directory {path}: {source}")]
+    Dir {
+        /// Directory.
+        path: PathBuf,
+        /// Cause.
+        source: std::io::Error,
+    },
+    /// Drawing or encoding failed.
+    #[error("cannot draw {path}: {message}")]
+    Draw {
+        /// File being drawn.
+        path: PathBuf,
+        /// plotters' message.
+        message: String,
+    },
+}
+
+fn register_font() -> Result<(), PlotError> {
+    static DONE: OnceLock<bool> = OnceLock::new();
+    let ok = *DONE.get_or_init(|| {
+        plotters::style::register_font("sans-serif", FontStyle::Normal, FONT).is_ok()
+    });
+    if ok { Ok(()) } else { Err(PlotError::Font) }
+}
+
+/// `(min, max)` of `values` widened by 5 % (and to at least ±`floor` around the centre).
+fn padded_range<'a>(values: impl Iterator<Item = &'a f64>, floor: f64) -> (f64, f64) {
+    let (lo, hi) = values
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| {
+            (lo.min(v), hi.max(v))
+        });
+    if !lo.is_finite() {
+        return (-1.0, 1.0);
+    }
+    let half = ((hi - lo) / 2.0 * 1.05).max(floor);
+    let mid = (hi + lo) / 2.0;
+    (mid - half, mid + half)
+}
+
+/// Write `<dir>/<name>_path.png` and `<dir>/<name>_gains.png` for every trajectory of
+/// `report`; returns the files written.
+pub fn write_plots(report: &EvalReport, dir: &Path) -> Result<Vec<PathBuf>, PlotError> {
+    std::fs::create_dir_all(dir).map_err(|source| PlotError::Dir {
+        path: dir.to_path_buf(),
+        source,
+    })?;
+    let mut files = Vec::new();
+    for t in &report.trajectories {
+        let trace = t
+            .trace
+            .as_ref()
+            .ok_or_else(|| PlotError::MissingTrace(t.name.clone()))?;
+        if trace.t.is_empty() {
+            return Err(PlotError::EmptyTrace(t.name.clone()));
+        }
+        let path = dir.join(format!("{}_path.png", t.name));
+        plot_path(trace, &format!("{} — {}", t.name, report.controller), &path)?;
+        files.push(path);
+        let path = dir.join(format!("{}_gains.png", t.name));
+        plot_gains(
+            trace,
+            &format!("{} — {} gains", t.name, report.controller),
+            &path,
+        )?;
+        files.push(path);
+    }
+    Ok(files)
+}
+
+fn draw_err(path: &Path) -> impl Fn(Box<dyn std::error::Error + '_>) -> PlotError + '_ {
+    move |e| PlotError::Draw {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    }
+}
+
+/// x–y path flown against the reference, equal scales, to `path`.
+pub fn plot_path(trace: &Trace, title: &str, path: &Path) -> Result<(), PlotError> {
+    register_font()?;
+    let err = draw_err(path);
+    let (x0, x1) = padded_range(trace.px.iter().chain(&trace.x_ref), 0.5);
+    let (y0, y1) = padded_range(trace.py.iter().chain(&trace.y_ref), 0.5);
+    // Equal metres per pixel on both axes (plot area is about 780 × 680 px).
+    let half = ((x1 - x0) / 780.0).max((y1 - y0) / 680.0) / 2.0;
+    let (xm, ym) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
+    let (x0, x1, y0, y1) = (
+        xm - half * 780.0,
+        xm + half * 780.0,
+        ym - half * 680.0,
+        ym + half * 680.0,
+    );
+
+    let root = BitMapBackend::new(path, SIZE).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(Box::new(e)))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 28))
+        .margin(15)
+        .x_label_area_size(50)
+        .y_label_area_size(65)
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(|e| err(Box::new(e)))?;
+    chart
+        .configure_mesh()
+        .x_desc("x (m)")
+        .y_desc("y (m)")
+        .label_style(("sans-serif", 18))
+        .axis_desc_style(("sans-serif", 20))
+        .draw()
+        .map_err(|e| err(Box::new(e)))?;
+    let reference = trace.x_ref.iter().zip(&trace.y_ref).map(|(&x, &y)| (x, y));
+    chart
+        .draw_series(LineSeries::new(reference, BLACK.stroke_width(2)))
+        .map_err(|e| err(Box::new(e)))?
+        .label("reference")
+        .legend(|(x, y)| PathElement::new([(x, y), (x + 25, y)], BLACK.stroke_width(2)));
+    let flown = trace.px.iter().zip(&trace.py).map(|(&x, &y)| (x, y));
+    chart
+        .draw_series(LineSeries::new(flown, RED.stroke_width(2)))
+        .map_err(|e| err(Box::new(e)))?
+        .label("flown")
+        .legend(|(x, y)| PathElement::new([(x, y), (x + 25, y)], RED.stroke_width(2)));
+    chart
+        .configure_series_labels()
+        .label_font(("sans-serif", 18))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()
+        .map_err(|e| err(Box::new(e)))?;
+    root.present().map_err(|e| err(Box::new(e)))?;
+    Ok(())
+}
+
+/// The six gains over time, one panel each, to `path`.
+pub fn plot_gains(trace: &Trace, title: &str, path: &Path) -> Result<(), PlotError> {
+    register_font()?;
+    let err = draw_err(path);
+    let root = BitMapBackend::new(path, SIZE).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(Box::new(e)))?;
+    let root = root
+        .titled(title, ("sans-serif", 28))
+        .map_err(|e| err(Box::new(e)))?;
+    let t_end = trace.t.last().copied().unwrap_or(1.0);
+    for (i, panel) in root.split_evenly((3, 2)).iter().enumerate() {
+        let values: Vec<f64> = trace.gains.iter().map(|g| g[i]).collect();
+        let (lo, hi) = padded_range(values.iter(), 0.05 * values[0].abs().max(0.1));
+        let mut chart = ChartBuilder::on(panel)
+            .caption(
+                format!("{} ({})", GAIN_NAMES[i], GAIN_UNITS[i]),
+                ("sans-serif", 20),
+            )
+            .margin(10)
+            .x_label_area_size(40)
+            .y_label_area_size(55)
+            .build_cartesian_2d(0.0..t_end, lo..hi)
+            .map_err(|e| err(Box::new(e)))?;
+        chart
+            .configure_mesh()
+            .x_desc("t (s)")
+            .label_style(("sans-serif", 14))
+            .axis_desc_style(("sans-serif", 16))
+            .x_labels(6)
+            .y_labels(5)
+            .draw()
+            .map_err(|e| err(Box::new(e)))?;
+        let series = trace.t.iter().copied().zip(values.iter().copied());
+        chart
+            .draw_series(LineSeries::new(series, Palette99::pick(i).stroke_width(2)))
+            .map_err(|e| err(Box::new(e)))?;
+    }
+    root.present().map_err(|e| err(Box::new(e)))?;
+    Ok(())
+}

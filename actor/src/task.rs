@@ -1,0 +1,307 @@
+//! Tasks (SPEC 1.5): the training step, generic steps and the three evaluation trajectories,
+//! each a reference `r(t)` with its start point, goal and timing.
+
+use crate::dynamics::DT_S;
+use serde::{Deserialize, Serialize};
+use std::f64::consts::PI;
+
+/// Time the evaluation horizon extends past a trajectory's duration, s (SPEC 1.5: `T + 3 s`).
+pub const EVAL_EXTRA_S: f64 = 3.0;
+
+/// Reference `r(t)` the controller tracks: position, m, and velocity, m/s.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Reference {
+    /// Reference x, m.
+    pub x_m: f64,
+    /// Reference y, m.
+    pub y_m: f64,
+    /// Reference x velocity, m/s (feed-forward).
+    pub vx_m_s: f64,
+    /// Reference y velocity, m/s (feed-forward).
+    pub vy_m_s: f64,
+}
+
+/// Shape of a reference over time.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum Profile {
+    /// Reference jumps to `(x_m, y_m)` at `t = 0` and stays; zero velocity.
+    Step {
+        /// Goal x, m.
+        x_m: f64,
+        /// Goal y, m.
+        y_m: f64,
+    },
+    /// Minimum-jerk segments of `segment_s` seconds each through the five `points` (m).
+    Waypoints {
+        /// Points visited in order, m.
+        points: [(f64, f64); 5],
+        /// Duration of each segment, s.
+        segment_s: f64,
+    },
+    /// `φ = 2π·σ(t/T)`, `x = r sin φ`, `y = r (1 − cos φ)`.
+    Circle {
+        /// Radius `r`, m.
+        radius_m: f64,
+        /// Duration `T`, s.
+        period_s: f64,
+    },
+    /// `φ = 2π·σ(t/T)`, `x = a sin φ`, `y = b sin 2φ`.
+    FigureEight {
+        /// Amplitude `a` in x, m.
+        x_amp_m: f64,
+        /// Amplitude `b` in y, m.
+        y_amp_m: f64,
+        /// Duration `T`, s.
+        period_s: f64,
+    },
+}
+
+/// Minimum-jerk profile `σ(u) = 10u³ − 15u⁴ + 6u⁵` and its derivative `dσ/du`,
+/// with `u` clamped to `[0, 1]` (so the derivative is 0 outside).
+pub fn min_jerk(u: f64) -> (f64, f64) {
+    let u = u.clamp(0.0, 1.0);
+    let u2 = u * u;
+    let u3 = u2 * u;
+    let sigma = 10.0 * u3 - 15.0 * u3 * u + 6.0 * u3 * u2;
+    let dsigma = 30.0 * u2 - 60.0 * u3 + 30.0 * u2 * u2;
+    (sigma, dsigma)
+}
+
+impl Profile {
+    /// Reference at time `t_s` (s since reset).
+    pub fn at(&self, t_s: f64) -> Reference {
+        match *self {
+            Profile::Step { x_m, y_m } => Reference {
+                x_m,
+                y_m,
+                vx_m_s: 0.0,
+                vy_m_s: 0.0,
+            },
+            Profile::Waypoints { points, segment_s } => {
+                let last = points.len() - 1;
+                let i = ((t_s / segment_s).floor().max(0.0) as usize).min(last - 1);
+                let (s, ds) = min_jerk((t_s - i as f64 * segment_s) / segment_s);
+                let (p, q) = (points[i], points[i + 1]);
+                let rate = ds / segment_s;
+                Reference {
+                    x_m: p.0 + (q.0 - p.0) * s,
+                    y_m: p.1 + (q.1 - p.1) * s,
+                    vx_m_s: (q.0 - p.0) * rate,
+                    vy_m_s: (q.1 - p.1) * rate,
+                }
+            }
+            Profile::Circle { radius_m, period_s } => {
+                let (phi, phi_dot) = phase(t_s, period_s);
+                Reference {
+                    x_m: radius_m * phi.sin(),
+                    y_m: radius_m * (1.0 - phi.cos()),
+                    vx_m_s: radius_m * phi.cos() * phi_dot,
+                    vy_m_s: radius_m * phi.sin() * phi_dot,
+                }
+            }
+            Profile::FigureEight {
+                x_amp_m,
+                y_amp_m,
+                period_s,
+            } => {
+                let (phi, phi_dot) = phase(t_s, period_s);
+                Reference {
+                    x_m: x_amp_m * phi.sin(),
+                    y_m: y_amp_m * (2.0 * phi).sin(),
+                    vx_m_s: x_amp_m * phi.cos() * phi_dot,
+                    vy_m_s: y_amp_m * 2.0 * (2.0 * phi).cos() * phi_dot,
+                }
+            }
+        }
+    }
+
+    /// Where the reference ends, m.
+    pub fn goal(&self) -> (f64, f64) {
+        match *self {
+            Profile::Step { x_m, y_m } => (x_m, y_m),
+            Profile::Waypoints { points, .. } => points[points.len() - 1],
+            // φ = 2π at the end: back at the start, the origin.
+            Profile::Circle { .. } | Profile::FigureEight { .. } => (0.0, 0.0),
+        }
+    }
+}
+
+/// `φ = 2π·σ(t/T)` and `φ̇ = 2π·σ'(t/T)/T`.
+fn phase(t_s: f64, period_s: f64) -> (f64, f64) {
+    let (s, ds) = min_jerk(t_s / period_s);
+    (2.0 * PI * s, 2.0 * PI * ds / period_s)
+}
+
+/// An episode's task: start point, reference, and the timing the termination checks use.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Task {
+    /// Short name: `step`, `waypoints`, `circle` or `figure_eight`.
+    pub name: &'static str,
+    /// Hover point at reset, m.
+    pub start: (f64, f64),
+    /// The reference over time.
+    pub profile: Profile,
+    /// Success is possible only once `t ≥ duration_s`, s.
+    pub duration_s: f64,
+    /// Time-out once `t ≥ 1.2·expected_time_s`, s.
+    pub expected_time_s: f64,
+}
+
+impl Task {
+    /// The paper's training task: from (0, 0) a step to (1, 1) m at `t = 0`, duration 0,
+    /// expected time 5 s (time-out after 600 steps).
+    pub fn training() -> Task {
+        Task::step_to(1.0, 1.0)
+    }
+
+    /// From hover at the origin, a reference step to `(x_m, y_m)` at `t = 0`; duration 0,
+    /// expected time 5 s.
+    pub fn step_to(x_m: f64, y_m: f64) -> Task {
+        Task {
+            name: "step",
+            start: (0.0, 0.0),
+            profile: Profile::Step { x_m, y_m },
+            duration_s: 0.0,
+            expected_time_s: 5.0,
+        }
+    }
+
+    /// Evaluation trajectory 1: minimum-jerk segments of 4 s through
+    /// (0,0) → (2,1) → (4,0) → (2,−1) → (0,0) m; T = 16 s.
+    pub fn waypoints() -> Task {
+        let points = [(0.0, 0.0), (2.0, 1.0), (4.0, 0.0), (2.0, -1.0), (0.0, 0.0)];
+        Task::evaluation(
+            "waypoints",
+            Profile::Waypoints {
+                points,
+                segment_s: 4.0,
+            },
+            16.0,
+        )
+    }
+
+    /// Evaluation trajectory 2: circle of radius 1.5 m through the origin; T = 12 s.
+    pub fn circle() -> Task {
+        Task::evaluation(
+            "circle",
+            Profile::Circle {
+                radius_m: 1.5,
+                period_s: 12.0,
+            },
+            12.0,
+        )
+    }
+
+    /// Evaluation trajectory 3: figure eight `x = 2 sin φ`, `y = sin 2φ` m; T = 16 s.
+    pub fn figure_eight() -> Task {
+        let profile = Profile::FigureEight {
+            x_amp_m: 2.0,
+            y_amp_m: 1.0,
+            period_s: 16.0,
+        };
+        Task::evaluation("figure_eight", profile, 16.0)
+    }
+
+    /// The three evaluation trajectories in the paper's table order.
+    pub fn evaluation_set() -> [Task; 3] {
+        [Task::waypoints(), Task::circle(), Task::figure_eight()]
+    }
+
+    /// Evaluation tasks start at rest at the origin; `expected_time_s = T` is only there for
+    /// completeness (evaluation runs a fixed horizon and ignores terminations).
+    fn evaluation(name: &'static str, profile: Profile, period_s: f64) -> Task {
+        Task {
+            name,
+            start: (0.0, 0.0),
+            profile,
+            duration_s: period_s,
+            expected_time_s: period_s,
+        }
+    }
+
+    /// Reference at `t_s` seconds after reset.
+    pub fn reference(&self, t_s: f64) -> Reference {
+        self.profile.at(t_s)
+    }
+
+    /// Goal point of the success check, m.
+    pub fn goal(&self) -> (f64, f64) {
+        self.profile.goal()
+    }
+
+    /// Evaluation horizon `T + 3 s` in control steps.
+    pub fn eval_horizon_steps(&self) -> u32 {
+        ((self.duration_s + EVAL_EXTRA_S) / DT_S).round() as u32
+    }
+}
+
+impl Default for Task {
+    fn default() -> Self {
+        Task::training()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn min_jerk_endpoints() {
+        assert_eq!(min_jerk(0.0), (0.0, 0.0));
+        assert_eq!(min_jerk(1.0), (1.0, 0.0));
+        assert_eq!(min_jerk(2.0), (1.0, 0.0));
+        assert_eq!(min_jerk(-1.0), (0.0, 0.0));
+        assert_eq!(min_jerk(0.5), (0.5, 1.875));
+    }
+
+    #[test]
+    fn velocities_are_derivatives() {
+        // Central differences of the position agree with the analytic velocity.
+        for task in Task::evaluation_set() {
+            for k in 1..200 {
+                let t = k as f64 * 0.0937;
+                let h = 1e-6;
+                let (a, b, r) = (
+                    task.reference(t - h),
+                    task.reference(t + h),
+                    task.reference(t),
+                );
+                let (vx, vy) = ((b.x_m - a.x_m) / (2.0 * h), (b.y_m - a.y_m) / (2.0 * h));
+                assert!(
+                    (vx - r.vx_m_s).abs() < 1e-6,
+                    "{} t={t}: {vx} vs {}",
+                    task.name,
+                    r.vx_m_s
+                );
+                assert!(
+                    (vy - r.vy_m_s).abs() < 1e-6,
+                    "{} t={t}: {vy} vs {}",
+                    task.name,
+                    r.vy_m_s
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn horizons_and_goals() {
+        let [w, c, f] = Task::evaluation_set();
+        assert_eq!(
+            [w, c, f].map(|t| t.eval_horizon_steps()),
+            [1900, 1500, 1900]
+        );
+        assert_eq!(
+            w.reference(8.0),
+            Reference {
+                x_m: 4.0,
+                y_m: 0.0,
+                vx_m_s: 0.0,
+                vy_m_s: 0.0
+            }
+        );
+        assert_eq!(w.reference(30.0), Reference::default());
+        assert_eq!(c.reference(6.0).y_m, 3.0); // half way round: φ = π
+        assert_eq!(Task::training().reference(0.0).x_m, 1.0);
+        assert_eq!(Task::training().goal(), (1.0, 1.0));
+    }
+}

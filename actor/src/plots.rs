@@ -2,6 +2,7 @@
 
 use crate::eval::{EvalReport, Trace};
 use crate::gains::GAIN_NAMES;
+use crate::params::GainRanges;
 use plotters::prelude::*;
 use plotters::style::FontStyle;
 use std::path::{Path, PathBuf};
@@ -16,6 +17,16 @@ const SIZE: (u32, u32) = (900, 800);
 
 /// Units of the gains, action order.
 const GAIN_UNITS: [&str; 6] = ["1/s", "rad·s/m", "1/s", "N·s/rad", "1/s", "N·s/m"];
+
+/// Line colours of the six gain panels (dark enough on white).
+const GAIN_COLOURS: [RGBColor; 6] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(148, 103, 189),
+    RGBColor(255, 127, 14),
+    RGBColor(140, 86, 75),
+];
 
 /// Why a plot could not be written.
 #[derive(Debug, Error)]
@@ -164,7 +175,8 @@ pub fn plot_path(trace: &Trace, title: &str, path: &Path) -> Result<(), PlotErro
     Ok(())
 }
 
-/// The six gains over time, one panel each, to `path`.
+/// The six gains over time, one panel each, to `path`; each panel's y axis spans the gain's
+/// SPEC range (widened if the trace leaves it) plus 5 %.
 pub fn plot_gains(trace: &Trace, title: &str, path: &Path) -> Result<(), PlotError> {
     register_font()?;
     let err = draw_err(path);
@@ -176,7 +188,8 @@ pub fn plot_gains(trace: &Trace, title: &str, path: &Path) -> Result<(), PlotErr
     let t_end = trace.t.last().copied().unwrap_or(1.0);
     for (i, panel) in root.split_evenly((3, 2)).iter().enumerate() {
         let values: Vec<f64> = trace.gains.iter().map(|g| g[i]).collect();
-        let (lo, hi) = padded_range(values.iter(), 0.05 * values[0].abs().max(0.1));
+        let range = GainRanges::SPEC.to_array()[i];
+        let (lo, hi) = padded_range(values.iter().chain([&range.lo, &range.hi]), 0.0);
         let mut chart = ChartBuilder::on(panel)
             .caption(
                 format!("{} ({})", GAIN_NAMES[i], GAIN_UNITS[i]),
@@ -198,7 +211,7 @@ pub fn plot_gains(trace: &Trace, title: &str, path: &Path) -> Result<(), PlotErr
             .map_err(|e| err(Box::new(e)))?;
         let series = trace.t.iter().copied().zip(values.iter().copied());
         chart
-            .draw_series(LineSeries::new(series, Palette99::pick(i).stroke_width(2)))
+            .draw_series(LineSeries::new(series, GAIN_COLOURS[i].stroke_width(2)))
             .map_err(|e| err(Box::new(e)))?;
     }
     root.present().map_err(|e| err(Box::new(e)))?;

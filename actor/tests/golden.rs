@@ -21,31 +21,19 @@
 //!
 //! Any other file fails the test, so new golden data cannot be silently ignored.
 
+mod common;
+
+use common::{close, golden_dir};
 use quadgain_actor::eval::{StaticGains, fly};
 use quadgain_actor::{Outcome, QuadEnv, QuadParams, Task};
 use std::fs;
 use std::path::{Path, PathBuf};
-
-const REL_TOL: f64 = 1e-9;
-const ABS_TOL: f64 = 1e-12;
 
 /// Files of `golden/` that are deliberately not replayed here, with the reason.
 const SKIPPED: &[(&str, &str)] = &[(
     "eval_baseline_lag40ms_tw16.csv",
     "rotor-lag 40 ms, thrust limit 0.8 plant (SPEC 5.2) — a later issue",
 )];
-
-fn golden_dir() -> PathBuf {
-    match std::env::var_os("QUADGAIN_GOLDEN_DIR") {
-        Some(d) => PathBuf::from(d),
-        None => Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/golden"),
-    }
-}
-
-fn close(expected: f64, got: f64) -> bool {
-    let diff = (expected - got).abs();
-    diff <= ABS_TOL || diff <= REL_TOL * expected.abs()
-}
 
 /// A parsed CSV: header and rows of raw fields.
 struct Csv {

@@ -1,0 +1,239 @@
+//! The `quadgain-eval` binary as a user runs it: JSON against the golden baseline, every kind
+//! of bad `--gains`, and the PNG plots.
+
+mod common;
+
+use common::{close, golden_dir};
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn run(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_quadgain-eval"))
+        .args(args)
+        .output()
+        .expect("the quadgain-eval binary built by cargo for this test must be runnable")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// Golden rows `(trajectory, steps, ise, itse)` of `eval_baseline.csv`.
+fn golden_baseline() -> Vec<(String, f64, f64, f64)> {
+    let path = golden_dir().join("eval_baseline.csv");
+    let text = std::fs::read_to_string(&path)
+        .unwrap_or_else(|e| panic!("cannot read golden file {}: {e}", path.display()));
+    let mut lines = text.lines();
+    assert_eq!(
+        lines.next(),
+        Some("trajectory,steps,ise,itse"),
+        "{}: header",
+        path.display()
+    );
+    lines
+        .filter(|l| !l.is_empty())
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            let num = |s: &str| -> f64 {
+                s.parse()
+                    .unwrap_or_else(|_| panic!("{}: {s:?} is not a number", path.display()))
+            };
+            (f[0].to_string(), num(f[1]), num(f[2]), num(f[3]))
+        })
+        .collect()
+}
+
+#[test]
+fn baseline_json_matches_golden() {
+    let out = run(&["--baseline", "--json", "-"]);
+    assert!(
+        out.status.success(),
+        "exit {:?}: {}",
+        out.status,
+        stderr(&out)
+    );
+    let doc: serde_json::Value =
+        serde_json::from_slice(&out.stdout).expect("stdout of --json - must be only the JSON");
+    assert_eq!(doc["controller"], "baseline");
+    assert_eq!(doc["safety_divergences"], 0);
+    assert_eq!(doc["safety_steps"], 80);
+    let trajs = doc["trajectories"]
+        .as_array()
+        .expect("trajectories is an array");
+    let golden = golden_baseline();
+    assert_eq!(trajs.len(), golden.len());
+    for (t, (name, steps, ise, itse)) in trajs.iter().zip(&golden) {
+        assert_eq!(t["name"], name.as_str());
+        assert_eq!(t["steps"].as_f64(), Some(*steps), "{name} steps");
+        for (key, want) in [
+            ("ise", ise),
+            ("baseline_ise", ise),
+            ("itse", itse),
+            ("baseline_itse", itse),
+        ] {
+            let got = t[key]
+                .as_f64()
+                .unwrap_or_else(|| panic!("{name}.{key} missing"));
+            assert!(
+                close(*want, got),
+                "{name}.{key}: expected {want:e}, got {got:e}"
+            );
+        }
+        assert_eq!(t["ise_change_pct"].as_f64(), Some(0.0));
+        assert_eq!(t["itse_change_pct"].as_f64(), Some(0.0));
+    }
+    // The table went to stderr, so stdout stayed parseable.
+    assert!(
+        stderr(&out).contains("safety envelope: diverges on 0 of 80"),
+        "{}",
+        stderr(&out)
+    );
+}
+
+#[test]
+fn gains_equal_to_baseline_score_as_baseline() {
+    let path = Path::new(env!("CARGO_TARGET_TMPDIR")).join("cli_static_baseline.json");
+    let out = run(&[
+        "--gains",
+        "1.25,-0.3,7.5,13,1.75,10",
+        "--json",
+        path.to_str().expect("utf-8 tmp path"),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let text = std::fs::read_to_string(&path).expect("--json FILE writes the file");
+    let doc: serde_json::Value = serde_json::from_str(&text).expect("valid JSON");
+    assert_eq!(doc["controller"], "static");
+    for t in doc["trajectories"].as_array().expect("array") {
+        assert_eq!(t["ise"], t["baseline_ise"]);
+        assert_eq!(t["itse"], t["baseline_itse"]);
+        assert_eq!(t["ise_change_pct"].as_f64(), Some(0.0));
+    }
+    // Table on stdout when JSON goes to a file.
+    let table = String::from_utf8_lossy(&out.stdout);
+    for name in ["waypoints", "circle", "figure_eight", "ΔISE %", "ΔITSE %"] {
+        assert!(table.contains(name), "table lacks {name}:\n{table}");
+    }
+}
+
+#[test]
+fn static_corner_is_better_on_tracks_but_unsafe() {
+    let out = run(&["--gains", "2.0,-0.5,10,10,3.0,15", "--json", "-"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let doc: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    assert_eq!(doc["safety_divergences"], 12, "SPEC 5.1");
+    for t in doc["trajectories"].as_array().expect("array") {
+        assert!(t["ise_change_pct"].as_f64().expect("number") < -50.0, "{t}");
+    }
+}
+
+/// Each bad `--gains` must exit non-zero, without a panic, naming gain, value and range.
+#[test]
+fn bad_gains_are_rejected_with_name_value_and_range() {
+    let cases: &[(&str, &[&str])] = &[
+        ("1.25,-0.3,7.5", &["6", "got 3", "kpx [0.5, 2]"]),
+        ("1.25,-0.3,7.5,13,1.75,10,1", &["got 7"]),
+        (
+            "1.25,-0.3,fast,13,1.75,10",
+            &["kpth", "\"fast\"", "not a number", "[5, 10]"],
+        ),
+        (
+            "1.25,-0.3,7.5,NaN,1.75,10",
+            &["kpw", "NaN", "not finite", "[10, 16]"],
+        ),
+        (
+            "1.25,-0.3,7.5,13,1.75,-inf",
+            &["kpvy", "-inf", "not finite", "[5, 15]"],
+        ),
+        (
+            "1.25,0.2,7.5,13,1.75,10",
+            &["kpvx", "0.2", "outside", "[-0.5, -0.1]"],
+        ),
+        (
+            "-1,-0.3,7.5,13,1.75,10",
+            &["kpx", "-1", "outside", "[0.5, 2]"],
+        ),
+        (
+            "1.25,-0.3,7.5,13,3.5,10",
+            &["kpy", "3.5", "outside", "[0.5, 3]"],
+        ),
+    ];
+    for (gains, needles) in cases {
+        let out = run(&["--gains", gains]);
+        let err = stderr(&out);
+        assert_eq!(out.status.code(), Some(1), "--gains {gains}: {err}");
+        assert!(!err.contains("panicked"), "--gains {gains} panicked: {err}");
+        for n in *needles {
+            assert!(
+                err.contains(n),
+                "--gains {gains}: message lacks {n:?}: {err}"
+            );
+        }
+        assert!(
+            out.stdout.is_empty(),
+            "--gains {gains}: nothing evaluated on bad input"
+        );
+    }
+}
+
+#[test]
+fn controller_choice_is_required_and_exclusive() {
+    for args in [
+        &[][..],
+        &["--baseline", "--gains", "1.25,-0.3,7.5,13,1.75,10"][..],
+        &["--json", "-"][..],
+    ] {
+        let out = run(args);
+        assert!(!out.status.success(), "{args:?} should fail");
+        assert!(
+            !stderr(&out).contains("panicked"),
+            "{args:?}: {}",
+            stderr(&out)
+        );
+    }
+}
+
+#[test]
+fn unwritable_json_path_fails_cleanly() {
+    let out = run(&["--baseline", "--json", "/nonexistent-dir/x.json"]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        stderr(&out).contains("/nonexistent-dir/x.json"),
+        "{}",
+        stderr(&out)
+    );
+}
+
+#[test]
+fn plots_are_png_files() {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("cli_plots");
+    let _ = std::fs::remove_dir_all(&dir);
+    let out = run(&[
+        "--baseline",
+        "--plots",
+        dir.to_str().expect("utf-8 tmp path"),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    for name in ["waypoints", "circle", "figure_eight"] {
+        for kind in ["path", "gains"] {
+            let file = dir.join(format!("{name}_{kind}.png"));
+            let bytes = std::fs::read(&file).unwrap_or_else(|e| panic!("{}: {e}", file.display()));
+            assert_eq!(
+                &bytes[..8],
+                b"\x89PNG\r\n\x1a\n",
+                "{} is not a PNG",
+                file.display()
+            );
+            // 900 × 800 px with axes, text and lines: tens of kB; a blank image is ~3 kB.
+            assert!(
+                bytes.len() > 20_000,
+                "{}: only {} bytes",
+                file.display(),
+                bytes.len()
+            );
+            // IHDR: width and height, big-endian, at bytes 16..24.
+            let w = u32::from_be_bytes([bytes[16], bytes[17], bytes[18], bytes[19]]);
+            let h = u32::from_be_bytes([bytes[20], bytes[21], bytes[22], bytes[23]]);
+            assert_eq!((w, h), (900, 800), "{}", file.display());
+        }
+    }
+}

@@ -11,6 +11,8 @@ pub mod eval;
 pub mod gains;
 pub mod params;
 pub mod plots;
+pub mod rollout;
+pub mod service;
 pub mod task;
 pub mod vec_env;
 

@@ -442,7 +442,9 @@ pub fn validate_weights(
     if header.msg.sender != LEARNER_SENDER {
         return Err(RejectReason::UnknownSender);
     }
-    if header.layout_id != layout_id || header.n_params as usize != n_params || params.len() != n_params
+    if header.layout_id != layout_id
+        || header.n_params as usize != n_params
+        || params.len() != n_params
     {
         return Err(RejectReason::BadShape);
     }

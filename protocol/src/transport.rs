@@ -331,12 +331,20 @@ impl LearnerPorts {
     }
 }
 
-/// The ports of an actor (or of a test publisher posing as one).
+/// The fragment service as an actor opened it.
+pub type FragmentService = iceoryx2::service::port_factory::publish_subscribe::PortFactory<
+    Ipc,
+    [StepRecord],
+    FragmentHeader,
+>;
+
+/// The ports of an actor (or of a test publisher posing as one). The fragment publisher is made
+/// by [`ActorPorts::fragment_publisher`] once the run's fragment size is known.
 pub struct ActorPorts {
     /// The actor's node.
     pub node: Node<Ipc>,
-    /// Sends fragments.
-    pub fragments: FragmentPublisher,
+    /// The fragment service, to make the fragment publisher from.
+    pub fragment_service: FragmentService,
     /// Sends join/leave.
     pub members: MemberPublisher,
     /// Receives the newest weights.
@@ -350,14 +358,9 @@ pub struct ActorPorts {
 }
 
 impl ActorPorts {
-    /// Open the learner's services as actor `node_name`; fragment samples hold up to
-    /// `max_records` step records. Fails with [`TransportError::NoLearner`] when the run's
-    /// services do not exist.
-    pub fn open(
-        domain: &RunDomain,
-        node_name: &str,
-        max_records: usize,
-    ) -> Result<Self, TransportError> {
+    /// Open the learner's services as node `node_name`. Fails with
+    /// [`TransportError::NoLearner`] when the run's services do not exist.
+    pub fn open(domain: &RunDomain, node_name: &str) -> Result<Self, TransportError> {
         let node = domain.node(node_name)?;
         let no_learner = || TransportError::NoLearner(domain.run_id().to_owned());
         let fragments = node
@@ -401,14 +404,7 @@ impl ActorPorts {
                 .subscriber_builder()
                 .create()
                 .map_err(ipc_err("control subscriber"))?,
-            fragments: fragments
-                .publisher_builder()
-                .initial_max_slice_len(max_records.max(1))
-                .allocation_strategy(AllocationStrategy::Static)
-                .max_loaned_samples(2)
-                .backpressure_strategy(BackpressureStrategy::DiscardData)
-                .create()
-                .map_err(ipc_err("fragment publisher"))?,
+            fragment_service: fragments,
             members: members
                 .publisher_builder()
                 .backpressure_strategy(BackpressureStrategy::DiscardData)
@@ -424,6 +420,21 @@ impl ActorPorts {
                 .map_err(ipc_err("learner notifier"))?,
             node,
         })
+    }
+
+    /// A fragment publisher whose samples hold up to `max_records` step records.
+    pub fn fragment_publisher(
+        &self,
+        max_records: usize,
+    ) -> Result<FragmentPublisher, TransportError> {
+        self.fragment_service
+            .publisher_builder()
+            .initial_max_slice_len(max_records.max(1))
+            .allocation_strategy(AllocationStrategy::Static)
+            .max_loaned_samples(1)
+            .backpressure_strategy(BackpressureStrategy::DiscardData)
+            .create()
+            .map_err(ipc_err("fragment publisher"))
     }
 }
 
@@ -454,10 +465,11 @@ mod tests {
         use crate::message::*;
         let domain = RunDomain::new(&format!("unit-{}", std::process::id())).unwrap();
         let learner = LearnerPorts::create(&domain, 10).unwrap();
-        let actor = ActorPorts::open(&domain, &actor_node_name(3), 8).unwrap();
+        let actor = ActorPorts::open(&domain, &actor_node_name(3)).unwrap();
+        let publisher = actor.fragment_publisher(8).unwrap();
 
         // Actor -> learner: one fragment written in place into the loaned sample.
-        let mut sample = actor.fragments.loan_slice(8).unwrap();
+        let mut sample = publisher.loan_slice(8).unwrap();
         let h = sample.user_header_mut();
         h.msg = MsgHeader::new(MAGIC_FRAGMENT, domain.key(), 3, 0, 0);
         h.n_envs = 2;
@@ -465,17 +477,28 @@ mod tests {
         for (i, r) in sample.payload_mut().iter_mut().enumerate() {
             r.reward = i as f32;
         }
-        assert_eq!(sample.send().unwrap(), 1, "the learner's subscriber is connected");
+        assert_eq!(
+            sample.send().unwrap(),
+            1,
+            "the learner's subscriber is connected"
+        );
         actor.wake_learner.notify().unwrap();
         assert!(wait_events(&learner.wake, Duration::from_secs(2)).unwrap());
-        let got = learner.fragments.receive().unwrap().expect("fragment arrives");
+        let got = learner
+            .fragments
+            .receive()
+            .unwrap()
+            .expect("fragment arrives");
         assert_eq!(got.payload().len(), 8);
         assert_eq!(got.payload()[7].reward, 7.0);
         let expect = FragmentExpectation {
             run_key: domain.key(),
             n_steps: 4,
         };
-        assert_eq!(validate_fragment(got.user_header(), got.payload(), &expect), Ok(()));
+        assert_eq!(
+            validate_fragment(got.user_header(), got.payload(), &expect),
+            Ok(())
+        );
 
         // Learner -> actor: the newest weights reach a subscriber that joined earlier.
         learner.update_broadcast_connections().unwrap();
@@ -502,7 +525,10 @@ mod tests {
     #[test]
     fn actors_without_a_learner_get_a_clear_error() {
         let domain = RunDomain::new(&format!("none-{}", std::process::id())).unwrap();
-        let err = ActorPorts::open(&domain, "actor-0", 8).err().unwrap().to_string();
+        let err = ActorPorts::open(&domain, "actor-0")
+            .err()
+            .unwrap()
+            .to_string();
         assert!(err.contains("no learner"), "{err}");
     }
 

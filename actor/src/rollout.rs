@@ -1,0 +1,261 @@
+//! Collecting trajectory fragments: K environments stepped with a Gaussian policy, written
+//! straight into caller-provided step records (a loaned shared-memory sample in the actor).
+
+use quadgain_protocol::message::{StepRecord, outcome};
+use quadgain_protocol::mlp::{ForwardScratch, log_prob, log_std, policy_mean};
+use quadgain_protocol::{ACT_DIM, OBS_DIM};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+
+use crate::env::Outcome;
+use crate::params::QuadParams;
+use crate::task::Task;
+use crate::vec_env::{VecEnv, VecStep};
+
+/// SplitMix64 finaliser: spreads nearby integers over the whole 64-bit range.
+fn mix64(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9e37_79b9_7f4a_7c15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+/// Seed of the sampler of environment `env_id` of actor `actor_id` in a run seeded `seed`.
+pub fn sampler_seed(seed: u64, actor_id: u32, env_id: u32) -> u64 {
+    mix64(mix64(mix64(seed) ^ u64::from(actor_id)) ^ u64::from(env_id))
+}
+
+/// Outcome code of the wire format for an environment outcome.
+pub fn outcome_code(o: Outcome) -> u8 {
+    match o {
+        Outcome::None => outcome::NONE,
+        Outcome::Success => outcome::SUCCESS,
+        Outcome::Deviation => outcome::DEVIATION,
+        Outcome::Timeout => outcome::TIMEOUT,
+    }
+}
+
+/// K environments, their samplers and every buffer one step needs; [`Rollout::collect`] writes a
+/// whole fragment without allocating.
+#[derive(Debug)]
+pub struct Rollout {
+    envs: VecEnv,
+    step_out: VecStep,
+    obs: Vec<f64>,
+    actions: Vec<f64>,
+    rngs: Vec<ChaCha8Rng>,
+    scratch: ForwardScratch<f32>,
+    env_steps: u64,
+}
+
+impl Rollout {
+    /// `n_envs` copies of `task` on `params`, samplers seeded from (`seed`, `actor_id`, env id).
+    pub fn new(n_envs: usize, params: QuadParams, task: Task, seed: u64, actor_id: u32) -> Self {
+        let mut envs = VecEnv::new(n_envs, params, task);
+        let mut obs = vec![0.0; n_envs * OBS_DIM];
+        envs.reset(sampler_seed(seed, actor_id, u32::MAX), &mut obs);
+        let rngs = (0..n_envs)
+            .map(|e| ChaCha8Rng::seed_from_u64(sampler_seed(seed, actor_id, e as u32)))
+            .collect();
+        Self {
+            step_out: VecStep::new(n_envs),
+            actions: vec![0.0; n_envs * ACT_DIM],
+            envs,
+            obs,
+            rngs,
+            scratch: ForwardScratch::new(),
+            env_steps: 0,
+        }
+    }
+
+    /// Number of environments.
+    pub fn n_envs(&self) -> usize {
+        self.rngs.len()
+    }
+
+    /// Environment steps taken so far, all environments together.
+    pub fn env_steps(&self) -> u64 {
+        self.env_steps
+    }
+
+    /// Step every environment `n_steps` times with the policy in `params` (the flat layout of
+    /// `quadgain_protocol::layout`; the value net may be absent). Step `t` of env `e` goes to
+    /// `records[e * n_steps + t]`; the observation after the last step of env `e` goes to
+    /// `bootstrap[e]`.
+    ///
+    /// # Panics
+    /// If `records.len() != n_envs * n_steps` or `bootstrap.len() < n_envs`: the caller sizes
+    /// both from the same settings.
+    pub fn collect(
+        &mut self,
+        params: &[f32],
+        n_steps: usize,
+        records: &mut [StepRecord],
+        bootstrap: &mut [[f32; OBS_DIM]],
+    ) {
+        let k = self.n_envs();
+        assert_eq!(
+            records.len(),
+            k * n_steps,
+            "fragment sized for n_envs × n_steps"
+        );
+        assert!(bootstrap.len() >= k, "one bootstrap observation per env");
+        let log_std = log_std(params);
+        let mut std = [0.0f32; ACT_DIM];
+        for (s, ls) in std.iter_mut().zip(log_std) {
+            *s = ls.exp();
+        }
+        for t in 0..n_steps {
+            for e in 0..k {
+                let rec = &mut records[e * n_steps + t];
+                let mut obs = [0.0f32; OBS_DIM];
+                for (o, x) in obs
+                    .iter_mut()
+                    .zip(&self.obs[e * OBS_DIM..(e + 1) * OBS_DIM])
+                {
+                    *o = *x as f32;
+                }
+                let mut mean = [0.0f32; ACT_DIM];
+                policy_mean(params, &obs, &mut self.scratch, &mut mean);
+                let mut action = [0.0f32; ACT_DIM];
+                for i in 0..ACT_DIM {
+                    let z: f32 = StandardNormal.sample(&mut self.rngs[e]);
+                    action[i] = mean[i] + std[i] * z;
+                }
+                rec.obs = obs;
+                rec.action = action;
+                rec.log_prob = log_prob(&action, &mean, log_std);
+                for (dst, a) in self.actions[e * ACT_DIM..(e + 1) * ACT_DIM]
+                    .iter_mut()
+                    .zip(&action)
+                {
+                    *dst = f64::from(*a);
+                }
+            }
+            self.envs.step(&self.actions, &mut self.step_out);
+            self.obs.copy_from_slice(&self.step_out.obs);
+            for e in 0..k {
+                let rec = &mut records[e * n_steps + t];
+                let done = self.step_out.terminated[e];
+                rec.reward = self.step_out.reward[e] as f32;
+                rec.done = u8::from(done);
+                rec.outcome = outcome_code(self.step_out.outcome[e]);
+                rec.episode_return = if done {
+                    self.step_out.episode_return[e] as f32
+                } else {
+                    0.0
+                };
+                rec.episode_len = if done {
+                    self.step_out.episode_len[e]
+                } else {
+                    0
+                };
+                rec.reserved = [0; 6];
+            }
+        }
+        for (e, b) in bootstrap.iter_mut().take(k).enumerate() {
+            for (dst, x) in b.iter_mut().zip(&self.obs[e * OBS_DIM..(e + 1) * OBS_DIM]) {
+                *dst = *x as f32;
+            }
+        }
+        self.env_steps += (k * n_steps) as u64;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use quadgain_protocol::layout::N_PARAMS;
+    use quadgain_protocol::message::{FragmentExpectation, FragmentHeader, validate_fragment};
+
+    fn params() -> Vec<f32> {
+        // Small deterministic weights; log_std 0 (std 1) as at initialisation.
+        let mut p: Vec<f32> = (0..N_PARAMS)
+            .map(|i| ((i % 17) as f32 - 8.0) * 0.01)
+            .collect();
+        for ls in &mut p[quadgain_protocol::layout::LAYOUT.log_std.range()] {
+            *ls = 0.0;
+        }
+        p
+    }
+
+    #[test]
+    fn sampler_seeds_differ_per_actor_and_env() {
+        let a = sampler_seed(0, 0, 0);
+        assert_ne!(a, sampler_seed(0, 0, 1));
+        assert_ne!(a, sampler_seed(0, 1, 0));
+        assert_ne!(a, sampler_seed(1, 0, 0));
+        assert_eq!(a, sampler_seed(0, 0, 0));
+    }
+
+    #[test]
+    fn a_fragment_is_valid_and_reproducible() {
+        let p = params();
+        let collect = || {
+            let mut r = Rollout::new(2, QuadParams::default(), Task::training(), 7, 1);
+            let mut recs = vec![StepRecord::default(); 2 * 700];
+            let mut boot = [[0.0f32; 6]; 2];
+            r.collect(&p, 700, &mut recs, &mut boot);
+            (recs, boot, r.env_steps())
+        };
+        let (recs, boot, steps) = collect();
+        assert_eq!(steps, 1400);
+        assert_eq!(collect().0, recs, "same seeds, same fragment");
+        let mut h = FragmentHeader {
+            n_envs: 2,
+            n_steps: 700,
+            ..FragmentHeader::default()
+        };
+        h.msg = quadgain_protocol::message::MsgHeader::new(
+            quadgain_protocol::message::MAGIC_FRAGMENT,
+            5,
+            1,
+            0,
+            0,
+        );
+        h.bootstrap_obs[..2].copy_from_slice(&boot);
+        let expect = FragmentExpectation {
+            run_key: 5,
+            n_steps: 700,
+        };
+        assert_eq!(validate_fragment(&h, &recs, &expect), Ok(()));
+        // 700 steps exceed the 600-step time limit: every env ended at least one episode.
+        for e in 0..2 {
+            let ends = recs[e * 700..(e + 1) * 700]
+                .iter()
+                .filter(|r| r.done == 1)
+                .count();
+            assert!(ends >= 1, "env {e} ended no episode in 700 steps");
+        }
+        // The two envs draw different noise.
+        assert_ne!(recs[0].action, recs[700].action);
+    }
+
+    #[test]
+    fn log_probs_match_the_gaussian_with_unit_std() {
+        let p = params();
+        let mut r = Rollout::new(1, QuadParams::default(), Task::training(), 3, 0);
+        let mut recs = vec![StepRecord::default(); 5];
+        let mut boot = [[0.0f32; 6]; 1];
+        r.collect(&p, 5, &mut recs, &mut boot);
+        let mut scratch = ForwardScratch::new();
+        for rec in &recs {
+            let mut mean = [0.0f32; 6];
+            policy_mean(&p, &rec.obs, &mut scratch, &mut mean);
+            // log N(a; μ, 1) = −½ Σ (a−μ)² − 3 ln 2π
+            let sq: f32 = rec
+                .action
+                .iter()
+                .zip(&mean)
+                .map(|(a, m)| (a - m) * (a - m))
+                .sum();
+            let expected = -0.5 * sq - 3.0 * (2.0 * std::f32::consts::PI).ln();
+            assert!(
+                (rec.log_prob - expected).abs() < 1e-4,
+                "{} vs {expected}",
+                rec.log_prob
+            );
+        }
+    }
+}

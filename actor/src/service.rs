@@ -1,0 +1,364 @@
+//! The actor process: joins a run over iceoryx2, collects fragments with the newest weights it
+//! has, writes them straight into loaned shared memory and wakes the learner.
+
+use core::time::Duration;
+use std::time::Instant;
+
+use quadgain_protocol::OBS_DIM;
+use quadgain_protocol::layout::{LAYOUT_ID, N_PARAMS};
+use quadgain_protocol::message::{
+    ControlMsg, MAGIC_FRAGMENT, MAGIC_MEMBER, MAX_ENVS_PER_ACTOR, MemberMsg, MsgHeader,
+    RejectCounters, member_kind, mode, run_state, validate_control, validate_weights,
+};
+use quadgain_protocol::transport::{
+    ActorPorts, FragmentPublisher, LEARNER_NODE, RunDomain, TransportError, actor_id_of_node,
+    actor_node_name, wait_events,
+};
+
+use crate::params::QuadParams;
+use crate::rollout::Rollout;
+use crate::task::Task;
+
+/// Settings of one actor process.
+#[derive(Debug, Clone)]
+pub struct ActorConfig {
+    /// Run to join.
+    pub run_id: String,
+    /// Actor id; `None` takes the lowest id no alive actor of the run uses.
+    pub actor_id: Option<u32>,
+    /// Environments stepped by this actor, 1..=32 (default 1).
+    pub n_envs: usize,
+    /// How long to wait for the learner's services to appear (default 30 s).
+    pub join_timeout: Duration,
+    /// How long the learner may be gone before the actor gives up (default 5 s).
+    pub learner_timeout: Duration,
+}
+
+impl ActorConfig {
+    /// Defaults for run `run_id`.
+    pub fn new(run_id: &str) -> Self {
+        Self {
+            run_id: run_id.to_owned(),
+            actor_id: None,
+            n_envs: 1,
+            join_timeout: Duration::from_secs(30),
+            learner_timeout: Duration::from_secs(5),
+        }
+    }
+}
+
+/// Why an actor stopped other than by the learner's shutdown order.
+#[derive(Debug, thiserror::Error)]
+pub enum ActorError {
+    /// iceoryx2 failed.
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+    /// `n_envs` out of range.
+    #[error("--envs {0} is out of range: allowed 1..={MAX_ENVS_PER_ACTOR}")]
+    BadEnvCount(usize),
+    /// No learner appeared in time.
+    #[error("no learner for run {run_id:?} appeared within {secs} s")]
+    JoinTimeout {
+        /// The run.
+        run_id: String,
+        /// Seconds waited.
+        secs: u64,
+    },
+    /// The learner died or vanished.
+    #[error("the learner of run {run_id:?} is gone (not alive for {secs:.1} s); stopping")]
+    LearnerGone {
+        /// The run.
+        run_id: String,
+        /// Seconds since it was last seen.
+        secs: f64,
+    },
+    /// Another alive actor already uses this id.
+    #[error("actor id {0} is already taken by an alive actor of this run")]
+    IdTaken(u32),
+    /// A loan or send on a port failed.
+    #[error("iceoryx2: {0}")]
+    Port(String),
+}
+
+/// What an actor did before it stopped.
+#[derive(Debug, Clone, Default)]
+pub struct ActorSummary {
+    /// Actor id used.
+    pub actor_id: u32,
+    /// Fragments published.
+    pub fragments_sent: u64,
+    /// Environment steps taken.
+    pub env_steps: u64,
+    /// Received messages rejected.
+    pub rejected: RejectCounters,
+}
+
+fn choose_actor_id(domain: &RunDomain, wanted: Option<u32>) -> Result<u32, ActorError> {
+    let used: Vec<u32> = domain
+        .alive_nodes()?
+        .iter()
+        .filter_map(|n| actor_id_of_node(n))
+        .collect();
+    match wanted {
+        Some(id) if used.contains(&id) => Err(ActorError::IdTaken(id)),
+        Some(id) => Ok(id),
+        None => Ok((0..).find(|i| !used.contains(i)).unwrap_or(0)),
+    }
+}
+
+fn open_with_retry(
+    domain: &RunDomain,
+    cfg: &ActorConfig,
+    id: u32,
+) -> Result<ActorPorts, ActorError> {
+    let t0 = Instant::now();
+    loop {
+        match ActorPorts::open(domain, &actor_node_name(id)) {
+            Ok(p) => return Ok(p),
+            Err(TransportError::NoLearner(_)) if t0.elapsed() < cfg.join_timeout => {
+                // The services appear when the learner starts; iceoryx2 has no event for a
+                // service's creation, so wait in coarse 200 ms steps (start-up only).
+                std::thread::sleep(Duration::from_millis(200));
+            }
+            Err(TransportError::NoLearner(_)) => {
+                return Err(ActorError::JoinTimeout {
+                    run_id: cfg.run_id.clone(),
+                    secs: cfg.join_timeout.as_secs(),
+                });
+            }
+            Err(e) => return Err(e.into()),
+        }
+    }
+}
+
+struct Actor {
+    ports: ActorPorts,
+    /// Made once the run's fragment size is known (from the first control message).
+    publisher: Option<FragmentPublisher>,
+    domain: RunDomain,
+    id: u32,
+    n_envs: usize,
+    params: Vec<f32>,
+    weights_version: Option<u64>,
+    control: Option<ControlMsg>,
+    rollout: Option<Rollout>,
+    /// Fragments made with `weights_version`.
+    made_with_current: u32,
+    fragment_seq: u64,
+    member_seq: u64,
+    summary: ActorSummary,
+}
+
+impl Actor {
+    fn send_member(&mut self, kind: u32) -> Result<(), ActorError> {
+        let msg = MemberMsg {
+            msg: MsgHeader::new(
+                MAGIC_MEMBER,
+                self.domain.key(),
+                self.id,
+                self.weights_version.unwrap_or(0),
+                self.member_seq,
+            ),
+            kind,
+            n_envs: self.n_envs as u32,
+            pid: std::process::id(),
+            reserved: 0,
+        };
+        self.member_seq += 1;
+        self.ports
+            .members
+            .send_copy(msg)
+            .map_err(|e| ActorError::Port(format!("send membership: {e:?}")))?;
+        self.ports
+            .wake_learner
+            .notify()
+            .map_err(|e| ActorError::Port(format!("notify learner: {e:?}")))?;
+        Ok(())
+    }
+
+    /// Take in every pending control and weight message; returns true on shutdown.
+    fn drain_inbox(&mut self) -> Result<bool, ActorError> {
+        let key = self.domain.key();
+        let mut shutdown = false;
+        while let Some(sample) = self
+            .ports
+            .control
+            .receive()
+            .map_err(|e| ActorError::Port(format!("receive control: {e:?}")))?
+        {
+            let msg = *sample.payload();
+            match validate_control(&msg, key) {
+                Ok(()) => {
+                    shutdown |= msg.state == run_state::SHUTDOWN;
+                    self.control = Some(msg);
+                }
+                Err(r) => {
+                    if self.summary.rejected.record(r) {
+                        tracing::warn!(reason = r.name(), "rejected a control message");
+                    }
+                }
+            }
+        }
+        while let Some(sample) = self
+            .ports
+            .weights
+            .receive()
+            .map_err(|e| ActorError::Port(format!("receive weights: {e:?}")))?
+        {
+            let h = *sample.user_header();
+            match validate_weights(&h, sample.payload(), key, LAYOUT_ID, N_PARAMS) {
+                Ok(()) if Some(h.msg.policy_version) > self.weights_version => {
+                    self.params.copy_from_slice(sample.payload());
+                    self.weights_version = Some(h.msg.policy_version);
+                    self.made_with_current = 0;
+                    tracing::debug!(version = h.msg.policy_version, "took up new weights");
+                }
+                Ok(()) => {}
+                Err(r) => {
+                    if self.summary.rejected.record(r) {
+                        tracing::warn!(reason = r.name(), "rejected a weights message");
+                    }
+                }
+            }
+        }
+        Ok(shutdown)
+    }
+
+    /// Whether the flow control lets this actor make one more fragment now.
+    fn may_produce(&self) -> bool {
+        let (Some(ctrl), Some(_)) = (&self.control, self.weights_version) else {
+            return false;
+        };
+        let allowed = if ctrl.mode == mode::ASYNC { 2 } else { 1 };
+        self.made_with_current < allowed
+    }
+
+    fn produce(&mut self) -> Result<(), ActorError> {
+        let ctrl = self
+            .control
+            .expect("may_produce checked that control arrived");
+        let version = self
+            .weights_version
+            .expect("may_produce checked that weights arrived");
+        let n_steps = ctrl.n_steps as usize;
+        let (n_envs, id) = (self.n_envs, self.id);
+        let rollout = self.rollout.get_or_insert_with(|| {
+            Rollout::new(
+                n_envs,
+                QuadParams::default(),
+                Task::training(),
+                ctrl.seed,
+                id,
+            )
+        });
+        let steps_before = rollout.env_steps();
+        let publisher = match &self.publisher {
+            Some(p) => p,
+            None => self
+                .publisher
+                .insert(self.ports.fragment_publisher(n_envs * n_steps)?),
+        };
+        let mut sample = publisher
+            .loan_slice(n_envs * n_steps)
+            .map_err(|e| ActorError::Port(format!("loan fragment: {e:?}")))?;
+        let mut bootstrap = [[0.0f32; OBS_DIM]; MAX_ENVS_PER_ACTOR];
+        rollout.collect(&self.params, n_steps, sample.payload_mut(), &mut bootstrap);
+        let h = sample.user_header_mut();
+        h.n_envs = n_envs as u32;
+        h.n_steps = n_steps as u32;
+        h.actor_env_steps = steps_before;
+        h.bootstrap_obs = bootstrap;
+        h.msg = MsgHeader::new(
+            MAGIC_FRAGMENT,
+            self.domain.key(),
+            self.id,
+            version,
+            self.fragment_seq,
+        );
+        let reached = sample
+            .send()
+            .map_err(|e| ActorError::Port(format!("send fragment: {e:?}")))?;
+        if reached == 0 {
+            tracing::warn!(seq = self.fragment_seq, "fragment reached no learner");
+        }
+        self.ports
+            .wake_learner
+            .notify()
+            .map_err(|e| ActorError::Port(format!("notify learner: {e:?}")))?;
+        self.fragment_seq += 1;
+        self.made_with_current += 1;
+        self.summary.fragments_sent += 1;
+        self.summary.env_steps = rollout.env_steps();
+        Ok(())
+    }
+}
+
+/// Join run `cfg.run_id` and collect until the learner orders shutdown (Ok) or disappears (Err).
+pub fn run_actor(cfg: &ActorConfig) -> Result<ActorSummary, ActorError> {
+    if cfg.n_envs == 0 || cfg.n_envs > MAX_ENVS_PER_ACTOR {
+        return Err(ActorError::BadEnvCount(cfg.n_envs));
+    }
+    let domain = RunDomain::new(&cfg.run_id)?;
+    let id = choose_actor_id(&domain, cfg.actor_id)?;
+    let ports = open_with_retry(&domain, cfg, id)?;
+    let mut actor = Actor {
+        ports,
+        publisher: None,
+        domain,
+        id,
+        n_envs: cfg.n_envs,
+        params: vec![0.0; N_PARAMS],
+        weights_version: None,
+        control: None,
+        rollout: None,
+        made_with_current: 0,
+        fragment_seq: 0,
+        member_seq: 0,
+        summary: ActorSummary {
+            actor_id: id,
+            ..ActorSummary::default()
+        },
+    };
+    tracing::info!(actor_id = id, n_envs = cfg.n_envs, run_id = %cfg.run_id, "joining");
+    actor.send_member(member_kind::JOIN)?;
+    let mut last_join = Instant::now();
+    let mut learner_seen = Instant::now();
+    let mut last_check = Instant::now();
+    loop {
+        if actor.drain_inbox()? {
+            tracing::info!(
+                fragments = actor.summary.fragments_sent,
+                env_steps = actor.summary.env_steps,
+                "shutdown ordered by the learner"
+            );
+            let _ = actor.send_member(member_kind::LEAVE);
+            return Ok(actor.summary);
+        }
+        if last_check.elapsed() >= Duration::from_millis(500) {
+            last_check = Instant::now();
+            if actor
+                .domain
+                .alive_nodes()?
+                .iter()
+                .any(|n| n == LEARNER_NODE)
+            {
+                learner_seen = Instant::now();
+            } else if learner_seen.elapsed() >= cfg.learner_timeout {
+                return Err(ActorError::LearnerGone {
+                    run_id: cfg.run_id.clone(),
+                    secs: learner_seen.elapsed().as_secs_f64(),
+                });
+            }
+        }
+        if actor.control.is_none() && last_join.elapsed() >= Duration::from_secs(2) {
+            // The learner has not answered the join yet (it may have been busy); say it again.
+            actor.send_member(member_kind::JOIN)?;
+            last_join = Instant::now();
+        }
+        if actor.may_produce() {
+            actor.produce()?;
+        } else {
+            wait_events(&actor.ports.wake, Duration::from_millis(500))?;
+        }
+    }
+}

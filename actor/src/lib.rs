@@ -2,7 +2,7 @@
 //!
 //! SPEC sections 1 and 5.1: [`params`] (plant and gain ranges), [`gains`] (action → gains),
 //! [`dynamics`] (rigid body + RK4), [`controller`] (cascaded P law), [`task`] (references),
-//! [`env`] / [`vec_env`] (the MDP), [`eval`] (evaluation and safety envelope), [`plots`].
+//! [`env`](mod@env) / [`vec_env`] (the MDP), [`eval`] (evaluation and safety envelope), [`plots`].
 
 pub mod controller;
 pub mod dynamics;

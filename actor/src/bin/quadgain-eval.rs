@@ -28,7 +28,7 @@ struct Cli {
     /// Write the scores as JSON to FILE, or to standard output with `-`.
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
-    /// Write <trajectory>_path.png and <trajectory>_gains.png into DIR.
+    /// Write NAME_path.png and NAME_gains.png for each trajectory NAME into DIR.
     #[arg(long, value_name = "DIR")]
     plots: Option<PathBuf>,
 }

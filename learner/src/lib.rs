@@ -1,1 +1,28 @@
 //! PPO learner: losses and gradients, optimiser, checkpoints and metrics.
+//!
+//! Stable-Baselines3-equivalent PPO (SPEC section 2, `shared/notes/ppo-sb3.md`) over the flat
+//! parameter vector of [`quadgain_protocol::layout`]:
+//! [`config`] (hyperparameters), [`init`] (orthogonal init), [`rollout_buffer`] and [`gae`]
+//! (samples and advantages), [`loss`] and [`backward`] (the loss and its hand-written
+//! gradient), [`adam`], [`ppo`] (the update), [`stats`] (episode counters), [`policy`]
+//! (sampling and the evaluation controller) and [`inproc`] (a single-process training loop).
+
+pub mod adam;
+pub mod backward;
+pub mod config;
+pub mod gae;
+pub mod init;
+pub mod inproc;
+pub mod loss;
+pub mod policy;
+pub mod ppo;
+pub mod rollout_buffer;
+pub mod stats;
+
+pub use config::{ConfigError, PpoConfig};
+pub use inproc::{InprocTrainer, UpdateLog};
+pub use policy::PolicyController;
+pub use ppo::{Ppo, PpoError, UpdateStats};
+pub use rollout_buffer::RolloutBuffer;
+pub mod run_config;
+pub mod service;

@@ -1,0 +1,163 @@
+//! Adam optimiser with torch's bias correction and SB3's ε = 1e-5.
+
+use quadgain_protocol::checkpoint::AdamState;
+
+/// Adam hyperparameters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AdamConfig {
+    /// Learning rate.
+    pub lr: f64,
+    /// First-moment decay β₁.
+    pub beta1: f64,
+    /// Second-moment decay β₂.
+    pub beta2: f64,
+    /// ε added to the bias-corrected RMS.
+    pub eps: f64,
+}
+
+impl Default for AdamConfig {
+    /// lr 3e-4, β 0.9/0.999, ε 1e-5 (SB3's PPO defaults).
+    fn default() -> Self {
+        Self {
+            lr: 3e-4,
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-5,
+        }
+    }
+}
+
+/// Adam over one flat `f32` parameter vector, as `torch.optim.Adam` (single-tensor path):
+///
+/// ```text
+/// t += 1
+/// m ← m + (1 − β₁)(g − m)            v ← β₂·v + (1 − β₂)·g²
+/// p ← p − lr/(1 − β₁ᵗ) · m / (√v / √(1 − β₂ᵗ) + ε)
+/// ```
+/// Bias corrections and the step size are computed in `f64` (Python floats in torch), the
+/// element-wise work in `f32`.
+#[derive(Debug, Clone)]
+pub struct Adam {
+    config: AdamConfig,
+    state: AdamState,
+}
+
+impl Adam {
+    /// Zero moments for `n` parameters.
+    pub fn new(n: usize, config: AdamConfig) -> Self {
+        Self {
+            config,
+            state: AdamState::zeros(n),
+        }
+    }
+
+    /// Resumes from a saved state.
+    ///
+    /// # Panics
+    /// If `m` and `v` differ in length.
+    pub fn from_state(state: AdamState, config: AdamConfig) -> Self {
+        assert_eq!(state.m.len(), state.v.len(), "Adam state: m and v lengths");
+        Self { config, state }
+    }
+
+    /// The moments and step count (for checkpoints).
+    pub fn state(&self) -> &AdamState {
+        &self.state
+    }
+
+    /// The hyperparameters.
+    pub fn config(&self) -> &AdamConfig {
+        &self.config
+    }
+
+    /// Sets the learning rate (for schedules).
+    pub fn set_lr(&mut self, lr: f64) {
+        self.config.lr = lr;
+    }
+
+    /// One optimisation step with gradient `grad`; allocates nothing.
+    ///
+    /// # Panics
+    /// If `params`, `grad` and the state differ in length.
+    pub fn step(&mut self, params: &mut [f32], grad: &[f32]) {
+        let n = self.state.m.len();
+        assert!(
+            params.len() == n && grad.len() == n,
+            "Adam::step: params {} / grad {} / state {n}",
+            params.len(),
+            grad.len()
+        );
+        let c = self.config;
+        self.state.step += 1;
+        let t = self.state.step as f64;
+        let bias1 = 1.0 - c.beta1.powf(t);
+        let bias2_sqrt = (1.0 - c.beta2.powf(t)).sqrt();
+        let step_size = (c.lr / bias1) as f32;
+        let bias2_sqrt = bias2_sqrt as f32;
+        let one_minus_b1 = (1.0 - c.beta1) as f32;
+        let b2 = c.beta2 as f32;
+        let one_minus_b2 = (1.0 - c.beta2) as f32;
+        let eps = c.eps as f32;
+        let (m, v) = (&mut self.state.m, &mut self.state.v);
+        for (((p, &g), m), v) in params
+            .iter_mut()
+            .zip(grad)
+            .zip(m.iter_mut())
+            .zip(v.iter_mut())
+        {
+            *m += one_minus_b1 * (g - *m);
+            *v = b2 * *v + one_minus_b2 * g * g;
+            let denom = v.sqrt() / bias2_sqrt + eps;
+            *p -= step_size * *m / denom;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn hand_computed_two_steps() {
+        // lr = 0.1, β = 0.9/0.999, ε = 1e-5; p₀ = 1, g₁ = 1, g₂ = −2; a second parameter
+        // with zero gradient must not move (m = v = 0 → 0/ε = 0).
+        //
+        // Step 1: m = 0.1·1 = 0.1; v = 0.001·1 = 0.001; 1−β₁ = 0.1; 1−β₂ = 0.001;
+        //   m̂ = 1, √v/√(1−β₂) = 1, denom = 1.00001;
+        //   p₁ = 1 − 0.1·1/1.00001 = 1 − 0.0999990000099999 = 0.9000009999900001.
+        // Step 2: m = 0.9·0.1 + 0.1·(−2) = −0.11; v = 0.999·0.001 + 0.001·4 = 0.004999;
+        //   1−β₁² = 0.19; 1−β₂² = 0.001999;
+        //   √(0.004999/0.001999) = √2.50075037… = 1.5813761017…, denom = 1.5813861017…;
+        //   Δ = 0.1/0.19 · (−0.11)/1.5813861017 = −0.0366101212…;
+        //   p₂ = 0.90000099999 + 0.0366101212 = 0.9366111212.
+        let cfg = AdamConfig {
+            lr: 0.1,
+            ..AdamConfig::default()
+        };
+        let mut adam = Adam::new(2, cfg);
+        let mut p = [1.0f32, 0.5];
+        adam.step(&mut p, &[1.0, 0.0]);
+        assert!((p[0] - 0.900_001).abs() < 1e-6, "{}", p[0]);
+        assert_eq!(p[1], 0.5);
+        assert!((adam.state().m[0] - 0.1).abs() < 1e-7);
+        assert!((adam.state().v[0] - 0.001).abs() < 1e-9);
+        adam.step(&mut p, &[-2.0, 0.0]);
+        assert!((p[0] - 0.936_611_1).abs() < 1e-6, "{}", p[0]);
+        assert_eq!(p[1], 0.5);
+        assert!((adam.state().m[0] + 0.11).abs() < 1e-7);
+        assert!((adam.state().v[0] - 0.004_999).abs() < 1e-9);
+        assert_eq!(adam.state().step, 2);
+    }
+
+    #[test]
+    fn first_step_moves_by_lr_whatever_the_gradient_scale() {
+        // Bias correction makes |Δp₁| = lr·|g|/(|g| + ε) ≈ lr for |g| ≫ ε.
+        for g in [1e-2f32, 1.0, 1e3] {
+            let mut adam = Adam::new(1, AdamConfig::default());
+            let mut p = [0.0f32];
+            adam.step(&mut p, &[g]);
+            let expect = 3e-4 * f64::from(g) / (f64::from(g) + 1e-5);
+            assert!((f64::from(-p[0]) - expect).abs() < 1e-9, "g={g}: {}", p[0]);
+        }
+    }
+}

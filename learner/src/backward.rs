@@ -1,0 +1,427 @@
+//! Hand-written gradient of the PPO loss (see `loss`) with respect to every parameter.
+//!
+//! Per sample `j` (n samples), with `u = (a − μ)/σ²` and `σ² = exp(2·log_std)`:
+//!
+//! ```text
+//! ∂L/∂log π_j = −(1/n)·r_j·Â_j   if r_j·Â_j ≤ clip(r_j)·Â_j (the unclipped term is the min)
+//!             = 0                 otherwise (clipped: constant in the parameters)
+//! ∂L/∂μ_ij    = ∂L/∂log π_j · u_ij
+//! ∂L/∂log σ_i = Σ_j ∂L/∂log π_j · ((a_ij − μ_ij)²/σ_i² − 1) − ent_coef
+//! ∂L/∂V_j     = −vf_coef · 2(R_j − V_j)/n
+//! ```
+//!
+//! then back through each MLP (`Y = W·X + b`, `h = tanh z`, `tanh' = 1 − h²`):
+//! `∂W = G·Xᵀ`, `∂b = G·1`, `∂X = Wᵀ·G`. The products use nalgebra `gemm` on transposed
+//! strided views (no copies), which reach matrixmultiply for all layers wider than five rows.
+
+use nalgebra::{DMatrix, DMatrixView, DMatrixViewMut, Dyn, MatrixView};
+use quadgain_protocol::layout::{Group, HIDDEN, LAYOUT, MlpLayout};
+use quadgain_protocol::mlp::{Float, MlpActivations, log_std};
+use quadgain_protocol::{ACT_DIM, OBS_DIM};
+
+use crate::loss::{Fault, LossCoefs, LossWorkspace, Minibatch};
+
+/// A strided view of the transpose of the `rows × cols` column-major matrix in `data`.
+type TView<'a, T> = MatrixView<'a, T, Dyn, Dyn, Dyn, Dyn>;
+
+fn transposed<T: Float>(data: &[T], rows: usize, cols: usize) -> TView<'_, T> {
+    MatrixView::from_slice_with_strides_generic(
+        &data[..rows * cols],
+        Dyn(cols),
+        Dyn(rows),
+        Dyn(rows),
+        Dyn(1),
+    )
+}
+
+fn grad_view<'a, T: Float>(grad: &'a mut [T], g: &Group) -> DMatrixViewMut<'a, T> {
+    DMatrixViewMut::from_slice(&mut grad[g.range()], g.rows, g.cols)
+}
+
+/// `∂b = Σ_j G[:, j]` into `grad[b]`.
+fn bias_grad<T: Float>(g: &DMatrixView<'_, T>, out: &mut [T]) {
+    out.fill(T::zero());
+    for col in g.column_iter() {
+        for (o, &x) in out.iter_mut().zip(col.iter()) {
+            *o += x;
+        }
+    }
+}
+
+/// `h ← G ⊙ (1 − h²)` reading the activation `h` and overwriting `G` in place.
+fn through_tanh<T: Float>(g: &mut DMatrix<T>, h: &DMatrix<T>, n: usize, wrong: bool) {
+    let len = HIDDEN * n;
+    for (gv, &hv) in g.as_mut_slice()[..len].iter_mut().zip(&h.as_slice()[..len]) {
+        let d = if wrong {
+            T::one() - hv
+        } else {
+            T::one() - hv * hv
+        };
+        *gv *= d;
+    }
+}
+
+/// Back-propagates `d_out` (`out × n`, ∂L/∂output) through one MLP, writing the gradients of
+/// all six groups of `net` into `grad`.
+#[allow(clippy::too_many_arguments)]
+fn mlp_backward<T: Float>(
+    net: &MlpLayout,
+    params: &[T],
+    x: &[T],
+    act: &MlpActivations<T>,
+    d_out: &DMatrix<T>,
+    dh2: &mut DMatrix<T>,
+    dh1: &mut DMatrix<T>,
+    n: usize,
+    fault: Fault,
+    grad: &mut [T],
+) {
+    let out = net.output();
+    let d_out_n = d_out.columns(0, n);
+    let h2 = act.h2.as_slice();
+    let h1 = act.h1.as_slice();
+
+    // Output layer: ∂W3 = G·h2ᵀ, ∂b3 = G·1, ∂h2 = W3ᵀ·G.
+    bias_grad(&d_out_n, &mut grad[net.b3.range()]);
+    if out > 5 {
+        grad_view(grad, &net.w3).gemm(T::one(), &d_out_n, &transposed(h2, HIDDEN, n), T::zero());
+        let w3t = transposed(&params[net.w3.range()], out, HIDDEN);
+        dh2.columns_mut(0, n)
+            .gemm(T::one(), &w3t, &d_out_n, T::zero());
+    } else {
+        // One-row head: a dot product per weight and an outer product (nalgebra would take
+        // its slow per-column path for these shapes anyway).
+        assert_eq!(out, 1, "heads of 2..=5 outputs are not used");
+        let g = &d_out.as_slice()[..n];
+        let gw = &mut grad[net.w3.range()];
+        gw.fill(T::zero());
+        for (j, &gj) in g.iter().enumerate() {
+            for (w, &h) in gw.iter_mut().zip(&h2[j * HIDDEN..(j + 1) * HIDDEN]) {
+                *w += gj * h;
+            }
+        }
+        let w3 = &params[net.w3.range()];
+        for (j, &gj) in g.iter().enumerate() {
+            for (d, &w) in dh2.as_mut_slice()[j * HIDDEN..(j + 1) * HIDDEN]
+                .iter_mut()
+                .zip(w3)
+            {
+                *d = w * gj;
+            }
+        }
+    }
+    through_tanh(dh2, &act.h2, n, false);
+
+    // Second layer.
+    let dz2 = dh2.columns(0, n);
+    bias_grad(&dz2, &mut grad[net.b2.range()]);
+    grad_view(grad, &net.w2).gemm(T::one(), &dz2, &transposed(h1, HIDDEN, n), T::zero());
+    let w2t = transposed(&params[net.w2.range()], HIDDEN, HIDDEN);
+    dh1.columns_mut(0, n).gemm(T::one(), &w2t, &dz2, T::zero());
+    through_tanh(dh1, &act.h1, n, fault == Fault::TanhDerivative);
+
+    // First layer (the input gradient is not needed).
+    let dz1 = dh1.columns(0, n);
+    bias_grad(&dz1, &mut grad[net.b1.range()]);
+    grad_view(grad, &net.w1).gemm(T::one(), &dz1, &transposed(x, OBS_DIM, n), T::zero());
+}
+
+impl<T: Float> LossWorkspace<T> {
+    /// The gradient of the loss evaluated by the last [`Self::forward`] (same `params`, `mb`
+    /// and `coefs`), written to `grad` (`N_PARAMS` long, every element overwritten).
+    /// Allocates nothing.
+    ///
+    /// # Panics
+    /// If `grad.len() < N_PARAMS` or `mb` is larger than the last forward pass's.
+    pub fn backward(
+        &mut self,
+        params: &[T],
+        mb: &Minibatch<T>,
+        coefs: &LossCoefs<T>,
+        grad: &mut [T],
+    ) {
+        let n = mb.len();
+        let nt = T::of_f64(n as f64);
+        let ls = log_std(params);
+        let mut inv_var = [T::zero(); ACT_DIM];
+        for i in 0..ACT_DIM {
+            inv_var[i] = (-(ls[i] + ls[i])).exp();
+        }
+        let (lo, hi) = (T::one() - coefs.clip_range, T::one() + coefs.clip_range);
+
+        // Policy head: ∂L/∂μ into d_mean, ∂L/∂log σ accumulated directly.
+        let mut g_ls = [T::zero(); ACT_DIM];
+        {
+            let means = &self.fwd.policy.out;
+            for j in 0..n {
+                let (r, adv) = (self.ratio[j], self.adv[j]);
+                let unclipped_is_min = r * adv <= r.clamp(lo, hi) * adv;
+                let d_logp = if unclipped_is_min || self.fault == Fault::IgnoreClip {
+                    -(r * adv) / nt
+                } else {
+                    T::zero()
+                };
+                let a = &mb.actions[j * ACT_DIM..(j + 1) * ACT_DIM];
+                for i in 0..ACT_DIM {
+                    let d = a[i] - means[(i, j)];
+                    self.d_mean[(i, j)] = d_logp * d * inv_var[i];
+                    g_ls[i] += d_logp * (d * d * inv_var[i] - T::one());
+                }
+            }
+        }
+        let ent = if self.fault == Fault::DropEntropy {
+            T::zero()
+        } else {
+            coefs.ent_coef
+        };
+        for (g, &gl) in grad[LAYOUT.log_std.range()].iter_mut().zip(&g_ls) {
+            // ∂(ent_coef·L_ent)/∂log σ_i = ent_coef·(−1).
+            *g = gl - ent;
+        }
+
+        // Value head: ∂(vf_coef·L_v)/∂V_j.
+        let two = if self.fault == Fault::ValueHalf {
+            T::one()
+        } else {
+            T::one() + T::one()
+        };
+        for j in 0..n {
+            let e = mb.returns[j] - self.fwd.value.out[(0, j)];
+            self.d_value[(0, j)] = -coefs.vf_coef * two * e / nt;
+        }
+
+        let x = &mb.obs[..n * OBS_DIM];
+        mlp_backward(
+            &LAYOUT.policy,
+            params,
+            x,
+            &self.fwd.policy,
+            &self.d_mean,
+            &mut self.dh2,
+            &mut self.dh1,
+            n,
+            self.fault,
+            grad,
+        );
+        mlp_backward(
+            &LAYOUT.value,
+            params,
+            x,
+            &self.fwd.value,
+            &self.d_value,
+            &mut self.dh2,
+            &mut self.dh1,
+            n,
+            self.fault,
+            grad,
+        );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    //! Central finite differences in f64 against the hand-written gradient.
+    use super::*;
+    use quadgain_protocol::layout::N_PARAMS;
+    use quadgain_protocol::mlp::{ForwardScratch, log_prob, policy_mean};
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+    use rand_distr::StandardNormal;
+
+    const N: usize = 64;
+
+    /// Parameters like a policy some way into training: orthogonal init, then perturbed so
+    /// the policy head and log_std are not at their special initial values.
+    fn params(rng: &mut ChaCha8Rng) -> Vec<f64> {
+        let p32 = crate::init::init_params(rng, 0.0);
+        p32.iter()
+            .map(|&x| f64::from(x) + 0.05 * rng.sample::<f64, _>(StandardNormal))
+            .collect()
+    }
+
+    /// A minibatch whose ratios spread over [0.55, 1.45], none within 0.02 of a clip edge,
+    /// with advantages of both signs, so every branch of the clipped surrogate occurs.
+    fn minibatch(p: &[f64], rng: &mut ChaCha8Rng) -> Minibatch<f64> {
+        let mut mb = Minibatch::<f64>::new(N);
+        let mut s = ForwardScratch::new();
+        for j in 0..N {
+            let mut o = [0.0; 6];
+            for v in &mut o {
+                *v = rng.sample::<f64, _>(StandardNormal);
+            }
+            let mut mean = [0.0; 6];
+            policy_mean(p, &o, &mut s, &mut mean);
+            let mut a = [0.0; 6];
+            for (i, v) in a.iter_mut().enumerate() {
+                *v = mean[i] + log_std(p)[i].exp() * rng.sample::<f64, _>(StandardNormal);
+            }
+            let ratio = loop {
+                let r: f64 = rng.random_range(0.55..1.45);
+                if (r - 0.8).abs() > 0.02 && (r - 1.2).abs() > 0.02 {
+                    break r;
+                }
+            };
+            mb.obs[j * 6..(j + 1) * 6].copy_from_slice(&o);
+            mb.actions[j * 6..(j + 1) * 6].copy_from_slice(&a);
+            mb.old_log_prob[j] = log_prob(&a, &mean, log_std(p)) - ratio.ln();
+            mb.advantages[j] = rng.sample::<f64, _>(StandardNormal) * 2.0 + 0.3;
+            mb.returns[j] = rng.sample::<f64, _>(StandardNormal);
+        }
+        mb
+    }
+
+    fn coefs() -> LossCoefs<f64> {
+        LossCoefs {
+            clip_range: 0.2,
+            vf_coef: 0.5,
+            ent_coef: 0.01,
+            normalize_advantage: true,
+        }
+    }
+
+    struct GroupError {
+        name: &'static str,
+        /// max |analytic − numeric| / max |numeric| over the group.
+        rel: f64,
+    }
+
+    /// Central differences (h = 1e-6) for every parameter, compared group by group.
+    fn check(fault: Fault) -> Vec<GroupError> {
+        let mut rng = ChaCha8Rng::seed_from_u64(42);
+        let p = params(&mut rng);
+        let mb = minibatch(&p, &mut rng);
+        let c = coefs();
+        let mut ws = LossWorkspace::<f64>::new(N);
+        ws.fault = fault;
+        let mut grad = vec![f64::NAN; N_PARAMS];
+        let terms = ws.loss_and_grad(&p, &mb, &c, &mut grad);
+        // The branches the check must cover are really present.
+        let clipped = (0..N)
+            .filter(|&j| {
+                let (r, a) = (ws.ratio[j], ws.adv[j]);
+                r * a > r.clamp(0.8, 1.2) * a
+            })
+            .count();
+        assert!(
+            (8..=N - 8).contains(&clipped),
+            "{clipped} clipped samples of {N}"
+        );
+        assert!(terms.clip_fraction > 0.1);
+
+        let h = 1e-6;
+        let mut q = p.clone();
+        let mut numeric = vec![0.0; N_PARAMS];
+        for k in 0..N_PARAMS {
+            q[k] = p[k] + h;
+            let up = ws.forward(&q, &mb, &c).loss;
+            q[k] = p[k] - h;
+            let down = ws.forward(&q, &mb, &c).loss;
+            q[k] = p[k];
+            numeric[k] = (up - down) / (2.0 * h);
+        }
+        LAYOUT
+            .groups()
+            .iter()
+            .map(|g| {
+                let r = g.range();
+                let scale = numeric[r.clone()]
+                    .iter()
+                    .fold(0.0f64, |m, x| m.max(x.abs()));
+                let err = r
+                    .clone()
+                    .fold(0.0f64, |m, k| m.max((grad[k] - numeric[k]).abs()));
+                assert!(scale > 0.0, "{}: zero gradient, nothing checked", g.name);
+                GroupError {
+                    name: g.name,
+                    rel: err / scale,
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn gradient_matches_finite_differences_for_every_group() {
+        for e in check(Fault::None) {
+            println!("{:16} rel err {:.2e}", e.name, e.rel);
+            assert!(e.rel < 1e-6, "{}: relative error {:.3e}", e.name, e.rel);
+        }
+    }
+
+    #[test]
+    fn gradient_check_catches_broken_gradients() {
+        // Each fault must make the check fail in the groups it touches, and only there.
+        let cases: [(Fault, &[&str]); 4] = [
+            (
+                Fault::IgnoreClip,
+                &[
+                    "policy.w1",
+                    "policy.b1",
+                    "policy.w2",
+                    "policy.b2",
+                    "policy.w3",
+                    "policy.b3",
+                    "policy.log_std",
+                ],
+            ),
+            (Fault::DropEntropy, &["policy.log_std"]),
+            (
+                Fault::ValueHalf,
+                &[
+                    "value.w1", "value.b1", "value.w2", "value.b2", "value.w3", "value.b3",
+                ],
+            ),
+            (
+                Fault::TanhDerivative,
+                &["policy.w1", "policy.b1", "value.w1", "value.b1"],
+            ),
+        ];
+        for (fault, broken) in cases {
+            for e in check(fault) {
+                let fails = e.rel >= 1e-6;
+                assert_eq!(
+                    fails,
+                    broken.contains(&e.name),
+                    "{fault:?}: group {} rel err {:.3e}",
+                    e.name,
+                    e.rel
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn f32_gradient_agrees_with_f64() {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let p = params(&mut rng);
+        let mb = minibatch(&p, &mut rng);
+        let mut g64 = vec![0.0; N_PARAMS];
+        LossWorkspace::<f64>::new(N).loss_and_grad(&p, &mb, &coefs(), &mut g64);
+
+        let p32: Vec<f32> = p.iter().map(|&x| x as f32).collect();
+        let mut mb32 = Minibatch::<f32>::new(N);
+        let cast = |s: &[f64], d: &mut [f32]| d.iter_mut().zip(s).for_each(|(d, &s)| *d = s as f32);
+        cast(&mb.obs, &mut mb32.obs);
+        cast(&mb.actions, &mut mb32.actions);
+        cast(&mb.old_log_prob, &mut mb32.old_log_prob);
+        cast(&mb.advantages, &mut mb32.advantages);
+        cast(&mb.returns, &mut mb32.returns);
+        let c32 = LossCoefs {
+            clip_range: 0.2f32,
+            vf_coef: 0.5,
+            ent_coef: 0.01,
+            normalize_advantage: true,
+        };
+        let mut g32 = vec![0.0f32; N_PARAMS];
+        LossWorkspace::<f32>::new(N).loss_and_grad(&p32, &mb32, &c32, &mut g32);
+        let scale = g64.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        let err = g64
+            .iter()
+            .zip(&g32)
+            .fold(0.0f64, |m, (a, &b)| m.max((a - f64::from(b)).abs()));
+        assert!(
+            err / scale < 1e-4,
+            "f32 vs f64 gradient: {:.3e}",
+            err / scale
+        );
+    }
+}

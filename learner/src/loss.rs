@@ -1,0 +1,256 @@
+//! The PPO loss of one minibatch (forward part), generic over float; see `backward` for its gradient.
+//!
+//! Exactly Stable-Baselines3's `PPO.train` inner loop:
+//!
+//! ```text
+//! Â      = (A − mean A) / (std₁ A + 1e-8)            (per minibatch, ddof = 1; if enabled, n > 1)
+//! log π  = Σᵢ −(aᵢ − μᵢ)²/(2σᵢ²) − log σᵢ − ½ ln 2π    (σ = exp(log_std), a unclipped)
+//! r      = exp(log π − log π_old)
+//! L_pg   = −mean(min(r·Â, clip(r, 1 − ε, 1 + ε)·Â))
+//! L_v    = mean((R − V)²)                              (no value clipping)
+//! L_ent  = −mean(H),  H = Σᵢ ½ + ½ ln 2π + log σᵢ
+//! L      = L_pg + ent_coef·L_ent + vf_coef·L_v
+//! ```
+
+use nalgebra::DMatrix;
+use quadgain_protocol::layout::HIDDEN;
+use quadgain_protocol::mlp::{BatchScratch, Float, HALF_LN_2PI, entropy, log_std};
+use quadgain_protocol::{ACT_DIM, OBS_DIM};
+
+/// Loss coefficients.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LossCoefs<T> {
+    /// Clip range ε of the ratio.
+    pub clip_range: T,
+    /// Coefficient of the value loss.
+    pub vf_coef: T,
+    /// Coefficient of the entropy loss.
+    pub ent_coef: T,
+    /// Normalise advantages per minibatch.
+    pub normalize_advantage: bool,
+}
+
+/// One minibatch in the layout the loss reads; storage for up to `capacity` samples.
+#[derive(Debug, Clone)]
+pub struct Minibatch<T> {
+    /// Observations back to back, `6·len` used.
+    pub obs: Vec<T>,
+    /// Unclipped actions as sampled, `6·len` used.
+    pub actions: Vec<T>,
+    /// Behaviour log-probabilities of the actions.
+    pub old_log_prob: Vec<T>,
+    /// Advantages (not normalised).
+    pub advantages: Vec<T>,
+    /// Returns `A + V_old`, the value targets.
+    pub returns: Vec<T>,
+    len: usize,
+}
+
+impl<T: Float> Minibatch<T> {
+    /// Zeroed storage for up to `capacity` samples, with `len = capacity`.
+    pub fn new(capacity: usize) -> Self {
+        Self {
+            obs: vec![T::zero(); capacity * OBS_DIM],
+            actions: vec![T::zero(); capacity * ACT_DIM],
+            old_log_prob: vec![T::zero(); capacity],
+            advantages: vec![T::zero(); capacity],
+            returns: vec![T::zero(); capacity],
+            len: capacity,
+        }
+    }
+
+    /// Samples in use.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// `true` if no sample is in use.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// Largest `len`.
+    pub fn capacity(&self) -> usize {
+        self.returns.len()
+    }
+
+    /// Sets the number of samples in use.
+    ///
+    /// # Panics
+    /// If `len > capacity`.
+    pub fn set_len(&mut self, len: usize) {
+        assert!(len <= self.capacity(), "minibatch len {len} > capacity");
+        self.len = len;
+    }
+}
+
+/// The loss terms of one minibatch, named as SB3 logs them.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LossTerms<T> {
+    /// `L_pg`, the clipped surrogate (negated).
+    pub policy_loss: T,
+    /// `L_v`, mean squared value error (before `vf_coef`).
+    pub value_loss: T,
+    /// `L_ent = −mean(entropy)` (before `ent_coef`).
+    pub entropy_loss: T,
+    /// The total loss `L` that is differentiated.
+    pub loss: T,
+    /// `mean((r − 1) − log r)`.
+    pub approx_kl: T,
+    /// Fraction of samples with `|r − 1| > ε`.
+    pub clip_fraction: T,
+}
+
+/// Test-only wrong gradients, proving that the gradient check can fail.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub(crate) enum Fault {
+    /// The correct gradient.
+    #[default]
+    None,
+    /// Pass the surrogate's gradient through clipped samples too.
+    IgnoreClip,
+    /// Forget the entropy term's gradient on log_std.
+    DropEntropy,
+    /// Use `−(R − V)/n` instead of `−2(R − V)/n` for the value loss.
+    ValueHalf,
+    /// Use `1 − h` instead of `1 − h²` as tanh's derivative in the first hidden layer.
+    TanhDerivative,
+}
+
+/// Preallocated buffers for the loss and its gradient on minibatches of up to `capacity`.
+#[derive(Debug, Clone)]
+pub struct LossWorkspace<T: Float> {
+    pub(crate) fwd: BatchScratch<T>,
+    pub(crate) adv: Vec<T>,
+    pub(crate) log_ratio: Vec<T>,
+    pub(crate) ratio: Vec<T>,
+    pub(crate) d_mean: DMatrix<T>,
+    pub(crate) d_value: DMatrix<T>,
+    pub(crate) dh2: DMatrix<T>,
+    pub(crate) dh1: DMatrix<T>,
+    pub(crate) fault: Fault,
+}
+
+impl<T: Float> LossWorkspace<T> {
+    /// Buffers for minibatches of up to `capacity` samples.
+    pub fn new(capacity: usize) -> Self {
+        Self {
+            fwd: BatchScratch::new(capacity),
+            adv: vec![T::zero(); capacity],
+            log_ratio: vec![T::zero(); capacity],
+            ratio: vec![T::zero(); capacity],
+            d_mean: DMatrix::zeros(ACT_DIM, capacity),
+            d_value: DMatrix::zeros(1, capacity),
+            dh2: DMatrix::zeros(HIDDEN, capacity),
+            dh1: DMatrix::zeros(HIDDEN, capacity),
+            fault: Fault::None,
+        }
+    }
+
+    /// Largest minibatch.
+    pub fn capacity(&self) -> usize {
+        self.adv.len()
+    }
+
+    /// Evaluates the loss of `mb` at `params`, keeping the intermediates that
+    /// [`Self::backward`] needs. Allocates nothing.
+    ///
+    /// # Panics
+    /// If `mb.len()` exceeds the capacity or is 0, or `params.len() < N_PARAMS`.
+    pub fn forward(
+        &mut self,
+        params: &[T],
+        mb: &Minibatch<T>,
+        coefs: &LossCoefs<T>,
+    ) -> LossTerms<T> {
+        let n = mb.len();
+        assert!(
+            n >= 1 && n <= self.capacity(),
+            "minibatch of {n} vs capacity {}",
+            self.capacity()
+        );
+        let nt = T::of_f64(n as f64);
+        let obs = &mb.obs[..n * OBS_DIM];
+        self.fwd.forward_policy(params, obs);
+        self.fwd.forward_value(params, obs);
+
+        // Advantage normalisation (torch: std is the sample std, ddof = 1).
+        let adv = &mut self.adv[..n];
+        adv.copy_from_slice(&mb.advantages[..n]);
+        if coefs.normalize_advantage && n > 1 {
+            let mean = adv.iter().fold(T::zero(), |s, &a| s + a) / nt;
+            let var = adv
+                .iter()
+                .fold(T::zero(), |s, &a| s + (a - mean) * (a - mean))
+                / T::of_f64((n - 1) as f64);
+            let denom = var.sqrt() + T::of_f64(1e-8);
+            for a in adv.iter_mut() {
+                *a = (*a - mean) / denom;
+            }
+        }
+
+        let ls = log_std(params);
+        let mut inv_var = [T::zero(); ACT_DIM];
+        let mut log_norm = T::zero();
+        for i in 0..ACT_DIM {
+            inv_var[i] = (-(ls[i] + ls[i])).exp();
+            log_norm += ls[i] + T::of_f64(HALF_LN_2PI);
+        }
+        let half = T::of_f64(0.5);
+        let eps = coefs.clip_range;
+        let (lo, hi) = (T::one() - eps, T::one() + eps);
+        let means = &self.fwd.policy.out;
+        let (mut surr, mut kl, mut clipped) = (T::zero(), T::zero(), 0usize);
+        for j in 0..n {
+            let a = &mb.actions[j * ACT_DIM..(j + 1) * ACT_DIM];
+            let mut quad = T::zero();
+            for i in 0..ACT_DIM {
+                let d = a[i] - means[(i, j)];
+                quad += d * d * inv_var[i];
+            }
+            let log_prob = -half * quad - log_norm;
+            let log_ratio = log_prob - mb.old_log_prob[j];
+            let r = log_ratio.exp();
+            self.log_ratio[j] = log_ratio;
+            self.ratio[j] = r;
+            let s1 = r * adv[j];
+            let s2 = r.clamp(lo, hi) * adv[j];
+            surr += s1.min(s2);
+            kl += (r - T::one()) - log_ratio;
+            if (r - T::one()).abs() > eps {
+                clipped += 1;
+            }
+        }
+        let values = &self.fwd.value.out;
+        let mut sq = T::zero();
+        for j in 0..n {
+            let e = mb.returns[j] - values[(0, j)];
+            sq += e * e;
+        }
+        let policy_loss = -surr / nt;
+        let value_loss = sq / nt;
+        let entropy_loss = -entropy(ls);
+        LossTerms {
+            policy_loss,
+            value_loss,
+            entropy_loss,
+            loss: policy_loss + coefs.ent_coef * entropy_loss + coefs.vf_coef * value_loss,
+            approx_kl: kl / nt,
+            clip_fraction: T::of_f64(clipped as f64) / nt,
+        }
+    }
+
+    /// [`Self::forward`] then [`Self::backward`]: the loss and its gradient (written to
+    /// `grad`, every element overwritten).
+    pub fn loss_and_grad(
+        &mut self,
+        params: &[T],
+        mb: &Minibatch<T>,
+        coefs: &LossCoefs<T>,
+        grad: &mut [T],
+    ) -> LossTerms<T> {
+        let terms = self.forward(params, mb, coefs);
+        self.backward(params, mb, coefs, grad);
+        terms
+    }
+}

@@ -1,0 +1,380 @@
+//! The PPO update: epochs of shuffled minibatches, global grad-norm clip, Adam; SB3's logged stats.
+
+use quadgain_protocol::checkpoint::{Checkpoint, CheckpointHeader, RngState};
+use quadgain_protocol::layout::{LAYOUT, N_PARAMS};
+use rand::SeedableRng;
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+use crate::adam::{Adam, AdamConfig};
+use crate::config::{ConfigError, PpoConfig};
+use crate::init::init_params;
+use crate::loss::{LossCoefs, LossWorkspace, Minibatch};
+use crate::rollout_buffer::RolloutBuffer;
+
+/// What one update logs, under SB3's names (`train/…`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct UpdateStats {
+    /// `train/entropy_loss`: mean over all minibatches of all epochs.
+    pub entropy_loss: f64,
+    /// `train/policy_gradient_loss`: mean over all minibatches.
+    pub policy_gradient_loss: f64,
+    /// `train/value_loss`: mean over all minibatches (before `vf_coef`).
+    pub value_loss: f64,
+    /// `train/approx_kl`: mean of `mean((r − 1) − log r)` over the minibatches of the
+    /// **last** epoch (SB3 resets its list every epoch).
+    pub approx_kl: f64,
+    /// `train/clip_fraction`: mean over all minibatches of the fraction with `|r − 1| > ε`.
+    pub clip_fraction: f64,
+    /// `train/loss`: total loss of the last minibatch.
+    pub loss: f64,
+    /// `train/explained_variance` over the rollout (rollout-time values vs returns).
+    pub explained_variance: f64,
+    /// `train/std`: `mean(exp(log_std))` after the update.
+    pub std: f64,
+    /// `train/learning_rate`.
+    pub learning_rate: f64,
+    /// `train/n_updates`: gradient epochs so far (SB3 counts epochs).
+    pub n_updates: u64,
+    /// Mean global gradient norm before clipping (not logged by SB3; for diagnostics).
+    pub grad_norm: f64,
+}
+
+/// Why a learner could not be built from a checkpoint.
+#[derive(Debug, thiserror::Error)]
+pub enum PpoError {
+    /// The stored run configuration is not valid JSON of a [`PpoConfig`].
+    #[error("checkpoint run config does not parse: {0}")]
+    ConfigJson(#[from] serde_json::Error),
+    /// The configuration is out of range.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+}
+
+/// The learner: parameters, optimiser, RNG and every preallocated workspace.
+#[derive(Debug, Clone)]
+pub struct Ppo {
+    config: PpoConfig,
+    params: Vec<f32>,
+    adam: Adam,
+    rng: ChaCha8Rng,
+    coefs: LossCoefs<f32>,
+    ws: LossWorkspace<f32>,
+    mb: Minibatch<f32>,
+    grad: Vec<f32>,
+    perm: Vec<usize>,
+    epochs_done: u64,
+    updates_done: u64,
+}
+
+fn adam_config(c: &PpoConfig) -> AdamConfig {
+    AdamConfig {
+        lr: c.learning_rate,
+        beta1: c.adam_beta1,
+        beta2: c.adam_beta2,
+        eps: c.adam_eps,
+    }
+}
+
+impl Ppo {
+    /// A fresh learner: validates `config`, seeds its RNG with `config.seed` and draws the
+    /// orthogonal initialisation from it.
+    pub fn new(config: PpoConfig) -> Result<Self, ConfigError> {
+        config.validate()?;
+        let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
+        let params = init_params(&mut rng, config.log_std_init as f32);
+        Ok(Self::assemble(
+            config,
+            params,
+            Adam::new(N_PARAMS, AdamConfig::default()),
+            rng,
+            0,
+        ))
+    }
+
+    fn assemble(
+        config: PpoConfig,
+        params: Vec<f32>,
+        adam: Adam,
+        rng: ChaCha8Rng,
+        updates: u64,
+    ) -> Self {
+        let adam = Adam::from_state(adam.state().clone(), adam_config(&config));
+        let bs = config.batch_size;
+        Self {
+            coefs: LossCoefs {
+                clip_range: config.clip_range as f32,
+                vf_coef: config.vf_coef as f32,
+                ent_coef: config.ent_coef as f32,
+                normalize_advantage: config.normalize_advantage,
+            },
+            ws: LossWorkspace::new(bs),
+            mb: Minibatch::new(bs),
+            grad: vec![0.0; N_PARAMS],
+            perm: Vec::with_capacity(config.rollout_size()),
+            epochs_done: updates * config.n_epochs as u64,
+            updates_done: updates,
+            config,
+            params,
+            adam,
+            rng,
+        }
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &PpoConfig {
+        &self.config
+    }
+
+    /// The current flat parameter vector ([`quadgain_protocol::layout`]).
+    pub fn params(&self) -> &[f32] {
+        &self.params
+    }
+
+    /// The policy version: the number of updates applied (0 = initial parameters).
+    pub fn policy_version(&self) -> u64 {
+        self.updates_done
+    }
+
+    /// The optimiser.
+    pub fn adam(&self) -> &Adam {
+        &self.adam
+    }
+
+    /// One PPO update on a rollout whose advantages are computed: `n_epochs` passes, each
+    /// over a fresh random permutation in minibatches of `batch_size` (the last one smaller
+    /// if it does not divide), with per-minibatch advantage normalisation, global
+    /// gradient-norm clipping and one Adam step per minibatch. Allocates nothing per
+    /// minibatch (nor at all, once `perm` has grown to the rollout size).
+    ///
+    /// # Panics
+    /// If the buffer's advantages are stale (call
+    /// [`RolloutBuffer::compute_returns_and_advantages`] first) or it is empty.
+    pub fn update(&mut self, buffer: &RolloutBuffer) -> UpdateStats {
+        assert!(
+            buffer.is_ready(),
+            "PPO update on a rollout without advantages"
+        );
+        let n = buffer.len();
+        assert!(n > 0, "PPO update on an empty rollout");
+        self.perm.clear();
+        self.perm.extend(0..n);
+        let bs = self.config.batch_size;
+        let max_norm = self.config.max_grad_norm;
+        let (mut ent, mut pg, mut vl, mut cf, mut gn) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        let mut count = 0usize;
+        let mut last_loss = 0.0;
+        let mut approx_kl = 0.0;
+        for _epoch in 0..self.config.n_epochs {
+            // numpy's permutation in SB3; a Fisher–Yates shuffle of 0..n here.
+            self.perm.shuffle(&mut self.rng);
+            let (mut kl_sum, mut kl_count) = (0.0, 0usize);
+            for chunk in self.perm.chunks(bs) {
+                buffer.gather(chunk, &mut self.mb);
+                let t = self
+                    .ws
+                    .loss_and_grad(&self.params, &self.mb, &self.coefs, &mut self.grad);
+                let norm = clip_grad_norm(&mut self.grad, max_norm);
+                self.adam.step(&mut self.params, &self.grad);
+                ent += f64::from(t.entropy_loss);
+                pg += f64::from(t.policy_loss);
+                vl += f64::from(t.value_loss);
+                cf += f64::from(t.clip_fraction);
+                gn += norm;
+                kl_sum += f64::from(t.approx_kl);
+                kl_count += 1;
+                count += 1;
+                last_loss = f64::from(t.loss);
+            }
+            approx_kl = kl_sum / kl_count as f64;
+            self.epochs_done += 1;
+        }
+        self.updates_done += 1;
+        let c = count as f64;
+        let ls = &self.params[LAYOUT.log_std.range()];
+        UpdateStats {
+            entropy_loss: ent / c,
+            policy_gradient_loss: pg / c,
+            value_loss: vl / c,
+            approx_kl,
+            clip_fraction: cf / c,
+            loss: last_loss,
+            explained_variance: buffer.explained_variance(),
+            std: ls.iter().map(|&x| f64::from(x.exp())).sum::<f64>() / ls.len() as f64,
+            learning_rate: self.adam.config().lr,
+            n_updates: self.epochs_done,
+            grad_norm: gn / c,
+        }
+    }
+
+    /// A checkpoint of the learner's full state; `env_steps` is the caller's step count.
+    pub fn checkpoint(&self, env_steps: u64) -> Checkpoint {
+        Checkpoint {
+            header: CheckpointHeader {
+                run_config: serde_json::to_string(&self.config)
+                    .expect("PpoConfig has only plain fields and always serialises"),
+                policy_version: self.policy_version(),
+                env_steps,
+                update_index: self.updates_done,
+            },
+            params: self.params.clone(),
+            adam: self.adam.state().clone(),
+            rng: RngState {
+                seed: self.rng.get_seed(),
+                stream: self.rng.get_stream(),
+                word_pos: self.rng.get_word_pos(),
+            },
+        }
+    }
+
+    /// Resumes a learner from a (verified) checkpoint: same parameters, optimiser state,
+    /// RNG position and update count.
+    pub fn from_checkpoint(ckpt: &Checkpoint) -> Result<Self, PpoError> {
+        let config: PpoConfig = serde_json::from_str(&ckpt.header.run_config)?;
+        config.validate()?;
+        let mut rng = ChaCha8Rng::from_seed(ckpt.rng.seed);
+        rng.set_stream(ckpt.rng.stream);
+        rng.set_word_pos(ckpt.rng.word_pos);
+        let adam = Adam::from_state(ckpt.adam.clone(), adam_config(&config));
+        Ok(Self::assemble(
+            config,
+            ckpt.params.clone(),
+            adam,
+            rng,
+            ckpt.header.update_index,
+        ))
+    }
+}
+
+/// torch's `clip_grad_norm_`: scales `grad` by `min(1, max_norm / (‖grad‖₂ + 1e-6))` and
+/// returns the norm before clipping.
+pub fn clip_grad_norm(grad: &mut [f32], max_norm: f64) -> f64 {
+    let norm = grad
+        .iter()
+        .map(|&g| f64::from(g) * f64::from(g))
+        .sum::<f64>()
+        .sqrt();
+    let coef = max_norm / (norm + 1e-6);
+    if coef < 1.0 {
+        let c = coef as f32;
+        for g in grad.iter_mut() {
+            *g *= c;
+        }
+    }
+    norm
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use quadgain_protocol::mlp::{ForwardScratch, log_prob, policy_mean, value};
+    use rand::Rng;
+    use rand_distr::StandardNormal;
+
+    #[test]
+    fn clip_grad_norm_like_torch() {
+        // ‖(3, 4)‖ = 5 > 0.5: scaled by 0.5/(5 + 1e-6) → (0.3, 0.4) up to 1e-7.
+        let mut g = [3.0f32, 4.0];
+        assert_eq!(clip_grad_norm(&mut g, 0.5), 5.0);
+        assert!((g[0] - 0.3).abs() < 1e-6 && (g[1] - 0.4).abs() < 1e-6);
+        // Below the limit: untouched.
+        let mut g = [0.03f32, 0.04];
+        clip_grad_norm(&mut g, 0.5);
+        assert_eq!(g, [0.03, 0.04]);
+    }
+
+    /// A synthetic rollout: actions from the current policy, a reward that prefers actions
+    /// near a target, values from the current value net.
+    fn rollout(ppo: &Ppo, rng: &mut ChaCha8Rng) -> RolloutBuffer {
+        let c = ppo.config();
+        let mut b = RolloutBuffer::new(c.n_envs, c.n_steps);
+        let mut s = ForwardScratch::new();
+        let p = ppo.params();
+        let ls = &p[LAYOUT.log_std.range()];
+        for env in 0..c.n_envs {
+            for t in 0..c.n_steps {
+                let o: [f32; 6] = core::array::from_fn(|_| rng.sample(StandardNormal));
+                let mut m = [0.0f32; 6];
+                policy_mean(p, &o, &mut s, &mut m);
+                let a: [f32; 6] = core::array::from_fn(|i| {
+                    m[i] + ls[i].exp() * rng.sample::<f32, _>(StandardNormal)
+                });
+                let reward = -a.iter().map(|x| (x - 0.5).powi(2)).sum::<f32>();
+                let v = value(p, &o, &mut s);
+                b.store(
+                    env,
+                    t,
+                    &o,
+                    &a,
+                    log_prob(&a, &m, ls),
+                    v,
+                    reward,
+                    t % 50 == 49,
+                );
+            }
+            b.bootstrap_values[env] = 0.0;
+        }
+        b.compute_returns_and_advantages(c.gamma, c.gae_lambda);
+        b
+    }
+
+    fn small() -> PpoConfig {
+        PpoConfig {
+            n_envs: 2,
+            n_steps: 256,
+            n_epochs: 4,
+            // A bandit: every step's return is its own reward.
+            gamma: 0.0,
+            seed: 5,
+            ..PpoConfig::default()
+        }
+    }
+
+    #[test]
+    fn update_improves_a_bandit_and_logs_sane_stats() {
+        let mut ppo = Ppo::new(small()).expect("valid config");
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let mut first = None;
+        let mut last = None;
+        for _ in 0..15 {
+            let b = rollout(&ppo, &mut rng);
+            let mean_r = b.rewards.iter().map(|&r| f64::from(r)).sum::<f64>() / b.len() as f64;
+            first.get_or_insert(mean_r);
+            last = Some(mean_r);
+            let s = ppo.update(&b);
+            assert!(s.approx_kl.is_finite() && s.approx_kl >= 0.0, "{s:?}");
+            assert!((0.0..=1.0).contains(&s.clip_fraction));
+            assert!(s.value_loss >= 0.0 && s.std > 0.0);
+            assert_eq!(s.learning_rate, 3e-4);
+        }
+        // Reward −Σ(a − 0.5)², E = Σ σ² + (μ − 0.5)² = 7.5 at init (σ = 1, μ ≈ 0): the mean
+        // moves towards 0.5 and σ shrinks (by at most lr per Adam step in log σ).
+        let (first, last) = (first.unwrap_or_default(), last.unwrap_or_default());
+        println!("mean reward {first} → {last}");
+        assert!(last > first + 1.0, "mean reward {first} → {last}");
+        assert_eq!(ppo.policy_version(), 15);
+        assert_eq!(ppo.adam().state().step, 15 * 4 * (512 / 64));
+    }
+
+    #[test]
+    fn checkpoint_resume_is_bit_identical() {
+        let mut a = Ppo::new(small()).expect("valid config");
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        let b1 = rollout(&a, &mut rng);
+        a.update(&b1);
+        let ckpt = a.checkpoint(512);
+        let mut b = Ppo::from_checkpoint(&ckpt).expect("own checkpoint");
+        assert_eq!(b.policy_version(), 1);
+        let b2 = rollout(&a, &mut rng);
+        let sa = a.update(&b2);
+        let sb = b.update(&b2);
+        assert_eq!(a.params(), b.params(), "resumed learner diverged");
+        assert_eq!(sa, sb);
+        let mut bad = ckpt.clone();
+        bad.header.run_config = "{\"gamma\": 3.0}".into();
+        assert!(
+            matches!(Ppo::from_checkpoint(&bad), Err(PpoError::Config(e)) if e.field == "gamma")
+        );
+    }
+}

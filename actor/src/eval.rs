@@ -40,6 +40,8 @@ pub enum ControllerChoice {
     Baseline,
     /// User-given static gains (validated).
     Static(Gains),
+    /// A trained policy (its flat parameter vector, from a verified checkpoint).
+    Policy(Vec<f32>),
 }
 
 impl ControllerChoice {
@@ -48,6 +50,7 @@ impl ControllerChoice {
         match self {
             ControllerChoice::Baseline => "baseline",
             ControllerChoice::Static(_) => "static",
+            ControllerChoice::Policy(_) => "policy",
         }
     }
 
@@ -56,6 +59,10 @@ impl ControllerChoice {
         match self {
             ControllerChoice::Baseline => Box::new(StaticGains::baseline()),
             ControllerChoice::Static(g) => Box::new(StaticGains(*g)),
+            ControllerChoice::Policy(p) => Box::new(
+                crate::policy::PolicyController::new(p.clone())
+                    .expect("ControllerChoice::Policy holds a vector checked against the layout"),
+            ),
         }
     }
 }

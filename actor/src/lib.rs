@@ -11,6 +11,7 @@ pub mod eval;
 pub mod gains;
 pub mod params;
 pub mod plots;
+pub mod policy;
 pub mod rollout;
 pub mod service;
 pub mod task;
@@ -24,6 +25,7 @@ pub use eval::{
 };
 pub use gains::{GainError, Gains};
 pub use params::{GainRange, GainRanges, QuadParams};
+pub use policy::PolicyController;
 pub use quadgain_protocol::{ACT_DIM, OBS_DIM};
 pub use task::{Reference, Task};
 pub use vec_env::{VecEnv, VecStep};

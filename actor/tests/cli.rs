@@ -237,3 +237,106 @@ fn plots_are_png_files() {
         }
     }
 }
+
+fn checkpoint_with(params: Vec<f32>) -> quadgain_protocol::checkpoint::Checkpoint {
+    use quadgain_protocol::checkpoint::{AdamState, Checkpoint, CheckpointHeader, RngState};
+    let n = params.len();
+    Checkpoint {
+        header: CheckpointHeader {
+            run_config: "{}".into(),
+            policy_version: 1,
+            env_steps: 0,
+            update_index: 1,
+        },
+        params,
+        adam: AdamState::zeros(n),
+        rng: RngState {
+            seed: [0; 32],
+            stream: 0,
+            word_pos: 0,
+        },
+    }
+}
+
+#[test]
+fn checkpoint_policy_is_evaluated_with_its_gains() {
+    use quadgain_protocol::layout::{LAYOUT, N_PARAMS};
+    let dir = std::env::temp_dir().join(format!("qg-eval-ckpt-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    // All-zero weights: mean action 0 → exactly the baseline gains, so 0 % change.
+    let zero = dir.join("zero.ckpt");
+    checkpoint_with(vec![0.0; N_PARAMS]).save(&zero).unwrap();
+    let out = run(&["--checkpoint", zero.to_str().unwrap(), "--json", "-"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(doc["controller"], "policy");
+    for (t, (name, _, ise, itse)) in doc["trajectories"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip(golden_baseline())
+    {
+        assert_eq!(t["name"], name.as_str());
+        assert!(close(t["ise"].as_f64().unwrap(), ise), "{name} ISE");
+        assert!(close(t["itse"].as_f64().unwrap(), itse), "{name} ITSE");
+        assert_eq!(t["ise_change_pct"].as_f64().unwrap(), 0.0);
+    }
+    // Head bias +5: every gain pinned at its upper end, the static corner of SPEC 5.1's
+    // neighbourhood; the plots show those gains.
+    let mut p = vec![0.0; N_PARAMS];
+    for b in &mut p[LAYOUT.policy.b3.range()] {
+        *b = 5.0;
+    }
+    let hi = dir.join("hi.ckpt");
+    checkpoint_with(p).save(&hi).unwrap();
+    let gains_of_hi = run(&["--gains", "2.0,-0.1,10,16,3.0,15", "--json", "-"]);
+    let policy_hi = run(&["--checkpoint", hi.to_str().unwrap(), "--json", "-"]);
+    assert!(policy_hi.status.success(), "{}", stderr(&policy_hi));
+    let a: serde_json::Value = serde_json::from_slice(&gains_of_hi.stdout).unwrap();
+    let b: serde_json::Value = serde_json::from_slice(&policy_hi.stdout).unwrap();
+    for (x, y) in a["trajectories"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip(b["trajectories"].as_array().unwrap())
+    {
+        let (x, y) = (x["ise"].as_f64().unwrap(), y["ise"].as_f64().unwrap());
+        // Same gains up to the rounding of lo + (a+1)/2·(hi−lo) at a = 1.
+        assert!((x - y).abs() <= 1e-9 * x.abs(), "{x} vs {y}");
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn bad_checkpoints_are_named_errors() {
+    let dir = std::env::temp_dir().join(format!("qg-eval-badckpt-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let missing = dir.join("missing.ckpt");
+    let garbage = dir.join("garbage.ckpt");
+    std::fs::write(
+        &garbage,
+        b"this is not a checkpoint at all, just some bytes",
+    )
+    .unwrap();
+    let short = dir.join("short.ckpt");
+    checkpoint_with(vec![0.0; quadgain_protocol::layout::N_PARAMS])
+        .save(&short)
+        .unwrap();
+    let bytes = std::fs::read(&short).unwrap();
+    std::fs::write(&short, &bytes[..bytes.len() / 2]).unwrap();
+    for (path, what) in [
+        (&missing, "missing"),
+        (&garbage, "garbage"),
+        (&short, "truncated"),
+    ] {
+        let out = run(&["--checkpoint", path.to_str().unwrap()]);
+        let err = stderr(&out);
+        assert_eq!(out.status.code(), Some(1), "{what}: {err}");
+        assert!(
+            err.contains(path.to_str().unwrap()),
+            "{what}: names the file: {err}"
+        );
+        assert!(!err.contains("panicked"), "{what}: {err}");
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}

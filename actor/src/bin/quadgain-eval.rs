@@ -5,6 +5,8 @@ use anyhow::{Context, Result};
 use clap::{ArgGroup, Parser};
 use quadgain_actor::eval::{ControllerChoice, EvalReport, safety_divergences, safety_task_count};
 use quadgain_actor::{GainRanges, Gains, QuadParams, evaluate, plots};
+use quadgain_protocol::checkpoint::Checkpoint;
+use quadgain_protocol::layout::N_PARAMS;
 use serde::Serialize;
 use std::io::Write;
 use std::path::PathBuf;
@@ -13,7 +15,7 @@ use std::process::ExitCode;
 /// Evaluate a controller of the planar quadrotor against the baseline gains.
 #[derive(Debug, Parser)]
 #[command(name = "quadgain-eval", version)]
-#[command(group(ArgGroup::new("controller").required(true).args(["baseline", "gains"])))]
+#[command(group(ArgGroup::new("controller").required(true).args(["baseline", "gains", "checkpoint"])))]
 struct Cli {
     /// Evaluate the baseline static gains [1.25, -0.3, 7.5, 13, 1.75, 10].
     #[arg(long)]
@@ -25,6 +27,9 @@ struct Cli {
         allow_hyphen_values = true
     )]
     gains: Option<String>,
+    /// Evaluate the policy saved in checkpoint FILE (its mean action, clipped).
+    #[arg(long, value_name = "FILE")]
+    checkpoint: Option<PathBuf>,
     /// Write the scores as JSON to FILE, or to standard output with `-`.
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
@@ -50,13 +55,24 @@ struct EvalConfig {
 
 impl EvalConfig {
     fn from_cli(cli: Cli) -> Result<EvalConfig> {
-        let controller = match (cli.baseline, cli.gains) {
-            (true, None) => ControllerChoice::Baseline,
-            (false, Some(text)) => ControllerChoice::Static(
+        let controller = match (cli.baseline, cli.gains, cli.checkpoint) {
+            (true, None, None) => ControllerChoice::Baseline,
+            (false, Some(text), None) => ControllerChoice::Static(
                 Gains::parse_list(&text, &GainRanges::SPEC).context("invalid --gains")?,
             ),
+            (false, None, Some(path)) => {
+                let ckpt = Checkpoint::load(&path)?;
+                if ckpt.params.len() != N_PARAMS {
+                    anyhow::bail!(
+                        "{}: holds {} parameters, this build's layout has {N_PARAMS}",
+                        path.display(),
+                        ckpt.params.len()
+                    );
+                }
+                ControllerChoice::Policy(ckpt.params)
+            }
             // clap's required, exclusive group rules out the other combinations.
-            _ => anyhow::bail!("give exactly one of --baseline or --gains"),
+            _ => anyhow::bail!("give exactly one of --baseline, --gains or --checkpoint"),
         };
         let json = cli.json.map(|p| {
             if p.as_os_str() == "-" {

@@ -5,8 +5,8 @@ pub const OBS_DIM: usize = 6;
 /// Action dimension: one entry per gain, in `[-1, 1]` after clipping (SPEC 1.3).
 pub const ACT_DIM: usize = 6;
 
-pub mod message;
-pub mod transport;
-pub mod layout;
-pub mod mlp;
 pub mod checkpoint;
+pub mod layout;
+pub mod message;
+pub mod mlp;
+pub mod transport;

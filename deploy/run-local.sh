@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# The main job: trains the paper's PPO gain scheduler with one learner and N actor processes
+# that share memory through iceoryx2, then evaluates the final policy (the paper's table on
+# stdout; eval.json, plots/, metrics.jsonl and checkpoints/ in the run directory).
+#
+#   deploy/run-local.sh [--actors N] [--envs-per-actor K] [--mode sync|async] [--steps N]
+#                       [--seed S] [--run-dir DIR] [--run-id ID] [--resume DIR] [--config FILE]
+#
+# Builds the release binaries first if they are missing or stale. Ctrl-C stops every process
+# and leaves a resumable checkpoint (continue with --resume DIR).
+set -euo pipefail
+here="$(cd "$(dirname "$0")" && pwd)"
+root="$(dirname "$here")"
+
+cargo build --release --quiet --manifest-path "$root/Cargo.toml" --bins >&2
+
+args=("$@")
+has_config=0
+for a in "$@"; do
+  case "$a" in --config|--config=*|--resume|--resume=*) has_config=1 ;; esac
+done
+if [ "$has_config" = 0 ]; then
+  args+=(--config "$here/paper.toml")
+fi
+exec "$root/target/release/quadgain-run" "${args[@]}"

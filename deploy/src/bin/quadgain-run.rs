@@ -1,0 +1,157 @@
+//! `quadgain-run`: the launcher behind `deploy/run-local.sh` — trains with a learner and N actor
+//! processes, then evaluates the final policy.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::Parser;
+use quadgain_deploy::launch::{LaunchConfig, LaunchError, launch};
+use quadgain_deploy::run_id::run_id_for_dir;
+use quadgain_learner::run_config::{Mode, RunConfig};
+
+/// Train the paper's PPO gain scheduler with separate actor processes and evaluate it.
+#[derive(Debug, Parser)]
+#[command(name = "run-local.sh", version)]
+struct Args {
+    /// Actor processes, 0..=64 (0: the learner waits for actors started by hand).
+    #[arg(long)]
+    actors: Option<usize>,
+    /// Environments per actor, 1..=32.
+    #[arg(long)]
+    envs_per_actor: Option<usize>,
+    /// sync (the paper's semantics) or async.
+    #[arg(long)]
+    mode: Option<Mode>,
+    /// Total environment steps (rounded up to whole updates).
+    #[arg(long)]
+    steps: Option<u64>,
+    /// Seed of the run.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Run directory [default: runs/<UTC timestamp>].
+    #[arg(long)]
+    run_dir: Option<PathBuf>,
+    /// Run id [default: derived from the run directory].
+    #[arg(long)]
+    run_id: Option<String>,
+    /// Continue the run in DIR from its latest checkpoint, with its saved configuration.
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["run_dir", "config"])]
+    resume: Option<PathBuf>,
+    /// TOML configuration [default: deploy/paper.toml]; the flags above override it.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Skip the evaluation after training.
+    #[arg(long)]
+    no_eval: bool,
+    /// Directory of the quadgain binaries [default: this binary's directory].
+    #[arg(long, hide = true)]
+    bin_dir: Option<PathBuf>,
+}
+
+/// UTC time as `YYYYmmddTHHMMSSZ`, for default run directory names.
+fn timestamp() -> String {
+    humantime::format_rfc3339_seconds(std::time::SystemTime::now())
+        .to_string()
+        .replace(['-', ':'], "")
+}
+
+fn resolve(args: Args) -> anyhow::Result<LaunchConfig> {
+    let (run_dir, mut config, resume) = match &args.resume {
+        Some(dir) => {
+            let cfg = RunConfig::load(&dir.join("config.toml"))?;
+            (dir.clone(), cfg, true)
+        }
+        None => {
+            let cfg = match &args.config {
+                Some(p) => RunConfig::load(p)?,
+                None => RunConfig::default(),
+            };
+            let dir = args
+                .run_dir
+                .clone()
+                .unwrap_or_else(|| PathBuf::from("runs").join(timestamp()));
+            (dir, cfg, false)
+        }
+    };
+    if let Some(a) = args.actors {
+        config.run.actors = a;
+    }
+    if let Some(k) = args.envs_per_actor {
+        config.run.envs_per_actor = k;
+    }
+    if let Some(m) = args.mode {
+        config.run.mode = m;
+    }
+    if let Some(s) = args.steps {
+        config.ppo.total_timesteps = s;
+    }
+    if let Some(s) = args.seed {
+        config.ppo.seed = s;
+    }
+    if config.run.actors > 0 {
+        // An update trains on what the launched actors step together (the paper: 3 × 1).
+        config.ppo.n_envs = config.run.actors * config.run.envs_per_actor;
+    }
+    config.validate("command line")?;
+    if !resume && run_dir.join("checkpoints").join("latest.ckpt").exists() {
+        anyhow::bail!(
+            "{} already holds a run; use --resume {} to continue it or pick another --run-dir",
+            run_dir.display(),
+            run_dir.display()
+        );
+    }
+    let run_id = args.run_id.unwrap_or_else(|| run_id_for_dir(&run_dir));
+    quadgain_protocol::transport::RunDomain::new(&run_id)?;
+    let bin_dir = match args.bin_dir {
+        Some(d) => d,
+        None => std::env::current_exe()?
+            .parent()
+            .map(|p| p.to_path_buf())
+            .ok_or_else(|| anyhow::anyhow!("cannot locate the quadgain binaries"))?,
+    };
+    Ok(LaunchConfig {
+        run_dir,
+        run_id,
+        config,
+        resume,
+        bin_dir,
+        evaluate: !args.no_eval,
+    })
+}
+
+fn main() -> ExitCode {
+    let cfg = match resolve(Args::parse()) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            return ExitCode::from(2);
+        }
+    };
+    let rt = match tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+    {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("error: cannot start the supervisor runtime: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    match rt.block_on(launch(cfg)) {
+        Ok(out) => {
+            eprintln!(
+                "quadgain: training {:.1} s, evaluation {:.1} s",
+                out.train_s, out.eval_s
+            );
+            ExitCode::SUCCESS
+        }
+        Err(e @ LaunchError::Interrupted(_)) => {
+            eprintln!("quadgain: {e}");
+            ExitCode::from(130)
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}

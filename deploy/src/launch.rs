@@ -1,0 +1,265 @@
+//! Starting, supervising and stopping the processes of one run (tokio: child processes,
+//! signals and timers; no numeric work happens here).
+
+use std::path::{Path, PathBuf};
+use std::process::{ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+use quadgain_learner::run_config::RunConfig;
+use tokio::process::{Child, Command};
+use tokio::signal::unix::{SignalKind, signal};
+
+/// Everything one launch needs, validated.
+#[derive(Debug, Clone)]
+pub struct LaunchConfig {
+    /// Run directory.
+    pub run_dir: PathBuf,
+    /// Run id shared by the learner and its actors.
+    pub run_id: String,
+    /// The resolved configuration (written to `run_dir/config.toml`).
+    pub config: RunConfig,
+    /// Continue the run in `run_dir` from its latest checkpoint.
+    pub resume: bool,
+    /// Directory of the quadgain binaries.
+    pub bin_dir: PathBuf,
+    /// Evaluate the final checkpoint after training.
+    pub evaluate: bool,
+}
+
+/// Why a launch failed.
+#[derive(Debug, thiserror::Error)]
+pub enum LaunchError {
+    /// A binary could not be started.
+    #[error("cannot start {what} ({path}): {source}")]
+    Spawn {
+        /// Which process.
+        what: String,
+        /// The binary.
+        path: String,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// A file of the run directory could not be written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The learner failed.
+    #[error("the learner failed ({0}); see its log above")]
+    Learner(String),
+    /// Training was interrupted by a signal; the run can be resumed.
+    #[error("interrupted; resume with: deploy/run-local.sh --resume {0}")]
+    Interrupted(String),
+    /// Some actors exited with an error while the run went on.
+    #[error("{0} actor(s) failed (logs in {1}/logs/)")]
+    Actors(usize, String),
+    /// The evaluation job failed.
+    #[error("the evaluation failed ({0})")]
+    Eval(String),
+}
+
+fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> LaunchError + '_ {
+    move |source| LaunchError::Io {
+        path: path.display().to_string(),
+        source,
+    }
+}
+
+fn spawn(what: &str, cmd: &mut Command) -> Result<Child, LaunchError> {
+    cmd.kill_on_drop(true)
+        .spawn()
+        .map_err(|source| LaunchError::Spawn {
+            what: what.to_owned(),
+            path: format!("{:?}", cmd.as_std().get_program()),
+            source,
+        })
+}
+
+fn send_signal(child: &Child, sig: i32) {
+    if let Some(pid) = child.id() {
+        // SAFETY: kill(2) with a pid of our own live child and a valid signal number.
+        unsafe {
+            libc::kill(pid as libc::pid_t, sig);
+        }
+    }
+}
+
+fn describe(status: &ExitStatus) -> String {
+    use std::os::unix::process::ExitStatusExt;
+    match (status.code(), status.signal()) {
+        (Some(c), _) => format!("exit code {c}"),
+        (None, Some(s)) => format!("killed by signal {s}"),
+        _ => "unknown status".to_owned(),
+    }
+}
+
+/// What a finished launch did.
+#[derive(Debug, Clone)]
+pub struct LaunchOutcome {
+    /// Wall time of training (learner start to exit), s.
+    pub train_s: f64,
+    /// Wall time of the evaluation, s.
+    pub eval_s: f64,
+}
+
+/// Run the learner and `config.run.actors` actors until training ends, then the evaluation.
+pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
+    let run_dir = &cfg.run_dir;
+    let logs = run_dir.join("logs");
+    std::fs::create_dir_all(&logs).map_err(io_err(&logs))?;
+    let config_path = run_dir.join("config.toml");
+    if !cfg.resume {
+        std::fs::write(&config_path, cfg.config.to_toml()).map_err(io_err(&config_path))?;
+    }
+    let bin = |name: &str| cfg.bin_dir.join(name);
+
+    let t_train = Instant::now();
+    let mut learner_cmd = Command::new(bin("quadgain-learner"));
+    learner_cmd
+        .arg("--run-id")
+        .arg(&cfg.run_id)
+        .arg("--run-dir")
+        .arg(run_dir)
+        .arg("--config")
+        .arg(&config_path)
+        .stdout(Stdio::null());
+    if cfg.resume {
+        learner_cmd.arg("--resume");
+    }
+    let mut learner = spawn("learner", &mut learner_cmd)?;
+    eprintln!(
+        "quadgain: run {} in {} — learner pid {}, {} actor(s) × {} env(s), {:?} mode",
+        cfg.run_id,
+        run_dir.display(),
+        learner.id().unwrap_or(0),
+        cfg.config.run.actors,
+        cfg.config.run.envs_per_actor,
+        cfg.config.run.mode
+    );
+
+    // Each actor is awaited by its own task; `kill` tells the tasks to end their child.
+    let (kill_tx, kill_rx) = tokio::sync::watch::channel(false);
+    let mut actors = tokio::task::JoinSet::new();
+    let n_actors = cfg.config.run.actors;
+    for id in 0..n_actors as u32 {
+        let log_path = logs.join(format!("actor-{id}.log"));
+        let log = std::fs::File::create(&log_path).map_err(io_err(&log_path))?;
+        let mut cmd = Command::new(bin("quadgain-actor"));
+        cmd.arg("--run-id")
+            .arg(&cfg.run_id)
+            .arg("--actor-id")
+            .arg(id.to_string())
+            .arg("--envs")
+            .arg(cfg.config.run.envs_per_actor.to_string())
+            .stdout(Stdio::null())
+            .stderr(log);
+        let mut child = spawn(&format!("actor {id}"), &mut cmd)?;
+        let mut kill = kill_rx.clone();
+        actors.spawn(async move {
+            let status = tokio::select! {
+                st = child.wait() => st,
+                _ = async { drop(kill.wait_for(|k| *k).await) } => {
+                    let _ = child.start_kill();
+                    child.wait().await
+                }
+            };
+            (id, status.ok())
+        });
+    }
+
+    let mut sigint = signal(SignalKind::interrupt()).map_err(io_err(run_dir))?;
+    let mut sigterm = signal(SignalKind::terminate()).map_err(io_err(run_dir))?;
+    let mut interrupted = false;
+    let mut failed = 0usize;
+    let note_exit = |failed: &mut usize, id: u32, st: Option<ExitStatus>, during_training: bool| {
+        let ok = st.is_some_and(|s| s.success());
+        if !ok {
+            *failed += 1;
+            let how = st
+                .map(|s| describe(&s))
+                .unwrap_or_else(|| "lost".to_owned());
+            if during_training {
+                eprintln!("quadgain: actor {id} exited ({how}); the run goes on without it");
+            } else {
+                eprintln!("quadgain: actor {id} did not exit cleanly ({how})");
+            }
+        }
+    };
+    let learner_status = loop {
+        tokio::select! {
+            status = learner.wait() => break status.map_err(io_err(run_dir))?,
+            _ = sigint.recv() => {
+                interrupted = true;
+                send_signal(&learner, libc::SIGINT);
+            }
+            _ = sigterm.recv() => {
+                interrupted = true;
+                send_signal(&learner, libc::SIGINT);
+            }
+            Some(Ok((id, st))) = actors.join_next() => note_exit(&mut failed, id, st, true),
+        }
+    };
+    let train_s = t_train.elapsed().as_secs_f64();
+
+    // The learner has ordered shutdown (or is gone): actors exit on their own within seconds;
+    // any still running after 12 s are killed.
+    let deadline = tokio::time::sleep(Duration::from_secs(12));
+    tokio::pin!(deadline);
+    loop {
+        tokio::select! {
+            next = actors.join_next() => match next {
+                Some(Ok((id, st))) => note_exit(&mut failed, id, st, false),
+                Some(Err(_)) => failed += 1,
+                None => break,
+            },
+            _ = &mut deadline, if !*kill_tx.borrow() => {
+                let _ = kill_tx.send(true);
+            }
+        }
+    }
+    if interrupted || learner_status.code() == Some(130) {
+        return Err(LaunchError::Interrupted(run_dir.display().to_string()));
+    }
+    if !learner_status.success() {
+        return Err(LaunchError::Learner(describe(&learner_status)));
+    }
+    if failed > 0 && failed == n_actors {
+        return Err(LaunchError::Actors(failed, run_dir.display().to_string()));
+    }
+    if failed > 0 {
+        eprintln!(
+            "quadgain: {failed} actor(s) failed (logs in {}/logs/); training completed without them",
+            run_dir.display()
+        );
+    }
+
+    let t_eval = Instant::now();
+    if cfg.evaluate {
+        let ckpt = run_dir.join("checkpoints").join("latest.ckpt");
+        let status = Command::new(bin("quadgain-eval"))
+            .arg("--checkpoint")
+            .arg(&ckpt)
+            .arg("--json")
+            .arg(run_dir.join("eval.json"))
+            .arg("--plots")
+            .arg(run_dir.join("plots"))
+            .kill_on_drop(true)
+            .status()
+            .await
+            .map_err(|source| LaunchError::Spawn {
+                what: "evaluation".to_owned(),
+                path: bin("quadgain-eval").display().to_string(),
+                source,
+            })?;
+        if !status.success() {
+            return Err(LaunchError::Eval(describe(&status)));
+        }
+    }
+    Ok(LaunchOutcome {
+        train_s,
+        eval_s: t_eval.elapsed().as_secs_f64(),
+    })
+}

@@ -1,0 +1,112 @@
+//! `quadgain-learner`: the PPO learner process of a run; actors join it over iceoryx2.
+
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
+use anyhow::Context;
+use clap::Parser;
+use quadgain_learner::run_config::{Mode, RunConfig};
+use quadgain_learner::service::{LearnerError, LearnerOptions, run_learner};
+
+/// Run the learner of a quadgain training run. Settings come from `--config` (a TOML file,
+/// `deploy/paper.toml` by default in run-local.sh); the flags below override it.
+#[derive(Debug, Parser)]
+#[command(name = "quadgain-learner", version)]
+struct Args {
+    /// Run id: actors join with the same id (1–64 of A-Z a-z 0-9 . _ -).
+    #[arg(long)]
+    run_id: String,
+    /// Run directory (created): config.toml, metrics.jsonl, checkpoints/.
+    #[arg(long)]
+    run_dir: PathBuf,
+    /// TOML configuration (every key optional; defaults are the paper's).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Total environment steps (overrides ppo.total_timesteps).
+    #[arg(long)]
+    steps: Option<u64>,
+    /// Seed (overrides ppo.seed).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// sync or async (overrides run.mode).
+    #[arg(long)]
+    mode: Option<Mode>,
+    /// Continue from RUN_DIR/checkpoints/latest.ckpt to the same total.
+    #[arg(long)]
+    resume: bool,
+    /// Never draw the progress bar.
+    #[arg(long)]
+    no_progress: bool,
+}
+
+fn options(args: Args) -> anyhow::Result<LearnerOptions> {
+    let mut config = match &args.config {
+        Some(p) => RunConfig::load(p)?,
+        None => RunConfig::default(),
+    };
+    if let Some(s) = args.steps {
+        config.ppo.total_timesteps = s;
+    }
+    if let Some(s) = args.seed {
+        config.ppo.seed = s;
+    }
+    if let Some(m) = args.mode {
+        config.run.mode = m;
+    }
+    config.validate("command line")?;
+    Ok(LearnerOptions {
+        run_id: args.run_id,
+        run_dir: args.run_dir,
+        config,
+        resume: args.resume,
+        progress: !args.no_progress && std::io::stderr().is_terminal(),
+    })
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let opts = match options(Args::parse()) {
+        Ok(o) => o,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            return ExitCode::from(2);
+        }
+    };
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        if let Err(e) = signal_hook::flag::register(sig, Arc::clone(&stop)) {
+            eprintln!("error: cannot install the signal handler: {e}");
+            return ExitCode::FAILURE;
+        }
+    }
+    let run_dir = opts.run_dir.clone();
+    match run_learner(opts, stop).with_context(|| format!("learner of {}", run_dir.display())) {
+        Ok(summary) => {
+            println!(
+                "{}",
+                serde_json::to_string(&summary).expect("the summary is plain data")
+            );
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            if matches!(
+                e.downcast_ref::<LearnerError>(),
+                Some(LearnerError::Interrupted { .. })
+            ) {
+                ExitCode::from(130)
+            } else {
+                ExitCode::FAILURE
+            }
+        }
+    }
+}

@@ -1,0 +1,266 @@
+//! The run configuration file (TOML): every hyperparameter and service setting, validated with
+//! errors that name the key and its allowed range.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::config::PpoConfig;
+
+/// How actors and learner take turns (SPEC 3).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Mode {
+    /// Every sample of an update comes from the newest policy (the paper's semantics).
+    Sync,
+    /// Actors keep collecting during the update; samples one version old are used with their
+    /// recorded behaviour log-probabilities, older ones are dropped and counted.
+    Async,
+}
+
+impl Mode {
+    /// The wire code of `quadgain_protocol::message::mode`.
+    pub fn code(self) -> u32 {
+        match self {
+            Mode::Sync => quadgain_protocol::message::mode::SYNC,
+            Mode::Async => quadgain_protocol::message::mode::ASYNC,
+        }
+    }
+}
+
+impl std::str::FromStr for Mode {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "sync" => Ok(Mode::Sync),
+            "async" => Ok(Mode::Async),
+            other => Err(format!("mode {other:?} is invalid: allowed sync, async")),
+        }
+    }
+}
+
+/// Service settings of a run (`[run]` table).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RunSection {
+    /// Collection mode. Default `sync`.
+    pub mode: Mode,
+    /// Actor processes `run-local.sh` starts. Default 3 (0: the learner waits for actors).
+    pub actors: usize,
+    /// Environments per actor. Default 1.
+    pub envs_per_actor: usize,
+    /// Write a numbered checkpoint every this many updates (the latest one is always written).
+    /// Default 4.
+    pub checkpoint_every: u64,
+    /// Seconds without a live actor after which a waiting learner logs that it is idle.
+    /// Default 10.
+    pub idle_log_s: u64,
+    /// Seconds an update waits, with the roster unchanged, for actors to make up `ppo.n_envs`
+    /// environments before it goes on with fewer. Default 5.
+    pub join_grace_s: f64,
+}
+
+impl Default for RunSection {
+    fn default() -> Self {
+        Self {
+            mode: Mode::Sync,
+            actors: 3,
+            envs_per_actor: 1,
+            checkpoint_every: 4,
+            idle_log_s: 10,
+            join_grace_s: 5.0,
+        }
+    }
+}
+
+/// The whole run configuration: `[run]` and `[ppo]` tables.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RunConfig {
+    /// Service settings.
+    pub run: RunSection,
+    /// PPO hyperparameters.
+    pub ppo: PpoConfig,
+}
+
+/// A configuration that cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum RunConfigError {
+    /// The file could not be read.
+    #[error("cannot read config {path}: {source}")]
+    Read {
+        /// The file.
+        path: String,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// Not TOML, an unknown key or a value of the wrong type (the message names the key).
+    #[error("config {path}: {message}")]
+    Parse {
+        /// The file.
+        path: String,
+        /// What toml said, with the key and position.
+        message: String,
+    },
+    /// A value outside its allowed range.
+    #[error("config {path}: {key} = {value} is out of range; allowed: {allowed}")]
+    Range {
+        /// The file (or "command line").
+        path: String,
+        /// Dotted key, e.g. `ppo.n_steps`.
+        key: String,
+        /// The value given.
+        value: String,
+        /// The allowed range.
+        allowed: String,
+    },
+}
+
+impl RunConfig {
+    /// Parse TOML text; `origin` names the source in errors.
+    pub fn from_toml(text: &str, origin: &str) -> Result<Self, RunConfigError> {
+        let cfg: RunConfig = toml::from_str(text).map_err(|e| RunConfigError::Parse {
+            path: origin.to_owned(),
+            message: e.message().to_owned()
+                + &e.span()
+                    .map(|s| {
+                        let line = text[..s.start].matches('\n').count() + 1;
+                        format!(" (line {line})")
+                    })
+                    .unwrap_or_default(),
+        })?;
+        cfg.validate(origin)?;
+        Ok(cfg)
+    }
+
+    /// Read and validate a TOML file.
+    pub fn load(path: &Path) -> Result<Self, RunConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| RunConfigError::Read {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Self::from_toml(&text, &path.display().to_string())
+    }
+
+    /// Check every value; the error names the first bad key and its allowed range.
+    pub fn validate(&self, origin: &str) -> Result<(), RunConfigError> {
+        let range = |key: &str, value: String, allowed: &str| RunConfigError::Range {
+            path: origin.to_owned(),
+            key: key.to_owned(),
+            value,
+            allowed: allowed.to_owned(),
+        };
+        let r = &self.run;
+        if r.actors > quadgain_protocol::transport::MAX_ACTORS {
+            return Err(range("run.actors", r.actors.to_string(), "0..=64"));
+        }
+        if !(1..=quadgain_protocol::message::MAX_ENVS_PER_ACTOR).contains(&r.envs_per_actor) {
+            return Err(range(
+                "run.envs_per_actor",
+                r.envs_per_actor.to_string(),
+                "1..=32",
+            ));
+        }
+        if !(1..=1_000_000).contains(&r.checkpoint_every) {
+            return Err(range(
+                "run.checkpoint_every",
+                r.checkpoint_every.to_string(),
+                "1..=1000000",
+            ));
+        }
+        if !(1..=86_400).contains(&r.idle_log_s) {
+            return Err(range(
+                "run.idle_log_s",
+                r.idle_log_s.to_string(),
+                "1..=86400",
+            ));
+        }
+        if !(r.join_grace_s.is_finite() && (0.0..=3600.0).contains(&r.join_grace_s)) {
+            return Err(range(
+                "run.join_grace_s",
+                r.join_grace_s.to_string(),
+                "0..=3600",
+            ));
+        }
+        if self.ppo.n_steps > quadgain_protocol::message::MAX_STEPS_PER_FRAGMENT {
+            return Err(range(
+                "ppo.n_steps",
+                self.ppo.n_steps.to_string(),
+                "1..=8192 (steps per env in one fragment)",
+            ));
+        }
+        self.ppo.validate().map_err(|e| RunConfigError::Range {
+            path: origin.to_owned(),
+            key: format!("ppo.{}", e.field),
+            value: e.value,
+            allowed: e.allowed.to_owned(),
+        })
+    }
+
+    /// The configuration as TOML, as written into the run directory.
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(self)
+            .expect("a RunConfig of plain numbers and enums always serialises")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_paper_config_is_the_default() {
+        let text =
+            std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../deploy/paper.toml"))
+                .expect("deploy/paper.toml exists");
+        let cfg = RunConfig::from_toml(&text, "paper.toml").unwrap();
+        assert_eq!(cfg, RunConfig::default());
+    }
+
+    #[test]
+    fn round_trips_through_toml() {
+        let mut cfg = RunConfig::default();
+        cfg.run.mode = Mode::Async;
+        cfg.ppo.n_steps = 512;
+        let back = RunConfig::from_toml(&cfg.to_toml(), "x").unwrap();
+        assert_eq!(back, cfg);
+    }
+
+    #[test]
+    fn unknown_keys_are_named() {
+        let err = RunConfig::from_toml("[ppo]\nlearnin_rate = 0.1\n", "f.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("learnin_rate") && err.contains("f.toml"),
+            "{err}"
+        );
+        let err = RunConfig::from_toml("[rn]\n", "f.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("rn"), "{err}");
+    }
+
+    #[test]
+    fn out_of_range_values_name_key_and_range() {
+        let err = RunConfig::from_toml("[run]\nenvs_per_actor = 0\n", "f.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("run.envs_per_actor = 0") && err.contains("1..=32"),
+            "{err}"
+        );
+        let err = RunConfig::from_toml("[ppo]\nn_steps = 100000\n", "f.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("ppo.n_steps") && err.contains("8192"), "{err}");
+        let err = RunConfig::from_toml("[run]\nmode = \"fast\"\n", "f.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("fast"), "{err}");
+        let err = RunConfig::from_toml("[ppo]\nlearning_rate = -1.0\n", "f.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("ppo.learning_rate"), "{err}");
+    }
+}

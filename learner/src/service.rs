@@ -1,0 +1,800 @@
+//! The learner process: owns a run's iceoryx2 services, gathers and validates fragments from
+//! the actors alive, runs PPO on them, broadcasts new weights, writes checkpoints and metrics.
+
+use core::time::Duration;
+use std::collections::BTreeMap;
+use std::fs::{self, File, OpenOptions};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+use quadgain_actor::Outcome;
+use quadgain_protocol::OBS_DIM;
+use quadgain_protocol::checkpoint::{Checkpoint, CheckpointError};
+use quadgain_protocol::layout::{LAYOUT_ID, N_PARAMS};
+use quadgain_protocol::message::{
+    ControlMsg, FragmentExpectation, FragmentHeader, LEARNER_SENDER, MAGIC_CONTROL, MAGIC_WEIGHTS,
+    MsgHeader, RejectCounters, RejectReason, StepRecord, member_kind, monotonic_ns, outcome,
+    run_state, validate_fragment, validate_member, weights_crc32,
+};
+use quadgain_protocol::mlp::{ForwardScratch, value};
+use quadgain_protocol::transport::{
+    LearnerPorts, RunDomain, TransportError, actor_id_of_node, wait_events,
+};
+use serde::Serialize;
+
+use crate::ppo::{Ppo, PpoError, UpdateStats};
+use crate::rollout_buffer::RolloutBuffer;
+use crate::run_config::{Mode, RunConfig};
+use crate::stats::EpisodeStats;
+
+/// Everything the learner process needs to run.
+#[derive(Debug, Clone)]
+pub struct LearnerOptions {
+    /// Run id (names the iceoryx2 domain).
+    pub run_id: String,
+    /// Run directory: config, checkpoints, metrics.
+    pub run_dir: PathBuf,
+    /// The resolved configuration.
+    pub config: RunConfig,
+    /// Continue from `run_dir/checkpoints/latest.ckpt`.
+    pub resume: bool,
+    /// Draw a progress bar (when stderr is a terminal).
+    pub progress: bool,
+}
+
+/// Why the learner stopped early.
+#[derive(Debug, thiserror::Error)]
+pub enum LearnerError {
+    /// iceoryx2 failed.
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+    /// A checkpoint could not be written or read.
+    #[error(transparent)]
+    Checkpoint(#[from] CheckpointError),
+    /// The PPO state could not be built.
+    #[error(transparent)]
+    Ppo(#[from] PpoError),
+    /// A file of the run directory could not be written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// A port operation failed.
+    #[error("iceoryx2: {0}")]
+    Port(String),
+    /// Nothing to resume from.
+    #[error("--resume: no checkpoint at {0}")]
+    NothingToResume(String),
+    /// Stopped by SIGINT/SIGTERM; the latest checkpoint is resumable.
+    #[error("interrupted after {updates} updates ({env_steps} env steps); resume with --resume")]
+    Interrupted {
+        /// Updates done.
+        updates: u64,
+        /// Environment steps consumed.
+        env_steps: u64,
+    },
+}
+
+fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> LearnerError + '_ {
+    move |source| LearnerError::Io {
+        path: path.display().to_string(),
+        source,
+    }
+}
+
+/// What a finished run did.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct LearnerSummary {
+    /// PPO updates done in all (including before a resume).
+    pub updates: u64,
+    /// Environment steps consumed.
+    pub env_steps: u64,
+    /// Wall time of this process, s.
+    pub wall_s: f64,
+    /// Fragments accepted.
+    pub fragments_accepted: u64,
+    /// Fragments and other messages rejected.
+    pub messages_rejected: u64,
+    /// Fragments dropped because their policy was too old.
+    pub fragments_stale: u64,
+    /// Path of the final checkpoint.
+    pub final_checkpoint: String,
+}
+
+/// A fragment copied out of shared memory (validated on the copy, so a writer cannot change it
+/// after the check).
+#[derive(Debug, Clone)]
+struct Fragment {
+    header: FragmentHeader,
+    records: Vec<StepRecord>,
+    received_ns: u64,
+}
+
+#[derive(Debug)]
+struct Member {
+    n_envs: u32,
+    pid: u32,
+    last_seq: Option<u64>,
+    pending: Vec<Fragment>,
+}
+
+/// One line of `metrics.jsonl`.
+#[derive(Debug, Serialize)]
+struct MetricsLine {
+    update: u64,
+    policy_version: u64,
+    env_steps: u64,
+    wall_s: f64,
+    env_steps_per_s: f64,
+    samples: usize,
+    successes: u32,
+    deviations: u32,
+    timeouts: u32,
+    window_successes: Option<u32>,
+    window_deviations: Option<u32>,
+    window_timeouts: Option<u32>,
+    mean_episode_reward: Option<f64>,
+    mean_episode_length: Option<f64>,
+    entropy_loss: f64,
+    explained_variance: f64,
+    value_loss: f64,
+    policy_loss: f64,
+    approx_kl: f64,
+    clip_fraction: f64,
+    learning_rate: f64,
+    std: f64,
+    grad_norm: f64,
+    actors_alive: usize,
+    fragments_rejected: u64,
+    fragments_stale: u64,
+    sequence_gaps: u64,
+    policy_lag_mean: f64,
+    ipc_latency_us_max: f64,
+    wait_s: f64,
+    update_s: f64,
+}
+
+/// Paths inside a run directory.
+pub mod paths {
+    use std::path::{Path, PathBuf};
+
+    /// Checkpoint directory.
+    pub fn checkpoints(run_dir: &Path) -> PathBuf {
+        run_dir.join("checkpoints")
+    }
+    /// The checkpoint after the newest update.
+    pub fn latest(run_dir: &Path) -> PathBuf {
+        checkpoints(run_dir).join("latest.ckpt")
+    }
+    /// The numbered checkpoint of update `u`.
+    pub fn numbered(run_dir: &Path, u: u64) -> PathBuf {
+        checkpoints(run_dir).join(format!("update-{u:04}.ckpt"))
+    }
+    /// One JSON line per update.
+    pub fn metrics(run_dir: &Path) -> PathBuf {
+        run_dir.join("metrics.jsonl")
+    }
+    /// The resolved configuration.
+    pub fn config(run_dir: &Path) -> PathBuf {
+        run_dir.join("config.toml")
+    }
+}
+
+struct Learner {
+    opts: LearnerOptions,
+    domain: RunDomain,
+    ports: LearnerPorts,
+    ppo: Ppo,
+    env_steps: u64,
+    stats: EpisodeStats,
+    roster: BTreeMap<u32, Member>,
+    rejected: RejectCounters,
+    fragments_accepted: u64,
+    fragments_stale: u64,
+    sequence_gaps: u64,
+    weights_seq: u64,
+    control_seq: u64,
+    scratch: ForwardScratch<f32>,
+    buffer: Option<RolloutBuffer>,
+    metrics: File,
+    start: Instant,
+    pool: Vec<Vec<StepRecord>>,
+    /// Environments an update waits for: `ppo.n_envs` at the start, lowered when an actor
+    /// dies, raised when more join; see [`Learner::ready`].
+    expected_envs: usize,
+    /// When the roster last changed.
+    roster_changed: Instant,
+}
+
+fn outcome_of(code: u8) -> Outcome {
+    match code {
+        outcome::SUCCESS => Outcome::Success,
+        outcome::DEVIATION => Outcome::Deviation,
+        outcome::TIMEOUT => Outcome::Timeout,
+        _ => Outcome::None,
+    }
+}
+
+impl Learner {
+    fn reject(&mut self, reason: RejectReason, what: &str, sender: u32) {
+        if self.rejected.record(reason) {
+            tracing::warn!(
+                reason = reason.name(),
+                sender,
+                "rejected a {what} message (further ones of this kind are counted, not logged)"
+            );
+        }
+    }
+
+    fn publish_control(&mut self, state: u32) -> Result<(), LearnerError> {
+        let c = &self.opts.config;
+        let msg = ControlMsg {
+            msg: MsgHeader::new(
+                MAGIC_CONTROL,
+                self.domain.key(),
+                LEARNER_SENDER,
+                self.ppo.policy_version(),
+                self.control_seq,
+            ),
+            state,
+            mode: c.run.mode.code(),
+            seed: c.ppo.seed,
+            n_steps: c.ppo.n_steps as u32,
+            n_params: N_PARAMS as u32,
+            layout_id: LAYOUT_ID,
+            total_steps: c.ppo.total_timesteps,
+        };
+        self.control_seq += 1;
+        self.ports
+            .control
+            .send_copy(msg)
+            .map_err(|e| LearnerError::Port(format!("send control: {e:?}")))?;
+        self.ports
+            .wake_actors
+            .notify()
+            .map_err(|e| LearnerError::Port(format!("notify actors: {e:?}")))?;
+        Ok(())
+    }
+
+    fn publish_weights(&mut self) -> Result<(), LearnerError> {
+        let params = self.ppo.params();
+        let mut sample = self
+            .ports
+            .weights
+            .loan_slice(N_PARAMS)
+            .map_err(|e| LearnerError::Port(format!("loan weights: {e:?}")))?;
+        sample.payload_mut().copy_from_slice(params);
+        *sample.user_header_mut() = quadgain_protocol::message::WeightsHeader {
+            msg: MsgHeader::new(
+                MAGIC_WEIGHTS,
+                self.domain.key(),
+                LEARNER_SENDER,
+                self.ppo.policy_version(),
+                self.weights_seq,
+            ),
+            layout_id: LAYOUT_ID,
+            n_params: N_PARAMS as u32,
+            crc32: weights_crc32(params),
+        };
+        self.weights_seq += 1;
+        sample
+            .send()
+            .map_err(|e| LearnerError::Port(format!("send weights: {e:?}")))?;
+        self.ports
+            .wake_actors
+            .notify()
+            .map_err(|e| LearnerError::Port(format!("notify actors: {e:?}")))?;
+        Ok(())
+    }
+
+    fn drain_members(&mut self) -> Result<(), LearnerError> {
+        let mut joined = false;
+        while let Some(sample) = self
+            .ports
+            .members
+            .receive()
+            .map_err(|e| LearnerError::Port(format!("receive membership: {e:?}")))?
+        {
+            let m = *sample.payload();
+            drop(sample);
+            if let Err(r) = validate_member(&m, self.domain.key()) {
+                self.reject(r, "membership", m.msg.sender);
+                continue;
+            }
+            let id = m.msg.sender;
+            match m.kind {
+                member_kind::JOIN => {
+                    let known = self.roster.get(&id).map(|x| x.pid);
+                    if known != Some(m.pid) {
+                        tracing::info!(
+                            actor_id = id,
+                            n_envs = m.n_envs,
+                            pid = m.pid,
+                            "actor joined"
+                        );
+                        self.roster.insert(
+                            id,
+                            Member {
+                                n_envs: m.n_envs,
+                                pid: m.pid,
+                                last_seq: None,
+                                pending: Vec::new(),
+                            },
+                        );
+                    }
+                    joined = true;
+                }
+                _ => {
+                    if let Some(m) = self.roster.remove(&id) {
+                        tracing::info!(actor_id = id, "actor left");
+                        self.forget(m);
+                    }
+                }
+            }
+        }
+        self.expected_envs = self.expected_envs.max(self.roster_envs());
+        if joined {
+            // Hand the newest weights and control to the new subscribers, then wake them.
+            self.ports.update_broadcast_connections()?;
+            self.ports
+                .wake_actors
+                .notify()
+                .map_err(|e| LearnerError::Port(format!("notify actors: {e:?}")))?;
+        }
+        Ok(())
+    }
+
+    fn drain_fragments(&mut self) -> Result<(), LearnerError> {
+        let expect = FragmentExpectation {
+            run_key: self.domain.key(),
+            n_steps: self.opts.config.ppo.n_steps as u32,
+        };
+        loop {
+            let Some(sample) = self
+                .ports
+                .fragments
+                .receive()
+                .map_err(|e| LearnerError::Port(format!("receive fragment: {e:?}")))?
+            else {
+                return Ok(());
+            };
+            let header = *sample.user_header();
+            let payload = sample.payload();
+            if payload.len()
+                > quadgain_protocol::message::MAX_ENVS_PER_ACTOR
+                    * quadgain_protocol::message::MAX_STEPS_PER_FRAGMENT
+            {
+                drop(sample);
+                self.reject(RejectReason::BadShape, "fragment", header.msg.sender);
+                continue;
+            }
+            let mut records = self.pool.pop().unwrap_or_default();
+            records.clear();
+            records.extend_from_slice(payload);
+            drop(sample);
+            let received_ns = monotonic_ns();
+            let sender = header.msg.sender;
+            if let Err(r) = self.accept_fragment(&header, &records, &expect) {
+                self.pool.push(records);
+                if r == RejectReason::StalePolicy {
+                    self.fragments_stale += 1;
+                }
+                self.reject(r, "fragment", sender);
+                continue;
+            }
+            self.fragments_accepted += 1;
+            let m = self
+                .roster
+                .get_mut(&sender)
+                .expect("accept_fragment checked that the sender is a member");
+            m.pending.push(Fragment {
+                header,
+                records,
+                received_ns,
+            });
+        }
+    }
+
+    fn accept_fragment(
+        &mut self,
+        header: &FragmentHeader,
+        records: &[StepRecord],
+        expect: &FragmentExpectation,
+    ) -> Result<(), RejectReason> {
+        validate_fragment(header, records, expect)?;
+        let current = self.ppo.policy_version();
+        let mode = self.opts.config.run.mode;
+        let Some(m) = self.roster.get_mut(&header.msg.sender) else {
+            return Err(RejectReason::UnknownSender);
+        };
+        if header.n_envs != m.n_envs {
+            return Err(RejectReason::BadShape);
+        }
+        let seq = header.msg.seq;
+        if let Some(last) = m.last_seq {
+            if seq <= last {
+                return Err(RejectReason::StaleSequence);
+            }
+            if seq > last + 1 {
+                self.sequence_gaps += seq - last - 1;
+            }
+        }
+        m.last_seq = Some(seq);
+        let v = header.msg.policy_version;
+        let ok = match mode {
+            Mode::Sync => v == current,
+            Mode::Async => v <= current && v + 1 >= current,
+        };
+        if !ok {
+            return Err(RejectReason::StalePolicy);
+        }
+        Ok(())
+    }
+
+    fn check_liveness(&mut self) -> Result<(), LearnerError> {
+        let alive: Vec<u32> = self
+            .domain
+            .alive_nodes()?
+            .iter()
+            .filter_map(|n| actor_id_of_node(n))
+            .collect();
+        let dead: Vec<u32> = self
+            .roster
+            .keys()
+            .copied()
+            .filter(|id| !alive.contains(id))
+            .collect();
+        for id in dead {
+            if let Some(m) = self.roster.remove(&id) {
+                tracing::warn!(
+                    actor_id = id,
+                    pid = m.pid,
+                    "actor is gone (its node is dead or absent); carrying on without it"
+                );
+                self.forget(m);
+            }
+        }
+        Ok(())
+    }
+
+    /// Drop a member that left or died: its undelivered share is no longer waited for, and
+    /// fragments it had delivered but that were not trained on yet are dropped and counted.
+    fn forget(&mut self, m: Member) {
+        self.expected_envs = self.expected_envs.saturating_sub(m.n_envs as usize);
+        self.roster_changed = Instant::now();
+        for f in m.pending {
+            self.fragments_stale += 1;
+            self.pool.push(f.records);
+        }
+    }
+
+    fn roster_envs(&self) -> usize {
+        self.roster.values().map(|m| m.n_envs as usize).sum()
+    }
+
+    /// Whether the next update can start: every member alive has delivered a fragment and the
+    /// members together step the environments the run expects (`ppo.n_envs`, so the paper's
+    /// 3 actors × 1 env always train on 3 × 2048 samples even if one joins a moment later).
+    /// With fewer, the learner waits until the roster has been unchanged for
+    /// `run.join_grace_s` and then goes on with the actors it has (a late or lone actor).
+    fn ready(&mut self) -> bool {
+        if self.roster.is_empty() || self.roster.values().any(|m| m.pending.is_empty()) {
+            return false;
+        }
+        let envs = self.roster_envs();
+        if envs >= self.expected_envs {
+            return true;
+        }
+        let grace = Duration::from_secs_f64(self.opts.config.run.join_grace_s);
+        if self.roster_changed.elapsed() >= grace {
+            tracing::info!(
+                envs,
+                expected = self.expected_envs,
+                "going on with the actors alive (no change for {grace:?})"
+            );
+            self.expected_envs = envs;
+            return true;
+        }
+        false
+    }
+
+    fn take_round(&mut self) -> Vec<Fragment> {
+        let current = self.ppo.policy_version();
+        let mut round = Vec::with_capacity(self.roster.len());
+        for m in self.roster.values_mut() {
+            // In async mode a member may hold two fragments; use the oldest first.
+            let f = m.pending.remove(0);
+            debug_assert!(f.header.msg.policy_version <= current);
+            round.push(f);
+        }
+        round
+    }
+
+    fn train_on(&mut self, round: Vec<Fragment>) -> (UpdateStats, usize, f64, [u32; 3]) {
+        let n_steps = self.opts.config.ppo.n_steps;
+        let n_envs: usize = round.iter().map(|f| f.header.n_envs as usize).sum();
+        let mut buffer = match self.buffer.take() {
+            Some(b) if b.n_envs() == n_envs && b.n_steps() == n_steps => b,
+            _ => RolloutBuffer::new(n_envs, n_steps),
+        };
+        let params = self.ppo.params();
+        let current = self.ppo.policy_version();
+        let mut lag_sum = 0.0;
+        let mut counts = [0u32; 3];
+        let mut env = 0;
+        for f in &round {
+            lag_sum += (current - f.header.msg.policy_version) as f64;
+            for e in 0..f.header.n_envs as usize {
+                for t in 0..n_steps {
+                    let r = &f.records[e * n_steps + t];
+                    let v = value(params, &r.obs, &mut self.scratch);
+                    let done = r.done == 1;
+                    buffer.store(env, t, &r.obs, &r.action, r.log_prob, v, r.reward, done);
+                    if done {
+                        let o = outcome_of(r.outcome);
+                        match o {
+                            Outcome::Success => counts[0] += 1,
+                            Outcome::Deviation => counts[1] += 1,
+                            Outcome::Timeout => counts[2] += 1,
+                            Outcome::None => {}
+                        }
+                        self.stats
+                            .record(o, f64::from(r.episode_return), r.episode_len);
+                    }
+                }
+                let boot: &[f32; OBS_DIM] = &f.header.bootstrap_obs[e];
+                buffer.bootstrap_values[env] = value(params, boot, &mut self.scratch);
+                env += 1;
+            }
+        }
+        let c = &self.opts.config.ppo;
+        buffer.compute_returns_and_advantages(c.gamma, c.gae_lambda);
+        let stats = self.ppo.update(&buffer);
+        let samples = buffer.len();
+        self.buffer = Some(buffer);
+        for f in round {
+            self.pool.push(f.records);
+        }
+        (
+            stats,
+            samples,
+            lag_sum / self.roster.len().max(1) as f64,
+            counts,
+        )
+    }
+
+    fn write_checkpoints(&self) -> Result<PathBuf, LearnerError> {
+        let ckpt = self.ppo.checkpoint(self.env_steps);
+        let latest = paths::latest(&self.opts.run_dir);
+        ckpt.save(&latest)?;
+        let u = self.ppo.policy_version();
+        if u.is_multiple_of(self.opts.config.run.checkpoint_every) {
+            ckpt.save(&paths::numbered(&self.opts.run_dir, u))?;
+        }
+        Ok(latest)
+    }
+}
+
+/// Run the learner until the run's total steps are consumed (Ok), `stop` is raised
+/// (Err(Interrupted)) or something fails.
+pub fn run_learner(
+    opts: LearnerOptions,
+    stop: Arc<AtomicBool>,
+) -> Result<LearnerSummary, LearnerError> {
+    let run_dir = opts.run_dir.clone();
+    fs::create_dir_all(paths::checkpoints(&run_dir)).map_err(io_err(&run_dir))?;
+    let cfg_path = paths::config(&run_dir);
+    fs::write(&cfg_path, opts.config.to_toml()).map_err(io_err(&cfg_path))?;
+
+    let (ppo, env_steps) = if opts.resume {
+        let latest = paths::latest(&run_dir);
+        if !latest.exists() {
+            return Err(LearnerError::NothingToResume(latest.display().to_string()));
+        }
+        let ckpt = Checkpoint::load(&latest)?;
+        let ppo = Ppo::from_checkpoint(&ckpt)?;
+        tracing::info!(
+            updates = ckpt.header.update_index,
+            env_steps = ckpt.header.env_steps,
+            "resuming from {}; samples of an update in progress at the stop are collected anew",
+            latest.display()
+        );
+        (ppo, ckpt.header.env_steps)
+    } else {
+        let ppo = Ppo::new(opts.config.ppo.clone()).map_err(PpoError::from)?;
+        (ppo, 0)
+    };
+
+    let domain = RunDomain::new(&opts.run_id)?;
+    // A crashed earlier run with this id may have left resources: clean dead nodes first.
+    let _ = domain.alive_nodes();
+    let ports = LearnerPorts::create(&domain, N_PARAMS)?;
+    let metrics_path = paths::metrics(&run_dir);
+    let metrics = OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&metrics_path)
+        .map_err(io_err(&metrics_path))?;
+
+    let mut l = Learner {
+        opts,
+        domain,
+        ports,
+        ppo,
+        env_steps,
+        stats: EpisodeStats::new(),
+        roster: BTreeMap::new(),
+        rejected: RejectCounters::default(),
+        fragments_accepted: 0,
+        fragments_stale: 0,
+        sequence_gaps: 0,
+        weights_seq: 0,
+        control_seq: 0,
+        scratch: ForwardScratch::new(),
+        buffer: None,
+        metrics,
+        start: Instant::now(),
+        pool: Vec::new(),
+        expected_envs: 0,
+        roster_changed: Instant::now(),
+    };
+    l.expected_envs = l.opts.config.ppo.n_envs;
+    l.publish_control(run_state::RUNNING)?;
+    l.publish_weights()?;
+    tracing::info!(
+        run_id = %l.opts.run_id,
+        mode = ?l.opts.config.run.mode,
+        total_steps = l.opts.config.ppo.total_timesteps,
+        "learner ready; waiting for actors"
+    );
+
+    let total = l.opts.config.ppo.total_timesteps;
+    let bar = if l.opts.progress {
+        indicatif::ProgressBar::new(total)
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:40}] {pos}/{len} steps ({per_sec}) {msg}",
+        )
+        .expect("the progress template is a valid constant"),
+    );
+    bar.set_position(l.env_steps);
+
+    let mut last_liveness = Instant::now();
+    let mut idle_since = Instant::now();
+    let mut wait_start = Instant::now();
+    let mut latest_ckpt = paths::latest(&l.opts.run_dir);
+    while l.env_steps < total {
+        if stop.load(Ordering::Relaxed) {
+            bar.abandon();
+            let _ = l.publish_control(run_state::SHUTDOWN);
+            return Err(LearnerError::Interrupted {
+                updates: l.ppo.policy_version(),
+                env_steps: l.env_steps,
+            });
+        }
+        wait_events(&l.ports.wake, Duration::from_millis(250))?;
+        l.drain_members()?;
+        l.drain_fragments()?;
+        if last_liveness.elapsed() >= Duration::from_millis(500) {
+            last_liveness = Instant::now();
+            l.check_liveness()?;
+            if !l.roster.is_empty() {
+                idle_since = Instant::now();
+            } else if idle_since.elapsed() >= Duration::from_secs(l.opts.config.run.idle_log_s) {
+                tracing::info!(
+                    "no actor alive; waiting (start one with quadgain-actor --run-id {})",
+                    l.opts.run_id
+                );
+                idle_since = Instant::now();
+            }
+        }
+        if !l.ready() {
+            continue;
+        }
+        let wait_s = wait_start.elapsed().as_secs_f64();
+        let round = l.take_round();
+        let ipc_latency_us_max = round
+            .iter()
+            .map(|f| f.received_ns.saturating_sub(f.header.msg.sent_at_ns) as f64 / 1e3)
+            .fold(0.0, f64::max);
+        let t_update = Instant::now();
+        let (train, samples, policy_lag_mean, counts) = l.train_on(round);
+        let update_s = t_update.elapsed().as_secs_f64();
+        l.env_steps += samples as u64;
+        l.publish_weights()?;
+        wait_start = Instant::now();
+        latest_ckpt = l.write_checkpoints()?;
+        let update = l.ppo.policy_version();
+        let window = update
+            .is_multiple_of(l.opts.config.ppo.monitor_window_updates as u64)
+            .then(|| l.stats.take_window());
+        let wall_s = l.start.elapsed().as_secs_f64();
+        let line = MetricsLine {
+            update,
+            policy_version: update,
+            env_steps: l.env_steps,
+            wall_s,
+            env_steps_per_s: l.env_steps as f64 / wall_s,
+            samples,
+            successes: counts[0],
+            deviations: counts[1],
+            timeouts: counts[2],
+            window_successes: window.as_ref().map(|w| w.successes),
+            window_deviations: window.as_ref().map(|w| w.deviations),
+            window_timeouts: window.as_ref().map(|w| w.timeouts),
+            mean_episode_reward: l.stats.ep_rew_mean(),
+            mean_episode_length: l.stats.ep_len_mean(),
+            entropy_loss: train.entropy_loss,
+            explained_variance: train.explained_variance,
+            value_loss: train.value_loss,
+            policy_loss: train.policy_gradient_loss,
+            approx_kl: train.approx_kl,
+            clip_fraction: train.clip_fraction,
+            learning_rate: train.learning_rate,
+            std: train.std,
+            grad_norm: train.grad_norm,
+            actors_alive: l.roster.len(),
+            fragments_rejected: l.rejected.total(),
+            fragments_stale: l.fragments_stale,
+            sequence_gaps: l.sequence_gaps,
+            policy_lag_mean,
+            ipc_latency_us_max,
+            wait_s,
+            update_s,
+        };
+        let json = serde_json::to_string(&line).expect("metrics are plain numbers");
+        writeln!(l.metrics, "{json}").map_err(io_err(&metrics_path))?;
+        bar.set_position(l.env_steps.min(total));
+        bar.set_message(format!(
+            "update {update}, EV {:.2}",
+            train.explained_variance
+        ));
+        tracing::info!(
+            update,
+            env_steps = l.env_steps,
+            actors = l.roster.len(),
+            ev = format!("{:.3}", train.explained_variance),
+            update_s = format!("{update_s:.2}"),
+            "update done"
+        );
+    }
+    bar.finish_and_clear();
+    l.metrics.sync_all().map_err(io_err(&metrics_path))?;
+    l.publish_control(run_state::SHUTDOWN)?;
+    // Give actors a moment to read the order and leave before the services go away.
+    let t0 = Instant::now();
+    while !l.roster.is_empty() && t0.elapsed() < Duration::from_secs(3) {
+        wait_events(&l.ports.wake, Duration::from_millis(200))?;
+        l.drain_members()?;
+        l.check_liveness()?;
+    }
+    let summary = LearnerSummary {
+        updates: l.ppo.policy_version(),
+        env_steps: l.env_steps,
+        wall_s: l.start.elapsed().as_secs_f64(),
+        fragments_accepted: l.fragments_accepted,
+        messages_rejected: l.rejected.total(),
+        fragments_stale: l.fragments_stale,
+        final_checkpoint: latest_ckpt.display().to_string(),
+    };
+    tracing::info!(
+        updates = summary.updates,
+        env_steps = summary.env_steps,
+        wall_s = format!("{:.1}", summary.wall_s),
+        rejected = summary.messages_rejected,
+        "training done"
+    );
+    for (name, n) in l.rejected.nonzero() {
+        tracing::info!(reason = name, count = n, "rejected messages");
+    }
+    Ok(summary)
+}

@@ -85,8 +85,10 @@ pub enum ActorError {
 pub struct ActorSummary {
     /// Actor id used.
     pub actor_id: u32,
-    /// Fragments published.
+    /// Fragments published and delivered.
     pub fragments_sent: u64,
+    /// Fragments no learner took (a full buffer or a vanished subscriber).
+    pub fragments_undelivered: u64,
     /// Environment steps taken.
     pub env_steps: u64,
     /// Received messages rejected.
@@ -278,17 +280,26 @@ impl Actor {
         let reached = sample
             .send()
             .map_err(|e| ActorError::Port(format!("send fragment: {e:?}")))?;
+        self.fragment_seq += 1;
+        self.summary.env_steps = rollout.env_steps();
         if reached == 0 {
-            tracing::warn!(seq = self.fragment_seq, "fragment reached no learner");
+            // The learner's buffer refused it (or its subscriber is gone): not delivered, so the
+            // flow-control credit is not spent and a fresh fragment is made after a pause. The
+            // learner sees the skipped sequence number as a counted gap.
+            self.summary.fragments_undelivered += 1;
+            tracing::warn!(
+                seq = self.fragment_seq - 1,
+                "fragment reached no learner; collecting again"
+            );
+            std::thread::sleep(Duration::from_millis(200));
+            return Ok(());
         }
         self.ports
             .wake_learner
             .notify()
             .map_err(|e| ActorError::Port(format!("notify learner: {e:?}")))?;
-        self.fragment_seq += 1;
         self.made_with_current += 1;
         self.summary.fragments_sent += 1;
-        self.summary.env_steps = rollout.env_steps();
         Ok(())
     }
 }

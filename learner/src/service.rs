@@ -101,6 +101,10 @@ pub struct LearnerSummary {
     pub fragments_accepted: u64,
     /// Fragments and other messages rejected.
     pub messages_rejected: u64,
+    /// Rejections per reason (only reasons seen).
+    pub rejected_by_reason: BTreeMap<String, u64>,
+    /// Sequence numbers skipped by senders (fragments lost before receipt).
+    pub sequence_gaps: u64,
     /// Fragments dropped because their policy was too old.
     pub fragments_stale: u64,
     /// Path of the final checkpoint.
@@ -783,6 +787,12 @@ pub fn run_learner(
         wall_s: l.start.elapsed().as_secs_f64(),
         fragments_accepted: l.fragments_accepted,
         messages_rejected: l.rejected.total(),
+        rejected_by_reason: l
+            .rejected
+            .nonzero()
+            .map(|(k, v)| (k.to_owned(), v))
+            .collect(),
+        sequence_gaps: l.sequence_gaps,
         fragments_stale: l.fragments_stale,
         final_checkpoint: latest_ckpt.display().to_string(),
     };

@@ -1,1 +1,243 @@
-//! Helpers for cross-process tests: locating binaries, watchdogs, temporary run directories.
+//! Helpers for cross-process tests: locating the release binaries, child processes that are
+//! killed when a test ends or fails, watchdog waits, CPU time from /proc, temporary run dirs.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Output, Stdio};
+use std::time::{Duration, Instant};
+
+/// Directory of the release binaries (`target/release`), found from the test executable.
+pub fn bin_dir() -> PathBuf {
+    let exe = std::env::current_exe().expect("the test binary knows its own path");
+    // target/release/deps/<test> → target/release
+    let dir = exe
+        .parent()
+        .and_then(Path::parent)
+        .expect("test binaries live in target/<profile>/deps")
+        .to_path_buf();
+    for b in [
+        "quadgain-learner",
+        "quadgain-actor",
+        "quadgain-eval",
+        "quadgain-run",
+    ] {
+        assert!(
+            dir.join(b).exists(),
+            "{} is missing: build the binaries first (cargo build --release --workspace --bins, \
+             as deploy/test.sh does)",
+            dir.join(b).display()
+        );
+    }
+    dir
+}
+
+/// Path of the release binary `name`.
+pub fn bin(name: &str) -> PathBuf {
+    bin_dir().join(name)
+}
+
+/// Root of the repository.
+pub fn repo_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("the tests crate sits in the repository root")
+        .to_path_buf()
+}
+
+/// A fresh, empty temporary directory named after `tag` and this process.
+pub fn temp_dir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("quadgain-test-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("the temp dir is writable");
+    d
+}
+
+/// A run id unique to this test process.
+pub fn run_id(tag: &str) -> String {
+    format!("t-{tag}-{}", std::process::id())
+}
+
+/// A child process that is killed (SIGKILL) and reaped when dropped, so a failing or
+/// panicking test never leaves processes behind.
+pub struct Proc {
+    /// What it is, for messages.
+    pub name: String,
+    child: Option<Child>,
+    status: Option<ExitStatus>,
+    log: PathBuf,
+}
+
+impl Proc {
+    /// Start `cmd`; its stderr goes to `<log_dir>/<name>.log` (shown in failure messages).
+    pub fn spawn(name: &str, cmd: &mut Command, log_dir: &Path) -> Proc {
+        let log = log_dir.join(format!("{name}.log"));
+        let file = std::fs::File::create(&log).expect("the log dir is writable");
+        let child = cmd
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(file)
+            .spawn()
+            .unwrap_or_else(|e| panic!("cannot start {name}: {e}"));
+        Proc {
+            name: name.to_owned(),
+            child: Some(child),
+            status: None,
+            log,
+        }
+    }
+
+    /// OS process id.
+    pub fn pid(&self) -> u32 {
+        self.child.as_ref().map(|c| c.id()).unwrap_or(0)
+    }
+
+    /// The stderr log so far.
+    pub fn log(&self) -> String {
+        std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+
+    /// Wait up to `timeout` for the process to exit; `None` if it is still running.
+    pub fn wait_timeout(&mut self, timeout: Duration) -> Option<ExitStatus> {
+        if self.status.is_some() {
+            return self.status;
+        }
+        let child = self.child.as_mut()?;
+        let t0 = Instant::now();
+        loop {
+            match child.try_wait() {
+                Ok(Some(st)) => {
+                    self.status = Some(st);
+                    return self.status;
+                }
+                Ok(None) if t0.elapsed() < timeout => std::thread::sleep(Duration::from_millis(20)),
+                _ => return None,
+            }
+        }
+    }
+
+    /// Wait up to `timeout` for exit and return stdout; panics (after killing it) if it does
+    /// not exit in time.
+    pub fn expect_exit(&mut self, timeout: Duration) -> (ExitStatus, String) {
+        match self.wait_timeout(timeout) {
+            Some(st) => {
+                let mut out = String::new();
+                if let Some(mut so) = self.child.as_mut().and_then(|c| c.stdout.take()) {
+                    use std::io::Read;
+                    let _ = so.read_to_string(&mut out);
+                }
+                (st, out)
+            }
+            None => {
+                self.kill();
+                panic!(
+                    "watchdog: {} did not exit within {timeout:?}; log:\n{}",
+                    self.name,
+                    self.log()
+                );
+            }
+        }
+    }
+
+    /// Send a signal.
+    pub fn signal(&self, sig: i32) {
+        if self.status.is_none() {
+            // SAFETY: kill(2) on our own child's pid with a valid signal number.
+            unsafe {
+                libc::kill(self.pid() as libc::pid_t, sig);
+            }
+        }
+    }
+
+    /// SIGKILL and reap.
+    pub fn kill(&mut self) {
+        if let Some(c) = self.child.as_mut()
+            && self.status.is_none()
+        {
+            let _ = c.kill();
+            self.status = c.wait().ok();
+        }
+    }
+
+    /// CPU time (user + system) the process has used so far, from /proc/PID/stat.
+    pub fn cpu_time(&self) -> Duration {
+        cpu_time_of(self.pid())
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        self.kill();
+    }
+}
+
+/// CPU time (user + system) of process `pid`, from /proc/PID/stat.
+pub fn cpu_time_of(pid: u32) -> Duration {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+    // Fields after the parenthesised command name; utime and stime are fields 14 and 15.
+    let rest = stat.rsplit_once(')').map(|(_, r)| r).unwrap_or("");
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks: u64 = f.get(11).and_then(|x| x.parse().ok()).unwrap_or(0)
+        + f.get(12).and_then(|x| x.parse().ok()).unwrap_or(0);
+    // SAFETY: sysconf with a valid name has no preconditions.
+    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) }.max(1) as u64;
+    Duration::from_millis(ticks * 1000 / hz)
+}
+
+/// A learner command for run `run_id` in `run_dir` with `extra` arguments.
+pub fn learner_cmd(run_id: &str, run_dir: &Path, extra: &[&str]) -> Command {
+    let mut c = Command::new(bin("quadgain-learner"));
+    c.arg("--run-id")
+        .arg(run_id)
+        .arg("--run-dir")
+        .arg(run_dir)
+        .arg("--no-progress")
+        .args(extra);
+    c
+}
+
+/// An actor command for run `run_id` with `extra` arguments.
+pub fn actor_cmd(run_id: &str, extra: &[&str]) -> Command {
+    let mut c = Command::new(bin("quadgain-actor"));
+    c.arg("--run-id").arg(run_id).args(extra);
+    c
+}
+
+/// Run a command to completion within `timeout` (killed and failed otherwise).
+pub fn run_with_timeout(
+    name: &str,
+    cmd: &mut Command,
+    log_dir: &Path,
+    timeout: Duration,
+) -> (ExitStatus, String, String) {
+    let mut p = Proc::spawn(name, cmd, log_dir);
+    let (st, out) = p.expect_exit(timeout);
+    (st, out, p.log())
+}
+
+/// The lines of a run's `metrics.jsonl`.
+pub fn metrics(run_dir: &Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(run_dir.join("metrics.jsonl"))
+        .unwrap_or_default()
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("metrics.jsonl holds one JSON object per line"))
+        .collect()
+}
+
+/// Wait (up to `timeout`) until `f` holds, checking every 50 ms.
+pub fn wait_until(timeout: Duration, mut f: impl FnMut() -> bool) -> bool {
+    let t0 = Instant::now();
+    while t0.elapsed() < timeout {
+        if f() {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    f()
+}
+
+/// Outputs of a finished command, as text.
+pub fn text(o: &Output) -> (String, String) {
+    (
+        String::from_utf8_lossy(&o.stdout).into_owned(),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    )
+}

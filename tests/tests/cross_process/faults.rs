@@ -1,0 +1,164 @@
+//! Membership and faults: a killed actor does not stop the run; an idle learner costs no CPU
+//! and a late actor completes the run; a dead learner ends its actors.
+
+use std::time::Duration;
+
+use quadgain_tests::*;
+
+use crate::small_config;
+
+#[test]
+fn an_actor_killed_mid_run_does_not_stop_the_run() {
+    let dir = temp_dir("kill-actor");
+    let run = dir.join("run");
+    let cfg = small_config(&dir, 1024, 3, 12, "sync");
+    let id = run_id("kill-actor");
+    let mut learner = Proc::spawn(
+        "learner",
+        &mut learner_cmd(&id, &run, &["--config", cfg.to_str().unwrap()]),
+        &dir,
+    );
+    let mut actors: Vec<Proc> = (0..3)
+        .map(|i| {
+            Proc::spawn(
+                &format!("actor-{i}"),
+                &mut actor_cmd(&id, &["--actor-id", &i.to_string()]),
+                &dir,
+            )
+        })
+        .collect();
+    assert!(
+        wait_until(Duration::from_secs(60), || metrics(&run).len() >= 2),
+        "no update within 60 s: {}",
+        learner.log()
+    );
+    actors[1].signal(libc::SIGKILL);
+    let (st, out) = learner.expect_exit(Duration::from_secs(120));
+    assert!(st.success(), "learner failed: {}", learner.log());
+    let summary: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    let total = summary["env_steps"].as_u64().unwrap();
+    assert!(total >= 12 * 3 * 1024, "the run reaches its total: {total}");
+    let m = metrics(&run);
+    assert_eq!(
+        m.last().unwrap()["actors_alive"],
+        2,
+        "the dead actor was dropped"
+    );
+    assert!(
+        learner.log().contains("actor is gone"),
+        "the learner notices the death: {}",
+        learner.log()
+    );
+    for i in [0, 2] {
+        let (st, _) = actors[i].expect_exit(Duration::from_secs(15));
+        assert!(st.success(), "actor {i}: {}", actors[i].log());
+    }
+}
+
+#[test]
+fn an_idle_learner_uses_no_cpu_and_a_late_actor_completes_the_run() {
+    let dir = temp_dir("late");
+    let run = dir.join("run");
+    let cfg = small_config(&dir, 512, 1, 3, "sync");
+    let id = run_id("late");
+    let mut learner = Proc::spawn(
+        "learner",
+        &mut learner_cmd(&id, &run, &["--config", cfg.to_str().unwrap()]),
+        &dir,
+    );
+    assert!(
+        wait_until(Duration::from_secs(20), || learner
+            .log()
+            .contains("waiting for actors")),
+        "learner did not come up: {}",
+        learner.log()
+    );
+    let before = learner.cpu_time();
+    std::thread::sleep(Duration::from_secs(3));
+    let used = learner.cpu_time() - before;
+    assert!(
+        used <= Duration::from_millis(150),
+        "an idle learner must block, not poll: {used:?} of CPU in 3 s"
+    );
+    let mut actor = Proc::spawn("actor", &mut actor_cmd(&id, &[]), &dir);
+    let (st, out) = learner.expect_exit(Duration::from_secs(60));
+    assert!(st.success(), "learner: {}", learner.log());
+    let summary: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    assert_eq!(summary["updates"], 3);
+    let (st, _) = actor.expect_exit(Duration::from_secs(15));
+    assert!(st.success(), "late actor: {}", actor.log());
+}
+
+#[test]
+fn an_actor_waiting_for_weights_uses_no_cpu() {
+    let dir = temp_dir("wait-weights");
+    let run = dir.join("run");
+    let cfg = small_config(&dir, 512, 1, 50, "sync");
+    let id = run_id("wait-weights");
+    let learner = Proc::spawn(
+        "learner",
+        &mut learner_cmd(&id, &run, &["--config", cfg.to_str().unwrap()]),
+        &dir,
+    );
+    let actor = Proc::spawn("actor", &mut actor_cmd(&id, &[]), &dir);
+    assert!(
+        wait_until(Duration::from_secs(30), || metrics(&run).len() >= 1),
+        "no update: {}",
+        learner.log()
+    );
+    // Freeze the learner: the actor has sent its fragment and now waits for new weights.
+    learner.signal(libc::SIGSTOP);
+    std::thread::sleep(Duration::from_millis(300));
+    let before = actor.cpu_time();
+    std::thread::sleep(Duration::from_secs(3));
+    let used = actor.cpu_time() - before;
+    learner.signal(libc::SIGCONT);
+    assert!(
+        used <= Duration::from_millis(150),
+        "a waiting actor must block, not poll: {used:?} of CPU in 3 s"
+    );
+}
+
+#[test]
+fn killing_the_learner_ends_every_actor_with_an_error() {
+    let dir = temp_dir("kill-learner");
+    let run = dir.join("run");
+    let cfg = small_config(&dir, 512, 2, 1000, "sync");
+    let id = run_id("kill-learner");
+    let mut learner = Proc::spawn(
+        "learner",
+        &mut learner_cmd(&id, &run, &["--config", cfg.to_str().unwrap()]),
+        &dir,
+    );
+    let mut actors: Vec<Proc> = (0..2)
+        .map(|i| {
+            Proc::spawn(
+                &format!("actor-{i}"),
+                &mut actor_cmd(&id, &["--actor-id", &i.to_string()]),
+                &dir,
+            )
+        })
+        .collect();
+    assert!(
+        wait_until(Duration::from_secs(30), || metrics(&run).len() >= 1),
+        "no update: {}",
+        learner.log()
+    );
+    learner.kill();
+    let t0 = std::time::Instant::now();
+    for a in &mut actors {
+        let (st, _) = a.expect_exit(Duration::from_secs(10));
+        assert!(
+            !st.success(),
+            "{} must exit non-zero when the learner dies",
+            a.name
+        );
+        assert!(
+            a.log().contains("learner"),
+            "{} says why: {}",
+            a.name,
+            a.log()
+        );
+    }
+    assert!(t0.elapsed() <= Duration::from_secs(10));
+}

@@ -1,0 +1,29 @@
+//! Cross-process tests: the real `quadgain-learner`, `quadgain-actor` and `run-local.sh`
+//! binaries talking over real iceoryx2 services. Every child is killed when its test ends, and
+//! every wait has a watchdog: a test fails, it never hangs.
+
+mod faults;
+mod isolation;
+mod paper;
+mod runs;
+mod validation;
+
+use std::path::{Path, PathBuf};
+
+/// Write a small TOML config into `dir` and return its path: `n_steps` per env and fragment,
+/// `n_envs` environments per update, `updates` updates in all.
+pub fn small_config(
+    dir: &Path,
+    n_steps: usize,
+    n_envs: usize,
+    updates: usize,
+    mode: &str,
+) -> PathBuf {
+    let p = dir.join("test.toml");
+    let text = format!(
+        "[run]\nmode = \"{mode}\"\njoin_grace_s = 1.0\n\n[ppo]\nn_steps = {n_steps}\nn_envs = {n_envs}\ntotal_timesteps = {}\nn_epochs = 2\n",
+        n_steps * n_envs * updates
+    );
+    std::fs::write(&p, text).expect("temp dir is writable");
+    p
+}

@@ -220,3 +220,59 @@ impl InprocTrainer {
 fn obs_f32(obs: &[f64], env: usize) -> [f32; OBS_DIM] {
     core::array::from_fn(|i| obs[env * OBS_DIM + i] as f32)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::loss::{LossCoefs, LossWorkspace, Minibatch};
+
+    #[test]
+    fn stored_log_probs_and_values_match_the_loss_at_unchanged_params() {
+        // Right after a rollout the learner's parameters are the behaviour policy's, so the
+        // loss must see ratio = 1 and the rollout-time values for every stored sample: this
+        // catches storing clipped actions, misaligned obs/actions or a wrong log-prob.
+        let config = PpoConfig {
+            n_steps: 256,
+            ..PpoConfig::default()
+        };
+        let mut t = InprocTrainer::new(config).expect("valid config");
+        t.collect_rollout();
+        let b = &t.buffer;
+        assert!(
+            b.dones.iter().any(|&d| d),
+            "some episode should end within 768 steps"
+        );
+        assert!(
+            b.actions.iter().any(|a| a.abs() > 1.0),
+            "actions must be stored unclipped"
+        );
+        let n = 64;
+        let mut mb = Minibatch::<f32>::new(n);
+        let mut ws = LossWorkspace::<f32>::new(n);
+        let coefs = LossCoefs {
+            clip_range: 0.2,
+            vf_coef: 0.5,
+            ent_coef: 0.0,
+            normalize_advantage: true,
+        };
+        let idx: Vec<usize> = (0..b.len()).step_by(b.len() / n).take(n).collect();
+        b.gather(&idx, &mut mb);
+        let terms = ws.forward(t.ppo.params(), &mb, &coefs);
+        for (j, &k) in idx.iter().enumerate() {
+            assert!(
+                (ws.ratio[j] - 1.0).abs() < 1e-4,
+                "sample {k}: ratio {}",
+                ws.ratio[j]
+            );
+            let v = ws.fwd.value.out[(0, j)];
+            assert!(
+                (v - b.values[k]).abs() < 1e-4,
+                "sample {k}: value {v} vs {}",
+                b.values[k]
+            );
+        }
+        assert_eq!(terms.clip_fraction, 0.0);
+        assert!(terms.approx_kl.abs() < 1e-6);
+        assert_eq!(t.env_steps(), 768);
+    }
+}

@@ -1,24 +1,29 @@
-//! In-process training loop (VecEnv + PPO in one thread): a test aid and the reference semantics.
+//! In-process training loop (rollouts + PPO in one thread): a test aid and the reference
+//! semantics of the service.
 //!
 //! SB3's `collect_rollouts` / `train` cycle: each env keeps its episode across rollouts; per
-//! step the policy samples `a ~ N(μ, σ²)` (seeded ChaCha8, stream 1; the learner's RNG is
-//! stream 0), the **unclipped** sample and its log-prob and the value `V(s)` are stored, the
-//! clipped action goes to the env. Time-limit truncations add `γ·V(terminal obs)` to the
-//! reward (SPEC's endings are all terminations, so this never fires on the SPEC task). After
-//! `n_steps`, `V(next obs)` bootstraps GAE, masked where the last step ended an episode.
+//! step the policy samples `a ~ N(μ, σ²)`, the **unclipped** sample and its log-prob are
+//! stored, the clipped action goes to the env; `V(s)` is computed with the same parameters.
+//! After `n_steps`, `V(next obs)` bootstraps GAE, masked where the last step ended an episode.
 //! Training stops once `env_steps ≥ total_timesteps`, checked after each rollout.
+//!
+//! Environment `e` is collected exactly as actor `e` of a service run with one environment per
+//! actor collects it (the actor crate's [`Rollout`], sampler seeded from (seed, e, 0)), and the
+//! fragments go through the same [`assemble`] as in the learner process: so this loop and a
+//! sync service run with `n_envs` actors produce bit-identical parameters (a cross-process test
+//! checks it).
 
 use std::time::Instant;
 
-use quadgain_actor::{Outcome, QuadParams, Task, VecEnv, VecStep};
-use quadgain_protocol::mlp::{ForwardScratch, clip_action, value};
-use quadgain_protocol::{ACT_DIM, OBS_DIM};
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
+use quadgain_actor::rollout::Rollout;
+use quadgain_actor::{QuadParams, Task};
+use quadgain_protocol::OBS_DIM;
+use quadgain_protocol::message::StepRecord;
+use quadgain_protocol::mlp::ForwardScratch;
 use serde::Serialize;
 
+use crate::assemble::{FragmentRef, assemble};
 use crate::config::{ConfigError, PpoConfig};
-use crate::policy::sample;
 use crate::ppo::{Ppo, UpdateStats};
 use crate::rollout_buffer::RolloutBuffer;
 use crate::stats::{EpisodeStats, WindowCounts};
@@ -49,13 +54,12 @@ pub struct UpdateLog {
 /// Environment, learner and buffers of one in-process run.
 pub struct InprocTrainer {
     ppo: Ppo,
-    env: VecEnv,
-    step_out: VecStep,
+    /// One single-env rollout per environment, as actor `e` would run it.
+    rollouts: Vec<Rollout>,
+    records: Vec<Vec<StepRecord>>,
+    bootstrap: Vec<[[f32; OBS_DIM]; 1]>,
     buffer: RolloutBuffer,
     stats: EpisodeStats,
-    obs: Vec<f64>,
-    actions: Vec<f64>,
-    sampler: ChaCha8Rng,
     scratch: ForwardScratch<f32>,
     env_steps: u64,
     start: Instant,
@@ -77,25 +81,22 @@ impl InprocTrainer {
     ) -> Result<Self, ConfigError> {
         let ppo = Ppo::new(config)?;
         let c = ppo.config().clone();
-        let mut env = VecEnv::new(c.n_envs, params, task);
-        let mut obs = vec![0.0; c.n_envs * OBS_DIM];
-        env.reset(c.seed, &mut obs);
-        let mut sampler = ChaCha8Rng::seed_from_u64(c.seed);
-        sampler.set_stream(1);
         Ok(Self {
-            step_out: VecStep::new(c.n_envs),
+            rollouts: (0..c.n_envs)
+                .map(|e| Rollout::new(1, params, task, c.seed, e as u32))
+                .collect(),
+            records: (0..c.n_envs)
+                .map(|_| vec![StepRecord::default(); c.n_steps])
+                .collect(),
+            bootstrap: vec![[[0.0; OBS_DIM]; 1]; c.n_envs],
             buffer: RolloutBuffer::new(c.n_envs, c.n_steps),
             stats: EpisodeStats::new(),
-            actions: vec![0.0; c.n_envs * ACT_DIM],
             scratch: ForwardScratch::new(),
             env_steps: 0,
             start: Instant::now(),
             rollout_s: 0.0,
             update_s: 0.0,
             ppo,
-            env,
-            obs,
-            sampler,
         })
     }
 
@@ -129,54 +130,35 @@ impl InprocTrainer {
     pub fn collect_rollout(&mut self) {
         let t0 = Instant::now();
         let c = self.ppo.config();
-        let (n_envs, n_steps, gamma) = (c.n_envs, c.n_steps, c.gamma);
+        let (n_envs, n_steps) = (c.n_envs, c.n_steps);
+        let (gamma, gae_lambda) = (c.gamma, c.gae_lambda);
         let params = self.ppo.params();
-        for t in 0..n_steps {
-            for e in 0..n_envs {
-                let o = obs_f32(&self.obs, e);
-                let s = sample(params, &o, &mut self.scratch, &mut self.sampler);
-                let mut clipped = s.action;
-                clip_action(&mut clipped);
-                for (dst, &a) in self.actions[e * ACT_DIM..(e + 1) * ACT_DIM]
-                    .iter_mut()
-                    .zip(&clipped)
-                {
-                    *dst = f64::from(a);
-                }
-                // Stash what the buffer needs; reward and done follow after the step.
-                self.buffer
-                    .store(e, t, &o, &s.action, s.log_prob, s.value, 0.0, false);
-            }
-            self.env.step(&self.actions, &mut self.step_out);
-            for e in 0..n_envs {
-                let out = &self.step_out;
-                let mut reward = out.reward[e];
-                let done = out.terminated[e] || out.truncated[e];
-                if out.truncated[e] && !out.terminated[e] {
-                    let term = obs_f32(&out.terminal_obs, e);
-                    reward += gamma * f64::from(value(params, &term, &mut self.scratch));
-                }
-                let k = self.buffer.index(e, t);
-                self.buffer.rewards[k] = reward as f32;
-                self.buffer.dones[k] = done;
-                if done {
-                    let outcome = if out.truncated[e] && !out.terminated[e] {
-                        Outcome::None
-                    } else {
-                        out.outcome[e]
-                    };
-                    self.stats
-                        .record(outcome, out.episode_return[e], out.episode_len[e]);
-                }
-            }
-            self.obs.copy_from_slice(&self.step_out.obs);
+        for ((rollout, records), boot) in self
+            .rollouts
+            .iter_mut()
+            .zip(&mut self.records)
+            .zip(&mut self.bootstrap)
+        {
+            rollout.collect(params, n_steps, records, boot);
         }
-        for e in 0..n_envs {
-            let o = obs_f32(&self.obs, e);
-            self.buffer.bootstrap_values[e] = value(params, &o, &mut self.scratch);
-        }
+        let fragments = self
+            .records
+            .iter()
+            .zip(&self.bootstrap)
+            .map(|(records, boot)| FragmentRef {
+                n_envs: 1,
+                records,
+                bootstrap: boot,
+            });
+        assemble(
+            &mut self.buffer,
+            fragments,
+            params,
+            &mut self.scratch,
+            &mut self.stats,
+        );
         self.buffer
-            .compute_returns_and_advantages(gamma, self.ppo.config().gae_lambda);
+            .compute_returns_and_advantages(gamma, gae_lambda);
         self.env_steps += (n_envs * n_steps) as u64;
         self.rollout_s += t0.elapsed().as_secs_f64();
     }
@@ -214,11 +196,6 @@ impl InprocTrainer {
             on_update(&log);
         }
     }
-}
-
-#[inline]
-fn obs_f32(obs: &[f64], env: usize) -> [f32; OBS_DIM] {
-    core::array::from_fn(|i| obs[env * OBS_DIM + i] as f32)
 }
 
 #[cfg(test)]

@@ -4,25 +4,27 @@
 //! parameter vector of [`quadgain_protocol::layout`]:
 //! [`config`] (hyperparameters), [`init`] (orthogonal init), [`rollout_buffer`] and [`gae`]
 //! (samples and advantages), [`loss`] and [`backward`] (the loss and its hand-written
-//! gradient), [`adam`], [`ppo`] (the update), [`stats`] (episode counters), [`policy`]
-//! (sampling and the evaluation controller) and [`inproc`] (a single-process training loop).
+//! gradient), [`adam`], [`ppo`] (the update), [`stats`] (episode counters), [`assemble`]
+//! (fragments into a rollout buffer), [`inproc`] (a single-process training loop), and the
+//! learner process: [`run_config`] and [`service`].
 
 pub mod adam;
+pub mod assemble;
 pub mod backward;
 pub mod config;
 pub mod gae;
 pub mod init;
 pub mod inproc;
 pub mod loss;
-pub mod policy;
+
 pub mod ppo;
 pub mod rollout_buffer;
 pub mod stats;
 
 pub use config::{ConfigError, PpoConfig};
 pub use inproc::{InprocTrainer, UpdateLog};
-pub use policy::PolicyController;
 pub use ppo::{Ppo, PpoError, UpdateStats};
+pub use quadgain_actor::PolicyController;
 pub use rollout_buffer::RolloutBuffer;
 pub mod run_config;
 pub mod service;

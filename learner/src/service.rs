@@ -10,21 +10,20 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
-use quadgain_actor::Outcome;
-use quadgain_protocol::OBS_DIM;
 use quadgain_protocol::checkpoint::{Checkpoint, CheckpointError};
 use quadgain_protocol::layout::{LAYOUT_ID, N_PARAMS};
 use quadgain_protocol::message::{
     ControlMsg, FragmentExpectation, FragmentHeader, LEARNER_SENDER, MAGIC_CONTROL, MAGIC_WEIGHTS,
-    MsgHeader, RejectCounters, RejectReason, StepRecord, member_kind, monotonic_ns, outcome,
-    run_state, validate_fragment, validate_member, weights_crc32,
+    MsgHeader, RejectCounters, RejectReason, StepRecord, member_kind, monotonic_ns, run_state,
+    validate_fragment, validate_member, weights_crc32,
 };
-use quadgain_protocol::mlp::{ForwardScratch, value};
+use quadgain_protocol::mlp::ForwardScratch;
 use quadgain_protocol::transport::{
     LearnerPorts, RunDomain, TransportError, actor_id_of_node, wait_events,
 };
 use serde::Serialize;
 
+use crate::assemble::{FragmentRef, OutcomeCounts, assemble};
 use crate::ppo::{Ppo, PpoError, UpdateStats};
 use crate::rollout_buffer::RolloutBuffer;
 use crate::run_config::{Mode, RunConfig};
@@ -214,15 +213,6 @@ struct Learner {
     expected_envs: usize,
     /// When the roster last changed.
     roster_changed: Instant,
-}
-
-fn outcome_of(code: u8) -> Outcome {
-    match code {
-        outcome::SUCCESS => Outcome::Success,
-        outcome::DEVIATION => Outcome::Deviation,
-        outcome::TIMEOUT => Outcome::Timeout,
-        _ => Outcome::None,
-    }
 }
 
 impl Learner {
@@ -520,43 +510,32 @@ impl Learner {
         round
     }
 
-    fn train_on(&mut self, round: Vec<Fragment>) -> (UpdateStats, usize, f64, [u32; 3]) {
+    fn train_on(&mut self, round: Vec<Fragment>) -> (UpdateStats, usize, f64, OutcomeCounts) {
         let n_steps = self.opts.config.ppo.n_steps;
         let n_envs: usize = round.iter().map(|f| f.header.n_envs as usize).sum();
+        let n_fragments = round.len().max(1);
         let mut buffer = match self.buffer.take() {
             Some(b) if b.n_envs() == n_envs && b.n_steps() == n_steps => b,
             _ => RolloutBuffer::new(n_envs, n_steps),
         };
         let params = self.ppo.params();
         let current = self.ppo.policy_version();
-        let mut lag_sum = 0.0;
-        let mut counts = [0u32; 3];
-        let mut env = 0;
-        for f in &round {
-            lag_sum += (current - f.header.msg.policy_version) as f64;
-            for e in 0..f.header.n_envs as usize {
-                for t in 0..n_steps {
-                    let r = &f.records[e * n_steps + t];
-                    let v = value(params, &r.obs, &mut self.scratch);
-                    let done = r.done == 1;
-                    buffer.store(env, t, &r.obs, &r.action, r.log_prob, v, r.reward, done);
-                    if done {
-                        let o = outcome_of(r.outcome);
-                        match o {
-                            Outcome::Success => counts[0] += 1,
-                            Outcome::Deviation => counts[1] += 1,
-                            Outcome::Timeout => counts[2] += 1,
-                            Outcome::None => {}
-                        }
-                        self.stats
-                            .record(o, f64::from(r.episode_return), r.episode_len);
-                    }
-                }
-                let boot: &[f32; OBS_DIM] = &f.header.bootstrap_obs[e];
-                buffer.bootstrap_values[env] = value(params, boot, &mut self.scratch);
-                env += 1;
-            }
-        }
+        let lag_sum: f64 = round
+            .iter()
+            .map(|f| (current - f.header.msg.policy_version) as f64)
+            .sum();
+        let fragments = round.iter().map(|f| FragmentRef {
+            n_envs: f.header.n_envs as usize,
+            records: &f.records,
+            bootstrap: &f.header.bootstrap_obs,
+        });
+        let counts = assemble(
+            &mut buffer,
+            fragments,
+            params,
+            &mut self.scratch,
+            &mut self.stats,
+        );
         let c = &self.opts.config.ppo;
         buffer.compute_returns_and_advantages(c.gamma, c.gae_lambda);
         let stats = self.ppo.update(&buffer);
@@ -565,12 +544,7 @@ impl Learner {
         for f in round {
             self.pool.push(f.records);
         }
-        (
-            stats,
-            samples,
-            lag_sum / self.roster.len().max(1) as f64,
-            counts,
-        )
+        (stats, samples, lag_sum / n_fragments as f64, counts)
     }
 
     fn write_checkpoints(&self) -> Result<PathBuf, LearnerError> {
@@ -729,9 +703,9 @@ pub fn run_learner(
             wall_s,
             env_steps_per_s: l.env_steps as f64 / wall_s,
             samples,
-            successes: counts[0],
-            deviations: counts[1],
-            timeouts: counts[2],
+            successes: counts.successes,
+            deviations: counts.deviations,
+            timeouts: counts.timeouts,
             window_successes: window.as_ref().map(|w| w.successes),
             window_deviations: window.as_ref().map(|w| w.deviations),
             window_timeouts: window.as_ref().map(|w| w.timeouts),

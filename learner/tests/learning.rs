@@ -39,7 +39,8 @@ fn seed_0_lowers_ise_and_itse_by_40_percent_on_every_trajectory() {
     assert!(ev > 0.95, "final explained variance {ev}");
     assert!((0.8..0.98).contains(&std), "final policy std {std}");
 
-    let mut ctrl = PolicyController::new(trainer.ppo().params().to_vec());
+    let mut ctrl = PolicyController::new(trainer.ppo().params().to_vec())
+        .expect("the learner holds a full parameter vector");
     let report = evaluate(&mut ctrl, &QuadParams::default(), false);
     assert_eq!(report.trajectories.len(), 3);
     for t in &report.trajectories {

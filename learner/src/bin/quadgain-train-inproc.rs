@@ -101,7 +101,8 @@ fn main() -> Result<()> {
         .context("writing the training log")?;
         // Evaluate from the file, as the eval job would.
         let loaded = Checkpoint::load(&ckpt_path)?;
-        let mut ctrl = PolicyController::new(loaded.params);
+        let mut ctrl = PolicyController::new(loaded.params)
+            .expect("a verified checkpoint holds a full parameter vector");
         let report = evaluate(&mut ctrl, &QuadParams::default(), false);
         let total = trainer.stats().total();
         println!(

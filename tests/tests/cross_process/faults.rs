@@ -102,7 +102,7 @@ fn an_actor_waiting_for_weights_uses_no_cpu() {
     );
     let actor = Proc::spawn("actor", &mut actor_cmd(&id, &[]), &dir);
     assert!(
-        wait_until(Duration::from_secs(30), || metrics(&run).len() >= 1),
+        wait_until(Duration::from_secs(30), || !metrics(&run).is_empty()),
         "no update: {}",
         learner.log()
     );
@@ -140,7 +140,7 @@ fn killing_the_learner_ends_every_actor_with_an_error() {
         })
         .collect();
     assert!(
-        wait_until(Duration::from_secs(30), || metrics(&run).len() >= 1),
+        wait_until(Duration::from_secs(30), || !metrics(&run).is_empty()),
         "no update: {}",
         learner.log()
     );

@@ -103,3 +103,60 @@ fn the_same_sync_run_twice_is_bit_identical() {
         "metrics differ (timings aside)"
     );
 }
+
+#[test]
+fn a_sync_service_run_equals_the_in_process_reference_bit_for_bit() {
+    // Three actor processes × 1 env over iceoryx2 against the single-process loop of the
+    // learner crate with 3 envs: same seeds, same rollouts, same assembly, same updates.
+    let dir = temp_dir("equiv");
+    let run = dir.join("run");
+    let cfg_path = small_config(&dir, 512, 3, 4, "sync");
+    let id = run_id("equiv");
+    let mut learner = Proc::spawn(
+        "learner",
+        &mut learner_cmd(
+            &id,
+            &run,
+            &["--config", cfg_path.to_str().unwrap(), "--seed", "3"],
+        ),
+        &dir,
+    );
+    let _actors: Vec<Proc> = (0..3)
+        .map(|i| {
+            Proc::spawn(
+                &format!("actor-{i}"),
+                &mut actor_cmd(&id, &["--actor-id", &i.to_string()]),
+                &dir,
+            )
+        })
+        .collect();
+    let (st, _) = learner.expect_exit(Duration::from_secs(90));
+    assert!(st.success(), "learner: {}", learner.log());
+    let service =
+        quadgain_protocol::checkpoint::Checkpoint::load(&run.join("checkpoints/latest.ckpt"))
+            .expect("the run's final checkpoint loads");
+
+    let mut cfg = quadgain_learner::run_config::RunConfig::load(&cfg_path)
+        .unwrap()
+        .ppo;
+    cfg.seed = 3;
+    let mut reference = quadgain_learner::InprocTrainer::new(cfg).unwrap();
+    reference.run(|_| {});
+    assert_eq!(
+        reference.ppo().policy_version(),
+        service.header.policy_version
+    );
+    assert_eq!(reference.env_steps(), service.header.env_steps);
+    let differing = service
+        .params
+        .iter()
+        .zip(reference.ppo().params())
+        .filter(|(a, b)| a.to_bits() != b.to_bits())
+        .count();
+    assert_eq!(
+        differing,
+        0,
+        "{differing} of {} parameters differ",
+        service.params.len()
+    );
+}

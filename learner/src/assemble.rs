@@ -1,0 +1,91 @@
+//! Trajectory fragments → a PPO rollout buffer: values at rollout time, bootstrap values and
+//! episode statistics. The learner process and the in-process loop share this one path.
+
+use quadgain_actor::Outcome;
+use quadgain_protocol::OBS_DIM;
+use quadgain_protocol::message::{StepRecord, outcome};
+use quadgain_protocol::mlp::{ForwardScratch, value};
+
+use crate::rollout_buffer::RolloutBuffer;
+use crate::stats::EpisodeStats;
+
+/// One actor's fragment as received: `n_envs × n_steps` records, environment-major, and the
+/// observation after the last step of each environment.
+#[derive(Debug, Clone, Copy)]
+pub struct FragmentRef<'a> {
+    /// Environments in the fragment.
+    pub n_envs: usize,
+    /// The records, `n_envs × n_steps`.
+    pub records: &'a [StepRecord],
+    /// Bootstrap observations, at least `n_envs`.
+    pub bootstrap: &'a [[f32; OBS_DIM]],
+}
+
+/// Episodes that ended in one update, by outcome.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct OutcomeCounts {
+    /// Episodes that reached the goal.
+    pub successes: u32,
+    /// Episodes that strayed more than 10 m.
+    pub deviations: u32,
+    /// Episodes that ran out of time.
+    pub timeouts: u32,
+}
+
+/// The environment outcome of a wire outcome code.
+pub fn outcome_of(code: u8) -> Outcome {
+    match code {
+        outcome::SUCCESS => Outcome::Success,
+        outcome::DEVIATION => Outcome::Deviation,
+        outcome::TIMEOUT => Outcome::Timeout,
+        _ => Outcome::None,
+    }
+}
+
+/// Fill `buffer` from `fragments` in the order given (buffer env `k` is the `k`-th environment
+/// over all fragments): observations, unclipped actions, behaviour log-probs, rewards and done
+/// flags as recorded; `V(s)` and the bootstrap `V(s_n)` computed with `params` (the policy the
+/// samples were made with in sync mode). Finished episodes go into `stats`.
+///
+/// # Panics
+/// If the buffer's shape does not match the fragments (the caller sizes it from them).
+pub fn assemble<'a>(
+    buffer: &mut RolloutBuffer,
+    fragments: impl IntoIterator<Item = FragmentRef<'a>>,
+    params: &[f32],
+    scratch: &mut ForwardScratch<f32>,
+    stats: &mut EpisodeStats,
+) -> OutcomeCounts {
+    let n_steps = buffer.n_steps();
+    let mut counts = OutcomeCounts::default();
+    let mut env = 0;
+    for f in fragments {
+        assert_eq!(f.records.len(), f.n_envs * n_steps, "fragment shape");
+        for e in 0..f.n_envs {
+            for t in 0..n_steps {
+                let r = &f.records[e * n_steps + t];
+                let v = value(params, &r.obs, scratch);
+                let done = r.done == 1;
+                buffer.store(env, t, &r.obs, &r.action, r.log_prob, v, r.reward, done);
+                if done {
+                    let o = outcome_of(r.outcome);
+                    match o {
+                        Outcome::Success => counts.successes += 1,
+                        Outcome::Deviation => counts.deviations += 1,
+                        Outcome::Timeout => counts.timeouts += 1,
+                        Outcome::None => {}
+                    }
+                    stats.record(o, f64::from(r.episode_return), r.episode_len);
+                }
+            }
+            buffer.bootstrap_values[env] = value(params, &f.bootstrap[e], scratch);
+            env += 1;
+        }
+    }
+    assert_eq!(
+        env,
+        buffer.n_envs(),
+        "fragments fill every env of the buffer"
+    );
+    counts
+}

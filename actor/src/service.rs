@@ -144,8 +144,9 @@ struct Actor {
     weights_version: Option<u64>,
     control: Option<ControlMsg>,
     rollout: Option<Rollout>,
-    /// Fragments made with `weights_version`.
-    made_with_current: u32,
+    /// Fragments sent and not yet known to be consumed: +1 per send, −k when the weights
+    /// advance by k versions (each update consumes one fragment of every member).
+    outstanding: u32,
     fragment_seq: u64,
     member_seq: u64,
     summary: ActorSummary,
@@ -211,8 +212,13 @@ impl Actor {
             match validate_weights(&h, sample.payload(), key, LAYOUT_ID, N_PARAMS) {
                 Ok(()) if Some(h.msg.policy_version) > self.weights_version => {
                     self.params.copy_from_slice(sample.payload());
+                    if let Some(old) = self.weights_version {
+                        let advanced = h.msg.policy_version - old;
+                        self.outstanding = self
+                            .outstanding
+                            .saturating_sub(u32::try_from(advanced).unwrap_or(u32::MAX));
+                    }
                     self.weights_version = Some(h.msg.policy_version);
-                    self.made_with_current = 0;
                     tracing::debug!(version = h.msg.policy_version, "took up new weights");
                 }
                 Ok(()) => {}
@@ -226,13 +232,15 @@ impl Actor {
         Ok(shutdown)
     }
 
-    /// Whether the flow control lets this actor make one more fragment now.
+    /// Whether the flow control lets this actor make one more fragment now: in sync mode one
+    /// fragment at a time (the next waits for the weights it trained), in async mode one more
+    /// while the learner trains on the previous one — never a growing backlog.
     fn may_produce(&self) -> bool {
         let (Some(ctrl), Some(_)) = (&self.control, self.weights_version) else {
             return false;
         };
         let allowed = if ctrl.mode == mode::ASYNC { 2 } else { 1 };
-        self.made_with_current < allowed
+        self.outstanding < allowed
     }
 
     fn produce(&mut self) -> Result<(), ActorError> {
@@ -298,7 +306,7 @@ impl Actor {
             .wake_learner
             .notify()
             .map_err(|e| ActorError::Port(format!("notify learner: {e:?}")))?;
-        self.made_with_current += 1;
+        self.outstanding += 1;
         self.summary.fragments_sent += 1;
         Ok(())
     }
@@ -322,7 +330,7 @@ pub fn run_actor(cfg: &ActorConfig) -> Result<ActorSummary, ActorError> {
         weights_version: None,
         control: None,
         rollout: None,
-        made_with_current: 0,
+        outstanding: 0,
         fragment_seq: 0,
         member_seq: 0,
         summary: ActorSummary {

@@ -468,6 +468,28 @@ impl Learner {
         }
     }
 
+    /// Drop pending fragments that updates since their receipt made too old (async: more than
+    /// one version behind; sync: any older version) and count them.
+    fn drop_stale(&mut self) {
+        let current = self.ppo.policy_version();
+        let max_lag = match self.opts.config.run.mode {
+            Mode::Sync => 0,
+            Mode::Async => 1,
+        };
+        for m in self.roster.values_mut() {
+            let before = m.pending.len();
+            let pool = &mut self.pool;
+            m.pending.retain_mut(|f| {
+                let keep = f.header.msg.policy_version + max_lag >= current;
+                if !keep {
+                    pool.push(std::mem::take(&mut f.records));
+                }
+                keep
+            });
+            self.fragments_stale += (before - m.pending.len()) as u64;
+        }
+    }
+
     fn roster_envs(&self) -> usize {
         self.roster.values().map(|m| m.n_envs as usize).sum()
     }
@@ -478,6 +500,7 @@ impl Learner {
     /// With fewer, the learner waits until the roster has been unchanged for
     /// `run.join_grace_s` and then goes on with the actors it has (a late or lone actor).
     fn ready(&mut self) -> bool {
+        self.drop_stale();
         if self.roster.is_empty() || self.roster.values().any(|m| m.pending.is_empty()) {
             return false;
         }

@@ -168,6 +168,22 @@ impl RunDomain {
     }
 }
 
+impl RunDomain {
+    /// How many nodes of this domain are dead (crashed, resources not yet removed). Removes
+    /// nothing: for checks that cleanup happened.
+    pub fn dead_node_count(&self) -> Result<usize, TransportError> {
+        let mut dead = 0;
+        Node::<Ipc>::list(&self.config, |state| {
+            if matches!(state, NodeState::Dead(_)) {
+                dead += 1;
+            }
+            CallbackProgression::Continue
+        })
+        .map_err(ipc_err("list nodes"))?;
+        Ok(dead)
+    }
+}
+
 fn service_name(name: &str) -> Result<ServiceName, TransportError> {
     ServiceName::new(name).map_err(ipc_err("service name"))
 }

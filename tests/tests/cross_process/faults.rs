@@ -53,6 +53,14 @@ fn an_actor_killed_mid_run_does_not_stop_the_run() {
         let (st, _) = actors[i].expect_exit(Duration::from_secs(15));
         assert!(st.success(), "actor {i}: {}", actors[i].log());
     }
+    // The learner removed the killed actor's node and ports; the others left cleanly.
+    let domain = quadgain_protocol::transport::RunDomain::new(&id).unwrap();
+    assert_eq!(
+        domain.dead_node_count().unwrap(),
+        0,
+        "dead nodes were cleaned up"
+    );
+    assert!(domain.alive_nodes().unwrap().is_empty());
 }
 
 #[test]
@@ -161,4 +169,8 @@ fn killing_the_learner_ends_every_actor_with_an_error() {
         );
     }
     assert!(t0.elapsed() <= Duration::from_secs(10));
+    // The actors cleaned the dead learner's node on their way out (or the next run will).
+    let domain = quadgain_protocol::transport::RunDomain::new(&id).unwrap();
+    let _ = domain.alive_nodes();
+    assert_eq!(domain.dead_node_count().unwrap(), 0);
 }

@@ -160,3 +160,121 @@ fn a_sync_service_run_equals_the_in_process_reference_bit_for_bit() {
         service.params.len()
     );
 }
+
+#[test]
+fn an_async_run_trains_on_samples_at_most_one_version_old() {
+    let dir = temp_dir("async");
+    let run = dir.join("run");
+    let cfg = small_config(&dir, 512, 2, 8, "async");
+    let id = run_id("async");
+    let mut learner = Proc::spawn(
+        "learner",
+        &mut learner_cmd(&id, &run, &["--config", cfg.to_str().unwrap()]),
+        &dir,
+    );
+    let mut actors: Vec<Proc> = (0..2)
+        .map(|i| {
+            Proc::spawn(
+                &format!("actor-{i}"),
+                &mut actor_cmd(&id, &["--actor-id", &i.to_string()]),
+                &dir,
+            )
+        })
+        .collect();
+    let (st, out) = learner.expect_exit(Duration::from_secs(90));
+    assert!(st.success(), "learner: {}", learner.log());
+    let summary: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    assert_eq!(summary["updates"], 8);
+    let lags: Vec<f64> = metrics(&run)
+        .iter()
+        .map(|l| l["policy_lag_mean"].as_f64().unwrap())
+        .collect();
+    assert_eq!(
+        lags[0], 0.0,
+        "the first update trains on the initial policy's samples"
+    );
+    assert!(
+        lags.iter().all(|&l| l <= 1.0),
+        "never more than one version old: {lags:?}"
+    );
+    assert!(
+        lags.iter().any(|&l| l > 0.0),
+        "actors collect during updates, so some samples are one version old: {lags:?}"
+    );
+    for a in &mut actors {
+        let (st, _) = a.expect_exit(Duration::from_secs(15));
+        assert!(st.success(), "{}: {}", a.name, a.log());
+    }
+}
+
+#[test]
+fn ctrl_c_leaves_a_resumable_checkpoint_and_resume_reaches_the_same_total() {
+    use std::process::Command;
+    let dir = temp_dir("resume");
+    let run = dir.join("run");
+    let cfg = small_config(&dir, 512, 3, 400, "sync");
+    let mut first = Proc::spawn(
+        "run-local",
+        Command::new(repo_root().join("deploy/run-local.sh"))
+            .arg("--config")
+            .arg(&cfg)
+            .arg("--run-dir")
+            .arg(&run)
+            .arg("--no-eval"),
+        &dir,
+    );
+    assert!(
+        wait_until(Duration::from_secs(120), || metrics(&run).len() >= 3),
+        "no updates: {}",
+        first.log()
+    );
+    first.signal(libc::SIGINT);
+    let (st, _) = first.expect_exit(Duration::from_secs(30));
+    assert_eq!(st.code(), Some(130), "interrupted: {}", first.log());
+    assert!(
+        first.log().contains("--resume"),
+        "says how to resume: {}",
+        first.log()
+    );
+    let ckpt =
+        quadgain_protocol::checkpoint::Checkpoint::load(&run.join("checkpoints/latest.ckpt"))
+            .expect("the checkpoint left by Ctrl-C loads");
+    let done = ckpt.header.update_index;
+    assert!(
+        done >= 3 && done < 400,
+        "stopped mid-run after {done} updates"
+    );
+    let lines_before = metrics(&run).len() as u64;
+    assert!(
+        lines_before <= done + 1 && lines_before >= done,
+        "at most the update in progress is lost: {lines_before} lines, {done} checkpointed"
+    );
+
+    let mut second = Proc::spawn(
+        "run-local-resume",
+        Command::new(repo_root().join("deploy/run-local.sh"))
+            .arg("--resume")
+            .arg(&run)
+            .arg("--no-eval"),
+        &dir,
+    );
+    let (st, _) = second.expect_exit(Duration::from_secs(300));
+    assert!(st.success(), "resume: {}", second.log());
+    let m = metrics(&run);
+    let last = m.last().unwrap();
+    assert_eq!(last["update"], 400);
+    assert_eq!(
+        last["env_steps"],
+        400 * 3 * 512,
+        "the same total as planned"
+    );
+    let resumed_first = m
+        .iter()
+        .map(|l| l["update"].as_u64().unwrap())
+        .find(|&u| u == done + 1);
+    assert!(
+        resumed_first.is_some(),
+        "resume continues at update {}",
+        done + 1
+    );
+}

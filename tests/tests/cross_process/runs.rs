@@ -241,7 +241,7 @@ fn ctrl_c_leaves_a_resumable_checkpoint_and_resume_reaches_the_same_total() {
             .expect("the checkpoint left by Ctrl-C loads");
     let done = ckpt.header.update_index;
     assert!(
-        done >= 3 && done < 400,
+        (3..400).contains(&done),
         "stopped mid-run after {done} updates"
     );
     let lines_before = metrics(&run).len() as u64;

@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use quadgain_actor::{QuadParams, evaluate};
+use quadgain_actor::{EvalReport, QuadParams, evaluate};
 use quadgain_learner::{InprocTrainer, PolicyController, PpoConfig};
 use quadgain_protocol::checkpoint::Checkpoint;
 
@@ -28,6 +28,9 @@ struct Args {
     /// Print only the final table.
     #[arg(long)]
     quiet: bool,
+    /// Seeds trained at once, one per thread, 1..=64 [default: the cores available].
+    #[arg(long)]
+    jobs: Option<usize>,
 }
 
 fn main() -> Result<()> {
@@ -45,78 +48,39 @@ fn main() -> Result<()> {
     std::fs::create_dir_all(&args.out_dir)
         .with_context(|| format!("creating {}", args.out_dir.display()))?;
 
+    let jobs = args
+        .jobs
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    if !(1..=64).contains(&jobs) {
+        anyhow::bail!("--jobs {jobs} is out of range: allowed 1..=64");
+    }
+    // Each seed is an independent run: `jobs` threads take seeds from a shared counter.
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let results = std::sync::Mutex::new(Vec::new());
+    std::thread::scope(|scope| {
+        for _ in 0..jobs.min(args.seeds.len()) {
+            scope.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    let Some(&seed) = args.seeds.get(i) else {
+                        break;
+                    };
+                    let r = train_seed(seed, &base, &args);
+                    results
+                        .lock()
+                        .expect("no thread panics while holding the results lock")
+                        .push((seed, r));
+                }
+            });
+        }
+    });
     let mut rows = Vec::new();
-    for &seed in &args.seeds {
-        let config = PpoConfig {
-            seed,
-            ..base.clone()
-        };
-        let start = Instant::now();
-        let mut trainer = InprocTrainer::new(config)?;
-        let mut log_lines = String::new();
-        trainer.run(|log| {
-            log_lines.push_str(&serde_json::to_string(log).unwrap_or_default());
-            log_lines.push('\n');
-            if args.quiet {
-                return;
-            }
-            let t = &log.train;
-            print!(
-                "seed {seed} upd {:>3} steps {:>6} ep_rew {:>8.3} ep_len {:>5.0} ev {:>6.3} \
-                 vloss {:>8.4} pg {:>7.4} kl {:.4} clip {:.3} std {:.3} fps {:>6.0}",
-                log.update,
-                log.env_steps,
-                log.ep_rew_mean.unwrap_or(f64::NAN),
-                log.ep_len_mean.unwrap_or(f64::NAN),
-                t.explained_variance,
-                t.value_loss,
-                t.policy_gradient_loss,
-                t.approx_kl,
-                t.clip_fraction,
-                t.std,
-                log.fps
-            );
-            if let Some(w) = log.window {
-                print!(
-                    " | window: {} success, {} deviation, {} timeout, mean return {:.3}",
-                    w.successes,
-                    w.deviations,
-                    w.timeouts,
-                    w.mean_return().unwrap_or(f64::NAN)
-                );
-            }
-            println!();
-        });
-        let wall = start.elapsed().as_secs_f64();
-        let (rollout_s, update_s) = trainer.timings();
-        let ckpt_path = args.out_dir.join(format!("seed{seed}.ckpt"));
-        trainer
-            .ppo()
-            .checkpoint(trainer.env_steps())
-            .save(&ckpt_path)?;
-        std::fs::write(
-            args.out_dir.join(format!("seed{seed}.log.jsonl")),
-            log_lines,
-        )
-        .context("writing the training log")?;
-        // Evaluate from the file, as the eval job would.
-        let loaded = Checkpoint::load(&ckpt_path)?;
-        let mut ctrl = PolicyController::new(loaded.params)
-            .expect("a verified checkpoint holds a full parameter vector");
-        let report = evaluate(&mut ctrl, &QuadParams::default(), false);
-        let total = trainer.stats().total();
-        println!(
-            "seed {seed}: {} updates, {} steps, {wall:.1} s (rollouts {rollout_s:.1} s, updates \
-             {update_s:.1} s); episodes {} ({} success, {} deviation, {} timeout); checkpoint {}",
-            trainer.ppo().policy_version(),
-            trainer.env_steps(),
-            total.episodes(),
-            total.successes,
-            total.deviations,
-            total.timeouts,
-            ckpt_path.display()
-        );
-        rows.push((seed, wall, report));
+    let mut results = results
+        .into_inner()
+        .expect("every training thread has finished");
+    results.sort_by_key(|(seed, _)| *seed);
+    for (_, r) in results {
+        rows.push(r?);
     }
 
     println!(
@@ -140,5 +104,116 @@ fn main() -> Result<()> {
     for (seed, wall, _) in &rows {
         println!("seed {seed}: wall time {wall:.1} s");
     }
+    summarise(&rows);
     Ok(())
+}
+
+/// Pass rate of the paper's criterion (ISE and ITSE ≥ 40 % lower on every trajectory) and the
+/// mean and median change per trajectory over the seeds run.
+fn summarise(rows: &[(u64, f64, EvalReport)]) {
+    if rows.is_empty() {
+        return;
+    }
+    let passing: Vec<u64> = rows
+        .iter()
+        .filter(|(_, _, r)| {
+            r.trajectories
+                .iter()
+                .all(|t| t.ise_change_pct <= -40.0 && t.itse_change_pct <= -40.0)
+        })
+        .map(|(s, _, _)| *s)
+        .collect();
+    println!(
+        "\n{} of {} seeds lower ISE and ITSE by >= 40 % on every trajectory (passing: {passing:?})",
+        passing.len(),
+        rows.len()
+    );
+    for (k, t0) in rows[0].2.trajectories.iter().enumerate() {
+        let mut v: Vec<f64> = rows
+            .iter()
+            .map(|(_, _, r)| r.trajectories[k].ise_change_pct)
+            .collect();
+        v.sort_by(f64::total_cmp);
+        let mean = v.iter().sum::<f64>() / v.len() as f64;
+        println!(
+            "{:<13} ΔISE mean {mean:+.1} %, median {:+.1} %, worst {:+.1} %, best {:+.1} %",
+            t0.name,
+            v[v.len() / 2],
+            v[v.len() - 1],
+            v[0]
+        );
+    }
+}
+
+fn train_seed(seed: u64, base: &PpoConfig, args: &Args) -> Result<(u64, f64, EvalReport)> {
+    let config = PpoConfig {
+        seed,
+        ..base.clone()
+    };
+    let start = Instant::now();
+    let mut trainer = InprocTrainer::new(config)?;
+    let mut log_lines = String::new();
+    trainer.run(|log| {
+        log_lines.push_str(&serde_json::to_string(log).unwrap_or_default());
+        log_lines.push('\n');
+        if args.quiet {
+            return;
+        }
+        let t = &log.train;
+        print!(
+            "seed {seed} upd {:>3} steps {:>6} ep_rew {:>8.3} ep_len {:>5.0} ev {:>6.3} \
+                 vloss {:>8.4} pg {:>7.4} kl {:.4} clip {:.3} std {:.3} fps {:>6.0}",
+            log.update,
+            log.env_steps,
+            log.ep_rew_mean.unwrap_or(f64::NAN),
+            log.ep_len_mean.unwrap_or(f64::NAN),
+            t.explained_variance,
+            t.value_loss,
+            t.policy_gradient_loss,
+            t.approx_kl,
+            t.clip_fraction,
+            t.std,
+            log.fps
+        );
+        if let Some(w) = log.window {
+            print!(
+                " | window: {} success, {} deviation, {} timeout, mean return {:.3}",
+                w.successes,
+                w.deviations,
+                w.timeouts,
+                w.mean_return().unwrap_or(f64::NAN)
+            );
+        }
+        println!();
+    });
+    let wall = start.elapsed().as_secs_f64();
+    let (rollout_s, update_s) = trainer.timings();
+    let ckpt_path = args.out_dir.join(format!("seed{seed}.ckpt"));
+    trainer
+        .ppo()
+        .checkpoint(trainer.env_steps())
+        .save(&ckpt_path)?;
+    std::fs::write(
+        args.out_dir.join(format!("seed{seed}.log.jsonl")),
+        log_lines,
+    )
+    .context("writing the training log")?;
+    // Evaluate from the file, as the eval job would.
+    let loaded = Checkpoint::load(&ckpt_path)?;
+    let mut ctrl = PolicyController::new(loaded.params)
+        .expect("a verified checkpoint holds a full parameter vector");
+    let report = evaluate(&mut ctrl, &QuadParams::default(), false);
+    let total = trainer.stats().total();
+    println!(
+        "seed {seed}: {} updates, {} steps, {wall:.1} s (rollouts {rollout_s:.1} s, updates \
+             {update_s:.1} s); episodes {} ({} success, {} deviation, {} timeout); checkpoint {}",
+        trainer.ppo().policy_version(),
+        trainer.env_steps(),
+        total.episodes(),
+        total.successes,
+        total.deviations,
+        total.timeouts,
+        ckpt_path.display()
+    );
+    Ok((seed, wall, report))
 }

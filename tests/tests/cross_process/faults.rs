@@ -33,6 +33,15 @@ fn an_actor_killed_mid_run_does_not_stop_the_run() {
         learner.log()
     );
     actors[1].signal(libc::SIGKILL);
+    let killed = std::time::Instant::now();
+    assert!(
+        wait_until(Duration::from_secs(2), || learner
+            .log()
+            .contains("actor is gone")),
+        "the learner notices the death within 2 s: {}",
+        learner.log()
+    );
+    eprintln!("death noticed after {:?}", killed.elapsed());
     let (st, out) = learner.expect_exit(Duration::from_secs(120));
     assert!(st.success(), "learner failed: {}", learner.log());
     let summary: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
@@ -43,11 +52,6 @@ fn an_actor_killed_mid_run_does_not_stop_the_run() {
         m.last().unwrap()["actors_alive"],
         2,
         "the dead actor was dropped"
-    );
-    assert!(
-        learner.log().contains("actor is gone"),
-        "the learner notices the death: {}",
-        learner.log()
     );
     for i in [0, 2] {
         let (st, _) = actors[i].expect_exit(Duration::from_secs(15));

@@ -278,3 +278,46 @@ fn ctrl_c_leaves_a_resumable_checkpoint_and_resume_reaches_the_same_total() {
         done + 1
     );
 }
+
+#[test]
+fn bad_flags_and_config_values_name_the_key_and_the_allowed_range() {
+    use std::process::Command;
+    let dir = temp_dir("badcfg");
+    let cases: [(&[&str], &str, &str); 3] = [
+        (
+            &["--envs-per-actor", "0"],
+            "run.envs_per_actor = 0",
+            "1..=32",
+        ),
+        (&["--actors", "65"], "run.actors = 65", "0..=64"),
+        (&["--mode", "fast"], "fast", "sync, async"),
+    ];
+    for (args, key, range) in cases {
+        let out = Command::new(repo_root().join("deploy/run-local.sh"))
+            .args(args)
+            .arg("--run-dir")
+            .arg(dir.join("never"))
+            .output()
+            .expect("run-local.sh runs");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(key) && err.contains(range), "{args:?}: {err}");
+    }
+    let bad = dir.join("bad.toml");
+    std::fs::write(&bad, "[ppo]\nlearnin_rate = 0.1\n").unwrap();
+    let out = Command::new(repo_root().join("deploy/run-local.sh"))
+        .arg("--config")
+        .arg(&bad)
+        .output()
+        .expect("run-local.sh runs");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("learnin_rate") && err.contains("bad.toml"),
+        "{err}"
+    );
+    assert!(
+        !dir.join("never").exists(),
+        "nothing is started on a bad config"
+    );
+}

@@ -241,3 +241,42 @@ pub fn text(o: &Output) -> (String, String) {
         String::from_utf8_lossy(&o.stderr).into_owned(),
     )
 }
+
+/// A learner and `n_actors` actors (ids 0..n) of run `id` in `run_dir`, learner flags
+/// `learner_args`; every process logs into `log_dir`.
+pub fn start_run(
+    id: &str,
+    run_dir: &Path,
+    log_dir: &Path,
+    learner_args: &[&str],
+    n_actors: u32,
+) -> (Proc, Vec<Proc>) {
+    let learner = Proc::spawn(
+        "learner",
+        &mut learner_cmd(id, run_dir, learner_args),
+        log_dir,
+    );
+    let actors = (0..n_actors)
+        .map(|i| {
+            Proc::spawn(
+                &format!("actor-{i}"),
+                &mut actor_cmd(id, &["--actor-id", &i.to_string()]),
+                log_dir,
+            )
+        })
+        .collect();
+    (learner, actors)
+}
+
+/// Wait for every actor to exit and assert each exited 0.
+pub fn expect_actors_exit_cleanly(actors: &mut [Proc], timeout: Duration) {
+    for a in actors {
+        let (st, _) = a.expect_exit(timeout);
+        assert!(
+            st.success(),
+            "{} should exit 0 on shutdown: {}",
+            a.name,
+            a.log()
+        );
+    }
+}

@@ -13,20 +13,8 @@ fn an_actor_killed_mid_run_does_not_stop_the_run() {
     let run = dir.join("run");
     let cfg = small_config(&dir, 1024, 3, 12, "sync");
     let id = run_id("kill-actor");
-    let mut learner = Proc::spawn(
-        "learner",
-        &mut learner_cmd(&id, &run, &["--config", cfg.to_str().unwrap()]),
-        &dir,
-    );
-    let mut actors: Vec<Proc> = (0..3)
-        .map(|i| {
-            Proc::spawn(
-                &format!("actor-{i}"),
-                &mut actor_cmd(&id, &["--actor-id", &i.to_string()]),
-                &dir,
-            )
-        })
-        .collect();
+    let (mut learner, mut actors) =
+        start_run(&id, &run, &dir, &["--config", cfg.to_str().unwrap()], 3);
     assert!(
         wait_until(Duration::from_secs(60), || metrics(&run).len() >= 2),
         "no update within 60 s: {}",
@@ -137,20 +125,8 @@ fn killing_the_learner_ends_every_actor_with_an_error() {
     let run = dir.join("run");
     let cfg = small_config(&dir, 512, 2, 1000, "sync");
     let id = run_id("kill-learner");
-    let mut learner = Proc::spawn(
-        "learner",
-        &mut learner_cmd(&id, &run, &["--config", cfg.to_str().unwrap()]),
-        &dir,
-    );
-    let mut actors: Vec<Proc> = (0..2)
-        .map(|i| {
-            Proc::spawn(
-                &format!("actor-{i}"),
-                &mut actor_cmd(&id, &["--actor-id", &i.to_string()]),
-                &dir,
-            )
-        })
-        .collect();
+    let (mut learner, mut actors) =
+        start_run(&id, &run, &dir, &["--config", cfg.to_str().unwrap()], 2);
     assert!(
         wait_until(Duration::from_secs(30), || !metrics(&run).is_empty()),
         "no update: {}",

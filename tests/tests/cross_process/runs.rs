@@ -11,31 +11,11 @@ fn short_run(tag: &str) -> (std::path::PathBuf, serde_json::Value) {
     let run = dir.join("run");
     let cfg = small_config(&dir, 512, 3, 5, "sync");
     let id = run_id(tag);
-    let mut learner = Proc::spawn(
-        "learner",
-        &mut learner_cmd(&id, &run, &["--config", cfg.to_str().unwrap()]),
-        &dir,
-    );
-    let mut actors: Vec<Proc> = (0..3)
-        .map(|i| {
-            Proc::spawn(
-                &format!("actor-{i}"),
-                &mut actor_cmd(&id, &["--actor-id", &i.to_string()]),
-                &dir,
-            )
-        })
-        .collect();
+    let (mut learner, mut actors) =
+        start_run(&id, &run, &dir, &["--config", cfg.to_str().unwrap()], 3);
     let (st, out) = learner.expect_exit(Duration::from_secs(90));
     assert!(st.success(), "learner failed: {}", learner.log());
-    for a in &mut actors {
-        let (st, _) = a.expect_exit(Duration::from_secs(15));
-        assert!(
-            st.success(),
-            "{} should exit 0 on shutdown: {}",
-            a.name,
-            a.log()
-        );
-    }
+    expect_actors_exit_cleanly(&mut actors, Duration::from_secs(15));
     let summary: serde_json::Value =
         serde_json::from_str(out.trim()).expect("the learner prints its summary as JSON");
     (run, summary)
@@ -112,24 +92,13 @@ fn a_sync_service_run_equals_the_in_process_reference_bit_for_bit() {
     let run = dir.join("run");
     let cfg_path = small_config(&dir, 512, 3, 4, "sync");
     let id = run_id("equiv");
-    let mut learner = Proc::spawn(
-        "learner",
-        &mut learner_cmd(
-            &id,
-            &run,
-            &["--config", cfg_path.to_str().unwrap(), "--seed", "3"],
-        ),
+    let (mut learner, _actors) = start_run(
+        &id,
+        &run,
         &dir,
+        &["--config", cfg_path.to_str().unwrap(), "--seed", "3"],
+        3,
     );
-    let _actors: Vec<Proc> = (0..3)
-        .map(|i| {
-            Proc::spawn(
-                &format!("actor-{i}"),
-                &mut actor_cmd(&id, &["--actor-id", &i.to_string()]),
-                &dir,
-            )
-        })
-        .collect();
     let (st, _) = learner.expect_exit(Duration::from_secs(90));
     assert!(st.success(), "learner: {}", learner.log());
     let service =
@@ -167,20 +136,8 @@ fn an_async_run_trains_on_samples_at_most_one_version_old() {
     let run = dir.join("run");
     let cfg = small_config(&dir, 512, 2, 8, "async");
     let id = run_id("async");
-    let mut learner = Proc::spawn(
-        "learner",
-        &mut learner_cmd(&id, &run, &["--config", cfg.to_str().unwrap()]),
-        &dir,
-    );
-    let mut actors: Vec<Proc> = (0..2)
-        .map(|i| {
-            Proc::spawn(
-                &format!("actor-{i}"),
-                &mut actor_cmd(&id, &["--actor-id", &i.to_string()]),
-                &dir,
-            )
-        })
-        .collect();
+    let (mut learner, mut actors) =
+        start_run(&id, &run, &dir, &["--config", cfg.to_str().unwrap()], 2);
     let (st, out) = learner.expect_exit(Duration::from_secs(90));
     assert!(st.success(), "learner: {}", learner.log());
     let summary: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
@@ -201,10 +158,7 @@ fn an_async_run_trains_on_samples_at_most_one_version_old() {
         lags.iter().any(|&l| l > 0.0),
         "actors collect during updates, so some samples are one version old: {lags:?}"
     );
-    for a in &mut actors {
-        let (st, _) = a.expect_exit(Duration::from_secs(15));
-        assert!(st.success(), "{}: {}", a.name, a.log());
-    }
+    expect_actors_exit_cleanly(&mut actors, Duration::from_secs(15));
 }
 
 #[test]

@@ -8,7 +8,7 @@ use quadgain_protocol::OBS_DIM;
 use quadgain_protocol::layout::{LAYOUT_ID, N_PARAMS};
 use quadgain_protocol::message::{
     ControlMsg, MAGIC_FRAGMENT, MAGIC_MEMBER, MAX_ENVS_PER_ACTOR, MemberMsg, MsgHeader,
-    RejectCounters, member_kind, mode, run_state, validate_control, validate_weights,
+    RejectCounters, member_kind, mode, monotonic_ns, run_state, validate_control, validate_weights,
 };
 use quadgain_protocol::transport::{
     ActorPorts, FragmentPublisher, LEARNER_NODE, RunDomain, TransportError, actor_id_of_node,
@@ -142,6 +142,8 @@ struct Actor {
     n_envs: usize,
     params: Vec<f32>,
     weights_version: Option<u64>,
+    /// Learner send → pickup latency of the current weights, ns.
+    weights_latency_ns: u64,
     control: Option<ControlMsg>,
     rollout: Option<Rollout>,
     /// Fragments sent and not yet known to be consumed: +1 per send, −k when the weights
@@ -218,7 +220,15 @@ impl Actor {
                             .outstanding
                             .saturating_sub(u32::try_from(advanced).unwrap_or(u32::MAX));
                     }
+                    // The first weights an actor takes may be history published long before
+                    // it joined: that is no transport latency, so it is not reported.
+                    self.weights_latency_ns = if self.weights_version.is_some() {
+                        monotonic_ns().saturating_sub(h.msg.sent_at_ns)
+                    } else {
+                        0
+                    };
                     self.weights_version = Some(h.msg.policy_version);
+
                     tracing::debug!(version = h.msg.policy_version, "took up new weights");
                 }
                 Ok(()) => {}
@@ -272,11 +282,15 @@ impl Actor {
             .loan_slice(n_envs * n_steps)
             .map_err(|e| ActorError::Port(format!("loan fragment: {e:?}")))?;
         let mut bootstrap = [[0.0f32; OBS_DIM]; MAX_ENVS_PER_ACTOR];
+        let t0 = monotonic_ns();
         rollout.collect(&self.params, n_steps, sample.payload_mut(), &mut bootstrap);
+        let collect_ns = monotonic_ns().saturating_sub(t0);
         let h = sample.user_header_mut();
         h.n_envs = n_envs as u32;
         h.n_steps = n_steps as u32;
         h.actor_env_steps = steps_before;
+        h.collect_ns = collect_ns;
+        h.weights_latency_ns = self.weights_latency_ns;
         h.bootstrap_obs = bootstrap;
         h.msg = MsgHeader::new(
             MAGIC_FRAGMENT,
@@ -328,6 +342,7 @@ pub fn run_actor(cfg: &ActorConfig) -> Result<ActorSummary, ActorError> {
         n_envs: cfg.n_envs,
         params: vec![0.0; N_PARAMS],
         weights_version: None,
+        weights_latency_ns: 0,
         control: None,
         rollout: None,
         outstanding: 0,

@@ -11,6 +11,7 @@
 pub mod adam;
 pub mod assemble;
 pub mod backward;
+pub mod breakdown;
 pub mod config;
 pub mod gae;
 pub mod init;

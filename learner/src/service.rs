@@ -24,6 +24,7 @@ use quadgain_protocol::transport::{
 use serde::Serialize;
 
 use crate::assemble::{FragmentRef, OutcomeCounts, assemble};
+use crate::breakdown::{Breakdown, BreakdownSummary};
 use crate::ppo::{Ppo, PpoError, UpdateStats};
 use crate::rollout_buffer::RolloutBuffer;
 use crate::run_config::{Mode, RunConfig};
@@ -42,6 +43,8 @@ pub struct LearnerOptions {
     pub resume: bool,
     /// Draw a progress bar (when stderr is a terminal).
     pub progress: bool,
+    /// When the process started (for the start-up share of the time breakdown).
+    pub started: Instant,
 }
 
 /// Why the learner stopped early.
@@ -108,6 +111,8 @@ pub struct LearnerSummary {
     pub fragments_stale: u64,
     /// Path of the final checkpoint.
     pub final_checkpoint: String,
+    /// Where the time went.
+    pub breakdown: Option<BreakdownSummary>,
 }
 
 /// A fragment copied out of shared memory (validated on the copy, so a writer cannot change it
@@ -160,7 +165,10 @@ struct MetricsLine {
     policy_lag_mean: f64,
     ipc_latency_us_max: f64,
     wait_s: f64,
+    rollout_s: f64,
+    assemble_s: f64,
     update_s: f64,
+    io_s: f64,
 }
 
 /// Paths inside a run directory.
@@ -213,6 +221,8 @@ struct Learner {
     expected_envs: usize,
     /// When the roster last changed.
     roster_changed: Instant,
+    /// Where the time goes.
+    times: Breakdown,
 }
 
 impl Learner {
@@ -264,6 +274,7 @@ impl Learner {
             .loan_slice(N_PARAMS)
             .map_err(|e| LearnerError::Port(format!("loan weights: {e:?}")))?;
         sample.payload_mut().copy_from_slice(params);
+        let crc32 = weights_crc32(params);
         *sample.user_header_mut() = quadgain_protocol::message::WeightsHeader {
             msg: MsgHeader::new(
                 MAGIC_WEIGHTS,
@@ -274,7 +285,7 @@ impl Learner {
             ),
             layout_id: LAYOUT_ID,
             n_params: N_PARAMS as u32,
-            crc32: weights_crc32(params),
+            crc32,
         };
         self.weights_seq += 1;
         sample
@@ -534,6 +545,7 @@ impl Learner {
     }
 
     fn train_on(&mut self, round: Vec<Fragment>) -> (UpdateStats, usize, f64, OutcomeCounts) {
+        let t_assemble = Instant::now();
         let n_steps = self.opts.config.ppo.n_steps;
         let n_envs: usize = round.iter().map(|f| f.header.n_envs as usize).sum();
         let n_fragments = round.len().max(1);
@@ -561,7 +573,10 @@ impl Learner {
         );
         let c = &self.opts.config.ppo;
         buffer.compute_returns_and_advantages(c.gamma, c.gae_lambda);
+        self.times.assemble_s += t_assemble.elapsed().as_secs_f64();
+        let t_update = Instant::now();
         let stats = self.ppo.update(&buffer);
+        self.times.update_s += t_update.elapsed().as_secs_f64();
         let samples = buffer.len();
         self.buffer = Some(buffer);
         for f in round {
@@ -588,6 +603,7 @@ pub fn run_learner(
     opts: LearnerOptions,
     stop: Arc<AtomicBool>,
 ) -> Result<LearnerSummary, LearnerError> {
+    let started = opts.started;
     let run_dir = opts.run_dir.clone();
     fs::create_dir_all(paths::checkpoints(&run_dir)).map_err(io_err(&run_dir))?;
     let cfg_path = paths::config(&run_dir);
@@ -644,10 +660,12 @@ pub fn run_learner(
         pool: Vec::new(),
         expected_envs: 0,
         roster_changed: Instant::now(),
+        times: Breakdown::default(),
     };
     l.expected_envs = l.opts.config.ppo.n_envs;
     l.publish_control(run_state::RUNNING)?;
     l.publish_weights()?;
+    l.times.startup_s = started.elapsed().as_secs_f64();
     tracing::info!(
         run_id = %l.opts.run_id,
         mode = ?l.opts.config.run.mode,
@@ -702,17 +720,32 @@ pub fn run_learner(
             continue;
         }
         let wait_s = wait_start.elapsed().as_secs_f64();
+        l.times.wait_s += wait_s;
         let round = l.take_round();
-        let ipc_latency_us_max = round
-            .iter()
-            .map(|f| f.received_ns.saturating_sub(f.header.msg.sent_at_ns) as f64 / 1e3)
-            .fold(0.0, f64::max);
-        let t_update = Instant::now();
+        let mut ipc_latency_us_max: f64 = 0.0;
+        let mut rollout_s: f64 = 0.0;
+        for f in &round {
+            let us = f.received_ns.saturating_sub(f.header.msg.sent_at_ns) as f64 / 1e3;
+            ipc_latency_us_max = ipc_latency_us_max.max(us);
+            l.times.fragment_latency_us.push(us);
+            if f.header.weights_latency_ns > 0 {
+                l.times
+                    .weights_latency_us
+                    .push(f.header.weights_latency_ns as f64 / 1e3);
+            }
+            rollout_s = rollout_s.max(f.header.collect_ns as f64 / 1e9);
+        }
+        l.times.rollout_s += rollout_s;
+        let (assemble_before, update_before) = (l.times.assemble_s, l.times.update_s);
         let (train, samples, policy_lag_mean, counts) = l.train_on(round);
-        let update_s = t_update.elapsed().as_secs_f64();
+        let assemble_s = l.times.assemble_s - assemble_before;
+        let update_s = l.times.update_s - update_before;
         l.env_steps += samples as u64;
+        let t_publish = Instant::now();
         l.publish_weights()?;
+        l.times.publish_s += t_publish.elapsed().as_secs_f64();
         wait_start = Instant::now();
+        let t_io = Instant::now();
         latest_ckpt = l.write_checkpoints()?;
         let update = l.ppo.policy_version();
         let window = update
@@ -750,10 +783,14 @@ pub fn run_learner(
             policy_lag_mean,
             ipc_latency_us_max,
             wait_s,
+            rollout_s,
+            assemble_s,
             update_s,
+            io_s: t_io.elapsed().as_secs_f64(),
         };
         let json = serde_json::to_string(&line).expect("metrics are plain numbers");
         writeln!(l.metrics, "{json}").map_err(io_err(&metrics_path))?;
+        l.times.io_s += t_io.elapsed().as_secs_f64();
         bar.set_position(l.env_steps.min(total));
         bar.set_message(format!(
             "update {update}, EV {:.2}",
@@ -792,7 +829,14 @@ pub fn run_learner(
         sequence_gaps: l.sequence_gaps,
         fragments_stale: l.fragments_stale,
         final_checkpoint: latest_ckpt.display().to_string(),
+        breakdown: Some(
+            l.times
+                .summary(started.elapsed().as_secs_f64(), l.ppo.policy_version()),
+        ),
     };
+    if let Some(b) = &summary.breakdown {
+        eprint!("{}", b.table());
+    }
     tracing::info!(
         updates = summary.updates,
         env_steps = summary.env_steps,

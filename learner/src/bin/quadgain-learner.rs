@@ -42,7 +42,7 @@ struct Args {
     no_progress: bool,
 }
 
-fn options(args: Args) -> anyhow::Result<LearnerOptions> {
+fn options(args: Args, started: std::time::Instant) -> anyhow::Result<LearnerOptions> {
     let mut config = match &args.config {
         Some(p) => RunConfig::load(p)?,
         None => RunConfig::default(),
@@ -63,10 +63,12 @@ fn options(args: Args) -> anyhow::Result<LearnerOptions> {
         config,
         resume: args.resume,
         progress: !args.no_progress && std::io::stderr().is_terminal(),
+        started,
     })
 }
 
 fn main() -> ExitCode {
+    let started = std::time::Instant::now();
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
@@ -74,7 +76,7 @@ fn main() -> ExitCode {
         )
         .with_writer(std::io::stderr)
         .init();
-    let opts = match options(Args::parse()) {
+    let opts = match options(Args::parse(), started) {
         Ok(o) => o,
         Err(e) => {
             eprintln!("error: {e:#}");

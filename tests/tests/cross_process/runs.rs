@@ -65,7 +65,10 @@ fn the_same_sync_run_twice_is_bit_identical() {
         "env_steps_per_s",
         "ipc_latency_us_max",
         "wait_s",
+        "rollout_s",
+        "assemble_s",
         "update_s",
+        "io_s",
     ];
     let strip = |m: Vec<serde_json::Value>| -> Vec<serde_json::Value> {
         m.into_iter()

@@ -195,6 +195,10 @@ pub mod paths {
     pub fn config(run_dir: &Path) -> PathBuf {
         run_dir.join("config.toml")
     }
+    /// The learner's end-of-run summary (counts and the time breakdown).
+    pub fn summary(run_dir: &Path) -> PathBuf {
+        run_dir.join("summary.json")
+    }
 }
 
 struct Learner {
@@ -837,6 +841,9 @@ pub fn run_learner(
     if let Some(b) = &summary.breakdown {
         eprint!("{}", b.table());
     }
+    let summary_path = paths::summary(&l.opts.run_dir);
+    let json = serde_json::to_string_pretty(&summary).expect("the summary is plain data");
+    quadgain_protocol::checkpoint::write_atomically(&summary_path, json.as_bytes())?;
     tracing::info!(
         updates = summary.updates,
         env_steps = summary.env_steps,

@@ -1,0 +1,231 @@
+//! `quadgain-bench`: the end-to-end figures behind `deploy/bench.sh` — the paper run (sync and
+//! async) with its time breakdown and CPU use, and a scaling table over actor and env counts —
+//! as Markdown.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use anyhow::{Context, Result};
+use clap::Parser;
+use quadgain_deploy::launch::{LaunchConfig, launch};
+use quadgain_learner::run_config::{Mode, RunConfig};
+
+/// Run the end-to-end benchmarks and print a Markdown report.
+#[derive(Debug, Parser)]
+#[command(name = "quadgain-bench", version)]
+struct Args {
+    /// Also write the report to FILE.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Work directory for the runs [default: a fresh temporary directory].
+    #[arg(long)]
+    work_dir: Option<PathBuf>,
+    /// Updates per configuration of the scaling table, 1..=100.
+    #[arg(long, default_value_t = 4)]
+    scaling_updates: u64,
+    /// Skip the scaling table.
+    #[arg(long)]
+    no_scaling: bool,
+}
+
+/// CPU time and peak RSS of this process's reaped children, from getrusage(RUSAGE_CHILDREN).
+fn children_usage() -> (Duration, u64) {
+    // SAFETY: getrusage fills the struct we own; RUSAGE_CHILDREN is always valid.
+    let mut ru: libc::rusage = unsafe { core::mem::zeroed() };
+    unsafe {
+        libc::getrusage(libc::RUSAGE_CHILDREN, &mut ru);
+    }
+    let tv = |t: libc::timeval| Duration::new(t.tv_sec as u64, t.tv_usec as u32 * 1000);
+    (tv(ru.ru_utime) + tv(ru.ru_stime), ru.ru_maxrss as u64)
+}
+
+struct Outcome {
+    train_s: f64,
+    cpu_pct: f64,
+    env_steps: u64,
+    updates: u64,
+    summary: serde_json::Value,
+    eval: Option<serde_json::Value>,
+}
+
+async fn run(
+    name: &str,
+    work: &Path,
+    config: RunConfig,
+    evaluate: bool,
+    bin_dir: &Path,
+) -> Result<Outcome> {
+    let run_dir = work.join(name);
+    let _ = std::fs::remove_dir_all(&run_dir);
+    let (cpu0, _) = children_usage();
+    let out = launch(LaunchConfig {
+        run_id: quadgain_deploy::run_id::run_id_for_dir(&run_dir),
+        run_dir: run_dir.clone(),
+        config,
+        resume: false,
+        bin_dir: bin_dir.to_path_buf(),
+        evaluate,
+    })
+    .await
+    .with_context(|| format!("run {name}"))?;
+    let (cpu1, _) = children_usage();
+    let read = |f: &str| -> Result<serde_json::Value> {
+        let p = run_dir.join(f);
+        let text =
+            std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
+        Ok(serde_json::from_str(&text)?)
+    };
+    let summary = read("summary.json")?;
+    // CPU over the training: every child's CPU time (learner, actors, and the evaluation when
+    // it ran) over the training wall time.
+    let cpu_s = (cpu1 - cpu0).as_secs_f64();
+    Ok(Outcome {
+        train_s: out.train_s,
+        cpu_pct: 100.0 * cpu_s / (out.train_s + out.eval_s).max(1e-9),
+        env_steps: summary["env_steps"].as_u64().unwrap_or(0),
+        updates: summary["updates"].as_u64().unwrap_or(0),
+        eval: if evaluate {
+            read("eval.json").ok()
+        } else {
+            None
+        },
+        summary,
+    })
+}
+
+fn breakdown_rows(s: &serde_json::Value) -> String {
+    let b = &s["breakdown"];
+    let wall = b["wall_s"].as_f64().unwrap_or(f64::NAN);
+    let mut t = String::from("| phase | s | share |\n|---|---|---|\n");
+    for (name, key) in [
+        ("process start-up", "startup_s"),
+        ("waiting for fragments", "wait_s"),
+        ("— of which rollout (slowest actor)", "rollout_s"),
+        ("values + GAE", "assemble_s"),
+        ("PPO update", "update_s"),
+        ("weight broadcast", "publish_s"),
+        ("checkpoints + metrics I/O", "io_s"),
+        ("other", "other_s"),
+    ] {
+        let v = b[key].as_f64().unwrap_or(f64::NAN);
+        t += &format!("| {name} | {v:.3} | {:.1} % |\n", 100.0 * v / wall);
+    }
+    t += &format!(
+        "\nIPC: fragments p50 {:.0} µs, p99 {:.0} µs; weights p50 {:.0} µs, p99 {:.0} µs; {:.2} % of the run.\n",
+        b["fragment_latency_p50_us"].as_f64().unwrap_or(f64::NAN),
+        b["fragment_latency_p99_us"].as_f64().unwrap_or(f64::NAN),
+        b["weights_latency_p50_us"].as_f64().unwrap_or(f64::NAN),
+        b["weights_latency_p99_us"].as_f64().unwrap_or(f64::NAN),
+        b["ipc_share_pct"].as_f64().unwrap_or(f64::NAN),
+    );
+    t
+}
+
+fn eval_cell(e: &Option<serde_json::Value>) -> String {
+    let Some(e) = e else {
+        return "—".into();
+    };
+    e["trajectories"]
+        .as_array()
+        .map(|ts| {
+            ts.iter()
+                .map(|t| format!("{:.1}", t["ise_change_pct"].as_f64().unwrap_or(f64::NAN)))
+                .collect::<Vec<_>>()
+                .join(" / ")
+        })
+        .unwrap_or_default()
+}
+
+async fn report(args: &Args, work: &Path, bin_dir: &Path) -> Result<String> {
+    let mut md = format!(
+        "Measured {} on {} ({} cores) by `deploy/bench.sh`.\n\n",
+        humantime::format_rfc3339_seconds(std::time::SystemTime::now()),
+        cpu_model(),
+        std::thread::available_parallelism().map_or(0, |n| n.get())
+    );
+    md += "| paper run (245 760 steps, 3 actors) | training s | vs SB3 109 s | CPU | ΔISE waypoints / circle / figure_eight % |\n|---|---|---|---|---|\n";
+    let mut sync_summary = None;
+    for mode in [Mode::Sync, Mode::Async] {
+        let mut cfg = RunConfig::default();
+        cfg.run.mode = mode;
+        let name = format!("paper-{mode:?}").to_lowercase();
+        let o = run(&name, work, cfg, true, bin_dir).await?;
+        md += &format!(
+            "| {mode:?} | {:.2} | {:.1}× | {:.0} % | {} |\n",
+            o.train_s,
+            109.0 / o.train_s,
+            o.cpu_pct,
+            eval_cell(&o.eval)
+        );
+        if mode == Mode::Sync {
+            sync_summary = Some(o.summary);
+        }
+    }
+    if let Some(s) = &sync_summary {
+        md += "\nWhere the sync paper run's learner time goes:\n\n";
+        md += &breakdown_rows(s);
+    }
+    if !args.no_scaling {
+        md += &format!(
+            "\nScaling ({} updates of 2048 steps per env, sync):\n\n| actors | envs/actor | env steps/s | updates/s | CPU |\n|---|---|---|---|---|\n",
+            args.scaling_updates
+        );
+        for k in [1usize, 4] {
+            for n in [1usize, 2, 3, 4, 6, 8] {
+                let mut cfg = RunConfig::default();
+                cfg.run.actors = n;
+                cfg.run.envs_per_actor = k;
+                cfg.ppo.n_envs = n * k;
+                cfg.ppo.total_timesteps = args.scaling_updates * (n * k * 2048) as u64;
+                let o = run(&format!("scale-{n}x{k}"), work, cfg, false, bin_dir).await?;
+                md += &format!(
+                    "| {n} | {k} | {:.0} | {:.2} | {:.0} % |\n",
+                    o.env_steps as f64 / o.train_s,
+                    o.updates as f64 / o.train_s,
+                    o.cpu_pct
+                );
+            }
+        }
+    }
+    Ok(md)
+}
+
+fn cpu_model() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|m| m.trim().to_owned())
+        })
+        .unwrap_or_else(|| "an unknown CPU".into())
+}
+
+fn main() -> Result<()> {
+    let args = Args::parse();
+    if !(1..=100).contains(&args.scaling_updates) {
+        anyhow::bail!(
+            "--scaling-updates {} is out of range: allowed 1..=100",
+            args.scaling_updates
+        );
+    }
+    let work = match &args.work_dir {
+        Some(d) => d.clone(),
+        None => std::env::temp_dir().join(format!("quadgain-bench-{}", std::process::id())),
+    };
+    std::fs::create_dir_all(&work).with_context(|| format!("creating {}", work.display()))?;
+    let bin_dir = std::env::current_exe()?
+        .parent()
+        .map(Path::to_path_buf)
+        .context("cannot locate the quadgain binaries")?;
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()?;
+    let md = rt.block_on(report(&args, &work, &bin_dir))?;
+    println!("{md}");
+    if let Some(out) = &args.out {
+        std::fs::write(out, &md).with_context(|| format!("writing {}", out.display()))?;
+    }
+    Ok(())
+}

@@ -86,6 +86,11 @@ fn main() {
         g.bench_function("6144x10_epochs_mb64", |b| {
             b.iter(|| black_box(ppo.update(&buffer)))
         });
+        ppo.set_threads(2);
+        g.bench_function("6144x10_epochs_mb64_2threads", |b| {
+            b.iter(|| black_box(ppo.update(&buffer)))
+        });
+        ppo.set_threads(1);
         g.finish();
     }
     let (a, bm, mut out) = matrices();

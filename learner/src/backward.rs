@@ -15,7 +15,7 @@
 //! strided views (no copies), which reach matrixmultiply for all layers wider than five rows.
 
 use nalgebra::{DMatrix, DMatrixView, DMatrixViewMut, Dyn, MatrixView};
-use quadgain_protocol::layout::{Group, HIDDEN, LAYOUT, MlpLayout};
+use quadgain_protocol::layout::{Group, HIDDEN, LAYOUT, MlpLayout, N_PARAMS};
 use quadgain_protocol::mlp::{Float, MlpActivations, log_std};
 use quadgain_protocol::{ACT_DIM, OBS_DIM};
 
@@ -34,8 +34,13 @@ fn transposed<T: Float>(data: &[T], rows: usize, cols: usize) -> TView<'_, T> {
     )
 }
 
-fn grad_view<'a, T: Float>(grad: &'a mut [T], g: &Group) -> DMatrixViewMut<'a, T> {
-    DMatrixViewMut::from_slice(&mut grad[g.range()], g.rows, g.cols)
+/// The slice of `grad` holding group `g`, where `grad` starts at parameter `base`.
+fn at<'a, T>(grad: &'a mut [T], g: &Group, base: usize) -> &'a mut [T] {
+    &mut grad[g.offset - base..g.end() - base]
+}
+
+fn grad_view<'a, T: Float>(grad: &'a mut [T], g: &Group, base: usize) -> DMatrixViewMut<'a, T> {
+    DMatrixViewMut::from_slice(at(grad, g, base), g.rows, g.cols)
 }
 
 /// `∂b = Σ_j G[:, j]` into `grad[b]`.
@@ -62,7 +67,8 @@ fn through_tanh<T: Float>(g: &mut DMatrix<T>, h: &DMatrix<T>, n: usize, wrong: b
 }
 
 /// Back-propagates `d_out` (`out × n`, ∂L/∂output) through one MLP, writing the gradients of
-/// all six groups of `net` into `grad`.
+/// all six groups of `net` into `grad`, a slice of the gradient vector starting at parameter
+/// `base` (so the two networks can write their parts at the same time).
 #[allow(clippy::too_many_arguments)]
 fn mlp_backward<T: Float>(
     net: &MlpLayout,
@@ -75,6 +81,7 @@ fn mlp_backward<T: Float>(
     n: usize,
     fault: Fault,
     grad: &mut [T],
+    base: usize,
 ) {
     let out = net.output();
     let d_out_n = d_out.columns(0, n);
@@ -82,9 +89,14 @@ fn mlp_backward<T: Float>(
     let h1 = act.h1.as_slice();
 
     // Output layer: ∂W3 = G·h2ᵀ, ∂b3 = G·1, ∂h2 = W3ᵀ·G.
-    bias_grad(&d_out_n, &mut grad[net.b3.range()]);
+    bias_grad(&d_out_n, at(grad, &net.b3, base));
     if out > 5 {
-        grad_view(grad, &net.w3).gemm(T::one(), &d_out_n, &transposed(h2, HIDDEN, n), T::zero());
+        grad_view(grad, &net.w3, base).gemm(
+            T::one(),
+            &d_out_n,
+            &transposed(h2, HIDDEN, n),
+            T::zero(),
+        );
         let w3t = transposed(&params[net.w3.range()], out, HIDDEN);
         dh2.columns_mut(0, n)
             .gemm(T::one(), &w3t, &d_out_n, T::zero());
@@ -93,7 +105,7 @@ fn mlp_backward<T: Float>(
         // its slow per-column path for these shapes anyway).
         assert_eq!(out, 1, "heads of 2..=5 outputs are not used");
         let g = &d_out.as_slice()[..n];
-        let gw = &mut grad[net.w3.range()];
+        let gw = at(grad, &net.w3, base);
         gw.fill(T::zero());
         for (j, &gj) in g.iter().enumerate() {
             for (w, &h) in gw.iter_mut().zip(&h2[j * HIDDEN..(j + 1) * HIDDEN]) {
@@ -114,16 +126,16 @@ fn mlp_backward<T: Float>(
 
     // Second layer.
     let dz2 = dh2.columns(0, n);
-    bias_grad(&dz2, &mut grad[net.b2.range()]);
-    grad_view(grad, &net.w2).gemm(T::one(), &dz2, &transposed(h1, HIDDEN, n), T::zero());
+    bias_grad(&dz2, at(grad, &net.b2, base));
+    grad_view(grad, &net.w2, base).gemm(T::one(), &dz2, &transposed(h1, HIDDEN, n), T::zero());
     let w2t = transposed(&params[net.w2.range()], HIDDEN, HIDDEN);
     dh1.columns_mut(0, n).gemm(T::one(), &w2t, &dz2, T::zero());
     through_tanh(dh1, &act.h1, n, fault == Fault::TanhDerivative);
 
     // First layer (the input gradient is not needed).
     let dz1 = dh1.columns(0, n);
-    bias_grad(&dz1, &mut grad[net.b1.range()]);
-    grad_view(grad, &net.w1).gemm(T::one(), &dz1, &transposed(x, OBS_DIM, n), T::zero());
+    bias_grad(&dz1, at(grad, &net.b1, base));
+    grad_view(grad, &net.w1, base).gemm(T::one(), &dz1, &transposed(x, OBS_DIM, n), T::zero());
 }
 
 impl<T: Float> LossWorkspace<T> {
@@ -140,82 +152,148 @@ impl<T: Float> LossWorkspace<T> {
         coefs: &LossCoefs<T>,
         grad: &mut [T],
     ) {
-        let n = mb.len();
-        let nt = T::of_f64(n as f64);
-        let ls = log_std(params);
-        let mut inv_var = [T::zero(); ACT_DIM];
-        for i in 0..ACT_DIM {
-            inv_var[i] = (-(ls[i] + ls[i])).exp();
-        }
-        let (lo, hi) = (T::one() - coefs.clip_range, T::one() + coefs.clip_range);
-
-        // Policy head: ∂L/∂μ into d_mean, ∂L/∂log σ accumulated directly.
-        let mut g_ls = [T::zero(); ACT_DIM];
-        {
-            let means = &self.fwd.policy.out;
-            for j in 0..n {
-                let (r, adv) = (self.ratio[j], self.adv[j]);
-                let unclipped_is_min = r * adv <= r.clamp(lo, hi) * adv;
-                let d_logp = if unclipped_is_min || self.fault == Fault::IgnoreClip {
-                    -(r * adv) / nt
-                } else {
-                    T::zero()
-                };
-                let a = &mb.actions[j * ACT_DIM..(j + 1) * ACT_DIM];
-                for i in 0..ACT_DIM {
-                    let d = a[i] - means[(i, j)];
-                    self.d_mean[(i, j)] = d_logp * d * inv_var[i];
-                    g_ls[i] += d_logp * (d * d * inv_var[i] - T::one());
-                }
-            }
-        }
-        let ent = if self.fault == Fault::DropEntropy {
-            T::zero()
-        } else {
-            coefs.ent_coef
-        };
-        for (g, &gl) in grad[LAYOUT.log_std.range()].iter_mut().zip(&g_ls) {
-            // ∂(ent_coef·L_ent)/∂log σ_i = ent_coef·(−1).
-            *g = gl - ent;
-        }
-
-        // Value head: ∂(vf_coef·L_v)/∂V_j.
-        let two = if self.fault == Fault::ValueHalf {
-            T::one()
-        } else {
-            T::one() + T::one()
-        };
-        for j in 0..n {
-            let e = mb.returns[j] - self.fwd.value.out[(0, j)];
-            self.d_value[(0, j)] = -coefs.vf_coef * two * e / nt;
-        }
-
-        let x = &mb.obs[..n * OBS_DIM];
-        mlp_backward(
-            &LAYOUT.policy,
-            params,
-            x,
+        let split = LAYOUT.value.w1.offset;
+        let (g_policy, g_value) = grad[..N_PARAMS].split_at_mut(split);
+        policy_backward(
             &self.fwd.policy,
-            &self.d_mean,
+            &self.adv,
+            &self.ratio,
+            &mut self.d_mean,
             &mut self.dh2,
             &mut self.dh1,
-            n,
-            self.fault,
-            grad,
-        );
-        mlp_backward(
-            &LAYOUT.value,
             params,
-            x,
-            &self.fwd.value,
-            &self.d_value,
-            &mut self.dh2,
-            &mut self.dh1,
-            n,
+            mb,
+            coefs,
             self.fault,
-            grad,
+            g_policy,
+        );
+        value_backward(
+            &self.fwd.value,
+            &mut self.d_value,
+            &mut self.dh2_v,
+            &mut self.dh1_v,
+            params,
+            mb,
+            coefs,
+            self.fault,
+            g_value,
+            split,
         );
     }
+}
+
+/// Gradient of the policy side (surrogate and entropy) w.r.t. the policy network and log_std,
+/// written to `grad`: the parameters `0..LAYOUT.value.w1.offset`. Reads what
+/// [`crate::loss::policy_forward`] left in `act`, `adv` and `ratio`.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn policy_backward<T: Float>(
+    act: &MlpActivations<T>,
+    adv: &[T],
+    ratio: &[T],
+    d_mean: &mut DMatrix<T>,
+    dh2: &mut DMatrix<T>,
+    dh1: &mut DMatrix<T>,
+    params: &[T],
+    mb: &Minibatch<T>,
+    coefs: &LossCoefs<T>,
+    fault: Fault,
+    grad: &mut [T],
+) {
+    let n = mb.len();
+    let nt = T::of_f64(n as f64);
+    let ls = log_std(params);
+    let mut inv_var = [T::zero(); ACT_DIM];
+    for i in 0..ACT_DIM {
+        inv_var[i] = (-(ls[i] + ls[i])).exp();
+    }
+    let (lo, hi) = (T::one() - coefs.clip_range, T::one() + coefs.clip_range);
+
+    // Policy head: ∂L/∂μ into d_mean, ∂L/∂log σ accumulated directly.
+    let mut g_ls = [T::zero(); ACT_DIM];
+    {
+        let means = &act.out;
+        for j in 0..n {
+            let (r, adv) = (ratio[j], adv[j]);
+            let unclipped_is_min = r * adv <= r.clamp(lo, hi) * adv;
+            let d_logp = if unclipped_is_min || fault == Fault::IgnoreClip {
+                -(r * adv) / nt
+            } else {
+                T::zero()
+            };
+            let a = &mb.actions[j * ACT_DIM..(j + 1) * ACT_DIM];
+            for i in 0..ACT_DIM {
+                let d = a[i] - means[(i, j)];
+                d_mean[(i, j)] = d_logp * d * inv_var[i];
+                g_ls[i] += d_logp * (d * d * inv_var[i] - T::one());
+            }
+        }
+    }
+    let ent = if fault == Fault::DropEntropy {
+        T::zero()
+    } else {
+        coefs.ent_coef
+    };
+    for (g, &gl) in grad[LAYOUT.log_std.range()].iter_mut().zip(&g_ls) {
+        // ∂(ent_coef·L_ent)/∂log σ_i = ent_coef·(−1).
+        *g = gl - ent;
+    }
+    let x = &mb.obs[..n * OBS_DIM];
+    mlp_backward(
+        &LAYOUT.policy,
+        params,
+        x,
+        act,
+        d_mean,
+        dh2,
+        dh1,
+        n,
+        fault,
+        grad,
+        0,
+    );
+}
+
+/// Gradient of `vf_coef·L_v` w.r.t. the value network, written to `grad`: the parameters from
+/// `base = LAYOUT.value.w1.offset` on. Reads the activations [`crate::loss::value_forward`] left.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn value_backward<T: Float>(
+    act: &MlpActivations<T>,
+    d_value: &mut DMatrix<T>,
+    dh2: &mut DMatrix<T>,
+    dh1: &mut DMatrix<T>,
+    params: &[T],
+    mb: &Minibatch<T>,
+    coefs: &LossCoefs<T>,
+    fault: Fault,
+    grad: &mut [T],
+    base: usize,
+) {
+    let n = mb.len();
+    let nt = T::of_f64(n as f64);
+    // Value head: ∂(vf_coef·L_v)/∂V_j.
+    let two = if fault == Fault::ValueHalf {
+        T::one()
+    } else {
+        T::one() + T::one()
+    };
+    for j in 0..n {
+        let e = mb.returns[j] - act.out[(0, j)];
+        d_value[(0, j)] = -coefs.vf_coef * two * e / nt;
+    }
+    let x = &mb.obs[..n * OBS_DIM];
+    mlp_backward(
+        &LAYOUT.value,
+        params,
+        x,
+        act,
+        d_value,
+        dh2,
+        dh1,
+        n,
+        fault,
+        grad,
+        base,
+    );
 }
 
 #[cfg(test)]

@@ -100,6 +100,11 @@ impl InprocTrainer {
         })
     }
 
+    /// Use `threads` cores (1 or 2) for each PPO update; results are identical either way.
+    pub fn set_threads(&mut self, threads: usize) {
+        self.ppo.set_threads(threads);
+    }
+
     /// The learner.
     pub fn ppo(&self) -> &Ppo {
         &self.ppo

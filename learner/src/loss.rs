@@ -12,9 +12,9 @@
 //! L      = L_pg + ent_coef·L_ent + vf_coef·L_v
 //! ```
 
-use nalgebra::DMatrix;
-use quadgain_protocol::layout::HIDDEN;
-use quadgain_protocol::mlp::{BatchScratch, Float, HALF_LN_2PI, entropy, log_std};
+use nalgebra::{DMatrix, DMatrixView};
+use quadgain_protocol::layout::{HIDDEN, LAYOUT, N_PARAMS};
+use quadgain_protocol::mlp::{BatchScratch, Float, HALF_LN_2PI, MlpActivations, entropy, log_std};
 use quadgain_protocol::{ACT_DIM, OBS_DIM};
 
 /// Loss coefficients.
@@ -128,6 +128,9 @@ pub struct LossWorkspace<T: Float> {
     pub(crate) d_value: DMatrix<T>,
     pub(crate) dh2: DMatrix<T>,
     pub(crate) dh1: DMatrix<T>,
+    /// The value network's backward buffers (its own, so both networks can run at once).
+    pub(crate) dh2_v: DMatrix<T>,
+    pub(crate) dh1_v: DMatrix<T>,
     pub(crate) fault: Fault,
 }
 
@@ -143,6 +146,8 @@ impl<T: Float> LossWorkspace<T> {
             d_value: DMatrix::zeros(1, capacity),
             dh2: DMatrix::zeros(HIDDEN, capacity),
             dh1: DMatrix::zeros(HIDDEN, capacity),
+            dh2_v: DMatrix::zeros(HIDDEN, capacity),
+            dh1_v: DMatrix::zeros(HIDDEN, capacity),
             fault: Fault::None,
         }
     }
@@ -163,81 +168,28 @@ impl<T: Float> LossWorkspace<T> {
         mb: &Minibatch<T>,
         coefs: &LossCoefs<T>,
     ) -> LossTerms<T> {
+        let n = self.checked_len(mb);
+        let p = policy_forward(
+            &mut self.fwd.policy,
+            &mut self.adv,
+            &mut self.log_ratio,
+            &mut self.ratio,
+            params,
+            mb,
+            coefs,
+        );
+        let sq = value_forward(&mut self.fwd.value, params, mb);
+        combine_terms(p, sq, n, params, coefs)
+    }
+
+    fn checked_len(&self, mb: &Minibatch<T>) -> usize {
         let n = mb.len();
         assert!(
             n >= 1 && n <= self.capacity(),
             "minibatch of {n} vs capacity {}",
             self.capacity()
         );
-        let nt = T::of_f64(n as f64);
-        let obs = &mb.obs[..n * OBS_DIM];
-        self.fwd.forward_policy(params, obs);
-        self.fwd.forward_value(params, obs);
-
-        // Advantage normalisation (torch: std is the sample std, ddof = 1).
-        let adv = &mut self.adv[..n];
-        adv.copy_from_slice(&mb.advantages[..n]);
-        if coefs.normalize_advantage && n > 1 {
-            let mean = adv.iter().fold(T::zero(), |s, &a| s + a) / nt;
-            let var = adv
-                .iter()
-                .fold(T::zero(), |s, &a| s + (a - mean) * (a - mean))
-                / T::of_f64((n - 1) as f64);
-            let denom = var.sqrt() + T::of_f64(1e-8);
-            for a in adv.iter_mut() {
-                *a = (*a - mean) / denom;
-            }
-        }
-
-        let ls = log_std(params);
-        let mut inv_var = [T::zero(); ACT_DIM];
-        let mut log_norm = T::zero();
-        for i in 0..ACT_DIM {
-            inv_var[i] = (-(ls[i] + ls[i])).exp();
-            log_norm += ls[i] + T::of_f64(HALF_LN_2PI);
-        }
-        let half = T::of_f64(0.5);
-        let eps = coefs.clip_range;
-        let (lo, hi) = (T::one() - eps, T::one() + eps);
-        let means = &self.fwd.policy.out;
-        let (mut surr, mut kl, mut clipped) = (T::zero(), T::zero(), 0usize);
-        for j in 0..n {
-            let a = &mb.actions[j * ACT_DIM..(j + 1) * ACT_DIM];
-            let mut quad = T::zero();
-            for i in 0..ACT_DIM {
-                let d = a[i] - means[(i, j)];
-                quad += d * d * inv_var[i];
-            }
-            let log_prob = -half * quad - log_norm;
-            let log_ratio = log_prob - mb.old_log_prob[j];
-            let r = log_ratio.exp();
-            self.log_ratio[j] = log_ratio;
-            self.ratio[j] = r;
-            let s1 = r * adv[j];
-            let s2 = r.clamp(lo, hi) * adv[j];
-            surr += s1.min(s2);
-            kl += (r - T::one()) - log_ratio;
-            if (r - T::one()).abs() > eps {
-                clipped += 1;
-            }
-        }
-        let values = &self.fwd.value.out;
-        let mut sq = T::zero();
-        for j in 0..n {
-            let e = mb.returns[j] - values[(0, j)];
-            sq += e * e;
-        }
-        let policy_loss = -surr / nt;
-        let value_loss = sq / nt;
-        let entropy_loss = -entropy(ls);
-        LossTerms {
-            policy_loss,
-            value_loss,
-            entropy_loss,
-            loss: policy_loss + coefs.ent_coef * entropy_loss + coefs.vf_coef * value_loss,
-            approx_kl: kl / nt,
-            clip_fraction: T::of_f64(clipped as f64) / nt,
-        }
+        n
     }
 
     /// [`Self::forward`] then [`Self::backward`]: the loss and its gradient (written to
@@ -252,5 +204,159 @@ impl<T: Float> LossWorkspace<T> {
         let terms = self.forward(params, mb, coefs);
         self.backward(params, mb, coefs, grad);
         terms
+    }
+
+    /// The same loss and gradient, bit for bit, with the policy network (forward and backward)
+    /// on one core and the value network on another (`rayon::join`): the two share nothing but
+    /// the read-only inputs, and write disjoint parts of `grad`.
+    pub fn loss_and_grad_parallel(
+        &mut self,
+        params: &[T],
+        mb: &Minibatch<T>,
+        coefs: &LossCoefs<T>,
+        grad: &mut [T],
+    ) -> LossTerms<T>
+    where
+        T: Send + Sync,
+    {
+        let n = self.checked_len(mb);
+        let split = LAYOUT.value.w1.offset;
+        let (g_policy, g_value) = grad[..N_PARAMS].split_at_mut(split);
+        let fault = self.fault;
+        let (fwd_p, fwd_v) = (&mut self.fwd.policy, &mut self.fwd.value);
+        let (adv, log_ratio, ratio) = (&mut self.adv, &mut self.log_ratio, &mut self.ratio);
+        let (d_mean, dh2, dh1) = (&mut self.d_mean, &mut self.dh2, &mut self.dh1);
+        let (d_value, dh2_v, dh1_v) = (&mut self.d_value, &mut self.dh2_v, &mut self.dh1_v);
+        let (p, sq) = rayon::join(
+            || {
+                let p = policy_forward(fwd_p, adv, log_ratio, ratio, params, mb, coefs);
+                crate::backward::policy_backward(
+                    fwd_p, adv, ratio, d_mean, dh2, dh1, params, mb, coefs, fault, g_policy,
+                );
+                p
+            },
+            || {
+                let sq = value_forward(fwd_v, params, mb);
+                crate::backward::value_backward(
+                    fwd_v, d_value, dh2_v, dh1_v, params, mb, coefs, fault, g_value, split,
+                );
+                sq
+            },
+        );
+        combine_terms(p, sq, n, params, coefs)
+    }
+}
+
+/// The policy side's forward results: the summed surrogate, KL terms and clipped count.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct PolicySums<T> {
+    surr: T,
+    kl: T,
+    clipped: usize,
+}
+
+/// Policy network forward, advantage normalisation, ratios and surrogate sums; keeps what the
+/// policy backward pass needs in `act`, `adv`, `log_ratio`, `ratio`.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn policy_forward<T: Float>(
+    act: &mut MlpActivations<T>,
+    adv: &mut [T],
+    log_ratio: &mut [T],
+    ratio: &mut [T],
+    params: &[T],
+    mb: &Minibatch<T>,
+    coefs: &LossCoefs<T>,
+) -> PolicySums<T> {
+    let n = mb.len();
+    let nt = T::of_f64(n as f64);
+    let x = DMatrixView::from_slice(&mb.obs[..n * OBS_DIM], OBS_DIM, n);
+    act.forward(&LAYOUT.policy, params, &x);
+    // Advantage normalisation (torch: std is the sample std, ddof = 1).
+    let adv = &mut adv[..n];
+    adv.copy_from_slice(&mb.advantages[..n]);
+    if coefs.normalize_advantage && n > 1 {
+        let mean = adv.iter().fold(T::zero(), |s, &a| s + a) / nt;
+        let var = adv
+            .iter()
+            .fold(T::zero(), |s, &a| s + (a - mean) * (a - mean))
+            / T::of_f64((n - 1) as f64);
+        let denom = var.sqrt() + T::of_f64(1e-8);
+        for a in adv.iter_mut() {
+            *a = (*a - mean) / denom;
+        }
+    }
+
+    let ls = log_std(params);
+    let mut inv_var = [T::zero(); ACT_DIM];
+    let mut log_norm = T::zero();
+    for i in 0..ACT_DIM {
+        inv_var[i] = (-(ls[i] + ls[i])).exp();
+        log_norm += ls[i] + T::of_f64(HALF_LN_2PI);
+    }
+    let half = T::of_f64(0.5);
+    let eps = coefs.clip_range;
+    let (lo, hi) = (T::one() - eps, T::one() + eps);
+    let means = &act.out;
+    let (mut surr, mut kl, mut clipped) = (T::zero(), T::zero(), 0usize);
+    for j in 0..n {
+        let a = &mb.actions[j * ACT_DIM..(j + 1) * ACT_DIM];
+        let mut quad = T::zero();
+        for i in 0..ACT_DIM {
+            let d = a[i] - means[(i, j)];
+            quad += d * d * inv_var[i];
+        }
+        let log_prob = -half * quad - log_norm;
+        let lr = log_prob - mb.old_log_prob[j];
+        let r = lr.exp();
+        log_ratio[j] = lr;
+        ratio[j] = r;
+        let s1 = r * adv[j];
+        let s2 = r.clamp(lo, hi) * adv[j];
+        surr += s1.min(s2);
+        kl += (r - T::one()) - lr;
+        if (r - T::one()).abs() > eps {
+            clipped += 1;
+        }
+    }
+    PolicySums { surr, kl, clipped }
+}
+
+/// Value network forward; returns `Σ (R − V)²` and keeps the activations in `act`.
+pub(crate) fn value_forward<T: Float>(
+    act: &mut MlpActivations<T>,
+    params: &[T],
+    mb: &Minibatch<T>,
+) -> T {
+    let n = mb.len();
+    let x = DMatrixView::from_slice(&mb.obs[..n * OBS_DIM], OBS_DIM, n);
+    act.forward(&LAYOUT.value, params, &x);
+    let values = &act.out;
+    let mut sq = T::zero();
+    for j in 0..n {
+        let e = mb.returns[j] - values[(0, j)];
+        sq += e * e;
+    }
+    sq
+}
+
+fn combine_terms<T: Float>(
+    p: PolicySums<T>,
+    sq: T,
+    n: usize,
+    params: &[T],
+    coefs: &LossCoefs<T>,
+) -> LossTerms<T> {
+    let nt = T::of_f64(n as f64);
+    let ls = log_std(params);
+    let policy_loss = -p.surr / nt;
+    let value_loss = sq / nt;
+    let entropy_loss = -entropy(ls);
+    LossTerms {
+        policy_loss,
+        value_loss,
+        entropy_loss,
+        loss: policy_loss + coefs.ent_coef * entropy_loss + coefs.vf_coef * value_loss,
+        approx_kl: p.kl / nt,
+        clip_fraction: T::of_f64(p.clipped as f64) / nt,
     }
 }

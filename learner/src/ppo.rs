@@ -66,6 +66,8 @@ pub struct Ppo {
     perm: Vec<usize>,
     epochs_done: u64,
     updates_done: u64,
+    /// Run the policy and value networks of each minibatch on two cores.
+    parallel: bool,
 }
 
 fn adam_config(c: &PpoConfig) -> AdamConfig {
@@ -113,6 +115,7 @@ impl Ppo {
             mb: Minibatch::new(bs),
             grad: vec![0.0; N_PARAMS],
             perm: Vec::with_capacity(config.rollout_size()),
+            parallel: false,
             epochs_done: updates * config.n_epochs as u64,
             updates_done: updates,
             config,
@@ -120,6 +123,13 @@ impl Ppo {
             adam,
             rng,
         }
+    }
+
+    /// Use `threads` cores (1 or 2) for the update: with 2, each minibatch's policy network
+    /// and value network run at once. The results are bit-identical either way; 2 pays when
+    /// nothing else needs the second core during the update (sync mode).
+    pub fn set_threads(&mut self, threads: usize) {
+        self.parallel = threads >= 2;
     }
 
     /// The configuration.
@@ -152,6 +162,16 @@ impl Ppo {
     /// If the buffer's advantages are stale (call
     /// [`RolloutBuffer::compute_returns_and_advantages`] first) or it is empty.
     pub fn update(&mut self, buffer: &RolloutBuffer) -> UpdateStats {
+        if self.parallel {
+            // The whole update runs on a pool thread, so each minibatch's rayon::join is a
+            // cheap fork inside the pool, not two hand-offs from an outside thread.
+            rayon::scope(|_| self.update_here(buffer))
+        } else {
+            self.update_here(buffer)
+        }
+    }
+
+    fn update_here(&mut self, buffer: &RolloutBuffer) -> UpdateStats {
         assert!(
             buffer.is_ready(),
             "PPO update on a rollout without advantages"
@@ -172,9 +192,17 @@ impl Ppo {
             let (mut kl_sum, mut kl_count) = (0.0, 0usize);
             for chunk in self.perm.chunks(bs) {
                 buffer.gather(chunk, &mut self.mb);
-                let t = self
-                    .ws
-                    .loss_and_grad(&self.params, &self.mb, &self.coefs, &mut self.grad);
+                let t = if self.parallel {
+                    self.ws.loss_and_grad_parallel(
+                        &self.params,
+                        &self.mb,
+                        &self.coefs,
+                        &mut self.grad,
+                    )
+                } else {
+                    self.ws
+                        .loss_and_grad(&self.params, &self.mb, &self.coefs, &mut self.grad)
+                };
                 let norm = clip_grad_norm(&mut self.grad, max_norm);
                 self.adam.step(&mut self.params, &self.grad);
                 ent += f64::from(t.entropy_loss);
@@ -328,6 +356,26 @@ mod tests {
             gamma: 0.0,
             seed: 5,
             ..PpoConfig::default()
+        }
+    }
+
+    #[test]
+    fn two_threads_give_bit_identical_updates() {
+        let mut a = Ppo::new(small()).expect("valid config");
+        let mut b = Ppo::new(small()).expect("valid config");
+        b.set_threads(2);
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        for _ in 0..3 {
+            let buf = rollout(&a, &mut rng);
+            let (sa, sb) = (a.update(&buf), b.update(&buf));
+            assert_eq!(sa, sb, "statistics differ");
+            let differing = a
+                .params()
+                .iter()
+                .zip(b.params())
+                .filter(|(x, y)| x.to_bits() != y.to_bits())
+                .count();
+            assert_eq!(differing, 0, "{differing} parameters differ");
         }
     }
 

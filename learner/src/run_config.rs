@@ -58,6 +58,10 @@ pub struct RunSection {
     /// Seconds an update waits, with the roster unchanged, for actors to make up `ppo.n_envs`
     /// environments before it goes on with fewer. Default 5.
     pub join_grace_s: f64,
+    /// Cores the PPO update uses, 0..=2: 0 = automatic (2 in sync mode, where the actors are
+    /// idle during the update; 1 in async mode, where they collect on the other core).
+    /// Results do not depend on it. Default 0.
+    pub learner_threads: usize,
 }
 
 impl Default for RunSection {
@@ -69,6 +73,7 @@ impl Default for RunSection {
             checkpoint_every: 4,
             idle_log_s: 10,
             join_grace_s: 5.0,
+            learner_threads: 0,
         }
     }
 }
@@ -117,6 +122,18 @@ pub enum RunConfigError {
 }
 
 impl RunConfig {
+    /// Cores for the PPO update after resolving `run.learner_threads = 0` (automatic) and
+    /// capping at the cores this machine has.
+    pub fn update_threads(&self) -> usize {
+        let wanted = match (self.run.learner_threads, self.run.mode) {
+            (0, Mode::Sync) => 2,
+            (0, Mode::Async) => 1,
+            (n, _) => n,
+        };
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        wanted.min(cores).max(1)
+    }
+
     /// Parse TOML text; `origin` names the source in errors.
     pub fn from_toml(text: &str, origin: &str) -> Result<Self, RunConfigError> {
         let cfg: RunConfig = toml::from_str(text).map_err(|e| RunConfigError::Parse {
@@ -180,6 +197,13 @@ impl RunConfig {
                 "run.join_grace_s",
                 r.join_grace_s.to_string(),
                 "0..=3600",
+            ));
+        }
+        if r.learner_threads > 2 {
+            return Err(range(
+                "run.learner_threads",
+                r.learner_threads.to_string(),
+                "0..=2 (0 = automatic)",
             ));
         }
         if self.ppo.n_steps > quadgain_protocol::message::MAX_STEPS_PER_FRAGMENT {

@@ -632,6 +632,8 @@ pub fn run_learner(
         (ppo, 0)
     };
 
+    let mut ppo = ppo;
+    ppo.set_threads(opts.config.update_threads());
     let domain = RunDomain::new(&opts.run_id)?;
     // A crashed earlier run with this id may have left resources: clean dead nodes first.
     let _ = domain.alive_nodes();

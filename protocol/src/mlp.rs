@@ -282,7 +282,8 @@ impl<T: Float> MlpActivations<T> {
     }
 
     /// Runs the net on the `in × n` input `x`, overwriting the first `n` columns.
-    fn forward(&mut self, net: &MlpLayout, params: &[T], x: &DMatrixView<'_, T>) {
+    /// Forward pass of one network (`net`) over the columns of `x`, into these activations.
+    pub fn forward(&mut self, net: &MlpLayout, params: &[T], x: &DMatrixView<'_, T>) {
         let n = x.ncols();
         dense_batch(
             &weight_view(params, &net.w1),

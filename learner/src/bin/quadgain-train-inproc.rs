@@ -152,6 +152,12 @@ fn train_seed(seed: u64, base: &PpoConfig, args: &Args) -> Result<(u64, f64, Eva
     };
     let start = Instant::now();
     let mut trainer = InprocTrainer::new(config)?;
+    // One seed at a time: give its updates both cores (results do not depend on it).
+    trainer.set_threads(if args.jobs == Some(1) || args.seeds.len() == 1 {
+        2
+    } else {
+        1
+    });
     let mut log_lines = String::new();
     trainer.run(|log| {
         log_lines.push_str(&serde_json::to_string(log).unwrap_or_default());

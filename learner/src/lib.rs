@@ -12,6 +12,7 @@ pub mod adam;
 pub mod assemble;
 pub mod backward;
 pub mod breakdown;
+pub mod ckpt_writer;
 pub mod config;
 pub mod gae;
 pub mod init;

@@ -25,6 +25,7 @@ use serde::Serialize;
 
 use crate::assemble::{FragmentRef, OutcomeCounts, assemble};
 use crate::breakdown::{Breakdown, BreakdownSummary};
+use crate::ckpt_writer::{CheckpointWriter, Job};
 use crate::ppo::{Ppo, PpoError, UpdateStats};
 use crate::rollout_buffer::RolloutBuffer;
 use crate::run_config::{Mode, RunConfig};
@@ -227,6 +228,8 @@ struct Learner {
     roster_changed: Instant,
     /// Where the time goes.
     times: Breakdown,
+    /// Writes checkpoints off the training thread (taken at the end to flush it).
+    ckpt_writer: Option<CheckpointWriter>,
 }
 
 impl Learner {
@@ -589,14 +592,23 @@ impl Learner {
         (stats, samples, lag_sum / n_fragments as f64, counts)
     }
 
+    /// Hand this update's checkpoint to the writer thread (latest, and numbered every
+    /// `run.checkpoint_every`); reports an earlier write's failure.
     fn write_checkpoints(&self) -> Result<PathBuf, LearnerError> {
-        let ckpt = self.ppo.checkpoint(self.env_steps);
+        let checkpoint = self.ppo.checkpoint(self.env_steps);
         let latest = paths::latest(&self.opts.run_dir);
-        ckpt.save(&latest)?;
+        let mut files = vec![latest.clone()];
         let u = self.ppo.policy_version();
         if u.is_multiple_of(self.opts.config.run.checkpoint_every) {
-            ckpt.save(&paths::numbered(&self.opts.run_dir, u))?;
+            files.push(paths::numbered(&self.opts.run_dir, u));
         }
+        self.ckpt_writer
+            .as_ref()
+            .expect("the checkpoint writer lives until the run's last update")
+            .submit(Job {
+                checkpoint,
+                paths: files,
+            })?;
         Ok(latest)
     }
 }
@@ -667,6 +679,7 @@ pub fn run_learner(
         expected_envs: 0,
         roster_changed: Instant::now(),
         times: Breakdown::default(),
+        ckpt_writer: Some(CheckpointWriter::start().map_err(io_err(&run_dir))?),
     };
     l.expected_envs = l.opts.config.ppo.n_envs;
     l.publish_control(run_state::RUNNING)?;
@@ -812,6 +825,10 @@ pub fn run_learner(
         );
     }
     bar.finish_and_clear();
+    if let Some(w) = l.ckpt_writer.take() {
+        // Every checkpoint on disk (fsynced) before the run reports success.
+        w.finish()?;
+    }
     l.metrics.sync_all().map_err(io_err(&metrics_path))?;
     l.publish_control(run_state::SHUTDOWN)?;
     // Give actors a moment to read the order and leave before the services go away.

@@ -114,6 +114,19 @@ pub struct LearnerSummary {
     pub final_checkpoint: String,
     /// Where the time went.
     pub breakdown: Option<BreakdownSummary>,
+    /// Peak resident set size of the learner process, KiB.
+    pub peak_rss_kib: u64,
+}
+
+/// Peak resident set size of this process in KiB (getrusage; 0 if unavailable).
+pub fn peak_rss_kib() -> u64 {
+    // SAFETY: getrusage fills a struct we own; RUSAGE_SELF is always valid.
+    let mut ru: libc::rusage = unsafe { core::mem::zeroed() };
+    if unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut ru) } != 0 {
+        return 0;
+    }
+    // Linux reports ru_maxrss in KiB.
+    ru.ru_maxrss.max(0) as u64
 }
 
 /// A fragment copied out of shared memory (validated on the copy, so a writer cannot change it
@@ -856,6 +869,7 @@ pub fn run_learner(
             l.times
                 .summary(started.elapsed().as_secs_f64(), l.ppo.policy_version()),
         ),
+        peak_rss_kib: peak_rss_kib(),
     };
     if let Some(b) = &summary.breakdown {
         eprint!("{}", b.table());
@@ -868,6 +882,7 @@ pub fn run_learner(
         env_steps = summary.env_steps,
         wall_s = format!("{:.1}", summary.wall_s),
         rejected = summary.messages_rejected,
+        peak_rss_mib = format!("{:.1}", summary.peak_rss_kib as f64 / 1024.0),
         "training done"
     );
     for (name, n) in l.rejected.nonzero() {

@@ -41,6 +41,8 @@ fn children_usage() -> (Duration, u64) {
 
 struct Outcome {
     train_s: f64,
+    /// Largest peak RSS of any child so far (getrusage reports the maximum), KiB.
+    max_rss_kib: u64,
     cpu_pct: f64,
     env_steps: u64,
     updates: u64,
@@ -68,7 +70,7 @@ async fn run(
     })
     .await
     .with_context(|| format!("run {name}"))?;
-    let (cpu1, _) = children_usage();
+    let (cpu1, max_rss_kib) = children_usage();
     let read = |f: &str| -> Result<serde_json::Value> {
         let p = run_dir.join(f);
         let text =
@@ -81,6 +83,7 @@ async fn run(
     let cpu_s = (cpu1 - cpu0).as_secs_f64();
     Ok(Outcome {
         train_s: out.train_s,
+        max_rss_kib,
         cpu_pct: 100.0 * cpu_s / (out.train_s + out.eval_s).max(1e-9),
         env_steps: summary["env_steps"].as_u64().unwrap_or(0),
         updates: summary["updates"].as_u64().unwrap_or(0),
@@ -143,7 +146,7 @@ async fn report(args: &Args, work: &Path, bin_dir: &Path) -> Result<String> {
         cpu_model(),
         std::thread::available_parallelism().map_or(0, |n| n.get())
     );
-    md += "| paper run (245 760 steps, 3 actors) | training s | vs SB3 109 s | CPU | ΔISE waypoints / circle / figure_eight % |\n|---|---|---|---|---|\n";
+    md += "| paper run (245 760 steps, 3 actors) | training s | vs SB3 109 s | CPU | peak RSS learner / largest process | ΔISE waypoints / circle / figure_eight % |\n|---|---|---|---|---|---|\n";
     let mut sync_summary = None;
     for mode in [Mode::Sync, Mode::Async] {
         let mut cfg = RunConfig::default();
@@ -151,10 +154,12 @@ async fn report(args: &Args, work: &Path, bin_dir: &Path) -> Result<String> {
         let name = format!("paper-{mode:?}").to_lowercase();
         let o = run(&name, work, cfg, true, bin_dir).await?;
         md += &format!(
-            "| {mode:?} | {:.2} | {:.1}× | {:.0} % | {} |\n",
+            "| {mode:?} | {:.2} | {:.1}× | {:.0} % | {:.1} / {:.1} MiB | {} |\n",
             o.train_s,
             109.0 / o.train_s,
             o.cpu_pct,
+            o.summary["peak_rss_kib"].as_f64().unwrap_or(f64::NAN) / 1024.0,
+            o.max_rss_kib as f64 / 1024.0,
             eval_cell(&o.eval)
         );
         if mode == Mode::Sync {

@@ -707,7 +707,9 @@ pub fn run_learner(
 
     let total = l.opts.config.ppo.total_timesteps;
     let bar = if l.opts.progress {
-        indicatif::ProgressBar::new(total)
+        // The planned steps: the total rounded up to whole updates of ppo.n_envs × n_steps.
+        let c = &l.opts.config.ppo;
+        indicatif::ProgressBar::new(c.n_updates() * c.rollout_size() as u64)
     } else {
         indicatif::ProgressBar::hidden()
     };
@@ -823,19 +825,22 @@ pub fn run_learner(
         let json = serde_json::to_string(&line).expect("metrics are plain numbers");
         writeln!(l.metrics, "{json}").map_err(io_err(&metrics_path))?;
         l.times.io_s += t_io.elapsed().as_secs_f64();
-        bar.set_position(l.env_steps.min(total));
+        bar.set_position(l.env_steps);
         bar.set_message(format!(
             "update {update}, EV {:.2}",
             train.explained_variance
         ));
-        tracing::info!(
-            update,
-            env_steps = l.env_steps,
-            actors = l.roster.len(),
-            ev = format!("{:.3}", train.explained_variance),
-            update_s = format!("{update_s:.2}"),
-            "update done"
-        );
+        // Clear the bar while the log line is written, so the two do not interleave.
+        bar.suspend(|| {
+            tracing::info!(
+                update,
+                env_steps = l.env_steps,
+                actors = l.roster.len(),
+                ev = format!("{:.3}", train.explained_variance),
+                update_s = format!("{update_s:.2}"),
+                "update done"
+            )
+        });
     }
     bar.finish_and_clear();
     if let Some(w) = l.ckpt_writer.take() {

@@ -7,8 +7,9 @@ use std::time::Instant;
 use quadgain_protocol::OBS_DIM;
 use quadgain_protocol::layout::{LAYOUT_ID, N_PARAMS};
 use quadgain_protocol::message::{
-    ControlMsg, MAGIC_FRAGMENT, MAGIC_MEMBER, MAX_ENVS_PER_ACTOR, MemberMsg, MsgHeader,
-    RejectCounters, member_kind, mode, monotonic_ns, run_state, validate_control, validate_weights,
+    ControlMsg, MAGIC_FRAGMENT, MAGIC_MEMBER, MAX_ACTOR_ID, MAX_ENVS_PER_ACTOR, MemberMsg,
+    MsgHeader, RejectCounters, member_kind, mode, monotonic_ns, run_state, validate_control,
+    validate_weights,
 };
 use quadgain_protocol::transport::{
     ActorPorts, FragmentPublisher, LEARNER_NODE, RunDomain, TransportError, actor_id_of_node,
@@ -72,6 +73,9 @@ pub enum ActorError {
         /// Seconds since it was last seen.
         secs: f64,
     },
+    /// The actor id is outside `0..MAX_ACTOR_ID`.
+    #[error("--actor-id {0} is out of range: allowed 0..={max}", max = MAX_ACTOR_ID - 1)]
+    BadActorId(u32),
     /// Another alive actor already uses this id.
     #[error("actor id {0} is already taken by an alive actor of this run")]
     IdTaken(u32),
@@ -102,9 +106,12 @@ fn choose_actor_id(domain: &RunDomain, wanted: Option<u32>) -> Result<u32, Actor
         .filter_map(|n| actor_id_of_node(n))
         .collect();
     match wanted {
+        Some(id) if id >= MAX_ACTOR_ID => Err(ActorError::BadActorId(id)),
         Some(id) if used.contains(&id) => Err(ActorError::IdTaken(id)),
         Some(id) => Ok(id),
-        None => Ok((0..).find(|i| !used.contains(i)).unwrap_or(0)),
+        None => (0..MAX_ACTOR_ID)
+            .find(|i| !used.contains(i))
+            .ok_or(ActorError::BadActorId(MAX_ACTOR_ID)),
     }
 }
 
@@ -149,6 +156,8 @@ struct Actor {
     /// Fragments sent and not yet known to be consumed: +1 per send, −k when the weights
     /// advance by k versions (each update consumes one fragment of every member).
     outstanding: u32,
+    /// Whether this actor has been in the roster since its last join.
+    was_member: bool,
     fragment_seq: u64,
     member_seq: u64,
     summary: ActorSummary,
@@ -242,13 +251,23 @@ impl Actor {
         Ok(shutdown)
     }
 
+    /// Whether the latest control message lists this actor in the learner's roster.
+    fn is_member(&self) -> bool {
+        self.control
+            .is_some_and(|c| self.id < MAX_ACTOR_ID && c.roster & (1u64 << self.id) != 0)
+    }
+
     /// Whether the flow control lets this actor make one more fragment now: in sync mode one
     /// fragment at a time (the next waits for the weights it trained), in async mode one more
-    /// while the learner trains on the previous one — never a growing backlog.
+    /// while the learner trains on the previous one — never a growing backlog. Only members
+    /// produce.
     fn may_produce(&self) -> bool {
         let (Some(ctrl), Some(_)) = (&self.control, self.weights_version) else {
             return false;
         };
+        if !self.is_member() {
+            return false;
+        }
         let allowed = if ctrl.mode == mode::ASYNC { 2 } else { 1 };
         self.outstanding < allowed
     }
@@ -346,6 +365,7 @@ pub fn run_actor(cfg: &ActorConfig) -> Result<ActorSummary, ActorError> {
         control: None,
         rollout: None,
         outstanding: 0,
+        was_member: false,
         fragment_seq: 0,
         member_seq: 0,
         summary: ActorSummary {
@@ -384,11 +404,19 @@ pub fn run_actor(cfg: &ActorConfig) -> Result<ActorSummary, ActorError> {
                 });
             }
         }
-        if actor.control.is_none() && last_join.elapsed() >= Duration::from_secs(2) {
-            // The learner has not answered the join yet (it may have been busy); say it again.
+        if !actor.is_member() && last_join.elapsed() >= Duration::from_secs(1) {
+            // Not (or no longer) in the learner's roster: the learner has not processed the
+            // join yet, or it dropped this actor as stalled (e.g. after a SIGSTOP). Join again;
+            // fragments made before are stale and the learner drops them.
+            if actor.was_member {
+                tracing::warn!("the learner dropped this actor (stalled?); joining again");
+                actor.outstanding = 0;
+                actor.was_member = false;
+            }
             actor.send_member(member_kind::JOIN)?;
             last_join = Instant::now();
         }
+        actor.was_member |= actor.is_member();
         if actor.may_produce() {
             actor.produce()?;
         } else {

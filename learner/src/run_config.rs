@@ -62,6 +62,10 @@ pub struct RunSection {
     /// idle during the update; 1 in async mode, where they collect on the other core).
     /// Results do not depend on it. Default 0.
     pub learner_threads: usize,
+    /// Seconds a member may owe its next fragment before the learner drops it as stalled
+    /// (stopped or hung: alive, but not delivering); it joins again when it resumes. The
+    /// learner checks every 0.5 s. Default 2.
+    pub stall_timeout_s: f64,
 }
 
 impl Default for RunSection {
@@ -74,6 +78,7 @@ impl Default for RunSection {
             idle_log_s: 10,
             join_grace_s: 5.0,
             learner_threads: 0,
+            stall_timeout_s: 2.0,
         }
     }
 }
@@ -197,6 +202,13 @@ impl RunConfig {
                 "run.join_grace_s",
                 r.join_grace_s.to_string(),
                 "0..=3600",
+            ));
+        }
+        if !(r.stall_timeout_s.is_finite() && (0.1..=3600.0).contains(&r.stall_timeout_s)) {
+            return Err(range(
+                "run.stall_timeout_s",
+                r.stall_timeout_s.to_string(),
+                "0.1..=3600",
             ));
         }
         if r.learner_threads > 2 {

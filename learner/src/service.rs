@@ -108,6 +108,8 @@ pub struct LearnerSummary {
     pub rejected_by_reason: BTreeMap<String, u64>,
     /// Sequence numbers skipped by senders (fragments lost before receipt).
     pub sequence_gaps: u64,
+    /// Members dropped because they stalled.
+    pub actors_stalled: u64,
     /// Fragments dropped because their policy was too old.
     pub fragments_stale: u64,
     /// Path of the final checkpoint.
@@ -144,6 +146,8 @@ struct Member {
     pid: u32,
     last_seq: Option<u64>,
     pending: Vec<Fragment>,
+    /// Since when the learner has been waiting for this member's next fragment.
+    waiting_since: Instant,
 }
 
 /// One line of `metrics.jsonl`.
@@ -176,6 +180,7 @@ struct MetricsLine {
     fragments_rejected: u64,
     fragments_stale: u64,
     sequence_gaps: u64,
+    actors_stalled: u64,
     policy_lag_mean: f64,
     ipc_latency_us_max: f64,
     wait_s: f64,
@@ -239,6 +244,10 @@ struct Learner {
     expected_envs: usize,
     /// When the roster last changed.
     roster_changed: Instant,
+    /// Whether the control message carries the current roster.
+    roster_published: bool,
+    /// Members dropped for stalling.
+    actors_stalled: u64,
     /// Where the time goes.
     times: Breakdown,
     /// Writes checkpoints off the training thread (taken at the end to flush it).
@@ -273,7 +282,12 @@ impl Learner {
             n_params: N_PARAMS as u32,
             layout_id: LAYOUT_ID,
             total_steps: c.ppo.total_timesteps,
+            roster: self
+                .roster
+                .keys()
+                .fold(0u64, |bits, &id| bits | (1u64 << id)),
         };
+        self.roster_published = true;
         self.control_seq += 1;
         self.ports
             .control
@@ -343,6 +357,7 @@ impl Learner {
                             pid = m.pid,
                             "actor joined"
                         );
+                        self.roster_published = false;
                         self.roster.insert(
                             id,
                             Member {
@@ -350,6 +365,7 @@ impl Learner {
                                 pid: m.pid,
                                 last_seq: None,
                                 pending: Vec::new(),
+                                waiting_since: Instant::now(),
                             },
                         );
                     }
@@ -462,6 +478,30 @@ impl Learner {
         Ok(())
     }
 
+    /// Drop members that have owed a fragment for longer than `run.stall_timeout_s` (a stopped
+    /// or hung process: its node is alive, it just does not deliver).
+    fn check_stalls(&mut self) {
+        let timeout = Duration::from_secs_f64(self.opts.config.run.stall_timeout_s);
+        let stalled: Vec<u32> = self
+            .roster
+            .iter()
+            .filter(|(_, m)| m.pending.is_empty() && m.waiting_since.elapsed() > timeout)
+            .map(|(&id, _)| id)
+            .collect();
+        for id in stalled {
+            if let Some(m) = self.roster.remove(&id) {
+                tracing::warn!(
+                    actor_id = id,
+                    pid = m.pid,
+                    "actor stalled (no fragment for {:.1} s); carrying on without it",
+                    m.waiting_since.elapsed().as_secs_f64()
+                );
+                self.actors_stalled += 1;
+                self.forget(m);
+            }
+        }
+    }
+
     fn check_liveness(&mut self) -> Result<(), LearnerError> {
         let alive: Vec<u32> = self
             .domain
@@ -493,6 +533,7 @@ impl Learner {
     fn forget(&mut self, m: Member) {
         self.expected_envs = self.expected_envs.saturating_sub(m.n_envs as usize);
         self.roster_changed = Instant::now();
+        self.roster_published = false;
         for f in m.pending {
             self.fragments_stale += 1;
             self.pool.push(f.records);
@@ -691,6 +732,8 @@ pub fn run_learner(
         pool: Vec::new(),
         expected_envs: 0,
         roster_changed: Instant::now(),
+        roster_published: false,
+        actors_stalled: 0,
         times: Breakdown::default(),
         ckpt_writer: Some(CheckpointWriter::start().map_err(io_err(&run_dir))?),
     };
@@ -740,6 +783,7 @@ pub fn run_learner(
         if last_liveness.elapsed() >= Duration::from_millis(500) {
             last_liveness = Instant::now();
             l.check_liveness()?;
+            l.check_stalls();
             if !l.roster.is_empty() {
                 idle_since = Instant::now();
             } else if idle_since.elapsed() >= Duration::from_secs(l.opts.config.run.idle_log_s) {
@@ -749,6 +793,10 @@ pub fn run_learner(
                 );
                 idle_since = Instant::now();
             }
+        }
+        if !l.roster_published {
+            // Tell the actors who is a member (a dropped one joins again).
+            l.publish_control(run_state::RUNNING)?;
         }
         if !l.ready() {
             continue;
@@ -779,6 +827,9 @@ pub fn run_learner(
         l.publish_weights()?;
         l.times.publish_s += t_publish.elapsed().as_secs_f64();
         wait_start = Instant::now();
+        for m in l.roster.values_mut() {
+            m.waiting_since = wait_start;
+        }
         let t_io = Instant::now();
         latest_ckpt = l.write_checkpoints()?;
         let update = l.ppo.policy_version();
@@ -814,6 +865,7 @@ pub fn run_learner(
             fragments_rejected: l.rejected.total(),
             fragments_stale: l.fragments_stale,
             sequence_gaps: l.sequence_gaps,
+            actors_stalled: l.actors_stalled,
             policy_lag_mean,
             ipc_latency_us_max,
             wait_s,
@@ -868,6 +920,7 @@ pub fn run_learner(
             .map(|(k, v)| (k.to_owned(), v))
             .collect(),
         sequence_gaps: l.sequence_gaps,
+        actors_stalled: l.actors_stalled,
         fragments_stale: l.fragments_stale,
         final_checkpoint: latest_ckpt.display().to_string(),
         breakdown: Some(

@@ -218,7 +218,14 @@ pub struct ControlMsg {
     pub layout_id: u64,
     /// Total environment steps of the run.
     pub total_steps: u64,
+    /// The members the learner currently trains with: bit `i` set for actor id `i` (ids are
+    /// below [`MAX_ACTOR_ID`]). An actor that finds its bit clear has been dropped (e.g. it
+    /// stalled) and joins again.
+    pub roster: u64,
 }
+
+/// Actor ids are `0..MAX_ACTOR_ID` (they index [`ControlMsg::roster`]).
+pub const MAX_ACTOR_ID: u32 = 64;
 
 /// Membership kinds.
 pub mod member_kind {
@@ -395,7 +402,7 @@ pub fn validate_fragment(
     {
         return Err(RejectReason::BadShape);
     }
-    if header.msg.sender == LEARNER_SENDER {
+    if header.msg.sender == LEARNER_SENDER || header.msg.sender >= MAX_ACTOR_ID {
         return Err(RejectReason::BadField);
     }
     for obs in &header.bootstrap_obs[..n_envs] {
@@ -482,7 +489,7 @@ pub fn validate_control(msg: &ControlMsg, run_key: u64) -> Result<(), RejectReas
 /// Check a received membership message.
 pub fn validate_member(msg: &MemberMsg, run_key: u64) -> Result<(), RejectReason> {
     check_common(&msg.msg, MAGIC_MEMBER, run_key)?;
-    if msg.msg.sender == LEARNER_SENDER {
+    if msg.msg.sender == LEARNER_SENDER || msg.msg.sender >= MAX_ACTOR_ID {
         return Err(RejectReason::BadField);
     }
     if !matches!(msg.kind, member_kind::JOIN | member_kind::LEAVE) {

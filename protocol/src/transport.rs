@@ -20,7 +20,7 @@
 use core::time::Duration;
 
 use iceoryx2::node::NodeView;
-use iceoryx2::port::listener::Listener;
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -205,9 +205,12 @@ pub fn actor_id_of_node(name: &str) -> Option<u32> {
 /// event arrived. Blocking, never a poll.
 pub fn wait_events(listener: &Listener<Ipc>, timeout: Duration) -> Result<bool, TransportError> {
     let mut any = false;
-    listener
-        .timed_wait(|_| any = true, timeout)
-        .map_err(ipc_err("wait for events"))?;
+    match listener.timed_wait(|_| any = true, timeout) {
+        // A signal interrupted the wait (SIGCONT after SIGSTOP, a handled SIGINT): the caller
+        // looks at its state and waits again; nothing is lost.
+        Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
+        Err(e) => return Err(ipc_err("wait for events")(e)),
+    }
     // Events coalesce: drain what else is pending so the next wait blocks again.
     listener
         .try_wait(|_| any = true)

@@ -154,3 +154,63 @@ fn killing_the_learner_ends_every_actor_with_an_error() {
     let _ = domain.alive_nodes();
     assert_eq!(domain.dead_node_count().unwrap(), 0);
 }
+
+#[test]
+fn a_stopped_actor_is_dropped_within_3_s_and_rejoins_when_continued() {
+    let dir = temp_dir("sigstop");
+    let run = dir.join("run");
+    let cfg = dir.join("stop.toml");
+    std::fs::write(
+        &cfg,
+        "[run]\nstall_timeout_s = 2.0\ncheckpoint_every = 100000\njoin_grace_s = 1.0\n\n\
+         [ppo]\nn_steps = 512\nn_envs = 3\nn_epochs = 2\ntotal_timesteps = 2304000\n",
+    )
+    .unwrap();
+    let (mut learner, mut actors) = start_run(
+        &run_id("sigstop"),
+        &run,
+        &dir,
+        &["--config", cfg.to_str().unwrap()],
+        3,
+    );
+    assert!(
+        wait_until(Duration::from_secs(60), || metrics(&run).len() >= 3),
+        "no updates: {}",
+        learner.log()
+    );
+    actors[1].signal(libc::SIGSTOP);
+    let stopped = std::time::Instant::now();
+    assert!(
+        wait_until(Duration::from_secs(3), || learner
+            .log()
+            .contains("actor stalled")),
+        "the learner notices the stall within 3 s: {}",
+        learner.log()
+    );
+    eprintln!("stall noticed after {:?}", stopped.elapsed());
+    let before = metrics(&run).len();
+    assert!(
+        wait_until(Duration::from_secs(20), || metrics(&run).len()
+            >= before + 3),
+        "training goes on without the stopped actor"
+    );
+    assert_eq!(metrics(&run).last().unwrap()["actors_alive"], 2);
+    actors[1].signal(libc::SIGCONT);
+    assert!(
+        wait_until(Duration::from_secs(10), || {
+            metrics(&run).last().is_some_and(|l| l["actors_alive"] == 3)
+        }),
+        "the continued actor rejoins: {}",
+        actors[1].log()
+    );
+    assert!(
+        actors[1].log().contains("joining again"),
+        "{}",
+        actors[1].log()
+    );
+    let (st, out) = learner.expect_exit(Duration::from_secs(120));
+    assert!(st.success(), "learner: {}", learner.log());
+    let s: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    assert_eq!(s["actors_stalled"], 1, "{s}");
+    expect_actors_exit_cleanly(&mut actors, Duration::from_secs(15));
+}

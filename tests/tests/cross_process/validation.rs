@@ -33,7 +33,7 @@ fn malformed_and_foreign_messages_are_rejected_and_counted() {
     let mut ports = None;
     assert!(
         wait_until(Duration::from_secs(20), || {
-            ports = ActorPorts::open(&domain, "actor-77").ok();
+            ports = ActorPorts::open(&domain, "actor-63").ok();
             ports.is_some()
         }),
         "the learner's services did not appear: {}",
@@ -48,7 +48,7 @@ fn malformed_and_foreign_messages_are_rejected_and_counted() {
         let delivered = wait_until(Duration::from_secs(5), || {
             let mut s = publisher.loan_slice(n).unwrap();
             let mut h = FragmentHeader {
-                msg: MsgHeader::new(MAGIC_FRAGMENT, key, 77, 0, 0),
+                msg: MsgHeader::new(MAGIC_FRAGMENT, key, 63, 0, 0),
                 n_envs: 1,
                 n_steps: 256,
                 ..FragmentHeader::default()
@@ -68,10 +68,10 @@ fn malformed_and_foreign_messages_are_rejected_and_counted() {
     send(&|_, _| {}, 2 * 256); // payload disagrees with the header
     send(&|_, r| r[10].reward = f32::NAN, 256); // non-finite
     send(&|_, r| r[3].done = 7, 256); // invalid flag
-    send(&|_, _| {}, 256); // well-formed, but actor 77 never joined
+    send(&|_, _| {}, 256); // well-formed, but actor 63 never joined
     // A foreign membership message.
     let m = MemberMsg {
-        msg: MsgHeader::new(MAGIC_MEMBER, key ^ 2, 77, 0, 0),
+        msg: MsgHeader::new(MAGIC_MEMBER, key ^ 2, 63, 0, 0),
         kind: member_kind::JOIN,
         n_envs: 1,
         pid: 1,

@@ -12,6 +12,7 @@ pub mod gains;
 pub mod params;
 pub mod plots;
 pub mod policy;
+pub mod report;
 pub mod rollout;
 pub mod service;
 pub mod task;

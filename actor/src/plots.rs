@@ -58,7 +58,7 @@ pub enum PlotError {
     },
 }
 
-fn register_font() -> Result<(), PlotError> {
+pub(crate) fn register_font() -> Result<(), PlotError> {
     static DONE: OnceLock<bool> = OnceLock::new();
     let ok = *DONE.get_or_init(|| {
         plotters::style::register_font("sans-serif", FontStyle::Normal, FONT).is_ok()
@@ -67,7 +67,7 @@ fn register_font() -> Result<(), PlotError> {
 }
 
 /// `(min, max)` of `values` widened by 5 % (and to at least ±`floor` around the centre).
-fn padded_range<'a>(values: impl Iterator<Item = &'a f64>, floor: f64) -> (f64, f64) {
+pub(crate) fn padded_range<'a>(values: impl Iterator<Item = &'a f64>, floor: f64) -> (f64, f64) {
     let (lo, hi) = values
         .filter(|v| v.is_finite())
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| {
@@ -111,7 +111,7 @@ pub fn write_plots(report: &EvalReport, dir: &Path) -> Result<Vec<PathBuf>, Plot
     Ok(files)
 }
 
-fn draw_err(path: &Path) -> impl Fn(Box<dyn std::error::Error + '_>) -> PlotError + '_ {
+pub(crate) fn draw_err(path: &Path) -> impl Fn(Box<dyn std::error::Error + '_>) -> PlotError + '_ {
     move |e| PlotError::Draw {
         path: path.to_path_buf(),
         message: e.to_string(),

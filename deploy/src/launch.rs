@@ -257,6 +257,20 @@ pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
         if !status.success() {
             return Err(LaunchError::Eval(describe(&status)));
         }
+        // The paper's figures and table of the run, into run_dir/report/.
+        let status = Command::new(bin("quadgain-report"))
+            .arg(run_dir)
+            .kill_on_drop(true)
+            .status()
+            .await
+            .map_err(|source| LaunchError::Spawn {
+                what: "report".to_owned(),
+                path: bin("quadgain-report").display().to_string(),
+                source,
+            })?;
+        if !status.success() {
+            return Err(LaunchError::Eval(format!("report: {}", describe(&status))));
+        }
     }
     Ok(LaunchOutcome {
         train_s,

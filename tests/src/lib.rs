@@ -19,6 +19,7 @@ pub fn bin_dir() -> PathBuf {
         "quadgain-actor",
         "quadgain-eval",
         "quadgain-run",
+        "quadgain-report",
     ] {
         assert!(
             dir.join(b).exists(),

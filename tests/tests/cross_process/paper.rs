@@ -54,4 +54,14 @@ fn the_paper_run_lowers_ise_and_itse_by_40_percent_on_every_trajectory() {
     ] {
         assert!(run.join("plots").join(png).exists(), "{png} is drawn");
     }
+    // The report: the paper's figures, with the early (12) and late (28) policies flown.
+    for f in [
+        "fig2_outcomes.png",
+        "fig3_training.png",
+        "fig4a_reward.png",
+        "fig4bc_step_task.png",
+        "report.md",
+    ] {
+        assert!(run.join("report").join(f).exists(), "report/{f} is written");
+    }
 }

@@ -120,17 +120,6 @@ pub struct LearnerSummary {
     pub peak_rss_kib: u64,
 }
 
-/// Peak resident set size of this process in KiB (getrusage; 0 if unavailable).
-pub fn peak_rss_kib() -> u64 {
-    // SAFETY: getrusage fills a struct we own; RUSAGE_SELF is always valid.
-    let mut ru: libc::rusage = unsafe { core::mem::zeroed() };
-    if unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut ru) } != 0 {
-        return 0;
-    }
-    // Linux reports ru_maxrss in KiB.
-    ru.ru_maxrss.max(0) as u64
-}
-
 /// A fragment copied out of shared memory (validated on the copy, so a writer cannot change it
 /// after the check).
 #[derive(Debug, Clone)]
@@ -927,7 +916,7 @@ pub fn run_learner(
             l.times
                 .summary(started.elapsed().as_secs_f64(), l.ppo.policy_version()),
         ),
-        peak_rss_kib: peak_rss_kib(),
+        peak_rss_kib: quadgain_protocol::message::peak_rss_kib(),
     };
     if let Some(b) = &summary.breakdown {
         eprint!("{}", b.table());

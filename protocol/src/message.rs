@@ -88,6 +88,18 @@ impl MsgHeader {
     }
 }
 
+/// Peak resident set size of this process in KiB (getrusage; 0 if unavailable), for the
+/// memory figures every quadgain process reports when it ends.
+pub fn peak_rss_kib() -> u64 {
+    // SAFETY: getrusage fills a struct we own; RUSAGE_SELF is always valid.
+    let mut ru: libc::rusage = unsafe { core::mem::zeroed() };
+    if unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut ru) } != 0 {
+        return 0;
+    }
+    // Linux reports ru_maxrss in KiB.
+    ru.ru_maxrss.max(0) as u64
+}
+
 /// `CLOCK_MONOTONIC` in nanoseconds: comparable across processes of one host.
 pub fn monotonic_ns() -> u64 {
     let mut ts = libc::timespec {

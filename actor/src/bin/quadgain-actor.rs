@@ -50,16 +50,6 @@ fn config(args: Args) -> Result<ActorConfig, String> {
     Ok(cfg)
 }
 
-/// Peak resident set size of this process in KiB (getrusage; 0 if unavailable).
-fn peak_rss_kib() -> u64 {
-    // SAFETY: getrusage fills a struct we own; RUSAGE_SELF is always valid.
-    let mut ru: libc::rusage = unsafe { core::mem::zeroed() };
-    if unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut ru) } != 0 {
-        return 0;
-    }
-    ru.ru_maxrss.max(0) as u64
-}
-
 fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_env_filter(
@@ -82,7 +72,10 @@ fn main() -> ExitCode {
                 fragments = summary.fragments_sent,
                 env_steps = summary.env_steps,
                 rejected = summary.rejected.total(),
-                peak_rss_mib = format!("{:.1}", peak_rss_kib() as f64 / 1024.0),
+                peak_rss_mib = format!(
+                    "{:.1}",
+                    quadgain_protocol::message::peak_rss_kib() as f64 / 1024.0
+                ),
                 "actor done"
             );
             ExitCode::SUCCESS

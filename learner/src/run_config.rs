@@ -58,9 +58,9 @@ pub struct RunSection {
     /// Seconds an update waits, with the roster unchanged, for actors to make up `ppo.n_envs`
     /// environments before it goes on with fewer. Default 5.
     pub join_grace_s: f64,
-    /// Cores the PPO update uses, 0..=2: 0 = automatic (2 in sync mode, where the actors are
-    /// idle during the update; 1 in async mode, where they collect on the other core).
-    /// Results do not depend on it. Default 0.
+    /// Cores the PPO update uses, 0..=2: 0 = automatic (2, or 1 on a one-core machine; in
+    /// async mode too, since the actors' collection is a few percent of an update). Results do
+    /// not depend on it. Default 0.
     pub learner_threads: usize,
     /// Seconds a member may owe its next fragment before the learner drops it as stalled
     /// (stopped or hung: alive, but not delivering); it joins again when it resumes. The
@@ -130,10 +130,9 @@ impl RunConfig {
     /// Cores for the PPO update after resolving `run.learner_threads = 0` (automatic) and
     /// capping at the cores this machine has.
     pub fn update_threads(&self) -> usize {
-        let wanted = match (self.run.learner_threads, self.run.mode) {
-            (0, Mode::Sync) => 2,
-            (0, Mode::Async) => 1,
-            (n, _) => n,
+        let wanted = match self.run.learner_threads {
+            0 => 2,
+            n => n,
         };
         let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
         wanted.min(cores).max(1)

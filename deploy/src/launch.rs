@@ -24,6 +24,9 @@ pub struct LaunchConfig {
     pub bin_dir: PathBuf,
     /// Evaluate the final checkpoint after training.
     pub evaluate: bool,
+    /// Restart an actor that exits with an error while training goes on (back-off 0.5 s,
+    /// doubling up to 8 s), under the same actor id.
+    pub restart_actors: bool,
 }
 
 /// Why a launch failed.
@@ -140,33 +143,75 @@ pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
         cfg.config.run.mode
     );
 
-    // Each actor is awaited by its own task; `kill` tells the tasks to end their child.
+    // Each actor is awaited by its own task; `kill` tells the tasks to end their child,
+    // `training_over` stops restarts once the learner has exited.
     let (kill_tx, kill_rx) = tokio::sync::watch::channel(false);
+    let (over_tx, over_rx) = tokio::sync::watch::channel(false);
     let mut actors = tokio::task::JoinSet::new();
     let n_actors = cfg.config.run.actors;
     for id in 0..n_actors as u32 {
         let log_path = logs.join(format!("actor-{id}.log"));
-        let log = std::fs::File::create(&log_path).map_err(io_err(&log_path))?;
-        let mut cmd = Command::new(bin("quadgain-actor"));
-        cmd.arg("--run-id")
-            .arg(&cfg.run_id)
-            .arg("--actor-id")
-            .arg(id.to_string())
-            .arg("--envs")
-            .arg(cfg.config.run.envs_per_actor.to_string())
-            .stdout(Stdio::null())
-            .stderr(log);
-        let mut child = spawn(&format!("actor {id}"), &mut cmd)?;
-        let mut kill = kill_rx.clone();
+        // Created (emptied) once; a restarted actor appends to it.
+        std::fs::File::create(&log_path).map_err(io_err(&log_path))?;
+        let make_cmd = {
+            let (exe, run_id) = (bin("quadgain-actor"), cfg.run_id.clone());
+            let envs = cfg.config.run.envs_per_actor.to_string();
+            let log_path = log_path.clone();
+            move || -> std::io::Result<Command> {
+                let log = std::fs::OpenOptions::new().append(true).open(&log_path)?;
+                let mut cmd = Command::new(&exe);
+                cmd.arg("--run-id")
+                    .arg(&run_id)
+                    .arg("--actor-id")
+                    .arg(id.to_string())
+                    .arg("--envs")
+                    .arg(&envs)
+                    .stdout(Stdio::null())
+                    .stderr(log);
+                Ok(cmd)
+            }
+        };
+        let mut child = spawn(
+            &format!("actor {id}"),
+            &mut make_cmd().map_err(io_err(&log_path))?,
+        )?;
+        let (mut kill, over) = (kill_rx.clone(), over_rx.clone());
+        let restart = cfg.restart_actors;
         actors.spawn(async move {
-            let status = tokio::select! {
-                st = child.wait() => st,
-                _ = async { drop(kill.wait_for(|k| *k).await) } => {
-                    let _ = child.start_kill();
-                    child.wait().await
+            let mut backoff = Duration::from_millis(500);
+            loop {
+                let (status, killed) = tokio::select! {
+                    st = child.wait() => (st, false),
+                    _ = async { drop(kill.wait_for(|k| *k).await) } => {
+                        let _ = child.start_kill();
+                        (child.wait().await, true)
+                    }
+                };
+                let failed = !status.as_ref().is_ok_and(|s| s.success());
+                if killed || !failed || !restart || *over.borrow() {
+                    return (id, status.ok());
                 }
-            };
-            (id, status.ok())
+                let how = status
+                    .as_ref()
+                    .map(describe)
+                    .unwrap_or_else(|e| e.to_string());
+                eprintln!(
+                    "quadgain: actor {id} exited ({how}); restarting it in {:.1} s",
+                    backoff.as_secs_f64()
+                );
+                tokio::select! {
+                    _ = tokio::time::sleep(backoff) => {}
+                    _ = async { drop(kill.wait_for(|k| *k).await) } => return (id, status.ok()),
+                }
+                backoff = (backoff * 2).min(Duration::from_secs(8));
+                match make_cmd().and_then(|mut c| c.kill_on_drop(true).spawn()) {
+                    Ok(c) => child = c,
+                    Err(e) => {
+                        eprintln!("quadgain: cannot restart actor {id}: {e}");
+                        return (id, None);
+                    }
+                }
+            }
         });
     }
 
@@ -203,6 +248,7 @@ pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
         }
     };
     let train_s = t_train.elapsed().as_secs_f64();
+    let _ = over_tx.send(true);
 
     // The learner has ordered shutdown (or is gone): actors exit on their own within seconds;
     // any still running after 12 s are killed.

@@ -57,8 +57,9 @@ pub fn run_id(tag: &str) -> String {
     format!("t-{tag}-{}", std::process::id())
 }
 
-/// A child process that is killed (SIGKILL) and reaped when dropped, so a failing or
-/// panicking test never leaves processes behind.
+/// A child process that is killed (SIGKILL, with its whole process group, so a launcher's
+/// children go too) and reaped when dropped, so a failing or panicking test never leaves
+/// processes behind.
 pub struct Proc {
     /// What it is, for messages.
     pub name: String,
@@ -72,7 +73,9 @@ impl Proc {
     pub fn spawn(name: &str, cmd: &mut Command, log_dir: &Path) -> Proc {
         let log = log_dir.join(format!("{name}.log"));
         let file = std::fs::File::create(&log).expect("the log dir is writable");
+        use std::os::unix::process::CommandExt;
         let child = cmd
+            .process_group(0)
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(file)
@@ -148,13 +151,17 @@ impl Proc {
         }
     }
 
-    /// SIGKILL and reap.
+    /// SIGKILL the process and its process group, and reap it.
     pub fn kill(&mut self) {
-        if let Some(c) = self.child.as_mut()
-            && self.status.is_none()
-        {
-            let _ = c.kill();
-            self.status = c.wait().ok();
+        if let Some(c) = self.child.as_mut() {
+            // SAFETY: kill(2) on the process group this child leads (process_group(0) above).
+            unsafe {
+                libc::kill(-(c.id() as libc::pid_t), libc::SIGKILL);
+            }
+            if self.status.is_none() {
+                let _ = c.kill();
+                self.status = c.wait().ok();
+            }
         }
     }
 
@@ -280,4 +287,29 @@ pub fn expect_actors_exit_cleanly(actors: &mut [Proc], timeout: Duration) {
             a.log()
         );
     }
+}
+
+/// Pids of processes whose command line (arguments joined by single spaces) contains every one
+/// of `needles`, e.g. `"quadgain-actor"` and `"--actor-id 1 "`.
+pub fn find_pids(needles: &[&str]) -> Vec<u32> {
+    let mut out = Vec::new();
+    let Ok(dir) = std::fs::read_dir("/proc") else {
+        return out;
+    };
+    for entry in dir.flatten() {
+        let Ok(pid) = entry.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        let Ok(raw) = std::fs::read(entry.path().join("cmdline")) else {
+            continue;
+        };
+        let line: String = raw
+            .split(|b| *b == 0)
+            .map(|a| String::from_utf8_lossy(a).into_owned() + " ")
+            .collect();
+        if needles.iter().all(|n| line.contains(n)) {
+            out.push(pid);
+        }
+    }
+    out
 }

@@ -67,6 +67,7 @@ async fn run(
         resume: false,
         bin_dir: bin_dir.to_path_buf(),
         evaluate,
+        restart_actors: false,
     })
     .await
     .with_context(|| format!("run {name}"))?;

@@ -43,6 +43,10 @@ struct Args {
     /// Skip the evaluation after training.
     #[arg(long)]
     no_eval: bool,
+    /// Restart an actor that crashes while training goes on (back-off 0.5 s doubling to 8 s;
+    /// same actor id).
+    #[arg(long)]
+    restart_actors: bool,
     /// Directory of the quadgain binaries [default: this binary's directory].
     #[arg(long, hide = true)]
     bin_dir: Option<PathBuf>,
@@ -116,6 +120,7 @@ fn resolve(args: Args) -> anyhow::Result<LaunchConfig> {
         resume,
         bin_dir,
         evaluate: !args.no_eval,
+        restart_actors: args.restart_actors,
     })
 }
 

@@ -214,3 +214,74 @@ fn a_stopped_actor_is_dropped_within_3_s_and_rejoins_when_continued() {
     assert_eq!(s["actors_stalled"], 1, "{s}");
     expect_actors_exit_cleanly(&mut actors, Duration::from_secs(15));
 }
+
+#[test]
+fn with_restart_actors_a_killed_actor_comes_back_and_the_run_completes() {
+    use std::process::Command;
+    let dir = temp_dir("restart");
+    let run = dir.join("run");
+    let cfg = dir.join("restart.toml");
+    std::fs::write(
+        &cfg,
+        "[run]\ncheckpoint_every = 100000\njoin_grace_s = 1.0\n\n\
+         [ppo]\nn_steps = 512\nn_envs = 3\nn_epochs = 2\ntotal_timesteps = 2304000\n",
+    )
+    .unwrap();
+    let id = run_id("restart");
+    let mut launcher = Proc::spawn(
+        "run-local",
+        Command::new(repo_root().join("deploy/run-local.sh"))
+            .arg("--config")
+            .arg(&cfg)
+            .arg("--run-dir")
+            .arg(&run)
+            .arg("--run-id")
+            .arg(&id)
+            .arg("--restart-actors")
+            .arg("--no-eval"),
+        &dir,
+    );
+    assert!(
+        wait_until(Duration::from_secs(120), || metrics(&run).len() >= 3),
+        "no updates: {}",
+        launcher.log()
+    );
+    let pids = find_pids(&["quadgain-actor ", &format!("--run-id {id} --actor-id 1 ")]);
+    assert_eq!(pids.len(), 1, "one actor 1 of this run: {pids:?}");
+    // SAFETY: kill(2) on a pid we just found, a child of the launcher we started.
+    unsafe {
+        libc::kill(pids[0] as libc::pid_t, libc::SIGKILL);
+    }
+    assert!(
+        wait_until(Duration::from_secs(10), || launcher
+            .log()
+            .contains("restarting it")),
+        "the launcher restarts the actor: {}",
+        launcher.log()
+    );
+    let mut new = Vec::new();
+    assert!(
+        wait_until(Duration::from_secs(10), || {
+            new = find_pids(&["quadgain-actor ", &format!("--run-id {id} --actor-id 1 ")]);
+            new.len() == 1 && new[0] != pids[0]
+        }),
+        "a new actor-1 process: {new:?}"
+    );
+    // Three joins at the start, one more when the restarted actor comes back.
+    assert!(
+        wait_until(Duration::from_secs(20), || {
+            launcher.log().matches("actor joined").count() >= 4
+        }),
+        "the restarted actor rejoins: {}",
+        launcher.log()
+    );
+    let (st, _) = launcher.expect_exit(Duration::from_secs(120));
+    assert!(st.success(), "the run completes: {}", launcher.log());
+    // The total is reached; updates made while the actor was away were smaller (2 × 512), so
+    // the last one may end past it by less than one full update.
+    let steps = metrics(&run).last().unwrap()["env_steps"].as_u64().unwrap();
+    assert!(
+        (2_304_000..2_304_000 + 3 * 512).contains(&steps),
+        "the planned total: {steps}"
+    );
+}

@@ -5,6 +5,7 @@
 #
 #   deploy/run-local.sh [--actors N] [--envs-per-actor K] [--mode sync|async] [--steps N]
 #                       [--seed S] [--run-dir DIR] [--run-id ID] [--resume DIR] [--config FILE]
+#                       [--restart-actors] [--no-eval]
 #
 # Builds the release binaries first if they are missing or stale. Ctrl-C stops every process
 # and leaves a resumable checkpoint (continue with --resume DIR).

@@ -188,6 +188,16 @@ fn service_name(name: &str) -> Result<ServiceName, TransportError> {
     ServiceName::new(name).map_err(ipc_err("service name"))
 }
 
+/// Make every file this process creates from now on owner-only (umask 077): the run's
+/// shared-memory segments, sockets and run-directory files. Call first thing in `main` of every
+/// quadgain process (all processes of a run run as the same user).
+pub fn owner_only_files() {
+    // SAFETY: umask(2) only swaps the process's file-creation mask; it cannot fail.
+    unsafe {
+        libc::umask(0o077);
+    }
+}
+
 /// Node name of actor `id`.
 pub fn actor_node_name(id: u32) -> String {
     format!("actor-{id}")

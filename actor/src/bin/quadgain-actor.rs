@@ -51,6 +51,7 @@ fn config(args: Args) -> Result<ActorConfig, String> {
 }
 
 fn main() -> ExitCode {
+    quadgain_protocol::transport::owner_only_files();
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()

@@ -158,6 +158,7 @@ fn run(config: &EvalConfig) -> Result<()> {
 }
 
 fn main() -> ExitCode {
+    quadgain_protocol::transport::owner_only_files();
     let cli = Cli::parse();
     match EvalConfig::from_cli(cli).and_then(|c| run(&c)) {
         Ok(()) => ExitCode::SUCCESS,

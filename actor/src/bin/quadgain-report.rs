@@ -23,6 +23,7 @@ struct Args {
 }
 
 fn main() -> ExitCode {
+    quadgain_protocol::transport::owner_only_files();
     let args = Args::parse();
     match write_report(&args.run_dir, args.early, args.late) {
         Ok(files) => {

@@ -125,6 +125,7 @@ fn resolve(args: Args) -> anyhow::Result<LaunchConfig> {
 }
 
 fn main() -> ExitCode {
+    quadgain_protocol::transport::owner_only_files();
     let cfg = match resolve(Args::parse()) {
         Ok(c) => c,
         Err(e) => {

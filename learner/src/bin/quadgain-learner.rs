@@ -69,6 +69,7 @@ fn options(args: Args, started: std::time::Instant) -> anyhow::Result<LearnerOpt
 
 fn main() -> ExitCode {
     let started = std::time::Instant::now();
+    quadgain_protocol::transport::owner_only_files();
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()

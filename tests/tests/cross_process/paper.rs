@@ -64,4 +64,22 @@ fn the_paper_run_lowers_ise_and_itse_by_40_percent_on_every_trajectory() {
     ] {
         assert!(run.join("report").join(f).exists(), "report/{f} is written");
     }
+    // Every file and directory of the run is owner-only (the processes run with umask 077).
+    fn check_owner_only(p: &std::path::Path) {
+        use std::os::unix::fs::PermissionsExt;
+        let mode = std::fs::metadata(p).unwrap().permissions().mode();
+        assert_eq!(
+            mode & 0o077,
+            0,
+            "{} is mode {:o}",
+            p.display(),
+            mode & 0o777
+        );
+        if p.is_dir() {
+            for e in std::fs::read_dir(p).unwrap().flatten() {
+                check_owner_only(&e.path());
+            }
+        }
+    }
+    check_owner_only(&run);
 }

@@ -165,6 +165,11 @@ impl Proc {
         }
     }
 
+    /// Wait (up to `timeout`) until the process's log contains `needle`.
+    pub fn wait_for_log(&self, needle: &str, timeout: Duration) -> bool {
+        wait_until(timeout, || self.log().contains(needle))
+    }
+
     /// CPU time (user + system) the process has used so far, from /proc/PID/stat.
     pub fn cpu_time(&self) -> Duration {
         cpu_time_of(self.pid())

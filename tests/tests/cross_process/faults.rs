@@ -23,9 +23,7 @@ fn an_actor_killed_mid_run_does_not_stop_the_run() {
     actors[1].signal(libc::SIGKILL);
     let killed = std::time::Instant::now();
     assert!(
-        wait_until(Duration::from_secs(2), || learner
-            .log()
-            .contains("actor is gone")),
+        learner.wait_for_log("actor is gone", Duration::from_secs(2)),
         "the learner notices the death within 2 s: {}",
         learner.log()
     );
@@ -67,9 +65,7 @@ fn an_idle_learner_uses_no_cpu_and_a_late_actor_completes_the_run() {
         &dir,
     );
     assert!(
-        wait_until(Duration::from_secs(20), || learner
-            .log()
-            .contains("waiting for actors")),
+        learner.wait_for_log("waiting for actors", Duration::from_secs(20)),
         "learner did not come up: {}",
         learner.log()
     );
@@ -181,9 +177,7 @@ fn a_stopped_actor_is_dropped_within_3_s_and_rejoins_when_continued() {
     actors[1].signal(libc::SIGSTOP);
     let stopped = std::time::Instant::now();
     assert!(
-        wait_until(Duration::from_secs(3), || learner
-            .log()
-            .contains("actor stalled")),
+        learner.wait_for_log("actor stalled", Duration::from_secs(3)),
         "the learner notices the stall within 3 s: {}",
         learner.log()
     );
@@ -253,9 +247,7 @@ fn with_restart_actors_a_killed_actor_comes_back_and_the_run_completes() {
         libc::kill(pids[0] as libc::pid_t, libc::SIGKILL);
     }
     assert!(
-        wait_until(Duration::from_secs(10), || launcher
-            .log()
-            .contains("restarting it")),
+        launcher.wait_for_log("restarting it", Duration::from_secs(10)),
         "the launcher restarts the actor: {}",
         launcher.log()
     );

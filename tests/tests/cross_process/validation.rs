@@ -23,9 +23,7 @@ fn malformed_and_foreign_messages_are_rejected_and_counted() {
     // The learner's subscribers exist once it logs that it is ready (its services appear a
     // moment earlier; a real actor only sends after the learner's control message).
     assert!(
-        wait_until(Duration::from_secs(20), || learner
-            .log()
-            .contains("waiting for actors")),
+        learner.wait_for_log("waiting for actors", Duration::from_secs(20)),
         "learner did not come up: {}",
         learner.log()
     );

@@ -140,16 +140,29 @@ impl RunConfig {
 
     /// Parse TOML text; `origin` names the source in errors.
     pub fn from_toml(text: &str, origin: &str) -> Result<Self, RunConfigError> {
-        let cfg: RunConfig = toml::from_str(text).map_err(|e| RunConfigError::Parse {
-            path: origin.to_owned(),
-            message: e.message().to_owned()
-                + &e.span()
+        // serde_path_to_error names the key a type or value error is about ("run.mode"); toml's
+        // own message gives only its position for those.
+        let cfg: RunConfig = serde_path_to_error::deserialize(toml::Deserializer::new(text))
+            .map_err(|e| {
+                let key = e.path().to_string();
+                let e = e.into_inner();
+                let line = e
+                    .span()
                     .map(|s| {
                         let line = text[..s.start].matches('\n').count() + 1;
                         format!(" (line {line})")
                     })
-                    .unwrap_or_default(),
-        })?;
+                    .unwrap_or_default();
+                let key = if key == "." {
+                    String::new()
+                } else {
+                    format!("{key}: ")
+                };
+                RunConfigError::Parse {
+                    path: origin.to_owned(),
+                    message: format!("{key}{}{line}", e.message()),
+                }
+            })?;
         cfg.validate(origin)?;
         Ok(cfg)
     }
@@ -293,6 +306,14 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("fast"), "{err}");
+        assert!(err.contains("run.mode: "), "{err}");
+        let err = RunConfig::from_toml("[ppo]\nn_steps = \"many\"\n", "f.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("ppo.n_steps: ") && err.contains("(line 2)"),
+            "{err}"
+        );
         let err = RunConfig::from_toml("[ppo]\nlearning_rate = -1.0\n", "f.toml")
             .unwrap_err()
             .to_string();

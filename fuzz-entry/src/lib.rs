@@ -148,8 +148,8 @@ impl fmt::Display for Rejection {
 /// records). The header and payload go through `validate_fragment` as in
 /// `learner/src/service.rs` (the roster, sequence and policy-version checks there need the
 /// learner's state and compare plain integers; they are covered by its own tests). An accepted
-/// fragment is assembled into a rollout buffer with GAE, as an update does, and the buffer must
-/// hold the records exactly as sent.
+/// fragment is assembled into a rollout buffer with GAE, as an update does; the buffer must
+/// hold the records exactly as sent, and its values, advantages and returns must be finite.
 pub fn fragment(data: &[u8]) -> Result<(), RejectReason> {
     let (selector, rest) = data.split_first().map_or((0, &[][..]), |(s, r)| (*s, r));
     let mut r = Reader::new(rest);
@@ -187,6 +187,12 @@ pub fn accept_fragment(
         &mut stats,
     );
     buffer.compute_returns_and_advantages(GAMMA, GAE_LAMBDA);
+    assert!(
+        [&buffer.values, &buffer.advantages, &buffer.returns]
+            .iter()
+            .all(|v| v.iter().all(|x| x.is_finite())),
+        "an accepted fragment gives finite values, advantages and returns"
+    );
     let mut dones = 0;
     for e in 0..n_envs {
         for t in 0..n_steps {

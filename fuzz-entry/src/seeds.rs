@@ -206,6 +206,10 @@ pub fn seeds(target: Target) -> Vec<(String, Vec<u8>)> {
             let mut b = h;
             b.bootstrap_obs[1][0] = f32::INFINITY;
             add("inf-bootstrap", fragment_bytes(&b, &r, 4));
+            // Finite but huge: accepted before MAX_FRAGMENT_ABS, it made the GAE sums NaN.
+            let mut rr = r.clone();
+            rr[2].reward = 3e38;
+            add("huge-reward", fragment_bytes(&h, &rr, 4));
             let mut rr = r;
             rr[0].done = 1;
             add("done-without-outcome", fragment_bytes(&h, &rr, 4));

@@ -6,7 +6,9 @@
 //! independent statement of SPEC's acceptance rules (`*_ok` below): accepted exactly when the
 //! decoded message satisfies them, and then with the received values unchanged (the fragment
 //! entry also asserts the rollout buffer holds the records bit for bit). Targeted mutations
-//! check the exact reason.
+//! check the exact reason. The fragment entry asserts that an accepted fragment's rollout
+//! buffer is finite (values, advantages, returns), so a finite but absurd number that would
+//! poison the update counts as a failure too.
 
 use proptest::prelude::*;
 use quadgain_fuzz_entry::seeds::{
@@ -35,6 +37,11 @@ fn header_ok(h: &MsgHeader, magic: u32) -> bool {
     h.magic == magic && h.protocol_version == PROTOCOL_VERSION && h.run_key == fuzz_key()
 }
 
+/// A fragment number: finite and at most `MAX_FRAGMENT_ABS` (10⁶) in magnitude.
+fn in_range(x: f32) -> bool {
+    x.is_finite() && x.abs() <= 1e6
+}
+
 fn fragment_ok(h: &FragmentHeader, recs: &[StepRecord], n_steps: u32) -> bool {
     let n_envs = h.n_envs as usize;
     header_ok(&h.msg, MAGIC_FRAGMENT)
@@ -45,12 +52,12 @@ fn fragment_ok(h: &FragmentHeader, recs: &[StepRecord], n_steps: u32) -> bool {
         && h.bootstrap_obs[..n_envs]
             .iter()
             .flatten()
-            .all(|x| x.is_finite())
+            .all(|x| in_range(*x))
         && recs.iter().all(|r| {
-            r.obs.iter().chain(&r.action).all(|x| x.is_finite())
+            r.obs.iter().chain(&r.action).all(|x| in_range(*x))
                 && [r.log_prob, r.reward, r.episode_return]
                     .iter()
-                    .all(|x| x.is_finite())
+                    .all(|x| in_range(*x))
                 && match r.done {
                     0 => r.outcome == outcome::NONE,
                     1 => [outcome::SUCCESS, outcome::DEVIATION, outcome::TIMEOUT]
@@ -212,7 +219,7 @@ proptest! {
     #[test]
     fn targeted_fragment_defects_get_their_reason(
         (id, n_envs, n_steps) in fragment_case(),
-        which in 0usize..9,
+        which in 0usize..10,
         x in any::<u32>(),
         pos in any::<usize>(),
         bad in prop_oneof![Just(f32::NAN), Just(f32::INFINITY), Just(f32::NEG_INFINITY)],
@@ -228,6 +235,11 @@ proptest! {
             5 => { h.n_envs = n_envs + 1 + x % 100; RejectReason::BadShape }
             6 => { r[k].obs[(x % 6) as usize] = bad; RejectReason::NonFinite }
             7 => { h.bootstrap_obs[k % n_envs as usize][(x % 6) as usize] = bad; RejectReason::NonFinite }
+            8 => {
+                // Finite but beyond 1e6: would overflow the GAE sums.
+                r[k].reward = (1.0e6 + (x % 1000 + 1) as f32 * 1e3) * if x % 2 == 0 { 1.0 } else { -1.0 };
+                RejectReason::NonFinite
+            }
             _ => { r[k].done = 2 + (x % 254) as u8; RejectReason::BadField }
         };
         let verdict = quadgain_fuzz_entry::accept_fragment(&h, &r, n_steps);

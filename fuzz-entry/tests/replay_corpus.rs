@@ -196,5 +196,7 @@ fn run_config_corpus_replays() {
     let v = seed_verdict(t, "seed-nan-gamma");
     assert!(v.contains("ppo.gamma"), "{v}");
     let v = seed_verdict(t, "seed-bad-mode");
-    assert!(v.contains("fast"), "{v}");
+    assert!(v.contains("run.mode: ") && v.contains("fast"), "{v}");
+    let v = seed_verdict(t, "seed-wrong-type");
+    assert!(v.contains("ppo.n_steps: "), "{v}");
 }

@@ -14,6 +14,10 @@ pub const PROTOCOL_VERSION: u32 = 1;
 pub const MAX_ENVS_PER_ACTOR: usize = 32;
 /// Largest number of steps per environment in one fragment.
 pub const MAX_STEPS_PER_FRAGMENT: usize = 8192;
+/// Largest magnitude of any number in a fragment (observations, actions, log-probabilities,
+/// rewards, returns). SPEC rewards are at most 10⁴ in size; a larger finite value is as
+/// corrupt as a NaN, and would overflow the f32 GAE sums into NaN advantages.
+pub const MAX_FRAGMENT_ABS: f32 = 1e6;
 
 /// Magic of a trajectory fragment (`QGFR`).
 pub const MAGIC_FRAGMENT: u32 = u32::from_le_bytes(*b"QGFR");
@@ -279,8 +283,9 @@ pub enum RejectReason {
     /// Sizes in the header disagree with the payload or the run's settings.
     #[error("wrong shape")]
     BadShape,
-    /// NaN or infinity in the payload or header.
-    #[error("non-finite number")]
+    /// NaN or infinity in the payload or header, or a fragment number beyond
+    /// [`MAX_FRAGMENT_ABS`].
+    #[error("non-finite or out-of-range number")]
     NonFinite,
     /// A flag or code outside its allowed values.
     #[error("invalid field")]
@@ -386,6 +391,11 @@ fn all_finite(xs: &[f32]) -> bool {
     xs.iter().all(|x| x.is_finite())
 }
 
+/// Finite and at most [`MAX_FRAGMENT_ABS`] in magnitude (false for NaN).
+fn all_in_range(xs: &[f32]) -> bool {
+    xs.iter().all(|x| x.abs() <= MAX_FRAGMENT_ABS)
+}
+
 /// What a fragment must look like to be accepted.
 #[derive(Debug, Clone, Copy)]
 pub struct FragmentExpectation {
@@ -418,16 +428,14 @@ pub fn validate_fragment(
         return Err(RejectReason::BadField);
     }
     for obs in &header.bootstrap_obs[..n_envs] {
-        if !all_finite(obs) {
+        if !all_in_range(obs) {
             return Err(RejectReason::NonFinite);
         }
     }
     for r in records {
-        if !all_finite(&r.obs)
-            || !all_finite(&r.action)
-            || !r.log_prob.is_finite()
-            || !r.reward.is_finite()
-            || !r.episode_return.is_finite()
+        if !all_in_range(&r.obs)
+            || !all_in_range(&r.action)
+            || !all_in_range(&[r.log_prob, r.reward, r.episode_return])
         {
             return Err(RejectReason::NonFinite);
         }
@@ -583,6 +591,16 @@ mod tests {
         let mut rr = r.clone();
         rr[5].reward = f32::INFINITY;
         assert_eq!(validate_fragment(&h, &rr, &e), Err(RejectReason::NonFinite));
+        let mut rr = r.clone();
+        rr[6].reward = 1.5e6;
+        assert_eq!(validate_fragment(&h, &rr, &e), Err(RejectReason::NonFinite));
+        let mut rr = r.clone();
+        rr[6].reward = -MAX_FRAGMENT_ABS;
+        rr[6].obs[1] = MAX_FRAGMENT_ABS;
+        assert_eq!(validate_fragment(&h, &rr, &e), Ok(()));
+        let mut b = h;
+        b.bootstrap_obs[0][5] = f32::MAX;
+        assert_eq!(validate_fragment(&b, &r, &e), Err(RejectReason::NonFinite));
         let mut rr = r.clone();
         rr[5].done = 2;
         assert_eq!(validate_fragment(&h, &rr, &e), Err(RejectReason::BadField));

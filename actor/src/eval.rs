@@ -33,23 +33,26 @@ impl Controller for StaticGains {
     }
 }
 
-/// Which controller an evaluation runs; a later `Policy(checkpoint)` variant slots in here.
+/// Which controller an evaluation runs.
 #[derive(Debug, Clone, PartialEq)]
 pub enum ControllerChoice {
     /// The baseline static gains.
     Baseline,
     /// User-given static gains (validated).
     Static(Gains),
+    /// Static gains found by the search of [`crate::tune`] (from a `static.json`, validated).
+    TunedStatic(Gains),
     /// A trained policy (its flat parameter vector, from a verified checkpoint).
     Policy(Vec<f32>),
 }
 
 impl ControllerChoice {
-    /// Label in reports: `baseline` or `static`.
+    /// Label in reports and `eval.json`: `baseline`, `static`, `tuned_static` or `policy`.
     pub fn label(&self) -> &'static str {
         match self {
             ControllerChoice::Baseline => "baseline",
             ControllerChoice::Static(_) => "static",
+            ControllerChoice::TunedStatic(_) => "tuned_static",
             ControllerChoice::Policy(_) => "policy",
         }
     }
@@ -58,7 +61,9 @@ impl ControllerChoice {
     pub fn build(&self) -> Box<dyn Controller> {
         match self {
             ControllerChoice::Baseline => Box::new(StaticGains::baseline()),
-            ControllerChoice::Static(g) => Box::new(StaticGains(*g)),
+            ControllerChoice::Static(g) | ControllerChoice::TunedStatic(g) => {
+                Box::new(StaticGains(*g))
+            }
             ControllerChoice::Policy(p) => Box::new(
                 crate::policy::PolicyController::new(p.clone())
                     .expect("ControllerChoice::Policy holds a vector checked against the layout"),
@@ -108,13 +113,26 @@ pub struct TrajectoryScore {
     pub trace: Option<Trace>,
 }
 
-/// Result of [`evaluate`].
+/// Result of [`evaluate`]; serialised, the document `quadgain-eval --json` writes (`eval.json`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EvalReport {
-    /// Controller label (`baseline`, `static`, `policy`), set by the caller.
+    /// Controller label (`baseline`, `static`, `tuned_static`, `policy`), set by the caller.
     pub controller: String,
     /// One score per evaluation trajectory, in the table order.
     pub trajectories: Vec<TrajectoryScore>,
+    /// The controller's safety envelope (SPEC 5.1), when measured ([`evaluate`] leaves it
+    /// `None`; [`safety`] fills it). In JSON: `"safety": {"diverged": n, "steps": 80}`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub safety: Option<Safety>,
+}
+
+/// A controller's safety envelope (SPEC 5.1): on how many of the setpoint steps it diverges.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Safety {
+    /// Steps on which `d > 10 m` at some time (or the state went non-finite).
+    pub diverged: usize,
+    /// Steps flown: 80.
+    pub steps: usize,
 }
 
 /// Errors of one fixed-horizon flight.
@@ -200,6 +218,7 @@ pub fn evaluate(ctrl: &mut dyn Controller, params: &QuadParams, record: bool) ->
     EvalReport {
         controller: String::new(),
         trajectories,
+        safety: None,
     }
 }
 
@@ -227,15 +246,48 @@ pub fn safety_task_count() -> usize {
     SAFETY_DISTANCES_M.len() * SAFETY_DIRECTIONS
 }
 
+/// Whether `ctrl` diverges on the setpoint step `task` within [`SAFETY_STEPS`]: `d > 10 m`
+/// after some step, or a non-finite distance. Stops flying at the first such step (the rest
+/// of the flight cannot undo a divergence).
+pub fn diverges_on(ctrl: &mut dyn Controller, params: &QuadParams, task: Task) -> bool {
+    ctrl.reset();
+    let mut env = QuadEnv::new(*params, task);
+    let mut obs = env.reset(0);
+    for _ in 0..SAFETY_STEPS {
+        let g = ctrl.gains(&obs);
+        obs = env.step_gains(&g).observation;
+        let d = env.distance_m();
+        if d.is_nan() || d > SAFETY_DIVERGENCE_M {
+            return true;
+        }
+    }
+    false
+}
+
 /// SPEC 5.1: on how many of the 80 setpoint steps `ctrl` diverges (`d > 10 m` at any step
 /// of the 5 s, or a non-finite state).
 pub fn safety_divergences(ctrl: &mut dyn Controller, params: &QuadParams) -> usize {
     safety_tasks()
-        .filter(|&task| {
-            let f = fly(ctrl, params, task, SAFETY_STEPS, None);
-            f.max_distance_m.is_nan() || f.max_distance_m > SAFETY_DIVERGENCE_M
-        })
+        .filter(|&task| diverges_on(ctrl, params, task))
         .count()
+}
+
+/// [`safety_divergences`] with the number of steps flown, as reports carry it.
+pub fn safety(ctrl: &mut dyn Controller, params: &QuadParams) -> Safety {
+    Safety {
+        diverged: safety_divergences(ctrl, params),
+        steps: safety_task_count(),
+    }
+}
+
+/// Whether `ctrl` diverges on none of the 80 steps; tries the largest steps first and stops
+/// at the first divergence (a quick test for searches that disqualify unsafe candidates).
+pub fn is_safe(ctrl: &mut dyn Controller, params: &QuadParams) -> bool {
+    let tasks: Vec<Task> = safety_tasks().collect();
+    !tasks
+        .into_iter()
+        .rev()
+        .any(|task| diverges_on(ctrl, params, task))
 }
 
 #[cfg(test)]
@@ -274,6 +326,46 @@ mod tests {
         let corner = Gains::try_new([2.0, -0.5, 10.0, 10.0, 3.0, 15.0], &crate::GainRanges::SPEC)
             .expect("the corner is inside the SPEC ranges (inclusive)");
         assert_eq!(safety_divergences(&mut StaticGains(corner), &p), 12);
+        assert_eq!(
+            safety(&mut StaticGains(corner), &p),
+            Safety {
+                diverged: 12,
+                steps: 80
+            }
+        );
+        assert!(is_safe(&mut StaticGains::baseline(), &p));
+        assert!(!is_safe(&mut StaticGains(corner), &p));
+    }
+
+    #[test]
+    fn early_stop_agrees_with_the_full_flight() {
+        // For every step of the envelope, stopping at the first d > 10 m gives the verdict of
+        // the full 500-step flight's largest distance.
+        let p = QuadParams::default();
+        let corner = Gains::from_array([2.0, -0.5, 10.0, 10.0, 3.0, 15.0]);
+        for task in safety_tasks() {
+            let full = fly(&mut StaticGains(corner), &p, task, SAFETY_STEPS, None);
+            let diverged = full.max_distance_m.is_nan() || full.max_distance_m > 10.0;
+            assert_eq!(diverges_on(&mut StaticGains(corner), &p, task), diverged);
+        }
+    }
+
+    #[test]
+    fn safety_is_serialised_as_an_object() {
+        let mut r = evaluate(&mut StaticGains::baseline(), &QuadParams::default(), false);
+        let plain = serde_json::to_value(&r).unwrap();
+        assert!(
+            plain.get("safety").is_none(),
+            "unmeasured safety is left out"
+        );
+        r.safety = Some(Safety {
+            diverged: 3,
+            steps: 80,
+        });
+        let v = serde_json::to_value(&r).unwrap();
+        assert_eq!(v["safety"], serde_json::json!({"diverged": 3, "steps": 80}));
+        let back: EvalReport = serde_json::from_value(v).unwrap();
+        assert_eq!(back.safety, r.safety);
     }
 
     #[test]

@@ -2,7 +2,8 @@
 //!
 //! SPEC sections 1 and 5.1: [`params`] (plant and gain ranges), [`gains`] (action → gains),
 //! [`dynamics`] (rigid body + RK4), [`controller`] (cascaded P law), [`task`] (references),
-//! [`env`](mod@env) / [`vec_env`] (the MDP), [`eval`] (evaluation and safety envelope), [`plots`].
+//! [`env`](mod@env) / [`vec_env`] (the MDP), [`eval`] (evaluation and safety envelope),
+//! [`tune`] (tuned static gains), [`plots`].
 
 pub mod controller;
 pub mod dynamics;
@@ -16,13 +17,14 @@ pub mod report;
 pub mod rollout;
 pub mod service;
 pub mod task;
+pub mod tune;
 pub mod vec_env;
 
 pub use dynamics::{DT_S, State, Thrusts};
 pub use env::{Outcome, QuadEnv, StepResult};
 pub use eval::{
-    Controller, ControllerChoice, EvalReport, StaticGains, Trace, TrajectoryScore, evaluate,
-    safety_divergences,
+    Controller, ControllerChoice, EvalReport, Safety, StaticGains, Trace, TrajectoryScore,
+    evaluate, safety, safety_divergences,
 };
 pub use gains::{GainError, Gains};
 pub use params::{GainRange, GainRanges, QuadParams};

@@ -1,5 +1,5 @@
 //! The `quadgain-eval` binary as a user runs it: JSON against the golden baseline, every kind
-//! of bad `--gains`, and the PNG plots.
+//! of bad `--gains`, the PNG plots, and `--tune-static` / `--static`.
 
 mod common;
 
@@ -55,8 +55,10 @@ fn baseline_json_matches_golden() {
     let doc: serde_json::Value =
         serde_json::from_slice(&out.stdout).expect("stdout of --json - must be only the JSON");
     assert_eq!(doc["controller"], "baseline");
-    assert_eq!(doc["safety_divergences"], 0);
-    assert_eq!(doc["safety_steps"], 80);
+    assert_eq!(
+        doc["safety"],
+        serde_json::json!({"diverged": 0, "steps": 80})
+    );
     let trajs = doc["trajectories"]
         .as_array()
         .expect("trajectories is an array");
@@ -120,7 +122,8 @@ fn static_corner_is_better_on_tracks_but_unsafe() {
     let out = run(&["--gains", "2.0,-0.5,10,10,3.0,15", "--json", "-"]);
     assert!(out.status.success(), "{}", stderr(&out));
     let doc: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
-    assert_eq!(doc["safety_divergences"], 12, "SPEC 5.1");
+    assert_eq!(doc["safety"]["diverged"], 12, "SPEC 5.1");
+    assert_eq!(doc["safety"]["steps"], 80);
     for t in doc["trajectories"].as_array().expect("array") {
         assert!(t["ise_change_pct"].as_f64().expect("number") < -50.0, "{t}");
     }
@@ -339,4 +342,163 @@ fn bad_checkpoints_are_named_errors() {
         assert!(!err.contains("panicked"), "{what}: {err}");
     }
     std::fs::remove_dir_all(&dir).ok();
+}
+
+fn tmp(name: &str) -> std::path::PathBuf {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("cargo's tmp dir is writable");
+    dir.join(name)
+}
+
+/// A small search (the 64 corners, 4 random points, 2 generations of 16).
+fn small_tune(out: &Path, threads: &str) -> Output {
+    run(&[
+        "--tune-static",
+        "--random",
+        "4",
+        "--generations",
+        "2",
+        "--threads",
+        threads,
+        "--out",
+        out.to_str().expect("utf-8 tmp path"),
+        "--json",
+        "-",
+    ])
+}
+
+#[test]
+fn tune_static_saves_safe_gains_that_static_evaluates_the_same() {
+    let file = tmp("static.json");
+    let out = small_tune(&file, "2");
+    assert!(out.status.success(), "{}", stderr(&out));
+    let tuned: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON on stdout");
+    assert_eq!(tuned["controller"], "tuned_static");
+    assert_eq!(
+        tuned["safety"],
+        serde_json::json!({"diverged": 0, "steps": 80})
+    );
+    assert!(
+        stderr(&out).contains("diverges on 0 of 80"),
+        "{}",
+        stderr(&out)
+    );
+
+    let saved: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&file).expect("--out is written"))
+            .expect("static.json is JSON");
+    assert_eq!(saved["safety"]["diverged"], 0);
+    assert_eq!(saved["search"]["seed"], 0);
+    assert_eq!(saved["search"]["random"], 4);
+    assert_eq!(saved["search"]["candidates"], 1 + 64 + 4 + 2 * 16);
+    let (ise, base) = (
+        saved["training_task"]["ise"].as_f64().expect("number"),
+        saved["training_task"]["baseline_ise"]
+            .as_f64()
+            .expect("number"),
+    );
+    assert!(
+        ise < base,
+        "tuned {ise} vs baseline {base} on the training step"
+    );
+    for name in ["kpx", "kpvx", "kpth", "kpw", "kpy", "kpvy"] {
+        assert!(saved["gains"][name].is_number(), "gains.{name}");
+    }
+
+    // --static FILE evaluates the saved gains: the same scores.
+    let again = run(&["--static", file.to_str().unwrap(), "--json", "-"]);
+    assert!(again.status.success(), "{}", stderr(&again));
+    let again: serde_json::Value = serde_json::from_slice(&again.stdout).unwrap();
+    assert_eq!(again["controller"], "tuned_static");
+    assert_eq!(again["safety"], tuned["safety"]);
+    for (a, b) in tuned["trajectories"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip(again["trajectories"].as_array().unwrap())
+    {
+        for key in ["ise", "itse"] {
+            let (x, y) = (a[key].as_f64().unwrap(), b[key].as_f64().unwrap());
+            assert!(close(x, y), "{}.{key}: {x} vs {y}", a["name"]);
+        }
+    }
+
+    // The same seed on one thread writes the same file.
+    let one = tmp("static-1thread.json");
+    let out1 = small_tune(&one, "1");
+    assert!(out1.status.success(), "{}", stderr(&out1));
+    assert_eq!(
+        std::fs::read(&file).unwrap(),
+        std::fs::read(&one).unwrap(),
+        "1 and 2 threads give the same static.json"
+    );
+}
+
+#[test]
+fn bad_static_files_are_named_errors() {
+    let cases: &[(&str, &str, &[&str])] = &[
+        ("missing", "", &["cannot read"]),
+        ("garbage", "this is not JSON", &["not valid JSON"]),
+        ("nogains", "{\"safety\": {}}", &["gains: missing"]),
+        (
+            "range",
+            r#"{"gains": {"kpx": 1, "kpvx": -0.3, "kpth": 7, "kpw": 20, "kpy": 1, "kpvy": 9}}"#,
+            &["kpw", "20", "outside", "[10, 16]"],
+        ),
+        (
+            "type",
+            r#"{"gains": {"kpx": 1, "kpvx": -0.3, "kpth": null, "kpw": 13, "kpy": 1, "kpvy": 9}}"#,
+            &["gains.kpth", "not a number", "[5, 10]"],
+        ),
+    ];
+    for (name, text, needles) in cases {
+        let path = tmp(&format!("bad-{name}.json"));
+        if !text.is_empty() {
+            std::fs::write(&path, text).unwrap();
+        }
+        let out = run(&["--static", path.to_str().unwrap()]);
+        let err = stderr(&out);
+        assert_eq!(out.status.code(), Some(1), "{name}: {err}");
+        assert!(!err.contains("panicked"), "{name}: {err}");
+        assert!(
+            err.contains(path.to_str().unwrap()),
+            "{name}: names the file: {err}"
+        );
+        for n in *needles {
+            assert!(err.contains(n), "{name}: lacks {n:?}: {err}");
+        }
+        assert!(out.stdout.is_empty(), "{name}: nothing evaluated");
+    }
+}
+
+#[test]
+fn tuning_options_need_tune_static_and_their_ranges() {
+    let out = run(&["--baseline", "--random", "5"]);
+    assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("--random is an option of --tune-static"),
+        "{}",
+        stderr(&out)
+    );
+    for (args, needles) in [
+        (
+            &["--tune-static", "--random", "100001"][..],
+            &["--random", "100000"][..],
+        ),
+        (
+            &["--tune-static", "--threads", "0"][..],
+            &["--threads", "1..=256"][..],
+        ),
+        (
+            &["--tune-static", "--static", "x.json"][..],
+            &["--static"][..],
+        ),
+    ] {
+        let out = run(args);
+        let err = stderr(&out);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        for n in needles {
+            assert!(err.contains(n), "{args:?}: lacks {n:?}: {err}");
+        }
+    }
 }

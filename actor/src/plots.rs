@@ -1,4 +1,5 @@
-//! PNG plots of evaluated flights: x–y path against the reference, and the gains over time.
+//! PNG plots of evaluated flights: x–y path against the reference, and the gains over time,
+//! for one controller or several side by side (the report's Fig. 5 and 6).
 
 use crate::eval::{EvalReport, Trace};
 use crate::gains::GAIN_NAMES;
@@ -16,7 +17,7 @@ static FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
 const SIZE: (u32, u32) = (900, 800);
 
 /// Units of the gains, action order.
-const GAIN_UNITS: [&str; 6] = ["1/s", "rad·s/m", "1/s", "N·s/rad", "1/s", "N·s/m"];
+pub(crate) const GAIN_UNITS: [&str; 6] = ["1/s", "rad·s/m", "1/s", "N·s/rad", "1/s", "N·s/m"];
 
 /// Line colours of the six gain panels (dark enough on white).
 const GAIN_COLOURS: [RGBColor; 6] = [
@@ -213,6 +214,227 @@ pub fn plot_gains(trace: &Trace, title: &str, path: &Path) -> Result<(), PlotErr
         chart
             .draw_series(LineSeries::new(series, GAIN_COLOURS[i].stroke_width(2)))
             .map_err(|e| err(Box::new(e)))?;
+    }
+    root.present().map_err(|e| err(Box::new(e)))?;
+    Ok(())
+}
+
+/// One controller's flight in a comparison figure.
+#[derive(Debug, Clone, Copy)]
+pub struct Flown<'a> {
+    /// Legend label, e.g. `policy`.
+    pub label: &'a str,
+    /// Line colour.
+    pub colour: RGBColor,
+    /// The recorded flight.
+    pub trace: &'a Trace,
+}
+
+/// One panel of [`plot_paths_compare`]: a trajectory and the flights on it.
+#[derive(Debug, Clone)]
+pub struct PathPanel<'a> {
+    /// Panel caption, e.g. the trajectory's name.
+    pub caption: String,
+    /// The flights; the reference is taken from the first.
+    pub flights: Vec<Flown<'a>>,
+}
+
+/// Height of the legend strip under comparison figures, px.
+const LEGEND_H: u32 = 56;
+
+/// A legend of coloured line samples, centred in `area` (one row).
+fn legend_strip<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    entries: &[(&str, RGBColor)],
+    path: &Path,
+) -> Result<(), PlotError> {
+    let err = draw_err(path);
+    let (w, h) = area.dim_in_pixel();
+    // DejaVu Sans at 22 px: about 12 px per character; 40 px of sample and gap per entry.
+    let widths: Vec<i32> = entries
+        .iter()
+        .map(|(l, _)| 40 + 12 * l.chars().count() as i32 + 36)
+        .collect();
+    let mut x = (w as i32 - widths.iter().sum::<i32>()).max(0) / 2;
+    let y = h as i32 / 2;
+    for ((label, colour), width) in entries.iter().zip(widths) {
+        area.draw(&PathElement::new(
+            vec![(x, y), (x + 32, y)],
+            colour.stroke_width(4),
+        ))
+        .map_err(|e| err(Box::new(e)))?;
+        area.draw(&Text::new(
+            label.to_string(),
+            (x + 40, y - 11),
+            ("sans-serif", 22),
+        ))
+        .map_err(|e| err(Box::new(e)))?;
+        x += width;
+    }
+    Ok(())
+}
+
+/// Legend entries of `flights`, the reference first when `reference`.
+fn entries<'a>(flights: &[Flown<'a>], reference: bool) -> Vec<(&'a str, RGBColor)> {
+    let mut v = Vec::new();
+    if reference {
+        v.push(("reference", BLACK));
+    }
+    v.extend(flights.iter().map(|f| (f.label, f.colour)));
+    v
+}
+
+/// x–y paths of several controllers on each trajectory, one panel per trajectory in a row,
+/// equal scales in every panel, the reference in black, one legend under the panels.
+pub fn plot_paths_compare(
+    panels: &[PathPanel<'_>],
+    title: &str,
+    path: &Path,
+) -> Result<(), PlotError> {
+    register_font()?;
+    let err = draw_err(path);
+    let n = panels.len().max(1) as u32;
+    let (panel_w, panel_h) = (620u32, 600u32);
+    let root = BitMapBackend::new(path, (panel_w * n, panel_h + 50 + LEGEND_H)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(Box::new(e)))?;
+    let root = root
+        .titled(title, ("sans-serif", 30))
+        .map_err(|e| err(Box::new(e)))?;
+    let (top, bottom) = root.split_vertically(panel_h);
+    let first = panels
+        .first()
+        .map(|p| p.flights.clone())
+        .unwrap_or_default();
+    legend_strip(&bottom, &entries(&first, true), path)?;
+    for (area, panel) in top
+        .split_evenly((1, panels.len().max(1)))
+        .iter()
+        .zip(panels)
+    {
+        let Some(lead) = panel.flights.first() else {
+            continue;
+        };
+        let xs = panel
+            .flights
+            .iter()
+            .flat_map(|f| f.trace.px.iter())
+            .chain(&lead.trace.x_ref);
+        let ys = panel
+            .flights
+            .iter()
+            .flat_map(|f| f.trace.py.iter())
+            .chain(&lead.trace.y_ref);
+        let (x0, x1) = padded_range(xs, 0.5);
+        let (y0, y1) = padded_range(ys, 0.5);
+        // Equal metres per pixel: the plot area is the panel less margins, caption and labels.
+        let (aw, ah) = area.dim_in_pixel();
+        let (pw, ph) = (
+            (aw as f64 - 20.0 - 70.0).max(50.0),
+            (ah as f64 - 20.0 - 40.0 - 50.0).max(50.0),
+        );
+        let half = ((x1 - x0) / pw).max((y1 - y0) / ph) / 2.0;
+        let (xm, ym) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
+        let mut chart = ChartBuilder::on(area)
+            .caption(&panel.caption, ("sans-serif", 24))
+            .margin(10)
+            .x_label_area_size(50)
+            .y_label_area_size(70)
+            .build_cartesian_2d(
+                xm - half * pw..xm + half * pw,
+                ym - half * ph..ym + half * ph,
+            )
+            .map_err(|e| err(Box::new(e)))?;
+        chart
+            .configure_mesh()
+            // No minor grid: cleaner, and PNGs a third the size.
+            .light_line_style(WHITE)
+            .x_desc("x (m)")
+            .y_desc("y (m)")
+            .label_style(("sans-serif", 18))
+            .axis_desc_style(("sans-serif", 20))
+            .draw()
+            .map_err(|e| err(Box::new(e)))?;
+        let reference = lead
+            .trace
+            .x_ref
+            .iter()
+            .zip(&lead.trace.y_ref)
+            .map(|(&x, &y)| (x, y));
+        chart
+            .draw_series(LineSeries::new(reference, BLACK.stroke_width(2)))
+            .map_err(|e| err(Box::new(e)))?;
+        for f in &panel.flights {
+            let flown = f.trace.px.iter().zip(&f.trace.py).map(|(&x, &y)| (x, y));
+            chart
+                .draw_series(LineSeries::new(flown, f.colour.stroke_width(2)))
+                .map_err(|e| err(Box::new(e)))?;
+        }
+    }
+    root.present().map_err(|e| err(Box::new(e)))?;
+    Ok(())
+}
+
+/// The six gains over time of several controllers on one trajectory, one panel per gain
+/// (its SPEC range, widened if a trace leaves it, plus 5 %), one legend under the panels.
+pub fn plot_gains_compare(
+    flights: &[Flown<'_>],
+    title: &str,
+    path: &Path,
+) -> Result<(), PlotError> {
+    register_font()?;
+    let err = draw_err(path);
+    let root = BitMapBackend::new(path, (1100, 960 + LEGEND_H)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(Box::new(e)))?;
+    let root = root
+        .titled(title, ("sans-serif", 28))
+        .map_err(|e| err(Box::new(e)))?;
+    let (top, bottom) = root.split_vertically(900);
+    legend_strip(&bottom, &entries(flights, false), path)?;
+    let t_end = flights
+        .iter()
+        .filter_map(|f| f.trace.t.last().copied())
+        .fold(0.0, f64::max)
+        .max(1e-3);
+    for (i, panel) in top.split_evenly((3, 2)).iter().enumerate() {
+        let range = GainRanges::SPEC.to_array()[i];
+        let values = flights
+            .iter()
+            .flat_map(|f| f.trace.gains.iter().map(move |g| g[i]));
+        let values: Vec<f64> = values.collect();
+        let (lo, hi) = padded_range(values.iter().chain([&range.lo, &range.hi]), 0.0);
+        let mut chart = ChartBuilder::on(panel)
+            .caption(
+                format!("{} ({})", GAIN_NAMES[i], GAIN_UNITS[i]),
+                ("sans-serif", 22),
+            )
+            .margin(10)
+            .x_label_area_size(45)
+            .y_label_area_size(65)
+            .build_cartesian_2d(0.0..t_end, lo..hi)
+            .map_err(|e| err(Box::new(e)))?;
+        chart
+            .configure_mesh()
+            // No minor grid: cleaner, and PNGs a third the size.
+            .light_line_style(WHITE)
+            .x_desc("t (s)")
+            .y_desc(GAIN_UNITS[i])
+            .label_style(("sans-serif", 16))
+            .axis_desc_style(("sans-serif", 18))
+            .x_labels(6)
+            .y_labels(5)
+            .draw()
+            .map_err(|e| err(Box::new(e)))?;
+        for f in flights {
+            let series = f
+                .trace
+                .t
+                .iter()
+                .copied()
+                .zip(f.trace.gains.iter().map(|g| g[i]));
+            chart
+                .draw_series(LineSeries::new(series, f.colour.stroke_width(2)))
+                .map_err(|e| err(Box::new(e)))?;
+        }
     }
     root.present().map_err(|e| err(Box::new(e)))?;
     Ok(())

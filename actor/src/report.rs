@@ -1,6 +1,8 @@
 //! The report of a training run: the paper's figures from `metrics.jsonl`, the checkpoints and
 //! `eval.json` (Fig. 2 outcomes per monitoring window, Fig. 3 training curves, Fig. 4a mean
-//! episode reward, Fig. 4b/4c the training step flown by an early and a late policy).
+//! episode reward, Fig. 4b/4c the training step flown by an early and a late policy, Fig. 5 the
+//! evaluation trajectories flown, Fig. 6 the gains over time) and the evaluation table of
+//! baseline, tuned static gains (`static.json`) and policy with their safety envelopes.
 
 use std::path::{Path, PathBuf};
 
@@ -8,11 +10,16 @@ use plotters::prelude::*;
 use quadgain_protocol::checkpoint::Checkpoint;
 use serde_json::Value;
 
-use crate::eval::{Trace, fly};
+use crate::eval::{Controller, EvalReport, StaticGains, Trace, evaluate, fly, safety};
+use crate::gains::{GAIN_NAMES, Gains};
 use crate::params::QuadParams;
-use crate::plots::{PlotError, draw_err, padded_range, register_font};
+use crate::plots::{
+    Flown, PathPanel, PlotError, draw_err, padded_range, plot_gains_compare, plot_paths_compare,
+    register_font,
+};
 use crate::policy::PolicyController;
 use crate::task::Task;
+use crate::tune::{StaticFileError, TuneError, TuneSettings, load_static, tune};
 
 /// Why a report could not be made.
 #[derive(Debug, thiserror::Error)]
@@ -44,6 +51,12 @@ pub enum ReportError {
     /// A plot could not be drawn.
     #[error(transparent)]
     Plot(#[from] PlotError),
+    /// The run's `static.json` is unusable.
+    #[error(transparent)]
+    StaticFile(#[from] StaticFileError),
+    /// The run has no `static.json` and the search failed.
+    #[error(transparent)]
+    Tune(#[from] TuneError),
     /// The report file could not be written.
     #[error("cannot write {path}: {source}")]
     Write {
@@ -76,6 +89,9 @@ const RED: RGBColor = RGBColor(214, 39, 40);
 const GREEN: RGBColor = RGBColor(44, 160, 44);
 const ORANGE: RGBColor = RGBColor(255, 127, 14);
 
+/// x-axis label of the training curves (ticks in thousands).
+const STEPS_LABEL: &str = "environment steps";
+
 /// Draw `panels` stacked vertically into one PNG.
 fn draw_panels(path: &Path, title: &str, panels: &[Panel]) -> Result<(), PlotError> {
     register_font()?;
@@ -98,16 +114,25 @@ fn draw_panels(path: &Path, title: &str, panels: &[Panel]) -> Result<(), PlotErr
         let (x0, x1) = padded_range(xs, 1e-9);
         let (y0, y1) = padded_range(ys, 1e-6);
         let mut chart = ChartBuilder::on(area)
-            .caption(&panel.title, ("sans-serif", 20))
+            .caption(&panel.title, ("sans-serif", 22))
             .margin(12)
-            .x_label_area_size(40)
-            .y_label_area_size(70)
+            .x_label_area_size(48)
+            .y_label_area_size(80)
             .build_cartesian_2d(x0..x1, y0..y1)
             .map_err(|e| err(Box::new(e)))?;
+        let steps_axis = panel.x_label == STEPS_LABEL;
+        let thousands = |v: &f64| format!("{:.0}k", v / 1000.0);
+        let plain = |v: &f64| plotters::data::float::pretty_print_float(*v, false);
+        let x_fmt: &dyn Fn(&f64) -> String = if steps_axis { &thousands } else { &plain };
         chart
             .configure_mesh()
+            // No minor grid: cleaner, and PNGs a third the size.
+            .light_line_style(WHITE)
+            .x_label_formatter(x_fmt)
             .x_desc(panel.x_label.as_str())
             .y_desc(panel.y_label.as_str())
+            .label_style(("sans-serif", 16))
+            .axis_desc_style(("sans-serif", 18))
             .draw()
             .map_err(|e| err(Box::new(e)))?;
         for s in &panel.series {
@@ -127,10 +152,13 @@ fn draw_panels(path: &Path, title: &str, panels: &[Panel]) -> Result<(), PlotErr
             drawn
                 .map_err(|e| err(Box::new(e)))?
                 .label(s.label.as_str())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour));
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 24, y)], colour.stroke_width(3))
+                });
         }
         chart
             .configure_series_labels()
+            .label_font(("sans-serif", 17))
             .background_style(WHITE.mix(0.85))
             .border_style(BLACK)
             .draw()
@@ -186,7 +214,7 @@ fn series(label: &str, colour: RGBColor, points: Vec<(f64, f64)>) -> Series {
 fn panel(title: &str, y_label: &str, series: Vec<Series>) -> Panel {
     Panel {
         title: title.to_owned(),
-        x_label: "environment steps".to_owned(),
+        x_label: STEPS_LABEL.to_owned(),
         y_label: y_label.to_owned(),
         series,
     }
@@ -208,10 +236,143 @@ fn fly_step(ckpt: &Path) -> Result<Trace, ReportError> {
     Ok(trace)
 }
 
+/// What [`write_report`] draws, and how it makes what the run lacks.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReportOptions {
+    /// Update of the early policy flown on the step task (the paper: 12). Default 12.
+    pub early: u64,
+    /// Update of the late policy (the paper: 28). Default 28.
+    pub late: u64,
+    /// Search run (and saved as `static.json`) when the run has no `static.json`.
+    /// Default: `TuneSettings::default()`, as `quadgain-eval --tune-static`.
+    pub tune: TuneSettings,
+}
+
+impl Default for ReportOptions {
+    fn default() -> Self {
+        ReportOptions {
+            early: 12,
+            late: 28,
+            tune: TuneSettings::default(),
+        }
+    }
+}
+
+/// One controller of the evaluation table: label, colour, its scores with traces and safety.
+struct Scored {
+    label: &'static str,
+    colour: RGBColor,
+    report: EvalReport,
+}
+
+/// Evaluate `ctrl` with traces, and its safety envelope.
+fn score(
+    label: &'static str,
+    colour: RGBColor,
+    ctrl: &mut dyn Controller,
+    params: &QuadParams,
+) -> Scored {
+    let mut report = evaluate(ctrl, params, true);
+    report.controller = label.to_owned();
+    report.safety = Some(safety(ctrl, params));
+    Scored {
+        label,
+        colour,
+        report,
+    }
+}
+
+/// The run's tuned static gains: `static.json` if there is one, else a search with
+/// `settings`, saved there; the note says which.
+fn tuned_static(run_dir: &Path, settings: &TuneSettings) -> Result<(Gains, String), ReportError> {
+    let path = run_dir.join("static.json");
+    if path.exists() {
+        return Ok((load_static(&path)?, "from static.json".into()));
+    }
+    let t = tune(&QuadParams::default(), settings, None)?;
+    let json = serde_json::to_string_pretty(&t)
+        .expect("a TunedStatic serialises: plain numbers and strings");
+    std::fs::write(&path, json + "\n").map_err(|source| ReportError::Write {
+        path: path.clone(),
+        source,
+    })?;
+    Ok((
+        t.gains,
+        format!(
+            "the run had no static.json: searched here (seed {}, {} random points, {} generations) and saved",
+            settings.seed, settings.random, settings.generations
+        ),
+    ))
+}
+
+/// The flight of `s` on trajectory `i`, for a comparison plot.
+fn flown(s: &Scored, i: usize) -> Option<Flown<'_>> {
+    s.report.trajectories[i].trace.as_ref().map(|trace| Flown {
+        label: s.label,
+        colour: s.colour,
+        trace,
+    })
+}
+
+/// `0.1234 (−57.1 %)`, or the bare value for the baseline.
+fn cell(value: f64, base: f64, relative: bool) -> String {
+    if relative {
+        format!("{value:.4} ({:+.1} %)", 100.0 * (value - base) / base).replace('-', "−")
+    } else {
+        format!("{value:.4}")
+    }
+}
+
+/// Paper Table 3 with the tuned static gains and every controller's safety envelope.
+fn table(rows: &[(&str, &EvalReport)]) -> String {
+    let Some((_, base)) = rows.first() else {
+        return String::new();
+    };
+    let names: Vec<&str> = base.trajectories.iter().map(|t| t.name.as_str()).collect();
+    let mut md = String::from("| controller |");
+    for kind in ["ISE", "ITSE"] {
+        for n in &names {
+            md += &format!(" {n} {kind} |");
+        }
+    }
+    md += " diverges on (safety envelope) |\n|---|";
+    md += &"---|".repeat(2 * names.len() + 1);
+    md.push('\n');
+    for (i, (label, r)) in rows.iter().enumerate() {
+        md += &format!("| {label} |");
+        for t in &r.trajectories {
+            md += &format!(" {} |", cell(t.ise, t.baseline_ise, i > 0));
+        }
+        for t in &r.trajectories {
+            md += &format!(" {} |", cell(t.itse, t.baseline_itse, i > 0));
+        }
+        md += &match r.safety {
+            Some(s) => format!(" {} of {} steps |\n", s.diverged, s.steps),
+            None => " not measured |\n".to_owned(),
+        };
+    }
+    // The policy against the tuned static gains, when both are there.
+    let find = |l: &str| rows.iter().find(|(label, _)| *label == l).map(|(_, r)| *r);
+    if let (Some(p), Some(st)) = (find("policy"), find("tuned static")) {
+        md += "| policy vs tuned static |";
+        let pct = |a: f64, b: f64| format!(" {:+.1} % |", 100.0 * (a - b) / b).replace('-', "−");
+        for (a, b) in p.trajectories.iter().zip(&st.trajectories) {
+            md += &pct(a.ise, b.ise);
+        }
+        for (a, b) in p.trajectories.iter().zip(&st.trajectories) {
+            md += &pct(a.itse, b.itse);
+        }
+        md += " |\n";
+    }
+    md
+}
+
 /// Write the report of `run_dir` into `run_dir/report/`; returns the files written.
-/// `early` and `late` are the updates whose checkpoints fly the step task (the paper: 12, 28);
-/// a missing checkpoint skips that figure with a note in the report.
-pub fn write_report(run_dir: &Path, early: u64, late: u64) -> Result<Vec<PathBuf>, ReportError> {
+/// `options.early` and `options.late` are the updates whose checkpoints fly the step task;
+/// a missing checkpoint skips that figure with a note in the report. A run without
+/// `static.json` gets one (see [`ReportOptions::tune`]).
+pub fn write_report(run_dir: &Path, options: &ReportOptions) -> Result<Vec<PathBuf>, ReportError> {
+    let (early, late) = (options.early, options.late);
     let metrics = read_metrics(run_dir)?;
     let out = run_dir.join("report");
     std::fs::create_dir_all(&out).map_err(|source| ReportError::Write {
@@ -372,42 +533,117 @@ pub fn write_report(run_dir: &Path, early: u64, late: u64) -> Result<Vec<PathBuf
         files.push(f4b);
     }
 
-    // The table and an index.
-    let mut md = String::from("# Run report\n\n");
-    if let Ok(text) = std::fs::read_to_string(run_dir.join("eval.json"))
-        && let Ok(eval) = serde_json::from_str::<Value>(&text)
-    {
-        md += &format!(
-            "Controller: {}.\n\n| trajectory | baseline ISE | ISE | ΔISE | baseline ITSE | ITSE | ΔITSE |\n|---|---|---|---|---|---|---|\n",
-            eval["controller"].as_str().unwrap_or("?")
-        );
-        for t in eval["trajectories"].as_array().into_iter().flatten() {
-            let f = |k: &str| t[k].as_f64().unwrap_or(f64::NAN);
-            md += &format!(
-                "| {} | {:.4} | {:.4} | {:+.1} % | {:.4} | {:.4} | {:+.1} % |\n",
-                t["name"].as_str().unwrap_or("?"),
-                f("baseline_ise"),
-                f("ise"),
-                f("ise_change_pct"),
-                f("baseline_itse"),
-                f("itse"),
-                f("itse_change_pct")
-            );
-        }
-        if let Some(d) = eval["safety_divergences"].as_u64() {
-            md += &format!("\nSafety envelope: diverges on {d} of 80 setpoint steps.\n");
-        }
+    // The evaluation: baseline, tuned static gains and the final policy on the three
+    // trajectories (Fig. 5, Fig. 6 and the table).
+    let params = QuadParams::default();
+    let mut scored = vec![score(
+        "baseline",
+        BLUE,
+        &mut StaticGains::baseline(),
+        &params,
+    )];
+    let (tuned_gains, tuned_from) = tuned_static(run_dir, &options.tune)?;
+    scored.push(score(
+        "tuned static",
+        GREEN,
+        &mut StaticGains(tuned_gains),
+        &params,
+    ));
+    let latest = run_dir.join("checkpoints").join("latest.ckpt");
+    if latest.exists() {
+        let c = Checkpoint::load(&latest)?;
+        let mut ctrl = PolicyController::new(c.params)
+            .expect("a verified checkpoint holds a full parameter vector");
+        scored.push(score("policy", RED, &mut ctrl, &params));
     } else {
-        notes.push("no eval.json in the run directory; no table".into());
+        notes.push(format!(
+            "no final checkpoint ({}); the policy is not evaluated",
+            latest.display()
+        ));
     }
-    md += "\nFigures:\n\n";
+    let n_traj = scored[0].report.trajectories.len();
+    let f5 = out.join("fig5_trajectories.png");
+    let panels: Vec<PathPanel> = (0..n_traj)
+        .map(|i| PathPanel {
+            caption: scored[0].report.trajectories[i].name.clone(),
+            flights: scored.iter().filter_map(|s| flown(s, i)).collect(),
+        })
+        .collect();
+    plot_paths_compare(
+        &panels,
+        "Evaluation trajectories: reference and flown paths",
+        &f5,
+    )?;
+    files.push(f5);
+    for i in 0..n_traj {
+        let name = &scored[0].report.trajectories[i].name;
+        let f6 = out.join(format!("fig6_gains_{name}.png"));
+        let flights: Vec<Flown> = scored.iter().filter_map(|s| flown(s, i)).collect();
+        plot_gains_compare(
+            &flights,
+            &format!("The six gains over time on {name}: policy against static gains"),
+            &f6,
+        )?;
+        files.push(f6);
+    }
+
+    // The policy's row: eval.json (the evaluation job's record) when it has one.
+    let eval_path = run_dir.join("eval.json");
+    let recorded = match std::fs::read_to_string(&eval_path) {
+        Ok(text) => match serde_json::from_str::<EvalReport>(&text) {
+            Ok(r) if r.controller == "policy" => Some(r),
+            Ok(r) => {
+                notes.push(format!(
+                    "eval.json scores controller {:?}, not the policy; not used",
+                    r.controller
+                ));
+                None
+            }
+            Err(e) => {
+                notes.push(format!("eval.json is unreadable ({e}); not used"));
+                None
+            }
+        },
+        Err(_) => {
+            notes.push("no eval.json in the run directory".into());
+            None
+        }
+    };
+    let mut rows: Vec<(&str, EvalReport)> =
+        scored.iter().map(|s| (s.label, s.report.clone())).collect();
+    if let (Some(mut r), Some(row)) = (recorded, rows.iter_mut().find(|(l, _)| *l == "policy")) {
+        if r.safety.is_none() {
+            r.safety = row.1.safety;
+        }
+        row.1 = r;
+    } else if rows.iter().any(|(l, _)| *l == "policy") {
+        notes.push("the policy's row is computed from checkpoints/latest.ckpt".into());
+    }
+
+    let mut md = String::from("# Run report\n\n## Evaluation (paper Table 3)\n\n");
+    md += "ISE (m²·s) and ITSE (m²·s²) on the three evaluation trajectories (SPEC 1.5), \
+           the change against the baseline in brackets; the safety envelope (SPEC 5.1) counts \
+           the setpoint steps, of 80, on which a controller diverges (d > 10 m).\n\n";
+    let refs: Vec<(&str, &EvalReport)> = rows.iter().map(|(l, r)| (*l, r)).collect();
+    md += &table(&refs);
+    md += &format!(
+        "\nTuned static gains ({tuned_from}; `quadgain-eval --tune-static`, the best static \
+         gains on the training step that diverge on none of the 80 steps): {}.\n",
+        GAIN_NAMES
+            .iter()
+            .zip(tuned_gains.to_array())
+            .map(|(n, g)| format!("{n} {g:.4}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    md += "\n## Figures\n\n";
     for f in &files {
         if let Some(name) = f.file_name() {
-            md += &format!("- [{0}]({0})\n", name.to_string_lossy());
+            md += &format!("![{0}]({0})\n\n", name.to_string_lossy());
         }
     }
     for n in &notes {
-        md += &format!("\nNote: {n}.\n");
+        md += &format!("Note: {n}.\n\n");
     }
     let index = out.join("report.md");
     std::fs::write(&index, md).map_err(|source| ReportError::Write {
@@ -435,9 +671,25 @@ mod tests {
         std::fs::read(p).is_ok_and(|b| b.len() > 5000 && b.starts_with(b"\x89PNG\r\n\x1a\n"))
     }
 
-    #[test]
-    fn a_run_directory_gives_every_figure_and_the_table() {
-        let d = run_dir("full");
+    fn zero_checkpoint(update: u64) -> Checkpoint {
+        Checkpoint {
+            header: CheckpointHeader {
+                run_config: "{}".into(),
+                policy_version: update,
+                env_steps: 0,
+                update_index: update,
+            },
+            params: vec![0.0; N_PARAMS],
+            adam: AdamState::zeros(N_PARAMS),
+            rng: RngState {
+                seed: [0; 32],
+                stream: 0,
+                word_pos: 0,
+            },
+        }
+    }
+
+    fn write_metrics(d: &Path) {
         let mut lines = String::new();
         for u in 1..=4u64 {
             let w = u % 2 == 0;
@@ -453,28 +705,42 @@ mod tests {
             lines.push('\n');
         }
         std::fs::write(d.join("metrics.jsonl"), lines).unwrap();
-        let ckpt = Checkpoint {
-            header: CheckpointHeader {
-                run_config: "{}".into(),
-                policy_version: 12,
-                env_steps: 0,
-                update_index: 12,
+    }
+
+    /// A search small enough for a unit test (the corners, 2 random points, 1 generation).
+    fn small() -> ReportOptions {
+        ReportOptions {
+            tune: TuneSettings {
+                random: 2,
+                generations: 1,
+                offspring: 4,
+                ..TuneSettings::default()
             },
-            params: vec![0.0; N_PARAMS],
-            adam: AdamState::zeros(N_PARAMS),
-            rng: RngState {
-                seed: [0; 32],
-                stream: 0,
-                word_pos: 0,
-            },
-        };
-        ckpt.save(&d.join("checkpoints/update-0012.ckpt")).unwrap();
-        let files = write_report(&d, 12, 28).unwrap();
+            ..ReportOptions::default()
+        }
+    }
+
+    #[test]
+    fn a_run_directory_gives_every_figure_and_the_table() {
+        let d = run_dir("full");
+        write_metrics(&d);
+        // All-zero weights: the policy's mean action is 0, exactly the baseline gains.
+        zero_checkpoint(12)
+            .save(&d.join("checkpoints/update-0012.ckpt"))
+            .unwrap();
+        zero_checkpoint(40)
+            .save(&d.join("checkpoints/latest.ckpt"))
+            .unwrap();
+        let files = write_report(&d, &small()).unwrap();
         for name in [
             "fig2_outcomes.png",
             "fig3_training.png",
             "fig4a_reward.png",
             "fig4bc_step_task.png",
+            "fig5_trajectories.png",
+            "fig6_gains_waypoints.png",
+            "fig6_gains_circle.png",
+            "fig6_gains_figure_eight.png",
         ] {
             let p = d.join("report").join(name);
             assert!(files.contains(&p) && is_png(&p), "{name}");
@@ -482,16 +748,93 @@ mod tests {
         let md = std::fs::read_to_string(d.join("report/report.md")).unwrap();
         assert!(md.contains("no checkpoint of update 28"), "{md}");
         assert!(md.contains("no eval.json"), "{md}");
+        assert!(
+            md.contains("![fig5_trajectories.png](fig5_trajectories.png)"),
+            "{md}"
+        );
+        // The three rows; baseline ISE of waypoints is 0.2512 (golden), and the zero policy
+        // flies exactly the baseline.
+        assert!(
+            md.contains("| baseline | 0.2512 | 0.3578 | 0.4280 |"),
+            "{md}"
+        );
+        assert!(md.contains("| tuned static | "), "{md}");
+        assert!(
+            md.contains("| policy | 0.2512 (+0.0 %) | 0.3578 (+0.0 %) |"),
+            "{md}"
+        );
+        assert!(md.contains("| policy vs tuned static |"), "{md}");
+        assert_eq!(md.matches("| 0 of 80 steps |").count(), 3, "{md}");
+        // The run had no static.json: the report searched and saved one.
+        assert!(md.contains("the run had no static.json"), "{md}");
+        let saved = crate::tune::load_static(&d.join("static.json")).unwrap();
+        assert!(md.contains(&format!("kpx {:.4}", saved.kpx)), "{md}");
+        std::fs::remove_dir_all(&d).ok();
+    }
+
+    #[test]
+    fn the_table_uses_static_json_and_eval_json_of_the_run() {
+        let d = run_dir("given");
+        write_metrics(&d);
+        zero_checkpoint(40)
+            .save(&d.join("checkpoints/latest.ckpt"))
+            .unwrap();
+        // static.json holding the baseline gains; eval.json with made-up policy numbers.
+        let g = Gains::baseline();
+        std::fs::write(
+            d.join("static.json"),
+            serde_json::json!({"gains": g}).to_string(),
+        )
+        .unwrap();
+        let traj = |name: &str| {
+            serde_json::json!({"name": name, "steps": 1900, "ise": 0.1, "itse": 1.0,
+                "baseline_ise": 0.2, "baseline_itse": 4.0, "ise_change_pct": -50.0,
+                "itse_change_pct": -75.0})
+        };
+        std::fs::write(
+            d.join("eval.json"),
+            serde_json::json!({"controller": "policy",
+                "trajectories": [traj("waypoints"), traj("circle"), traj("figure_eight")],
+                "safety": {"diverged": 7, "steps": 80}})
+            .to_string(),
+        )
+        .unwrap();
+        write_report(&d, &small()).unwrap();
+        let md = std::fs::read_to_string(d.join("report/report.md")).unwrap();
+        assert!(md.contains("| tuned static | 0.2512 (+0.0 %) |"), "{md}");
+        assert!(md.contains("| policy | 0.1000 (−50.0 %) |"), "{md}");
+        assert!(md.contains("1.0000 (−75.0 %) | 7 of 80 steps |"), "{md}");
+        assert!(md.contains("from static.json"), "{md}");
+        // policy 0.1 against tuned static 0.251238: −60.2 %.
+        assert!(md.contains("| policy vs tuned static | −60.2 % |"), "{md}");
+
+        // A static.json with a gain out of range is a named error.
+        std::fs::write(
+            d.join("static.json"),
+            serde_json::json!({"gains": {"kpx": 5.0, "kpvx": -0.3, "kpth": 7.5, "kpw": 13.0,
+                "kpy": 1.75, "kpvy": 10.0}})
+            .to_string(),
+        )
+        .unwrap();
+        let err = write_report(&d, &small()).unwrap_err().to_string();
+        assert!(
+            err.contains("static.json") && err.contains("kpx") && err.contains("[0.5, 2]"),
+            "{err}"
+        );
         std::fs::remove_dir_all(&d).ok();
     }
 
     #[test]
     fn a_run_without_metrics_is_a_named_error() {
         let d = run_dir("empty");
-        let err = write_report(&d, 12, 28).unwrap_err().to_string();
+        let err = write_report(&d, &ReportOptions::default())
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("metrics.jsonl"), "{err}");
         std::fs::write(d.join("metrics.jsonl"), "{\"update\": 1}\nnot json\n").unwrap();
-        let err = write_report(&d, 12, 28).unwrap_err().to_string();
+        let err = write_report(&d, &ReportOptions::default())
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("line 2"), "{err}");
         std::fs::remove_dir_all(&d).ok();
     }

@@ -303,6 +303,26 @@ pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
         if !status.success() {
             return Err(LaunchError::Eval(describe(&status)));
         }
+        // The tuned static gains the report compares the policy with, into run_dir/static.json
+        // (the search's default seed: the same comparator for every run on this plant).
+        let status = Command::new(bin("quadgain-eval"))
+            .arg("--tune-static")
+            .arg("--out")
+            .arg(run_dir.join("static.json"))
+            .kill_on_drop(true)
+            .status()
+            .await
+            .map_err(|source| LaunchError::Spawn {
+                what: "static-gain search".to_owned(),
+                path: bin("quadgain-eval").display().to_string(),
+                source,
+            })?;
+        if !status.success() {
+            return Err(LaunchError::Eval(format!(
+                "--tune-static: {}",
+                describe(&status)
+            )));
+        }
         // The paper's figures and table of the run, into run_dir/report/.
         let status = Command::new(bin("quadgain-report"))
             .arg(run_dir)

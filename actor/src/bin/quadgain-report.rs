@@ -5,14 +5,16 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
-use quadgain_actor::report::write_report;
+use quadgain_actor::report::{ReportOptions, write_report};
 
 /// Draw a run's figures (outcomes per window, training curves, mean reward, the step task
-/// flown by an early and a late policy) and its evaluation table.
+/// flown by an early and a late policy, the evaluation trajectories flown and the gains over
+/// time) and its evaluation table (baseline, tuned static gains and policy, with safety).
+/// A run without static.json gets one, searched as `quadgain-eval --tune-static` does.
 #[derive(Debug, Parser)]
 #[command(name = "quadgain-report", version)]
 struct Args {
-    /// The run directory (holds metrics.jsonl, checkpoints/ and eval.json).
+    /// The run directory (holds metrics.jsonl, checkpoints/, eval.json and static.json).
     run_dir: PathBuf,
     /// Update of the early policy flown on the step task (the paper: 12).
     #[arg(long, default_value_t = 12)]
@@ -25,7 +27,12 @@ struct Args {
 fn main() -> ExitCode {
     quadgain_protocol::transport::owner_only_files();
     let args = Args::parse();
-    match write_report(&args.run_dir, args.early, args.late) {
+    let options = ReportOptions {
+        early: args.early,
+        late: args.late,
+        ..ReportOptions::default()
+    };
+    match write_report(&args.run_dir, &options) {
         Ok(files) => {
             for f in files {
                 eprintln!("wrote {}", f.display());

@@ -54,15 +54,34 @@ fn the_paper_run_lowers_ise_and_itse_by_40_percent_on_every_trajectory() {
     ] {
         assert!(run.join("plots").join(png).exists(), "{png} is drawn");
     }
-    // The report: the paper's figures, with the early (12) and late (28) policies flown.
+    // The report: the paper's figures, with the early (12) and late (28) policies flown,
+    // the evaluation trajectories and the gains over time.
     for f in [
         "fig2_outcomes.png",
         "fig3_training.png",
         "fig4a_reward.png",
         "fig4bc_step_task.png",
-        "report.md",
+        "fig5_trajectories.png",
+        "fig6_gains_waypoints.png",
+        "fig6_gains_circle.png",
+        "fig6_gains_figure_eight.png",
     ] {
-        assert!(run.join("report").join(f).exists(), "report/{f} is written");
+        let bytes = std::fs::read(run.join("report").join(f))
+            .unwrap_or_else(|e| panic!("report/{f} is written: {e}"));
+        assert!(
+            bytes.starts_with(b"\x89PNG\r\n\x1a\n"),
+            "report/{f} is a PNG"
+        );
+    }
+    // The honest table: baseline, tuned static gains (static.json, safe by construction) and
+    // the policy, each with its safety envelope.
+    assert_eq!(eval["safety"]["steps"], 80);
+    let tuned: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("static.json")).unwrap()).unwrap();
+    assert_eq!(tuned["safety"]["diverged"], 0, "{tuned}");
+    let md = std::fs::read_to_string(run.join("report/report.md")).unwrap();
+    for row in ["| baseline |", "| tuned static |", "| policy |"] {
+        assert!(md.contains(row), "report.md lacks {row}:\n{md}");
     }
     // Every file and directory of the run is owner-only (the processes run with umask 077).
     fn check_owner_only(p: &std::path::Path) {

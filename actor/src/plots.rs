@@ -219,6 +219,59 @@ pub fn plot_gains(trace: &Trace, title: &str, path: &Path) -> Result<(), PlotErr
     Ok(())
 }
 
+/// A white RGB canvas of `size` pixels for `BitMapBackend::with_buffer`.
+pub(crate) fn canvas(size: (u32, u32)) -> Vec<u8> {
+    vec![255; size.0 as usize * size.1 as usize * 3]
+}
+
+/// Save the RGB `buf` of `size` pixels to `path` as an 8-bit palette PNG: the 256 most
+/// frequent colours exactly (white, the lines, the text), every other (anti-aliasing blends) as
+/// the nearest of them. A third of the size of plotters' RGB PNG, the same to the eye.
+pub(crate) fn save_indexed(path: &Path, size: (u32, u32), buf: &[u8]) -> Result<(), PlotError> {
+    use std::collections::HashMap;
+    let err = |message: String| PlotError::Draw {
+        path: path.to_path_buf(),
+        message,
+    };
+    let mut counts: HashMap<[u8; 3], u32> = HashMap::new();
+    for p in buf.chunks_exact(3) {
+        *counts.entry([p[0], p[1], p[2]]).or_default() += 1;
+    }
+    let mut colours: Vec<([u8; 3], u32)> = counts.into_iter().collect();
+    // Most frequent first; ties by colour, so the palette does not depend on hash order.
+    colours.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
+    colours.truncate(256);
+    let palette: Vec<[u8; 3]> = colours.iter().map(|c| c.0).collect();
+    let mut index: HashMap<[u8; 3], u8> = palette
+        .iter()
+        .enumerate()
+        .map(|(i, &c)| (c, i as u8))
+        .collect();
+    let mut pixels = Vec::with_capacity(buf.len() / 3);
+    for p in buf.chunks_exact(3) {
+        let c = [p[0], p[1], p[2]];
+        let i = *index.entry(c).or_insert_with(|| {
+            let d =
+                |q: &[u8; 3]| -> i32 { (0..3).map(|k| (q[k] as i32 - c[k] as i32).pow(2)).sum() };
+            (0..palette.len())
+                .min_by_key(|&k| d(&palette[k]))
+                .map_or(0, |k| k as u8)
+        });
+        pixels.push(i);
+    }
+    let file = std::fs::File::create(path).map_err(|e| err(e.to_string()))?;
+    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), size.0, size.1);
+    enc.set_color(png::ColorType::Indexed);
+    enc.set_depth(png::BitDepth::Eight);
+    enc.set_palette(palette.concat());
+    enc.set_compression(png::Compression::Best);
+    let mut writer = enc.write_header().map_err(|e| err(e.to_string()))?;
+    writer
+        .write_image_data(&pixels)
+        .map_err(|e| err(e.to_string()))?;
+    writer.finish().map_err(|e| err(e.to_string()))
+}
+
 /// One controller's flight in a comparison figure.
 #[derive(Debug, Clone, Copy)]
 pub struct Flown<'a> {
@@ -295,82 +348,87 @@ pub fn plot_paths_compare(
     let err = draw_err(path);
     let n = panels.len().max(1) as u32;
     let (panel_w, panel_h) = (620u32, 600u32);
-    let root = BitMapBackend::new(path, (panel_w * n, panel_h + 50 + LEGEND_H)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| err(Box::new(e)))?;
-    let root = root
-        .titled(title, ("sans-serif", 30))
-        .map_err(|e| err(Box::new(e)))?;
-    let (top, bottom) = root.split_vertically(panel_h);
-    let first = panels
-        .first()
-        .map(|p| p.flights.clone())
-        .unwrap_or_default();
-    legend_strip(&bottom, &entries(&first, true), path)?;
-    for (area, panel) in top
-        .split_evenly((1, panels.len().max(1)))
-        .iter()
-        .zip(panels)
+    let size = (panel_w * n, panel_h + 50 + LEGEND_H);
+    let mut buf = canvas(size);
     {
-        let Some(lead) = panel.flights.first() else {
-            continue;
-        };
-        let xs = panel
-            .flights
-            .iter()
-            .flat_map(|f| f.trace.px.iter())
-            .chain(&lead.trace.x_ref);
-        let ys = panel
-            .flights
-            .iter()
-            .flat_map(|f| f.trace.py.iter())
-            .chain(&lead.trace.y_ref);
-        let (x0, x1) = padded_range(xs, 0.5);
-        let (y0, y1) = padded_range(ys, 0.5);
-        // Equal metres per pixel: the plot area is the panel less margins, caption and labels.
-        let (aw, ah) = area.dim_in_pixel();
-        let (pw, ph) = (
-            (aw as f64 - 20.0 - 70.0).max(50.0),
-            (ah as f64 - 20.0 - 40.0 - 50.0).max(50.0),
-        );
-        let half = ((x1 - x0) / pw).max((y1 - y0) / ph) / 2.0;
-        let (xm, ym) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
-        let mut chart = ChartBuilder::on(area)
-            .caption(&panel.caption, ("sans-serif", 24))
-            .margin(10)
-            .x_label_area_size(50)
-            .y_label_area_size(70)
-            .build_cartesian_2d(
-                xm - half * pw..xm + half * pw,
-                ym - half * ph..ym + half * ph,
-            )
+        let root = BitMapBackend::with_buffer(&mut buf, size).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| err(Box::new(e)))?;
+        let root = root
+            .titled(title, ("sans-serif", 30))
             .map_err(|e| err(Box::new(e)))?;
-        chart
-            .configure_mesh()
-            // No minor grid: cleaner, and PNGs a third the size.
-            .light_line_style(WHITE)
-            .x_desc("x (m)")
-            .y_desc("y (m)")
-            .label_style(("sans-serif", 18))
-            .axis_desc_style(("sans-serif", 20))
-            .draw()
-            .map_err(|e| err(Box::new(e)))?;
-        let reference = lead
-            .trace
-            .x_ref
+        let (top, bottom) = root.split_vertically(panel_h);
+        let first = panels
+            .first()
+            .map(|p| p.flights.clone())
+            .unwrap_or_default();
+        legend_strip(&bottom, &entries(&first, true), path)?;
+        for (area, panel) in top
+            .split_evenly((1, panels.len().max(1)))
             .iter()
-            .zip(&lead.trace.y_ref)
-            .map(|(&x, &y)| (x, y));
-        chart
-            .draw_series(LineSeries::new(reference, BLACK.stroke_width(2)))
-            .map_err(|e| err(Box::new(e)))?;
-        for f in &panel.flights {
-            let flown = f.trace.px.iter().zip(&f.trace.py).map(|(&x, &y)| (x, y));
-            chart
-                .draw_series(LineSeries::new(flown, f.colour.stroke_width(2)))
+            .zip(panels)
+        {
+            let Some(lead) = panel.flights.first() else {
+                continue;
+            };
+            let xs = panel
+                .flights
+                .iter()
+                .flat_map(|f| f.trace.px.iter())
+                .chain(&lead.trace.x_ref);
+            let ys = panel
+                .flights
+                .iter()
+                .flat_map(|f| f.trace.py.iter())
+                .chain(&lead.trace.y_ref);
+            let (x0, x1) = padded_range(xs, 0.5);
+            let (y0, y1) = padded_range(ys, 0.5);
+            // Equal metres per pixel: the plot area is the panel less margins, caption and labels.
+            let (aw, ah) = area.dim_in_pixel();
+            let (pw, ph) = (
+                (aw as f64 - 20.0 - 70.0).max(50.0),
+                (ah as f64 - 20.0 - 40.0 - 50.0).max(50.0),
+            );
+            let half = ((x1 - x0) / pw).max((y1 - y0) / ph) / 2.0;
+            let (xm, ym) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
+            let mut chart = ChartBuilder::on(area)
+                .caption(&panel.caption, ("sans-serif", 24))
+                .margin(10)
+                .x_label_area_size(50)
+                .y_label_area_size(70)
+                .build_cartesian_2d(
+                    xm - half * pw..xm + half * pw,
+                    ym - half * ph..ym + half * ph,
+                )
                 .map_err(|e| err(Box::new(e)))?;
+            chart
+                .configure_mesh()
+                // No minor grid: cleaner, and smaller files.
+                .light_line_style(WHITE)
+                .x_desc("x (m)")
+                .y_desc("y (m)")
+                .label_style(("sans-serif", 18))
+                .axis_desc_style(("sans-serif", 20))
+                .draw()
+                .map_err(|e| err(Box::new(e)))?;
+            let reference = lead
+                .trace
+                .x_ref
+                .iter()
+                .zip(&lead.trace.y_ref)
+                .map(|(&x, &y)| (x, y));
+            chart
+                .draw_series(LineSeries::new(reference, BLACK.stroke_width(2)))
+                .map_err(|e| err(Box::new(e)))?;
+            for f in &panel.flights {
+                let flown = f.trace.px.iter().zip(&f.trace.py).map(|(&x, &y)| (x, y));
+                chart
+                    .draw_series(LineSeries::new(flown, f.colour.stroke_width(2)))
+                    .map_err(|e| err(Box::new(e)))?;
+            }
         }
+        root.present().map_err(|e| err(Box::new(e)))?;
     }
-    root.present().map_err(|e| err(Box::new(e)))?;
+    save_indexed(path, size, &buf)?;
     Ok(())
 }
 
@@ -383,59 +441,105 @@ pub fn plot_gains_compare(
 ) -> Result<(), PlotError> {
     register_font()?;
     let err = draw_err(path);
-    let root = BitMapBackend::new(path, (1100, 960 + LEGEND_H)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| err(Box::new(e)))?;
-    let root = root
-        .titled(title, ("sans-serif", 28))
-        .map_err(|e| err(Box::new(e)))?;
-    let (top, bottom) = root.split_vertically(900);
-    legend_strip(&bottom, &entries(flights, false), path)?;
-    let t_end = flights
-        .iter()
-        .filter_map(|f| f.trace.t.last().copied())
-        .fold(0.0, f64::max)
-        .max(1e-3);
-    for (i, panel) in top.split_evenly((3, 2)).iter().enumerate() {
-        let range = GainRanges::SPEC.to_array()[i];
-        let values = flights
+    let size = (1100, 960 + LEGEND_H);
+    let mut buf = canvas(size);
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, size).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| err(Box::new(e)))?;
+        let root = root
+            .titled(title, ("sans-serif", 28))
+            .map_err(|e| err(Box::new(e)))?;
+        let (top, bottom) = root.split_vertically(900);
+        legend_strip(&bottom, &entries(flights, false), path)?;
+        let t_end = flights
             .iter()
-            .flat_map(|f| f.trace.gains.iter().map(move |g| g[i]));
-        let values: Vec<f64> = values.collect();
-        let (lo, hi) = padded_range(values.iter().chain([&range.lo, &range.hi]), 0.0);
-        let mut chart = ChartBuilder::on(panel)
-            .caption(
-                format!("{} ({})", GAIN_NAMES[i], GAIN_UNITS[i]),
-                ("sans-serif", 22),
-            )
-            .margin(10)
-            .x_label_area_size(45)
-            .y_label_area_size(65)
-            .build_cartesian_2d(0.0..t_end, lo..hi)
-            .map_err(|e| err(Box::new(e)))?;
-        chart
-            .configure_mesh()
-            // No minor grid: cleaner, and PNGs a third the size.
-            .light_line_style(WHITE)
-            .x_desc("t (s)")
-            .y_desc(GAIN_UNITS[i])
-            .label_style(("sans-serif", 16))
-            .axis_desc_style(("sans-serif", 18))
-            .x_labels(6)
-            .y_labels(5)
-            .draw()
-            .map_err(|e| err(Box::new(e)))?;
-        for f in flights {
-            let series = f
-                .trace
-                .t
+            .filter_map(|f| f.trace.t.last().copied())
+            .fold(0.0, f64::max)
+            .max(1e-3);
+        for (i, panel) in top.split_evenly((3, 2)).iter().enumerate() {
+            let range = GainRanges::SPEC.to_array()[i];
+            let values = flights
                 .iter()
-                .copied()
-                .zip(f.trace.gains.iter().map(|g| g[i]));
-            chart
-                .draw_series(LineSeries::new(series, f.colour.stroke_width(2)))
+                .flat_map(|f| f.trace.gains.iter().map(move |g| g[i]));
+            let values: Vec<f64> = values.collect();
+            let (lo, hi) = padded_range(values.iter().chain([&range.lo, &range.hi]), 0.0);
+            let mut chart = ChartBuilder::on(panel)
+                .caption(
+                    format!("{} ({})", GAIN_NAMES[i], GAIN_UNITS[i]),
+                    ("sans-serif", 22),
+                )
+                .margin(10)
+                .x_label_area_size(45)
+                .y_label_area_size(65)
+                .build_cartesian_2d(0.0..t_end, lo..hi)
                 .map_err(|e| err(Box::new(e)))?;
+            chart
+                .configure_mesh()
+                // No minor grid: cleaner, and smaller files.
+                .light_line_style(WHITE)
+                .x_desc("t (s)")
+                .y_desc(GAIN_UNITS[i])
+                .label_style(("sans-serif", 16))
+                .axis_desc_style(("sans-serif", 18))
+                .x_labels(6)
+                .y_labels(5)
+                .draw()
+                .map_err(|e| err(Box::new(e)))?;
+            for f in flights {
+                let series = f
+                    .trace
+                    .t
+                    .iter()
+                    .copied()
+                    .zip(f.trace.gains.iter().map(|g| g[i]));
+                chart
+                    .draw_series(LineSeries::new(series, f.colour.stroke_width(2)))
+                    .map_err(|e| err(Box::new(e)))?;
+            }
         }
+        root.present().map_err(|e| err(Box::new(e)))?;
     }
-    root.present().map_err(|e| err(Box::new(e)))?;
+    save_indexed(path, size, &buf)?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Decode a PNG to RGB.
+    fn decode(path: &Path) -> (u32, u32, Vec<u8>) {
+        let mut d = png::Decoder::new(std::fs::File::open(path).unwrap());
+        d.set_transformations(png::Transformations::EXPAND);
+        let mut r = d.read_info().unwrap();
+        assert_eq!(r.info().color_type, png::ColorType::Indexed);
+        let mut out = vec![0; r.output_buffer_size()];
+        let info = r.next_frame(&mut out).unwrap();
+        out.truncate(info.buffer_size());
+        (info.width, info.height, out)
+    }
+
+    #[test]
+    fn palette_png_keeps_the_256_most_frequent_colours_exactly() {
+        // White, a red row of 40 pixels, and 255 single pixels (i, i, 0), i = 0..=254: 257
+        // colours. Kept: white, red, and (0,0,0) … (253,253,0) (ties go by colour); the pixel
+        // (254,254,0) becomes its nearest kept colour, (253,253,0).
+        let (w, h) = (40u32, 30u32);
+        let mut buf = canvas((w, h));
+        let mut put = |k: usize, c: [u8; 3]| buf[3 * k..3 * k + 3].copy_from_slice(&c);
+        for x in 0..40 {
+            put(x, [200, 0, 0]);
+        }
+        for i in 0..255usize {
+            put(40 + i, [i as u8, i as u8, 0]);
+        }
+        let path = std::env::temp_dir().join(format!("qg-palette-{}.png", std::process::id()));
+        save_indexed(&path, (w, h), &buf).unwrap();
+        let (dw, dh, rgb) = decode(&path);
+        assert_eq!((dw, dh), (w, h));
+        let mut want = buf.clone();
+        want[3 * (40 + 254)..3 * (40 + 255)].copy_from_slice(&[253, 253, 0]);
+        assert_eq!(rgb, want);
+        std::fs::remove_file(&path).ok();
+    }
 }

@@ -14,8 +14,8 @@ use crate::eval::{Controller, EvalReport, StaticGains, Trace, evaluate, fly, saf
 use crate::gains::{GAIN_NAMES, Gains};
 use crate::params::QuadParams;
 use crate::plots::{
-    Flown, PathPanel, PlotError, draw_err, padded_range, plot_gains_compare, plot_paths_compare,
-    register_font,
+    Flown, PathPanel, PlotError, canvas, draw_err, padded_range, plot_gains_compare,
+    plot_paths_compare, register_font, save_indexed,
 };
 use crate::policy::PolicyController;
 use crate::task::Task;
@@ -96,75 +96,80 @@ const STEPS_LABEL: &str = "environment steps";
 fn draw_panels(path: &Path, title: &str, panels: &[Panel]) -> Result<(), PlotError> {
     register_font()?;
     let height = 330 * panels.len() as u32 + 50;
-    let root = BitMapBackend::new(path, (900, height)).into_drawing_area();
-    let err = draw_err(path);
-    root.fill(&WHITE).map_err(|e| err(Box::new(e)))?;
-    let root = root
-        .titled(title, ("sans-serif", 26))
-        .map_err(|e| err(Box::new(e)))?;
-    for (area, panel) in root.split_evenly((panels.len(), 1)).iter().zip(panels) {
-        let xs = panel
-            .series
-            .iter()
-            .flat_map(|s| s.points.iter().map(|p| &p.0));
-        let ys = panel
-            .series
-            .iter()
-            .flat_map(|s| s.points.iter().map(|p| &p.1));
-        let (x0, x1) = padded_range(xs, 1e-9);
-        let (y0, y1) = padded_range(ys, 1e-6);
-        let mut chart = ChartBuilder::on(area)
-            .caption(&panel.title, ("sans-serif", 22))
-            .margin(12)
-            .x_label_area_size(48)
-            .y_label_area_size(80)
-            .build_cartesian_2d(x0..x1, y0..y1)
+    let size = (900, height);
+    let mut buf = canvas(size);
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, size).into_drawing_area();
+        let err = draw_err(path);
+        root.fill(&WHITE).map_err(|e| err(Box::new(e)))?;
+        let root = root
+            .titled(title, ("sans-serif", 26))
             .map_err(|e| err(Box::new(e)))?;
-        let steps_axis = panel.x_label == STEPS_LABEL;
-        let thousands = |v: &f64| format!("{:.0}k", v / 1000.0);
-        let plain = |v: &f64| plotters::data::float::pretty_print_float(*v, false);
-        let x_fmt: &dyn Fn(&f64) -> String = if steps_axis { &thousands } else { &plain };
-        chart
-            .configure_mesh()
-            // No minor grid: cleaner, and PNGs a third the size.
-            .light_line_style(WHITE)
-            .x_label_formatter(x_fmt)
-            .x_desc(panel.x_label.as_str())
-            .y_desc(panel.y_label.as_str())
-            .label_style(("sans-serif", 16))
-            .axis_desc_style(("sans-serif", 18))
-            .draw()
-            .map_err(|e| err(Box::new(e)))?;
-        for s in &panel.series {
-            let colour = s.colour;
-            let drawn = if s.markers {
-                chart.draw_series(
-                    s.points
-                        .iter()
-                        .map(|&p| Cross::new(p, 8, colour.stroke_width(3))),
-                )
-            } else {
-                chart.draw_series(LineSeries::new(
-                    s.points.iter().copied(),
-                    colour.stroke_width(2),
-                ))
-            };
-            drawn
-                .map_err(|e| err(Box::new(e)))?
-                .label(s.label.as_str())
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 24, y)], colour.stroke_width(3))
-                });
+        for (area, panel) in root.split_evenly((panels.len(), 1)).iter().zip(panels) {
+            let xs = panel
+                .series
+                .iter()
+                .flat_map(|s| s.points.iter().map(|p| &p.0));
+            let ys = panel
+                .series
+                .iter()
+                .flat_map(|s| s.points.iter().map(|p| &p.1));
+            let (x0, x1) = padded_range(xs, 1e-9);
+            let (y0, y1) = padded_range(ys, 1e-6);
+            let mut chart = ChartBuilder::on(area)
+                .caption(&panel.title, ("sans-serif", 22))
+                .margin(12)
+                .x_label_area_size(48)
+                .y_label_area_size(80)
+                .build_cartesian_2d(x0..x1, y0..y1)
+                .map_err(|e| err(Box::new(e)))?;
+            let steps_axis = panel.x_label == STEPS_LABEL;
+            let thousands = |v: &f64| format!("{:.0}k", v / 1000.0);
+            let plain = |v: &f64| plotters::data::float::pretty_print_float(*v, false);
+            let x_fmt: &dyn Fn(&f64) -> String = if steps_axis { &thousands } else { &plain };
+            chart
+                .configure_mesh()
+                // No minor grid: cleaner, and smaller files.
+                .light_line_style(WHITE)
+                .x_label_formatter(x_fmt)
+                .x_desc(panel.x_label.as_str())
+                .y_desc(panel.y_label.as_str())
+                .label_style(("sans-serif", 16))
+                .axis_desc_style(("sans-serif", 18))
+                .draw()
+                .map_err(|e| err(Box::new(e)))?;
+            for s in &panel.series {
+                let colour = s.colour;
+                let drawn = if s.markers {
+                    chart.draw_series(
+                        s.points
+                            .iter()
+                            .map(|&p| Cross::new(p, 8, colour.stroke_width(3))),
+                    )
+                } else {
+                    chart.draw_series(LineSeries::new(
+                        s.points.iter().copied(),
+                        colour.stroke_width(2),
+                    ))
+                };
+                drawn
+                    .map_err(|e| err(Box::new(e)))?
+                    .label(s.label.as_str())
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 24, y)], colour.stroke_width(3))
+                    });
+            }
+            chart
+                .configure_series_labels()
+                .label_font(("sans-serif", 17))
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .draw()
+                .map_err(|e| err(Box::new(e)))?;
         }
-        chart
-            .configure_series_labels()
-            .label_font(("sans-serif", 17))
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
-            .map_err(|e| err(Box::new(e)))?;
+        root.present().map_err(|e| err(Box::new(e)))?;
     }
-    root.present().map_err(|e| err(Box::new(e)))?;
+    save_indexed(path, size, &buf)?;
     Ok(())
 }
 

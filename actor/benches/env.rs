@@ -26,6 +26,19 @@ fn env_step(c: &mut Criterion) {
             black_box(r)
         })
     });
+    // The same on SPEC 5.2's "real" plant (rotor lag in the RK4 state, noise draws), in the
+    // same run, so the ratio step_real / step is the price of the realistic plant.
+    let mut env = QuadEnv::new(QuadParams::REAL, Task::training());
+    g.bench_function("step_real", |b| {
+        b.iter(|| {
+            k += 1;
+            let r = env.step(black_box(&action(k)));
+            if r.terminated {
+                env.reset(k);
+            }
+            black_box(r)
+        })
+    });
     g.finish();
 }
 

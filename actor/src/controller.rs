@@ -123,4 +123,29 @@ mod tests {
         assert_eq!(t.t1_n, p.hover_thrust_n());
         assert_eq!(t.t2_n, p.hover_thrust_n());
     }
+
+    #[test]
+    fn thrust_limit_clamps_each_rotor() {
+        // The hand-derived unit step above with rotor_max 0.8: T1 = 39.29 N is clamped to
+        // 0.8·m·g = 19.614 N, T2 = 2.7275 N is inside; a large negative command clamps at 0.
+        let p = QuadParams {
+            rotor_max_factor: 0.8,
+            ..QuadParams::default()
+        };
+        let r = Reference {
+            x_m: 1.0,
+            y_m: 1.0,
+            vx_m_s: 0.0,
+            vy_m_s: 0.0,
+        };
+        let t = thrusts(&p, &State::default(), &r, &Gains::baseline());
+        assert_eq!(t.t1_n, 0.8 * 2.5 * 9.807);
+        assert!((t.t2_n - 2.7275).abs() < 1e-12, "{}", t.t2_n);
+        let down = Reference {
+            y_m: -100.0,
+            ..Reference::default()
+        };
+        let t = thrusts(&p, &State::default(), &down, &Gains::baseline());
+        assert_eq!((t.t1_n, t.t2_n), (0.0, 0.0));
+    }
 }

@@ -6,10 +6,12 @@
 //! continuing episode, so the value target after it is zero.
 
 use crate::controller;
-use crate::dynamics::{self, DT_S, State};
+use crate::dynamics::{self, DT_S, State, Thrusts};
 use crate::gains::Gains;
+use crate::noise::NoiseSource;
 use crate::params::QuadParams;
 use crate::task::{Reference, Task};
+use crate::wind::Gusts;
 use serde::{Deserialize, Serialize};
 
 /// Deviation limit: the episode ends when `d` exceeds it, m.
@@ -67,13 +69,31 @@ pub struct StepResult {
     pub outcome: Outcome,
 }
 
-/// One planar quadrotor flying one [`Task`]; deterministic, allocation-free per step.
+/// One planar quadrotor flying one [`Task`]; allocation-free per step, and deterministic
+/// given the seed of its last reset (which seeds the sensor noise and the gusts of the
+/// realistic plant, SPEC 5.2; on the ideal plant the seed changes nothing).
 ///
 /// After a terminating step the caller resets; stepping on simply continues the flight
 /// (evaluation uses this to run a fixed horizon).
 #[derive(Debug, Clone)]
 pub struct QuadEnv {
     params: QuadParams,
+    /// The true body: the nominal plant with the mass/inertia factors (and, once it happened,
+    /// the payload change) applied. Equal to `params` on the ideal plant.
+    body: QuadParams,
+    /// Every plant option off (SPEC 1.1 exactly): the step takes the original code path.
+    ideal: bool,
+    /// No rotor lag and no wind: the SPEC 1.1 integrator (`dynamics::rk4_step`) applies.
+    plain_dynamics: bool,
+    /// The payload change is configured and has not happened yet in this episode.
+    payload_pending: bool,
+    /// Actual rotor thrusts (the lag's state; with no lag, the last command), N.
+    rotors: Thrusts,
+    /// The state as the sensors report it (the true state plus this step's noise draw);
+    /// only maintained when the noise is on.
+    measured: State,
+    noise: Option<NoiseSource>,
+    gusts: Option<Gusts>,
     task: Task,
     state: State,
     steps: u32,
@@ -89,8 +109,17 @@ pub struct QuadEnv {
 impl QuadEnv {
     /// An environment for `task` on the plant `params`, already reset (seed 0).
     pub fn new(params: QuadParams, task: Task) -> Self {
+        let o = &params.plant;
         let mut env = QuadEnv {
             params,
+            body: params,
+            ideal: o.is_ideal(),
+            plain_dynamics: !o.has_lag() && !o.wind.is_on(),
+            payload_pending: false,
+            rotors: hover_rotors(&params),
+            measured: State::default(),
+            noise: o.noise.is_on().then(|| NoiseSource::new(&o.noise, 0)),
+            gusts: o.wind.is_on().then(|| Gusts::new(&o.wind, DT_S, 0)),
             task,
             state: State::default(),
             steps: 0,
@@ -106,12 +135,23 @@ impl QuadEnv {
         env
     }
 
-    /// Hover at rest at the task's start, `t = 0`, ISE = 0; returns the first observation
-    /// (baseline gains). The environment is deterministic: `seed` is only stored, for later
-    /// noise options.
+    /// Hover at rest at the task's start, `t = 0`, ISE = 0, rotors at hover thrust `m·g/2`
+    /// each; returns the first observation (baseline gains, at the first noisy measurement
+    /// when the noise is on). `seed` seeds the sensor noise and the gusts of this episode (one
+    /// independent stream each); on the ideal plant it changes nothing.
     pub fn reset(&mut self, seed: u64) -> [f64; 6] {
         self.seed = seed;
         self.state = State::hover_at(self.task.start.0, self.task.start.1);
+        let o = &self.params.plant;
+        self.body.mass_kg = self.params.mass_kg * o.mass_factor;
+        self.body.inertia_kg_m2 = self.params.inertia_kg_m2 * o.inertia_factor;
+        self.payload_pending = o.payload.is_on();
+        // Hover thrust of the nominal plant: the controller's feed-forward, so the rotors start
+        // where the first command puts them when the vehicle is at the reference.
+        self.rotors = hover_rotors(&self.params);
+        if let Some(g) = &mut self.gusts {
+            g.reset(seed);
+        }
         self.steps = 0;
         self.time_s = 0.0;
         self.ise = 0.0;
@@ -120,7 +160,21 @@ impl QuadEnv {
         self.reference = self.task.reference(0.0);
         // d_prev of the first step's shaped reward: the distance at t = 0.
         self.distance_m = self.position_error();
-        controller::observation(&self.state, &self.reference, &self.gains)
+        if let Some(n) = &mut self.noise {
+            n.reseed(seed);
+            self.measured = n.measure(&self.state);
+        }
+        controller::observation(self.sensed(), &self.reference, &self.gains)
+    }
+
+    /// The state the controller and the observation see: the noisy measurement when the
+    /// noise is on, else the true state.
+    fn sensed(&self) -> &State {
+        if self.noise.is_some() {
+            &self.measured
+        } else {
+            &self.state
+        }
     }
 
     /// Map `action` to gains (clipped to `[-1, 1]`) and [`QuadEnv::step_gains`].
@@ -131,12 +185,58 @@ impl QuadEnv {
     /// One control step of `dt = 0.01 s` with `gains` (SPEC 1.4).
     pub fn step_gains(&mut self, gains: &Gains) -> StepResult {
         self.gains = *gains;
-        let thrusts = controller::thrusts(&self.params, &self.state, &self.reference, gains);
-        self.state = dynamics::rk4_step(&self.params, &self.state, &thrusts, DT_S);
+        if self.ideal {
+            // SPEC 1.1 exactly, the code path of before the plant options: no branch below.
+            let command = controller::thrusts(&self.params, &self.state, &self.reference, gains);
+            self.state = dynamics::rk4_step(&self.params, &self.state, &command, DT_S);
+            self.rotors = command;
+            self.advance_clock();
+            let obs = controller::observation(&self.state, &self.reference, gains);
+            return self.score(obs);
+        }
+        if self.payload_pending && self.time_s >= self.params.plant.payload.at_s {
+            self.body.mass_kg *= self.params.plant.payload.mass_factor;
+            self.payload_pending = false;
+        }
+        // The controller is nominal (`params`) and sees the measurement; it drives `body`.
+        let command = controller::thrusts(&self.params, self.sensed(), &self.reference, gains);
+        if self.plain_dynamics {
+            self.state = dynamics::rk4_step(&self.body, &self.state, &command, DT_S);
+            self.rotors = command;
+        } else {
+            let air = self.gusts.as_ref().map_or((0.0, 0.0), Gusts::air_velocity);
+            (self.state, self.rotors) = dynamics::rk4_step_plant(
+                &self.body,
+                &self.state,
+                &self.rotors,
+                &command,
+                self.params.plant.rotor_tau_s,
+                air,
+                DT_S,
+            );
+            if let Some(g) = &mut self.gusts {
+                g.advance();
+            }
+        }
+        self.advance_clock();
+        if let Some(n) = &mut self.noise {
+            self.measured = n.measure(&self.state);
+        }
+        let obs = controller::observation(self.sensed(), &self.reference, gains);
+        self.score(obs)
+    }
+
+    /// `n ← n + 1`, `t ← n·dt`, the reference at the new `t`.
+    #[inline(always)]
+    fn advance_clock(&mut self) {
         self.steps += 1;
         self.time_s = self.steps as f64 * DT_S;
         self.reference = self.task.reference(self.time_s);
+    }
 
+    /// `d` (true state), ISE/ITSE, the checks and the reward, around `observation`.
+    #[inline(always)]
+    fn score(&mut self, observation: [f64; 6]) -> StepResult {
         let d_prev = self.distance_m;
         let d = self.position_error();
         self.distance_m = d;
@@ -146,7 +246,7 @@ impl QuadEnv {
 
         let (outcome, reward) = self.judge(d, d_prev);
         StepResult {
-            observation: controller::observation(&self.state, &self.reference, gains),
+            observation,
             reward,
             terminated: outcome != Outcome::None,
             truncated: false,
@@ -183,9 +283,27 @@ impl QuadEnv {
         (ex * ex + ey * ey).sqrt()
     }
 
-    /// Current plant state.
+    /// Current plant state (the true one; see [`QuadEnv::measured_state`]).
     pub fn state(&self) -> &State {
         &self.state
+    }
+
+    /// The state the controller and the observation see: the true state plus this step's
+    /// sensor noise (the true state when the noise is off).
+    pub fn measured_state(&self) -> &State {
+        self.sensed()
+    }
+
+    /// Actual rotor thrusts: with rotor lag the lag's state, otherwise the last command (at
+    /// reset: hover, `m·g/2` each), N.
+    pub fn rotor_thrusts(&self) -> &Thrusts {
+        &self.rotors
+    }
+
+    /// The true body's mass now (nominal × mass factor, × the payload factor once it
+    /// happened), kg.
+    pub fn body_mass_kg(&self) -> f64 {
+        self.body.mass_kg
     }
 
     /// Time since reset, `n·dt`, s.
@@ -236,6 +354,15 @@ impl QuadEnv {
     /// Seed given to the last reset.
     pub fn seed(&self) -> u64 {
         self.seed
+    }
+}
+
+/// Hover thrust per rotor of the nominal plant, `m·g/2` each.
+fn hover_rotors(params: &QuadParams) -> Thrusts {
+    let half = params.hover_thrust_n() / 2.0;
+    Thrusts {
+        t1_n: half,
+        t2_n: half,
     }
 }
 
@@ -315,5 +442,167 @@ mod tests {
             controller::observation(env.state(), env.reference(), &g)
         );
         assert_eq!(*env.gains(), g);
+    }
+
+    fn noisy() -> QuadParams {
+        QuadParams::REAL
+    }
+
+    #[test]
+    fn same_seed_same_flight_other_seed_other_flight() {
+        let fly = |seed: u64| {
+            let mut env = QuadEnv::new(noisy(), Task::training());
+            let mut obs = vec![env.reset(seed)];
+            for _ in 0..200 {
+                obs.push(env.step(&[0.0; 6]).observation);
+            }
+            (obs, *env.state(), env.ise())
+        };
+        assert_eq!(fly(3), fly(3));
+        assert_ne!(fly(3).1, fly(4).1);
+        // Reset replays the episode: the draws restart with the seed.
+        let mut env = QuadEnv::new(noisy(), Task::training());
+        let a = env.reset(9);
+        env.step(&[0.5; 6]);
+        assert_eq!(env.reset(9), a);
+    }
+
+    #[test]
+    fn every_controller_sees_the_same_draws() {
+        // Two different gain sequences on the same seed: the sensor offsets (measured − true)
+        // agree step by step, since the draws do not depend on the flight.
+        let mut a = QuadEnv::new(noisy(), Task::training());
+        let mut b = QuadEnv::new(noisy(), Task::training());
+        a.reset(5);
+        b.reset(5);
+        for k in 0..300 {
+            a.step(&[0.0; 6]);
+            b.step(&[if k % 2 == 0 { 1.0 } else { -1.0 }; 6]);
+            let (ma, ta) = (a.measured_state().to_array(), a.state().to_array());
+            let (mb, tb) = (b.measured_state().to_array(), b.state().to_array());
+            for i in 0..6 {
+                let (na, nb) = (ma[i] - ta[i], mb[i] - tb[i]);
+                assert!(
+                    (na - nb).abs() < 1e-12,
+                    "step {k} channel {i}: {na} vs {nb}"
+                );
+            }
+        }
+        assert_ne!(a.state(), b.state(), "the flights themselves differ");
+    }
+
+    #[test]
+    fn noise_reaches_the_observation_but_not_the_error_measures() {
+        let mut env = QuadEnv::new(noisy(), Task::training());
+        let o0 = env.reset(1);
+        assert_eq!(
+            o0,
+            controller::observation(env.measured_state(), env.reference(), &Gains::baseline())
+        );
+        assert_ne!(env.measured_state(), env.state());
+        let mut ise = 0.0;
+        for _ in 0..100 {
+            let r = env.step(&[0.0; 6]);
+            assert_eq!(
+                r.observation,
+                controller::observation(env.measured_state(), env.reference(), env.gains())
+            );
+            let (ex, ey) = (
+                env.state().px - env.reference().x_m,
+                env.state().py - env.reference().y_m,
+            );
+            let d = (ex * ex + ey * ey).sqrt();
+            assert_eq!(env.distance_m(), d, "d uses the true state");
+            ise += d * d * DT_S;
+        }
+        assert!((env.ise() - ise).abs() < 1e-15);
+    }
+
+    #[test]
+    fn payload_change_happens_at_its_time() {
+        // Hover on the reference; from t = 0.5 s the mass is 1.2 × 2.5 kg. Until then the
+        // hover is exact; the first heavier step starts at rest with the nominal hover thrust,
+        // so v̇y = g·(1/1.2 − 1) (drag changes it by O(Cdv·dt/m) ≈ 1e-3 relative).
+        let mut p = QuadParams::default();
+        p.plant.payload = crate::plant::PayloadChange {
+            at_s: 0.5,
+            mass_factor: 1.2,
+        };
+        let mut env = QuadEnv::new(p, Task::step_to(0.0, 0.0));
+        for _ in 0..50 {
+            env.step(&[0.0; 6]);
+        }
+        assert_eq!(*env.state(), State::default());
+        assert_eq!(env.body_mass_kg(), 2.5);
+        env.step(&[0.0; 6]);
+        assert_eq!(env.body_mass_kg(), 2.5 * 1.2);
+        let expected = 9.807 * (1.0 / 1.2 - 1.0) * DT_S;
+        assert!(
+            (env.state().vy / expected - 1.0).abs() < 2e-3,
+            "{} vs {expected}",
+            env.state().vy
+        );
+        env.reset(0);
+        assert_eq!(env.body_mass_kg(), 2.5, "reset restores the mass");
+    }
+
+    #[test]
+    fn mass_and_inertia_factors_scale_the_body_only() {
+        let mut p = QuadParams::default();
+        p.plant.mass_factor = 1.25;
+        p.plant.inertia_factor = 2.0;
+        let mut env = QuadEnv::new(p, Task::step_to(0.0, 0.0));
+        assert_eq!(env.body_mass_kg(), 2.5 * 1.25);
+        // The controller is nominal: at the reference it commands m·g, so the heavier body sinks.
+        env.step(&[0.0; 6]);
+        let expected = 9.807 * (1.0 / 1.25 - 1.0) * DT_S;
+        assert!((env.state().vy / expected - 1.0).abs() < 2e-3);
+        // Double inertia: the first step of a sideways step turns about half as fast.
+        let run = |inertia_factor: f64| {
+            let mut p = QuadParams::default();
+            p.plant.inertia_factor = inertia_factor;
+            let mut env = QuadEnv::new(p, Task::step_to(1.0, 0.0));
+            env.step(&[0.0; 6]);
+            env.state().omega
+        };
+        let ratio = run(2.0) / run(1.0);
+        assert!((ratio - 0.5).abs() < 1e-3, "{ratio}");
+    }
+
+    #[test]
+    fn rotors_start_at_hover_and_lag() {
+        let mut env = QuadEnv::new(QuadParams::REAL, Task::training());
+        env.reset(0);
+        let half = 2.5 * 9.807 / 2.0;
+        assert_eq!(
+            *env.rotor_thrusts(),
+            Thrusts {
+                t1_n: half,
+                t2_n: half
+            }
+        );
+        env.step(&[0.0; 6]);
+        // The first command of the unit step is T1 = 0.8·m·g (clamped), T2 ≈ 2.7 N (with the
+        // noisy measurement, near it): after 10 ms of a 40 ms lag the rotors are on their way.
+        let r = env.rotor_thrusts();
+        assert!(r.t1_n > half && r.t1_n < 0.8 * 2.0 * half, "{r:?}");
+        assert!(r.t2_n < half && r.t2_n > 2.0, "{r:?}");
+    }
+
+    #[test]
+    fn gusts_move_a_hovering_vehicle() {
+        let mut p = QuadParams::default();
+        p.plant.wind.gust_sigma_m_s = 2.0;
+        let flight = |seed| {
+            let mut env = QuadEnv::new(p, Task::step_to(0.0, 0.0));
+            env.reset(seed);
+            for _ in 0..100 {
+                env.step(&[0.0; 6]);
+            }
+            *env.state()
+        };
+        assert_ne!(flight(1), State::default());
+        assert_eq!(flight(1), flight(1));
+        assert_ne!(flight(1), flight(2));
     }
 }

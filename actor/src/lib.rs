@@ -3,13 +3,17 @@
 //! SPEC sections 1 and 5.1: [`params`] (plant and gain ranges), [`gains`] (action → gains),
 //! [`dynamics`] (rigid body + RK4), [`controller`] (cascaded P law), [`task`] (references),
 //! [`env`](mod@env) / [`vec_env`] (the MDP), [`eval`] (evaluation and safety envelope), [`plots`].
+//! SPEC 5.2, the realistic plant: [`plant`] (options and presets), [`noise`] (sensor noise),
+//! [`wind`] (mean wind and gusts).
 
 pub mod controller;
 pub mod dynamics;
 pub mod env;
 pub mod eval;
 pub mod gains;
+pub mod noise;
 pub mod params;
+pub mod plant;
 pub mod plots;
 pub mod policy;
 pub mod report;
@@ -17,6 +21,7 @@ pub mod rollout;
 pub mod service;
 pub mod task;
 pub mod vec_env;
+pub mod wind;
 
 pub use dynamics::{DT_S, State, Thrusts};
 pub use env::{Outcome, QuadEnv, StepResult};
@@ -26,6 +31,7 @@ pub use eval::{
 };
 pub use gains::{GainError, Gains};
 pub use params::{GainRange, GainRanges, QuadParams};
+pub use plant::{EnvConfig, PlantError, PlantOptions, PlantPreset};
 pub use policy::PolicyController;
 pub use quadgain_protocol::{ACT_DIM, OBS_DIM};
 pub use task::{Reference, Task};

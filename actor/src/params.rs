@@ -1,10 +1,15 @@
 //! Physical parameters of the planar quadrotor (SPEC 1.1) and the gain ranges of the action map (SPEC 1.3).
 
+use crate::noise::SensorNoise;
+use crate::plant::PlantOptions;
 use serde::{Deserialize, Serialize};
 
-/// Physical parameters of the planar quadrotor plant, SI units.
+/// Physical parameters of the planar quadrotor plant, SI units, and the options of the
+/// realistic plant (SPEC 5.2).
 ///
-/// `Default` is the SPEC 1.1 plant exactly.
+/// `Default` is the SPEC 1.1 plant exactly (every option off); [`QuadParams::REAL`] is SPEC
+/// 5.2's "real" plant. The first seven fields are the *nominal* plant, which the controller
+/// also uses; `plant` perturbs the true body.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct QuadParams {
     /// Mass `m`, kg. Default: 2.5.
@@ -22,6 +27,9 @@ pub struct QuadParams {
     /// Upper thrust limit of each rotor as a multiple of the hover weight `m·g`, dimensionless;
     /// each rotor is clamped to `[0, rotor_max_factor·m·g]` N. Default: 1.0.
     pub rotor_max_factor: f64,
+    /// Rotor lag, sensor noise, mass/inertia factors, payload change, wind. Default: all off.
+    #[serde(default)]
+    pub plant: PlantOptions,
 }
 
 impl QuadParams {
@@ -34,6 +42,19 @@ impl QuadParams {
         drag_linear: 0.25,
         drag_angular: 0.02255,
         rotor_max_factor: 1.0,
+        plant: PlantOptions::IDEAL,
+    };
+
+    /// SPEC 5.2's "real" plant: rotor lag 0.04 s, rotors up to 0.8·m·g (thrust-to-weight
+    /// 1.6), sensor noise σ = 0.05 m, 0.1 m/s, 0.01 rad, 0.05 rad/s; no wind.
+    pub const REAL: QuadParams = QuadParams {
+        rotor_max_factor: 0.8,
+        plant: PlantOptions {
+            rotor_tau_s: 0.04,
+            noise: SensorNoise::REAL,
+            ..PlantOptions::IDEAL
+        },
+        ..QuadParams::SPEC
     };
 
     /// Total thrust that balances gravity, `m·g`, N.
@@ -41,7 +62,8 @@ impl QuadParams {
         self.mass_kg * self.gravity_m_s2
     }
 
-    /// Upper thrust limit of one rotor, `rotor_max_factor·m·g`, N.
+    /// Upper thrust limit of one rotor, `rotor_max_factor·m·g`, N (of the nominal mass: the
+    /// rotors do not change with the payload).
     pub fn rotor_max_n(&self) -> f64 {
         self.rotor_max_factor * self.mass_kg * self.gravity_m_s2
     }

@@ -16,8 +16,9 @@
 //!   checked against the reset of that task, so a wrong inference fails.
 //! * `eval_baseline.csv` — steps, ISE, ITSE of the baseline on each evaluation trajectory.
 //! * `references.csv` — reference position and velocity at the listed times.
-//! * `eval_baseline_lag40ms_tw16.csv` — intentionally skipped: it is the rotor-lag
-//!   (40 ms) / thrust-limit 0.8 plant of SPEC 5.2, a later issue.
+//! * `eval_baseline_lag40ms_tw16.csv` — the same on SPEC 5.2's plant with rotor lag 0.04 s
+//!   and thrust limit 0.8·m·g per rotor ("tw16": thrust-to-weight 1.6), noise off: `real`
+//!   without its noise.
 //!
 //! Any other file fails the test, so new golden data cannot be silently ignored.
 
@@ -30,10 +31,15 @@ use std::fs;
 use std::path::{Path, PathBuf};
 
 /// Files of `golden/` that are deliberately not replayed here, with the reason.
-const SKIPPED: &[(&str, &str)] = &[(
-    "eval_baseline_lag40ms_tw16.csv",
-    "rotor-lag 40 ms, thrust limit 0.8 plant (SPEC 5.2) — a later issue",
-)];
+const SKIPPED: &[(&str, &str)] = &[];
+
+/// The plant of `eval_baseline_lag40ms_tw16.csv`: rotor lag 40 ms, thrust limit 0.8, no noise.
+fn lag40ms_tw16() -> QuadParams {
+    let mut p = QuadParams::REAL;
+    p.plant.noise = quadgain_actor::noise::SensorNoise::OFF;
+    assert_eq!((p.plant.rotor_tau_s, p.rotor_max_factor), (0.04, 0.8));
+    p
+}
 
 /// A parsed CSV: header and rows of raw fields.
 struct Csv {
@@ -228,7 +234,7 @@ fn replay_episode(path: &Path) -> Vec<String> {
     errors
 }
 
-fn replay_eval_baseline(path: &Path) -> Vec<String> {
+fn replay_eval_baseline(path: &Path, params: &QuadParams) -> Vec<String> {
     let csv = Csv::read(path);
     let mut errors = Vec::new();
     let tasks = Task::evaluation_set();
@@ -246,13 +252,7 @@ fn replay_eval_baseline(path: &Path) -> Vec<String> {
             .unwrap_or_else(|| panic!("{} row {row}: unknown trajectory {name:?}", csv.file));
         let steps = task.eval_horizon_steps();
         csv.check(&mut errors, row, "steps", steps as f64);
-        let f = fly(
-            &mut StaticGains::baseline(),
-            &QuadParams::default(),
-            task,
-            steps,
-            None,
-        );
+        let f = fly(&mut StaticGains::baseline(), params, task, steps, None);
         csv.check(&mut errors, row, "ise", f.ise);
         csv.check(&mut errors, row, "itse", f.itse);
     }
@@ -310,7 +310,9 @@ fn every_golden_file_replays() {
         let file_errors = if name.starts_with("episode_") && name.ends_with(".csv") {
             replay_episode(path)
         } else if name == "eval_baseline.csv" {
-            replay_eval_baseline(path)
+            replay_eval_baseline(path, &QuadParams::default())
+        } else if name == "eval_baseline_lag40ms_tw16.csv" {
+            replay_eval_baseline(path, &lag40ms_tw16())
         } else if name == "references.csv" {
             replay_references(path)
         } else {
@@ -332,6 +334,13 @@ fn every_golden_file_replays() {
     assert!(
         replayed.iter().any(|r| r == "eval_baseline.csv"),
         "eval_baseline.csv missing in {}",
+        dir.display()
+    );
+    assert!(
+        replayed
+            .iter()
+            .any(|r| r == "eval_baseline_lag40ms_tw16.csv"),
+        "eval_baseline_lag40ms_tw16.csv missing in {}",
         dir.display()
     );
     assert!(

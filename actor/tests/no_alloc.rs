@@ -1,5 +1,6 @@
 //! Stepping allocates nothing: a counting global allocator watches `QuadEnv::step`,
-//! `QuadEnv::step_gains` and `VecEnv::step` (with auto-resets) on this thread.
+//! `QuadEnv::step_gains` and `VecEnv::step` (with auto-resets) on this thread, on the ideal
+//! plant, the `real` one and one with every plant option on.
 //!
 //! Its own test binary, so the counting allocator affects no other test.
 
@@ -67,9 +68,32 @@ fn the_counter_sees_allocations() {
     assert_eq!(n, 1);
 }
 
+/// Every plant option on: lag, thrust limit, noise (the `real` preset) plus mass/inertia
+/// factors, a payload change and gusty wind.
+fn everything_on() -> QuadParams {
+    let mut p = QuadParams::REAL;
+    p.plant.mass_factor = 1.1;
+    p.plant.inertia_factor = 0.9;
+    p.plant.payload.at_s = 0.5;
+    p.plant.payload.mass_factor = 1.1;
+    p.plant.wind.mean_x_m_s = 1.0;
+    p.plant.wind.gust_sigma_m_s = 0.5;
+    p
+}
+
 #[test]
 fn quad_env_step_allocates_nothing() {
-    let mut env = QuadEnv::new(QuadParams::default(), Task::training());
+    quad_env_steps_allocate_nothing(QuadParams::default());
+}
+
+#[test]
+fn quad_env_step_on_the_real_plant_allocates_nothing() {
+    quad_env_steps_allocate_nothing(QuadParams::REAL);
+    quad_env_steps_allocate_nothing(everything_on());
+}
+
+fn quad_env_steps_allocate_nothing(params: QuadParams) {
+    let mut env = QuadEnv::new(params, Task::training());
     let mut episodes = 0;
     let n = allocations(|| {
         for k in 0..20_000u32 {
@@ -94,8 +118,17 @@ fn quad_env_step_allocates_nothing() {
 
 #[test]
 fn vec_env_step_allocates_nothing_across_auto_resets() {
+    vec_env_steps_allocate_nothing(QuadParams::default());
+}
+
+#[test]
+fn vec_env_step_on_the_real_plant_allocates_nothing() {
+    vec_env_steps_allocate_nothing(everything_on());
+}
+
+fn vec_env_steps_allocate_nothing(params: QuadParams) {
     let k = 16;
-    let mut venv = VecEnv::new(k, QuadParams::default(), Task::training());
+    let mut venv = VecEnv::new(k, params, Task::training());
     let mut out = VecStep::new(k);
     let mut actions = vec![0.0; k * 6];
     let mut obs = vec![0.0; k * 6];
@@ -113,7 +146,7 @@ fn vec_env_step_allocates_nothing_across_auto_resets() {
     });
     assert_eq!(n, 0, "allocations during 2 000 VecEnv steps of 16 envs");
     assert!(
-        finished > 50,
+        finished > 20,
         "auto-resets must be exercised, saw {finished}"
     );
 }

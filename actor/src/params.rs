@@ -57,6 +57,17 @@ impl QuadParams {
         ..QuadParams::SPEC
     };
 
+    /// `ideal` or `real` when this is exactly that preset, else `custom`.
+    pub fn plant_name(&self) -> &'static str {
+        if *self == QuadParams::SPEC {
+            "ideal"
+        } else if *self == QuadParams::REAL {
+            "real"
+        } else {
+            "custom"
+        }
+    }
+
     /// Total thrust that balances gravity, `m·g`, N.
     pub fn hover_thrust_n(&self) -> f64 {
         self.mass_kg * self.gravity_m_s2
@@ -149,6 +160,12 @@ mod tests {
         let p = QuadParams::default();
         assert_eq!(p.hover_thrust_n(), 2.5 * 9.807);
         assert_eq!(p.rotor_max_n(), 2.5 * 9.807);
+        assert_eq!(p.plant_name(), "ideal");
+        assert_eq!(QuadParams::REAL.plant_name(), "real");
+        assert_eq!(QuadParams::REAL.rotor_max_n(), 0.8 * 2.5 * 9.807);
+        let mut q = QuadParams::REAL;
+        q.plant.mass_factor = 1.1;
+        assert_eq!(q.plant_name(), "custom");
         let r = GainRanges::default().to_array();
         assert_eq!(r[1], GainRange { lo: -0.5, hi: -0.1 });
         assert_eq!(r[5], GainRange { lo: 5.0, hi: 15.0 });

@@ -33,6 +33,9 @@ pub struct ActorConfig {
     pub join_timeout: Duration,
     /// How long the learner may be gone before the actor gives up (default 5 s).
     pub learner_timeout: Duration,
+    /// The plant the environments fly (default: SPEC 1.1, the `ideal` preset). It must be
+    /// the run's `[env]` plant; the launcher passes it with `--env-config`.
+    pub params: QuadParams,
 }
 
 impl ActorConfig {
@@ -44,6 +47,7 @@ impl ActorConfig {
             n_envs: 1,
             join_timeout: Duration::from_secs(30),
             learner_timeout: Duration::from_secs(5),
+            params: QuadParams::default(),
         }
     }
 }
@@ -147,6 +151,7 @@ struct Actor {
     domain: RunDomain,
     id: u32,
     n_envs: usize,
+    plant: QuadParams,
     params: Vec<f32>,
     weights_version: Option<u64>,
     /// Learner send → pickup latency of the current weights, ns.
@@ -280,16 +285,10 @@ impl Actor {
             .weights_version
             .expect("may_produce checked that weights arrived");
         let n_steps = ctrl.n_steps as usize;
-        let (n_envs, id) = (self.n_envs, self.id);
-        let rollout = self.rollout.get_or_insert_with(|| {
-            Rollout::new(
-                n_envs,
-                QuadParams::default(),
-                Task::training(),
-                ctrl.seed,
-                id,
-            )
-        });
+        let (n_envs, id, plant) = (self.n_envs, self.id, self.plant);
+        let rollout = self
+            .rollout
+            .get_or_insert_with(|| Rollout::new(n_envs, plant, Task::training(), ctrl.seed, id));
         let steps_before = rollout.env_steps();
         let publisher = match &self.publisher {
             Some(p) => p,
@@ -359,6 +358,7 @@ pub fn run_actor(cfg: &ActorConfig) -> Result<ActorSummary, ActorError> {
         domain,
         id,
         n_envs: cfg.n_envs,
+        plant: cfg.params,
         params: vec![0.0; N_PARAMS],
         weights_version: None,
         weights_latency_ns: 0,
@@ -373,7 +373,13 @@ pub fn run_actor(cfg: &ActorConfig) -> Result<ActorSummary, ActorError> {
             ..ActorSummary::default()
         },
     };
-    tracing::info!(actor_id = id, n_envs = cfg.n_envs, run_id = %cfg.run_id, "joining");
+    tracing::info!(
+        actor_id = id,
+        n_envs = cfg.n_envs,
+        run_id = %cfg.run_id,
+        plant = cfg.params.plant_name(),
+        "joining"
+    );
     actor.send_member(member_kind::JOIN)?;
     let mut last_join = Instant::now();
     let mut learner_seen = Instant::now();

@@ -155,6 +155,8 @@ pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
         std::fs::File::create(&log_path).map_err(io_err(&log_path))?;
         let make_cmd = {
             let (exe, run_id) = (bin("quadgain-actor"), cfg.run_id.clone());
+            // The actors fly the plant of the run's [env] table.
+            let config_path = config_path.clone();
             let envs = cfg.config.run.envs_per_actor.to_string();
             let log_path = log_path.clone();
             move || -> std::io::Result<Command> {
@@ -166,6 +168,8 @@ pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
                     .arg(id.to_string())
                     .arg("--envs")
                     .arg(&envs)
+                    .arg("--env-config")
+                    .arg(&config_path)
                     .stdout(Stdio::null())
                     .stderr(log);
                 Ok(cmd)
@@ -288,6 +292,8 @@ pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
         let status = Command::new(bin("quadgain-eval"))
             .arg("--checkpoint")
             .arg(&ckpt)
+            .arg("--env-config")
+            .arg(&config_path)
             .arg("--json")
             .arg(run_dir.join("eval.json"))
             .arg("--plots")

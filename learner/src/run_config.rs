@@ -83,7 +83,7 @@ impl Default for RunSection {
     }
 }
 
-/// The whole run configuration: `[run]` and `[ppo]` tables.
+/// The whole run configuration: `[run]`, `[ppo]` and `[env]` tables.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RunConfig {
@@ -91,6 +91,8 @@ pub struct RunConfig {
     pub run: RunSection,
     /// PPO hyperparameters.
     pub ppo: PpoConfig,
+    /// The plant the actors fly (SPEC 5.2 presets and options). Default: `ideal` (SPEC 1.1).
+    pub env: quadgain_actor::EnvConfig,
 }
 
 /// A configuration that cannot be used.
@@ -229,7 +231,20 @@ impl RunConfig {
             key: format!("ppo.{}", e.field),
             value: e.value,
             allowed: e.allowed.to_owned(),
+        })?;
+        self.plant().map(drop).map_err(|e| match e {
+            quadgain_actor::PlantError::Range {
+                key,
+                value,
+                allowed,
+            } => range(key, value.to_string(), allowed),
+            other => range("env.plant", other.to_string(), "ideal, real"),
         })
+    }
+
+    /// The plant of `[env]`: its preset with the overrides applied.
+    pub fn plant(&self) -> Result<quadgain_actor::QuadParams, quadgain_actor::PlantError> {
+        self.env.resolve()
     }
 
     /// The configuration as TOML, as written into the run directory.
@@ -297,5 +312,32 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("ppo.learning_rate"), "{err}");
+    }
+
+    #[test]
+    fn the_env_table_selects_the_plant() {
+        let cfg = RunConfig::from_toml("[env]\nplant = \"real\"\n", "f.toml").unwrap();
+        assert_eq!(cfg.plant().unwrap(), quadgain_actor::QuadParams::REAL);
+        assert_eq!(
+            RunConfig::default().plant().unwrap(),
+            quadgain_actor::QuadParams::default()
+        );
+        let back = RunConfig::from_toml(&cfg.to_toml(), "x").unwrap();
+        assert_eq!(back, cfg);
+        let err = RunConfig::from_toml("[env]\nplant = \"moon\"\n", "f.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("moon") && err.contains("real"), "{err}");
+        let err = RunConfig::from_toml("[env]\nrotor_max = 0.3\n", "f.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("env.rotor_max = 0.3") && err.contains("0.5 < rotor_max"),
+            "{err}"
+        );
+        let err = RunConfig::from_toml("[env]\nrotor_lag = 0.04\n", "f.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("rotor_lag"), "{err}");
     }
 }

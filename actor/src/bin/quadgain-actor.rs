@@ -6,6 +6,7 @@ use std::time::Duration;
 
 use clap::Parser;
 use quadgain_actor::service::{ActorConfig, run_actor};
+use quadgain_actor::{EnvConfig, PlantPreset};
 
 /// Join a quadgain run as an actor. With only `--run-id` it joins a running learner and takes
 /// every other setting (seed, fragment size, mode) from it.
@@ -27,6 +28,12 @@ struct Args {
     /// Seconds the learner may be gone before this actor exits non-zero, 1..=60.
     #[arg(long, default_value_t = 5)]
     learner_timeout_s: u64,
+    /// Plant preset: ideal (SPEC 1.1) or real (SPEC 5.2). Default: ideal.
+    #[arg(long, value_name = "ideal|real", conflicts_with = "env_config")]
+    plant: Option<String>,
+    /// Take the plant from the [env] table of this TOML file (e.g. the run's config.toml).
+    #[arg(long, value_name = "FILE")]
+    env_config: Option<std::path::PathBuf>,
 }
 
 fn config(args: Args) -> Result<ActorConfig, String> {
@@ -42,7 +49,20 @@ fn config(args: Args) -> Result<ActorConfig, String> {
             args.learner_timeout_s
         ));
     }
+    let env = match (&args.plant, &args.env_config) {
+        (Some(name), _) => EnvConfig::preset(
+            name.parse::<PlantPreset>()
+                .map_err(|e| format!("--plant: {e}"))?,
+        ),
+        (None, Some(path)) => {
+            let text = std::fs::read_to_string(path)
+                .map_err(|e| format!("--env-config {}: {e}", path.display()))?;
+            EnvConfig::from_toml_table(&text, &path.display().to_string())?
+        }
+        (None, None) => EnvConfig::default(),
+    };
     let mut cfg = ActorConfig::new(&args.run_id);
+    cfg.params = env.resolve().map_err(|e| e.to_string())?;
     cfg.actor_id = args.actor_id;
     cfg.n_envs = args.envs;
     cfg.join_timeout = Duration::from_secs(args.join_timeout_s);

@@ -4,7 +4,7 @@
 use anyhow::{Context, Result};
 use clap::{ArgGroup, Parser};
 use quadgain_actor::eval::{ControllerChoice, EvalReport, safety_divergences, safety_task_count};
-use quadgain_actor::{GainRanges, Gains, QuadParams, evaluate, plots};
+use quadgain_actor::{EnvConfig, GainRanges, Gains, PlantPreset, QuadParams, evaluate, plots};
 use quadgain_protocol::checkpoint::Checkpoint;
 use quadgain_protocol::layout::N_PARAMS;
 use serde::Serialize;
@@ -36,6 +36,12 @@ struct Cli {
     /// Write NAME_path.png and NAME_gains.png for each trajectory NAME into DIR.
     #[arg(long, value_name = "DIR")]
     plots: Option<PathBuf>,
+    /// Plant preset: ideal (SPEC 1.1) or real (SPEC 5.2). Default: ideal.
+    #[arg(long, value_name = "ideal|real", conflicts_with = "env_config")]
+    plant: Option<String>,
+    /// Take the plant from the [env] table of this TOML file (e.g. a run's config.toml).
+    #[arg(long, value_name = "FILE")]
+    env_config: Option<PathBuf>,
 }
 
 /// Where the JSON goes.
@@ -49,6 +55,7 @@ enum JsonTarget {
 #[derive(Debug, Clone, PartialEq)]
 struct EvalConfig {
     controller: ControllerChoice,
+    params: QuadParams,
     json: Option<JsonTarget>,
     plots_dir: Option<PathBuf>,
 }
@@ -74,6 +81,19 @@ impl EvalConfig {
             // clap's required, exclusive group rules out the other combinations.
             _ => anyhow::bail!("give exactly one of --baseline, --gains or --checkpoint"),
         };
+        let env = match (&cli.plant, &cli.env_config) {
+            (Some(name), _) => {
+                EnvConfig::preset(name.parse::<PlantPreset>().context("invalid --plant")?)
+            }
+            (None, Some(path)) => {
+                let text = std::fs::read_to_string(path)
+                    .with_context(|| format!("reading --env-config {}", path.display()))?;
+                EnvConfig::from_toml_table(&text, &path.display().to_string())
+                    .map_err(anyhow::Error::msg)?
+            }
+            (None, None) => EnvConfig::default(),
+        };
+        let params = env.resolve().context("invalid plant")?;
         let json = cli.json.map(|p| {
             if p.as_os_str() == "-" {
                 JsonTarget::Stdout
@@ -83,6 +103,7 @@ impl EvalConfig {
         });
         Ok(EvalConfig {
             controller,
+            params,
             json,
             plots_dir: cli.plots,
         })
@@ -124,7 +145,7 @@ fn table(report: &EvalReport, divergences: usize) -> String {
 }
 
 fn run(config: &EvalConfig) -> Result<()> {
-    let params = QuadParams::default();
+    let params = config.params;
     let mut ctrl = config.controller.build();
     let mut report = evaluate(ctrl.as_mut(), &params, config.plots_dir.is_some());
     report.controller = config.controller.label().to_string();

@@ -54,6 +54,49 @@ impl Outcome {
     }
 }
 
+/// Where an episode's task comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TaskFamily {
+    /// The task given to the environment, every episode (the paper: the unit step). In a
+    /// configuration: `paper`.
+    #[default]
+    #[serde(rename = "paper")]
+    Fixed,
+    /// SPEC 5.3's "mix": a fresh track drawn from the reset seed every episode
+    /// ([`crate::mix::mix_task`]), with a time-limit horizon.
+    Mix,
+}
+
+/// How steps are rewarded.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RewardMode {
+    /// SPEC 1.4 (the paper's shaped reward, success / deviation / time-out endings).
+    #[default]
+    Paper,
+    /// SPEC 5.3: `max(−0.1·d²/d̄²_base, −10)` per step, `d̄²_base` the baseline controller's mean
+    /// `d²` on the same episode with the same draws; `d > 10 m` ends the episode with
+    /// `−min(1000, 10 × remaining steps)`; no success ending (the episode runs to its time
+    /// limit). Needs a task with a time limit.
+    BaselineNormalised,
+}
+
+/// The episode setup of an environment beyond the plant: task family and reward mode.
+/// `Default` is the paper's (fixed task, SPEC 1.4 reward).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct EpisodeSetup {
+    /// Where tasks come from. Default: fixed.
+    pub family: TaskFamily,
+    /// The reward. Default: the paper's.
+    pub reward: RewardMode,
+}
+
+/// Floor of the baseline's mean squared distance in the normalised reward, m².
+pub const MIN_BASELINE_D2_M2: f64 = 1e-6;
+/// Lowest per-step normalised reward.
+pub const NORMALISED_REWARD_FLOOR: f64 = -10.0;
+
 /// What one [`QuadEnv::step`] returns.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StepResult {
@@ -63,7 +106,9 @@ pub struct StepResult {
     pub reward: f64,
     /// The episode ended (any [`Outcome`] other than `None`).
     pub terminated: bool,
-    /// Always false: every ending of SPEC 1.4 is a termination (see the module docs).
+    /// The task's time limit was reached (and it did not terminate): the episode is cut, and
+    /// its value should be bootstrapped. Always false on the paper's tasks, which have no time
+    /// limit (every ending of SPEC 1.4 is a termination, see the module docs).
     pub truncated: bool,
     /// Which ending, if any.
     pub outcome: Outcome,
@@ -94,6 +139,15 @@ pub struct QuadEnv {
     measured: State,
     noise: Option<NoiseSource>,
     gusts: Option<Gusts>,
+    /// Fixed task, paper reward, no time limit: the scoring of SPEC 1.4 as before.
+    plain_episode: bool,
+    setup: EpisodeSetup,
+    /// Steps of the task's time limit, if it has one.
+    limit_steps: Option<u32>,
+    /// The baseline controller's mean `d²` on this episode (normalised reward), m².
+    baseline_d2_m2: f64,
+    /// The baseline's flight of the normalised reward (made once, reused every reset).
+    baseline: Option<Box<QuadEnv>>,
     task: Task,
     state: State,
     steps: u32,
@@ -109,6 +163,12 @@ pub struct QuadEnv {
 impl QuadEnv {
     /// An environment for `task` on the plant `params`, already reset (seed 0).
     pub fn new(params: QuadParams, task: Task) -> Self {
+        Self::with_setup(params, task, EpisodeSetup::default())
+    }
+
+    /// An environment with an episode setup: with [`TaskFamily::Mix`] `task` is only the
+    /// first episode's placeholder (every reset draws a new one). Already reset (seed 0).
+    pub fn with_setup(params: QuadParams, task: Task, setup: EpisodeSetup) -> Self {
         let o = &params.plant;
         let mut env = QuadEnv {
             params,
@@ -120,6 +180,12 @@ impl QuadEnv {
             measured: State::default(),
             noise: o.noise.is_on().then(|| NoiseSource::new(&o.noise, 0)),
             gusts: o.wind.is_on().then(|| Gusts::new(&o.wind, DT_S, 0)),
+            plain_episode: true,
+            setup,
+            limit_steps: None,
+            baseline_d2_m2: 0.0,
+            baseline: (setup.reward == RewardMode::BaselineNormalised)
+                .then(|| Box::new(QuadEnv::new(params, task))),
             task,
             state: State::default(),
             steps: 0,
@@ -141,6 +207,25 @@ impl QuadEnv {
     /// independent stream each); on the ideal plant it changes nothing.
     pub fn reset(&mut self, seed: u64) -> [f64; 6] {
         self.seed = seed;
+        if self.setup.family == TaskFamily::Mix {
+            self.task = crate::mix::mix_task(seed);
+        }
+        self.limit_steps = self.task.time_limit_s.map(|l| (l / DT_S).round() as u32);
+        self.plain_episode = self.setup.reward == RewardMode::Paper && self.limit_steps.is_none();
+        if let Some(b) = &mut self.baseline {
+            // The baseline flies the same task with the same seed, so the same draws.
+            b.task = self.task;
+            b.reset(seed);
+            let n = self
+                .limit_steps
+                .unwrap_or(self.task.eval_horizon_steps())
+                .max(1);
+            let g = Gains::baseline();
+            for _ in 0..n {
+                b.step_gains(&g);
+            }
+            self.baseline_d2_m2 = (b.ise() / (f64::from(n) * DT_S)).max(MIN_BASELINE_D2_M2);
+        }
         self.state = State::hover_at(self.task.start.0, self.task.start.1);
         let o = &self.params.plant;
         self.body.mass_kg = self.params.mass_kg * o.mass_factor;
@@ -244,14 +329,53 @@ impl QuadEnv {
         self.ise += d2dt;
         self.itse += self.time_s * d2dt;
 
-        let (outcome, reward) = self.judge(d, d_prev);
+        if self.plain_episode {
+            let (outcome, reward) = self.judge(d, d_prev);
+            return StepResult {
+                observation,
+                reward,
+                terminated: outcome != Outcome::None,
+                truncated: false,
+                outcome,
+            };
+        }
+        let (outcome, reward) = match self.setup.reward {
+            RewardMode::Paper => self.judge(d, d_prev),
+            RewardMode::BaselineNormalised => self.judge_normalised(d),
+        };
+        let terminated = outcome != Outcome::None;
         StepResult {
             observation,
             reward,
-            terminated: outcome != Outcome::None,
-            truncated: false,
+            terminated,
+            truncated: !terminated && self.limit_steps.is_some_and(|n| self.steps >= n),
             outcome,
         }
+    }
+
+    /// SPEC 5.3's reward: deviation (or a non-finite state) ends with
+    /// `−min(1000, 10 × remaining steps)`; otherwise `max(−0.1·d²/d̄²_base, −10)`.
+    fn judge_normalised(&self, d: f64) -> (Outcome, f64) {
+        if d.is_nan() || d > DEVIATION_LIMIT_M {
+            let remaining = self.limit_steps.unwrap_or(0).saturating_sub(self.steps);
+            return (
+                Outcome::Deviation,
+                -(10.0 * f64::from(remaining)).min(1000.0),
+            );
+        }
+        let r = -0.1 * d * d / self.baseline_d2_m2;
+        (Outcome::None, r.max(NORMALISED_REWARD_FLOOR))
+    }
+
+    /// The baseline controller's mean `d²` over this episode's horizon with this episode's
+    /// draws (normalised reward only; else 0), m².
+    pub fn baseline_d2_m2(&self) -> f64 {
+        self.baseline_d2_m2
+    }
+
+    /// The episode setup (task family and reward mode).
+    pub fn setup(&self) -> EpisodeSetup {
+        self.setup
     }
 
     /// Termination checks in SPEC order (deviation → success → time-out) and the reward.
@@ -604,5 +728,108 @@ mod tests {
         assert_ne!(flight(1), State::default());
         assert_eq!(flight(1), flight(1));
         assert_ne!(flight(1), flight(2));
+    }
+
+    fn mix(reward: RewardMode) -> EpisodeSetup {
+        EpisodeSetup {
+            family: TaskFamily::Mix,
+            reward,
+        }
+    }
+
+    #[test]
+    fn mix_draws_a_task_per_reset_and_truncates_at_its_limit() {
+        let mut env = QuadEnv::with_setup(
+            QuadParams::default(),
+            Task::training(),
+            mix(RewardMode::Paper),
+        );
+        for seed in [3u64, 4, 5] {
+            env.reset(seed);
+            assert_eq!(*env.task(), crate::mix::mix_task(seed));
+            let limit = (env.task().time_limit_s.unwrap() / DT_S).round() as u32;
+            for n in 1..=limit {
+                let r = env.step(&[0.0; 6]);
+                if r.terminated {
+                    // The paper's success ending is possible once t ≥ duration.
+                    assert_eq!(r.outcome, Outcome::Success);
+                    assert!(env.time_s() >= env.task().duration_s);
+                    break;
+                }
+                assert_eq!(r.truncated, n == limit, "seed {seed} step {n}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_baseline_scores_minus_a_tenth_per_step_on_its_own_normalisation() {
+        // With the baseline's own gains on the same draws, Σ −0.1·d²/d̄²_base over the N steps
+        // of the horizon is −0.1·N·mean(d²)/d̄²_base = −0.1·N exactly (no step is capped here),
+        // on the ideal plant and on the noisy one (the baseline run shares the draws).
+        for params in [QuadParams::default(), QuadParams::REAL] {
+            let mut env = QuadEnv::with_setup(
+                params,
+                Task::training(),
+                mix(RewardMode::BaselineNormalised),
+            );
+            for seed in [1u64, 2, 7] {
+                env.reset(seed);
+                assert!(env.baseline_d2_m2() > 0.0);
+                let (mut total, mut n) = (0.0, 0u32);
+                loop {
+                    let r = env.step_gains(&Gains::baseline());
+                    assert!(!r.terminated && r.reward > NORMALISED_REWARD_FLOOR);
+                    total += r.reward;
+                    n += 1;
+                    if r.truncated {
+                        break;
+                    }
+                }
+                assert!(
+                    (total / (-0.1 * f64::from(n)) - 1.0).abs() < 1e-9,
+                    "{}: {total} over {n} steps",
+                    env.task().name
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn normalised_deviation_costs_ten_per_remaining_step() {
+        let task = Task {
+            time_limit_s: Some(0.5),
+            ..Task::step_to(1.0, 0.0)
+        };
+        let setup = EpisodeSetup {
+            family: TaskFamily::Fixed,
+            reward: RewardMode::BaselineNormalised,
+        };
+        let mut env = QuadEnv::with_setup(QuadParams::default(), task, setup);
+        let nan = Gains {
+            kpw: f64::NAN,
+            ..Gains::baseline()
+        };
+        let r = env.step_gains(&nan);
+        // 50 steps in the horizon, 49 left after the first: −min(1000, 490).
+        assert_eq!(
+            (r.outcome, r.reward, r.terminated),
+            (Outcome::Deviation, -490.0, true)
+        );
+        assert!(!r.truncated);
+        let mut env = QuadEnv::with_setup(
+            QuadParams::default(),
+            Task::training(),
+            mix(RewardMode::BaselineNormalised),
+        );
+        env.reset(0);
+        let r = env.step_gains(&nan);
+        assert_eq!(r.reward, -1000.0, "capped at 1000");
+    }
+
+    #[test]
+    fn default_setup_is_the_paper() {
+        let env = QuadEnv::new(QuadParams::default(), Task::training());
+        assert_eq!(env.setup(), EpisodeSetup::default());
+        assert_eq!(env.baseline_d2_m2(), 0.0);
     }
 }

@@ -11,6 +11,7 @@ pub mod dynamics;
 pub mod env;
 pub mod eval;
 pub mod gains;
+pub mod mix;
 pub mod noise;
 pub mod params;
 pub mod plant;
@@ -24,7 +25,7 @@ pub mod vec_env;
 pub mod wind;
 
 pub use dynamics::{DT_S, State, Thrusts};
-pub use env::{Outcome, QuadEnv, StepResult};
+pub use env::{EpisodeSetup, Outcome, QuadEnv, RewardMode, StepResult, TaskFamily};
 pub use eval::{
     Controller, ControllerChoice, EvalReport, StaticGains, Trace, TrajectoryScore, evaluate,
     safety_divergences,

@@ -5,6 +5,7 @@
 //! Every option is off by default, and off is SPEC 1.1 exactly (the environment then takes
 //! the same code path, bit for bit, as before the options existed).
 
+use crate::env::{EpisodeSetup, RewardMode, TaskFamily};
 use crate::noise::SensorNoise;
 use crate::params::QuadParams;
 use crate::wind::Wind;
@@ -134,6 +135,16 @@ pub enum PlantError {
     /// Not a preset name.
     #[error("plant {0:?} is unknown: allowed ideal, real")]
     UnknownPreset(String),
+    /// A setting that does not fit the others.
+    #[error("{key} = {value} is invalid here; allowed: {allowed}")]
+    Invalid {
+        /// The key, e.g. `env.reward`.
+        key: &'static str,
+        /// The value given.
+        value: String,
+        /// What is allowed.
+        allowed: &'static str,
+    },
     /// A value outside its range.
     #[error("{key} = {value} is out of range; allowed: {allowed}")]
     Range {
@@ -146,18 +157,25 @@ pub enum PlantError {
     },
 }
 
-/// The `[env]` table of a run configuration: a preset and optional overrides of each option.
+/// The `[env]` table of a run configuration: a plant preset and optional overrides of each
+/// option, the training task family and the reward.
 ///
 /// ```toml
 /// [env]
 /// plant = "real"        # ideal | real
-/// rotor_tau_s = 0.05    # any option below overrides the preset's value
+/// rotor_tau_s = 0.05    # any plant option below overrides the preset's value
+/// task = "mix"          # paper | mix
+/// reward = "baseline_normalised"   # paper | baseline_normalised (needs task = "mix")
 /// ```
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct EnvConfig {
     /// The plant preset. Default: `ideal`.
     pub plant: PlantPreset,
+    /// Training tasks: `paper` (the unit step of SPEC 1.5) or `mix` (SPEC 5.3). Default: paper.
+    pub task: TaskFamily,
+    /// Reward: `paper` (SPEC 1.4) or `baseline_normalised` (SPEC 5.3). Default: paper.
+    pub reward: RewardMode,
     /// Rotor time constant, s; 0 (off) or 0.005..=1.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub rotor_tau_s: Option<f64>,
@@ -227,6 +245,22 @@ impl EnvConfig {
             plant,
             ..EnvConfig::default()
         }
+    }
+
+    /// The episode setup (task family and reward), checked: the normalised reward needs the
+    /// time-limit horizons of `mix`.
+    pub fn setup(&self) -> Result<EpisodeSetup, PlantError> {
+        if self.reward == RewardMode::BaselineNormalised && self.task != TaskFamily::Mix {
+            return Err(PlantError::Invalid {
+                key: "env.reward",
+                value: "baseline_normalised".to_owned(),
+                allowed: "paper with task = \"paper\"; baseline_normalised needs task = \"mix\"",
+            });
+        }
+        Ok(EpisodeSetup {
+            family: self.task,
+            reward: self.reward,
+        })
     }
 
     /// The plant: the preset with every given override applied, each checked against its
@@ -336,6 +370,7 @@ impl EnvConfig {
         }
         let doc: Doc = toml::from_str(text).map_err(|e| format!("{origin}: {}", e.message()))?;
         doc.env.resolve().map_err(|e| format!("{origin}: {e}"))?;
+        doc.env.setup().map_err(|e| format!("{origin}: {e}"))?;
         Ok(doc.env)
     }
 }
@@ -425,5 +460,26 @@ mod tests {
         assert!(e.contains("rotor_tau"), "{e}");
         let e = EnvConfig::from_toml_table("[env]\nmass_factor = 9.0\n", "f").unwrap_err();
         assert!(e.contains("env.mass_factor = 9"), "{e}");
+        let c = EnvConfig::from_toml_table(
+            "[env]\ntask = \"mix\"\nreward = \"baseline_normalised\"\n",
+            "f",
+        )
+        .unwrap();
+        assert_eq!(
+            c.setup().unwrap(),
+            EpisodeSetup {
+                family: TaskFamily::Mix,
+                reward: RewardMode::BaselineNormalised
+            }
+        );
+        assert_eq!(
+            EnvConfig::default().setup().unwrap(),
+            EpisodeSetup::default()
+        );
+        let e = EnvConfig::from_toml_table("[env]\nreward = \"baseline_normalised\"\n", "f")
+            .unwrap_err();
+        assert!(e.contains("env.reward") && e.contains("mix"), "{e}");
+        let e = EnvConfig::from_toml_table("[env]\ntask = \"random\"\n", "f").unwrap_err();
+        assert!(e.contains("random") && e.contains("mix"), "{e}");
     }
 }

@@ -2,13 +2,13 @@
 //! straight into caller-provided step records (a loaned shared-memory sample in the actor).
 
 use quadgain_protocol::message::{StepRecord, outcome};
-use quadgain_protocol::mlp::{ForwardScratch, log_prob, log_std, policy_mean};
+use quadgain_protocol::mlp::{ForwardScratch, log_prob, log_std, policy_mean, value};
 use quadgain_protocol::{ACT_DIM, OBS_DIM};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
-use crate::env::Outcome;
+use crate::env::{EpisodeSetup, Outcome};
 use crate::params::QuadParams;
 use crate::task::Task;
 use crate::vec_env::{VecEnv, VecStep};
@@ -47,12 +47,39 @@ pub struct Rollout {
     rngs: Vec<ChaCha8Rng>,
     scratch: ForwardScratch<f32>,
     env_steps: u64,
+    /// Discount of the bootstrap folded into a truncated step's reward.
+    gamma: f32,
 }
 
 impl Rollout {
     /// `n_envs` copies of `task` on `params`, samplers seeded from (`seed`, `actor_id`, env id).
     pub fn new(n_envs: usize, params: QuadParams, task: Task, seed: u64, actor_id: u32) -> Self {
-        let mut envs = VecEnv::new(n_envs, params, task);
+        Self::with_setup(
+            n_envs,
+            params,
+            task,
+            EpisodeSetup::default(),
+            0.99,
+            seed,
+            actor_id,
+        )
+    }
+
+    /// As [`Rollout::new`], with an episode setup (task family, reward). A step that hits its
+    /// task's time limit is recorded as `done` (outcome `TIMEOUT`) with the value of its final
+    /// observation folded into the reward, `r + gamma·V(s_final)` (Stable-Baselines3's
+    /// handling of truncation), so GAE bootstraps it without a new wire field; `gamma` must be
+    /// the learner's.
+    pub fn with_setup(
+        n_envs: usize,
+        params: QuadParams,
+        task: Task,
+        setup: EpisodeSetup,
+        gamma: f32,
+        seed: u64,
+        actor_id: u32,
+    ) -> Self {
+        let mut envs = VecEnv::with_setup(n_envs, params, task, setup);
         let mut obs = vec![0.0; n_envs * OBS_DIM];
         envs.reset(sampler_seed(seed, actor_id, u32::MAX), &mut obs);
         let rngs = (0..n_envs)
@@ -66,6 +93,7 @@ impl Rollout {
             rngs,
             scratch: ForwardScratch::new(),
             env_steps: 0,
+            gamma,
         }
     }
 
@@ -137,10 +165,27 @@ impl Rollout {
             self.obs.copy_from_slice(&self.step_out.obs);
             for e in 0..k {
                 let rec = &mut records[e * n_steps + t];
-                let done = self.step_out.terminated[e];
+                let truncated = self.step_out.truncated[e];
+                let done = self.step_out.terminated[e] || truncated;
                 rec.reward = self.step_out.reward[e] as f32;
+                if truncated {
+                    let mut last = [0.0f32; OBS_DIM];
+                    for (o, x) in last
+                        .iter_mut()
+                        .zip(&self.step_out.terminal_obs[e * OBS_DIM..(e + 1) * OBS_DIM])
+                    {
+                        *o = *x as f32;
+                    }
+                    rec.reward += self.gamma * value(params, &last, &mut self.scratch);
+                }
                 rec.done = u8::from(done);
-                rec.outcome = outcome_code(self.step_out.outcome[e]);
+                // A time-limit truncation goes on the wire as a time-out (ran out of time); its
+                // reward already carries the bootstrap.
+                rec.outcome = if truncated {
+                    outcome::TIMEOUT
+                } else {
+                    outcome_code(self.step_out.outcome[e])
+                };
                 rec.episode_return = if done {
                     self.step_out.episode_return[e] as f32
                 } else {
@@ -257,5 +302,54 @@ mod tests {
                 rec.log_prob
             );
         }
+    }
+
+    #[test]
+    fn a_truncated_step_carries_its_bootstrap() {
+        use crate::env::{RewardMode, TaskFamily};
+        let p = params();
+        let setup = EpisodeSetup {
+            family: TaskFamily::Mix,
+            reward: RewardMode::BaselineNormalised,
+        };
+        let gamma = 0.9f32;
+        let mut r = Rollout::with_setup(
+            1,
+            QuadParams::default(),
+            Task::training(),
+            setup,
+            gamma,
+            4,
+            0,
+        );
+        // Replay the same episodes alongside in a VecEnv to know the unfolded rewards.
+        let mut twin = VecEnv::with_setup(1, QuadParams::default(), Task::training(), setup);
+        let mut obs = vec![0.0; 6];
+        twin.reset(sampler_seed(4, 0, u32::MAX), &mut obs);
+        let n = 4000;
+        let mut recs = vec![StepRecord::default(); n];
+        let mut boot = [[0.0f32; 6]; 1];
+        r.collect(&p, n, &mut recs, &mut boot);
+        let mut out = VecStep::new(1);
+        let mut scratch = ForwardScratch::new();
+        let mut truncations = 0;
+        for rec in &recs {
+            let a: Vec<f64> = rec.action.iter().map(|&x| f64::from(x)).collect();
+            twin.step(&a, &mut out);
+            if out.truncated[0] {
+                truncations += 1;
+                let mut last = [0.0f32; 6];
+                for (o, x) in last.iter_mut().zip(&out.terminal_obs) {
+                    *o = *x as f32;
+                }
+                let expected = out.reward[0] as f32 + gamma * value(&p, &last, &mut scratch);
+                assert_eq!(rec.reward, expected);
+                assert_eq!((rec.done, rec.outcome), (1, outcome::TIMEOUT));
+            } else {
+                assert_eq!(rec.reward, out.reward[0] as f32);
+                assert_eq!(rec.done, u8::from(out.terminated[0]));
+            }
+        }
+        assert!(truncations >= 1, "4000 steps hold at least one time limit");
     }
 }

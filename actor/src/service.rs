@@ -16,6 +16,7 @@ use quadgain_protocol::transport::{
     actor_node_name, wait_events,
 };
 
+use crate::env::EpisodeSetup;
 use crate::params::QuadParams;
 use crate::rollout::Rollout;
 use crate::task::Task;
@@ -36,6 +37,11 @@ pub struct ActorConfig {
     /// The plant the environments fly (default: SPEC 1.1, the `ideal` preset). It must be
     /// the run's `[env]` plant; the launcher passes it with `--env-config`.
     pub params: QuadParams,
+    /// Training task family and reward (default: the paper's), the run's `[env]` setup.
+    pub setup: EpisodeSetup,
+    /// The learner's discount, folded into truncated steps' rewards (default 0.99, SPEC 2;
+    /// the launcher takes it from the run's `[ppo]` table).
+    pub gamma: f32,
 }
 
 impl ActorConfig {
@@ -48,6 +54,8 @@ impl ActorConfig {
             join_timeout: Duration::from_secs(30),
             learner_timeout: Duration::from_secs(5),
             params: QuadParams::default(),
+            setup: EpisodeSetup::default(),
+            gamma: 0.99,
         }
     }
 }
@@ -152,6 +160,8 @@ struct Actor {
     id: u32,
     n_envs: usize,
     plant: QuadParams,
+    setup: EpisodeSetup,
+    gamma: f32,
     params: Vec<f32>,
     weights_version: Option<u64>,
     /// Learner send → pickup latency of the current weights, ns.
@@ -285,10 +295,11 @@ impl Actor {
             .weights_version
             .expect("may_produce checked that weights arrived");
         let n_steps = ctrl.n_steps as usize;
-        let (n_envs, id, plant) = (self.n_envs, self.id, self.plant);
-        let rollout = self
-            .rollout
-            .get_or_insert_with(|| Rollout::new(n_envs, plant, Task::training(), ctrl.seed, id));
+        let (n_envs, id, plant, setup, gamma) =
+            (self.n_envs, self.id, self.plant, self.setup, self.gamma);
+        let rollout = self.rollout.get_or_insert_with(|| {
+            Rollout::with_setup(n_envs, plant, Task::training(), setup, gamma, ctrl.seed, id)
+        });
         let steps_before = rollout.env_steps();
         let publisher = match &self.publisher {
             Some(p) => p,
@@ -359,6 +370,8 @@ pub fn run_actor(cfg: &ActorConfig) -> Result<ActorSummary, ActorError> {
         id,
         n_envs: cfg.n_envs,
         plant: cfg.params,
+        setup: cfg.setup,
+        gamma: cfg.gamma,
         params: vec![0.0; N_PARAMS],
         weights_version: None,
         weights_latency_ns: 0,

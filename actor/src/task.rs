@@ -45,6 +45,38 @@ pub enum Profile {
         /// Duration `T`, s.
         period_s: f64,
     },
+    /// Up to four minimum-jerk segments with their own durations: segment `i < n` goes from
+    /// `points[i]` to `points[i + 1]` in `durations_s[i]` seconds; after the last the reference
+    /// rests at `points[n]` (SPEC 5.3's waypoint tracks).
+    Segments {
+        /// Points visited in order, m; entries past `n` are unused.
+        points: [(f64, f64); 5],
+        /// Duration of each segment, s; entries past `n` are unused.
+        durations_s: [f64; 4],
+        /// Number of segments, 1..=4.
+        n: usize,
+    },
+    /// SPEC 5.3's minimum-jerk Lissajous curve from the origin:
+    /// `φ = 2π·σ(t/T)`, `x = s·Ax(sin(fx·φ + φx) − sin φx)`, `y = Ay(sin(fy·φ + φy) − sin φy)`,
+    /// `s = ±1` (mirror in x).
+    Lissajous {
+        /// Amplitude `Ax`, m.
+        x_amp_m: f64,
+        /// Amplitude `Ay`, m.
+        y_amp_m: f64,
+        /// Frequency `fx` (1 or 2).
+        fx: f64,
+        /// Frequency `fy` (1 or 2).
+        fy: f64,
+        /// Phase `φx`, rad.
+        x_phase_rad: f64,
+        /// Phase `φy`, rad.
+        y_phase_rad: f64,
+        /// `+1`, or `−1` to mirror the curve in x.
+        x_sign: f64,
+        /// Duration `T`, s.
+        period_s: f64,
+    },
     /// `φ = 2π·σ(t/T)`, `x = a sin φ`, `y = b sin 2φ`.
     FigureEight {
         /// Amplitude `a` in x, m.
@@ -90,6 +122,48 @@ impl Profile {
                     vy_m_s: (q.1 - p.1) * rate,
                 }
             }
+            Profile::Segments {
+                points,
+                durations_s,
+                n,
+            } => {
+                // The segment that holds t; past the last, its end (σ = 1, rate 0).
+                let mut start = 0.0;
+                let mut i = 0;
+                while i + 1 < n && t_s >= start + durations_s[i] {
+                    start += durations_s[i];
+                    i += 1;
+                }
+                let seg = durations_s[i];
+                let (s, ds) = min_jerk((t_s - start) / seg);
+                let (p, q) = (points[i], points[i + 1]);
+                let rate = ds / seg;
+                Reference {
+                    x_m: p.0 + (q.0 - p.0) * s,
+                    y_m: p.1 + (q.1 - p.1) * s,
+                    vx_m_s: (q.0 - p.0) * rate,
+                    vy_m_s: (q.1 - p.1) * rate,
+                }
+            }
+            Profile::Lissajous {
+                x_amp_m,
+                y_amp_m,
+                fx,
+                fy,
+                x_phase_rad,
+                y_phase_rad,
+                x_sign,
+                period_s,
+            } => {
+                let (phi, phi_dot) = phase(t_s, period_s);
+                let ax = x_sign * x_amp_m;
+                Reference {
+                    x_m: ax * ((fx * phi + x_phase_rad).sin() - x_phase_rad.sin()),
+                    y_m: y_amp_m * ((fy * phi + y_phase_rad).sin() - y_phase_rad.sin()),
+                    vx_m_s: ax * fx * (fx * phi + x_phase_rad).cos() * phi_dot,
+                    vy_m_s: y_amp_m * fy * (fy * phi + y_phase_rad).cos() * phi_dot,
+                }
+            }
             Profile::Circle { radius_m, period_s } => {
                 let (phi, phi_dot) = phase(t_s, period_s);
                 Reference {
@@ -120,6 +194,12 @@ impl Profile {
         match *self {
             Profile::Step { x_m, y_m } => (x_m, y_m),
             Profile::Waypoints { points, .. } => points[points.len() - 1],
+            Profile::Segments { points, n, .. } => points[n],
+            Profile::Lissajous { .. } => {
+                // φ = 2π at the end: sin(f·2π + φ0) − sin φ0 = 0 for integer f.
+                let r = self.at(f64::INFINITY);
+                (r.x_m, r.y_m)
+            }
             // φ = 2π at the end: back at the start, the origin.
             Profile::Circle { .. } | Profile::FigureEight { .. } => (0.0, 0.0),
         }
@@ -143,8 +223,11 @@ pub struct Task {
     pub profile: Profile,
     /// Success is possible only once `t ≥ duration_s`, s.
     pub duration_s: f64,
-    /// Time-out once `t ≥ 1.2·expected_time_s`, s.
+    /// Time-out once `t ≥ 1.2·expected_time_s`, s (infinite: no time-out).
     pub expected_time_s: f64,
+    /// A time limit: the episode is *truncated* (bootstrapped, not terminated) once
+    /// `t ≥ time_limit_s`. `None` (the paper's tasks): no limit.
+    pub time_limit_s: Option<f64>,
 }
 
 impl Task {
@@ -163,6 +246,7 @@ impl Task {
             profile: Profile::Step { x_m, y_m },
             duration_s: 0.0,
             expected_time_s: 5.0,
+            time_limit_s: None,
         }
     }
 
@@ -216,6 +300,7 @@ impl Task {
             profile,
             duration_s: period_s,
             expected_time_s: period_s,
+            time_limit_s: None,
         }
     }
 

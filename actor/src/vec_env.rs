@@ -1,6 +1,6 @@
 //! A batch of [`QuadEnv`]s stepped together with automatic reset, like Stable-Baselines3's VecEnv.
 
-use crate::env::{Outcome, QuadEnv};
+use crate::env::{EpisodeSetup, Outcome, QuadEnv};
 use crate::params::QuadParams;
 use crate::task::Task;
 use quadgain_protocol::{ACT_DIM, OBS_DIM};
@@ -13,13 +13,15 @@ pub struct VecStep {
     /// observation of its new episode (auto-reset).
     pub obs: Vec<f64>,
     /// Observation right after this step, before any auto-reset, `n_envs·6`: the final
-    /// observation of an env that terminated, otherwise equal to its slice of `obs`.
+    /// observation of an env that terminated or was truncated (the state to bootstrap a
+    /// truncation from), otherwise equal to its slice of `obs`.
     pub terminal_obs: Vec<f64>,
     /// Reward of this step.
     pub reward: Vec<f64>,
-    /// The episode ended on this step (and the env was reset).
+    /// The episode terminated on this step (and the env was reset).
     pub terminated: Vec<bool>,
-    /// Always false (SPEC 1.4 endings are all terminations).
+    /// The episode hit its task's time limit on this step (and the env was reset); always
+    /// false on the paper's tasks (SPEC 1.4 endings are all terminations).
     pub truncated: Vec<bool>,
     /// How the episode ended, `Outcome::None` if it goes on.
     pub outcome: Vec<Outcome>,
@@ -65,8 +67,15 @@ pub struct VecEnv {
 impl VecEnv {
     /// `n_envs` environments, reset with seed 0.
     pub fn new(n_envs: usize, params: QuadParams, task: Task) -> Self {
+        Self::with_setup(n_envs, params, task, EpisodeSetup::default())
+    }
+
+    /// `n_envs` environments with an episode setup (task family, reward), reset with seed 0.
+    pub fn with_setup(n_envs: usize, params: QuadParams, task: Task, setup: EpisodeSetup) -> Self {
         let mut v = VecEnv {
-            envs: (0..n_envs).map(|_| QuadEnv::new(params, task)).collect(),
+            envs: (0..n_envs)
+                .map(|_| QuadEnv::with_setup(params, task, setup))
+                .collect(),
             episode_return: vec![0.0; n_envs],
             episode_len: vec![0; n_envs],
             next_seed: vec![0; n_envs],
@@ -227,5 +236,36 @@ mod tests {
             "baseline succeeds on the training task at step 151 (golden)"
         );
         assert!(out.truncated.iter().all(|&t| !t));
+    }
+
+    #[test]
+    fn truncation_resets_and_keeps_the_final_observation() {
+        use crate::env::{RewardMode, TaskFamily};
+        let setup = EpisodeSetup {
+            family: TaskFamily::Mix,
+            reward: RewardMode::BaselineNormalised,
+        };
+        let mut v = VecEnv::with_setup(2, QuadParams::default(), Task::training(), setup);
+        let mut obs = vec![0.0; 12];
+        v.reset(10, &mut obs);
+        let limit = (v.envs()[0].task().time_limit_s.unwrap() / 0.01).round() as u32;
+        let mut single = QuadEnv::with_setup(QuadParams::default(), Task::training(), setup);
+        single.reset(10);
+        let mut out = VecStep::new(2);
+        for n in 1..=limit {
+            v.step(&[0.0; 12], &mut out);
+            let r = single.step(&[0.0; 6]);
+            assert_eq!(out.truncated[0], n == limit);
+            assert!(!out.terminated[0]);
+            assert_eq!(&out.terminal_obs[..6], &r.observation);
+        }
+        assert_eq!(out.episode_len[0], limit);
+        assert_eq!(
+            v.envs()[0].seed(),
+            12,
+            "second episode of env 0: 10 + 0 + 1·2"
+        );
+        assert_eq!(*v.envs()[0].task(), crate::mix::mix_task(12));
+        assert_eq!(&out.obs[..6], &single.reset(12));
     }
 }

@@ -232,14 +232,21 @@ impl RunConfig {
             value: e.value,
             allowed: e.allowed.to_owned(),
         })?;
-        self.plant().map(drop).map_err(|e| match e {
+        let env_err = |e| match e {
             quadgain_actor::PlantError::Range {
                 key,
                 value,
                 allowed,
             } => range(key, value.to_string(), allowed),
+            quadgain_actor::PlantError::Invalid {
+                key,
+                value,
+                allowed,
+            } => range(key, value, allowed),
             other => range("env.plant", other.to_string(), "ideal, real"),
-        })
+        };
+        self.plant().map_err(env_err)?;
+        self.env.setup().map(drop).map_err(env_err)
     }
 
     /// The plant of `[env]`: its preset with the overrides applied.
@@ -334,6 +341,20 @@ mod tests {
         assert!(
             err.contains("env.rotor_max = 0.3") && err.contains("0.5 < rotor_max"),
             "{err}"
+        );
+        let err = RunConfig::from_toml("[env]\nreward = \"baseline_normalised\"\n", "f.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("env.reward") && err.contains("mix"), "{err}");
+        let cfg = RunConfig::from_toml(
+            "[env]\ntask = \"mix\"\nreward = \"baseline_normalised\"\n",
+            "f.toml",
+        )
+        .unwrap();
+        assert_eq!(
+            RunConfig::from_toml(&cfg.to_toml(), "x").unwrap(),
+            cfg,
+            "task and reward round-trip"
         );
         let err = RunConfig::from_toml("[env]\nrotor_lag = 0.04\n", "f.toml")
             .unwrap_err()

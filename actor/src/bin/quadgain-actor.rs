@@ -49,6 +49,7 @@ fn config(args: Args) -> Result<ActorConfig, String> {
             args.learner_timeout_s
         ));
     }
+    let mut cfg = ActorConfig::new(&args.run_id);
     let env = match (&args.plant, &args.env_config) {
         (Some(name), _) => EnvConfig::preset(
             name.parse::<PlantPreset>()
@@ -57,17 +58,33 @@ fn config(args: Args) -> Result<ActorConfig, String> {
         (None, Some(path)) => {
             let text = std::fs::read_to_string(path)
                 .map_err(|e| format!("--env-config {}: {e}", path.display()))?;
+            cfg.gamma = ppo_gamma(&text).unwrap_or(cfg.gamma);
             EnvConfig::from_toml_table(&text, &path.display().to_string())?
         }
         (None, None) => EnvConfig::default(),
     };
-    let mut cfg = ActorConfig::new(&args.run_id);
     cfg.params = env.resolve().map_err(|e| e.to_string())?;
+    cfg.setup = env.setup().map_err(|e| e.to_string())?;
     cfg.actor_id = args.actor_id;
     cfg.n_envs = args.envs;
     cfg.join_timeout = Duration::from_secs(args.join_timeout_s);
     cfg.learner_timeout = Duration::from_secs(args.learner_timeout_s);
     Ok(cfg)
+}
+
+/// `ppo.gamma` of a run configuration, if it sets one (the discount of truncation
+/// bootstraps; the learner validates the file, so a bad value never gets this far).
+fn ppo_gamma(text: &str) -> Option<f32> {
+    #[derive(serde::Deserialize)]
+    struct Ppo {
+        gamma: Option<f64>,
+    }
+    #[derive(serde::Deserialize)]
+    struct Doc {
+        ppo: Option<Ppo>,
+    }
+    let doc: Doc = toml::from_str(text).ok()?;
+    doc.ppo?.gamma.map(|g| g as f32)
 }
 
 fn main() -> ExitCode {

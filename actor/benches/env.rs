@@ -39,6 +39,24 @@ fn env_step(c: &mut Criterion) {
             black_box(r)
         })
     });
+    // SPEC 5.3's setup on "real": a mix task per episode and the baseline-normalised reward,
+    // whose reset draws the task and flies the baseline over the whole horizon; amortised
+    // over the episode here.
+    let setup = quadgain_actor::EpisodeSetup {
+        family: quadgain_actor::TaskFamily::Mix,
+        reward: quadgain_actor::RewardMode::BaselineNormalised,
+    };
+    let mut env = QuadEnv::with_setup(QuadParams::REAL, Task::training(), setup);
+    g.bench_function("step_real_mix_normalised", |b| {
+        b.iter(|| {
+            k += 1;
+            let r = env.step(black_box(&action(k)));
+            if r.terminated || r.truncated {
+                env.reset(k);
+            }
+            black_box(r)
+        })
+    });
     g.finish();
 }
 

@@ -1,9 +1,12 @@
-//! The single-quadrotor MDP of SPEC 1.4: reset, step, reward and termination.
+//! The single-quadrotor MDP of SPEC 1.4: reset, step, reward and termination; and the
+//! episode setups of SPEC 5.3 (the "mix" task family, the baseline-normalised reward).
 //!
-//! Every ending — deviation, success, time-out — is a *termination*: `truncated` is always
-//! false. SPEC 1.4 (and the paper) bootstrap none of them; the time-out is part of the task
-//! ("took longer than 20 % over the expected time"), not an artificial cut of an otherwise
-//! continuing episode, so the value target after it is zero.
+//! On the paper's tasks every ending — deviation, success, time-out — is a *termination*:
+//! `truncated` is false. SPEC 1.4 (and the paper) bootstrap none of them; the time-out is part
+//! of the task ("took longer than 20 % over the expected time"), not an artificial cut of an
+//! otherwise continuing episode, so the value target after it is zero. Tasks with a time
+//! limit (the "mix" family) are *truncated* when they reach it: `truncated` is true and the
+//! episode's value should be bootstrapped.
 
 use crate::controller;
 use crate::dynamics::{self, DT_S, State, Thrusts};

@@ -121,6 +121,50 @@ pub fn peaks(profile: &Profile, duration_s: f64) -> (f64, f64) {
     (v_max, a_max)
 }
 
+/// Step of the limit check of a Lissajous curve, s (a curve of T ≥ 8 s is smooth on it).
+const CHECK_STEP_S: f64 = 0.02;
+
+/// Whether a [`Profile::Lissajous`] keeps speed ≤ 3 m/s and acceleration ≤ 3 m/s², checked
+/// every 20 ms with the analytic derivatives (stops at the first excess). With
+/// `ψ = f·φ + φ0`: `ẋ = A·f·cos ψ·φ̇`, `ẍ = −A·f²·sin ψ·φ̇² + A·f·cos ψ·φ̈`,
+/// `φ̇ = 2π·σ'(u)/T`, `φ̈ = 2π·σ''(u)/T²`, `σ''(u) = 60u − 180u² + 120u³`.
+pub fn lissajous_within_limits(profile: &Profile) -> bool {
+    let Profile::Lissajous {
+        x_amp_m,
+        y_amp_m,
+        fx,
+        fy,
+        x_phase_rad,
+        y_phase_rad,
+        period_s,
+        ..
+    } = *profile
+    else {
+        return false;
+    };
+    let n = (period_s / CHECK_STEP_S).ceil() as usize;
+    for k in 0..=n {
+        let u = (k as f64 * CHECK_STEP_S / period_s).min(1.0);
+        let (s, ds) = crate::task::min_jerk(u);
+        let dds = 60.0 * u - 180.0 * u * u + 120.0 * u * u * u;
+        let phi = 2.0 * PI * s;
+        let phi_dot = 2.0 * PI * ds / period_s;
+        let phi_ddot = 2.0 * PI * dds / (period_s * period_s);
+        let axis = |amp: f64, f: f64, phase: f64| {
+            let (sin_p, cos_p) = (f * phi + phase).sin_cos();
+            let v = amp * f * cos_p * phi_dot;
+            let a = -amp * f * f * sin_p * phi_dot * phi_dot + amp * f * cos_p * phi_ddot;
+            (v, a)
+        };
+        let (vx, ax) = axis(x_amp_m, fx, x_phase_rad);
+        let (vy, ay) = axis(y_amp_m, fy, y_phase_rad);
+        if vx.hypot(vy) > MAX_SPEED_M_S || ax.hypot(ay) > MAX_ACCEL_M_S2 {
+            return false;
+        }
+    }
+    true
+}
+
 /// A minimum-jerk Lissajous curve (SPEC 5.3), redrawn until inside the limits.
 fn lissajous(rng: &mut ChaCha8Rng) -> Task {
     const PHASES: [f64; 3] = [0.0, FRAC_PI_2, -FRAC_PI_2];
@@ -136,8 +180,7 @@ fn lissajous(rng: &mut ChaCha8Rng) -> Task {
             x_sign: if rng.random_bool(0.5) { -1.0 } else { 1.0 },
             period_s,
         };
-        let (v, a) = peaks(&profile, period_s);
-        if v <= MAX_SPEED_M_S && a <= MAX_ACCEL_M_S2 {
+        if lissajous_within_limits(&profile) {
             return task("mix_lissajous", profile, period_s);
         }
     }
@@ -206,8 +249,9 @@ mod tests {
                 }
                 Profile::Lissajous { period_s, .. } => {
                     assert!((8.0..=16.0).contains(&period_s));
+                    // The 10 ms numeric peaks agree with the 20 ms analytic check.
                     let (v, a) = peaks(&t.profile, period_s);
-                    assert!(v <= 3.0 && a <= 3.0, "{v} {a}");
+                    assert!(v <= 3.0 + 1e-3 && a <= 3.0 + 1e-3, "{v} {a}");
                     let (gx, gy) = t.goal();
                     assert!(gx.abs() < 1e-12 && gy.abs() < 1e-12, "ends at the origin");
                 }
@@ -227,6 +271,40 @@ mod tests {
         let (v, a) = peaks(&p, 4.0);
         assert!((v - min_jerk_peak_speed(2.0, 4.0)).abs() < 1e-12, "{v}");
         assert!((a - min_jerk_peak_accel(2.0, 4.0)).abs() < 1e-3, "{a}");
+    }
+
+    #[test]
+    fn the_analytic_check_agrees_with_numeric_peaks() {
+        // Over many random curves, accepted or not: the analytic check says "inside" exactly
+        // when the numeric 10 ms peaks are inside, except within 1 % of the limits.
+        let mut rng = stream_rng(99, Stream::Task);
+        let mut checked = 0;
+        for _ in 0..300 {
+            let profile = Profile::Lissajous {
+                x_amp_m: rng.random_range(0.5..=2.0),
+                y_amp_m: rng.random_range(0.5..=2.0),
+                fx: f64::from(rng.random_range(1..=2u8)),
+                fy: f64::from(rng.random_range(1..=2u8)),
+                x_phase_rad: [0.0, FRAC_PI_2, -FRAC_PI_2][rng.random_range(0..3usize)],
+                y_phase_rad: [0.0, FRAC_PI_2, -FRAC_PI_2][rng.random_range(0..3usize)],
+                x_sign: 1.0,
+                period_s: rng.random_range(8.0..=16.0),
+            };
+            let Profile::Lissajous { period_s, .. } = profile else {
+                unreachable!()
+            };
+            let (v, a) = peaks(&profile, period_s);
+            let margin = (v / 3.0 - 1.0).abs().min((a / 3.0 - 1.0).abs());
+            if margin > 0.01 {
+                assert_eq!(
+                    lissajous_within_limits(&profile),
+                    v <= 3.0 && a <= 3.0,
+                    "{v} {a}"
+                );
+                checked += 1;
+            }
+        }
+        assert!(checked > 250);
     }
 
     #[test]

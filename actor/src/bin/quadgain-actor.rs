@@ -124,3 +124,46 @@ fn main() -> ExitCode {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args(extra: &[&str]) -> Args {
+        let mut v = vec!["quadgain-actor", "--run-id", "r"];
+        v.extend_from_slice(extra);
+        Args::parse_from(v)
+    }
+
+    #[test]
+    fn the_plant_and_gamma_come_from_the_run_config() {
+        let dir = std::env::temp_dir().join(format!("qg-actor-cfg-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("config.toml");
+        std::fs::write(
+            &file,
+            "[ppo]\ngamma = 0.95\nn_steps = 64\n[env]\nplant = \"real\"\ntask = \"mix\"\n",
+        )
+        .unwrap();
+        let cfg = config(args(&["--env-config", file.to_str().unwrap()])).unwrap();
+        assert_eq!(cfg.params, quadgain_actor::QuadParams::REAL);
+        assert_eq!(cfg.setup.family, quadgain_actor::TaskFamily::Mix);
+        assert_eq!(cfg.gamma, 0.95);
+        std::fs::write(&file, "[env]\nplant = \"real\"\nrotor_max = 20.0\n").unwrap();
+        let err = config(args(&["--env-config", file.to_str().unwrap()])).unwrap_err();
+        assert!(err.contains("env.rotor_max = 20"), "{err}");
+        std::fs::remove_dir_all(&dir).unwrap();
+        let cfg = config(args(&["--plant", "real"])).unwrap();
+        assert_eq!(
+            (cfg.params, cfg.gamma),
+            (quadgain_actor::QuadParams::REAL, 0.99)
+        );
+        let err = config(args(&["--plant", "moon"])).unwrap_err();
+        assert!(
+            err.contains("--plant") && err.contains("ideal, real"),
+            "{err}"
+        );
+        let cfg = config(args(&[])).unwrap();
+        assert_eq!(cfg.params, quadgain_actor::QuadParams::default());
+    }
+}

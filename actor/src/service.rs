@@ -16,6 +16,7 @@ use quadgain_protocol::transport::{
     actor_node_name, wait_events,
 };
 
+use crate::env::EpisodeSetup;
 use crate::params::QuadParams;
 use crate::rollout::Rollout;
 use crate::task::Task;
@@ -33,6 +34,14 @@ pub struct ActorConfig {
     pub join_timeout: Duration,
     /// How long the learner may be gone before the actor gives up (default 5 s).
     pub learner_timeout: Duration,
+    /// The plant the environments fly (default: SPEC 1.1, the `ideal` preset). It must be
+    /// the run's `[env]` plant; the launcher passes it with `--env-config`.
+    pub params: QuadParams,
+    /// Training task family and reward (default: the paper's), the run's `[env]` setup.
+    pub setup: EpisodeSetup,
+    /// The learner's discount, folded into truncated steps' rewards (default 0.99, SPEC 2;
+    /// the launcher takes it from the run's `[ppo]` table).
+    pub gamma: f32,
 }
 
 impl ActorConfig {
@@ -44,6 +53,9 @@ impl ActorConfig {
             n_envs: 1,
             join_timeout: Duration::from_secs(30),
             learner_timeout: Duration::from_secs(5),
+            params: QuadParams::default(),
+            setup: EpisodeSetup::default(),
+            gamma: 0.99,
         }
     }
 }
@@ -147,6 +159,9 @@ struct Actor {
     domain: RunDomain,
     id: u32,
     n_envs: usize,
+    plant: QuadParams,
+    setup: EpisodeSetup,
+    gamma: f32,
     params: Vec<f32>,
     weights_version: Option<u64>,
     /// Learner send → pickup latency of the current weights, ns.
@@ -280,15 +295,10 @@ impl Actor {
             .weights_version
             .expect("may_produce checked that weights arrived");
         let n_steps = ctrl.n_steps as usize;
-        let (n_envs, id) = (self.n_envs, self.id);
+        let (n_envs, id, plant, setup, gamma) =
+            (self.n_envs, self.id, self.plant, self.setup, self.gamma);
         let rollout = self.rollout.get_or_insert_with(|| {
-            Rollout::new(
-                n_envs,
-                QuadParams::default(),
-                Task::training(),
-                ctrl.seed,
-                id,
-            )
+            Rollout::with_setup(n_envs, plant, Task::training(), setup, gamma, ctrl.seed, id)
         });
         let steps_before = rollout.env_steps();
         let publisher = match &self.publisher {
@@ -359,6 +369,9 @@ pub fn run_actor(cfg: &ActorConfig) -> Result<ActorSummary, ActorError> {
         domain,
         id,
         n_envs: cfg.n_envs,
+        plant: cfg.params,
+        setup: cfg.setup,
+        gamma: cfg.gamma,
         params: vec![0.0; N_PARAMS],
         weights_version: None,
         weights_latency_ns: 0,
@@ -373,7 +386,13 @@ pub fn run_actor(cfg: &ActorConfig) -> Result<ActorSummary, ActorError> {
             ..ActorSummary::default()
         },
     };
-    tracing::info!(actor_id = id, n_envs = cfg.n_envs, run_id = %cfg.run_id, "joining");
+    tracing::info!(
+        actor_id = id,
+        n_envs = cfg.n_envs,
+        run_id = %cfg.run_id,
+        plant = cfg.params.plant_name(),
+        "joining"
+    );
     actor.send_member(member_kind::JOIN)?;
     let mut last_join = Instant::now();
     let mut learner_seen = Instant::now();

@@ -6,6 +6,7 @@ use std::time::Duration;
 
 use clap::Parser;
 use quadgain_actor::service::{ActorConfig, run_actor};
+use quadgain_actor::{EnvConfig, PlantPreset};
 
 /// Join a quadgain run as an actor. With only `--run-id` it joins a running learner and takes
 /// every other setting (seed, fragment size, mode) from it.
@@ -27,6 +28,12 @@ struct Args {
     /// Seconds the learner may be gone before this actor exits non-zero, 1..=60.
     #[arg(long, default_value_t = 5)]
     learner_timeout_s: u64,
+    /// Plant preset: ideal (SPEC 1.1) or real (SPEC 5.2). Default: ideal.
+    #[arg(long, value_name = "ideal|real", conflicts_with = "env_config")]
+    plant: Option<String>,
+    /// Take the plant from the [env] table of this TOML file (e.g. the run's config.toml).
+    #[arg(long, value_name = "FILE")]
+    env_config: Option<std::path::PathBuf>,
 }
 
 fn config(args: Args) -> Result<ActorConfig, String> {
@@ -43,11 +50,41 @@ fn config(args: Args) -> Result<ActorConfig, String> {
         ));
     }
     let mut cfg = ActorConfig::new(&args.run_id);
+    let env = match (&args.plant, &args.env_config) {
+        (Some(name), _) => EnvConfig::preset(
+            name.parse::<PlantPreset>()
+                .map_err(|e| format!("--plant: {e}"))?,
+        ),
+        (None, Some(path)) => {
+            let text = std::fs::read_to_string(path)
+                .map_err(|e| format!("--env-config {}: {e}", path.display()))?;
+            cfg.gamma = ppo_gamma(&text).unwrap_or(cfg.gamma);
+            EnvConfig::from_toml_table(&text, &path.display().to_string())?
+        }
+        (None, None) => EnvConfig::default(),
+    };
+    cfg.params = env.resolve().map_err(|e| e.to_string())?;
+    cfg.setup = env.setup().map_err(|e| e.to_string())?;
     cfg.actor_id = args.actor_id;
     cfg.n_envs = args.envs;
     cfg.join_timeout = Duration::from_secs(args.join_timeout_s);
     cfg.learner_timeout = Duration::from_secs(args.learner_timeout_s);
     Ok(cfg)
+}
+
+/// `ppo.gamma` of a run configuration, if it sets one (the discount of truncation
+/// bootstraps; the learner validates the file, so a bad value never gets this far).
+fn ppo_gamma(text: &str) -> Option<f32> {
+    #[derive(serde::Deserialize)]
+    struct Ppo {
+        gamma: Option<f64>,
+    }
+    #[derive(serde::Deserialize)]
+    struct Doc {
+        ppo: Option<Ppo>,
+    }
+    let doc: Doc = toml::from_str(text).ok()?;
+    doc.ppo?.gamma.map(|g| g as f32)
 }
 
 fn main() -> ExitCode {
@@ -85,5 +122,48 @@ fn main() -> ExitCode {
             eprintln!("error: actor: {e}");
             ExitCode::FAILURE
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args(extra: &[&str]) -> Args {
+        let mut v = vec!["quadgain-actor", "--run-id", "r"];
+        v.extend_from_slice(extra);
+        Args::parse_from(v)
+    }
+
+    #[test]
+    fn the_plant_and_gamma_come_from_the_run_config() {
+        let dir = std::env::temp_dir().join(format!("qg-actor-cfg-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("config.toml");
+        std::fs::write(
+            &file,
+            "[ppo]\ngamma = 0.95\nn_steps = 64\n[env]\nplant = \"real\"\ntask = \"mix\"\n",
+        )
+        .unwrap();
+        let cfg = config(args(&["--env-config", file.to_str().unwrap()])).unwrap();
+        assert_eq!(cfg.params, quadgain_actor::QuadParams::REAL);
+        assert_eq!(cfg.setup.family, quadgain_actor::TaskFamily::Mix);
+        assert_eq!(cfg.gamma, 0.95);
+        std::fs::write(&file, "[env]\nplant = \"real\"\nrotor_max = 20.0\n").unwrap();
+        let err = config(args(&["--env-config", file.to_str().unwrap()])).unwrap_err();
+        assert!(err.contains("env.rotor_max = 20"), "{err}");
+        std::fs::remove_dir_all(&dir).unwrap();
+        let cfg = config(args(&["--plant", "real"])).unwrap();
+        assert_eq!(
+            (cfg.params, cfg.gamma),
+            (quadgain_actor::QuadParams::REAL, 0.99)
+        );
+        let err = config(args(&["--plant", "moon"])).unwrap_err();
+        assert!(
+            err.contains("--plant") && err.contains("ideal, real"),
+            "{err}"
+        );
+        let cfg = config(args(&[])).unwrap();
+        assert_eq!(cfg.params, quadgain_actor::QuadParams::default());
     }
 }

@@ -6,7 +6,7 @@ use anyhow::{Context, Result};
 use clap::{ArgGroup, Args, Parser};
 use quadgain_actor::eval::{ControllerChoice, EvalReport, safety, safety_task_count};
 use quadgain_actor::tune::{TuneSettings, load_static, tune};
-use quadgain_actor::{GainRanges, Gains, QuadParams, evaluate, plots};
+use quadgain_actor::{EnvConfig, GainRanges, Gains, PlantPreset, QuadParams, evaluate, plots};
 use quadgain_protocol::checkpoint::Checkpoint;
 use quadgain_protocol::layout::N_PARAMS;
 use std::io::Write;
@@ -48,6 +48,12 @@ struct Cli {
     /// Write NAME_path.png and NAME_gains.png for each trajectory NAME into DIR.
     #[arg(long, value_name = "DIR")]
     plots: Option<PathBuf>,
+    /// Plant preset: ideal (SPEC 1.1) or real (SPEC 5.2). Default: ideal.
+    #[arg(long, value_name = "ideal|real", conflicts_with = "env_config")]
+    plant: Option<String>,
+    /// Take the plant from the [env] table of this TOML file (e.g. a run's config.toml).
+    #[arg(long, value_name = "FILE")]
+    env_config: Option<PathBuf>,
 }
 
 /// Options of `--tune-static` (defaults: `TuneSettings::default()`).
@@ -96,6 +102,8 @@ enum Job {
 #[derive(Debug, Clone, PartialEq)]
 struct EvalConfig {
     job: Job,
+    /// The plant flown (`--plant` / `--env-config`; default ideal).
+    params: QuadParams,
     json: Option<JsonTarget>,
     plots_dir: Option<PathBuf>,
 }
@@ -162,6 +170,19 @@ impl EvalConfig {
                 "give exactly one of --baseline, --gains, --checkpoint, --static or --tune-static"
             ),
         }?;
+        let env = match (&cli.plant, &cli.env_config) {
+            (Some(name), _) => {
+                EnvConfig::preset(name.parse::<PlantPreset>().context("invalid --plant")?)
+            }
+            (None, Some(path)) => {
+                let text = std::fs::read_to_string(path)
+                    .with_context(|| format!("reading --env-config {}", path.display()))?;
+                EnvConfig::from_toml_table(&text, &path.display().to_string())
+                    .map_err(anyhow::Error::msg)?
+            }
+            (None, None) => EnvConfig::default(),
+        };
+        let params = env.resolve().context("invalid plant")?;
         let json = cli.json.map(|p| {
             if p.as_os_str() == "-" {
                 JsonTarget::Stdout
@@ -171,6 +192,7 @@ impl EvalConfig {
         });
         Ok(EvalConfig {
             job,
+            params,
             json,
             plots_dir: cli.plots,
         })
@@ -241,7 +263,7 @@ fn tune_static(
 }
 
 fn run(config: &EvalConfig) -> Result<()> {
-    let params = QuadParams::default();
+    let params = config.params;
     let choice = match &config.job {
         Job::Evaluate(c) => c.clone(),
         Job::Tune {

@@ -6,7 +6,7 @@
 //! (samples and advantages), [`loss`] and [`backward`] (the loss and its hand-written
 //! gradient), [`adam`], [`ppo`] (the update), [`stats`] (episode counters), [`assemble`]
 //! (fragments into a rollout buffer), [`inproc`] (a single-process training loop), and the
-//! learner process: [`run_config`] and [`service`].
+//! learner process: [`run_config`] and [`service`], which also writes [`tensorboard`] event files.
 
 pub mod adam;
 pub mod assemble;
@@ -22,6 +22,7 @@ pub mod loss;
 pub mod ppo;
 pub mod rollout_buffer;
 pub mod stats;
+pub mod tensorboard;
 
 pub use config::{ConfigError, PpoConfig};
 pub use inproc::{InprocTrainer, UpdateLog};

@@ -241,6 +241,8 @@ struct Learner {
     times: Breakdown,
     /// Writes checkpoints off the training thread (taken at the end to flush it).
     ckpt_writer: Option<CheckpointWriter>,
+    /// TensorBoard events of the same scalars as `metrics.jsonl` (never fails the run).
+    tb: crate::tensorboard::TbWriter,
 }
 
 impl Learner {
@@ -725,6 +727,7 @@ pub fn run_learner(
         actors_stalled: 0,
         times: Breakdown::default(),
         ckpt_writer: Some(CheckpointWriter::start().map_err(io_err(&run_dir))?),
+        tb: crate::tensorboard::TbWriter::create(&run_dir),
     };
     l.expected_envs = l.opts.config.ppo.n_envs;
     l.publish_control(run_state::RUNNING)?;
@@ -865,6 +868,7 @@ pub fn run_learner(
         };
         let json = serde_json::to_string(&line).expect("metrics are plain numbers");
         writeln!(l.metrics, "{json}").map_err(io_err(&metrics_path))?;
+        l.tb.metrics(&serde_json::to_value(&line).expect("metrics are plain numbers"));
         l.times.io_s += t_io.elapsed().as_secs_f64();
         bar.set_position(l.env_steps);
         bar.set_message(format!(
@@ -889,6 +893,7 @@ pub fn run_learner(
         w.finish()?;
     }
     l.metrics.sync_all().map_err(io_err(&metrics_path))?;
+    l.tb.finish();
     l.publish_control(run_state::SHUTDOWN)?;
     // Give actors a moment to read the order and leave before the services go away.
     let t0 = Instant::now();

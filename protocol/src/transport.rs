@@ -467,6 +467,64 @@ impl ActorPorts {
     }
 }
 
+/// Node name of a live evaluator (`quadgain-eval --follow`); not an actor name, so the learner
+/// never counts it as a member.
+pub const FOLLOWER_NODE: &str = "follower";
+
+/// The ports of a live evaluator: one more subscriber of the learner's weight and control
+/// broadcasts, woken with the actors. It sends nothing, so the learner does not know it is
+/// there.
+pub struct FollowerPorts {
+    /// The follower's node.
+    pub node: Node<Ipc>,
+    /// Receives the newest weights.
+    pub weights: WeightsSubscriber,
+    /// Receives run settings and shutdown.
+    pub control: ControlSubscriber,
+    /// Woken by the learner after every broadcast.
+    pub wake: Listener<Ipc>,
+}
+
+impl FollowerPorts {
+    /// Open the learner's broadcasts as node `node_name`. Fails with
+    /// [`TransportError::NoLearner`] when the run's services do not exist.
+    pub fn open(domain: &RunDomain, node_name: &str) -> Result<Self, TransportError> {
+        let node = domain.node(node_name)?;
+        let no_learner = || TransportError::NoLearner(domain.run_id().to_owned());
+        let weights = node
+            .service_builder(&service_name("weights")?)
+            .publish_subscribe::<[f32]>()
+            .user_header::<WeightsHeader>()
+            .open()
+            .map_err(|_| no_learner())?;
+        let control = node
+            .service_builder(&service_name("control")?)
+            .publish_subscribe::<ControlMsg>()
+            .open()
+            .map_err(|_| no_learner())?;
+        let wake_actors = node
+            .service_builder(&service_name("wake_actors")?)
+            .event()
+            .open()
+            .map_err(|_| no_learner())?;
+        Ok(Self {
+            weights: weights
+                .subscriber_builder()
+                .create()
+                .map_err(ipc_err("weights subscriber"))?,
+            control: control
+                .subscriber_builder()
+                .create()
+                .map_err(ipc_err("control subscriber"))?,
+            wake: wake_actors
+                .listener_builder()
+                .create()
+                .map_err(ipc_err("follower listener"))?,
+            node,
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

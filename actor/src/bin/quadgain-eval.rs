@@ -15,7 +15,7 @@ use std::process::ExitCode;
 /// Evaluate a controller of the planar quadrotor against the baseline gains.
 #[derive(Debug, Parser)]
 #[command(name = "quadgain-eval", version)]
-#[command(group(ArgGroup::new("controller").required(true).args(["baseline", "gains", "checkpoint"])))]
+#[command(group(ArgGroup::new("controller").required(true).args(["baseline", "gains", "checkpoint", "follow"])))]
 struct Cli {
     /// Evaluate the baseline static gains [1.25, -0.3, 7.5, 13, 1.75, 10].
     #[arg(long)]
@@ -36,6 +36,9 @@ struct Cli {
     /// Write NAME_path.png and NAME_gains.png for each trajectory NAME into DIR.
     #[arg(long, value_name = "DIR")]
     plots: Option<PathBuf>,
+    /// `--follow RUN_ID [--run-dir DIR]`: the live evaluator (`quadgain_actor::follow`).
+    #[command(flatten)]
+    follow: quadgain_actor::follow::FollowArgs,
 }
 
 /// Where the JSON goes.
@@ -160,6 +163,9 @@ fn run(config: &EvalConfig) -> Result<()> {
 fn main() -> ExitCode {
     quadgain_protocol::transport::owner_only_files();
     let cli = Cli::parse();
+    if let Some(code) = cli.follow.run_if_asked() {
+        return code;
+    }
     match EvalConfig::from_cli(cli).and_then(|c| run(&c)) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
 # End-to-end benchmarks: the paper run (sync and async) with its time breakdown and CPU use, and
+# the paper run without and with the live evaluator (--live-eval; ratio of training times), and
 # a scaling table over 1, 2, 3, 4, 6, 8 actors × 1 and 4 envs per actor. Writes the Markdown
 # report to docs/performance.md (and stdout). Component benchmarks are criterion's:
 #   cargo bench -p quadgain-actor --bench env;  cargo bench -p quadgain-learner --bench ppo

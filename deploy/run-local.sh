@@ -1,11 +1,13 @@
 #!/usr/bin/env bash
 # The main job: trains the paper's PPO gain scheduler with one learner and N actor processes
 # that share memory through iceoryx2, then evaluates the final policy (the paper's table on
-# stdout; eval.json, plots/, metrics.jsonl and checkpoints/ in the run directory).
+# stdout; eval.json, plots/, metrics.jsonl, tb/ and checkpoints/ in the run directory).
+# --live-eval also starts the live evaluator, which scores every policy version as training
+# broadcasts it into eval_curve.jsonl.
 #
 #   deploy/run-local.sh [--actors N] [--envs-per-actor K] [--mode sync|async] [--steps N]
 #                       [--seed S] [--run-dir DIR] [--run-id ID] [--resume DIR] [--config FILE]
-#                       [--restart-actors] [--no-eval]
+#                       [--restart-actors] [--live-eval] [--no-eval]
 #
 # Builds the release binaries first if they are missing or stale. Ctrl-C stops every process
 # and leaves a resumable checkpoint (continue with --resume DIR).

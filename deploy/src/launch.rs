@@ -27,6 +27,9 @@ pub struct LaunchConfig {
     /// Restart an actor that exits with an error while training goes on (back-off 0.5 s,
     /// doubling up to 8 s), under the same actor id.
     pub restart_actors: bool,
+    /// Start the live evaluator (`quadgain-eval --follow`) beside the run; it writes
+    /// `eval_curve.jsonl` and is waited for (up to 60 s) after training.
+    pub live_eval: bool,
 }
 
 /// Why a launch failed.
@@ -96,6 +99,32 @@ fn describe(status: &ExitStatus) -> String {
         (Some(c), _) => format!("exit code {c}"),
         (None, Some(s)) => format!("killed by signal {s}"),
         _ => "unknown status".to_owned(),
+    }
+}
+
+/// Wait for the live evaluator to score the final version and exit (it ends on the learner's
+/// shutdown order); killed after 60 s. Its failure is reported, not fatal: training is done.
+async fn wait_follower(child: &mut Child, interrupted: bool, logs: &Path) {
+    if interrupted {
+        send_signal(child, libc::SIGINT);
+    }
+    let status = match tokio::time::timeout(Duration::from_secs(60), child.wait()).await {
+        Ok(st) => st.ok(),
+        Err(_) => {
+            eprintln!("quadgain: the live evaluator did not finish within 60 s; stopping it");
+            let _ = child.start_kill();
+            child.wait().await.ok()
+        }
+    };
+    let ok = status.is_some_and(|s| s.success() || (interrupted && s.code() == Some(130)));
+    if !ok {
+        eprintln!(
+            "quadgain: the live evaluator failed ({}); see {}",
+            status
+                .map(|s| describe(&s))
+                .unwrap_or_else(|| "lost".into()),
+            logs.join("follower.log").display()
+        );
     }
 }
 
@@ -215,6 +244,21 @@ pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
         });
     }
 
+    let mut follower = if cfg.live_eval {
+        let log_path = logs.join("follower.log");
+        let log = std::fs::File::create(&log_path).map_err(io_err(&log_path))?;
+        let mut cmd = Command::new(bin("quadgain-eval"));
+        cmd.arg("--follow")
+            .arg(&cfg.run_id)
+            .arg("--run-dir")
+            .arg(run_dir)
+            .stdout(Stdio::null())
+            .stderr(log);
+        Some(spawn("live evaluator", &mut cmd)?)
+    } else {
+        None
+    };
+
     let mut sigint = signal(SignalKind::interrupt()).map_err(io_err(run_dir))?;
     let mut sigterm = signal(SignalKind::terminate()).map_err(io_err(run_dir))?;
     let mut interrupted = false;
@@ -265,6 +309,9 @@ pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
                 let _ = kill_tx.send(true);
             }
         }
+    }
+    if let Some(f) = follower.as_mut() {
+        wait_follower(f, interrupted, &logs).await;
     }
     if interrupted || learner_status.code() == Some(130) {
         return Err(LaunchError::Interrupted(run_dir.display().to_string()));

@@ -26,6 +26,9 @@ struct Args {
     /// Skip the scaling table.
     #[arg(long)]
     no_scaling: bool,
+    /// Pairs of paper runs without and with the live evaluator, 0..=10 (0 skips the table).
+    #[arg(long, default_value_t = 3)]
+    live_eval_pairs: usize,
 }
 
 /// CPU time and peak RSS of this process's reaped children, from getrusage(RUSAGE_CHILDREN).
@@ -55,6 +58,7 @@ async fn run(
     work: &Path,
     config: RunConfig,
     evaluate: bool,
+    live_eval: bool,
     bin_dir: &Path,
 ) -> Result<Outcome> {
     let run_dir = work.join(name);
@@ -68,6 +72,7 @@ async fn run(
         bin_dir: bin_dir.to_path_buf(),
         evaluate,
         restart_actors: false,
+        live_eval,
     })
     .await
     .with_context(|| format!("run {name}"))?;
@@ -153,7 +158,7 @@ async fn report(args: &Args, work: &Path, bin_dir: &Path) -> Result<String> {
         let mut cfg = RunConfig::default();
         cfg.run.mode = mode;
         let name = format!("paper-{mode:?}").to_lowercase();
-        let o = run(&name, work, cfg, true, bin_dir).await?;
+        let o = run(&name, work, cfg, true, false, bin_dir).await?;
         md += &format!(
             "| {mode:?} | {:.2} | {:.1}× | {:.0} % | {:.1} / {:.1} MiB | {} |\n",
             o.train_s,
@@ -171,6 +176,9 @@ async fn report(args: &Args, work: &Path, bin_dir: &Path) -> Result<String> {
         md += "\nWhere the sync paper run's learner time goes:\n\n";
         md += &breakdown_rows(s);
     }
+    if args.live_eval_pairs > 0 {
+        md += &live_eval_overhead(args.live_eval_pairs, work, bin_dir).await?;
+    }
     if !args.no_scaling {
         md += &format!(
             "\nScaling ({} updates of 2048 steps per env, sync):\n\n| actors | envs/actor | env steps/s | updates/s | CPU |\n|---|---|---|---|---|\n",
@@ -183,7 +191,7 @@ async fn report(args: &Args, work: &Path, bin_dir: &Path) -> Result<String> {
                 cfg.run.envs_per_actor = k;
                 cfg.ppo.n_envs = n * k;
                 cfg.ppo.total_timesteps = args.scaling_updates * (n * k * 2048) as u64;
-                let o = run(&format!("scale-{n}x{k}"), work, cfg, false, bin_dir).await?;
+                let o = run(&format!("scale-{n}x{k}"), work, cfg, false, false, bin_dir).await?;
                 md += &format!(
                     "| {n} | {k} | {:.0} | {:.2} | {:.0} % |\n",
                     o.env_steps as f64 / o.train_s,
@@ -194,6 +202,72 @@ async fn report(args: &Args, work: &Path, bin_dir: &Path) -> Result<String> {
         }
     }
     Ok(md)
+}
+
+/// Median of `xs` (not empty).
+fn median(mut xs: Vec<f64>) -> f64 {
+    xs.sort_by(f64::total_cmp);
+    let n = xs.len();
+    if n % 2 == 1 {
+        xs[n / 2]
+    } else {
+        (xs[n / 2 - 1] + xs[n / 2]) / 2.0
+    }
+}
+
+/// The sync paper run without and with `--live-eval`, alternated `pairs` times in this run, so
+/// both see the same machine: training wall times, their ratio, and what the follower scored.
+async fn live_eval_overhead(pairs: usize, work: &Path, bin_dir: &Path) -> Result<String> {
+    let (mut off, mut on) = (Vec::new(), Vec::new());
+    let (mut scored, mut skipped, mut versions) = (Vec::new(), Vec::new(), 0u64);
+    for i in 0..pairs {
+        for live in [false, true] {
+            let name = format!("live-{}-{i}", if live { "on" } else { "off" });
+            let o = run(&name, work, RunConfig::default(), false, live, bin_dir).await?;
+            if !live {
+                off.push(o.train_s);
+                continue;
+            }
+            on.push(o.train_s);
+            versions = o.updates + 1;
+            let p = work.join(&name).join("eval_curve.jsonl");
+            let text =
+                std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
+            let lines: Vec<serde_json::Value> = text
+                .lines()
+                .map(serde_json::from_str)
+                .collect::<Result<_, _>>()
+                .with_context(|| format!("parsing {}", p.display()))?;
+            scored.push(lines.len() as f64);
+            skipped.push(
+                lines
+                    .iter()
+                    .filter_map(|l| l["skipped_before"].as_f64())
+                    .sum::<f64>(),
+            );
+        }
+    }
+    let (m_off, m_on) = (median(off.clone()), median(on.clone()));
+    let list = |v: &[f64]| {
+        v.iter()
+            .map(|x| format!("{x:.2}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    Ok(format!(
+        "\nLive evaluator (`--live-eval`, SCHED_IDLE) beside the sync paper run, {pairs} pairs \
+         alternated in this run:\n\n\
+         | | training s (each run) | median |\n|---|---|---|\n\
+         | without | {} | {m_off:.2} |\n| with | {} | {m_on:.2} |\n\n\
+         Ratio with / without (medians): **{:.3}**. The follower scored a median {:.0} of the \
+         {versions} policy versions (0–{}) and skipped {:.0}; it always scores the final one.\n",
+        list(&off),
+        list(&on),
+        m_on / m_off,
+        median(scored),
+        versions.saturating_sub(1),
+        median(skipped),
+    ))
 }
 
 fn cpu_model() -> String {
@@ -210,6 +284,12 @@ fn cpu_model() -> String {
 
 fn main() -> Result<()> {
     let args = Args::parse();
+    if args.live_eval_pairs > 10 {
+        anyhow::bail!(
+            "--live-eval-pairs {} is out of range: allowed 0..=10",
+            args.live_eval_pairs
+        );
+    }
     if !(1..=100).contains(&args.scaling_updates) {
         anyhow::bail!(
             "--scaling-updates {} is out of range: allowed 1..=100",

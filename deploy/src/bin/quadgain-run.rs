@@ -47,6 +47,10 @@ struct Args {
     /// same actor id).
     #[arg(long)]
     restart_actors: bool,
+    /// Start the live evaluator beside the run: every new policy version is scored as it is
+    /// broadcast (the newest when behind) into RUN_DIR/eval_curve.jsonl.
+    #[arg(long)]
+    live_eval: bool,
     /// Directory of the quadgain binaries [default: this binary's directory].
     #[arg(long, hide = true)]
     bin_dir: Option<PathBuf>,
@@ -121,6 +125,7 @@ fn resolve(args: Args) -> anyhow::Result<LaunchConfig> {
         bin_dir,
         evaluate: !args.no_eval,
         restart_actors: args.restart_actors,
+        live_eval: args.live_eval,
     })
 }
 

@@ -5,8 +5,9 @@
 //! It never sends anything, so the learner does not know it is there. It blocks on the
 //! learner's wake-up event with a timeout (no polling); when it falls behind, the weight
 //! subscriber's buffer of one keeps only the newest version and the versions in between are
-//! counted as skipped. It runs at `SCHED_IDLE` priority unless told otherwise, so on a busy
-//! machine it takes only CPU time that training leaves idle. It ends after scoring the final
+//! counted as skipped. While training goes on it scores on a thread at `SCHED_IDLE` priority
+//! (unless told otherwise), so on a busy machine it takes only CPU time that training leaves
+//! idle; the final version is scored at normal priority. It ends after scoring the final
 //! version, once the learner has ordered shutdown (or has been gone for 5 s: then the newest
 //! checkpoint stands in for weights it may have missed), or on SIGINT/SIGTERM.
 
@@ -48,8 +49,8 @@ pub struct FollowConfig {
     pub join_timeout: Duration,
     /// How long the learner may be gone before the follower ends (default 5 s).
     pub learner_timeout: Duration,
-    /// Lower this process to `SCHED_IDLE` so it only uses CPU that training leaves idle
-    /// (default true).
+    /// Score at `SCHED_IDLE` while training goes on, so the follower only uses CPU that
+    /// training leaves idle (default true).
     pub idle_priority: bool,
 }
 
@@ -148,6 +149,23 @@ pub struct CurveLine {
     pub safety_diverged: usize,
     /// Safety-envelope steps flown (80).
     pub safety_steps: usize,
+}
+
+/// Score a policy exactly as `quadgain-eval --checkpoint` does (deterministic); with `idle`,
+/// on a thread of its own at `SCHED_IDLE` (the receiving thread keeps its priority, so the
+/// final version, scored after training, runs at normal priority).
+fn score_at(params: &[f32], idle: bool) -> (Vec<TrajectoryScore>, usize, f64) {
+    if !idle {
+        return score(params);
+    }
+    std::thread::scope(|s| {
+        s.spawn(|| {
+            lower_priority();
+            score(params)
+        })
+        .join()
+        .expect("scoring a checked parameter vector does not panic")
+    })
 }
 
 /// Score a policy exactly as `quadgain-eval --checkpoint` does (deterministic).
@@ -359,6 +377,8 @@ impl Curve {
 }
 
 struct Follower {
+    /// Score at `SCHED_IDLE` while training goes on.
+    idle_priority: bool,
     curve: Curve,
     last: Option<u64>,
     evaluated: u64,
@@ -366,9 +386,19 @@ struct Follower {
 }
 
 impl Follower {
-    fn record(&mut self, params: &[f32], version: u64, env_steps: Option<u64>, source: &str) {
+    /// Score `version` and queue its curve line; `training` tells whether training still goes
+    /// on (then at idle priority, if so configured).
+    fn record(
+        &mut self,
+        params: &[f32],
+        version: u64,
+        env_steps: Option<u64>,
+        source: &str,
+        training: bool,
+    ) {
         let skipped_before = self.last.map_or(0, |l| version.saturating_sub(l + 1));
-        let (trajectories, safety_diverged, eval_s) = score(params);
+        let (trajectories, safety_diverged, eval_s) =
+            score_at(params, training && self.idle_priority);
         tracing::info!(
             version,
             skipped_before,
@@ -410,6 +440,7 @@ impl Follower {
                     c.header.policy_version,
                     Some(c.header.env_steps),
                     "checkpoint",
+                    false,
                 );
             }
             Ok(_) => {}
@@ -445,12 +476,14 @@ fn open_with_retry(
     }
 }
 
-/// Lower this process to `SCHED_IDLE`: it runs only when a core would otherwise idle.
+/// Lower the calling thread to `SCHED_IDLE`: it runs only when a core would otherwise idle.
 fn lower_priority() {
+    static WARNED: AtomicBool = AtomicBool::new(false);
     let param = libc::sched_param { sched_priority: 0 };
-    // SAFETY: sched_setscheduler on this process (pid 0) with a valid policy and parameter.
+    // SAFETY: sched_setscheduler on the calling thread (pid 0) with a valid policy and
+    // parameter.
     let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) };
-    if rc != 0 {
+    if rc != 0 && !WARNED.swap(true, Ordering::Relaxed) {
         tracing::warn!(
             "cannot lower the priority to SCHED_IDLE ({}); running at normal priority",
             std::io::Error::last_os_error()
@@ -461,9 +494,6 @@ fn lower_priority() {
 /// Follow run `cfg.run_id` until it ends (see the module docs); `stop` is raised by
 /// SIGINT/SIGTERM.
 pub fn follow(cfg: &FollowConfig, stop: &AtomicBool) -> Result<FollowSummary, FollowError> {
-    if cfg.idle_priority {
-        lower_priority();
-    }
     let domain = RunDomain::new(&cfg.run_id)?;
     let mut curve = Curve::open(&cfg.run_dir)?;
     let Some(ports) = open_with_retry(&domain, cfg, stop)? else {
@@ -479,6 +509,7 @@ pub fn follow(cfg: &FollowConfig, stop: &AtomicBool) -> Result<FollowSummary, Fo
     tracing::info!(run_id = %cfg.run_id, curve = %curve.path.display(), "following");
     let mut inbox = Inbox::new(domain.key());
     let mut f = Follower {
+        idle_priority: cfg.idle_priority,
         curve,
         last: None,
         evaluated: 0,
@@ -493,7 +524,8 @@ pub fn follow(cfg: &FollowConfig, stop: &AtomicBool) -> Result<FollowSummary, Fo
         inbox.drain(&ports)?;
         if let Some(v) = inbox.newest.filter(|&v| Some(v) > f.last) {
             let steps = f.curve.index.get(v);
-            f.record(&inbox.params, v, steps, "broadcast");
+            let training = inbox.shutdown.is_none();
+            f.record(&inbox.params, v, steps, "broadcast", training);
             // Take in what arrived meanwhile before waiting again.
             continue;
         }
@@ -608,6 +640,8 @@ pub fn run_cli(cfg: &FollowConfig) -> std::process::ExitCode {
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
         )
         .with_writer(std::io::stderr)
+        // Plain text when the log goes to a file (the launcher's logs/follower.log).
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .try_init();
     let stop = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {

@@ -1,9 +1,10 @@
-//! Cross-process tests: the real `quadgain-learner`, `quadgain-actor` and `run-local.sh`
-//! binaries talking over real iceoryx2 services. Every child is killed when its test ends, and
-//! every wait has a watchdog: a test fails, it never hangs.
+//! Cross-process tests: the real `quadgain-learner`, `quadgain-actor`, `quadgain-eval` and
+//! `run-local.sh` binaries talking over real iceoryx2 services. Every child is killed when its
+//! test ends, and every wait has a watchdog: a test fails, it never hangs.
 
 mod faults;
 mod isolation;
+mod live;
 mod paper;
 mod runs;
 mod validation;

@@ -3,9 +3,10 @@
 //! SPEC sections 1 and 5.1: [`params`] (plant and gain ranges), [`gains`] (action → gains),
 //! [`dynamics`] (rigid body + RK4), [`controller`] (cascaded P law), [`task`] (references),
 //! [`env`](mod@env) / [`vec_env`] (the MDP), [`eval`] (evaluation and safety envelope), [`plots`],
-//! and [`follow`] (the live evaluator of a training run).
+//! [`follow`] (the live evaluator of a training run) and [`curve`] (its figure).
 
 pub mod controller;
+pub mod curve;
 pub mod dynamics;
 pub mod env;
 pub mod eval;

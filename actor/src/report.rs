@@ -372,6 +372,13 @@ pub fn write_report(run_dir: &Path, early: u64, late: u64) -> Result<Vec<PathBuf
         files.push(f4b);
     }
 
+    // The live evaluator's ISE/ITSE against env steps (eval_curve.jsonl, when the run had one).
+    match crate::curve::write_curve(run_dir, &out) {
+        Ok(Some(p)) => files.push(p),
+        Ok(None) => {}
+        Err(e) => notes.push(format!("the live evaluation curve is not drawn: {e}")),
+    }
+
     // The table and an index.
     let mut md = String::from("# Run report\n\n");
     if let Ok(text) = std::fs::read_to_string(run_dir.join("eval.json"))

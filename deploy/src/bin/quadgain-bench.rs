@@ -255,7 +255,7 @@ async fn live_eval_overhead(pairs: usize, work: &Path, bin_dir: &Path) -> Result
             .join(", ")
     };
     Ok(format!(
-        "\nLive evaluator (`--live-eval`, SCHED_IDLE) beside the sync paper run, {pairs} pairs \
+        "\nLive evaluator (`--live-eval`, SCHED_IDLE) beside the sync paper run, {pairs} pair(s) \
          alternated in this run:\n\n\
          | | training s (each run) | median |\n|---|---|---|\n\
          | without | {} | {m_off:.2} |\n| with | {} | {m_on:.2} |\n\n\

@@ -82,6 +82,13 @@ pub fn write_curve(run_dir: &Path, out_dir: &Path) -> Result<Option<PathBuf>, Cu
     Ok(Some(path))
 }
 
+/// One trajectory's line in a panel: its scores against env steps and its baseline.
+struct TrajectorySeries<'a> {
+    name: &'a str,
+    points: Vec<(f64, f64)>,
+    baseline: f64,
+}
+
 fn draw(path: &Path, lines: &[&CurveLine], names: &[&str]) -> Result<(), PlotError> {
     register_font()?;
     let err = draw_err(path);
@@ -99,8 +106,7 @@ fn draw(path: &Path, lines: &[&CurveLine], names: &[&str]) -> Result<(), PlotErr
         ("ITSE", "ITSE (m²·s²)", |t| (t.itse, t.baseline_itse)),
     ];
     for (area, (what, y_label, pick)) in root.split_evenly((2, 1)).iter().zip(metrics) {
-        // (name, points, baseline) per trajectory.
-        let series: Vec<(&str, Vec<(f64, f64)>, f64)> = names
+        let series: Vec<TrajectorySeries> = names
             .iter()
             .map(|&name| {
                 let mut baseline = f64::NAN;
@@ -113,16 +119,20 @@ fn draw(path: &Path, lines: &[&CurveLine], names: &[&str]) -> Result<(), PlotErr
                         Some((l.env_steps? as f64, v))
                     })
                     .collect();
-                (name, pts, baseline)
+                TrajectorySeries {
+                    name,
+                    points: pts,
+                    baseline,
+                }
             })
             .collect();
         let xs: Vec<f64> = series
             .iter()
-            .flat_map(|s| s.1.iter().map(|p| p.0))
+            .flat_map(|s| s.points.iter().map(|p| p.0))
             .collect();
         let ys: Vec<f64> = series
             .iter()
-            .flat_map(|s| s.1.iter().map(|p| p.1).chain([s.2]))
+            .flat_map(|s| s.points.iter().map(|p| p.1).chain([s.baseline]))
             .collect();
         let (x0, x1) = padded_range(xs.iter(), 1.0);
         let (y0, y1) = padded_range(ys.iter(), 1e-6);
@@ -143,7 +153,8 @@ fn draw(path: &Path, lines: &[&CurveLine], names: &[&str]) -> Result<(), PlotErr
             .y_desc(y_label)
             .draw()
             .map_err(|e| err(Box::new(e)))?;
-        for (i, (name, pts, baseline)) in series.iter().enumerate() {
+        for (i, s) in series.iter().enumerate() {
+            let (name, pts, baseline) = (s.name, &s.points, &s.baseline);
             let c = COLOURS[i % COLOURS.len()];
             chart
                 .draw_series(LineSeries::new(pts.iter().copied(), c.stroke_width(2)))

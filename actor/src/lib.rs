@@ -3,14 +3,17 @@
 //! SPEC sections 1 and 5.1: [`params`] (plant and gain ranges), [`gains`] (action → gains),
 //! [`dynamics`] (rigid body + RK4), [`controller`] (cascaded P law), [`task`] (references),
 //! [`env`](mod@env) / [`vec_env`] (the MDP), [`eval`] (evaluation and safety envelope),
-//! [`tune`] (tuned static gains), [`plots`].
+//! [`tune`] (tuned static gains), [`plots`], [`follow`] (the live evaluator of a training run)
+//! and [`curve`] (its figure).
 //! SPEC 5.2, the realistic plant: [`plant`] (options and presets), [`noise`] (sensor noise),
 //! [`wind`] (mean wind and gusts).
 
 pub mod controller;
+pub mod curve;
 pub mod dynamics;
 pub mod env;
 pub mod eval;
+pub mod follow;
 pub mod gains;
 pub mod mix;
 pub mod noise;

@@ -538,6 +538,13 @@ pub fn write_report(run_dir: &Path, options: &ReportOptions) -> Result<Vec<PathB
         files.push(f4b);
     }
 
+    // The live evaluator's ISE/ITSE against env steps (eval_curve.jsonl, when the run had one).
+    match crate::curve::write_curve(run_dir, &out) {
+        Ok(Some(p)) => files.push(p),
+        Ok(None) => {}
+        Err(e) => notes.push(format!("the live evaluation curve is not drawn: {e}")),
+    }
+
     // The evaluation: baseline, tuned static gains and the final policy on the three
     // trajectories (Fig. 5, Fig. 6 and the table).
     let params = QuadParams::default();

@@ -18,7 +18,7 @@ use std::time::Instant;
 #[derive(Debug, Parser)]
 #[command(name = "quadgain-eval", version)]
 #[command(group(ArgGroup::new("controller").required(true)
-    .args(["baseline", "gains", "checkpoint", "static_file", "tune_static"])))]
+    .args(["baseline", "gains", "checkpoint", "static_file", "tune_static", "follow"])))]
 struct Cli {
     /// Evaluate the baseline static gains [1.25, -0.3, 7.5, 13, 1.75, 10].
     #[arg(long)]
@@ -54,6 +54,9 @@ struct Cli {
     /// Take the plant from the [env] table of this TOML file (e.g. a run's config.toml).
     #[arg(long, value_name = "FILE")]
     env_config: Option<PathBuf>,
+    /// `--follow RUN_ID [--run-dir DIR]`: the live evaluator (`quadgain_actor::follow`).
+    #[command(flatten)]
+    follow: quadgain_actor::follow::FollowArgs,
 }
 
 /// Options of `--tune-static` (defaults: `TuneSettings::default()`).
@@ -303,6 +306,9 @@ fn run(config: &EvalConfig) -> Result<()> {
 fn main() -> ExitCode {
     quadgain_protocol::transport::owner_only_files();
     let cli = Cli::parse();
+    if let Some(code) = cli.follow.run_if_asked() {
+        return code;
+    }
     match EvalConfig::from_cli(cli).and_then(|c| run(&c)) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

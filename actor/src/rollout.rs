@@ -36,6 +36,15 @@ pub fn outcome_code(o: Outcome) -> u8 {
     }
 }
 
+/// How far an actor's sampler streams got: see [`Rollout::sampler_position`].
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SamplerPosition {
+    /// Environment steps taken, all environments together.
+    pub env_steps: u64,
+    /// ChaCha8 word position of each environment's sampler.
+    pub word_pos: Vec<u128>,
+}
+
 /// K environments, their samplers and every buffer one step needs; [`Rollout::collect`] writes a
 /// whole fragment without allocating.
 #[derive(Debug)]
@@ -77,6 +86,30 @@ impl Rollout {
     /// Environment steps taken so far, all environments together.
     pub fn env_steps(&self) -> u64 {
         self.env_steps
+    }
+
+    /// Where the sampler streams stand: the step counter and each environment's ChaCha word
+    /// position. A restarted actor hands it to [`Rollout::continue_from`] so its noise continues
+    /// exactly where the crashed process left off (its environments start new episodes).
+    pub fn sampler_position(&self) -> SamplerPosition {
+        SamplerPosition {
+            env_steps: self.env_steps,
+            word_pos: self.rngs.iter().map(|r| r.get_word_pos()).collect(),
+        }
+    }
+
+    /// Position every sampler at `pos` (taken from a rollout with the same seed, actor id and
+    /// number of environments). Returns false, changing nothing, when `pos` has another number
+    /// of environments.
+    pub fn continue_from(&mut self, pos: &SamplerPosition) -> bool {
+        if pos.word_pos.len() != self.rngs.len() {
+            return false;
+        }
+        for (r, &w) in self.rngs.iter_mut().zip(&pos.word_pos) {
+            r.set_word_pos(w);
+        }
+        self.env_steps = pos.env_steps;
+        true
     }
 
     /// Step every environment `n_steps` times with the policy in `params` (the flat layout of
@@ -210,6 +243,7 @@ mod tests {
         h.msg = quadgain_protocol::message::MsgHeader::new(
             quadgain_protocol::message::MAGIC_FRAGMENT,
             5,
+            77,
             1,
             0,
             0,
@@ -217,6 +251,7 @@ mod tests {
         h.bootstrap_obs[..2].copy_from_slice(&boot);
         let expect = FragmentExpectation {
             run_key: 5,
+            session: 77,
             n_steps: 700,
         };
         assert_eq!(validate_fragment(&h, &recs, &expect), Ok(()));
@@ -230,6 +265,39 @@ mod tests {
         }
         // The two envs draw different noise.
         assert_ne!(recs[0].action, recs[700].action);
+    }
+
+    #[test]
+    fn a_restarted_sampler_continues_the_uninterrupted_stream_exactly() {
+        // All-zero weights and log_std 0: the policy mean is exactly 0 and the std exactly 1,
+        // so every recorded action is the raw normal draw, whatever the environment's state.
+        let p = vec![0.0f32; N_PARAMS];
+        let (k, n) = (3usize, 300usize);
+        let fragment = |r: &mut Rollout| {
+            let mut recs = vec![StepRecord::default(); k * n];
+            let mut boot = [[0.0f32; 6]; 3];
+            r.collect(&p, n, &mut recs, &mut boot);
+            recs.iter().map(|x| x.action).collect::<Vec<_>>()
+        };
+        let mut straight = Rollout::new(k, QuadParams::default(), Task::training(), 11, 4);
+        let frags: Vec<_> = (0..3).map(|_| fragment(&mut straight)).collect();
+
+        let mut first = Rollout::new(k, QuadParams::default(), Task::training(), 11, 4);
+        assert_eq!(fragment(&mut first), frags[0]);
+        let pos = first.sampler_position();
+        assert_eq!(pos.env_steps, (k * n) as u64);
+        drop(first); // the actor process dies here
+        let mut restarted = Rollout::new(k, QuadParams::default(), Task::training(), 11, 4);
+        assert!(restarted.continue_from(&pos));
+        assert_eq!(restarted.env_steps(), (k * n) as u64);
+        assert_eq!(fragment(&mut restarted), frags[1], "fragment 2 continues the stream");
+        assert_eq!(fragment(&mut restarted), frags[2], "and so does fragment 3");
+        // Without the position a restart would replay fragment 1's noise.
+        let mut fresh = Rollout::new(k, QuadParams::default(), Task::training(), 11, 4);
+        assert_eq!(fragment(&mut fresh), frags[0]);
+        // Another environment count is refused.
+        let mut other = Rollout::new(2, QuadParams::default(), Task::training(), 11, 4);
+        assert!(!other.continue_from(&pos));
     }
 
     #[test]

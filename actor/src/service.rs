@@ -1,23 +1,33 @@
 //! The actor process: joins a run over iceoryx2, collects fragments with the newest weights it
 //! has, writes them straight into loaned shared memory and wakes the learner.
+//!
+//! Every header carries the run's session token (read from the run's root with
+//! [`read_session_token`]); weights or control with another token are rejected, and when the
+//! token file shows the learner started a new session (a restart with `--resume`) the actor
+//! exits with [`ActorError::SessionChanged`] (a supervisor restarts it into the new session).
+//! After every delivered fragment the actor stores its sampler position owner-only in the run's
+//! root (`actor-<id>.sampler`), so a restarted actor continues its noise stream exactly.
 
 use core::time::Duration;
+use std::io::Write;
+use std::os::unix::fs::OpenOptionsExt;
+use std::path::PathBuf;
 use std::time::Instant;
 
 use quadgain_protocol::OBS_DIM;
 use quadgain_protocol::layout::{LAYOUT_ID, N_PARAMS};
 use quadgain_protocol::message::{
     ControlMsg, MAGIC_FRAGMENT, MAGIC_MEMBER, MAX_ACTOR_ID, MAX_ENVS_PER_ACTOR, MemberMsg,
-    MsgHeader, RejectCounters, member_kind, mode, monotonic_ns, run_state, validate_control,
-    validate_weights,
+    MsgHeader, RejectCounters, RejectReason, member_kind, mode, monotonic_ns, run_state,
+    validate_control, validate_weights,
 };
 use quadgain_protocol::transport::{
     ActorPorts, FragmentPublisher, LEARNER_NODE, RunDomain, TransportError, actor_id_of_node,
-    actor_node_name, wait_events,
+    actor_node_name, read_session_token, wait_events,
 };
 
 use crate::params::QuadParams;
-use crate::rollout::Rollout;
+use crate::rollout::{Rollout, SamplerPosition};
 use crate::task::Task;
 
 /// Settings of one actor process.
@@ -82,6 +92,9 @@ pub enum ActorError {
     /// A loan or send on a port failed.
     #[error("iceoryx2: {0}")]
     Port(String),
+    /// The learner restarted with a new session token: this process belongs to the old one.
+    #[error("the learner of run {0:?} started a new session (restarted?); this actor belonged to the previous one and stops")]
+    SessionChanged(String),
 }
 
 /// What an actor did before it stopped.
@@ -97,6 +110,52 @@ pub struct ActorSummary {
     pub env_steps: u64,
     /// Received messages rejected.
     pub rejected: RejectCounters,
+}
+
+/// File in the run's root that holds actor `id`'s sampler position.
+pub fn sampler_file(domain: &RunDomain, id: u32) -> PathBuf {
+    domain.root_dir().join(format!("actor-{id}.sampler"))
+}
+
+/// Store the sampler position (`seed n_envs env_steps word_pos…`, one line) owner-only and
+/// atomically: a crash of this process leaves the old or the new line. No fsync: it must
+/// survive the process, not the machine.
+fn save_sampler(
+    domain: &RunDomain,
+    id: u32,
+    seed: u64,
+    pos: &SamplerPosition,
+) -> std::io::Result<()> {
+    let path = sampler_file(domain, id);
+    let tmp = path.with_extension("sampler.tmp");
+    let mut line = format!("{seed} {} {}", pos.word_pos.len(), pos.env_steps);
+    for w in &pos.word_pos {
+        line.push_str(&format!(" {w}"));
+    }
+    let mut f = std::fs::OpenOptions::new()
+        .write(true)
+        .create(true)
+        .truncate(true)
+        .mode(0o600)
+        .open(&tmp)?;
+    writeln!(f, "{line}")?;
+    drop(f);
+    std::fs::rename(&tmp, &path)
+}
+
+/// The sampler position a previous process of actor `id` stored for this seed and number of
+/// environments, if any.
+fn load_sampler(domain: &RunDomain, id: u32, seed: u64, n_envs: usize) -> Option<SamplerPosition> {
+    let text = std::fs::read_to_string(sampler_file(domain, id)).ok()?;
+    let mut it = text.split_whitespace();
+    let s: u64 = it.next()?.parse().ok()?;
+    let k: usize = it.next()?.parse().ok()?;
+    let env_steps: u64 = it.next()?.parse().ok()?;
+    let word_pos: Vec<u128> = it.map(|w| w.parse().ok()).collect::<Option<_>>()?;
+    (s == seed && k == n_envs && word_pos.len() == n_envs).then_some(SamplerPosition {
+        env_steps,
+        word_pos,
+    })
 }
 
 fn choose_actor_id(domain: &RunDomain, wanted: Option<u32>) -> Result<u32, ActorError> {
@@ -145,6 +204,8 @@ struct Actor {
     /// Made once the run's fragment size is known (from the first control message).
     publisher: Option<FragmentPublisher>,
     domain: RunDomain,
+    /// The run's session token, stamped into every header.
+    session: u64,
     id: u32,
     n_envs: usize,
     params: Vec<f32>,
@@ -169,6 +230,7 @@ impl Actor {
             msg: MsgHeader::new(
                 MAGIC_MEMBER,
                 self.domain.key(),
+                self.session,
                 self.id,
                 self.weights_version.unwrap_or(0),
                 self.member_seq,
@@ -190,9 +252,22 @@ impl Actor {
         Ok(())
     }
 
+    /// A message from the learner carried another session token: if the token file says the
+    /// learner started a new session, this process belongs to the old one and stops.
+    fn check_session(&self) -> Result<(), ActorError> {
+        match read_session_token(&self.domain) {
+            Ok(t) if t != self.session => {
+                Err(ActorError::SessionChanged(self.domain.run_id().to_owned()))
+            }
+            _ => Ok(()),
+        }
+    }
+
     /// Take in every pending control and weight message; returns true on shutdown.
     fn drain_inbox(&mut self) -> Result<bool, ActorError> {
         let key = self.domain.key();
+        let session = self.session;
+        let mut bad_session = false;
         let mut shutdown = false;
         while let Some(sample) = self
             .ports
@@ -201,12 +276,13 @@ impl Actor {
             .map_err(|e| ActorError::Port(format!("receive control: {e:?}")))?
         {
             let msg = *sample.payload();
-            match validate_control(&msg, key) {
+            match validate_control(&msg, key, session) {
                 Ok(()) => {
                     shutdown |= msg.state == run_state::SHUTDOWN;
                     self.control = Some(msg);
                 }
                 Err(r) => {
+                    bad_session |= r == RejectReason::BadSession;
                     if self.summary.rejected.record(r) {
                         tracing::warn!(reason = r.name(), "rejected a control message");
                     }
@@ -220,7 +296,7 @@ impl Actor {
             .map_err(|e| ActorError::Port(format!("receive weights: {e:?}")))?
         {
             let h = *sample.user_header();
-            match validate_weights(&h, sample.payload(), key, LAYOUT_ID, N_PARAMS) {
+            match validate_weights(&h, sample.payload(), key, session, LAYOUT_ID, N_PARAMS) {
                 Ok(()) if Some(h.msg.policy_version) > self.weights_version => {
                     self.params.copy_from_slice(sample.payload());
                     if let Some(old) = self.weights_version {
@@ -242,11 +318,15 @@ impl Actor {
                 }
                 Ok(()) => {}
                 Err(r) => {
+                    bad_session |= r == RejectReason::BadSession;
                     if self.summary.rejected.record(r) {
                         tracing::warn!(reason = r.name(), "rejected a weights message");
                     }
                 }
             }
+        }
+        if bad_session {
+            self.check_session()?;
         }
         Ok(shutdown)
     }
@@ -281,14 +361,26 @@ impl Actor {
             .expect("may_produce checked that weights arrived");
         let n_steps = ctrl.n_steps as usize;
         let (n_envs, id) = (self.n_envs, self.id);
+        let domain = &self.domain;
         let rollout = self.rollout.get_or_insert_with(|| {
-            Rollout::new(
+            let mut r = Rollout::new(
                 n_envs,
                 QuadParams::default(),
                 Task::training(),
                 ctrl.seed,
                 id,
-            )
+            );
+            // A process of this actor id ran before in this run (crashed and restarted):
+            // continue its sampler streams rather than replaying them from the start.
+            if let Some(pos) = load_sampler(domain, id, ctrl.seed, n_envs) {
+                r.continue_from(&pos);
+                tracing::info!(
+                    env_steps = pos.env_steps,
+                    "continuing this actor id's sampler stream at env step {}",
+                    pos.env_steps
+                );
+            }
+            r
         });
         let steps_before = rollout.env_steps();
         let publisher = match &self.publisher {
@@ -314,6 +406,7 @@ impl Actor {
         h.msg = MsgHeader::new(
             MAGIC_FRAGMENT,
             self.domain.key(),
+            self.session,
             self.id,
             version,
             self.fragment_seq,
@@ -341,6 +434,11 @@ impl Actor {
             .map_err(|e| ActorError::Port(format!("notify learner: {e:?}")))?;
         self.outstanding += 1;
         self.summary.fragments_sent += 1;
+        if let Err(e) = save_sampler(&self.domain, self.id, ctrl.seed, &rollout.sampler_position())
+        {
+            // Not fatal: a restart would then replay part of the stream.
+            tracing::warn!("cannot store the sampler position: {e}");
+        }
         Ok(())
     }
 }
@@ -353,10 +451,13 @@ pub fn run_actor(cfg: &ActorConfig) -> Result<ActorSummary, ActorError> {
     let domain = RunDomain::new(&cfg.run_id)?;
     let id = choose_actor_id(&domain, cfg.actor_id)?;
     let ports = open_with_retry(&domain, cfg, id)?;
+    // The learner writes the token before it creates its services, so it is there now.
+    let session = read_session_token(&domain)?;
     let mut actor = Actor {
         ports,
         publisher: None,
         domain,
+        session,
         id,
         n_envs: cfg.n_envs,
         params: vec![0.0; N_PARAMS],
@@ -382,11 +483,23 @@ pub fn run_actor(cfg: &ActorConfig) -> Result<ActorSummary, ActorError> {
         if actor.drain_inbox()? {
             tracing::info!(
                 fragments = actor.summary.fragments_sent,
+                undelivered = actor.summary.fragments_undelivered,
                 env_steps = actor.summary.env_steps,
                 "shutdown ordered by the learner"
             );
             let _ = actor.send_member(member_kind::LEAVE);
-            return Ok(actor.summary);
+            let Actor {
+                ports,
+                publisher,
+                domain,
+                summary,
+                ..
+            } = actor;
+            drop(publisher);
+            drop(ports);
+            // The last process of a finished run removes what iceoryx2 leaves behind.
+            domain.remove_if_unused(true);
+            return Ok(summary);
         }
         if last_check.elapsed() >= Duration::from_millis(500) {
             last_check = Instant::now();

@@ -19,7 +19,7 @@ use quadgain_protocol::message::{
 };
 use quadgain_protocol::mlp::ForwardScratch;
 use quadgain_protocol::transport::{
-    LearnerPorts, RunDomain, TransportError, actor_id_of_node, wait_events,
+    LearnerPorts, RunDomain, TransportError, actor_id_of_node, create_session_token, wait_events,
 };
 use serde::Serialize;
 
@@ -102,6 +102,24 @@ pub struct LearnerSummary {
     pub wall_s: f64,
     /// Fragments accepted.
     pub fragments_accepted: u64,
+    /// Fragments rejected (every reason, stale policy included); with `fragments_accepted`
+    /// this is every fragment the actors delivered: the fragment ledger.
+    pub fragments_rejected: u64,
+    /// Accepted fragments that an update trained on.
+    pub fragments_trained: u64,
+    /// Accepted fragments dropped before training (too old by then, or their actor left).
+    pub fragments_dropped: u64,
+    /// Accepted fragments still waiting when the run ended.
+    pub fragments_unused: u64,
+    /// Fragments that arrived after the last update (made before the actor saw the shutdown
+    /// order); neither accepted nor rejected. Ledger: every fragment an actor delivered is
+    /// accepted + rejected + after_end.
+    pub fragments_after_end: u64,
+    /// Checkpoint writes that failed (disk full, unwritable); training went on.
+    pub checkpoints_failed: u64,
+    /// With `--resume`: updates the previous incarnation had done past its last checkpoint,
+    /// redone by this one.
+    pub updates_lost_at_resume: u64,
     /// Fragments and other messages rejected.
     pub messages_rejected: u64,
     /// Rejections per reason (only reasons seen).
@@ -110,7 +128,8 @@ pub struct LearnerSummary {
     pub sequence_gaps: u64,
     /// Members dropped because they stalled.
     pub actors_stalled: u64,
-    /// Fragments dropped because their policy was too old.
+    /// Fragments dropped because their policy was too old (rejected on receipt or dropped
+    /// while waiting) or because their actor left before they were trained on.
     pub fragments_stale: u64,
     /// Path of the final checkpoint.
     pub final_checkpoint: String,
@@ -219,8 +238,15 @@ struct Learner {
     roster: BTreeMap<u32, Member>,
     rejected: RejectCounters,
     fragments_accepted: u64,
+    fragments_rejected: u64,
+    fragments_trained: u64,
+    fragments_dropped: u64,
+    fragments_after_end: u64,
+    checkpoints_failed: u64,
     fragments_stale: u64,
     sequence_gaps: u64,
+    /// The run's session token (this incarnation's), stamped into and expected in every header.
+    session: u64,
     weights_seq: u64,
     control_seq: u64,
     scratch: ForwardScratch<f32>,
@@ -260,6 +286,7 @@ impl Learner {
             msg: MsgHeader::new(
                 MAGIC_CONTROL,
                 self.domain.key(),
+                self.session,
                 LEARNER_SENDER,
                 self.ppo.policy_version(),
                 self.control_seq,
@@ -302,6 +329,7 @@ impl Learner {
             msg: MsgHeader::new(
                 MAGIC_WEIGHTS,
                 self.domain.key(),
+                self.session,
                 LEARNER_SENDER,
                 self.ppo.policy_version(),
                 self.weights_seq,
@@ -331,7 +359,7 @@ impl Learner {
         {
             let m = *sample.payload();
             drop(sample);
-            if let Err(r) = validate_member(&m, self.domain.key()) {
+            if let Err(r) = validate_member(&m, self.domain.key(), self.session) {
                 self.reject(r, "membership", m.msg.sender);
                 continue;
             }
@@ -347,7 +375,7 @@ impl Learner {
                             "actor joined"
                         );
                         self.roster_published = false;
-                        self.roster.insert(
+                        let replaced = self.roster.insert(
                             id,
                             Member {
                                 n_envs: m.n_envs,
@@ -357,6 +385,13 @@ impl Learner {
                                 waiting_since: Instant::now(),
                             },
                         );
+                        if let Some(old) = replaced {
+                            // A restarted process under the same id: what the old one
+                            // delivered and was not trained on is dropped and counted.
+                            self.fragments_stale += old.pending.len() as u64;
+                            self.fragments_dropped += old.pending.len() as u64;
+                            self.pool.extend(old.pending.into_iter().map(|f| f.records));
+                        }
                     }
                     joined = true;
                 }
@@ -383,6 +418,7 @@ impl Learner {
     fn drain_fragments(&mut self) -> Result<(), LearnerError> {
         let expect = FragmentExpectation {
             run_key: self.domain.key(),
+            session: self.session,
             n_steps: self.opts.config.ppo.n_steps as u32,
         };
         loop {
@@ -401,6 +437,7 @@ impl Learner {
                     * quadgain_protocol::message::MAX_STEPS_PER_FRAGMENT
             {
                 drop(sample);
+                self.fragments_rejected += 1;
                 self.reject(RejectReason::BadShape, "fragment", header.msg.sender);
                 continue;
             }
@@ -415,6 +452,7 @@ impl Learner {
                 if r == RejectReason::StalePolicy {
                     self.fragments_stale += 1;
                 }
+                self.fragments_rejected += 1;
                 self.reject(r, "fragment", sender);
                 continue;
             }
@@ -429,6 +467,21 @@ impl Learner {
                 received_ns,
             });
         }
+    }
+
+    /// After the last update: read what actors made meanwhile (they had not yet seen the
+    /// shutdown order) and count it as `fragments_after_end`, neither accepted nor rejected.
+    fn drain_late_fragments(&mut self) -> Result<(), LearnerError> {
+        while let Some(sample) = self
+            .ports
+            .fragments
+            .receive()
+            .map_err(|e| LearnerError::Port(format!("receive fragment: {e:?}")))?
+        {
+            drop(sample);
+            self.fragments_after_end += 1;
+        }
+        Ok(())
     }
 
     fn accept_fragment(
@@ -525,6 +578,7 @@ impl Learner {
         self.roster_published = false;
         for f in m.pending {
             self.fragments_stale += 1;
+            self.fragments_dropped += 1;
             self.pool.push(f.records);
         }
     }
@@ -548,6 +602,7 @@ impl Learner {
                 keep
             });
             self.fragments_stale += (before - m.pending.len()) as u64;
+            self.fragments_dropped += (before - m.pending.len()) as u64;
         }
     }
 
@@ -585,6 +640,7 @@ impl Learner {
     fn take_round(&mut self) -> Vec<Fragment> {
         let current = self.ppo.policy_version();
         let mut round = Vec::with_capacity(self.roster.len());
+        self.fragments_trained += self.roster.len() as u64;
         for m in self.roster.values_mut() {
             // In async mode a member may hold two fragments; use the oldest first.
             let f = m.pending.remove(0);
@@ -636,8 +692,9 @@ impl Learner {
     }
 
     /// Hand this update's checkpoint to the writer thread (latest, and numbered every
-    /// `run.checkpoint_every`); reports an earlier write's failure.
-    fn write_checkpoints(&self) -> Result<PathBuf, LearnerError> {
+    /// `run.checkpoint_every`). An earlier write that failed is logged and counted, and
+    /// training goes on: the file that failed still holds its previous, complete checkpoint.
+    fn write_checkpoints(&mut self) -> PathBuf {
         let checkpoint = self.ppo.checkpoint(self.env_steps);
         let latest = paths::latest(&self.opts.run_dir);
         let mut files = vec![latest.clone()];
@@ -645,15 +702,54 @@ impl Learner {
         if u.is_multiple_of(self.opts.config.run.checkpoint_every) {
             files.push(paths::numbered(&self.opts.run_dir, u));
         }
-        self.ckpt_writer
+        let failures = self
+            .ckpt_writer
             .as_ref()
             .expect("the checkpoint writer lives until the run's last update")
             .submit(Job {
                 checkpoint,
                 paths: files,
-            })?;
-        Ok(latest)
+            });
+        for e in failures {
+            self.checkpoint_failed(&e);
+        }
+        latest
     }
+
+    fn checkpoint_failed(&mut self, e: &CheckpointError) {
+        self.checkpoints_failed += 1;
+        tracing::warn!(
+            failed = self.checkpoints_failed,
+            "checkpoint not written: {e}; training goes on and the previous checkpoint stays \
+             the latest good one (free space or fix the directory to resume from a newer one)"
+        );
+    }
+}
+
+/// Keep the lines of `metrics.jsonl` up to update `keep` (a resume redoes the later ones; a
+/// line torn by a crash goes too), rewritten atomically. Returns the last update the file
+/// recorded before (0 if none).
+fn truncate_metrics(path: &Path, keep: u64) -> Result<u64, LearnerError> {
+    let Ok(text) = fs::read_to_string(path) else {
+        return Ok(0);
+    };
+    let mut last = 0;
+    let mut kept = String::new();
+    for line in text.lines() {
+        let Ok(v) = serde_json::from_str::<serde_json::Value>(line) else {
+            continue;
+        };
+        let Some(u) = v.get("update").and_then(|u| u.as_u64()) else {
+            continue;
+        };
+        last = last.max(u);
+        if u <= keep {
+            kept.push_str(line);
+            kept.push('\n');
+        }
+    }
+    quadgain_protocol::checkpoint::write_atomically(path, kept.as_bytes())?;
+    Ok(last)
 }
 
 /// Run the learner until the run's total steps are consumed (Ok), `stop` is raised
@@ -668,6 +764,7 @@ pub fn run_learner(
     let cfg_path = paths::config(&run_dir);
     fs::write(&cfg_path, opts.config.to_toml()).map_err(io_err(&cfg_path))?;
 
+    let mut updates_lost = 0;
     let (ppo, env_steps) = if opts.resume {
         let latest = paths::latest(&run_dir);
         if !latest.exists() {
@@ -675,10 +772,18 @@ pub fn run_learner(
         }
         let ckpt = Checkpoint::load(&latest)?;
         let ppo = Ppo::from_checkpoint(&ckpt)?;
+        let u = ckpt.header.update_index;
+        // metrics.jsonl says how far the previous incarnation got; the updates past the
+        // checkpoint are redone, so their lines go (and a line torn by a crash).
+        let last = truncate_metrics(&paths::metrics(&run_dir), u)?;
+        updates_lost = last.saturating_sub(u);
         tracing::info!(
-            updates = ckpt.header.update_index,
+            updates = u,
             env_steps = ckpt.header.env_steps,
-            "resuming from {}; samples of an update in progress at the stop are collected anew",
+            lost_updates = updates_lost,
+            "resumed from update {u} at env step {} ({}); lost {updates_lost} update(s) done \
+             after that checkpoint; the update in progress at the stop is collected anew",
+            ckpt.header.env_steps,
             latest.display()
         );
         (ppo, ckpt.header.env_steps)
@@ -692,6 +797,18 @@ pub fn run_learner(
     let domain = RunDomain::new(&opts.run_id)?;
     // A crashed earlier run with this id may have left resources: clean dead nodes first.
     let _ = domain.alive_nodes();
+    if !opts.resume {
+        // A new run's actors start their sampler streams from the seed, whatever an earlier
+        // run with this id left.
+        domain.remove_sampler_files();
+    }
+    // A new token for every incarnation, before the services exist (actors read it once they
+    // open them): processes of an earlier incarnation are rejected from now on.
+    let session = create_session_token(&domain)?;
+    tracing::info!(
+        path = %domain.session_token_path().display(),
+        "session token written (owner-only)"
+    );
     let ports = LearnerPorts::create(&domain, N_PARAMS)?;
     let metrics_path = paths::metrics(&run_dir);
     let metrics = OpenOptions::new()
@@ -710,8 +827,14 @@ pub fn run_learner(
         roster: BTreeMap::new(),
         rejected: RejectCounters::default(),
         fragments_accepted: 0,
+        fragments_rejected: 0,
+        fragments_trained: 0,
+        fragments_dropped: 0,
+        fragments_after_end: 0,
+        checkpoints_failed: 0,
         fragments_stale: 0,
         sequence_gaps: 0,
+        session,
         weights_seq: 0,
         control_seq: 0,
         scratch: ForwardScratch::new(),
@@ -820,7 +943,7 @@ pub fn run_learner(
             m.waiting_since = wait_start;
         }
         let t_io = Instant::now();
-        latest_ckpt = l.write_checkpoints()?;
+        latest_ckpt = l.write_checkpoints();
         let update = l.ppo.policy_version();
         let window = update
             .is_multiple_of(l.opts.config.ppo.monitor_window_updates as u64)
@@ -885,8 +1008,25 @@ pub fn run_learner(
     }
     bar.finish_and_clear();
     if let Some(w) = l.ckpt_writer.take() {
-        // Every checkpoint on disk (fsynced) before the run reports success.
-        w.finish()?;
+        // Every checkpoint on disk (fsynced) before the run reports success; the final one
+        // must be there (it is the run's result), earlier failures were warnings.
+        let done = w.finish();
+        for e in &done.earlier_failures {
+            l.checkpoint_failed(e);
+        }
+        match done.last {
+            Ok(()) => {}
+            Err(e) => {
+                l.checkpoints_failed += 1;
+                let _ = l.publish_control(run_state::SHUTDOWN);
+                tracing::error!(
+                    failed = l.checkpoints_failed,
+                    "the final checkpoint was not written; resume from the previous one \
+                     with --resume once the directory is writable"
+                );
+                return Err(e.into());
+            }
+        }
     }
     l.metrics.sync_all().map_err(io_err(&metrics_path))?;
     l.publish_control(run_state::SHUTDOWN)?;
@@ -895,13 +1035,25 @@ pub fn run_learner(
     while !l.roster.is_empty() && t0.elapsed() < Duration::from_secs(3) {
         wait_events(&l.ports.wake, Duration::from_millis(200))?;
         l.drain_members()?;
+        // Fragments made after the last update are read and counted too, so every delivered
+        // fragment is in the ledger.
+        l.drain_late_fragments()?;
         l.check_liveness()?;
     }
+    l.drain_late_fragments()?;
+    let fragments_unused: u64 = l.roster.values().map(|m| m.pending.len() as u64).sum();
     let summary = LearnerSummary {
         updates: l.ppo.policy_version(),
         env_steps: l.env_steps,
         wall_s: l.start.elapsed().as_secs_f64(),
         fragments_accepted: l.fragments_accepted,
+        fragments_rejected: l.fragments_rejected,
+        fragments_trained: l.fragments_trained,
+        fragments_dropped: l.fragments_dropped,
+        fragments_unused,
+        fragments_after_end: l.fragments_after_end,
+        checkpoints_failed: l.checkpoints_failed,
+        updates_lost_at_resume: updates_lost,
         messages_rejected: l.rejected.total(),
         rejected_by_reason: l
             .rejected
@@ -935,5 +1087,20 @@ pub fn run_learner(
     for (name, n) in l.rejected.nonzero() {
         tracing::info!(reason = name, count = n, "rejected messages");
     }
+    tracing::info!(
+        accepted = summary.fragments_accepted,
+        rejected = summary.fragments_rejected,
+        trained = summary.fragments_trained,
+        dropped = summary.fragments_dropped,
+        unused = summary.fragments_unused,
+        after_end = summary.fragments_after_end,
+        "fragment ledger"
+    );
+    // The run is over: drop this process's ports and node, then remove what iceoryx2 leaves
+    // behind (its node counter in /dev/shm, the empty root directories) and the session token
+    // — unless an actor is still there; the last actor out does it then.
+    let domain = l.domain.clone();
+    drop(l);
+    domain.remove_if_unused(true);
     Ok(summary)
 }

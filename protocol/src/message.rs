@@ -5,11 +5,16 @@
 //! Nothing here trusts the bytes it is handed: [`validate_fragment`], [`validate_weights`] and
 //! [`validate_control`] turn every malformed, foreign or inconsistent message into a
 //! [`RejectReason`] (counted by the receiver), never a panic.
+//!
+//! Every header carries the run's **session token**, a random non-zero `u64` the learner makes at
+//! start and stores owner-only in the run's root (`transport::read_session_token`): a message
+//! with the right run key but another token (a leftover actor of an earlier incarnation, a
+//! process that guessed the run id) is rejected as [`RejectReason::BadSession`].
 
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Protocol version carried by every message; a receiver rejects any other.
-pub const PROTOCOL_VERSION: u32 = 1;
+pub const PROTOCOL_VERSION: u32 = 2;
 /// Largest number of environments one actor may step (bounds the fragment header).
 pub const MAX_ENVS_PER_ACTOR: usize = 32;
 /// Largest number of steps per environment in one fragment.
@@ -60,6 +65,8 @@ pub struct MsgHeader {
     pub protocol_version: u32,
     /// [`run_key`] of the sender's run id.
     pub run_key: u64,
+    /// Session token of the run's current learner incarnation (never 0 in a valid message).
+    pub session: u64,
     /// Actor id of the sender, or [`LEARNER_SENDER`].
     pub sender: u32,
     /// Reserved, zero.
@@ -73,12 +80,20 @@ pub struct MsgHeader {
 }
 
 impl MsgHeader {
-    /// A header for a message of kind `magic` in run `run_key`.
-    pub fn new(magic: u32, run_key: u64, sender: u32, policy_version: u64, seq: u64) -> Self {
+    /// A header for a message of kind `magic` in run `run_key`, session `session`.
+    pub fn new(
+        magic: u32,
+        run_key: u64,
+        session: u64,
+        sender: u32,
+        policy_version: u64,
+        seq: u64,
+    ) -> Self {
         Self {
             magic,
             protocol_version: PROTOCOL_VERSION,
             run_key,
+            session,
             sender,
             reserved: 0,
             policy_version,
@@ -276,6 +291,10 @@ pub enum RejectReason {
     /// A message of another run.
     #[error("foreign run")]
     ForeignRun,
+    /// The right run id but another session token: a leftover process of an earlier
+    /// incarnation of the run, or one that guessed the run id.
+    #[error("wrong session token")]
+    BadSession,
     /// Sizes in the header disagree with the payload or the run's settings.
     #[error("wrong shape")]
     BadShape,
@@ -301,10 +320,11 @@ pub enum RejectReason {
 
 impl RejectReason {
     /// Every reason, in counter order.
-    pub const ALL: [RejectReason; 10] = [
+    pub const ALL: [RejectReason; 11] = [
         RejectReason::BadMagic,
         RejectReason::BadVersion,
         RejectReason::ForeignRun,
+        RejectReason::BadSession,
         RejectReason::BadShape,
         RejectReason::NonFinite,
         RejectReason::BadField,
@@ -325,6 +345,7 @@ impl RejectReason {
             RejectReason::BadMagic => "bad_magic",
             RejectReason::BadVersion => "bad_version",
             RejectReason::ForeignRun => "foreign_run",
+            RejectReason::BadSession => "bad_session",
             RejectReason::BadShape => "bad_shape",
             RejectReason::NonFinite => "non_finite",
             RejectReason::BadField => "bad_field",
@@ -369,7 +390,7 @@ impl RejectCounters {
     }
 }
 
-fn check_common(h: &MsgHeader, magic: u32, run_key: u64) -> Result<(), RejectReason> {
+fn check_common(h: &MsgHeader, magic: u32, run_key: u64, session: u64) -> Result<(), RejectReason> {
     if h.magic != magic {
         return Err(RejectReason::BadMagic);
     }
@@ -378,6 +399,10 @@ fn check_common(h: &MsgHeader, magic: u32, run_key: u64) -> Result<(), RejectRea
     }
     if h.run_key != run_key {
         return Err(RejectReason::ForeignRun);
+    }
+    // Token 0 is never made, so a zeroed header cannot match an unset receiver either.
+    if h.session != session || session == 0 {
+        return Err(RejectReason::BadSession);
     }
     Ok(())
 }
@@ -391,6 +416,8 @@ fn all_finite(xs: &[f32]) -> bool {
 pub struct FragmentExpectation {
     /// [`run_key`] of the receiver's run.
     pub run_key: u64,
+    /// Session token of the run (see [`MsgHeader::session`]).
+    pub session: u64,
     /// Steps per environment the run uses.
     pub n_steps: u32,
 }
@@ -403,7 +430,7 @@ pub fn validate_fragment(
     records: &[StepRecord],
     expect: &FragmentExpectation,
 ) -> Result<(), RejectReason> {
-    check_common(&header.msg, MAGIC_FRAGMENT, expect.run_key)?;
+    check_common(&header.msg, MAGIC_FRAGMENT, expect.run_key, expect.session)?;
     let n_envs = header.n_envs as usize;
     if n_envs == 0
         || n_envs > MAX_ENVS_PER_ACTOR
@@ -454,15 +481,17 @@ pub fn weights_crc32(params: &[f32]) -> u32 {
     crc32fast::hash(bytemuck::cast_slice(params))
 }
 
-/// Check a received weight broadcast against the run and the expected layout.
+/// Check a received weight broadcast against the run (key and session token) and the expected
+/// layout.
 pub fn validate_weights(
     header: &WeightsHeader,
     params: &[f32],
     run_key: u64,
+    session: u64,
     layout_id: u64,
     n_params: usize,
 ) -> Result<(), RejectReason> {
-    check_common(&header.msg, MAGIC_WEIGHTS, run_key)?;
+    check_common(&header.msg, MAGIC_WEIGHTS, run_key, session)?;
     if header.msg.sender != LEARNER_SENDER {
         return Err(RejectReason::UnknownSender);
     }
@@ -481,9 +510,9 @@ pub fn validate_weights(
     Ok(())
 }
 
-/// Check a received control message.
-pub fn validate_control(msg: &ControlMsg, run_key: u64) -> Result<(), RejectReason> {
-    check_common(&msg.msg, MAGIC_CONTROL, run_key)?;
+/// Check a received control message against the run (key and session token).
+pub fn validate_control(msg: &ControlMsg, run_key: u64, session: u64) -> Result<(), RejectReason> {
+    check_common(&msg.msg, MAGIC_CONTROL, run_key, session)?;
     if msg.msg.sender != LEARNER_SENDER {
         return Err(RejectReason::UnknownSender);
     }
@@ -498,9 +527,9 @@ pub fn validate_control(msg: &ControlMsg, run_key: u64) -> Result<(), RejectReas
     Ok(())
 }
 
-/// Check a received membership message.
-pub fn validate_member(msg: &MemberMsg, run_key: u64) -> Result<(), RejectReason> {
-    check_common(&msg.msg, MAGIC_MEMBER, run_key)?;
+/// Check a received membership message against the run (key and session token).
+pub fn validate_member(msg: &MemberMsg, run_key: u64, session: u64) -> Result<(), RejectReason> {
+    check_common(&msg.msg, MAGIC_MEMBER, run_key, session)?;
     if msg.msg.sender == LEARNER_SENDER || msg.msg.sender >= MAX_ACTOR_ID {
         return Err(RejectReason::BadField);
     }
@@ -518,10 +547,11 @@ mod tests {
     use super::*;
 
     const KEY: u64 = 0x1234;
+    const TOKEN: u64 = 0xfeed_beef;
 
     fn fragment(n_envs: u32, n_steps: u32) -> (FragmentHeader, Vec<StepRecord>) {
         let mut h = FragmentHeader {
-            msg: MsgHeader::new(MAGIC_FRAGMENT, KEY, 0, 3, 0),
+            msg: MsgHeader::new(MAGIC_FRAGMENT, KEY, TOKEN, 0, 3, 0),
             n_envs,
             n_steps,
             ..FragmentHeader::default()
@@ -536,6 +566,7 @@ mod tests {
     fn expect() -> FragmentExpectation {
         FragmentExpectation {
             run_key: KEY,
+            session: TOKEN,
             n_steps: 4,
         }
     }
@@ -544,8 +575,9 @@ mod tests {
     fn sizes_are_stable() {
         // These sizes are part of the wire format: a change must bump PROTOCOL_VERSION.
         assert_eq!(core::mem::size_of::<StepRecord>(), 72);
-        assert_eq!(core::mem::size_of::<MsgHeader>(), 48);
-        assert_eq!(core::mem::size_of::<FragmentHeader>(), 48 + 32 + 32 * 24);
+        assert_eq!(core::mem::size_of::<MsgHeader>(), 56);
+        assert_eq!(core::mem::size_of::<FragmentHeader>(), 56 + 32 + 32 * 24);
+        assert_eq!(core::mem::size_of::<ControlMsg>(), 56 + 48);
     }
 
     #[test]
@@ -567,6 +599,14 @@ mod tests {
         let mut b = h;
         b.msg.run_key = 7;
         assert_eq!(validate_fragment(&b, &r, &e), Err(RejectReason::ForeignRun));
+        let mut b = h;
+        b.msg.session = TOKEN ^ 1;
+        assert_eq!(validate_fragment(&b, &r, &e), Err(RejectReason::BadSession));
+        // A receiver without a token accepts nothing, not even a zeroed header.
+        let mut b = h;
+        b.msg.session = 0;
+        let e0 = FragmentExpectation { session: 0, ..e };
+        assert_eq!(validate_fragment(&b, &r, &e0), Err(RejectReason::BadSession));
         let mut b = h;
         b.n_envs = 3;
         assert_eq!(validate_fragment(&b, &r, &e), Err(RejectReason::BadShape));
@@ -598,25 +638,29 @@ mod tests {
     fn weights_checksum_and_shape() {
         let params: Vec<f32> = (0..10).map(|i| i as f32 * 0.5).collect();
         let h = WeightsHeader {
-            msg: MsgHeader::new(MAGIC_WEIGHTS, KEY, LEARNER_SENDER, 1, 0),
+            msg: MsgHeader::new(MAGIC_WEIGHTS, KEY, TOKEN, LEARNER_SENDER, 1, 0),
             layout_id: 9,
             n_params: 10,
             crc32: weights_crc32(&params),
         };
-        assert_eq!(validate_weights(&h, &params, KEY, 9, 10), Ok(()));
+        assert_eq!(validate_weights(&h, &params, KEY, TOKEN, 9, 10), Ok(()));
         let mut bad = params.clone();
         bad[3] = 7.0;
         assert_eq!(
-            validate_weights(&h, &bad, KEY, 9, 10),
+            validate_weights(&h, &bad, KEY, TOKEN, 9, 10),
             Err(RejectReason::BadChecksum)
         );
         assert_eq!(
-            validate_weights(&h, &params, KEY, 8, 10),
+            validate_weights(&h, &params, KEY, TOKEN, 8, 10),
             Err(RejectReason::BadShape)
         );
         assert_eq!(
-            validate_weights(&h, &params, KEY + 1, 9, 10),
+            validate_weights(&h, &params, KEY + 1, TOKEN, 9, 10),
             Err(RejectReason::ForeignRun)
+        );
+        assert_eq!(
+            validate_weights(&h, &params, KEY, TOKEN + 1, 9, 10),
+            Err(RejectReason::BadSession)
         );
     }
 
@@ -630,6 +674,35 @@ mod tests {
         ];
         // Reference value of CRC32/IEEE("12345678") = 0x9AE0DAAF.
         assert_eq!(weights_crc32(&words), 0x9AE0_DAAF);
+    }
+
+    #[test]
+    fn control_and_member_messages_check_the_session() {
+        let c = ControlMsg {
+            msg: MsgHeader::new(MAGIC_CONTROL, KEY, TOKEN, LEARNER_SENDER, 0, 0),
+            state: run_state::RUNNING,
+            mode: mode::SYNC,
+            n_steps: 4,
+            ..ControlMsg::default()
+        };
+        assert_eq!(validate_control(&c, KEY, TOKEN), Ok(()));
+        assert_eq!(
+            validate_control(&c, KEY, TOKEN ^ 4),
+            Err(RejectReason::BadSession)
+        );
+        let m = MemberMsg {
+            msg: MsgHeader::new(MAGIC_MEMBER, KEY, TOKEN, 2, 0, 0),
+            kind: member_kind::JOIN,
+            n_envs: 1,
+            pid: 7,
+            reserved: 0,
+        };
+        assert_eq!(validate_member(&m, KEY, TOKEN), Ok(()));
+        assert_eq!(
+            validate_member(&m, KEY, TOKEN ^ 4),
+            Err(RejectReason::BadSession)
+        );
+        assert_eq!(RejectReason::BadSession.name(), "bad_session");
     }
 
     #[test]

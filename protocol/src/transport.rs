@@ -16,8 +16,15 @@
 //! Every receiver blocks on its event listener with a timeout (no polling). Fragments use
 //! no safe-overflow and `DiscardData`, so a full buffer is an error the sender sees, never a
 //! silent loss; the application's flow control keeps at most two fragments per actor in flight.
+//!
+//! The run's root directory (`/tmp/quadgain/<key>/`, mode 0700) also holds the **session token**
+//! the learner makes at start ([`create_session_token`]); every subscriber of the run (actors, a
+//! live evaluator) reads it with [`read_session_token`] and stamps it into every header.
 
 use core::time::Duration;
+use std::io::Write;
+use std::os::unix::fs::{DirBuilderExt, MetadataExt, OpenOptionsExt, PermissionsExt};
+use std::path::PathBuf;
 
 use iceoryx2::node::NodeView;
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
@@ -74,6 +81,14 @@ pub enum TransportError {
     /// The learner's services do not exist (yet).
     #[error("no learner serves run {0:?} (its services do not exist); start the learner first")]
     NoLearner(String),
+    /// The session token file could not be made or read, or is not trustworthy.
+    #[error("session token {path}: {detail}")]
+    Session {
+        /// The token file.
+        path: String,
+        /// What is wrong.
+        detail: String,
+    },
 }
 
 fn ipc_err<E: core::fmt::Debug>(what: &'static str) -> impl FnOnce(E) -> TransportError {
@@ -133,16 +148,104 @@ impl RunDomain {
         &self.config
     }
 
+    /// The run's root directory, `/tmp/quadgain/<16 hex of the key>/` (iceoryx2's node and
+    /// service records, and the session token).
+    pub fn root_dir(&self) -> PathBuf {
+        PathBuf::from(format!("/tmp/quadgain/{:016x}", self.key))
+    }
+
+    /// Path of the run's session token file.
+    pub fn session_token_path(&self) -> PathBuf {
+        self.root_dir().join("session.token")
+    }
+
+    /// Remove the actors' stored sampler positions (`actor-<id>.sampler` in the root): a new run
+    /// with this id starts its streams from the seed.
+    pub fn remove_sampler_files(&self) {
+        if let Ok(dir) = std::fs::read_dir(self.root_dir()) {
+            for e in dir.flatten() {
+                let name = e.file_name().to_string_lossy().into_owned();
+                if name.starts_with("actor-") && (name.ends_with(".sampler") || name.ends_with(".sampler.tmp")) {
+                    let _ = std::fs::remove_file(e.path());
+                }
+            }
+        }
+    }
+
+    /// The prefix of the run's files in `/dev/shm`.
+    pub fn shm_prefix(&self) -> String {
+        format!("qg{:012x}_", self.key >> 16)
+    }
+
+    /// The run's files in `/dev/shm` (shared-memory segments, the node counter).
+    pub fn shm_files(&self) -> Vec<PathBuf> {
+        let prefix = self.shm_prefix();
+        let Ok(dir) = std::fs::read_dir("/dev/shm") else {
+            return Vec::new();
+        };
+        dir.flatten()
+            .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
+            .map(|e| e.path())
+            .collect()
+    }
+
+    /// iceoryx2 creates each domain's node counter (`<prefix>…_node.<version>.global_mgmt`, 16
+    /// bytes) world-readable and -writable (mode 0666, hard-coded as "global access" in 0.10).
+    /// Narrow it to the owner: every process of a run is the same user.
+    fn narrow_node_counter(&self) {
+        for f in self.shm_files() {
+            if f.to_string_lossy().ends_with(".global_mgmt") {
+                let _ = std::fs::set_permissions(&f, std::fs::Permissions::from_mode(0o600));
+            }
+        }
+    }
+
+    /// Remove what a finished run leaves behind — iceoryx2 keeps its node counter in
+    /// `/dev/shm` and the empty `nodes/`, `services/` directories under the root for ever — but
+    /// only when no node of the run exists any more (alive or dead), so a process still running
+    /// loses nothing. With `run_finished` the session token and the actors' sampler positions
+    /// (`actor-<id>.sampler`) go too. Returns whether the domain was empty and removed.
+    pub fn remove_if_unused(&self, run_finished: bool) -> bool {
+        let mut nodes = 0usize;
+        if Node::<Ipc>::list(&self.config, |_| {
+            nodes += 1;
+            CallbackProgression::Continue
+        })
+        .is_err()
+            || nodes > 0
+        {
+            return false;
+        }
+        for f in self.shm_files() {
+            if f.to_string_lossy().ends_with(".global_mgmt") {
+                let _ = std::fs::remove_file(&f);
+            }
+        }
+        let root = self.root_dir();
+        if run_finished {
+            let _ = std::fs::remove_file(self.session_token_path());
+            self.remove_sampler_files();
+        }
+        // rmdir removes only empty directories: anything a live process made stays.
+        for sub in ["nodes", "services"] {
+            let _ = std::fs::remove_dir(root.join(sub));
+        }
+        let _ = std::fs::remove_dir(&root);
+        true
+    }
+
     /// A node named `name` in this domain. iceoryx2's own signal handling is off: the
     /// processes handle SIGINT/SIGTERM themselves.
     pub fn node(&self, name: &str) -> Result<Node<Ipc>, TransportError> {
         let node_name = NodeName::new(name).map_err(ipc_err("node name"))?;
-        NodeBuilder::new()
+        let node = NodeBuilder::new()
             .name(&node_name)
             .config(&self.config)
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Ipc>()
-            .map_err(ipc_err("create node"))
+            .map_err(ipc_err("create node"))?;
+        self.narrow_node_counter();
+        Ok(node)
     }
 
     /// Names of the alive nodes of this domain; dead nodes' resources are removed on the way.
@@ -181,6 +284,83 @@ impl RunDomain {
         })
         .map_err(ipc_err("list nodes"))?;
         Ok(dead)
+    }
+}
+
+fn session_err(path: &std::path::Path, detail: impl core::fmt::Display) -> TransportError {
+    TransportError::Session {
+        path: path.display().to_string(),
+        detail: detail.to_string(),
+    }
+}
+
+/// Make a new random session token for the run (from the OS generator; never 0) and store it
+/// owner-only (0600, in the 0700 root directory) at [`RunDomain::session_token_path`],
+/// atomically (temporary file, fsync, rename), replacing any token of an earlier incarnation.
+/// Called by the learner at every start, before it creates the run's services.
+pub fn create_session_token(domain: &RunDomain) -> Result<u64, TransportError> {
+    let path = domain.session_token_path();
+    let root = domain.root_dir();
+    std::fs::DirBuilder::new()
+        .recursive(true)
+        .mode(0o700)
+        .create(&root)
+        .and_then(|()| std::fs::set_permissions(&root, std::fs::Permissions::from_mode(0o700)))
+        .map_err(|e| session_err(&root, e))?;
+    let token = loop {
+        let t = getrandom::u64().map_err(|e| session_err(&path, format!("getrandom: {e}")))?;
+        if t != 0 {
+            break t;
+        }
+    };
+    let tmp = root.join(format!(".session.token.tmp-{}", std::process::id()));
+    let _ = std::fs::remove_file(&tmp);
+    let write = || -> std::io::Result<()> {
+        let mut f = std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .mode(0o600)
+            .open(&tmp)?;
+        writeln!(f, "{token:016x}")?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, &path)?;
+        std::fs::File::open(&root)?.sync_all()
+    };
+    if let Err(e) = write() {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(session_err(&path, e));
+    }
+    Ok(token)
+}
+
+/// Read the run's session token (the one function every subscriber of a run uses). Refuses a
+/// token file that is missing, not owned by this user, readable or writable by others, or
+/// malformed — with the reason.
+pub fn read_session_token(domain: &RunDomain) -> Result<u64, TransportError> {
+    let path = domain.session_token_path();
+    let meta = std::fs::symlink_metadata(&path).map_err(|e| session_err(&path, e))?;
+    // SAFETY: geteuid(2) has no preconditions and cannot fail.
+    let me = unsafe { libc::geteuid() };
+    if !meta.file_type().is_file() {
+        return Err(session_err(&path, "not a regular file"));
+    }
+    if meta.uid() != me {
+        return Err(session_err(
+            &path,
+            format!("owned by uid {}, not by this user ({me})", meta.uid()),
+        ));
+    }
+    if meta.mode() & 0o077 != 0 {
+        return Err(session_err(
+            &path,
+            format!("mode {:o}: other users could read or replace it", meta.mode() & 0o777),
+        ));
+    }
+    let text = std::fs::read_to_string(&path).map_err(|e| session_err(&path, e))?;
+    let t = text.trim();
+    match u64::from_str_radix(t, 16) {
+        Ok(v) if v != 0 && t.len() == 16 => Ok(v),
+        _ => Err(session_err(&path, "not 16 hex digits of a non-zero token")),
     }
 }
 
@@ -500,7 +680,7 @@ mod tests {
         // Actor -> learner: one fragment written in place into the loaned sample.
         let mut sample = publisher.loan_slice(8).unwrap();
         let h = sample.user_header_mut();
-        h.msg = MsgHeader::new(MAGIC_FRAGMENT, domain.key(), 3, 0, 0);
+        h.msg = MsgHeader::new(MAGIC_FRAGMENT, domain.key(), 9, 3, 0, 0);
         h.n_envs = 2;
         h.n_steps = 4;
         for (i, r) in sample.payload_mut().iter_mut().enumerate() {
@@ -522,6 +702,7 @@ mod tests {
         assert_eq!(got.payload()[7].reward, 7.0);
         let expect = FragmentExpectation {
             run_key: domain.key(),
+            session: 9,
             n_steps: 4,
         };
         assert_eq!(
@@ -533,7 +714,8 @@ mod tests {
         learner.update_broadcast_connections().unwrap();
         let mut w = learner.weights.loan_slice(10).unwrap();
         w.payload_mut().copy_from_slice(&[0.25; 10]);
-        w.user_header_mut().msg = MsgHeader::new(MAGIC_WEIGHTS, domain.key(), LEARNER_SENDER, 5, 0);
+        w.user_header_mut().msg =
+            MsgHeader::new(MAGIC_WEIGHTS, domain.key(), 9, LEARNER_SENDER, 5, 0);
         w.send().unwrap();
         learner.wake_actors.notify().unwrap();
         assert!(wait_events(&actor.wake, Duration::from_secs(2)).unwrap());
@@ -559,6 +741,55 @@ mod tests {
             .unwrap()
             .to_string();
         assert!(err.contains("no learner"), "{err}");
+    }
+
+    #[test]
+    fn the_session_token_is_random_owner_only_and_checked() {
+        let domain = RunDomain::new(&format!("token-{}", std::process::id())).unwrap();
+        let a = create_session_token(&domain).unwrap();
+        assert_ne!(a, 0);
+        assert_eq!(read_session_token(&domain).unwrap(), a);
+        let path = domain.session_token_path();
+        let mode = std::fs::metadata(&path).unwrap().permissions().mode();
+        assert_eq!(mode & 0o777, 0o600, "the token file is owner-only");
+        let root_mode = std::fs::metadata(domain.root_dir()).unwrap().permissions().mode();
+        assert_eq!(root_mode & 0o077, 0, "the root is owner-only: {root_mode:o}");
+        // A new incarnation gets a new token (2^-64 chance of a false failure).
+        let b = create_session_token(&domain).unwrap();
+        assert_ne!(a, b);
+        assert_eq!(read_session_token(&domain).unwrap(), b);
+        // A token others could have written is refused, naming why.
+        std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o666)).unwrap();
+        let err = read_session_token(&domain).unwrap_err().to_string();
+        assert!(err.contains("mode 666"), "{err}");
+        std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o600)).unwrap();
+        std::fs::write(&path, "zz\n").unwrap();
+        let err = read_session_token(&domain).unwrap_err().to_string();
+        assert!(err.contains("hex"), "{err}");
+        std::fs::remove_file(&path).unwrap();
+        assert!(read_session_token(&domain).is_err(), "a missing token is an error");
+        assert!(domain.remove_if_unused(true));
+        assert!(!domain.root_dir().exists());
+    }
+
+    #[test]
+    fn a_finished_domain_leaves_nothing_behind() {
+        let domain = RunDomain::new(&format!("leftover-{}", std::process::id())).unwrap();
+        {
+            let _learner = LearnerPorts::create(&domain, 4).unwrap();
+            let counters: Vec<_> = domain
+                .shm_files()
+                .into_iter()
+                .filter(|f| f.to_string_lossy().ends_with(".global_mgmt"))
+                .collect();
+            assert_eq!(counters.len(), 1, "{:?}", domain.shm_files());
+            let mode = std::fs::metadata(&counters[0]).unwrap().permissions().mode();
+            assert_eq!(mode & 0o077, 0, "the node counter is owner-only: {mode:o}");
+            assert!(!domain.remove_if_unused(true), "a live node keeps the domain");
+        }
+        assert!(domain.remove_if_unused(true));
+        assert_eq!(domain.shm_files(), Vec::<PathBuf>::new());
+        assert!(!domain.root_dir().exists());
     }
 
     #[test]

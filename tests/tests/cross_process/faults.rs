@@ -277,3 +277,254 @@ fn with_restart_actors_a_killed_actor_comes_back_and_the_run_completes() {
         "the planned total: {steps}"
     );
 }
+
+/// Configuration of the fault tests below: 3 envs × 512 steps per update, `updates` updates.
+fn fault_config(dir: &std::path::Path, updates: u64, extra_run: &str) -> std::path::PathBuf {
+    let cfg = dir.join("fault.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[run]\ncheckpoint_every = 100000\njoin_grace_s = 1.0\n{extra_run}\n\
+             [ppo]\nn_steps = 512\nn_envs = 3\nn_epochs = 2\ntotal_timesteps = {}\n",
+            updates * 3 * 512
+        ),
+    )
+    .unwrap();
+    cfg
+}
+
+#[test]
+fn kill_9_of_the_whole_run_then_resume_reaches_the_total_losing_at_most_one_update() {
+    use std::process::Command;
+    let dir = temp_dir("kill9-resume");
+    let run = dir.join("run");
+    let cfg = fault_config(&dir, 40, "");
+    let launch = |args: &[&str]| {
+        let mut c = Command::new(repo_root().join("deploy/run-local.sh"));
+        c.args(args).arg("--no-eval");
+        c
+    };
+    let mut first = Proc::spawn(
+        "first",
+        &mut launch(&[
+            "--config",
+            cfg.to_str().unwrap(),
+            "--run-dir",
+            run.to_str().unwrap(),
+        ]),
+        &dir,
+    );
+    assert!(
+        wait_until(Duration::from_secs(120), || metrics(&run).len() >= 5),
+        "no updates: {}",
+        first.log()
+    );
+    // SIGKILL to the launcher's whole process group: learner and actors die at once, mid-run.
+    first.kill();
+    let done_before = metrics(&run).len() as u64;
+    assert!(done_before < 40, "killed mid-run");
+    let mut second = Proc::spawn(
+        "resume",
+        &mut launch(&["--resume", run.to_str().unwrap()]),
+        &dir,
+    );
+    let (st, _) = second.expect_exit(Duration::from_secs(180));
+    let log = second.log();
+    assert!(st.success(), "the resumed run completes: {log}");
+    // The log says where it resumed and how much was lost.
+    let line = log
+        .lines()
+        .find(|l| l.contains("resumed from update"))
+        .unwrap_or_else(|| panic!("the resume is logged: {log}"));
+    let plain: String = strip_ansi(line);
+    let lost: u64 = plain
+        .split("lost ")
+        .nth(1)
+        .and_then(|r| r.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("the loss is stated: {plain}"));
+    assert!(lost <= 1, "at most one update lost: {plain}");
+    let resumed_at: u64 = plain
+        .split("resumed from update ")
+        .nth(1)
+        .and_then(|r| r.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap();
+    assert_eq!(resumed_at + lost, done_before, "{plain}");
+    // The same total, every update once: the redone update's old line was dropped.
+    let m = metrics(&run);
+    let updates: Vec<u64> = m.iter().map(|l| l["update"].as_u64().unwrap()).collect();
+    assert_eq!(updates, (1..=40).collect::<Vec<_>>());
+    assert_eq!(m.last().unwrap()["env_steps"], 40 * 3 * 512);
+    // The restarted actors continued their sampler streams.
+    let a0 = std::fs::read_to_string(run.join("logs/actor-0.log")).unwrap();
+    assert!(a0.contains("continuing this actor id's sampler stream"), "{a0}");
+}
+
+/// `s` without ANSI colour escapes (the processes log with colours).
+fn strip_ansi(s: &str) -> String {
+    let mut out = String::new();
+    let mut esc = false;
+    for c in s.chars() {
+        match (esc, c) {
+            (false, '\u{1b}') => esc = true,
+            (true, 'm') => esc = false,
+            (true, _) => {}
+            (false, c) => out.push(c),
+        }
+    }
+    out
+}
+
+#[test]
+fn leftovers_of_a_crashed_run_with_the_same_run_id_do_not_hinder_a_new_run() {
+    let dir = temp_dir("leftover");
+    let cfg = fault_config(&dir, 400, "");
+    let id = run_id("leftover");
+    let domain = quadgain_protocol::transport::RunDomain::new(&id).unwrap();
+    let (mut learner, mut actors) = start_run(
+        &id,
+        &dir.join("crashed"),
+        &dir,
+        &["--config", cfg.to_str().unwrap()],
+        3,
+    );
+    assert!(
+        wait_until(Duration::from_secs(60), || metrics(&dir.join("crashed")).len() >= 2),
+        "no updates: {}",
+        learner.log()
+    );
+    // Everything dies at once: nobody cleans up.
+    for a in &mut actors {
+        a.kill();
+    }
+    learner.kill();
+    assert!(!domain.shm_files().is_empty(), "the crash left shared memory");
+    assert!(domain.session_token_path().exists(), "and the old token");
+    assert!(domain.dead_node_count().unwrap() >= 1, "and dead nodes");
+
+    let cfg = fault_config(&dir, 4, "");
+    let run = dir.join("new");
+    let (mut learner, mut actors) =
+        start_run(&id, &run, &dir, &["--config", cfg.to_str().unwrap()], 3);
+    let (st, out) = learner.expect_exit(Duration::from_secs(60));
+    assert!(st.success(), "the new run starts cleanly: {}", learner.log());
+    let s: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    assert_eq!(s["updates"], 4, "{s}");
+    assert_eq!(s["messages_rejected"], 0, "{s}");
+    assert_eq!(s["fragments_trained"], 12, "{s}");
+    expect_actors_exit_cleanly(&mut actors, Duration::from_secs(15));
+    // Its clean end removed everything of this run id, the crashed run's leftovers included.
+    assert!(
+        wait_until(Duration::from_secs(5), || domain.shm_files().is_empty()
+            && !domain.root_dir().exists()),
+        "left behind: {:?}, root exists: {}",
+        domain.shm_files(),
+        domain.root_dir().exists()
+    );
+}
+
+#[test]
+fn a_full_or_read_only_checkpoint_disk_warns_keeps_the_last_good_checkpoint_and_training_goes_on() {
+    use quadgain_protocol::checkpoint::Checkpoint;
+    let dir = temp_dir("disk-full");
+    let run = dir.join("run");
+    let ckpts = run.join("checkpoints");
+    std::fs::create_dir_all(&ckpts).unwrap();
+    // A real filesystem for the checkpoints that holds one checkpoint (~120 kB) but not a
+    // second one's temporary file beside it. Needs root; fails loudly where it cannot mount.
+    let mount = |opts: &str| {
+        std::process::Command::new("mount")
+            .args(["-t", "tmpfs", "-o", opts, "tmpfs"])
+            .arg(&ckpts)
+            .status()
+    };
+    let remount = |opts: &str| {
+        let st = std::process::Command::new("mount")
+            .args(["-o", &format!("remount,{opts}")])
+            .arg(&ckpts)
+            .status();
+        assert!(st.as_ref().is_ok_and(|s| s.success()), "remount {opts}: {st:?}");
+    };
+    let st = mount("size=200k,mode=0700");
+    assert!(
+        st.as_ref().is_ok_and(|s| s.success()),
+        "this test fills a real filesystem: it needs `mount -t tmpfs` (root): {st:?}"
+    );
+    struct Unmount(std::path::PathBuf);
+    impl Drop for Unmount {
+        fn drop(&mut self) {
+            let _ = std::process::Command::new("umount").arg(&self.0).status();
+        }
+    }
+    let _guard = Unmount(ckpts.clone());
+    // One actor with one env: 180 updates of 512 steps.
+    let cfg = fault_config(&dir, 60, "");
+    let (mut learner, mut actors) = start_run(
+        &run_id("disk-full"),
+        &run,
+        &dir,
+        &["--config", cfg.to_str().unwrap()],
+        1,
+    );
+    let failures = |learner: &Proc| {
+        learner
+            .log()
+            .lines()
+            .filter(|l| l.contains("checkpoint not written"))
+            .map(strip_ansi)
+            .collect::<Vec<_>>()
+    };
+    assert!(
+        wait_until(Duration::from_secs(60), || failures(&learner).len() >= 2),
+        "the full disk is reported: {}",
+        learner.log()
+    );
+    let f = failures(&learner);
+    assert!(
+        f[0].contains("latest.ckpt") && f[0].contains("No space left on device"),
+        "a clear error: {}",
+        f[0]
+    );
+    // The previous checkpoint still loads; nothing partial is there to be taken for one.
+    let kept = Checkpoint::load(&ckpts.join("latest.ckpt")).expect("the last good checkpoint");
+    assert_eq!(kept.header.update_index, 1, "update 1 was the last that fitted");
+    let names = || -> Vec<String> {
+        std::fs::read_dir(&ckpts)
+            .unwrap()
+            .flatten()
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .collect()
+    };
+    // (A temporary file may exist for a moment while a write is tried; it never has the
+    // checkpoint's name and is removed when the write fails.)
+    assert!(names().iter().all(|n| n == "latest.ckpt" || n.starts_with(".latest.ckpt.tmp")));
+    let trained_while_full = metrics(&run).len();
+    assert!(trained_while_full >= 3, "training went on");
+
+    // The directory turns read-only (after space was freed): the same, with that cause.
+    remount("size=4m,ro");
+    let before = failures(&learner).len();
+    assert!(
+        wait_until(Duration::from_secs(30), || failures(&learner)
+            .iter()
+            .skip(before)
+            .any(|l| l.contains("Read-only file system"))),
+        "the unwritable directory is reported: {}",
+        learner.log()
+    );
+    assert_eq!(
+        Checkpoint::load(&ckpts.join("latest.ckpt")).unwrap().header.update_index,
+        1
+    );
+    // Writable again: checkpoints resume and the run completes with its final checkpoint.
+    remount("rw");
+    let (st, out) = learner.expect_exit(Duration::from_secs(120));
+    assert!(st.success(), "the run completes: {}", learner.log());
+    let s: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    assert!(s["checkpoints_failed"].as_u64().unwrap() >= 3, "{s}");
+    let last = Checkpoint::load(&ckpts.join("latest.ckpt")).unwrap();
+    assert_eq!(last.header.update_index, s["updates"], "the final checkpoint is on disk");
+    assert_eq!(names(), vec!["latest.ckpt"], "no partial file is left");
+    expect_actors_exit_cleanly(&mut actors, Duration::from_secs(15));
+}

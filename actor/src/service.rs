@@ -497,8 +497,9 @@ pub fn run_actor(cfg: &ActorConfig) -> Result<ActorSummary, ActorError> {
             } = actor;
             drop(publisher);
             drop(ports);
-            // The last process of a finished run removes what iceoryx2 leaves behind.
-            domain.remove_if_unused(true);
+            // The last process out removes what iceoryx2 leaves behind (the learner removes
+            // the token and sampler positions when the run is complete, not when interrupted).
+            domain.remove_if_unused(false);
             return Ok(summary);
         }
         if last_check.elapsed() >= Duration::from_millis(500) {

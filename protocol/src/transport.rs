@@ -200,12 +200,43 @@ impl RunDomain {
         }
     }
 
-    /// Remove what a finished run leaves behind — iceoryx2 keeps its node counter in
-    /// `/dev/shm` and the empty `nodes/`, `services/` directories under the root for ever — but
-    /// only when no node of the run exists any more (alive or dead), so a process still running
-    /// loses nothing. With `run_finished` the session token and the actors' sampler positions
-    /// (`actor-<id>.sampler`) go too. Returns whether the domain was empty and removed.
+    /// iceoryx2 makes its directories under the root (`nodes/`, `nodes/<id>/`, `services/`)
+    /// mode 0750 whatever the umask. The root itself is 0700, so nobody else can enter them;
+    /// narrow them to 0700 as well, so the run holds no file or directory others could use.
+    pub fn narrow_root_dirs(&self) {
+        let root = self.root_dir();
+        let _ = std::fs::set_permissions(&root, std::fs::Permissions::from_mode(0o700));
+        let narrow = |d: &std::path::Path| {
+            if let Ok(m) = std::fs::symlink_metadata(d)
+                && m.is_dir()
+                && m.mode() & 0o077 != 0
+            {
+                let _ = std::fs::set_permissions(d, std::fs::Permissions::from_mode(0o700));
+            }
+        };
+        for sub in ["nodes", "services"] {
+            let d = root.join(sub);
+            narrow(&d);
+            if let Ok(entries) = std::fs::read_dir(&d) {
+                for e in entries.flatten() {
+                    narrow(&e.path());
+                }
+            }
+        }
+    }
+
+    /// Remove what iceoryx2 leaves behind once a run's processes are gone — its node counter in
+    /// `/dev/shm` and the empty `nodes/`, `services/` directories under the root stay for ever
+    /// otherwise — but only when no node of the run exists any more (alive or dead), so a
+    /// process still running loses nothing. With `run_finished` (the learner, after the last
+    /// update) the session token and the actors' sampler positions (`actor-<id>.sampler`) go
+    /// first, whether or not nodes remain; without it they stay for a `--resume`, and so does
+    /// the root directory. Returns whether the domain had no node left.
     pub fn remove_if_unused(&self, run_finished: bool) -> bool {
+        if run_finished {
+            let _ = std::fs::remove_file(self.session_token_path());
+            self.remove_sampler_files();
+        }
         let mut nodes = 0usize;
         if Node::<Ipc>::list(&self.config, |_| {
             nodes += 1;
@@ -222,10 +253,6 @@ impl RunDomain {
             }
         }
         let root = self.root_dir();
-        if run_finished {
-            let _ = std::fs::remove_file(self.session_token_path());
-            self.remove_sampler_files();
-        }
         // rmdir removes only empty directories: anything a live process made stays.
         for sub in ["nodes", "services"] {
             let _ = std::fs::remove_dir(root.join(sub));
@@ -245,6 +272,7 @@ impl RunDomain {
             .create::<Ipc>()
             .map_err(ipc_err("create node"))?;
         self.narrow_node_counter();
+        self.narrow_root_dirs();
         Ok(node)
     }
 

@@ -91,9 +91,11 @@ fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> LearnerError + '_ {
     }
 }
 
-/// What a finished run did.
+/// What a finished (or interrupted) run did.
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct LearnerSummary {
+    /// Stopped by SIGINT/SIGTERM before the total (resumable).
+    pub interrupted: bool,
     /// PPO updates done in all (including before a resume).
     pub updates: u64,
     /// Environment steps consumed.
@@ -880,14 +882,14 @@ pub fn run_learner(
     let mut idle_since = Instant::now();
     let mut wait_start = Instant::now();
     let mut latest_ckpt = paths::latest(&l.opts.run_dir);
+    let mut interrupted = false;
     while l.env_steps < total {
         if stop.load(Ordering::Relaxed) {
+            // Wind down like a finished run (checkpoints flushed, actors told, the ledger and
+            // summary written), then report the interruption.
             bar.abandon();
-            let _ = l.publish_control(run_state::SHUTDOWN);
-            return Err(LearnerError::Interrupted {
-                updates: l.ppo.policy_version(),
-                env_steps: l.env_steps,
-            });
+            interrupted = true;
+            break;
         }
         wait_events(&l.ports.wake, Duration::from_millis(250))?;
         l.drain_members()?;
@@ -1043,6 +1045,7 @@ pub fn run_learner(
     l.drain_late_fragments()?;
     let fragments_unused: u64 = l.roster.values().map(|m| m.pending.len() as u64).sum();
     let summary = LearnerSummary {
+        interrupted,
         updates: l.ppo.policy_version(),
         env_steps: l.env_steps,
         wall_s: l.start.elapsed().as_secs_f64(),
@@ -1100,7 +1103,12 @@ pub fn run_learner(
     // behind (its node counter in /dev/shm, the empty root directories) and the session token
     // — unless an actor is still there; the last actor out does it then.
     let domain = l.domain.clone();
+    let (updates, env_steps) = (l.ppo.policy_version(), l.env_steps);
     drop(l);
-    domain.remove_if_unused(true);
+    // An interrupted run keeps its token and the actors' sampler positions for --resume.
+    domain.remove_if_unused(!interrupted);
+    if interrupted {
+        return Err(LearnerError::Interrupted { updates, env_steps });
+    }
     Ok(summary)
 }

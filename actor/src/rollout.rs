@@ -290,7 +290,11 @@ mod tests {
         let mut restarted = Rollout::new(k, QuadParams::default(), Task::training(), 11, 4);
         assert!(restarted.continue_from(&pos));
         assert_eq!(restarted.env_steps(), (k * n) as u64);
-        assert_eq!(fragment(&mut restarted), frags[1], "fragment 2 continues the stream");
+        assert_eq!(
+            fragment(&mut restarted),
+            frags[1],
+            "fragment 2 continues the stream"
+        );
         assert_eq!(fragment(&mut restarted), frags[2], "and so does fragment 3");
         // Without the position a restart would replay fragment 1's noise.
         let mut fresh = Rollout::new(k, QuadParams::default(), Task::training(), 11, 4);

@@ -93,7 +93,9 @@ pub enum ActorError {
     #[error("iceoryx2: {0}")]
     Port(String),
     /// The learner restarted with a new session token: this process belongs to the old one.
-    #[error("the learner of run {0:?} started a new session (restarted?); this actor belonged to the previous one and stops")]
+    #[error(
+        "the learner of run {0:?} started a new session (restarted?); this actor belonged to the previous one and stops"
+    )]
     SessionChanged(String),
 }
 
@@ -434,8 +436,12 @@ impl Actor {
             .map_err(|e| ActorError::Port(format!("notify learner: {e:?}")))?;
         self.outstanding += 1;
         self.summary.fragments_sent += 1;
-        if let Err(e) = save_sampler(&self.domain, self.id, ctrl.seed, &rollout.sampler_position())
-        {
+        if let Err(e) = save_sampler(
+            &self.domain,
+            self.id,
+            ctrl.seed,
+            &rollout.sampler_position(),
+        ) {
             // Not fatal: a restart would then replay part of the stream.
             tracing::warn!("cannot store the sampler position: {e}");
         }

@@ -166,7 +166,10 @@ mod tests {
             assert!(failed.is_empty(), "{failed:?}");
         }
         let done = w.finish();
-        assert!(done.earlier_failures.is_empty() && done.last.is_ok(), "{done:?}");
+        assert!(
+            done.earlier_failures.is_empty() && done.last.is_ok(),
+            "{done:?}"
+        );
         assert_eq!(
             Checkpoint::load(&dir.join("latest.ckpt"))
                 .unwrap()

@@ -606,7 +606,10 @@ mod tests {
         let mut b = h;
         b.msg.session = 0;
         let e0 = FragmentExpectation { session: 0, ..e };
-        assert_eq!(validate_fragment(&b, &r, &e0), Err(RejectReason::BadSession));
+        assert_eq!(
+            validate_fragment(&b, &r, &e0),
+            Err(RejectReason::BadSession)
+        );
         let mut b = h;
         b.n_envs = 3;
         assert_eq!(validate_fragment(&b, &r, &e), Err(RejectReason::BadShape));

@@ -165,7 +165,9 @@ impl RunDomain {
         if let Ok(dir) = std::fs::read_dir(self.root_dir()) {
             for e in dir.flatten() {
                 let name = e.file_name().to_string_lossy().into_owned();
-                if name.starts_with("actor-") && (name.ends_with(".sampler") || name.ends_with(".sampler.tmp")) {
+                if name.starts_with("actor-")
+                    && (name.ends_with(".sampler") || name.ends_with(".sampler.tmp"))
+                {
                     let _ = std::fs::remove_file(e.path());
                 }
             }
@@ -381,7 +383,10 @@ pub fn read_session_token(domain: &RunDomain) -> Result<u64, TransportError> {
     if meta.mode() & 0o077 != 0 {
         return Err(session_err(
             &path,
-            format!("mode {:o}: other users could read or replace it", meta.mode() & 0o777),
+            format!(
+                "mode {:o}: other users could read or replace it",
+                meta.mode() & 0o777
+            ),
         ));
     }
     let text = std::fs::read_to_string(&path).map_err(|e| session_err(&path, e))?;
@@ -780,8 +785,15 @@ mod tests {
         let path = domain.session_token_path();
         let mode = std::fs::metadata(&path).unwrap().permissions().mode();
         assert_eq!(mode & 0o777, 0o600, "the token file is owner-only");
-        let root_mode = std::fs::metadata(domain.root_dir()).unwrap().permissions().mode();
-        assert_eq!(root_mode & 0o077, 0, "the root is owner-only: {root_mode:o}");
+        let root_mode = std::fs::metadata(domain.root_dir())
+            .unwrap()
+            .permissions()
+            .mode();
+        assert_eq!(
+            root_mode & 0o077,
+            0,
+            "the root is owner-only: {root_mode:o}"
+        );
         // A new incarnation gets a new token (2^-64 chance of a false failure).
         let b = create_session_token(&domain).unwrap();
         assert_ne!(a, b);
@@ -795,7 +807,10 @@ mod tests {
         let err = read_session_token(&domain).unwrap_err().to_string();
         assert!(err.contains("hex"), "{err}");
         std::fs::remove_file(&path).unwrap();
-        assert!(read_session_token(&domain).is_err(), "a missing token is an error");
+        assert!(
+            read_session_token(&domain).is_err(),
+            "a missing token is an error"
+        );
         assert!(domain.remove_if_unused(true));
         assert!(!domain.root_dir().exists());
     }
@@ -811,9 +826,15 @@ mod tests {
                 .filter(|f| f.to_string_lossy().ends_with(".global_mgmt"))
                 .collect();
             assert_eq!(counters.len(), 1, "{:?}", domain.shm_files());
-            let mode = std::fs::metadata(&counters[0]).unwrap().permissions().mode();
+            let mode = std::fs::metadata(&counters[0])
+                .unwrap()
+                .permissions()
+                .mode();
             assert_eq!(mode & 0o077, 0, "the node counter is owner-only: {mode:o}");
-            assert!(!domain.remove_if_unused(true), "a live node keeps the domain");
+            assert!(
+                !domain.remove_if_unused(true),
+                "a live node keeps the domain"
+            );
         }
         assert!(domain.remove_if_unused(true));
         assert_eq!(domain.shm_files(), Vec::<PathBuf>::new());

@@ -358,7 +358,10 @@ fn kill_9_of_the_whole_run_then_resume_reaches_the_total_losing_at_most_one_upda
     assert_eq!(m.last().unwrap()["env_steps"], 40 * 3 * 512);
     // The restarted actors continued their sampler streams.
     let a0 = std::fs::read_to_string(run.join("logs/actor-0.log")).unwrap();
-    assert!(a0.contains("continuing this actor id's sampler stream"), "{a0}");
+    assert!(
+        a0.contains("continuing this actor id's sampler stream"),
+        "{a0}"
+    );
 }
 
 /// `s` without ANSI colour escapes (the processes log with colours).
@@ -390,7 +393,9 @@ fn leftovers_of_a_crashed_run_with_the_same_run_id_do_not_hinder_a_new_run() {
         3,
     );
     assert!(
-        wait_until(Duration::from_secs(60), || metrics(&dir.join("crashed")).len() >= 2),
+        wait_until(Duration::from_secs(60), || metrics(&dir.join("crashed"))
+            .len()
+            >= 2),
         "no updates: {}",
         learner.log()
     );
@@ -399,7 +404,10 @@ fn leftovers_of_a_crashed_run_with_the_same_run_id_do_not_hinder_a_new_run() {
         a.kill();
     }
     learner.kill();
-    assert!(!domain.shm_files().is_empty(), "the crash left shared memory");
+    assert!(
+        !domain.shm_files().is_empty(),
+        "the crash left shared memory"
+    );
     assert!(domain.session_token_path().exists(), "and the old token");
     assert!(domain.dead_node_count().unwrap() >= 1, "and dead nodes");
 
@@ -408,7 +416,11 @@ fn leftovers_of_a_crashed_run_with_the_same_run_id_do_not_hinder_a_new_run() {
     let (mut learner, mut actors) =
         start_run(&id, &run, &dir, &["--config", cfg.to_str().unwrap()], 3);
     let (st, out) = learner.expect_exit(Duration::from_secs(60));
-    assert!(st.success(), "the new run starts cleanly: {}", learner.log());
+    assert!(
+        st.success(),
+        "the new run starts cleanly: {}",
+        learner.log()
+    );
     let s: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
     assert_eq!(s["updates"], 4, "{s}");
     assert_eq!(s["messages_rejected"], 0, "{s}");
@@ -444,7 +456,10 @@ fn a_full_or_read_only_checkpoint_disk_warns_keeps_the_last_good_checkpoint_and_
             .args(["-o", &format!("remount,{opts}")])
             .arg(&ckpts)
             .status();
-        assert!(st.as_ref().is_ok_and(|s| s.success()), "remount {opts}: {st:?}");
+        assert!(
+            st.as_ref().is_ok_and(|s| s.success()),
+            "remount {opts}: {st:?}"
+        );
     };
     let st = mount("size=200k,mode=0700");
     assert!(
@@ -488,7 +503,10 @@ fn a_full_or_read_only_checkpoint_disk_warns_keeps_the_last_good_checkpoint_and_
     );
     // The previous checkpoint still loads; nothing partial is there to be taken for one.
     let kept = Checkpoint::load(&ckpts.join("latest.ckpt")).expect("the last good checkpoint");
-    assert_eq!(kept.header.update_index, 1, "update 1 was the last that fitted");
+    assert_eq!(
+        kept.header.update_index, 1,
+        "update 1 was the last that fitted"
+    );
     let names = || -> Vec<String> {
         std::fs::read_dir(&ckpts)
             .unwrap()
@@ -498,7 +516,11 @@ fn a_full_or_read_only_checkpoint_disk_warns_keeps_the_last_good_checkpoint_and_
     };
     // (A temporary file may exist for a moment while a write is tried; it never has the
     // checkpoint's name and is removed when the write fails.)
-    assert!(names().iter().all(|n| n == "latest.ckpt" || n.starts_with(".latest.ckpt.tmp")));
+    assert!(
+        names()
+            .iter()
+            .all(|n| n == "latest.ckpt" || n.starts_with(".latest.ckpt.tmp"))
+    );
     let trained_while_full = metrics(&run).len();
     assert!(trained_while_full >= 3, "training went on");
 
@@ -514,7 +536,10 @@ fn a_full_or_read_only_checkpoint_disk_warns_keeps_the_last_good_checkpoint_and_
         learner.log()
     );
     assert_eq!(
-        Checkpoint::load(&ckpts.join("latest.ckpt")).unwrap().header.update_index,
+        Checkpoint::load(&ckpts.join("latest.ckpt"))
+            .unwrap()
+            .header
+            .update_index,
         1
     );
     // Writable again: checkpoints resume and the run completes with its final checkpoint.
@@ -524,7 +549,10 @@ fn a_full_or_read_only_checkpoint_disk_warns_keeps_the_last_good_checkpoint_and_
     let s: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
     assert!(s["checkpoints_failed"].as_u64().unwrap() >= 3, "{s}");
     let last = Checkpoint::load(&ckpts.join("latest.ckpt")).unwrap();
-    assert_eq!(last.header.update_index, s["updates"], "the final checkpoint is on disk");
+    assert_eq!(
+        last.header.update_index, s["updates"],
+        "the final checkpoint is on disk"
+    );
     assert_eq!(names(), vec!["latest.ckpt"], "no partial file is left");
     expect_actors_exit_cleanly(&mut actors, Duration::from_secs(15));
 }

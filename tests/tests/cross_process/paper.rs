@@ -14,7 +14,15 @@ fn the_paper_run_lowers_ise_and_itse_by_40_percent_on_every_trajectory() {
     let id = run_id("paper");
     let mut cmd = Command::new(repo_root().join("deploy/run-local.sh"));
     cmd.args([
-        "--seed", "0", "--mode", "sync", "--actors", "3", "--run-id", &id, "--run-dir",
+        "--seed",
+        "0",
+        "--mode",
+        "sync",
+        "--actors",
+        "3",
+        "--run-id",
+        &id,
+        "--run-dir",
     ])
     .arg(&run);
     let mut p = Proc::spawn("run-local", &mut cmd, &dir);
@@ -38,7 +46,11 @@ fn the_paper_run_lowers_ise_and_itse_by_40_percent_on_every_trajectory() {
     assert!(st.success(), "run-local.sh failed: {log}");
     // A clean end leaves nothing of the run in /dev/shm or /tmp/quadgain.
     assert_eq!(domain.shm_files(), Vec::<std::path::PathBuf>::new());
-    assert!(!domain.root_dir().exists(), "{} is left", domain.root_dir().display());
+    assert!(
+        !domain.root_dir().exists(),
+        "{} is left",
+        domain.root_dir().display()
+    );
     assert!(
         stdout.contains("figure_eight"),
         "the table is printed: {stdout}"
@@ -114,7 +126,15 @@ fn the_paper_run_with_actors_killed_at_random_still_reaches_the_40_percent_resul
     let id = run_id("paper-chaos");
     let mut cmd = Command::new(repo_root().join("deploy/run-local.sh"));
     cmd.args([
-        "--seed", "0", "--mode", "sync", "--actors", "3", "--restart-actors", "--run-id", &id,
+        "--seed",
+        "0",
+        "--mode",
+        "sync",
+        "--actors",
+        "3",
+        "--restart-actors",
+        "--run-id",
+        &id,
         "--run-dir",
     ])
     .arg(&run);
@@ -136,7 +156,10 @@ fn the_paper_run_with_actors_killed_at_random_still_reaches_the_40_percent_resul
     for _ in 0..4 {
         std::thread::sleep(Duration::from_millis(300 + next() % 1200));
         let victim = next() % 3;
-        let pids = find_pids(&["quadgain-actor ", &format!("--run-id {id} --actor-id {victim} ")]);
+        let pids = find_pids(&[
+            "quadgain-actor ",
+            &format!("--run-id {id} --actor-id {victim} "),
+        ]);
         if let [pid] = pids[..] {
             // SAFETY: kill(2) on a pid we just found, an actor of the run we started.
             unsafe {
@@ -146,7 +169,11 @@ fn the_paper_run_with_actors_killed_at_random_still_reaches_the_40_percent_resul
         }
     }
     eprintln!("killed actors {kills:?}");
-    assert!(kills.len() >= 2, "the faults were injected: {kills:?}\n{}", p.log());
+    assert!(
+        kills.len() >= 2,
+        "the faults were injected: {kills:?}\n{}",
+        p.log()
+    );
     let (st, stdout) = p.expect_exit(Duration::from_secs(600));
     let log = p.log();
     assert!(st.success(), "the run survives: {log}");
@@ -157,7 +184,10 @@ fn the_paper_run_with_actors_killed_at_random_still_reaches_the_40_percent_resul
     );
     let m = metrics(&run);
     let steps = m.last().unwrap()["env_steps"].as_u64().unwrap();
-    assert!((240_000..240_000 + 3 * 2048).contains(&steps), "the total: {steps}");
+    assert!(
+        (240_000..240_000 + 3 * 2048).contains(&steps),
+        "the total: {steps}"
+    );
     let eval: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(run.join("eval.json")).unwrap()).unwrap();
     for t in eval["trajectories"].as_array().unwrap() {

@@ -124,7 +124,10 @@ fn malformed_and_foreign_messages_are_rejected_and_counted() {
     assert_eq!(s["messages_rejected"], 8 + unknown + bad_session, "{s}");
     assert_eq!(s["fragments_rejected"], 8 + unknown, "{s}");
     assert_eq!(s["updates"], 3);
-    assert_eq!(s["fragments_trained"], 3, "only the real actor's fragments: {s}");
+    assert_eq!(
+        s["fragments_trained"], 3,
+        "only the real actor's fragments: {s}"
+    );
     // Every reason seen is logged exactly once (its first occurrence), then only counted.
     let log = learner.log();
     for (name, _) in r.as_object().unwrap() {

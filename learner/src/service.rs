@@ -1085,7 +1085,8 @@ pub fn run_learner(
         wall_s = format!("{:.1}", summary.wall_s),
         rejected = summary.messages_rejected,
         peak_rss_mib = format!("{:.1}", summary.peak_rss_kib as f64 / 1024.0),
-        "training done"
+        "training {}",
+        if interrupted { "interrupted" } else { "done" }
     );
     for (name, n) in l.rejected.nonzero() {
         tracing::info!(reason = name, count = n, "rejected messages");

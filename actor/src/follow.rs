@@ -26,7 +26,8 @@ use quadgain_protocol::message::{
     validate_weights,
 };
 use quadgain_protocol::transport::{
-    FOLLOWER_NODE, FollowerPorts, LEARNER_NODE, RunDomain, TransportError, wait_events,
+    FOLLOWER_NODE, FollowerPorts, LEARNER_NODE, RunDomain, TransportError, read_session_token,
+    wait_events,
 };
 use serde::{Deserialize, Serialize};
 
@@ -239,7 +240,11 @@ impl StepsIndex {
 /// Newest weights and control received, after validation: the one place where the follower
 /// reads message headers.
 struct Inbox {
+    domain: RunDomain,
     key: u64,
+    /// The learner's session token (re-read when a message carries another one: a learner
+    /// resumed with `--resume` starts a new session, and the follower follows it there).
+    session: u64,
     /// Copy of the newest valid weights (validated on the copy).
     params: Vec<f32>,
     scratch: Vec<f32>,
@@ -250,14 +255,28 @@ struct Inbox {
 }
 
 impl Inbox {
-    fn new(key: u64) -> Self {
+    fn new(domain: RunDomain, session: u64) -> Self {
         Self {
-            key,
+            key: domain.key(),
+            domain,
+            session,
             params: vec![0.0; N_PARAMS],
             scratch: Vec::with_capacity(N_PARAMS),
             newest: None,
             shutdown: None,
             rejected: RejectCounters::default(),
+        }
+    }
+
+    /// A message carried another session token: adopt the token file's, if it changed.
+    fn new_session(&mut self) -> bool {
+        match read_session_token(&self.domain) {
+            Ok(t) if t != self.session => {
+                tracing::info!("the learner started a new session (resumed); following it");
+                self.session = t;
+                true
+            }
+            _ => false,
         }
     }
 
@@ -268,7 +287,11 @@ impl Inbox {
     }
 
     fn control(&mut self, msg: &ControlMsg) {
-        match validate_control(msg, self.key) {
+        let mut checked = validate_control(msg, self.key, self.session);
+        if checked == Err(RejectReason::BadSession) && self.new_session() {
+            checked = validate_control(msg, self.key, self.session);
+        }
+        match checked {
             Ok(()) if msg.state == run_state::SHUTDOWN => {
                 self.shutdown = Some(msg.msg.policy_version);
             }
@@ -283,7 +306,12 @@ impl Inbox {
         }
         self.scratch.clear();
         self.scratch.extend_from_slice(payload);
-        match validate_weights(header, &self.scratch, self.key, LAYOUT_ID, N_PARAMS) {
+        let (key, n) = (self.key, N_PARAMS);
+        let mut checked = validate_weights(header, &self.scratch, key, self.session, LAYOUT_ID, n);
+        if checked == Err(RejectReason::BadSession) && self.new_session() {
+            checked = validate_weights(header, &self.scratch, key, self.session, LAYOUT_ID, n);
+        }
+        match checked {
             Ok(()) if Some(header.msg.policy_version) > self.newest => {
                 std::mem::swap(&mut self.params, &mut self.scratch);
                 self.newest = Some(header.msg.policy_version);
@@ -507,7 +535,9 @@ pub fn follow(cfg: &FollowConfig, stop: &AtomicBool) -> Result<FollowSummary, Fo
         });
     };
     tracing::info!(run_id = %cfg.run_id, curve = %curve.path.display(), "following");
-    let mut inbox = Inbox::new(domain.key());
+    // The learner writes its session token before it creates its services, so it is there.
+    let session = read_session_token(&domain)?;
+    let mut inbox = Inbox::new(domain.clone(), session);
     let mut f = Follower {
         idle_priority: cfg.idle_priority,
         curve,
@@ -679,7 +709,7 @@ mod tests {
     use quadgain_protocol::message::{
         LEARNER_SENDER, MAGIC_CONTROL, MAGIC_WEIGHTS, MsgHeader, mode, weights_crc32,
     };
-    use quadgain_protocol::transport::LearnerPorts;
+    use quadgain_protocol::transport::{LearnerPorts, create_session_token};
 
     fn temp_dir(tag: &str) -> PathBuf {
         let d = std::env::temp_dir().join(format!("qg-follow-{tag}-{}", std::process::id()));
@@ -763,6 +793,7 @@ mod tests {
         let id = format!("unit-follow-{}", std::process::id());
         let d = temp_dir("inproc");
         let domain = RunDomain::new(&id).unwrap();
+        let session = create_session_token(&domain).unwrap();
         let learner = LearnerPorts::create(&domain, N_PARAMS).unwrap();
         std::fs::write(
             d.join("metrics.jsonl"),
@@ -774,13 +805,13 @@ mod tests {
             ..FollowConfig::new(&id, &d)
         };
         let stop = AtomicBool::new(false);
-        let publish = |version: u64, key: u64, seq: u64| {
+        let publish = |version: u64, key: u64, session: u64, seq: u64| {
             learner.update_broadcast_connections().unwrap();
             let params = vec![0.001 * version as f32; N_PARAMS];
             let mut s = learner.weights.loan_slice(N_PARAMS).unwrap();
             s.payload_mut().copy_from_slice(&params);
             *s.user_header_mut() = WeightsHeader {
-                msg: MsgHeader::new(MAGIC_WEIGHTS, key, LEARNER_SENDER, version, seq),
+                msg: MsgHeader::new(MAGIC_WEIGHTS, key, session, LEARNER_SENDER, version, seq),
                 layout_id: LAYOUT_ID,
                 n_params: N_PARAMS as u32,
                 crc32: weights_crc32(&params),
@@ -790,7 +821,14 @@ mod tests {
         };
         let control = |state: u32, version: u64, seq: u64| {
             let msg = ControlMsg {
-                msg: MsgHeader::new(MAGIC_CONTROL, domain.key(), LEARNER_SENDER, version, seq),
+                msg: MsgHeader::new(
+                    MAGIC_CONTROL,
+                    domain.key(),
+                    session,
+                    LEARNER_SENDER,
+                    version,
+                    seq,
+                ),
                 state,
                 mode: mode::SYNC,
                 seed: 0,
@@ -809,11 +847,13 @@ mod tests {
             // through update_broadcast_connections).
             std::thread::sleep(Duration::from_millis(500));
             control(run_state::RUNNING, 0, 0);
-            publish(0, domain.key(), 0);
+            publish(0, domain.key(), session, 0);
             std::thread::sleep(Duration::from_millis(300));
-            publish(1, domain.key() ^ 1, 1); // foreign run: rejected
+            publish(1, domain.key() ^ 1, session, 1); // foreign run: rejected
             std::thread::sleep(Duration::from_millis(300));
-            publish(2, domain.key(), 2);
+            publish(1, domain.key(), session ^ 1, 2); // another session: rejected
+            std::thread::sleep(Duration::from_millis(300));
+            publish(2, domain.key(), session, 3);
             std::thread::sleep(Duration::from_millis(300));
             control(run_state::SHUTDOWN, 2, 1);
             h.join().unwrap()
@@ -822,6 +862,8 @@ mod tests {
         assert_eq!(summary.end, FollowEnd::Shutdown);
         assert_eq!(summary.last_version, Some(2));
         assert_eq!(summary.rejected.get("foreign_run"), Some(&1));
+        assert_eq!(summary.rejected.get("bad_session"), Some(&1));
+        std::fs::remove_file(domain.session_token_path()).ok();
         let lines: Vec<CurveLine> = std::fs::read_to_string(d.join(CURVE_FILE))
             .unwrap()
             .lines()

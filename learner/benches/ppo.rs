@@ -9,12 +9,14 @@ use std::time::{Duration, Instant};
 
 use criterion::{Criterion, Throughput};
 use nalgebra::DMatrix;
-use quadgain_learner::{Ppo, PpoConfig, RolloutBuffer};
-use quadgain_protocol::layout::LAYOUT;
-use quadgain_protocol::mlp::{BatchScratch, ForwardScratch, log_prob, policy_mean, value};
+use quadgain_learner::{Ppo, PpoConfig};
+use quadgain_protocol::mlp::{BatchScratch, ForwardScratch, policy_mean, value};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
+
+mod common;
+use common::synthetic_rollout;
 
 /// Multiply-add FLOPs (2·m·n·k per product) per sample of one minibatch step: forward of both
 /// nets, and their backward without the input gradient. Element-wise work, tanh and Adam
@@ -26,29 +28,6 @@ const FLOPS_PER_SAMPLE: u64 = {
     let bwd_v = 2 * (64 + 64 + 64 * 64 + 64 * 64 + 64 * 6);
     (fwd_pi + fwd_v + bwd_pi + bwd_v) as u64
 };
-
-fn synthetic_rollout(ppo: &Ppo) -> RolloutBuffer {
-    let mut rng = ChaCha8Rng::seed_from_u64(0);
-    let c = ppo.config();
-    let mut b = RolloutBuffer::new(c.n_envs, c.n_steps);
-    let mut s = ForwardScratch::new();
-    let p = ppo.params();
-    let ls = &p[LAYOUT.log_std.range()];
-    for env in 0..c.n_envs {
-        for t in 0..c.n_steps {
-            let o: [f32; 6] = core::array::from_fn(|_| rng.sample(StandardNormal));
-            let mut m = [0.0f32; 6];
-            policy_mean(p, &o, &mut s, &mut m);
-            let a: [f32; 6] =
-                core::array::from_fn(|i| m[i] + ls[i].exp() * rng.sample::<f32, _>(StandardNormal));
-            let v = value(p, &o, &mut s);
-            let r: f32 = rng.sample(StandardNormal);
-            b.store(env, t, &o, &a, log_prob(&a, &m, ls), v, r, t % 120 == 119);
-        }
-    }
-    b.compute_returns_and_advantages(c.gamma, c.gae_lambda);
-    b
-}
 
 fn matrices() -> (DMatrix<f32>, DMatrix<f32>, DMatrix<f32>) {
     let mut rng = ChaCha8Rng::seed_from_u64(1);
@@ -67,17 +46,58 @@ fn time_per_iter(mut f: impl FnMut(), min: Duration) -> f64 {
     start.elapsed().as_secs_f64() / f64::from(n)
 }
 
-fn main() {
-    let mut c = Criterion::default()
-        .warm_up_time(Duration::from_secs(1))
-        .measurement_time(Duration::from_secs(3))
-        .configure_from_args();
+/// The update (one and two threads) and the gemm reference timed with a plain timer in one
+/// run, and their ratio: the line `deploy/bench.sh` puts in `docs/performance.md`.
+fn ratios(ppo: &mut Ppo, buffer: &quadgain_learner::RolloutBuffer, update_flops: u64) {
+    let (a, bm, mut out) = matrices();
+    let mut t_update = |threads: usize| {
+        ppo.set_threads(threads);
+        let t = time_per_iter(
+            || {
+                black_box(ppo.update(buffer));
+            },
+            Duration::from_secs(3),
+        );
+        ppo.set_threads(1);
+        t
+    };
+    let t1 = t_update(1);
+    let t2 = t_update(2);
+    let t_mm = time_per_iter(
+        || out.gemm(1.0, black_box(&a), black_box(&bm), 0.0),
+        Duration::from_secs(1),
+    );
+    let gf_update = update_flops as f64 / t1 / 1e9;
+    let gf_mm = (2 * 64 * 64 * 64) as f64 / t_mm / 1e9;
+    println!(
+        "\nPPO update: {:.1} ms, {:.2} GFLOP/s ({:.2} GFLOP counted); 64³ f32 gemm: {:.2} µs, {:.2} GFLOP/s; \
+         update/gemm efficiency ratio {:.2}; two threads {:.1} ms ({:.2}× one thread)",
+        t1 * 1e3,
+        gf_update,
+        update_flops as f64 / 1e9,
+        t_mm * 1e6,
+        gf_mm,
+        gf_update / gf_mm,
+        t2 * 1e3,
+        t1 / t2
+    );
+}
 
+fn main() {
     let config = PpoConfig::default();
     let samples = config.rollout_size() as u64;
     let update_flops = samples * config.n_epochs as u64 * FLOPS_PER_SAMPLE;
     let mut ppo = Ppo::new(config).expect("SPEC defaults are valid");
     let buffer = synthetic_rollout(&ppo);
+    if std::env::args().any(|a| a == "--ratio-only") {
+        // Only the plain-timer figures (deploy/bench.sh), no criterion groups.
+        ratios(&mut ppo, &buffer, update_flops);
+        return;
+    }
+    let mut c = Criterion::default()
+        .warm_up_time(Duration::from_secs(1))
+        .measurement_time(Duration::from_secs(3))
+        .configure_from_args();
 
     {
         let mut g = c.benchmark_group("ppo_update");
@@ -132,26 +152,5 @@ fn main() {
     c.final_summary();
 
     // The ratio, from a plain timer (criterion does not hand its estimates back).
-    let t_update = time_per_iter(
-        || {
-            black_box(ppo.update(&buffer));
-        },
-        Duration::from_secs(3),
-    );
-    let t_mm = time_per_iter(
-        || out.gemm(1.0, black_box(&a), black_box(&bm), 0.0),
-        Duration::from_secs(1),
-    );
-    let gf_update = update_flops as f64 / t_update / 1e9;
-    let gf_mm = (2 * 64 * 64 * 64) as f64 / t_mm / 1e9;
-    println!(
-        "\nPPO update: {:.1} ms, {:.2} GFLOP/s ({:.2} GFLOP counted); 64³ f32 gemm: {:.2} µs, {:.2} GFLOP/s; \
-         update/gemm efficiency ratio {:.2}",
-        t_update * 1e3,
-        gf_update,
-        update_flops as f64 / 1e9,
-        t_mm * 1e6,
-        gf_mm,
-        gf_update / gf_mm
-    );
+    ratios(&mut ppo, &buffer, update_flops);
 }

@@ -99,17 +99,23 @@ impl Adam {
         let one_minus_b2 = (1.0 - c.beta2) as f32;
         let eps = c.eps as f32;
         let (m, v) = (&mut self.state.m, &mut self.state.v);
-        for (((p, &g), m), v) in params
-            .iter_mut()
-            .zip(grad)
-            .zip(m.iter_mut())
-            .zip(v.iter_mut())
-        {
-            *m += one_minus_b1 * (g - *m);
-            *v = b2 * *v + one_minus_b2 * g * g;
-            let denom = v.sqrt() / bias2_sqrt + eps;
-            *p -= step_size * *m / denom;
-        }
+        // Element-wise only, so 256-bit vectors give the same bits as scalar code (tested).
+        quadgain_protocol::mlp::with_wide_simd(
+            #[inline(always)]
+            || {
+                for (((p, &g), m), v) in params
+                    .iter_mut()
+                    .zip(grad)
+                    .zip(m.iter_mut())
+                    .zip(v.iter_mut())
+                {
+                    *m += one_minus_b1 * (g - *m);
+                    *v = b2 * *v + one_minus_b2 * g * g;
+                    let denom = v.sqrt() / bias2_sqrt + eps;
+                    *p -= step_size * *m / denom;
+                }
+            },
+        )
     }
 }
 
@@ -147,6 +153,45 @@ mod tests {
         assert!((adam.state().m[0] + 0.11).abs() < 1e-7);
         assert!((adam.state().v[0] - 0.004_999).abs() < 1e-9);
         assert_eq!(adam.state().step, 2);
+    }
+
+    #[test]
+    fn vectorised_step_equals_a_scalar_loop_bit_for_bit() {
+        // The production loop (AVX2 where the CPU has it) against the same formula one
+        // element at a time, over 1003 parameters (not a multiple of any vector width) with
+        // gradients from 1e-8 to 1e3 of both signs and zeros, for three steps.
+        let n = 1003;
+        let grads = |k: usize| -> Vec<f32> {
+            (0..n)
+                .map(|i| {
+                    let e = ((i * 7 + k * 3) % 12) as i32 - 8;
+                    let sign = if (i + k) % 3 == 0 { -1.0 } else { 1.0 };
+                    if i % 17 == 0 { 0.0 } else { sign * 10f32.powi(e) * 1.37 }
+                })
+                .collect()
+        };
+        let cfg = AdamConfig::default();
+        let mut adam = Adam::new(n, cfg);
+        let mut p: Vec<f32> = (0..n).map(|i| (i as f32 * 0.37).sin()).collect();
+        let (mut q, mut m, mut v) = (p.clone(), vec![0.0f32; n], vec![0.0f32; n]);
+        for k in 1..=3 {
+            let g = grads(k);
+            adam.step(&mut p, &g);
+            let t = k as f64;
+            let step_size = (cfg.lr / (1.0 - cfg.beta1.powf(t))) as f32;
+            let bias2_sqrt = (1.0 - cfg.beta2.powf(t)).sqrt() as f32;
+            for i in 0..n {
+                // One element per iteration, through black_box so nothing is vectorised.
+                let gi = std::hint::black_box(g[i]);
+                m[i] += (1.0 - cfg.beta1) as f32 * (gi - m[i]);
+                v[i] = cfg.beta2 as f32 * v[i] + (1.0 - cfg.beta2) as f32 * gi * gi;
+                let denom = v[i].sqrt() / bias2_sqrt + cfg.eps as f32;
+                q[i] -= step_size * m[i] / denom;
+            }
+            let same = |a: &[f32], b: &[f32]| a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
+            assert!(same(&p, &q), "step {k}: parameters differ");
+            assert!(same(&adam.state().m, &m) && same(&adam.state().v, &v), "step {k}: moments");
+        }
     }
 
     #[test]

@@ -4,7 +4,7 @@
 use quadgain_actor::Outcome;
 use quadgain_protocol::OBS_DIM;
 use quadgain_protocol::message::{StepRecord, outcome};
-use quadgain_protocol::mlp::{ForwardScratch, value};
+use quadgain_protocol::mlp::{ForwardScratch, value, with_wide_simd};
 
 use crate::rollout_buffer::RolloutBuffer;
 use crate::stats::EpisodeStats;
@@ -64,7 +64,12 @@ pub fn assemble<'a>(
         for e in 0..f.n_envs {
             for t in 0..n_steps {
                 let r = &f.records[e * n_steps + t];
-                let v = value(params, &r.obs, scratch);
+                // The single-observation pass, compiled for 256-bit vectors where the CPU has
+                // them: the same bits as the actors' scalar build, about twice as fast.
+                let v = with_wide_simd(
+                    #[inline(always)]
+                    || value(params, &r.obs, scratch),
+                );
                 let done = r.done == 1;
                 buffer.store(env, t, &r.obs, &r.action, r.log_prob, v, r.reward, done);
                 if done {

@@ -14,7 +14,7 @@
 //! `∂W = G·Xᵀ`, `∂b = G·1`, `∂X = Wᵀ·G`. The products use nalgebra `gemm` on transposed
 //! strided views (no copies), which reach matrixmultiply for all layers wider than five rows.
 
-use nalgebra::{DMatrix, DMatrixView, DMatrixViewMut, Dyn, MatrixView};
+use nalgebra::{DMatrix, DMatrixViewMut, Dyn, MatrixView};
 use quadgain_protocol::layout::{Group, HIDDEN, LAYOUT, MlpLayout, N_PARAMS};
 use quadgain_protocol::mlp::{Float, MlpActivations, log_std};
 use quadgain_protocol::{ACT_DIM, OBS_DIM};
@@ -43,11 +43,12 @@ fn grad_view<'a, T: Float>(grad: &'a mut [T], g: &Group, base: usize) -> DMatrix
     DMatrixViewMut::from_slice(at(grad, g, base), g.rows, g.cols)
 }
 
-/// `∂b = Σ_j G[:, j]` into `grad[b]`.
-fn bias_grad<T: Float>(g: &DMatrixView<'_, T>, out: &mut [T]) {
+/// `∂b = Σ_j G[:, j]` into `grad[b]`, for `G` stored column-major in `g` (`out.len()` rows):
+/// each element summed over `j` in order, over contiguous columns so that it vectorises.
+fn bias_grad<T: Float>(g: &[T], out: &mut [T]) {
     out.fill(T::zero());
-    for col in g.column_iter() {
-        for (o, &x) in out.iter_mut().zip(col.iter()) {
+    for col in g.chunks_exact(out.len()) {
+        for (o, &x) in out.iter_mut().zip(col) {
             *o += x;
         }
     }
@@ -83,13 +84,34 @@ fn mlp_backward<T: Float>(
     grad: &mut [T],
     base: usize,
 ) {
+    quadgain_protocol::mlp::with_wide_simd(
+        #[inline(always)]
+        || mlp_backward_here(net, params, x, act, d_out, dh2, dh1, n, fault, grad, base),
+    )
+}
+
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn mlp_backward_here<T: Float>(
+    net: &MlpLayout,
+    params: &[T],
+    x: &[T],
+    act: &MlpActivations<T>,
+    d_out: &DMatrix<T>,
+    dh2: &mut DMatrix<T>,
+    dh1: &mut DMatrix<T>,
+    n: usize,
+    fault: Fault,
+    grad: &mut [T],
+    base: usize,
+) {
     let out = net.output();
     let d_out_n = d_out.columns(0, n);
     let h2 = act.h2.as_slice();
     let h1 = act.h1.as_slice();
 
     // Output layer: ∂W3 = G·h2ᵀ, ∂b3 = G·1, ∂h2 = W3ᵀ·G.
-    bias_grad(&d_out_n, at(grad, &net.b3, base));
+    bias_grad(&d_out.as_slice()[..out * n], at(grad, &net.b3, base));
     if out > 5 {
         grad_view(grad, &net.w3, base).gemm(
             T::one(),
@@ -126,7 +148,7 @@ fn mlp_backward<T: Float>(
 
     // Second layer.
     let dz2 = dh2.columns(0, n);
-    bias_grad(&dz2, at(grad, &net.b2, base));
+    bias_grad(&dh2.as_slice()[..HIDDEN * n], at(grad, &net.b2, base));
     grad_view(grad, &net.w2, base).gemm(T::one(), &dz2, &transposed(h1, HIDDEN, n), T::zero());
     let w2t = transposed(&params[net.w2.range()], HIDDEN, HIDDEN);
     dh1.columns_mut(0, n).gemm(T::one(), &w2t, &dz2, T::zero());
@@ -134,7 +156,7 @@ fn mlp_backward<T: Float>(
 
     // First layer (the input gradient is not needed).
     let dz1 = dh1.columns(0, n);
-    bias_grad(&dz1, at(grad, &net.b1, base));
+    bias_grad(&dh1.as_slice()[..HIDDEN * n], at(grad, &net.b1, base));
     grad_view(grad, &net.w1, base).gemm(T::one(), &dz1, &transposed(x, OBS_DIM, n), T::zero());
 }
 

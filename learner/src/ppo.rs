@@ -360,6 +360,30 @@ mod tests {
     }
 
     #[test]
+    fn wide_simd_gives_bit_identical_updates() {
+        // The forward, backward and Adam loops compiled for AVX2 (where the CPU has it) vs
+        // the baseline SSE2 build of the same loops: every bit of the state must agree.
+        let run = |wide: bool| {
+            quadgain_protocol::mlp::set_wide_simd(wide);
+            let mut ppo = Ppo::new(small()).expect("valid config");
+            let mut rng = ChaCha8Rng::seed_from_u64(9);
+            let mut stats = Vec::new();
+            for _ in 0..2 {
+                let buf = rollout(&ppo, &mut rng);
+                stats.push(ppo.update(&buf));
+            }
+            quadgain_protocol::mlp::set_wide_simd(true);
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            let s = ppo.adam().state();
+            (bits(ppo.params()), bits(&s.m), bits(&s.v), stats)
+        };
+        let (narrow, wide) = (run(false), run(true));
+        assert_eq!(narrow.3, wide.3, "statistics differ");
+        assert!(narrow.0 == wide.0, "parameters differ");
+        assert!(narrow.1 == wide.1 && narrow.2 == wide.2, "Adam moments differ");
+    }
+
+    #[test]
     fn two_threads_give_bit_identical_updates() {
         let mut a = Ppo::new(small()).expect("valid config");
         let mut b = Ppo::new(small()).expect("valid config");

@@ -13,6 +13,8 @@
 //! The float type is anything implementing [`Float`] (`f32` in production, `f64` for gradient
 //! checks). See [`crate::layout`] for the parameter order and storage order.
 
+use std::sync::atomic::{AtomicBool, Ordering};
+
 use nalgebra::{DMatrix, DMatrixView, DMatrixViewMut, RealField};
 
 use crate::layout::{Group, HIDDEN, LAYOUT, MlpLayout};
@@ -281,9 +283,17 @@ impl<T: Float> MlpActivations<T> {
         }
     }
 
-    /// Runs the net on the `in × n` input `x`, overwriting the first `n` columns.
-    /// Forward pass of one network (`net`) over the columns of `x`, into these activations.
+    /// Forward pass of one network (`net`) over the columns of `x` (`in × n`), overwriting the
+    /// first `n` columns of these activations.
     pub fn forward(&mut self, net: &MlpLayout, params: &[T], x: &DMatrixView<'_, T>) {
+        with_wide_simd(
+            #[inline(always)]
+            || self.forward_here(net, params, x),
+        )
+    }
+
+    #[inline(always)]
+    fn forward_here(&mut self, net: &MlpLayout, params: &[T], x: &DMatrixView<'_, T>) {
         let n = x.ncols();
         dense_batch(
             &weight_view(params, &net.w1),
@@ -299,13 +309,64 @@ impl<T: Float> MlpActivations<T> {
             &mut self.h2.columns_mut(0, n),
         );
         tanh_in_place(&mut self.h2.as_mut_slice()[..HIDDEN * n]);
-        dense_batch(
-            &weight_view(params, &net.w3),
-            group(params, &net.b3),
-            &self.h2.columns(0, n),
-            &mut self.out.columns_mut(0, n),
-        );
+        if net.output() == 1 {
+            // The value head: one dot product per observation, over contiguous slices (the
+            // same order of operations as `dense_batch`'s narrow path, without its indexing).
+            let w = group(params, &net.w3);
+            let b = group(params, &net.b3)[0];
+            let h2 = &self.h2.as_slice()[..HIDDEN * n];
+            for (y, col) in self.out.as_mut_slice()[..n]
+                .iter_mut()
+                .zip(h2.chunks_exact(HIDDEN))
+            {
+                let mut acc = T::zero();
+                for (&wk, &xk) in w.iter().zip(col) {
+                    acc += wk * xk;
+                }
+                *y = b + acc;
+            }
+        } else {
+            dense_batch(
+                &weight_view(params, &net.w3),
+                group(params, &net.b3),
+                &self.h2.columns(0, n),
+                &mut self.out.columns_mut(0, n),
+            );
+        }
     }
+}
+
+/// Runs `f` inside a function compiled for AVX2 when the CPU has it (checked at run time, a
+/// cached flag), else as it is. Loops that the compiler inlines into `f` then use 256-bit
+/// vectors instead of SSE2's 128 bits. Element-wise `+ − × ÷ √`, `min`/`max` give the same
+/// bits at any vector width, and Rust never fuses a multiply and an add on its own, so the
+/// results are bit-identical either way (tested in the learner); only the speed differs.
+/// [`set_wide_simd`]`(false)` turns the wide path off (for tests comparing the two).
+#[inline(always)]
+pub fn with_wide_simd<R>(f: impl FnOnce() -> R) -> R {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if WIDE_SIMD.load(Ordering::Relaxed) && std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (checked just above), the only requirement of
+            // calling a function compiled with `target_feature(enable = "avx2")`.
+            return unsafe { run_avx2(f) };
+        }
+    }
+    f()
+}
+
+static WIDE_SIMD: AtomicBool = AtomicBool::new(true);
+
+/// Whether [`with_wide_simd`] may use AVX2 (default `true`; process-wide). Tests turn it off
+/// to check that both paths give the same bits.
+pub fn set_wide_simd(enabled: bool) {
+    WIDE_SIMD.store(enabled, Ordering::Relaxed);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn run_avx2<R>(f: impl FnOnce() -> R) -> R {
+    f()
 }
 
 /// `Y = W·X + b·1ᵀ` into a preallocated `Y`.

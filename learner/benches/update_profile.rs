@@ -1,0 +1,27 @@
+//! One PPO update of the paper's shape on a synthetic rollout, for profilers and for checking
+//! that a speed-up changed no bit: prints a CRC-32 of the parameters and Adam moments after it.
+//!
+//! `valgrind --tool=callgrind --toggle-collect='*Ppo::update*' target/release/deps/update_profile-*`
+//! counts the instructions of the update alone (repeatable, unlike wall time on a shared
+//! machine). Arguments: `[updates] [threads]` (defaults 1 and 1).
+
+use quadgain_learner::{Ppo, PpoConfig};
+
+mod common;
+
+fn main() {
+    let mut args = std::env::args().skip(1).filter(|a| !a.starts_with("--"));
+    let updates: u32 = args.next().and_then(|a| a.parse().ok()).unwrap_or(1);
+    let threads: usize = args.next().and_then(|a| a.parse().ok()).unwrap_or(1);
+    let mut ppo = Ppo::new(PpoConfig::default()).expect("SPEC defaults are valid");
+    ppo.set_threads(threads);
+    let buffer = common::synthetic_rollout(&ppo);
+    for _ in 0..updates {
+        std::hint::black_box(ppo.update(&buffer));
+    }
+    let mut h = crc32fast::Hasher::new();
+    for x in ppo.params().iter().chain(&ppo.adam().state().m).chain(&ppo.adam().state().v) {
+        h.update(&x.to_bits().to_le_bytes());
+    }
+    println!("{updates} update(s) on {threads} thread(s): state crc32 {:08x}", h.finalize());
+}

@@ -80,6 +80,19 @@ impl Adam {
     /// # Panics
     /// If `params`, `grad` and the state differ in length.
     pub fn step(&mut self, params: &mut [f32], grad: &[f32]) {
+        self.step_split(params, grad, None);
+    }
+
+    /// [`Self::step`] with the element-wise work in two parts, `..split` and `split..`, on two
+    /// cores (`rayon::join`): the same bits, since every element is computed on its own.
+    ///
+    /// # Panics
+    /// As [`Self::step`], and if `split` exceeds the length.
+    pub fn step_parallel(&mut self, params: &mut [f32], grad: &[f32], split: usize) {
+        self.step_split(params, grad, Some(split));
+    }
+
+    fn step_split(&mut self, params: &mut [f32], grad: &[f32], split: Option<usize>) {
         let n = self.state.m.len();
         assert!(
             params.len() == n && grad.len() == n,
@@ -98,24 +111,36 @@ impl Adam {
         let b2 = c.beta2 as f32;
         let one_minus_b2 = (1.0 - c.beta2) as f32;
         let eps = c.eps as f32;
-        let (m, v) = (&mut self.state.m, &mut self.state.v);
+        let (m, v) = (&mut self.state.m[..], &mut self.state.v[..]);
         // Element-wise only, so 256-bit vectors give the same bits as scalar code (tested).
-        quadgain_protocol::mlp::with_wide_simd(
-            #[inline(always)]
-            || {
-                for (((p, &g), m), v) in params
-                    .iter_mut()
-                    .zip(grad)
-                    .zip(m.iter_mut())
-                    .zip(v.iter_mut())
-                {
-                    *m += one_minus_b1 * (g - *m);
-                    *v = b2 * *v + one_minus_b2 * g * g;
-                    let denom = v.sqrt() / bias2_sqrt + eps;
-                    *p -= step_size * *m / denom;
-                }
-            },
-        )
+        let part = |params: &mut [f32], grad: &[f32], m: &mut [f32], v: &mut [f32]| {
+            quadgain_protocol::mlp::with_wide_simd(
+                #[inline(always)]
+                || {
+                    for (((p, &g), m), v) in params
+                        .iter_mut()
+                        .zip(grad)
+                        .zip(m.iter_mut())
+                        .zip(v.iter_mut())
+                    {
+                        *m += one_minus_b1 * (g - *m);
+                        *v = b2 * *v + one_minus_b2 * g * g;
+                        let denom = v.sqrt() / bias2_sqrt + eps;
+                        *p -= step_size * *m / denom;
+                    }
+                },
+            )
+        };
+        match split {
+            None => part(params, grad, m, v),
+            Some(k) => {
+                let (p0, p1) = params.split_at_mut(k);
+                let (g0, g1) = grad.split_at(k);
+                let (m0, m1) = m.split_at_mut(k);
+                let (v0, v1) = v.split_at_mut(k);
+                rayon::join(|| part(p0, g0, m0, v0), || part(p1, g1, m1, v1));
+            }
+        }
     }
 }
 
@@ -166,7 +191,11 @@ mod tests {
                 .map(|i| {
                     let e = ((i * 7 + k * 3) % 12) as i32 - 8;
                     let sign = if (i + k) % 3 == 0 { -1.0 } else { 1.0 };
-                    if i % 17 == 0 { 0.0 } else { sign * 10f32.powi(e) * 1.37 }
+                    if i % 17 == 0 {
+                        0.0
+                    } else {
+                        sign * 10f32.powi(e) * 1.37
+                    }
                 })
                 .collect()
         };
@@ -188,9 +217,13 @@ mod tests {
                 let denom = v[i].sqrt() / bias2_sqrt + cfg.eps as f32;
                 q[i] -= step_size * m[i] / denom;
             }
-            let same = |a: &[f32], b: &[f32]| a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
+            let same =
+                |a: &[f32], b: &[f32]| a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
             assert!(same(&p, &q), "step {k}: parameters differ");
-            assert!(same(&adam.state().m, &m) && same(&adam.state().v, &v), "step {k}: moments");
+            assert!(
+                same(&adam.state().m, &m) && same(&adam.state().v, &v),
+                "step {k}: moments"
+            );
         }
     }
 

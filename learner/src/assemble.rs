@@ -64,14 +64,9 @@ pub fn assemble<'a>(
         for e in 0..f.n_envs {
             for t in 0..n_steps {
                 let r = &f.records[e * n_steps + t];
-                // The single-observation pass, compiled for 256-bit vectors where the CPU has
-                // them: the same bits as the actors' scalar build, about twice as fast.
-                let v = with_wide_simd(
-                    #[inline(always)]
-                    || value(params, &r.obs, scratch),
-                );
                 let done = r.done == 1;
-                buffer.store(env, t, &r.obs, &r.action, r.log_prob, v, r.reward, done);
+                // V(s) is filled in below, for all samples at once.
+                buffer.store(env, t, &r.obs, &r.action, r.log_prob, 0.0, r.reward, done);
                 if done {
                     let o = outcome_of(r.outcome);
                     match o {
@@ -92,5 +87,35 @@ pub fn assemble<'a>(
         buffer.n_envs(),
         "fragments fill every env of the buffer"
     );
+    rollout_values(buffer, params);
     counts
+}
+
+/// Samples per task of [`rollout_values`].
+const VALUE_CHUNK: usize = 512;
+
+/// `V(s)` of every stored observation with the single-observation pass (each value on its
+/// own, so the same bits however the work is split), in chunks on rayon's pool — two cores
+/// while the actors wait in sync mode — each compiled for 256-bit vectors where the CPU has
+/// them. Nothing is allocated per sample (a scratch per chunk lives on the stack).
+fn rollout_values(buffer: &mut RolloutBuffer, params: &[f32]) {
+    use rayon::prelude::*;
+    let (obs, values) = (&buffer.obs, &mut buffer.values);
+    values
+        .par_chunks_mut(VALUE_CHUNK)
+        .zip(obs.par_chunks(VALUE_CHUNK * OBS_DIM))
+        .for_each(|(v, o)| {
+            let mut scratch = ForwardScratch::new();
+            with_wide_simd(
+                #[inline(always)]
+                || {
+                    for (vi, oi) in v.iter_mut().zip(o.chunks_exact(OBS_DIM)) {
+                        let oi: &[f32; OBS_DIM] = oi
+                            .try_into()
+                            .expect("chunks_exact yields OBS_DIM-long observations");
+                        *vi = value(params, oi, &mut scratch);
+                    }
+                },
+            )
+        });
 }

@@ -41,6 +41,25 @@ pub struct UpdateStats {
     pub grad_norm: f64,
 }
 
+impl UpdateStats {
+    /// The statistics logged for an update skipped by `run.bench_collect_only`: all zero.
+    pub fn skipped() -> Self {
+        Self {
+            entropy_loss: 0.0,
+            policy_gradient_loss: 0.0,
+            value_loss: 0.0,
+            approx_kl: 0.0,
+            clip_fraction: 0.0,
+            loss: 0.0,
+            explained_variance: 0.0,
+            std: 0.0,
+            learning_rate: 0.0,
+            n_updates: 0,
+            grad_norm: 0.0,
+        }
+    }
+}
+
 /// Why a learner could not be built from a checkpoint.
 #[derive(Debug, thiserror::Error)]
 pub enum PpoError {
@@ -132,6 +151,13 @@ impl Ppo {
         self.parallel = threads >= 2;
     }
 
+    /// **Benchmark only** (`run.bench_collect_only`): counts an update without changing
+    /// anything else, so the policy version advances and actors keep collecting.
+    pub fn skip_update_for_bench(&mut self) {
+        self.updates_done += 1;
+        self.epochs_done += self.config.n_epochs as u64;
+    }
+
     /// The configuration.
     pub fn config(&self) -> &PpoConfig {
         &self.config
@@ -204,7 +230,13 @@ impl Ppo {
                         .loss_and_grad(&self.params, &self.mb, &self.coefs, &mut self.grad)
                 };
                 let norm = clip_grad_norm(&mut self.grad, max_norm);
-                self.adam.step(&mut self.params, &self.grad);
+                if self.parallel {
+                    // The policy's and the value network's parameters on one core each.
+                    let split = LAYOUT.value.w1.offset;
+                    self.adam.step_parallel(&mut self.params, &self.grad, split);
+                } else {
+                    self.adam.step(&mut self.params, &self.grad);
+                }
                 ent += f64::from(t.entropy_loss);
                 pg += f64::from(t.policy_loss);
                 vl += f64::from(t.value_loss);
@@ -380,7 +412,10 @@ mod tests {
         let (narrow, wide) = (run(false), run(true));
         assert_eq!(narrow.3, wide.3, "statistics differ");
         assert!(narrow.0 == wide.0, "parameters differ");
-        assert!(narrow.1 == wide.1 && narrow.2 == wide.2, "Adam moments differ");
+        assert!(
+            narrow.1 == wide.1 && narrow.2 == wide.2,
+            "Adam moments differ"
+        );
     }
 
     #[test]

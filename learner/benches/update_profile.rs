@@ -20,8 +20,16 @@ fn main() {
         std::hint::black_box(ppo.update(&buffer));
     }
     let mut h = crc32fast::Hasher::new();
-    for x in ppo.params().iter().chain(&ppo.adam().state().m).chain(&ppo.adam().state().v) {
+    for x in ppo
+        .params()
+        .iter()
+        .chain(&ppo.adam().state().m)
+        .chain(&ppo.adam().state().v)
+    {
         h.update(&x.to_bits().to_le_bytes());
     }
-    println!("{updates} update(s) on {threads} thread(s): state crc32 {:08x}", h.finalize());
+    println!(
+        "{updates} update(s) on {threads} thread(s): state crc32 {:08x}",
+        h.finalize()
+    );
 }

@@ -66,6 +66,12 @@ pub struct RunSection {
     /// (stopped or hung: alive, but not delivering); it joins again when it resumes. The
     /// learner checks every 0.5 s. Default 2.
     pub stall_timeout_s: f64,
+    /// **Benchmark only.** The learner receives and validates every fragment as usual but
+    /// skips values, GAE, the PPO update and checkpoints: it only advances the policy
+    /// version and broadcasts the unchanged weights, so the run measures the actors'
+    /// collection rate through the real processes and IPC (`deploy/bench.sh`). The run
+    /// trains nothing. Default `false`.
+    pub bench_collect_only: bool,
 }
 
 impl Default for RunSection {
@@ -79,6 +85,7 @@ impl Default for RunSection {
             join_grace_s: 5.0,
             learner_threads: 0,
             stall_timeout_s: 2.0,
+            bench_collect_only: false,
         }
     }
 }

@@ -609,6 +609,22 @@ impl Learner {
             .iter()
             .map(|f| (current - f.header.msg.policy_version) as f64)
             .sum();
+        if self.opts.config.run.bench_collect_only {
+            // Benchmark only: the fragments were received and validated; nothing is trained.
+            let samples = round.iter().map(|f| f.records.len()).sum();
+            self.ppo.skip_update_for_bench();
+            for f in round {
+                self.pool.push(f.records);
+            }
+            self.times.assemble_s += t_assemble.elapsed().as_secs_f64();
+            let lag = lag_sum / n_fragments as f64;
+            return (
+                UpdateStats::skipped(),
+                samples,
+                lag,
+                OutcomeCounts::default(),
+            );
+        }
         let fragments = round.iter().map(|f| FragmentRef {
             n_envs: f.header.n_envs as usize,
             records: &f.records,
@@ -820,7 +836,9 @@ pub fn run_learner(
             m.waiting_since = wait_start;
         }
         let t_io = Instant::now();
-        latest_ckpt = l.write_checkpoints()?;
+        if !l.opts.config.run.bench_collect_only {
+            latest_ckpt = l.write_checkpoints()?;
+        }
         let update = l.ppo.policy_version();
         let window = update
             .is_multiple_of(l.opts.config.ppo.monitor_window_updates as u64)

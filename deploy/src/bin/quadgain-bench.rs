@@ -1,9 +1,12 @@
 //! `quadgain-bench`: the end-to-end figures behind `deploy/bench.sh` — the paper run (sync and
-//! async) with its time breakdown and CPU use, and a scaling table over actor and env counts —
-//! as Markdown.
+//! async) with its time breakdown and CPU use, a scaling table over actor and env counts (full
+//! training, and collection alone), and a long run's memory — as Markdown.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::time::Duration;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use clap::Parser;
@@ -23,9 +26,19 @@ struct Args {
     /// Updates per configuration of the scaling table, 1..=100.
     #[arg(long, default_value_t = 4)]
     scaling_updates: u64,
-    /// Skip the scaling table.
+    /// Skip the scaling tables.
     #[arg(long)]
     no_scaling: bool,
+    /// Updates per configuration of the collection-only table (`run.bench_collect_only`),
+    /// 2..=1000.
+    #[arg(long, default_value_t = 30)]
+    collect_updates: u64,
+    /// The memory run trains this many times the paper's steps, 0..=100 (0 = no memory run).
+    #[arg(long, default_value_t = 10)]
+    memory_factor: u64,
+    /// A line of `cargo bench --bench ppo -- --ratio-only` output to include (bench.sh).
+    #[arg(long)]
+    update_ratio_line: Option<String>,
 }
 
 /// CPU time and peak RSS of this process's reaped children, from getrusage(RUSAGE_CHILDREN).
@@ -39,15 +52,119 @@ fn children_usage() -> (Duration, u64) {
     (tv(ru.ru_utime) + tv(ru.ru_stime), ru.ru_maxrss as u64)
 }
 
+/// One child process of the bench as sampled from `/proc`.
+#[derive(Debug, Clone)]
+struct Proc {
+    /// `comm` of the process (`quadgain-learne`, `quadgain-actor`; 15 characters at most).
+    name: String,
+    /// utime + stime at the last sample, s.
+    cpu_s: f64,
+    /// (seconds since the sampler started, resident set KiB) per sample.
+    rss: Vec<(f64, u64)>,
+}
+
+/// Samples every child of this process (the launcher's learner and actors, the evaluation)
+/// every `interval`: CPU time and resident set from `/proc/PID/stat` and `/proc/PID/statm`.
+struct Sampler {
+    stop: Arc<AtomicBool>,
+    handle: std::thread::JoinHandle<BTreeMap<i32, Proc>>,
+}
+
+impl Sampler {
+    fn start(interval: Duration) -> Self {
+        let stop = Arc::new(AtomicBool::new(false));
+        let flag = stop.clone();
+        let handle = std::thread::spawn(move || {
+            let t0 = Instant::now();
+            let mut procs = BTreeMap::new();
+            // SAFETY: sysconf only reads configuration values.
+            let (tick, page_kib) = unsafe {
+                (
+                    libc::sysconf(libc::_SC_CLK_TCK).max(1) as f64,
+                    (libc::sysconf(libc::_SC_PAGESIZE).max(1024) / 1024) as u64,
+                )
+            };
+            while !flag.load(Ordering::Relaxed) {
+                sample(&mut procs, t0.elapsed().as_secs_f64(), tick, page_kib);
+                std::thread::sleep(interval);
+            }
+            procs
+        });
+        Self { stop, handle }
+    }
+
+    fn finish(self) -> BTreeMap<i32, Proc> {
+        self.stop.store(true, Ordering::Relaxed);
+        self.handle.join().unwrap_or_default()
+    }
+}
+
+fn sample(procs: &mut BTreeMap<i32, Proc>, t: f64, tick: f64, page_kib: u64) {
+    let Ok(tasks) = std::fs::read_dir("/proc/self/task") else {
+        return;
+    };
+    for task in tasks.flatten() {
+        let Ok(children) = std::fs::read_to_string(task.path().join("children")) else {
+            continue;
+        };
+        for pid in children
+            .split_whitespace()
+            .filter_map(|p| p.parse::<i32>().ok())
+        {
+            let (Ok(stat), Ok(statm)) = (
+                std::fs::read_to_string(format!("/proc/{pid}/stat")),
+                std::fs::read_to_string(format!("/proc/{pid}/statm")),
+            ) else {
+                continue;
+            };
+            // comm is in parentheses and may hold spaces; fields after it start at `state`.
+            let (Some(open), Some(close)) = (stat.find('('), stat.rfind(')')) else {
+                continue;
+            };
+            let name = stat[open + 1..close].to_owned();
+            let rest: Vec<&str> = stat[close + 1..].split_whitespace().collect();
+            let ticks = |i: usize| rest.get(i).and_then(|v| v.parse::<u64>().ok()).unwrap_or(0);
+            // utime and stime are fields 14 and 15 of stat, i.e. 11 and 12 after `comm`.
+            let cpu_s = (ticks(11) + ticks(12)) as f64 / tick;
+            let rss_kib = statm
+                .split_whitespace()
+                .nth(1)
+                .and_then(|v| v.parse::<u64>().ok())
+                .unwrap_or(0)
+                * page_kib;
+            let p = procs.entry(pid).or_insert_with(|| Proc {
+                name: String::new(),
+                cpu_s: 0.0,
+                rss: Vec::new(),
+            });
+            // The newest name: a first sample may see the forked launcher before its exec.
+            p.name = name;
+            p.cpu_s = p.cpu_s.max(cpu_s);
+            if rss_kib > 0 {
+                p.rss.push((t, rss_kib));
+            }
+        }
+    }
+}
+
 struct Outcome {
     train_s: f64,
     /// Largest peak RSS of any child so far (getrusage reports the maximum), KiB.
     max_rss_kib: u64,
+    /// CPU time of every process of the training (learner and actors, exact, from
+    /// getrusage(RUSAGE_CHILDREN) once they are reaped) over the training wall time, %.
     cpu_pct: f64,
+    /// The learner's and the actors' share of that, from the /proc samples (%, approximate:
+    /// each process's last sample is up to one interval before it exits).
+    learner_cpu_pct: f64,
+    actors_cpu_pct: f64,
     env_steps: u64,
     updates: u64,
     summary: serde_json::Value,
+    /// metrics.jsonl, one value per update.
+    metrics: Vec<serde_json::Value>,
     eval: Option<serde_json::Value>,
+    procs: BTreeMap<i32, Proc>,
 }
 
 async fn run(
@@ -56,21 +173,25 @@ async fn run(
     config: RunConfig,
     evaluate: bool,
     bin_dir: &Path,
+    interval: Duration,
 ) -> Result<Outcome> {
     let run_dir = work.join(name);
     let _ = std::fs::remove_dir_all(&run_dir);
     let (cpu0, _) = children_usage();
+    let sampler = Sampler::start(interval);
+    // Training only: the evaluation runs below, after the CPU time is taken.
     let out = launch(LaunchConfig {
         run_id: quadgain_deploy::run_id::run_id_for_dir(&run_dir),
         run_dir: run_dir.clone(),
         config,
         resume: false,
         bin_dir: bin_dir.to_path_buf(),
-        evaluate,
+        evaluate: false,
         restart_actors: false,
     })
     .await
     .with_context(|| format!("run {name}"))?;
+    let procs = sampler.finish();
     let (cpu1, max_rss_kib) = children_usage();
     let read = |f: &str| -> Result<serde_json::Value> {
         let p = run_dir.join(f);
@@ -78,23 +199,91 @@ async fn run(
             std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
         Ok(serde_json::from_str(&text)?)
     };
+    let eval = if evaluate {
+        // What the launcher runs after training (without the plots).
+        let status = std::process::Command::new(bin_dir.join("quadgain-eval"))
+            .arg("--checkpoint")
+            .arg(run_dir.join("checkpoints").join("latest.ckpt"))
+            .arg("--json")
+            .arg(run_dir.join("eval.json"))
+            .stdout(std::process::Stdio::null())
+            .status()
+            .context("running quadgain-eval")?;
+        anyhow::ensure!(status.success(), "quadgain-eval failed: {status}");
+        Some(read("eval.json")?)
+    } else {
+        None
+    };
     let summary = read("summary.json")?;
-    // CPU over the training: every child's CPU time (learner, actors, and the evaluation when
-    // it ran) over the training wall time.
+    let metrics_path = run_dir.join("metrics.jsonl");
+    let metrics = std::fs::read_to_string(&metrics_path)
+        .with_context(|| format!("reading {}", metrics_path.display()))?
+        .lines()
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .collect();
     let cpu_s = (cpu1 - cpu0).as_secs_f64();
+    let share = |prefix: &str| {
+        100.0
+            * procs
+                .values()
+                .filter(|p| p.name.starts_with(prefix))
+                .map(|p| p.cpu_s)
+                .sum::<f64>()
+            / out.train_s.max(1e-9)
+    };
     Ok(Outcome {
         train_s: out.train_s,
         max_rss_kib,
-        cpu_pct: 100.0 * cpu_s / (out.train_s + out.eval_s).max(1e-9),
+        cpu_pct: 100.0 * cpu_s / out.train_s.max(1e-9),
+        learner_cpu_pct: share("quadgain-learn"),
+        actors_cpu_pct: share("quadgain-actor"),
         env_steps: summary["env_steps"].as_u64().unwrap_or(0),
         updates: summary["updates"].as_u64().unwrap_or(0),
-        eval: if evaluate {
-            read("eval.json").ok()
-        } else {
-            None
-        },
+        eval,
         summary,
+        metrics,
+        procs,
     })
+}
+
+/// Steady-state env steps/s from metrics.jsonl: steps between the first and the last update
+/// over the wall time between them (start-up and joining excluded); the whole run's rate
+/// if there is only one update.
+fn steady_rate(o: &Outcome) -> f64 {
+    let at = |m: &serde_json::Value| {
+        (
+            m["env_steps"].as_f64().unwrap_or(f64::NAN),
+            m["wall_s"].as_f64().unwrap_or(f64::NAN),
+        )
+    };
+    match (o.metrics.first(), o.metrics.last()) {
+        (Some(a), Some(b)) if o.metrics.len() > 1 => {
+            let ((s0, t0), (s1, t1)) = (at(a), at(b));
+            (s1 - s0) / (t1 - t0)
+        }
+        _ => o.env_steps as f64 / o.train_s,
+    }
+}
+
+/// The smallest ΔISE reduction over the trajectories, % (positive = better than baseline).
+fn worst_reduction(e: &Option<serde_json::Value>) -> f64 {
+    e.as_ref()
+        .and_then(|e| e["trajectories"].as_array())
+        .map(|ts| {
+            ts.iter()
+                .flat_map(|t| {
+                    [
+                        -t["ise_change_pct"].as_f64().unwrap_or(f64::NAN),
+                        -t["itse_change_pct"].as_f64().unwrap_or(f64::NAN),
+                    ]
+                })
+                .fold(f64::INFINITY, f64::min)
+        })
+        .unwrap_or(f64::NAN)
+}
+
+fn met(ok: bool) -> &'static str {
+    if ok { "met" } else { "**missed**" }
 }
 
 fn breakdown_rows(s: &serde_json::Value) -> String {
@@ -140,50 +329,117 @@ fn eval_cell(e: &Option<serde_json::Value>) -> String {
         .unwrap_or_default()
 }
 
+/// `ppo.n_envs = n·k` environments of `n` actors, `steps` steps per env in total.
+fn scaled(n: usize, k: usize, updates: u64) -> RunConfig {
+    let mut cfg = RunConfig::default();
+    cfg.run.actors = n;
+    cfg.run.envs_per_actor = k;
+    cfg.ppo.n_envs = n * k;
+    cfg.ppo.total_timesteps = updates * (n * k * cfg.ppo.n_steps) as u64;
+    cfg
+}
+
 async fn report(args: &Args, work: &Path, bin_dir: &Path) -> Result<String> {
-    let mut md = format!(
+    let mut head = format!(
         "Measured {} on {} ({} cores) by `deploy/bench.sh`.\n\n",
         humantime::format_rfc3339_seconds(std::time::SystemTime::now()),
         cpu_model(),
         std::thread::available_parallelism().map_or(0, |n| n.get())
     );
-    md += "| paper run (245 760 steps, 3 actors) | training s | vs SB3 109 s | CPU | peak RSS learner / largest process | ΔISE waypoints / circle / figure_eight % |\n|---|---|---|---|---|---|\n";
-    let mut sync_summary = None;
+    let mut targets = String::from("| target (issue 5) | measured | |\n|---|---|---|\n");
+    let mut md = String::from(
+        "## Paper run\n\n`deploy/run-local.sh` with `deploy/paper.toml` (3 actors, 245 760 steps); CPU is the \
+         learner's and actors' utime + stime over the training wall time (evaluation excluded).\n\n\
+         | paper run | training s | vs SB3 109 s | CPU (all processes) | learner / actors CPU | peak RSS learner / largest process | ΔISE waypoints / circle / figure_eight % |\n\
+         |---|---|---|---|---|---|---|\n",
+    );
+    let mut paper = Vec::new();
     for mode in [Mode::Sync, Mode::Async] {
         let mut cfg = RunConfig::default();
         cfg.run.mode = mode;
         let name = format!("paper-{mode:?}").to_lowercase();
-        let o = run(&name, work, cfg, true, bin_dir).await?;
+        let o = run(&name, work, cfg, true, bin_dir, Duration::from_millis(100)).await?;
         md += &format!(
-            "| {mode:?} | {:.2} | {:.1}× | {:.0} % | {:.1} / {:.1} MiB | {} |\n",
+            "| {mode:?} | {:.2} | {:.1}× | {:.0} % | {:.0} % / {:.0} % | {:.1} / {:.1} MiB | {} |\n",
             o.train_s,
             109.0 / o.train_s,
             o.cpu_pct,
+            o.learner_cpu_pct,
+            o.actors_cpu_pct,
             o.summary["peak_rss_kib"].as_f64().unwrap_or(f64::NAN) / 1024.0,
             o.max_rss_kib as f64 / 1024.0,
             eval_cell(&o.eval)
         );
-        if mode == Mode::Sync {
-            sync_summary = Some(o.summary);
-        }
+        paper.push(o);
     }
-    if let Some(s) = &sync_summary {
-        md += "\nWhere the sync paper run's learner time goes:\n\n";
-        md += &breakdown_rows(s);
+    let (sync, asy) = (&paper[0], &paper[1]);
+    md += "\nWhere the sync paper run's learner time goes:\n\n";
+    md += &breakdown_rows(&sync.summary);
+    md += "\nThe async run's:\n\n";
+    md += &breakdown_rows(&asy.summary);
+    targets += &format!(
+        "| 1. paper run ≥ 20× SB3 (109 s), aim 40× | sync {:.2} s = {:.1}× | {} |\n",
+        sync.train_s,
+        109.0 / sync.train_s,
+        met(109.0 / sync.train_s >= 20.0)
+    );
+    if let Some(line) = &args.update_ratio_line {
+        md += &format!(
+            "\n## PPO update\n\n`cargo bench -p quadgain-learner --bench ppo -- --ratio-only` (plain timer, one run):\n\n> {}\n",
+            line.trim()
+        );
+        let ratio = line
+            .split("efficiency ratio ")
+            .nth(1)
+            .and_then(|r| r.split(';').next())
+            .and_then(|r| r.trim().parse::<f64>().ok())
+            .unwrap_or(f64::NAN);
+        targets += &format!(
+            "| 2. update ≥ 0.5 × the 64³ gemm's GFLOP/s, one core | {ratio:.2} | {} |\n",
+            met(ratio >= 0.5)
+        );
     }
+    let b_wait = |o: &Outcome| {
+        o.summary["breakdown"]["wait_s"]
+            .as_f64()
+            .unwrap_or(f64::NAN)
+    };
+    targets += &format!(
+        "| 4. async ≥ 180 % CPU | {:.0} % (sync {:.0} %) | {} |\n\
+         | 4. async faster than sync | {:.2} s vs {:.2} s (learner waited {:.2} vs {:.2} s) | {} |\n\
+         | 4. async learning result ≥ 40 % on every trajectory (ISE and ITSE) | worst {:.1} % (sync {:.1} %) | {} |\n",
+        asy.cpu_pct,
+        sync.cpu_pct,
+        met(asy.cpu_pct >= 180.0),
+        asy.train_s,
+        sync.train_s,
+        b_wait(asy),
+        b_wait(sync),
+        met(asy.train_s < sync.train_s),
+        worst_reduction(&asy.eval),
+        worst_reduction(&sync.eval),
+        met(worst_reduction(&asy.eval) >= 40.0)
+    );
+    let ipc = sync.summary["breakdown"]["ipc_share_pct"]
+        .as_f64()
+        .unwrap_or(f64::NAN);
+    targets += &format!(
+        "| 5. IPC < 1 % of a run | {ipc:.2} % | {} |\n",
+        met(ipc < 1.0)
+    );
+
     if !args.no_scaling {
         md += &format!(
-            "\nScaling ({} updates of 2048 steps per env, sync):\n\n| actors | envs/actor | env steps/s | updates/s | CPU |\n|---|---|---|---|---|\n",
+            "\n## Scaling\n\nTraining ({} updates of 2048 steps per env, sync, update on 2 threads): env steps/s \
+             and updates/s over the training wall time (start-up included).\n\n\
+             | actors | envs/actor | env steps/s | updates/s | CPU |\n|---|---|---|---|---|\n",
             args.scaling_updates
         );
         for k in [1usize, 4] {
             for n in [1usize, 2, 3, 4, 6, 8] {
-                let mut cfg = RunConfig::default();
-                cfg.run.actors = n;
-                cfg.run.envs_per_actor = k;
-                cfg.ppo.n_envs = n * k;
-                cfg.ppo.total_timesteps = args.scaling_updates * (n * k * 2048) as u64;
-                let o = run(&format!("scale-{n}x{k}"), work, cfg, false, bin_dir).await?;
+                let cfg = scaled(n, k, args.scaling_updates);
+                let name = format!("scale-{n}x{k}");
+                let o = run(&name, work, cfg, false, bin_dir, Duration::from_millis(200)).await?;
                 md += &format!(
                     "| {n} | {k} | {:.0} | {:.2} | {:.0} % |\n",
                     o.env_steps as f64 / o.train_s,
@@ -192,8 +448,102 @@ async fn report(args: &Args, work: &Path, bin_dir: &Path) -> Result<String> {
                 );
             }
         }
+        md += &format!(
+            "\nCollection alone ({} rounds per configuration, async, `run.bench_collect_only = true`: the \
+             real actor processes collect and publish, the learner receives and validates every fragment \
+             and answers with the next policy version at once, without values, update or checkpoints). \
+             env steps/s between the first and the last round:\n\n\
+             | actors | envs/actor | env steps/s | vs 1 actor | vs the best of its column | CPU | stale fragments |\n\
+             |---|---|---|---|---|---|---|\n",
+            args.collect_updates
+        );
+        for k in [1usize, 4] {
+            let mut rows = Vec::new();
+            for n in [1usize, 2, 3, 4, 6, 8] {
+                let mut cfg = scaled(n, k, args.collect_updates);
+                cfg.run.mode = Mode::Async;
+                cfg.run.bench_collect_only = true;
+                let name = format!("collect-{n}x{k}");
+                let o = run(&name, work, cfg, false, bin_dir, Duration::from_millis(200)).await?;
+                rows.push((
+                    n,
+                    steady_rate(&o),
+                    o.cpu_pct,
+                    o.summary["fragments_stale"].as_u64(),
+                ));
+            }
+            let one = rows[0].1;
+            let peak = rows.iter().map(|r| r.1).fold(0.0, f64::max);
+            for (n, rate, cpu, stale) in &rows {
+                md += &format!(
+                    "| {n} | {k} | {rate:.0} | {:.2}× | {:.0} % | {cpu:.0} % | {} |\n",
+                    rate / one,
+                    100.0 * rate / peak,
+                    stale.map_or("—".to_owned(), |s| s.to_string())
+                );
+            }
+            let two = rows[1].1 / one;
+            let eight = rows[5].1 / peak;
+            targets += &format!(
+                "| 3. collection 1 → 2 actors ≥ 1.8×, {k} env(s)/actor | {two:.2}× | {} |\n\
+                 | 3. collection at 8 actors ≥ 90 % of the peak, {k} env(s)/actor | {:.0} % | {} |\n",
+                met(two >= 1.8),
+                100.0 * eight,
+                met(eight >= 0.9)
+            );
+        }
     }
-    Ok(md)
+
+    if args.memory_factor > 0 {
+        let mut cfg = RunConfig::default();
+        cfg.ppo.total_timesteps *= args.memory_factor;
+        let o = run(
+            "memory",
+            work,
+            cfg,
+            false,
+            bin_dir,
+            Duration::from_millis(500),
+        )
+        .await?;
+        md += &format!(
+            "\n## Memory\n\nA sync paper run of {}× the steps ({} updates, {:.1} s): resident set of every process, \
+             sampled every 0.5 s from `/proc/PID/statm`; \"after warm-up\" is the first sample after a tenth \
+             of the process's life.\n\n\
+             | process | after warm-up MiB | last MiB | peak MiB | growth |\n|---|---|---|---|---|\n",
+            args.memory_factor, o.updates, o.train_s
+        );
+        let mut worst: f64 = 0.0;
+        for (pid, p) in &o.procs {
+            let (Some(&(t0, _)), Some(&(t1, last))) = (p.rss.first(), p.rss.last()) else {
+                continue;
+            };
+            let warm = p
+                .rss
+                .iter()
+                .find(|(t, _)| *t >= t0 + 0.1 * (t1 - t0))
+                .map_or(last, |&(_, r)| r);
+            let peak = p.rss.iter().map(|r| r.1).max().unwrap_or(0);
+            let growth = 100.0 * (last as f64 - warm as f64) / warm.max(1) as f64;
+            worst = worst.max(growth);
+            md += &format!(
+                "| {} ({pid}) | {:.1} | {:.1} | {:.1} | {growth:+.1} % |\n",
+                p.name,
+                warm as f64 / 1024.0,
+                last as f64 / 1024.0,
+                peak as f64 / 1024.0
+            );
+        }
+        targets += &format!(
+            "| 6. no memory growth over a {}× run (last vs after warm-up ≤ +2 %) | worst {worst:+.1} % | {} |\n",
+            args.memory_factor,
+            met(worst <= 2.0)
+        );
+    }
+    head += "## Targets\n\n";
+    head += &targets;
+    head += "\n";
+    Ok(head + &md)
 }
 
 fn cpu_model() -> String {
@@ -210,6 +560,18 @@ fn cpu_model() -> String {
 
 fn main() -> Result<()> {
     let args = Args::parse();
+    if !(2..=1000).contains(&args.collect_updates) {
+        anyhow::bail!(
+            "--collect-updates {} is out of range: allowed 2..=1000",
+            args.collect_updates
+        );
+    }
+    if args.memory_factor > 100 {
+        anyhow::bail!(
+            "--memory-factor {} is out of range: allowed 0..=100",
+            args.memory_factor
+        );
+    }
     if !(1..=100).contains(&args.scaling_updates) {
         anyhow::bail!(
             "--scaling-updates {} is out of range: allowed 1..=100",

@@ -31,4 +31,3 @@ pub fn synthetic_rollout(ppo: &Ppo) -> RolloutBuffer {
     b.compute_returns_and_advantages(c.gamma, c.gae_lambda);
     b
 }
-

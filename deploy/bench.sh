@@ -2,7 +2,8 @@
 # End-to-end benchmarks: the paper run (sync and async) with its time breakdown and CPU use, the
 # PPO update against a 64³ gemm, a scaling table over 1, 2, 3, 4, 6, 8 actors × 1 and 4 envs per
 # actor (training, and collection alone), and a long run's memory. Writes the Markdown report to
-# docs/performance.md (and stdout); arguments go to quadgain-bench (--help). Component
+# docs/performance.md (and stdout) and copies its targets and scaling tables into README.md
+# between the bench markers; arguments go to quadgain-bench (--help). Component
 # benchmarks are criterion's:
 #   cargo bench -p quadgain-actor --bench env;  cargo bench -p quadgain-learner --bench ppo
 set -euo pipefail
@@ -13,4 +14,4 @@ cargo build --release --quiet --manifest-path "$root/Cargo.toml" --bins >&2
 ratio="$(cargo bench --quiet --manifest-path "$root/Cargo.toml" -p quadgain-learner --bench ppo \
   -- --ratio-only 2>/dev/null | grep 'efficiency ratio')"
 exec "$root/target/release/quadgain-bench" --out "$root/docs/performance.md" \
-  --update-ratio-line "$ratio" "$@"
+  --readme "$root/README.md" --update-ratio-line "$ratio" "$@"

@@ -190,8 +190,8 @@ mod tests {
             (0..n)
                 .map(|i| {
                     let e = ((i * 7 + k * 3) % 12) as i32 - 8;
-                    let sign = if (i + k) % 3 == 0 { -1.0 } else { 1.0 };
-                    if i % 17 == 0 {
+                    let sign = if (i + k).is_multiple_of(3) { -1.0 } else { 1.0 };
+                    if i.is_multiple_of(17) {
                         0.0
                     } else {
                         sign * 10f32.powi(e) * 1.37

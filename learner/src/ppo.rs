@@ -419,6 +419,18 @@ mod tests {
     }
 
     #[test]
+    fn a_skipped_update_advances_the_version_and_changes_nothing_else() {
+        let mut ppo = Ppo::new(small()).expect("valid config");
+        let (params, step) = (ppo.params().to_vec(), ppo.adam().state().step);
+        ppo.skip_update_for_bench();
+        ppo.skip_update_for_bench();
+        assert_eq!(ppo.policy_version(), 2);
+        assert_eq!(ppo.params(), &params[..]);
+        assert_eq!(ppo.adam().state().step, step);
+        assert_eq!(ppo.checkpoint(0).header.update_index, 2);
+    }
+
+    #[test]
     fn two_threads_give_bit_identical_updates() {
         let mut a = Ppo::new(small()).expect("valid config");
         let mut b = Ppo::new(small()).expect("valid config");

@@ -31,7 +31,7 @@ struct Args {
     no_scaling: bool,
     /// Updates per configuration of the collection-only table (`run.bench_collect_only`),
     /// 2..=1000.
-    #[arg(long, default_value_t = 30)]
+    #[arg(long, default_value_t = 100)]
     collect_updates: u64,
     /// The memory run trains this many times the paper's steps, 0..=100 (0 = no memory run).
     #[arg(long, default_value_t = 10)]
@@ -39,6 +39,28 @@ struct Args {
     /// A line of `cargo bench --bench ppo -- --ratio-only` output to include (bench.sh).
     #[arg(long)]
     update_ratio_line: Option<String>,
+    /// Also copy the date line, the targets table and the scaling tables into FILE (the
+    /// README), replacing what stands between `<!-- bench:begin -->` and `<!-- bench:end -->`.
+    #[arg(long)]
+    readme: Option<PathBuf>,
+}
+
+const BEGIN: &str = "<!-- bench:begin -->";
+const END: &str = "<!-- bench:end -->";
+
+/// `text` with the part between the markers replaced by `block`.
+fn splice(text: &str, block: &str) -> Result<String> {
+    let (Some(a), Some(b)) = (text.find(BEGIN), text.find(END)) else {
+        anyhow::bail!("the README has no {BEGIN} … {END} markers");
+    };
+    anyhow::ensure!(a < b, "{END} comes before {BEGIN}");
+    Ok(format!("{}{BEGIN}\n{block}\n{}", &text[..a], &text[b..]))
+}
+
+/// The report, and the part of it that goes into the README.
+struct Report {
+    md: String,
+    readme: String,
 }
 
 /// CPU time and peak RSS of this process's reaped children, from getrusage(RUSAGE_CHILDREN).
@@ -149,7 +171,7 @@ fn sample(procs: &mut BTreeMap<i32, Proc>, t: f64, tick: f64, page_kib: u64) {
 
 struct Outcome {
     train_s: f64,
-    /// Largest peak RSS of any child so far (getrusage reports the maximum), KiB.
+    /// Largest resident set sampled of any process of the run, KiB.
     max_rss_kib: u64,
     /// CPU time of every process of the training (learner and actors, exact, from
     /// getrusage(RUSAGE_CHILDREN) once they are reaped) over the training wall time, %.
@@ -192,7 +214,14 @@ async fn run(
     .await
     .with_context(|| format!("run {name}"))?;
     let procs = sampler.finish();
-    let (cpu1, max_rss_kib) = children_usage();
+    let (cpu1, _) = children_usage();
+    // From the samples: getrusage's maximum would include whatever ran before the bench
+    // (bash.sh's cargo, reaped by the same process before its exec).
+    let max_rss_kib = procs
+        .values()
+        .flat_map(|p| p.rss.iter().map(|r| r.1))
+        .max()
+        .unwrap_or(0);
     let read = |f: &str| -> Result<serde_json::Value> {
         let p = run_dir.join(f);
         let text =
@@ -339,7 +368,7 @@ fn scaled(n: usize, k: usize, updates: u64) -> RunConfig {
     cfg
 }
 
-async fn report(args: &Args, work: &Path, bin_dir: &Path) -> Result<String> {
+async fn report(args: &Args, work: &Path, bin_dir: &Path) -> Result<Report> {
     let mut head = format!(
         "Measured {} on {} ({} cores) by `deploy/bench.sh`.\n\n",
         humantime::format_rfc3339_seconds(std::time::SystemTime::now()),
@@ -347,6 +376,7 @@ async fn report(args: &Args, work: &Path, bin_dir: &Path) -> Result<String> {
         std::thread::available_parallelism().map_or(0, |n| n.get())
     );
     let mut targets = String::from("| target (issue 5) | measured | |\n|---|---|---|\n");
+    let mut scaling = String::new();
     let mut md = String::from(
         "## Paper run\n\n`deploy/run-local.sh` with `deploy/paper.toml` (3 actors, 245 760 steps); CPU is the \
          learner's and actors' utime + stime over the training wall time (evaluation excluded).\n\n\
@@ -429,8 +459,8 @@ async fn report(args: &Args, work: &Path, bin_dir: &Path) -> Result<String> {
     );
 
     if !args.no_scaling {
-        md += &format!(
-            "\n## Scaling\n\nTraining ({} updates of 2048 steps per env, sync, update on 2 threads): env steps/s \
+        scaling += &format!(
+            "\nTraining ({} updates of 2048 steps per env, sync, update on 2 threads): env steps/s \
              and updates/s over the training wall time (start-up included).\n\n\
              | actors | envs/actor | env steps/s | updates/s | CPU |\n|---|---|---|---|---|\n",
             args.scaling_updates
@@ -440,7 +470,7 @@ async fn report(args: &Args, work: &Path, bin_dir: &Path) -> Result<String> {
                 let cfg = scaled(n, k, args.scaling_updates);
                 let name = format!("scale-{n}x{k}");
                 let o = run(&name, work, cfg, false, bin_dir, Duration::from_millis(200)).await?;
-                md += &format!(
+                scaling += &format!(
                     "| {n} | {k} | {:.0} | {:.2} | {:.0} % |\n",
                     o.env_steps as f64 / o.train_s,
                     o.updates as f64 / o.train_s,
@@ -448,7 +478,7 @@ async fn report(args: &Args, work: &Path, bin_dir: &Path) -> Result<String> {
                 );
             }
         }
-        md += &format!(
+        scaling += &format!(
             "\nCollection alone ({} rounds per configuration, async, `run.bench_collect_only = true`: the \
              real actor processes collect and publish, the learner receives and validates every fragment \
              and answers with the next policy version at once, without values, update or checkpoints). \
@@ -475,7 +505,7 @@ async fn report(args: &Args, work: &Path, bin_dir: &Path) -> Result<String> {
             let one = rows[0].1;
             let peak = rows.iter().map(|r| r.1).fold(0.0, f64::max);
             for (n, rate, cpu, stale) in &rows {
-                md += &format!(
+                scaling += &format!(
                     "| {n} | {k} | {rate:.0} | {:.2}× | {:.0} % | {cpu:.0} % | {} |\n",
                     rate / one,
                     100.0 * rate / peak,
@@ -494,6 +524,10 @@ async fn report(args: &Args, work: &Path, bin_dir: &Path) -> Result<String> {
         }
     }
 
+    if !scaling.is_empty() {
+        md += "\n## Scaling\n";
+        md += &scaling;
+    }
     if args.memory_factor > 0 {
         let mut cfg = RunConfig::default();
         cfg.ppo.total_timesteps *= args.memory_factor;
@@ -510,7 +544,7 @@ async fn report(args: &Args, work: &Path, bin_dir: &Path) -> Result<String> {
             "\n## Memory\n\nA sync paper run of {}× the steps ({} updates, {:.1} s): resident set of every process, \
              sampled every 0.5 s from `/proc/PID/statm`; \"after warm-up\" is the first sample after a tenth \
              of the process's life.\n\n\
-             | process | after warm-up MiB | last MiB | peak MiB | growth |\n|---|---|---|---|---|\n",
+             | process | after warm-up MiB | last MiB | peak MiB | growth (largest after warm-up vs at warm-up) |\n|---|---|---|---|---|\n",
             args.memory_factor, o.updates, o.train_s
         );
         let mut worst: f64 = 0.0;
@@ -524,7 +558,16 @@ async fn report(args: &Args, work: &Path, bin_dir: &Path) -> Result<String> {
                 .find(|(t, _)| *t >= t0 + 0.1 * (t1 - t0))
                 .map_or(last, |&(_, r)| r);
             let peak = p.rss.iter().map(|r| r.1).max().unwrap_or(0);
-            let growth = 100.0 * (last as f64 - warm as f64) / warm.max(1) as f64;
+            // The largest sample after warm-up against the one at warm-up (the last sample can
+            // fall into the shutdown, when memory is being returned).
+            let peak_after = p
+                .rss
+                .iter()
+                .filter(|(t, _)| *t >= t0 + 0.1 * (t1 - t0))
+                .map(|r| r.1)
+                .max()
+                .unwrap_or(last);
+            let growth = 100.0 * (peak_after as f64 - warm as f64) / warm.max(1) as f64;
             worst = worst.max(growth);
             md += &format!(
                 "| {} ({pid}) | {:.1} | {:.1} | {:.1} | {growth:+.1} % |\n",
@@ -535,15 +578,25 @@ async fn report(args: &Args, work: &Path, bin_dir: &Path) -> Result<String> {
             );
         }
         targets += &format!(
-            "| 6. no memory growth over a {}× run (last vs after warm-up ≤ +2 %) | worst {worst:+.1} % | {} |\n",
+            "| 6. no memory growth over a {}× run (largest RSS after warm-up ≤ +2 % of the RSS at warm-up) | worst {worst:+.1} % | {} |\n",
             args.memory_factor,
             met(worst <= 2.0)
         );
     }
     head += "## Targets\n\n";
+    // Rows in the issue's order (they are measured in another); the header stays first.
+    let mut rows: Vec<&str> = targets.lines().collect();
+    let body = rows.split_off(2);
+    let mut body: Vec<&str> = body;
+    body.sort_by_key(|r| r.get(2..3).unwrap_or("").to_owned());
+    let targets = rows.into_iter().chain(body).collect::<Vec<_>>().join("\n") + "\n";
     head += &targets;
     head += "\n";
-    Ok(head + &md)
+    let readme = format!("{head}{scaling}");
+    Ok(Report {
+        md: head + &md,
+        readme,
+    })
 }
 
 fn cpu_model() -> String {
@@ -590,10 +643,17 @@ fn main() -> Result<()> {
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()?;
-    let md = rt.block_on(report(&args, &work, &bin_dir))?;
-    println!("{md}");
+    let r = rt.block_on(report(&args, &work, &bin_dir))?;
+    println!("{}", r.md);
     if let Some(out) = &args.out {
-        std::fs::write(out, &md).with_context(|| format!("writing {}", out.display()))?;
+        std::fs::write(out, &r.md).with_context(|| format!("writing {}", out.display()))?;
+    }
+    if let Some(readme) = &args.readme {
+        let text = std::fs::read_to_string(readme)
+            .with_context(|| format!("reading {}", readme.display()))?;
+        let block = r.readme.replace("## Targets\n\n", "");
+        std::fs::write(readme, splice(&text, &block)?)
+            .with_context(|| format!("writing {}", readme.display()))?;
     }
     Ok(())
 }

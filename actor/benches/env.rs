@@ -26,6 +26,37 @@ fn env_step(c: &mut Criterion) {
             black_box(r)
         })
     });
+    // The same on SPEC 5.2's "real" plant (rotor lag in the RK4 state, noise draws), in the
+    // same run, so the ratio step_real / step is the price of the realistic plant.
+    let mut env = QuadEnv::new(QuadParams::REAL, Task::training());
+    g.bench_function("step_real", |b| {
+        b.iter(|| {
+            k += 1;
+            let r = env.step(black_box(&action(k)));
+            if r.terminated {
+                env.reset(k);
+            }
+            black_box(r)
+        })
+    });
+    // SPEC 5.3's setup on "real": a mix task per episode and the baseline-normalised reward,
+    // whose reset draws the task and flies the baseline over the whole horizon; amortised
+    // over the episode here.
+    let setup = quadgain_actor::EpisodeSetup {
+        family: quadgain_actor::TaskFamily::Mix,
+        reward: quadgain_actor::RewardMode::BaselineNormalised,
+    };
+    let mut env = QuadEnv::with_setup(QuadParams::REAL, Task::training(), setup);
+    g.bench_function("step_real_mix_normalised", |b| {
+        b.iter(|| {
+            k += 1;
+            let r = env.step(black_box(&action(k)));
+            if r.terminated || r.truncated {
+                env.reset(k);
+            }
+            black_box(r)
+        })
+    });
     g.finish();
 }
 

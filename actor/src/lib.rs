@@ -2,30 +2,42 @@
 //!
 //! SPEC sections 1 and 5.1: [`params`] (plant and gain ranges), [`gains`] (action → gains),
 //! [`dynamics`] (rigid body + RK4), [`controller`] (cascaded P law), [`task`] (references),
-//! [`env`](mod@env) / [`vec_env`] (the MDP), [`eval`] (evaluation and safety envelope), [`plots`].
+//! [`env`](mod@env) / [`vec_env`] (the MDP), [`eval`] (evaluation and safety envelope),
+//! [`tune`] (tuned static gains), [`plots`], [`follow`] (the live evaluator of a training run)
+//! and [`curve`] (its figure).
+//! SPEC 5.2, the realistic plant: [`plant`] (options and presets), [`noise`] (sensor noise),
+//! [`wind`] (mean wind and gusts).
 
 pub mod controller;
+pub mod curve;
 pub mod dynamics;
 pub mod env;
 pub mod eval;
+pub mod follow;
 pub mod gains;
+pub mod mix;
+pub mod noise;
 pub mod params;
+pub mod plant;
 pub mod plots;
 pub mod policy;
 pub mod report;
 pub mod rollout;
 pub mod service;
 pub mod task;
+pub mod tune;
 pub mod vec_env;
+pub mod wind;
 
 pub use dynamics::{DT_S, State, Thrusts};
-pub use env::{Outcome, QuadEnv, StepResult};
+pub use env::{EpisodeSetup, Outcome, QuadEnv, RewardMode, StepResult, TaskFamily};
 pub use eval::{
-    Controller, ControllerChoice, EvalReport, StaticGains, Trace, TrajectoryScore, evaluate,
-    safety_divergences,
+    Controller, ControllerChoice, EvalReport, Safety, StaticGains, Trace, TrajectoryScore,
+    evaluate, safety, safety_divergences,
 };
 pub use gains::{GainError, Gains};
 pub use params::{GainRange, GainRanges, QuadParams};
+pub use plant::{EnvConfig, PlantError, PlantOptions, PlantPreset};
 pub use policy::PolicyController;
 pub use quadgain_protocol::{ACT_DIM, OBS_DIM};
 pub use task::{Reference, Task};

@@ -1,10 +1,15 @@
 //! Physical parameters of the planar quadrotor (SPEC 1.1) and the gain ranges of the action map (SPEC 1.3).
 
+use crate::noise::SensorNoise;
+use crate::plant::PlantOptions;
 use serde::{Deserialize, Serialize};
 
-/// Physical parameters of the planar quadrotor plant, SI units.
+/// Physical parameters of the planar quadrotor plant, SI units, and the options of the
+/// realistic plant (SPEC 5.2).
 ///
-/// `Default` is the SPEC 1.1 plant exactly.
+/// `Default` is the SPEC 1.1 plant exactly (every option off); [`QuadParams::REAL`] is SPEC
+/// 5.2's "real" plant. The first seven fields are the *nominal* plant, which the controller
+/// also uses; `plant` perturbs the true body.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct QuadParams {
     /// Mass `m`, kg. Default: 2.5.
@@ -22,6 +27,9 @@ pub struct QuadParams {
     /// Upper thrust limit of each rotor as a multiple of the hover weight `m·g`, dimensionless;
     /// each rotor is clamped to `[0, rotor_max_factor·m·g]` N. Default: 1.0.
     pub rotor_max_factor: f64,
+    /// Rotor lag, sensor noise, mass/inertia factors, payload change, wind. Default: all off.
+    #[serde(default)]
+    pub plant: PlantOptions,
 }
 
 impl QuadParams {
@@ -34,14 +42,39 @@ impl QuadParams {
         drag_linear: 0.25,
         drag_angular: 0.02255,
         rotor_max_factor: 1.0,
+        plant: PlantOptions::IDEAL,
     };
+
+    /// SPEC 5.2's "real" plant: rotor lag 0.04 s, rotors up to 0.8·m·g (thrust-to-weight
+    /// 1.6), sensor noise σ = 0.05 m, 0.1 m/s, 0.01 rad, 0.05 rad/s; no wind.
+    pub const REAL: QuadParams = QuadParams {
+        rotor_max_factor: 0.8,
+        plant: PlantOptions {
+            rotor_tau_s: 0.04,
+            noise: SensorNoise::REAL,
+            ..PlantOptions::IDEAL
+        },
+        ..QuadParams::SPEC
+    };
+
+    /// `ideal` or `real` when this is exactly that preset, else `custom`.
+    pub fn plant_name(&self) -> &'static str {
+        if *self == QuadParams::SPEC {
+            "ideal"
+        } else if *self == QuadParams::REAL {
+            "real"
+        } else {
+            "custom"
+        }
+    }
 
     /// Total thrust that balances gravity, `m·g`, N.
     pub fn hover_thrust_n(&self) -> f64 {
         self.mass_kg * self.gravity_m_s2
     }
 
-    /// Upper thrust limit of one rotor, `rotor_max_factor·m·g`, N.
+    /// Upper thrust limit of one rotor, `rotor_max_factor·m·g`, N (of the nominal mass: the
+    /// rotors do not change with the payload).
     pub fn rotor_max_n(&self) -> f64 {
         self.rotor_max_factor * self.mass_kg * self.gravity_m_s2
     }
@@ -127,6 +160,12 @@ mod tests {
         let p = QuadParams::default();
         assert_eq!(p.hover_thrust_n(), 2.5 * 9.807);
         assert_eq!(p.rotor_max_n(), 2.5 * 9.807);
+        assert_eq!(p.plant_name(), "ideal");
+        assert_eq!(QuadParams::REAL.plant_name(), "real");
+        assert_eq!(QuadParams::REAL.rotor_max_n(), 0.8 * 2.5 * 9.807);
+        let mut q = QuadParams::REAL;
+        q.plant.mass_factor = 1.1;
+        assert_eq!(q.plant_name(), "custom");
         let r = GainRanges::default().to_array();
         assert_eq!(r[1], GainRange { lo: -0.5, hi: -0.1 });
         assert_eq!(r[5], GainRange { lo: 5.0, hi: 15.0 });

@@ -27,6 +27,9 @@ pub struct LaunchConfig {
     /// Restart an actor that exits with an error while training goes on (back-off 0.5 s,
     /// doubling up to 8 s), under the same actor id.
     pub restart_actors: bool,
+    /// Start the live evaluator (`quadgain-eval --follow`) beside the run; it writes
+    /// `eval_curve.jsonl` and is waited for (up to 60 s) after training.
+    pub live_eval: bool,
 }
 
 /// Why a launch failed.
@@ -99,6 +102,32 @@ fn describe(status: &ExitStatus) -> String {
     }
 }
 
+/// Wait for the live evaluator to score the final version and exit (it ends on the learner's
+/// shutdown order); killed after 60 s. Its failure is reported, not fatal: training is done.
+async fn wait_follower(child: &mut Child, interrupted: bool, logs: &Path) {
+    if interrupted {
+        send_signal(child, libc::SIGINT);
+    }
+    let status = match tokio::time::timeout(Duration::from_secs(60), child.wait()).await {
+        Ok(st) => st.ok(),
+        Err(_) => {
+            eprintln!("quadgain: the live evaluator did not finish within 60 s; stopping it");
+            let _ = child.start_kill();
+            child.wait().await.ok()
+        }
+    };
+    let ok = status.is_some_and(|s| s.success() || (interrupted && s.code() == Some(130)));
+    if !ok {
+        eprintln!(
+            "quadgain: the live evaluator failed ({}); see {}",
+            status
+                .map(|s| describe(&s))
+                .unwrap_or_else(|| "lost".into()),
+            logs.join("follower.log").display()
+        );
+    }
+}
+
 /// What a finished launch did.
 #[derive(Debug, Clone)]
 pub struct LaunchOutcome {
@@ -155,6 +184,8 @@ pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
         std::fs::File::create(&log_path).map_err(io_err(&log_path))?;
         let make_cmd = {
             let (exe, run_id) = (bin("quadgain-actor"), cfg.run_id.clone());
+            // The actors fly the plant of the run's [env] table.
+            let config_path = config_path.clone();
             let envs = cfg.config.run.envs_per_actor.to_string();
             let log_path = log_path.clone();
             move || -> std::io::Result<Command> {
@@ -166,6 +197,8 @@ pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
                     .arg(id.to_string())
                     .arg("--envs")
                     .arg(&envs)
+                    .arg("--env-config")
+                    .arg(&config_path)
                     .stdout(Stdio::null())
                     .stderr(log);
                 Ok(cmd)
@@ -214,6 +247,21 @@ pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
             }
         });
     }
+
+    let mut follower = if cfg.live_eval {
+        let log_path = logs.join("follower.log");
+        let log = std::fs::File::create(&log_path).map_err(io_err(&log_path))?;
+        let mut cmd = Command::new(bin("quadgain-eval"));
+        cmd.arg("--follow")
+            .arg(&cfg.run_id)
+            .arg("--run-dir")
+            .arg(run_dir)
+            .stdout(Stdio::null())
+            .stderr(log);
+        Some(spawn("live evaluator", &mut cmd)?)
+    } else {
+        None
+    };
 
     let mut sigint = signal(SignalKind::interrupt()).map_err(io_err(run_dir))?;
     let mut sigterm = signal(SignalKind::terminate()).map_err(io_err(run_dir))?;
@@ -266,6 +314,9 @@ pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
             }
         }
     }
+    if let Some(f) = follower.as_mut() {
+        wait_follower(f, interrupted, &logs).await;
+    }
     if interrupted || learner_status.code() == Some(130) {
         return Err(LaunchError::Interrupted(run_dir.display().to_string()));
     }
@@ -288,6 +339,8 @@ pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
         let status = Command::new(bin("quadgain-eval"))
             .arg("--checkpoint")
             .arg(&ckpt)
+            .arg("--env-config")
+            .arg(&config_path)
             .arg("--json")
             .arg(run_dir.join("eval.json"))
             .arg("--plots")
@@ -302,6 +355,28 @@ pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
             })?;
         if !status.success() {
             return Err(LaunchError::Eval(describe(&status)));
+        }
+        // The tuned static gains the report compares the policy with, into run_dir/static.json
+        // (the search's default seed: the same comparator for every run on this plant).
+        let status = Command::new(bin("quadgain-eval"))
+            .arg("--tune-static")
+            .arg("--out")
+            .arg(run_dir.join("static.json"))
+            .arg("--env-config")
+            .arg(&config_path)
+            .kill_on_drop(true)
+            .status()
+            .await
+            .map_err(|source| LaunchError::Spawn {
+                what: "static-gain search".to_owned(),
+                path: bin("quadgain-eval").display().to_string(),
+                source,
+            })?;
+        if !status.success() {
+            return Err(LaunchError::Eval(format!(
+                "--tune-static: {}",
+                describe(&status)
+            )));
         }
         // The paper's figures and table of the run, into run_dir/report/.
         let status = Command::new(bin("quadgain-report"))

@@ -47,6 +47,9 @@ pub fn fuzz_key() -> u64 {
     run_key(FUZZ_RUN_ID)
 }
 
+/// The session token the fuzzed receiver expects (any non-zero value; the learner's is random).
+pub const FUZZ_SESSION: u64 = 0x5eed_0f_f0_22_c0_ffee;
+
 /// Steps per environment the fragment entry expects, from the first input byte: `1..=8`
 /// (the learner takes it from `ppo.n_steps`; small values keep inputs small).
 pub fn expected_n_steps(selector: u8) -> u32 {
@@ -166,6 +169,7 @@ pub fn accept_fragment(
 ) -> Result<(), RejectReason> {
     let expect = FragmentExpectation {
         run_key: fuzz_key(),
+        session: FUZZ_SESSION,
         n_steps,
     };
     validate_fragment(header, records, &expect)?;
@@ -227,7 +231,7 @@ pub fn weights(data: &[u8]) -> Result<(), RejectReason> {
     let mut r = Reader::new(data);
     let header = wire::weights_header(&mut r);
     let params = wire::f32s(r.rest());
-    validate_weights(&header, &params, fuzz_key(), LAYOUT_ID, N_PARAMS)?;
+    validate_weights(&header, &params, fuzz_key(), FUZZ_SESSION, LAYOUT_ID, N_PARAMS)?;
     let mut actor_params = vec![0.0f32; N_PARAMS];
     actor_params.copy_from_slice(&params);
     let mut scratch = ForwardScratch::new();
@@ -245,11 +249,11 @@ pub fn control_member(data: &[u8]) -> Result<&'static str, RejectReason> {
     let mut r = Reader::new(rest);
     if selector % 2 == 0 {
         let msg = wire::control_msg(&mut r);
-        validate_control(&msg, fuzz_key())?;
+        validate_control(&msg, fuzz_key(), FUZZ_SESSION)?;
         Ok("control accepted")
     } else {
         let msg = wire::member_msg(&mut r);
-        validate_member(&msg, fuzz_key())?;
+        validate_member(&msg, fuzz_key(), FUZZ_SESSION)?;
         Ok("membership accepted")
     }
 }

@@ -11,7 +11,7 @@ use quadgain_protocol::message::{
     mode, outcome, run_state, weights_crc32,
 };
 
-use crate::{CHECKPOINT_ORIGIN, Target, fuzz_key, wire};
+use crate::{CHECKPOINT_ORIGIN, FUZZ_SESSION, Target, fuzz_key, wire};
 
 /// A header as a sender would fill it (fixed send time, so seeds are reproducible).
 pub fn msg_header(magic: u32, sender: u32, policy_version: u64, seq: u64) -> MsgHeader {
@@ -19,6 +19,7 @@ pub fn msg_header(magic: u32, sender: u32, policy_version: u64, seq: u64) -> Msg
         magic,
         protocol_version: quadgain_protocol::message::PROTOCOL_VERSION,
         run_key: fuzz_key(),
+        session: FUZZ_SESSION,
         sender,
         reserved: 0,
         policy_version,
@@ -249,7 +250,7 @@ pub fn seeds(target: Target) -> Vec<(String, Vec<u8>)> {
             c.state = 9;
             add("control-bad-state", control_bytes(&c));
             let mut c = valid_control(run_state::RUNNING, mode::SYNC);
-            c.msg.protocol_version = 2;
+            c.msg.protocol_version = quadgain_protocol::message::PROTOCOL_VERSION + 1;
             add("control-bad-version", control_bytes(&c));
             add(
                 "member-join",

@@ -80,6 +80,7 @@ pub fn msg_header(r: &mut Reader<'_>) -> MsgHeader {
         magic: r.u32(),
         protocol_version: r.u32(),
         run_key: r.u64(),
+        session: r.u64(),
         sender: r.u32(),
         reserved: r.u32(),
         policy_version: r.u64(),
@@ -94,6 +95,7 @@ pub fn put_msg_header(h: &MsgHeader, out: &mut Vec<u8>) {
         magic,
         protocol_version,
         run_key,
+        session,
         sender,
         reserved,
         policy_version,
@@ -103,6 +105,7 @@ pub fn put_msg_header(h: &MsgHeader, out: &mut Vec<u8>) {
     out.extend_from_slice(&magic.to_le_bytes());
     out.extend_from_slice(&protocol_version.to_le_bytes());
     out.extend_from_slice(&run_key.to_le_bytes());
+    out.extend_from_slice(&session.to_le_bytes());
     out.extend_from_slice(&sender.to_le_bytes());
     out.extend_from_slice(&reserved.to_le_bytes());
     out.extend_from_slice(&policy_version.to_le_bytes());

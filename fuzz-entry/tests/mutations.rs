@@ -18,7 +18,7 @@ use quadgain_fuzz_entry::seeds::{
 };
 use quadgain_fuzz_entry::wire::{self, Reader};
 use quadgain_fuzz_entry::{
-    CHECKPOINT_ORIGIN, CONFIG_ORIGIN, ConfigRejection, expected_n_steps, fuzz_key,
+    CHECKPOINT_ORIGIN, CONFIG_ORIGIN, ConfigRejection, FUZZ_SESSION, expected_n_steps, fuzz_key,
 };
 use quadgain_learner::run_config::{RunConfig, RunConfigError};
 use quadgain_protocol::checkpoint::CheckpointError;
@@ -34,7 +34,10 @@ use quadgain_protocol::message::{
 // SPEC's acceptance rules, written independently of `validate_*`.
 
 fn header_ok(h: &MsgHeader, magic: u32) -> bool {
-    h.magic == magic && h.protocol_version == PROTOCOL_VERSION && h.run_key == fuzz_key()
+    h.magic == magic
+        && h.protocol_version == PROTOCOL_VERSION
+        && h.run_key == fuzz_key()
+        && h.session == FUZZ_SESSION
 }
 
 /// A fragment number: finite and at most `MAX_FRAGMENT_ABS` (10⁶) in magnitude.

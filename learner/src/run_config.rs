@@ -66,6 +66,12 @@ pub struct RunSection {
     /// (stopped or hung: alive, but not delivering); it joins again when it resumes. The
     /// learner checks every 0.5 s. Default 2.
     pub stall_timeout_s: f64,
+    /// **Benchmark only.** The learner receives and validates every fragment as usual but
+    /// skips values, GAE, the PPO update and checkpoints: it only advances the policy
+    /// version and broadcasts the unchanged weights, so the run measures the actors'
+    /// collection rate through the real processes and IPC (`deploy/bench.sh`). The run
+    /// trains nothing. Default `false`.
+    pub bench_collect_only: bool,
 }
 
 impl Default for RunSection {
@@ -79,11 +85,12 @@ impl Default for RunSection {
             join_grace_s: 5.0,
             learner_threads: 0,
             stall_timeout_s: 2.0,
+            bench_collect_only: false,
         }
     }
 }
 
-/// The whole run configuration: `[run]` and `[ppo]` tables.
+/// The whole run configuration: `[run]`, `[ppo]` and `[env]` tables.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RunConfig {
@@ -91,6 +98,8 @@ pub struct RunConfig {
     pub run: RunSection,
     /// PPO hyperparameters.
     pub ppo: PpoConfig,
+    /// The plant the actors fly (SPEC 5.2 presets and options). Default: `ideal` (SPEC 1.1).
+    pub env: quadgain_actor::EnvConfig,
 }
 
 /// A configuration that cannot be used.
@@ -242,7 +251,27 @@ impl RunConfig {
             key: format!("ppo.{}", e.field),
             value: e.value,
             allowed: e.allowed.to_owned(),
-        })
+        })?;
+        let env_err = |e| match e {
+            quadgain_actor::PlantError::Range {
+                key,
+                value,
+                allowed,
+            } => range(key, value.to_string(), allowed),
+            quadgain_actor::PlantError::Invalid {
+                key,
+                value,
+                allowed,
+            } => range(key, value, allowed),
+            other => range("env.plant", other.to_string(), "ideal, real"),
+        };
+        self.plant().map_err(env_err)?;
+        self.env.setup().map(drop).map_err(env_err)
+    }
+
+    /// The plant of `[env]`: its preset with the overrides applied.
+    pub fn plant(&self) -> Result<quadgain_actor::QuadParams, quadgain_actor::PlantError> {
+        self.env.resolve()
     }
 
     /// The configuration as TOML, as written into the run directory.
@@ -318,5 +347,46 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("ppo.learning_rate"), "{err}");
+    }
+
+    #[test]
+    fn the_env_table_selects_the_plant() {
+        let cfg = RunConfig::from_toml("[env]\nplant = \"real\"\n", "f.toml").unwrap();
+        assert_eq!(cfg.plant().unwrap(), quadgain_actor::QuadParams::REAL);
+        assert_eq!(
+            RunConfig::default().plant().unwrap(),
+            quadgain_actor::QuadParams::default()
+        );
+        let back = RunConfig::from_toml(&cfg.to_toml(), "x").unwrap();
+        assert_eq!(back, cfg);
+        let err = RunConfig::from_toml("[env]\nplant = \"moon\"\n", "f.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("moon") && err.contains("real"), "{err}");
+        let err = RunConfig::from_toml("[env]\nrotor_max = 0.3\n", "f.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("env.rotor_max = 0.3") && err.contains("0.5 < rotor_max"),
+            "{err}"
+        );
+        let err = RunConfig::from_toml("[env]\nreward = \"baseline_normalised\"\n", "f.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("env.reward") && err.contains("mix"), "{err}");
+        let cfg = RunConfig::from_toml(
+            "[env]\ntask = \"mix\"\nreward = \"baseline_normalised\"\n",
+            "f.toml",
+        )
+        .unwrap();
+        assert_eq!(
+            RunConfig::from_toml(&cfg.to_toml(), "x").unwrap(),
+            cfg,
+            "task and reward round-trip"
+        );
+        let err = RunConfig::from_toml("[env]\nrotor_lag = 0.04\n", "f.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("rotor_lag"), "{err}");
     }
 }

@@ -231,7 +231,14 @@ pub fn weights(data: &[u8]) -> Result<(), RejectReason> {
     let mut r = Reader::new(data);
     let header = wire::weights_header(&mut r);
     let params = wire::f32s(r.rest());
-    validate_weights(&header, &params, fuzz_key(), FUZZ_SESSION, LAYOUT_ID, N_PARAMS)?;
+    validate_weights(
+        &header,
+        &params,
+        fuzz_key(),
+        FUZZ_SESSION,
+        LAYOUT_ID,
+        N_PARAMS,
+    )?;
     let mut actor_params = vec![0.0f32; N_PARAMS];
     actor_params.copy_from_slice(&params);
     let mut scratch = ForwardScratch::new();

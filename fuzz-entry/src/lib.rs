@@ -48,7 +48,7 @@ pub fn fuzz_key() -> u64 {
 }
 
 /// The session token the fuzzed receiver expects (any non-zero value; the learner's is random).
-pub const FUZZ_SESSION: u64 = 0x5eed_0f_f0_22_c0_ffee;
+pub const FUZZ_SESSION: u64 = 0x5eed_0ff0_22c0_ffee;
 
 /// Steps per environment the fragment entry expects, from the first input byte: `1..=8`
 /// (the learner takes it from `ppo.n_steps`; small values keep inputs small).

@@ -2,7 +2,53 @@
 //! weight broadcasts, checkpoint and metrics I/O — and the IPC latencies, for the end-of-run
 //! report and `metrics.jsonl`.
 
+use hdrhistogram::Histogram;
 use serde::Serialize;
+
+/// Latency samples in µs, in bounded memory whatever the run's length: an HDR histogram with
+/// 3 significant digits (values below 2048 µs are exact, larger ones within 0.1 %), from 1 µs to
+/// one hour (longer ones are clamped there).
+#[derive(Debug, Clone)]
+pub struct Latencies(Histogram<u64>);
+
+impl Default for Latencies {
+    fn default() -> Self {
+        Self(
+            Histogram::new_with_bounds(1, 3_600_000_000, 3)
+                .expect("1 ≤ low, high ≥ 2·low and 3 significant digits are valid bounds"),
+        )
+    }
+}
+
+impl Latencies {
+    /// Record one latency, µs (rounded to whole µs; below 1 µs counts as 1 µs).
+    pub fn record(&mut self, us: f64) {
+        let v = if us.is_finite() {
+            us.round() as u64
+        } else {
+            u64::MAX
+        };
+        self.0.saturating_record(v.max(1));
+    }
+
+    /// Number of samples.
+    pub fn len(&self) -> u64 {
+        self.0.len()
+    }
+
+    /// True when nothing was recorded.
+    pub fn is_empty(&self) -> bool {
+        self.0.is_empty()
+    }
+
+    /// The `p`-th percentile (0..=100, nearest rank), µs; NaN when empty.
+    pub fn percentile(&self, p: f64) -> f64 {
+        if self.0.is_empty() {
+            return f64::NAN;
+        }
+        self.0.value_at_quantile(p / 100.0) as f64
+    }
+}
 
 /// Accumulated seconds per phase of the learner's loop, and IPC latency samples.
 #[derive(Debug, Clone, Default)]
@@ -22,9 +68,9 @@ pub struct Breakdown {
     /// Checkpoints and metrics lines.
     pub io_s: f64,
     /// Fragment latencies (actor send → learner receipt), µs.
-    pub fragment_latency_us: Vec<f64>,
+    pub fragment_latency_us: Latencies,
     /// Weight latencies (learner send → actor pickup), µs, as reported by actors.
-    pub weights_latency_us: Vec<f64>,
+    pub weights_latency_us: Latencies,
 }
 
 /// The `p`-th percentile (0..=100, nearest rank) of `xs`; NaN when empty.
@@ -81,7 +127,7 @@ impl Breakdown {
             + self.update_s
             + self.publish_s
             + self.io_s;
-        let per = |xs: &[f64]| percentile(xs, 50.0);
+        let per = |xs: &Latencies| xs.percentile(50.0);
         let ipc_s = (per(&self.fragment_latency_us).max(0.0)
             + per(&self.weights_latency_us).max(0.0))
             * 1e-6
@@ -96,10 +142,10 @@ impl Breakdown {
             publish_s: self.publish_s,
             io_s: self.io_s,
             other_s: (wall_s - phases).max(0.0),
-            fragment_latency_p50_us: percentile(&self.fragment_latency_us, 50.0),
-            fragment_latency_p99_us: percentile(&self.fragment_latency_us, 99.0),
-            weights_latency_p50_us: percentile(&self.weights_latency_us, 50.0),
-            weights_latency_p99_us: percentile(&self.weights_latency_us, 99.0),
+            fragment_latency_p50_us: self.fragment_latency_us.percentile(50.0),
+            fragment_latency_p99_us: self.fragment_latency_us.percentile(99.0),
+            weights_latency_p50_us: self.weights_latency_us.percentile(50.0),
+            weights_latency_p99_us: self.weights_latency_us.percentile(99.0),
             ipc_share_pct: if wall_s > 0.0 {
                 100.0 * ipc_s / wall_s
             } else {
@@ -143,6 +189,38 @@ mod tests {
     use super::*;
 
     #[test]
+    fn latency_percentiles_match_the_nearest_rank_in_bounded_memory() {
+        let mut l = Latencies::default();
+        assert!(l.percentile(50.0).is_nan() && l.is_empty());
+        for x in 1..=100 {
+            l.record(f64::from(x));
+        }
+        assert_eq!(l.percentile(50.0), 50.0);
+        assert_eq!(l.percentile(99.0), 99.0);
+        assert_eq!(l.percentile(100.0), 100.0);
+        // Large values within the histogram's 3 significant digits.
+        let mut big = Latencies::default();
+        big.record(123_456.0);
+        let got = big.percentile(50.0);
+        assert!((got - 123_456.0).abs() / 123_456.0 < 1e-3, "{got}");
+        // A million samples take no more memory than one: the counts array is fixed.
+        let before = std::mem::size_of_val(&l) + l.0.distinct_values() * 8;
+        for i in 0..1_000_000u32 {
+            l.record(f64::from(i % 5000));
+        }
+        assert_eq!(l.len(), 1_000_100);
+        assert_eq!(
+            std::mem::size_of_val(&l) + l.0.distinct_values() * 8,
+            before
+        );
+        // Non-finite or sub-µs samples do not panic.
+        l.record(f64::NAN);
+        l.record(-3.0);
+        l.record(1e30);
+        assert_eq!(l.len(), 1_000_103);
+    }
+
+    #[test]
     fn percentiles_use_the_nearest_rank() {
         let xs: Vec<f64> = (1..=100).map(f64::from).collect();
         assert_eq!(percentile(&xs, 50.0), 50.0);
@@ -162,9 +240,13 @@ mod tests {
             update_s: 3.0,
             publish_s: 0.01,
             io_s: 0.09,
-            fragment_latency_us: vec![20.0, 30.0],
-            weights_latency_us: vec![40.0],
+            fragment_latency_us: Latencies::default(),
+            weights_latency_us: Latencies::default(),
         };
+        let mut b = b;
+        b.fragment_latency_us.record(20.0);
+        b.fragment_latency_us.record(30.0);
+        b.weights_latency_us.record(40.0);
         let s = b.summary(5.0, 40);
         let sum = s.startup_s + s.wait_s + s.assemble_s + s.update_s + s.publish_s + s.io_s;
         assert!((sum + s.other_s - 5.0).abs() < 1e-12);

@@ -942,11 +942,11 @@ pub fn run_learner(
         for f in &round {
             let us = f.received_ns.saturating_sub(f.header.msg.sent_at_ns) as f64 / 1e3;
             ipc_latency_us_max = ipc_latency_us_max.max(us);
-            l.times.fragment_latency_us.push(us);
+            l.times.fragment_latency_us.record(us);
             if f.header.weights_latency_ns > 0 {
                 l.times
                     .weights_latency_us
-                    .push(f.header.weights_latency_ns as f64 / 1e3);
+                    .record(f.header.weights_latency_ns as f64 / 1e3);
             }
             rollout_s = rollout_s.max(f.header.collect_ns as f64 / 1e9);
         }

@@ -616,46 +616,22 @@ impl ActorPorts {
             .publish_subscribe::<MemberMsg>()
             .open()
             .map_err(|_| no_learner())?;
-        let weights = node
-            .service_builder(&service_name("weights")?)
-            .publish_subscribe::<[f32]>()
-            .user_header::<WeightsHeader>()
-            .open()
-            .map_err(|_| no_learner())?;
-        let control = node
-            .service_builder(&service_name("control")?)
-            .publish_subscribe::<ControlMsg>()
-            .open()
-            .map_err(|_| no_learner())?;
         let wake_learner = node
             .service_builder(&service_name("wake_learner")?)
             .event()
             .open()
             .map_err(|_| no_learner())?;
-        let wake_actors = node
-            .service_builder(&service_name("wake_actors")?)
-            .event()
-            .open()
-            .map_err(|_| no_learner())?;
+        let b = Broadcasts::open(&node, domain, "actor listener")?;
         Ok(Self {
-            weights: weights
-                .subscriber_builder()
-                .create()
-                .map_err(ipc_err("weights subscriber"))?,
-            control: control
-                .subscriber_builder()
-                .create()
-                .map_err(ipc_err("control subscriber"))?,
+            weights: b.weights,
+            control: b.control,
             fragment_service: fragments,
             members: members
                 .publisher_builder()
                 .backpressure_strategy(BackpressureStrategy::DiscardData)
                 .create()
                 .map_err(ipc_err("member publisher"))?,
-            wake: wake_actors
-                .listener_builder()
-                .create()
-                .map_err(ipc_err("actor listener"))?,
+            wake: b.wake,
             wake_learner: wake_learner
                 .notifier_builder()
                 .create()
@@ -703,6 +679,32 @@ impl FollowerPorts {
     /// [`TransportError::NoLearner`] when the run's services do not exist.
     pub fn open(domain: &RunDomain, node_name: &str) -> Result<Self, TransportError> {
         let node = domain.node(node_name)?;
+        let b = Broadcasts::open(&node, domain, "follower listener")?;
+        Ok(Self {
+            weights: b.weights,
+            control: b.control,
+            wake: b.wake,
+            node,
+        })
+    }
+}
+
+/// What every subscriber of the learner's broadcasts holds: weights, control, and the listener
+/// of the learner's wake-up event (shared by [`ActorPorts`] and [`FollowerPorts`]).
+struct Broadcasts {
+    weights: WeightsSubscriber,
+    control: ControlSubscriber,
+    wake: Listener<Ipc>,
+}
+
+impl Broadcasts {
+    /// Open the run's weights, control and `wake_actors` services from `node`; `listener` names
+    /// the listener in errors.
+    fn open(
+        node: &Node<Ipc>,
+        domain: &RunDomain,
+        listener: &'static str,
+    ) -> Result<Self, TransportError> {
         let no_learner = || TransportError::NoLearner(domain.run_id().to_owned());
         let weights = node
             .service_builder(&service_name("weights")?)
@@ -732,8 +734,7 @@ impl FollowerPorts {
             wake: wake_actors
                 .listener_builder()
                 .create()
-                .map_err(ipc_err("follower listener"))?,
-            node,
+                .map_err(ipc_err(listener))?,
         })
     }
 }

@@ -74,15 +74,19 @@ wait "$launcher" || true
 echo
 echo "== soak report: $run_id, ${duration} s, 16 actors × 4 envs, async (samples: $samples)"
 ok=1
-# RSS and FDs per process: first sample after warm-up, min, max.
+# RSS and FDs per process: first sample after warm-up, min, max. FDs are flat when the last
+# sample equals the first and no sample exceeds it by more than one: an actor holds one more
+# descriptor for a moment while it writes its sampler position (temporary file, then rename),
+# which a sample can catch; a leak shows as a count that stays up.
 awk -F'\t' 'NR>1 { k=$2" "$3; if(!(k in first)){first[k]=$4; fd0[k]=$5; lo[k]=$4; hi[k]=$4; flo[k]=$5; fhi[k]=$5; n[k]=0}
-  n[k]++; if($4<lo[k])lo[k]=$4; if($4>hi[k])hi[k]=$4; if($5<flo[k])flo[k]=$5; if($5>fhi[k])fhi[k]=$5; last[k]=$4 }
+  n[k]++; if($4<lo[k])lo[k]=$4; if($4>hi[k])hi[k]=$4; if($5<flo[k])flo[k]=$5; if($5>fhi[k])fhi[k]=$5; last[k]=$4; fdl[k]=$5
+  if($5!=fd0[k]) blips[k]++ }
   END { worst=0; bad=0; fdbad=0; wk="-";
     for(k in first){ d=100*(hi[k]-lo[k])/first[k]; if(d>worst){worst=d; wk=k}
-      if(d>5) bad++; if(fhi[k]!=flo[k]) fdbad++;
-      printf "  %-24s samples %3d  RSS %7d..%7d KiB (%.2f %%)  FDs %d..%d\n", k, n[k], lo[k], hi[k], d, flo[k], fhi[k] }
+      if(d>5) bad++; if(fdl[k]!=fd0[k] || fhi[k]>fd0[k]+1) fdbad++; if(blips[k]>0) fdblip++;
+      printf "  %-24s samples %3d  RSS %7d..%7d KiB (%.2f %%)  FDs %d..%d (first %d, last %d, %d sample(s) off the first)\n", k, n[k], lo[k], hi[k], d, flo[k], fhi[k], fd0[k], fdl[k], blips[k]+0 }
     printf "RSS: widest spread %.2f %% (%s); %d process(es) beyond ±5 %%\n", worst, wk, bad
-    printf "FDs: %d process(es) whose count changed\n", fdbad
+    printf "FDs: %d process(es) whose count grew; %d with a momentary change\n", fdbad, fdblip+0
     exit (bad>0 || fdbad>0) }' "$samples" || ok=0
 
 # The ledger.

@@ -55,22 +55,9 @@ fn the_paper_run_lowers_ise_and_itse_by_40_percent_on_every_trajectory() {
         stdout.contains("figure_eight"),
         "the table is printed: {stdout}"
     );
-    let eval: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(run.join("eval.json")).unwrap()).unwrap();
+    let eval = assert_40_percent(&run, &stdout);
     assert_eq!(eval["controller"], "policy");
-    let trajs = eval["trajectories"].as_array().unwrap();
-    assert_eq!(trajs.len(), 3);
-    for t in trajs {
-        let (ise, itse) = (
-            t["ise_change_pct"].as_f64().unwrap(),
-            t["itse_change_pct"].as_f64().unwrap(),
-        );
-        assert!(
-            ise <= -40.0 && itse <= -40.0,
-            "{}: ΔISE {ise:.1} %, ΔITSE {itse:.1} %\n{stdout}",
-            t["name"]
-        );
-    }
+    assert_eq!(eval["trajectories"].as_array().unwrap().len(), 3);
     let m = metrics(&run);
     assert_eq!(m.len(), 40, "240 000 steps round up to 40 updates of 6144");
     assert_eq!(m.last().unwrap()["env_steps"], 245_760);
@@ -115,6 +102,25 @@ fn the_paper_run_lowers_ise_and_itse_by_40_percent_on_every_trajectory() {
 }
 
 /// `p` and everything below it is owner-only (no group or other bits), symlinks not followed.
+/// The run's `eval.json`, after asserting ΔISE and ΔITSE ≤ −40 % on every trajectory in it
+/// (`log`: the run's output, shown on failure).
+fn assert_40_percent(run: &std::path::Path, log: &str) -> serde_json::Value {
+    let eval: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("eval.json")).unwrap()).unwrap();
+    for t in eval["trajectories"].as_array().unwrap() {
+        let (ise, itse) = (
+            t["ise_change_pct"].as_f64().unwrap(),
+            t["itse_change_pct"].as_f64().unwrap(),
+        );
+        assert!(
+            ise <= -40.0 && itse <= -40.0,
+            "{}: ΔISE {ise:.1} %, ΔITSE {itse:.1} %\n{log}",
+            t["name"]
+        );
+    }
+    eval
+}
+
 fn check_owner_only(p: &std::path::Path) {
     use std::os::unix::fs::PermissionsExt;
     let Ok(meta) = std::fs::symlink_metadata(p) else {
@@ -207,17 +213,5 @@ fn the_paper_run_with_actors_killed_at_random_still_reaches_the_40_percent_resul
         (240_000..240_000 + 3 * 2048).contains(&steps),
         "the total: {steps}"
     );
-    let eval: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(run.join("eval.json")).unwrap()).unwrap();
-    for t in eval["trajectories"].as_array().unwrap() {
-        let (ise, itse) = (
-            t["ise_change_pct"].as_f64().unwrap(),
-            t["itse_change_pct"].as_f64().unwrap(),
-        );
-        assert!(
-            ise <= -40.0 && itse <= -40.0,
-            "{}: ΔISE {ise:.1} %, ΔITSE {itse:.1} %\n{stdout}",
-            t["name"]
-        );
-    }
+    assert_40_percent(&run, &stdout);
 }

@@ -22,6 +22,7 @@ pub mod loss;
 pub mod ppo;
 pub mod rollout_buffer;
 pub mod stats;
+pub mod synthetic;
 pub mod tensorboard;
 
 pub use config::{ConfigError, PpoConfig};

@@ -328,9 +328,6 @@ pub fn clip_grad_norm(grad: &mut [f32], max_norm: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use quadgain_protocol::mlp::{ForwardScratch, log_prob, policy_mean, value};
-    use rand::Rng;
-    use rand_distr::StandardNormal;
 
     #[test]
     fn clip_grad_norm_like_torch() {
@@ -347,36 +344,9 @@ mod tests {
     /// A synthetic rollout: actions from the current policy, a reward that prefers actions
     /// near a target, values from the current value net.
     fn rollout(ppo: &Ppo, rng: &mut ChaCha8Rng) -> RolloutBuffer {
-        let c = ppo.config();
-        let mut b = RolloutBuffer::new(c.n_envs, c.n_steps);
-        let mut s = ForwardScratch::new();
-        let p = ppo.params();
-        let ls = &p[LAYOUT.log_std.range()];
-        for env in 0..c.n_envs {
-            for t in 0..c.n_steps {
-                let o: [f32; 6] = core::array::from_fn(|_| rng.sample(StandardNormal));
-                let mut m = [0.0f32; 6];
-                policy_mean(p, &o, &mut s, &mut m);
-                let a: [f32; 6] = core::array::from_fn(|i| {
-                    m[i] + ls[i].exp() * rng.sample::<f32, _>(StandardNormal)
-                });
-                let reward = -a.iter().map(|x| (x - 0.5).powi(2)).sum::<f32>();
-                let v = value(p, &o, &mut s);
-                b.store(
-                    env,
-                    t,
-                    &o,
-                    &a,
-                    log_prob(&a, &m, ls),
-                    v,
-                    reward,
-                    t % 50 == 49,
-                );
-            }
-            b.bootstrap_values[env] = 0.0;
-        }
-        b.compute_returns_and_advantages(c.gamma, c.gae_lambda);
-        b
+        crate::synthetic::synthetic_rollout(ppo, rng, 50, |a, _| {
+            -a.iter().map(|x| (x - 0.5).powi(2)).sum::<f32>()
+        })
     }
 
     fn small() -> PpoConfig {

@@ -13,8 +13,6 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 use quadgain_learner::inproc::InprocTrainer;
 use quadgain_learner::{Ppo, PpoConfig, RolloutBuffer};
-use quadgain_protocol::layout::LAYOUT;
-use quadgain_protocol::mlp::{ForwardScratch, log_prob, policy_mean, value};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
@@ -89,25 +87,9 @@ fn measure(f: impl FnOnce()) -> Counts {
 }
 
 fn synthetic_rollout(ppo: &Ppo, rng: &mut ChaCha8Rng) -> RolloutBuffer {
-    let c = ppo.config();
-    let mut b = RolloutBuffer::new(c.n_envs, c.n_steps);
-    let mut s = ForwardScratch::new();
-    let p = ppo.params();
-    let ls = &p[LAYOUT.log_std.range()];
-    for env in 0..c.n_envs {
-        for t in 0..c.n_steps {
-            let o: [f32; 6] = core::array::from_fn(|_| rng.sample(StandardNormal));
-            let mut m = [0.0f32; 6];
-            policy_mean(p, &o, &mut s, &mut m);
-            let a: [f32; 6] =
-                core::array::from_fn(|i| m[i] + ls[i].exp() * rng.sample::<f32, _>(StandardNormal));
-            let r: f32 = rng.sample(StandardNormal);
-            let v = value(p, &o, &mut s);
-            b.store(env, t, &o, &a, log_prob(&a, &m, ls), v, r, t % 100 == 99);
-        }
-    }
-    b.compute_returns_and_advantages(c.gamma, c.gae_lambda);
-    b
+    quadgain_learner::synthetic::synthetic_rollout(ppo, rng, 100, |_, rng| {
+        rng.sample(StandardNormal)
+    })
 }
 
 /// matrixmultiply calls per minibatch: forward policy 3 (all layers), value 2 (the one-row

@@ -317,6 +317,13 @@ pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
     if let Some(f) = follower.as_mut() {
         wait_follower(f, interrupted, &logs).await;
     }
+    // Every process of the run has exited now, so no node can be left alive: remove what
+    // iceoryx2 leaves behind. The learner and actors try this too on their way out, but when
+    // they exit together (or a follower outlives them) each still sees another's node.
+    // An interrupted run keeps its session token and sampler positions for --resume.
+    if let Ok(domain) = quadgain_protocol::transport::RunDomain::new(&cfg.run_id) {
+        domain.remove_if_unused(!interrupted && learner_status.success());
+    }
     if interrupted || learner_status.code() == Some(130) {
         return Err(LaunchError::Interrupted(run_dir.display().to_string()));
     }

@@ -23,16 +23,25 @@ fn the_live_evaluator_follows_a_run_to_its_final_version_and_tensorboard_files_p
     let dir = temp_dir("live");
     let run = dir.join("run");
     let cfg = small_config(&dir, 512, 3, 5, "sync");
+    let id = run_id("live");
     let (st, _, log) = run_with_timeout(
         "run-local",
         Command::new(bin("quadgain-run"))
             .args(["--config", cfg.to_str().unwrap(), "--run-dir"])
             .arg(&run)
-            .args(["--run-id", &run_id("live"), "--live-eval", "--no-eval"]),
+            .args(["--run-id", &id, "--live-eval", "--no-eval"]),
         &dir,
         Duration::from_secs(120),
     );
     assert!(st.success(), "the run failed: {log}");
+    // The follower outlives the learner and actors; the launcher cleans up after all of them.
+    let domain = quadgain_protocol::transport::RunDomain::new(&id).unwrap();
+    assert_eq!(domain.shm_files(), Vec::<std::path::PathBuf>::new());
+    assert!(
+        !domain.root_dir().exists(),
+        "{} is left",
+        domain.root_dir().display()
+    );
     let follower_log = std::fs::read_to_string(run.join("logs/follower.log")).unwrap();
     assert!(
         follower_log.contains("end=Shutdown") && !follower_log.contains("rejected"),

@@ -44,16 +44,20 @@ pub enum ControllerChoice {
     TunedStatic(Gains),
     /// A trained policy (its flat parameter vector, from a verified checkpoint).
     Policy(Vec<f32>),
+    /// An error-magnitude gain schedule (SPEC 5.4; from a `schedule.json`, validated).
+    Schedule(crate::schedule::GainSchedule),
 }
 
 impl ControllerChoice {
-    /// Label in reports and `eval.json`: `baseline`, `static`, `tuned_static` or `policy`.
+    /// Label in reports and `eval.json`: `baseline`, `static`, `tuned_static`, `policy` or
+    /// `tuned_schedule`.
     pub fn label(&self) -> &'static str {
         match self {
             ControllerChoice::Baseline => "baseline",
             ControllerChoice::Static(_) => "static",
             ControllerChoice::TunedStatic(_) => "tuned_static",
             ControllerChoice::Policy(_) => "policy",
+            ControllerChoice::Schedule(_) => "tuned_schedule",
         }
     }
 
@@ -68,6 +72,7 @@ impl ControllerChoice {
                 crate::policy::PolicyController::new(p.clone())
                     .expect("ControllerChoice::Policy holds a vector checked against the layout"),
             ),
+            ControllerChoice::Schedule(s) => Box::new(*s),
         }
     }
 }
@@ -155,11 +160,24 @@ pub fn fly(
     params: &QuadParams,
     task: Task,
     steps: u32,
+    trace: Option<&mut Trace>,
+) -> Flight {
+    fly_seeded(ctrl, params, task, steps, 0, trace)
+}
+
+/// [`fly`] from a reset with `seed` (the noise and gust draws of a realistic plant; on the
+/// ideal plant the seed changes nothing). `fly` is `fly_seeded(.., 0, ..)`.
+pub fn fly_seeded(
+    ctrl: &mut dyn Controller,
+    params: &QuadParams,
+    task: Task,
+    steps: u32,
+    seed: u64,
     mut trace: Option<&mut Trace>,
 ) -> Flight {
     ctrl.reset();
     let mut env = QuadEnv::new(*params, task);
-    let mut obs = env.reset(0);
+    let mut obs = env.reset(seed);
     let mut max_d: f64 = 0.0;
     for _ in 0..steps {
         let g = ctrl.gains(&obs);
@@ -250,14 +268,40 @@ pub fn safety_task_count() -> usize {
 /// after some step, or a non-finite distance. Stops flying at the first such step (the rest
 /// of the flight cannot undo a divergence).
 pub fn diverges_on(ctrl: &mut dyn Controller, params: &QuadParams, task: Task) -> bool {
+    diverges_on_seeded(ctrl, params, task, 0, SAFETY_STEPS)
+}
+
+/// Whether `ctrl` diverges (`d > 10 m` or a non-finite distance) within `steps` steps of
+/// `task` flown from a reset with `seed`; stops at the first such step. [`diverges_on`] is
+/// `diverges_on_seeded(.., 0, SAFETY_STEPS)`.
+pub fn diverges_on_seeded(
+    ctrl: &mut dyn Controller,
+    params: &QuadParams,
+    task: Task,
+    seed: u64,
+    steps: u32,
+) -> bool {
+    exceeds_distance(ctrl, params, task, seed, steps, SAFETY_DIVERGENCE_M)
+}
+
+/// Whether `d > limit_m` (or a non-finite distance) after some step of the flight of
+/// [`diverges_on_seeded`]; it is this with `limit_m = 10 m`. Stops at the first such step.
+pub fn exceeds_distance(
+    ctrl: &mut dyn Controller,
+    params: &QuadParams,
+    task: Task,
+    seed: u64,
+    steps: u32,
+    limit_m: f64,
+) -> bool {
     ctrl.reset();
     let mut env = QuadEnv::new(*params, task);
-    let mut obs = env.reset(0);
-    for _ in 0..SAFETY_STEPS {
+    let mut obs = env.reset(seed);
+    for _ in 0..steps {
         let g = ctrl.gains(&obs);
         obs = env.step_gains(&g).observation;
         let d = env.distance_m();
-        if d.is_nan() || d > SAFETY_DIVERGENCE_M {
+        if d.is_nan() || d > limit_m {
             return true;
         }
     }

@@ -503,6 +503,124 @@ pub fn plot_gains_compare(
     Ok(())
 }
 
+/// Most policy points drawn in one panel of [`plot_gains_vs_error`] (evenly thinned beyond).
+const MAX_SCATTER_POINTS: usize = 12_000;
+
+/// `fig_gains_vs_error.png`: each gain against the error magnitude it is scheduled on
+/// (`|e_x|` for Kpx, KpVx, Kpθ, Kpω; `|e_y|` for Kpy, KpVy), six panels with the gains' units:
+/// the policy's choices over the suite flights as a scatter (when given), the tuned schedule as
+/// its curve, the tuned static gains as a horizontal line; one legend under the panels.
+pub fn plot_gains_vs_error(
+    policy: Option<&[crate::suite::GainSample]>,
+    schedule: &crate::schedule::GainSchedule,
+    tuned_static: &crate::gains::Gains,
+    path: &Path,
+) -> Result<(), PlotError> {
+    register_font()?;
+    let err = draw_err(path);
+    let size = (1100, 960 + LEGEND_H);
+    let (c_policy, c_schedule, c_static) = (
+        RGBColor(31, 119, 180),
+        RGBColor(214, 39, 40),
+        RGBColor(44, 160, 44),
+    );
+    let mut legend = Vec::new();
+    if policy.is_some() {
+        legend.push(("policy (suite flights)", c_policy));
+    }
+    legend.push(("tuned schedule", c_schedule));
+    legend.push(("tuned static", c_static));
+    let mut buf = canvas(size);
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, size).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| err(Box::new(e)))?;
+        let root = root
+            .titled(
+                "Gains against the measured position error",
+                ("sans-serif", 28),
+            )
+            .map_err(|e| err(Box::new(e)))?;
+        let (top, bottom) = root.split_vertically(900);
+        legend_strip(&bottom, &legend, path)?;
+        // Action order [Kpx, KpVx, Kpθ, Kpω, Kpy, KpVy]: the first four on |e_x|.
+        let on_x = |i: usize| i < 4;
+        let samples = policy.unwrap_or(&[]);
+        let err_of = |g: &crate::suite::GainSample, i: usize| {
+            if on_x(i) { g.ex_abs_m } else { g.ey_abs_m }
+        };
+        let scale = |i: usize| {
+            if on_x(i) {
+                schedule.scale_x_m
+            } else {
+                schedule.scale_y_m
+            }
+        };
+        let stride = samples.len().div_ceil(MAX_SCATTER_POINTS).max(1);
+        for (i, panel) in top.split_evenly((3, 2)).iter().enumerate() {
+            let range = GainRanges::SPEC.to_array()[i];
+            let e_max = samples
+                .iter()
+                .map(|g| err_of(g, i))
+                .filter(|e| e.is_finite())
+                .fold(1.5 * scale(i), f64::max)
+                .min(10.0);
+            let (lo, hi) = padded_range([range.lo, range.hi].iter(), 0.0);
+            let axis = if on_x(i) { "|e_x| (m)" } else { "|e_y| (m)" };
+            let mut chart = ChartBuilder::on(panel)
+                .caption(
+                    format!("{} ({})", GAIN_NAMES[i], GAIN_UNITS[i]),
+                    ("sans-serif", 22),
+                )
+                .margin(10)
+                .x_label_area_size(45)
+                .y_label_area_size(65)
+                .build_cartesian_2d(0.0..e_max, lo..hi)
+                .map_err(|e| err(Box::new(e)))?;
+            chart
+                .configure_mesh()
+                .light_line_style(WHITE)
+                .x_desc(axis)
+                .y_desc(GAIN_UNITS[i])
+                .label_style(("sans-serif", 16))
+                .axis_desc_style(("sans-serif", 18))
+                .x_labels(6)
+                .y_labels(5)
+                .draw()
+                .map_err(|e| err(Box::new(e)))?;
+            let points = samples
+                .iter()
+                .step_by(stride)
+                .map(|g| (err_of(g, i), g.gains.to_array()[i]))
+                .filter(|(e, g)| e.is_finite() && g.is_finite() && *e <= e_max);
+            chart
+                .draw_series(points.map(|p| Circle::new(p, 2, c_policy.mix(0.35).filled())))
+                .map_err(|e| err(Box::new(e)))?;
+            let curve = (0..=400).map(|k| {
+                let e = e_max * f64::from(k) / 400.0;
+                let g = if on_x(i) {
+                    schedule.gains_at(e, 0.0)
+                } else {
+                    schedule.gains_at(0.0, e)
+                };
+                (e, g.to_array()[i])
+            });
+            chart
+                .draw_series(LineSeries::new(curve, c_schedule.stroke_width(3)))
+                .map_err(|e| err(Box::new(e)))?;
+            let st = tuned_static.to_array()[i];
+            chart
+                .draw_series(LineSeries::new(
+                    [(0.0, st), (e_max, st)],
+                    c_static.stroke_width(3),
+                ))
+                .map_err(|e| err(Box::new(e)))?;
+        }
+        root.present().map_err(|e| err(Box::new(e)))?;
+    }
+    save_indexed(path, size, &buf)?;
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

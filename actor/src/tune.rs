@@ -20,9 +20,16 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
-use crate::eval::{Safety, StaticGains, fly, is_safe, safety};
+use crate::dynamics::DT_S;
+use crate::env::{MIN_BASELINE_D2_M2, QuadEnv};
+use crate::eval::{
+    Controller, SAFETY_DIVERGENCE_M, SAFETY_STEPS, Safety, StaticGains, diverges_on_seeded,
+    exceeds_distance, fly, fly_seeded, is_safe, safety_task_count, safety_tasks,
+};
 use crate::gains::{GAIN_NAMES, GainError, Gains};
+use crate::noise::mix64;
 use crate::params::{GainRanges, QuadParams};
+use crate::schedule::{GainSchedule, MAX_SCALE_M, MIN_SCALE_M};
 use crate::task::Task;
 
 /// Steps the training task is flown to score a candidate: 5 s, as long as a safety step.
@@ -155,7 +162,11 @@ pub struct TunedStatic {
     pub gains: Gains,
     /// Their score on the training task.
     pub training_task: TrainingScore,
-    /// Their safety envelope (0 diverged by construction).
+    /// Their score on the mix objective, when that was the objective (`--objective mix`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mix: Option<MixScore>,
+    /// Their safety envelope, flown with the search's safety seeds (0 diverged by
+    /// construction).
     pub safety: Safety,
     /// The search.
     pub search: SearchRecord,
@@ -169,58 +180,334 @@ pub fn gains_at(u: &[f64; 6]) -> Gains {
     }))
 }
 
+/// The normalised point of `gains` (the inverse of [`gains_at`], up to rounding).
+pub fn point_of(gains: &Gains) -> [f64; 6] {
+    let r = GainRanges::SPEC.to_array();
+    let g = gains.to_array();
+    std::array::from_fn(|i| (2.0 * (g[i] - r[i].lo) / (r[i].hi - r[i].lo) - 1.0).clamp(-1.0, 1.0))
+}
+
+/// The schedule of the normalised point `u ∈ [−1, 1]¹⁴`: `u[0..6]` the near gains and
+/// `u[6..12]` the far gains (as [`gains_at`]), `u[12]`, `u[13]` the scales `s_x`, `s_y` on a
+/// log scale, `s = 0.05·100^((u + 1)/2)` m (0.05 … 5 m; `u = 0` is 0.5 m).
+pub fn schedule_at(u: &[f64; 14]) -> GainSchedule {
+    let part = |k: usize| -> [f64; 6] { std::array::from_fn(|i| u[k + i]) };
+    let scale = |v: f64| {
+        let f = (v.clamp(-1.0, 1.0) + 1.0) / 2.0;
+        (MIN_SCALE_M * (MAX_SCALE_M / MIN_SCALE_M).powf(f)).clamp(MIN_SCALE_M, MAX_SCALE_M)
+    };
+    GainSchedule {
+        near: gains_at(&part(0)),
+        far: gains_at(&part(6)),
+        scale_x_m: scale(u[12]),
+        scale_y_m: scale(u[13]),
+    }
+}
+
 /// The score: ISE of the training task flown [`TRAINING_STEPS`] steps with `gains`, m²·s;
 /// `+∞` if the flight went non-finite.
 pub fn training_ise(gains: &Gains, params: &QuadParams) -> f64 {
-    let ise = fly(
-        &mut StaticGains(*gains),
-        params,
-        Task::training(),
-        TRAINING_STEPS,
-        None,
-    )
-    .ise;
+    training_ise_of(&mut StaticGains(*gains), params)
+}
+
+fn training_ise_of(ctrl: &mut dyn Controller, params: &QuadParams) -> f64 {
+    let ise = fly(ctrl, params, Task::training(), TRAINING_STEPS, None).ise;
     if ise.is_finite() { ise } else { f64::INFINITY }
+}
+
+/// Settings of the "mix" objective (`--objective mix`). `Default`: 64 episodes, seed 0, the
+/// safety envelope with noise seeds 0 … 4, disqualified beyond 5 m.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct MixObjective {
+    /// Episodes of the fixed training set. Default 64.
+    pub episodes: usize,
+    /// Seed of the set (its episodes' reset seeds derive from it). Default 0.
+    pub seed: u64,
+    /// Noise seeds `0 … n−1` each of the 80 safety steps is flown with during the search (a
+    /// candidate is disqualified if it diverges on any flight): the suite's envelope for
+    /// K = n. Default 5 (the suite's default K).
+    pub safety_seeds: usize,
+    /// The search's disqualifying distance, m: a candidate whose `d` exceeds it on a training
+    /// episode or a safety flight is out. Default [`TUNE_DIVERGENCE_M`] = 5 m, half SPEC 5.1's
+    /// 10 m: a margin against the noise draws the search does not fly (with 10 m the tuned
+    /// controllers sit on the edge of the safe set and diverge on unseen draws).
+    #[serde(default = "default_divergence_m")]
+    pub divergence_m: f64,
+}
+
+/// Default disqualifying distance of the mix-objective searches, m.
+pub const TUNE_DIVERGENCE_M: f64 = 5.0;
+
+fn default_divergence_m() -> f64 {
+    TUNE_DIVERGENCE_M
+}
+
+impl Default for MixObjective {
+    fn default() -> Self {
+        MixObjective {
+            episodes: 64,
+            seed: 0,
+            safety_seeds: 5,
+            divergence_m: TUNE_DIVERGENCE_M,
+        }
+    }
+}
+
+/// Largest `episodes` of the mix objective accepted.
+pub const MAX_MIX_EPISODES: usize = 10_000;
+/// Largest `safety_seeds` accepted.
+pub const MAX_SAFETY_SEEDS: usize = 100;
+
+/// Domain constant of the tuning's episode seeds (a stream no actor and no suite uses).
+const MIX_TUNE_DOMAIN: u64 = 0x7475_6e65_5f6d_6978; // "tune_mix"
+
+impl MixObjective {
+    /// Check the fields against their ranges.
+    pub fn validate(&self) -> Result<(), TuneError> {
+        let bad = |field: &'static str, value: usize, range: &'static str| {
+            Err(TuneError::Setting {
+                field,
+                value: value.to_string(),
+                range,
+            })
+        };
+        if self.episodes == 0 || self.episodes > MAX_MIX_EPISODES {
+            return bad("episodes", self.episodes, "[1, 10000]");
+        }
+        if self.safety_seeds == 0 || self.safety_seeds > MAX_SAFETY_SEEDS {
+            return bad("safety_seeds", self.safety_seeds, "[1, 100]");
+        }
+        if !(1.0..=SAFETY_DIVERGENCE_M).contains(&self.divergence_m) {
+            return Err(TuneError::Setting {
+                field: "divergence_m",
+                value: self.divergence_m.to_string(),
+                range: "[1, 10] m",
+            });
+        }
+        Ok(())
+    }
+
+    /// Reset seed of training episode `e`: `mix64(mix64(seed ^ D) + e)` for a domain constant
+    /// `D`; the episode's task is `mix::mix_task(seed_e)` and its noise the draws of `seed_e`,
+    /// exactly as an actor's environment reset with `seed_e` would fly it.
+    pub fn episode_seed(&self, e: usize) -> u64 {
+        mix64(mix64(self.seed ^ MIX_TUNE_DOMAIN).wrapping_add(e as u64))
+    }
+
+    /// The noise seeds of the search's safety check: `0 … safety_seeds − 1`, the seeds of the
+    /// evaluation suite's safety envelope (`suite::SuiteSpec::seeds` with K = `safety_seeds`),
+    /// so a tuned controller is safe on the envelope exactly as the suite flies it.
+    pub fn safety_seed_list(&self) -> Vec<u64> {
+        (0..self.safety_seeds as u64).collect()
+    }
+}
+
+/// What the search minimises.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Objective {
+    /// The paper's training step (ISE, 5 s); the safety check flies the 80 steps with noise
+    /// seed 0. The default, and what `--tune-static` did before the objectives existed.
+    TrainingStep,
+    /// SPEC 5.3's training distribution: the mean over a fixed seeded set of mix episodes
+    /// (each flown its horizon, duration + 2 s, with its own noise draws) of
+    /// `ISE / ISE_baseline` on the same episode and draws — the quantity the baseline-
+    /// normalised reward optimises. A candidate that diverges (`d > 10 m`) on any episode
+    /// scores `+∞` (disqualified); the safety check flies the 80 steps with each of
+    /// `safety_seeds` noise seeds.
+    Mix(MixObjective),
+}
+
+/// One training episode of the mix objective, with its baseline's ISE.
+#[derive(Debug, Clone, Copy)]
+struct Episode {
+    task: Task,
+    seed: u64,
+    steps: u32,
+    baseline_ise: f64,
+}
+
+/// The objective, ready to score candidates (the mix episodes and baseline ISEs made once).
+struct Scorer {
+    params: QuadParams,
+    episodes: Vec<Episode>,
+    safety_seeds: Vec<u64>,
+    /// Disqualifying distance of the search's flights, m.
+    limit_m: f64,
+}
+
+/// Flight of `task` with an early stop at the first `d > 10 m` (or non-finite `d`): the ISE
+/// over `steps`, or `None` if it diverged.
+fn ise_unless_diverged(
+    ctrl: &mut dyn Controller,
+    params: &QuadParams,
+    task: Task,
+    steps: u32,
+    seed: u64,
+    limit_m: f64,
+) -> Option<f64> {
+    ctrl.reset();
+    let mut env = QuadEnv::new(*params, task);
+    let mut obs = env.reset(seed);
+    for _ in 0..steps {
+        let g = ctrl.gains(&obs);
+        obs = env.step_gains(&g).observation;
+        let d = env.distance_m();
+        if d.is_nan() || d > limit_m {
+            return None;
+        }
+    }
+    Some(env.ise())
+}
+
+impl Scorer {
+    fn new(params: &QuadParams, objective: &Objective) -> Self {
+        match objective {
+            Objective::TrainingStep => Scorer {
+                params: *params,
+                episodes: Vec::new(),
+                safety_seeds: vec![0],
+                limit_m: SAFETY_DIVERGENCE_M,
+            },
+            Objective::Mix(m) => {
+                let episodes = (0..m.episodes)
+                    .into_par_iter()
+                    .map(|e| {
+                        let seed = m.episode_seed(e);
+                        let task = crate::mix::mix_task(seed);
+                        let limit = task.time_limit_s.unwrap_or(task.duration_s + 2.0);
+                        let steps = (limit / DT_S).round() as u32;
+                        let base = fly_seeded(
+                            &mut StaticGains::baseline(),
+                            params,
+                            task,
+                            steps,
+                            seed,
+                            None,
+                        );
+                        Episode {
+                            task,
+                            seed,
+                            steps,
+                            // The floor of the normalised reward (SPEC 5.3's d̄²_base floor).
+                            baseline_ise: if base.ise.is_finite() {
+                                base.ise.max(MIN_BASELINE_D2_M2 * f64::from(steps) * DT_S)
+                            } else {
+                                f64::INFINITY
+                            },
+                        }
+                    })
+                    .collect();
+                Scorer {
+                    params: *params,
+                    episodes,
+                    safety_seeds: m.safety_seed_list(),
+                    limit_m: m.divergence_m,
+                }
+            }
+        }
+    }
+
+    /// The candidate's score (lower is better; `+∞` disqualifies).
+    fn score(&self, ctrl: &mut dyn Controller) -> f64 {
+        if self.episodes.is_empty() {
+            return training_ise_of(ctrl, &self.params);
+        }
+        let mut sum = 0.0;
+        for e in &self.episodes {
+            match ise_unless_diverged(ctrl, &self.params, e.task, e.steps, e.seed, self.limit_m) {
+                Some(ise) => sum += ise / e.baseline_ise,
+                None => return f64::INFINITY,
+            }
+        }
+        sum / self.episodes.len() as f64
+    }
+
+    /// Safe on the 80 steps with every safety seed (largest steps first, stops at the first
+    /// divergence). With the single seed 0 this is [`is_safe`].
+    fn safe(&self, ctrl: &mut dyn Controller) -> bool {
+        if self.safety_seeds == [0] {
+            return is_safe(ctrl, &self.params);
+        }
+        let tasks: Vec<Task> = safety_tasks().collect();
+        !tasks.into_iter().rev().any(|task| {
+            self.safety_seeds
+                .iter()
+                .any(|&s| exceeds_distance(ctrl, &self.params, task, s, SAFETY_STEPS, self.limit_m))
+        })
+    }
+
+    fn safety_of(&self, ctrl: &mut dyn Controller) -> Safety {
+        let diverged = safety_tasks()
+            .filter(|&task| {
+                self.safety_seeds
+                    .iter()
+                    .any(|&s| diverges_on_seeded(ctrl, &self.params, task, s, SAFETY_STEPS))
+            })
+            .count();
+        Safety {
+            diverged,
+            steps: safety_task_count(),
+        }
+    }
 }
 
 /// One scored candidate.
 #[derive(Debug, Clone, Copy, PartialEq)]
-struct Scored {
-    u: [f64; 6],
-    ise: f64,
+struct Scored<const D: usize> {
+    u: [f64; D],
+    score: f64,
     /// `None`: not checked (could not have become the best).
     safe: Option<bool>,
 }
 
 /// Score `points` in parallel; fly the safety envelope only for those better than `threshold`.
-fn score_all(points: &[[f64; 6]], params: &QuadParams, threshold: f64) -> Vec<Scored> {
+fn score_all<const D: usize, C: Controller>(
+    points: &[[f64; D]],
+    scorer: &Scorer,
+    make: &(dyn Fn(&[f64; D]) -> C + Sync),
+    threshold: f64,
+) -> Vec<Scored<D>> {
     points
         .par_iter()
         .map(|u| {
-            let g = gains_at(u);
-            let ise = training_ise(&g, params);
-            let safe = (ise < threshold).then(|| is_safe(&mut StaticGains(g), params));
-            Scored { u: *u, ise, safe }
+            let mut c = make(u);
+            let score = scorer.score(&mut c);
+            let safe = (score < threshold).then(|| scorer.safe(&mut c));
+            Scored { u: *u, score, safe }
         })
         .collect()
 }
 
 /// The best so far and the counters.
-struct State {
-    best: Option<Scored>,
+struct State<const D: usize> {
+    best: Option<Scored<D>>,
     candidates: usize,
     safety_checked: usize,
     disqualified: usize,
 }
 
-impl State {
+impl<const D: usize> State<D> {
+    fn new() -> Self {
+        State {
+            best: None,
+            candidates: 0,
+            safety_checked: 0,
+            disqualified: 0,
+        }
+    }
+
     fn threshold(&self) -> f64 {
-        self.best.map_or(f64::INFINITY, |b| b.ise)
+        self.best.map_or(f64::INFINITY, |b| b.score)
     }
 
     /// Score a batch; the best safe one that beats the current best replaces it. True if so.
-    fn batch(&mut self, points: &[[f64; 6]], params: &QuadParams) -> bool {
-        let scored = score_all(points, params, self.threshold());
+    fn batch<C: Controller>(
+        &mut self,
+        points: &[[f64; D]],
+        scorer: &Scorer,
+        make: &(dyn Fn(&[f64; D]) -> C + Sync),
+    ) -> bool {
+        let scored = score_all(points, scorer, make, self.threshold());
         self.candidates += scored.len();
         self.safety_checked += scored.iter().filter(|s| s.safe.is_some()).count();
         self.disqualified += scored.iter().filter(|s| s.safe == Some(false)).count();
@@ -228,9 +515,9 @@ impl State {
         let winner = scored
             .into_iter()
             .filter(|s| s.safe == Some(true))
-            .min_by(|a, b| a.ise.total_cmp(&b.ise));
+            .min_by(|a, b| a.score.total_cmp(&b.score));
         match winner {
-            Some(w) if w.ise < self.threshold() => {
+            Some(w) if w.score < self.threshold() => {
                 self.best = Some(w);
                 true
             }
@@ -246,80 +533,232 @@ pub fn corners() -> Vec<[f64; 6]> {
         .collect()
 }
 
-/// Search the best static gains on `params` (see the module docs). `threads`: size of the
-/// pool (`None`: rayon's default, every core); the result does not depend on it.
-pub fn tune(
-    params: &QuadParams,
-    settings: &TuneSettings,
-    threads: Option<usize>,
-) -> Result<TunedStatic, TuneError> {
-    settings.validate()?;
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads.unwrap_or(0))
-        .build()
-        .map_err(|e| TuneError::Threads(e.to_string()))?;
-    pool.install(|| search(params, settings))
+/// `n` uniform points of `[−1, 1]^D`, drawn in order from `rng`.
+fn random_points<const D: usize>(rng: &mut ChaCha8Rng, n: usize) -> Vec<[f64; D]> {
+    (0..n)
+        .map(|_| std::array::from_fn(|_| rng.random_range(-1.0..=1.0)))
+        .collect()
 }
 
-fn search(params: &QuadParams, s: &TuneSettings) -> Result<TunedStatic, TuneError> {
-    let mut rng = ChaCha8Rng::seed_from_u64(s.seed);
-    let mut state = State {
-        best: None,
-        candidates: 0,
-        safety_checked: 0,
-        disqualified: 0,
-    };
-    // The baseline first (so the result is never worse than it when it is safe), then the
-    // corners and the random points as one batch.
-    state.batch(&[[0.0; 6]], params);
-    let mut first: Vec<[f64; 6]> = corners();
-    first.extend((0..s.random).map(|_| std::array::from_fn(|_| rng.random_range(-1.0..=1.0))));
-    state.batch(&first, params);
+/// What a search returns: the best safe point and the record.
+struct Found<const D: usize> {
+    best: Scored<D>,
+    improving: usize,
+    sigma: f64,
+    candidates: usize,
+    safety_checked: usize,
+    disqualified: usize,
+}
+
+/// Score the `first` batches in order, then run the (1+λ)-ES from the best (σ adapted by
+/// success), drawing from `rng` on this thread.
+fn search<const D: usize, C: Controller>(
+    first: &[Vec<[f64; D]>],
+    s: &TuneSettings,
+    rng: &mut ChaCha8Rng,
+    scorer: &Scorer,
+    make: &(dyn Fn(&[f64; D]) -> C + Sync),
+) -> Result<Found<D>, TuneError> {
+    let mut state = State::<D>::new();
+    for batch in first {
+        state.batch(batch, scorer, make);
+    }
     if state.best.is_none() {
         return Err(TuneError::NoSafeCandidate);
     }
-
-    // (1+λ)-ES around the best, σ adapted by success.
     let mut sigma = s.sigma0;
     let mut improving = 0;
-    let mut offspring = vec![[0.0; 6]; s.offspring];
+    let mut offspring = vec![[0.0; D]; s.offspring];
     for _ in 0..s.generations {
-        let parent = state.best.map_or([0.0; 6], |b| b.u);
+        let parent = state.best.map_or([0.0; D], |b| b.u);
         for child in &mut offspring {
             *child = std::array::from_fn(|i| {
                 let z: f64 = rng.sample(StandardNormal);
                 (parent[i] + sigma * z).clamp(-1.0, 1.0)
             });
         }
-        if state.batch(&offspring, params) {
+        if state.batch(&offspring, scorer, make) {
             improving += 1;
             sigma = (sigma * SIGMA_UP).min(SIGMA_MAX);
         } else {
             sigma = (sigma / (SIGMA_UP * SIGMA_UP)).max(SIGMA_MIN);
         }
     }
-
     let best = state.best.ok_or(TuneError::NoSafeCandidate)?;
-    let gains = gains_at(&best.u);
-    let baseline_ise = training_ise(&Gains::baseline(), params);
+    Ok(Found {
+        best,
+        improving,
+        sigma,
+        candidates: state.candidates,
+        safety_checked: state.safety_checked,
+        disqualified: state.disqualified,
+    })
+}
+
+fn pool(threads: Option<usize>) -> Result<rayon::ThreadPool, TuneError> {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads.unwrap_or(0))
+        .build()
+        .map_err(|e| TuneError::Threads(e.to_string()))
+}
+
+fn validate(settings: &TuneSettings, objective: &Objective) -> Result<(), TuneError> {
+    settings.validate()?;
+    if let Objective::Mix(m) = objective {
+        m.validate()?;
+    }
+    Ok(())
+}
+
+/// Search the best static gains on `params` (see the module docs) on the training step.
+/// `threads`: size of the pool (`None`: rayon's default, every core); the result does not
+/// depend on it.
+pub fn tune(
+    params: &QuadParams,
+    settings: &TuneSettings,
+    threads: Option<usize>,
+) -> Result<TunedStatic, TuneError> {
+    tune_static(params, settings, &Objective::TrainingStep, threads)
+}
+
+/// [`tune`] with a choice of [`Objective`].
+pub fn tune_static(
+    params: &QuadParams,
+    settings: &TuneSettings,
+    objective: &Objective,
+    threads: Option<usize>,
+) -> Result<TunedStatic, TuneError> {
+    validate(settings, objective)?;
+    pool(threads)?.install(|| static_search(params, settings, objective))
+}
+
+fn static_search(
+    params: &QuadParams,
+    s: &TuneSettings,
+    objective: &Objective,
+) -> Result<TunedStatic, TuneError> {
+    let scorer = Scorer::new(params, objective);
+    let mut rng = ChaCha8Rng::seed_from_u64(s.seed);
+    // The baseline first (so the result is never worse than it when it is safe), then the
+    // corners and the random points as one batch.
+    let mut second: Vec<[f64; 6]> = corners();
+    second.extend(random_points::<6>(&mut rng, s.random));
+    let make = |u: &[f64; 6]| StaticGains(gains_at(u));
+    let found = search(&[vec![[0.0; 6]], second], s, &mut rng, &scorer, &make)?;
+    let gains = gains_at(&found.best.u);
+    let mut ctrl = StaticGains(gains);
+    let base_step = training_ise(&Gains::baseline(), params);
+    let own_step = training_ise(&gains, params);
     Ok(TunedStatic {
         gains,
         training_task: TrainingScore {
             task: "training step: hover at (0, 0) m, reference (1, 1) m, flown 5 s".into(),
             steps: TRAINING_STEPS,
-            ise: best.ise,
-            baseline_ise,
-            ise_change_pct: 100.0 * (best.ise - baseline_ise) / baseline_ise,
+            ise: own_step,
+            baseline_ise: base_step,
+            ise_change_pct: 100.0 * (own_step - base_step) / base_step,
         },
-        safety: safety(&mut StaticGains(gains), params),
-        search: SearchRecord {
+        mix: mix_record(objective, found.best.score),
+        safety: scorer.safety_of(&mut ctrl),
+        search: found.record(s),
+    })
+}
+
+impl<const D: usize> Found<D> {
+    fn record(&self, s: &TuneSettings) -> SearchRecord {
+        SearchRecord {
             settings: *s,
-            candidates: state.candidates,
-            safety_checked: state.safety_checked,
-            disqualified: state.disqualified,
-            improving_generations: improving,
-            final_sigma: sigma,
-        },
+            candidates: self.candidates,
+            safety_checked: self.safety_checked,
+            disqualified: self.disqualified,
+            improving_generations: self.improving,
+            final_sigma: self.sigma,
+        }
+    }
+}
+
+fn mix_record(objective: &Objective, score: f64) -> Option<MixScore> {
+    match objective {
+        Objective::TrainingStep => None,
+        Objective::Mix(m) => Some(MixScore {
+            settings: *m,
+            ise_ratio: score,
+            ise_change_pct: 100.0 * (score - 1.0),
+        }),
+    }
+}
+
+/// The mix-objective score of a result.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MixScore {
+    /// The objective's settings.
+    #[serde(flatten)]
+    pub settings: MixObjective,
+    /// Mean over the episodes of `ISE / ISE_baseline` (1 = the baseline).
+    pub ise_ratio: f64,
+    /// `100·(ise_ratio − 1)`, %.
+    pub ise_change_pct: f64,
+}
+
+/// Settings of the schedule search; `Default` is what `quadgain-eval --tune-schedule` uses:
+/// 256 random points, 120 generations of λ = 16, σ₀ = 0.2, seed 0.
+pub fn schedule_settings() -> TuneSettings {
+    TuneSettings {
+        random: 256,
+        generations: 120,
+        offspring: 16,
+        sigma0: 0.2,
+        seed: 0,
+    }
+}
+
+/// The result of [`tune_schedule`]; serialised, the `schedule.json` document.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TunedSchedule {
+    /// The best safe schedule.
+    pub schedule: GainSchedule,
+    /// The static gains the search started from (near = far = these).
+    pub start: Gains,
+    /// Its objective score (mix objective; `None` on the training step).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mix: Option<MixScore>,
+    /// Its training-step ISE (the training-step objective's score), m²·s.
+    pub training_step_ise: f64,
+    /// Its safety envelope, flown with the search's safety seeds (0 diverged by construction).
+    pub safety: Safety,
+    /// The search.
+    pub search: SearchRecord,
+}
+
+/// Search the best safe [`GainSchedule`] for `objective`: the start schedule near = far =
+/// `start` (scales 0.5 m) first, then `settings.random` uniform points of the 14-dimensional
+/// box (no corners: 2¹⁴ are too many), then the (1+λ)-ES from the best. Same determinism as
+/// [`tune`].
+pub fn tune_schedule(
+    params: &QuadParams,
+    settings: &TuneSettings,
+    objective: &Objective,
+    start: &Gains,
+    threads: Option<usize>,
+) -> Result<TunedSchedule, TuneError> {
+    validate(settings, objective)?;
+    pool(threads)?.install(|| {
+        let scorer = Scorer::new(params, objective);
+        let mut rng = ChaCha8Rng::seed_from_u64(settings.seed);
+        let p = point_of(start);
+        let first: [f64; 14] = std::array::from_fn(|i| if i < 12 { p[i % 6] } else { 0.0 });
+        let random = random_points::<14>(&mut rng, settings.random);
+        let make = |u: &[f64; 14]| schedule_at(u);
+        let found = search(&[vec![first], random], settings, &mut rng, &scorer, &make)?;
+        let mut schedule = schedule_at(&found.best.u);
+        Ok(TunedSchedule {
+            schedule,
+            start: *start,
+            mix: mix_record(objective, found.best.score),
+            training_step_ise: training_ise_of(&mut schedule, params),
+            safety: scorer.safety_of(&mut schedule),
+            search: found.record(settings),
+        })
     })
 }
 
@@ -353,10 +792,12 @@ pub enum StaticFileError {
         message: String,
     },
     /// A gain is not finite or outside its SPEC range.
-    #[error("{path}: gains: {source}")]
+    #[error("{path}: {field}: {source}")]
     Gain {
         /// The file.
         path: PathBuf,
+        /// The object holding the gains, e.g. `gains` or `schedule.far`.
+        field: String,
         /// Which gain and its range.
         source: GainError,
     },
@@ -373,24 +814,33 @@ pub fn load_static(path: &Path) -> Result<Gains, StaticFileError> {
         path: path.to_path_buf(),
         message: e.to_string(),
     })?;
+    gains_from_json(doc.get("gains"), "gains", path)
+}
+
+/// The six gains by name in `value` (the JSON object at `field` of the file `path`), each
+/// inside its SPEC range; errors name the file and the field.
+pub fn gains_from_json(
+    value: Option<&Value>,
+    field_name: &str,
+    path: &Path,
+) -> Result<Gains, StaticFileError> {
     let field = |field: &str, message: String| StaticFileError::Field {
         path: path.to_path_buf(),
         field: field.to_owned(),
         message,
     };
-    let gains = doc
-        .get("gains")
+    let gains = value
         .ok_or_else(|| {
             field(
-                "gains",
+                field_name,
                 "missing (an object of the six gains by name)".into(),
             )
         })?
         .as_object()
-        .ok_or_else(|| field("gains", "not an object of the six gains by name".into()))?;
+        .ok_or_else(|| field(field_name, "not an object of the six gains by name".into()))?;
     if let Some(extra) = gains.keys().find(|k| !GAIN_NAMES.contains(&k.as_str())) {
         return Err(field(
-            &format!("gains.{extra}"),
+            &format!("{field_name}.{extra}"),
             format!("not a gain (expected {})", GAIN_NAMES.join(", ")),
         ));
     }
@@ -398,18 +848,17 @@ pub fn load_static(path: &Path) -> Result<Gains, StaticFileError> {
     let mut values = [0.0; 6];
     for (i, name) in GAIN_NAMES.iter().enumerate() {
         let range = format!("allowed range [{}, {}]", ranges[i].lo, ranges[i].hi);
+        let f = format!("{field_name}.{name}");
         let v = gains
             .get(*name)
-            .ok_or_else(|| field(&format!("gains.{name}"), format!("missing ({range})")))?;
-        values[i] = v.as_f64().ok_or_else(|| {
-            field(
-                &format!("gains.{name}"),
-                format!("{v} is not a number ({range})"),
-            )
-        })?;
+            .ok_or_else(|| field(&f, format!("missing ({range})")))?;
+        values[i] = v
+            .as_f64()
+            .ok_or_else(|| field(&f, format!("{v} is not a number ({range})")))?;
     }
     Gains::try_new(values, &GainRanges::SPEC).map_err(|source| StaticFileError::Gain {
         path: path.to_path_buf(),
+        field: field_name.to_owned(),
         source,
     })
 }
@@ -438,13 +887,15 @@ mod tests {
         );
         assert!(corners().contains(&u));
         let p = QuadParams::default();
-        let s = score_all(&[u, [0.0; 6]], &p, f64::INFINITY);
+        let scorer = Scorer::new(&p, &Objective::TrainingStep);
+        let make = |u: &[f64; 6]| StaticGains(gains_at(u));
+        let s = score_all(&[u, [0.0; 6]], &scorer, &make, f64::INFINITY);
         // It beats the baseline on the training step, but diverges on the envelope.
-        assert!(s[0].ise < s[1].ise, "{} vs {}", s[0].ise, s[1].ise);
+        assert!(s[0].score < s[1].score, "{} vs {}", s[0].score, s[1].score);
         assert_eq!(s[0].safe, Some(false));
         assert_eq!(s[1].safe, Some(true));
         // A candidate no better than the threshold is not flown on the envelope at all.
-        assert_eq!(score_all(&[u], &p, 0.0)[0].safe, None);
+        assert_eq!(score_all(&[u], &scorer, &make, 0.0)[0].safe, None);
     }
 
     #[test]

@@ -3,8 +3,10 @@
 //! SPEC sections 1 and 5.1: [`params`] (plant and gain ranges), [`gains`] (action → gains),
 //! [`dynamics`] (rigid body + RK4), [`controller`] (cascaded P law), [`task`] (references),
 //! [`env`](mod@env) / [`vec_env`] (the MDP), [`eval`] (evaluation and safety envelope),
-//! [`tune`] (tuned static gains), [`plots`], [`follow`] (the live evaluator of a training run)
-//! and [`curve`] (its figure).
+//! [`tune`] (tuned static gains and schedules), [`plots`], [`follow`] (the live evaluator of a
+//! training run) and [`curve`] (its figure).
+//! SPEC 5.4 and issue 8: [`schedule`] (the error-magnitude gain schedule), [`suite`] (the
+//! evaluation suite: trajectories × noise seeds, held-out steps, safety with noise).
 //! SPEC 5.2, the realistic plant: [`plant`] (options and presets), [`noise`] (sensor noise),
 //! [`wind`] (mean wind and gusts).
 

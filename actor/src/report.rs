@@ -10,16 +10,25 @@ use plotters::prelude::*;
 use quadgain_protocol::checkpoint::Checkpoint;
 use serde_json::Value;
 
+use crate::env::TaskFamily;
+use crate::eval::ControllerChoice;
 use crate::eval::{Controller, EvalReport, StaticGains, Trace, evaluate, fly, safety};
 use crate::gains::{GAIN_NAMES, Gains};
 use crate::params::QuadParams;
+use crate::plant::EnvConfig;
+use crate::plots::plot_gains_vs_error;
 use crate::plots::{
     Flown, PathPanel, PlotError, canvas, draw_err, padded_range, plot_gains_compare,
     plot_paths_compare, register_font, save_indexed,
 };
 use crate::policy::PolicyController;
+use crate::schedule::{GainSchedule, load_schedule, schedule_from_str};
+use crate::suite::{SuiteSpec, record_gains, run_suite};
 use crate::task::Task;
-use crate::tune::{StaticFileError, TuneError, TuneSettings, load_static, tune};
+use crate::tune::{
+    MixObjective, Objective, StaticFileError, TuneError, TuneSettings, load_static,
+    schedule_settings, static_from_str, tune, tune_schedule, tune_static,
+};
 
 /// Why a report could not be made.
 #[derive(Debug, thiserror::Error)]
@@ -57,6 +66,12 @@ pub enum ReportError {
     /// The run has no `static.json` and the search failed.
     #[error(transparent)]
     Tune(#[from] TuneError),
+    /// The run's `config.toml` has an unusable `[env]` table.
+    #[error("{0}")]
+    Config(String),
+    /// The suite could not be flown.
+    #[error(transparent)]
+    Suite(#[from] crate::suite::SuiteError),
     /// The report file could not be written.
     #[error("cannot write {path}: {source}")]
     Write {
@@ -251,6 +266,14 @@ pub struct ReportOptions {
     /// Search run (and saved as `static.json`) when the run has no `static.json`.
     /// Default: `TuneSettings::default()`, as `quadgain-eval --tune-static`.
     pub tune: TuneSettings,
+    /// The suite flown when the run's `config.toml` has a non-ideal plant or the mix task.
+    /// Default: `SuiteSpec::default()`.
+    pub suite: SuiteSpec,
+    /// Settings of the searches the suite section runs when the run's plant is neither `real`
+    /// (whose tuned files are built in) nor has `suite_static.json` / `suite_schedule.json`:
+    /// static, then schedule. Default: those of `quadgain-eval --tune-static` and
+    /// `--tune-schedule`.
+    pub suite_tune: (TuneSettings, TuneSettings),
 }
 
 impl Default for ReportOptions {
@@ -259,8 +282,130 @@ impl Default for ReportOptions {
             early: 12,
             late: 28,
             tune: TuneSettings::default(),
+            suite: SuiteSpec::default(),
+            suite_tune: (TuneSettings::default(), schedule_settings()),
         }
     }
+}
+
+/// `deploy/real/static.json`, built in: the tuned static gains of the `real` plant
+/// (`deploy/real/make.sh`).
+const REAL_STATIC: &str = include_str!("../../deploy/real/static.json");
+/// `deploy/real/schedule.json`, built in: the tuned schedule of the `real` plant.
+const REAL_SCHEDULE: &str = include_str!("../../deploy/real/schedule.json");
+
+/// The run's plant and episode setup from `config.toml`'s `[env]` table, if the file exists.
+fn run_env(run_dir: &Path) -> Result<Option<EnvConfig>, ReportError> {
+    let path = run_dir.join("config.toml");
+    let Ok(text) = std::fs::read_to_string(&path) else {
+        return Ok(None);
+    };
+    EnvConfig::from_toml_table(&text, &path.display().to_string())
+        .map(Some)
+        .map_err(ReportError::Config)
+}
+
+/// The tuned static gains and schedule of the suite on `params`: the run's
+/// `suite_static.json` and `suite_schedule.json` if both exist; else, on the `real` plant, the
+/// built-in `deploy/real/` files; else searched here (mix objective) and saved as those two
+/// files. The note says which.
+fn suite_controllers(
+    run_dir: &Path,
+    params: &QuadParams,
+    settings: &(TuneSettings, TuneSettings),
+) -> Result<(Gains, GainSchedule, String), ReportError> {
+    let (sp, cp) = (
+        run_dir.join("suite_static.json"),
+        run_dir.join("suite_schedule.json"),
+    );
+    if sp.exists() && cp.exists() {
+        return Ok((
+            load_static(&sp)?,
+            load_schedule(&cp)?,
+            "from the run's suite_static.json and suite_schedule.json".into(),
+        ));
+    }
+    if *params == QuadParams::REAL {
+        return Ok((
+            static_from_str(REAL_STATIC, Path::new("deploy/real/static.json"))?,
+            schedule_from_str(REAL_SCHEDULE, Path::new("deploy/real/schedule.json"))?,
+            "deploy/real/static.json and schedule.json, built in (made by deploy/real/make.sh)"
+                .into(),
+        ));
+    }
+    let objective = Objective::Mix(MixObjective::default());
+    let st = tune_static(params, &settings.0, &objective, None)?;
+    let sc = tune_schedule(params, &settings.1, &objective, &st.gains, None)?;
+    for (path, json) in [
+        (&sp, serde_json::to_string_pretty(&st)),
+        (&cp, serde_json::to_string_pretty(&sc)),
+    ] {
+        let json = json.expect("tuning results serialise: plain numbers and strings");
+        std::fs::write(path, json + "\n").map_err(|source| ReportError::Write {
+            path: path.clone(),
+            source,
+        })?;
+    }
+    Ok((
+        st.gains,
+        sc.schedule,
+        "the run had no suite_static.json / suite_schedule.json: searched here \
+         (`--objective mix`, default settings) and saved"
+            .into(),
+    ))
+}
+
+/// The suite section of `report.md` and `fig_gains_vs_error.png`, when the run's plant is not
+/// the ideal one or its task is mix; `None` otherwise.
+fn suite_section(
+    run_dir: &Path,
+    out: &Path,
+    policy: Option<&[f32]>,
+    options: &ReportOptions,
+) -> Result<Option<(String, PathBuf)>, ReportError> {
+    let Some(env) = run_env(run_dir)? else {
+        return Ok(None);
+    };
+    let params = env
+        .resolve()
+        .map_err(|e| ReportError::Config(format!("config.toml: {e}")))?;
+    if params == QuadParams::SPEC && env.task != TaskFamily::Mix {
+        return Ok(None);
+    }
+    let (tuned, schedule, from) = suite_controllers(run_dir, &params, &options.suite_tune)?;
+    let mut choices = vec![
+        ControllerChoice::Baseline,
+        ControllerChoice::TunedStatic(tuned),
+        ControllerChoice::Schedule(schedule),
+    ];
+    if let Some(p) = policy {
+        choices.push(ControllerChoice::Policy(p.to_vec()));
+    }
+    let spec = &options.suite;
+    let reports = choices
+        .iter()
+        .map(|c| run_suite(spec, &params, c.label(), &|| c.build()))
+        .collect::<Result<Vec<_>, _>>()?;
+    let samples = policy.map(|p| {
+        let c = ControllerChoice::Policy(p.to_vec());
+        record_gains(spec, &params, &|| c.build())
+    });
+    let fig = out.join("fig_gains_vs_error.png");
+    plot_gains_vs_error(samples.as_deref(), &schedule, &tuned, &fig)?;
+    let mut md = format!(
+        "\n## Suite on the run's plant ({})\n\n\
+         Mean ISE (m²·s) over {} noise seeds per trajectory, with the change against the \
+         baseline and against the tuned static gains; {} held-out random steps (mean ISE of \
+         those that did not diverge, and how many diverged); the safety envelope flown with \
+         each noise seed (a step counts if any flight diverges). Tuned controllers: {from}. \
+         Same as `quadgain-eval --suite --env-config config.toml` with those files \
+         (docs/evaluation.md, \"Suite on the realistic plant\").\n\n",
+        params.plant_name(),
+        spec.noise_seeds,
+        spec.heldout_steps,
+    );
+    md += &crate::suite::table(&reports);
+    Ok(Some((md, fig)))
 }
 
 /// One controller of the evaluation table: label, colour, its scores with traces and safety.
@@ -562,8 +707,10 @@ pub fn write_report(run_dir: &Path, options: &ReportOptions) -> Result<Vec<PathB
         &params,
     ));
     let latest = run_dir.join("checkpoints").join("latest.ckpt");
+    let mut policy_params = None;
     if latest.exists() {
         let c = Checkpoint::load(&latest)?;
+        policy_params = Some(c.params.clone());
         let mut ctrl = PolicyController::new(c.params)
             .expect("a verified checkpoint holds a full parameter vector");
         scored.push(score("policy", RED, &mut ctrl, &params));
@@ -648,6 +795,10 @@ pub fn write_report(run_dir: &Path, options: &ReportOptions) -> Result<Vec<PathB
             .collect::<Vec<_>>()
             .join(", ")
     );
+    if let Some((section, fig)) = suite_section(run_dir, &out, policy_params.as_deref(), options)? {
+        md += &section;
+        files.push(fig);
+    }
     md += "\n## Figures\n\n";
     for f in &files {
         if let Some(name) = f.file_name() {
@@ -781,6 +932,63 @@ mod tests {
         assert!(md.contains("the run had no static.json"), "{md}");
         let saved = crate::tune::load_static(&d.join("static.json")).unwrap();
         assert!(md.contains(&format!("kpx {:.4}", saved.kpx)), "{md}");
+        std::fs::remove_dir_all(&d).ok();
+    }
+
+    #[test]
+    fn a_real_mix_run_gets_the_suite_table_and_the_gains_figure() {
+        let d = run_dir("suite");
+        write_metrics(&d);
+        zero_checkpoint(40)
+            .save(&d.join("checkpoints/latest.ckpt"))
+            .unwrap();
+        std::fs::write(
+            d.join("static.json"),
+            serde_json::json!({"gains": Gains::baseline()}).to_string(),
+        )
+        .unwrap();
+        let opts = ReportOptions {
+            suite: SuiteSpec {
+                noise_seeds: 2,
+                heldout_steps: 4,
+            },
+            ..small()
+        };
+        // An ideal run with the paper's task: no suite section.
+        std::fs::write(d.join("config.toml"), "[env]\nplant = \"ideal\"\n").unwrap();
+        write_report(&d, &opts).unwrap();
+        let md = std::fs::read_to_string(d.join("report/report.md")).unwrap();
+        assert!(!md.contains("## Suite"), "{md}");
+        // A real run with mix: the suite with the built-in tuned files and the figure.
+        std::fs::write(
+            d.join("config.toml"),
+            "[ppo]\nn_steps = 2048\n\n[env]\nplant = \"real\"\ntask = \"mix\"\n",
+        )
+        .unwrap();
+        let files = write_report(&d, &opts).unwrap();
+        let fig = d.join("report/fig_gains_vs_error.png");
+        assert!(files.contains(&fig) && is_png(&fig));
+        let md = std::fs::read_to_string(d.join("report/report.md")).unwrap();
+        assert!(md.contains("## Suite on the run's plant (real)"), "{md}");
+        assert!(
+            md.contains("deploy/real/static.json and schedule.json, built in"),
+            "{md}"
+        );
+        assert!(md.contains("![fig_gains_vs_error.png](fig_gains_vs_error.png)"));
+        // The zero policy flies the baseline's gains: its row's numbers are the baseline's.
+        let row = |label: &str| {
+            md.lines()
+                .find(|l| l.starts_with(&format!("| {label} |")))
+                .unwrap_or_else(|| panic!("no row {label}: {md}"))
+                .to_owned()
+        };
+        let cells = |l: String| -> Vec<String> {
+            l.split('|').skip(2).map(|c| c.trim().to_owned()).collect()
+        };
+        let (b, p) = (cells(row("baseline")), cells(row("policy")));
+        assert_eq!(b[0].split(' ').next(), p[0].split(' ').next(), "{md}");
+        assert_eq!(b[6..], p[6..], "held-out and safety columns: {md}");
+        assert!(row("tuned_schedule").contains("of 80"), "{md}");
         std::fs::remove_dir_all(&d).ok();
     }
 

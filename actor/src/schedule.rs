@@ -150,7 +150,12 @@ pub fn load_schedule(path: &Path) -> Result<GainSchedule, StaticFileError> {
         path: path.to_path_buf(),
         source,
     })?;
-    let doc: Value = serde_json::from_str(&text).map_err(|e| StaticFileError::Json {
+    schedule_from_str(&text, path)
+}
+
+/// [`load_schedule`] of the text of a `schedule.json`; `path` names it in errors.
+pub fn schedule_from_str(text: &str, path: &Path) -> Result<GainSchedule, StaticFileError> {
+    let doc: Value = serde_json::from_str(text).map_err(|e| StaticFileError::Json {
         path: path.to_path_buf(),
         message: e.to_string(),
     })?;

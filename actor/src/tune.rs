@@ -810,7 +810,12 @@ pub fn load_static(path: &Path) -> Result<Gains, StaticFileError> {
         path: path.to_path_buf(),
         source,
     })?;
-    let doc: Value = serde_json::from_str(&text).map_err(|e| StaticFileError::Json {
+    static_from_str(&text, path)
+}
+
+/// [`load_static`] of the text of a `static.json`; `path` names it in errors.
+pub fn static_from_str(text: &str, path: &Path) -> Result<Gains, StaticFileError> {
+    let doc: Value = serde_json::from_str(text).map_err(|e| StaticFileError::Json {
         path: path.to_path_buf(),
         message: e.to_string(),
     })?;
@@ -929,6 +934,139 @@ mod tests {
         assert_eq!(one, two);
         let other = tune(&p, &small(8), Some(2)).unwrap();
         assert_ne!(one.gains, other.gains, "another seed explores other points");
+    }
+
+    fn mix(episodes: usize) -> MixObjective {
+        MixObjective {
+            episodes,
+            ..MixObjective::default()
+        }
+    }
+
+    #[test]
+    fn the_mix_objective_is_the_mean_ratio_to_the_baseline_on_the_same_draws() {
+        let p = QuadParams::REAL;
+        let m = mix(6);
+        let scorer = Scorer::new(&p, &Objective::Mix(m));
+        assert_eq!(scorer.safety_seeds, [0, 1, 2, 3, 4]);
+        assert_eq!(scorer.limit_m, 5.0);
+        for (e, ep) in scorer.episodes.iter().enumerate() {
+            assert_eq!(ep.seed, m.episode_seed(e));
+            assert_eq!(ep.task, crate::mix::mix_task(ep.seed));
+            let limit = ep.task.time_limit_s.unwrap();
+            assert_eq!(ep.steps, (limit / DT_S).round() as u32);
+        }
+        // The baseline against itself: every ratio exactly 1.
+        assert_eq!(scorer.score(&mut StaticGains::baseline()), 1.0);
+        // Another controller: the mean of its ratios, recomputed by hand.
+        let g = Gains::from_array([1.16, -0.5, 5.0, 15.6, 1.7, 15.0]);
+        let by_hand: f64 = scorer
+            .episodes
+            .iter()
+            .map(|ep| {
+                let f = fly_seeded(&mut StaticGains(g), &p, ep.task, ep.steps, ep.seed, None);
+                let b = fly_seeded(
+                    &mut StaticGains::baseline(),
+                    &p,
+                    ep.task,
+                    ep.steps,
+                    ep.seed,
+                    None,
+                );
+                f.ise / b.ise
+            })
+            .sum::<f64>()
+            / 6.0;
+        let got = scorer.score(&mut StaticGains(g));
+        assert!(got < 0.9, "better than the baseline: {got}");
+        assert!((got - by_hand).abs() < 1e-12, "{got} vs {by_hand}");
+    }
+
+    #[test]
+    fn a_candidate_beyond_the_margin_on_a_training_episode_is_out() {
+        // With a 1 m margin every candidate is out on the first mix step longer than 1 m
+        // (d is the step's length at t = 0): nothing is left to save.
+        let m = MixObjective {
+            divergence_m: 1.0,
+            ..mix(12)
+        };
+        let has_long_step =
+            (0..12).any(|e| match crate::mix::mix_task(m.episode_seed(e)).profile {
+                crate::task::Profile::Step { x_m, y_m } => x_m.hypot(y_m) > 1.0,
+                _ => false,
+            });
+        assert!(
+            has_long_step,
+            "the first 12 episodes hold a step longer than 1 m"
+        );
+        let r = tune_static(&QuadParams::REAL, &small(1), &Objective::Mix(m), Some(1));
+        assert_eq!(r.unwrap_err(), TuneError::NoSafeCandidate);
+        let e = tune_static(
+            &QuadParams::REAL,
+            &small(1),
+            &Objective::Mix(MixObjective {
+                divergence_m: 20.0,
+                ..mix(4)
+            }),
+            Some(1),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("divergence_m = 20") && e.contains("[1, 10] m"),
+            "{e}"
+        );
+        let e = tune_static(
+            &QuadParams::REAL,
+            &small(1),
+            &Objective::Mix(mix(0)),
+            Some(1),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("episodes = 0") && e.contains("[1, 10000]"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn the_schedule_search_is_safe_deterministic_and_starts_from_the_static_gains() {
+        let p = QuadParams::REAL;
+        let objective = Objective::Mix(mix(3));
+        let settings = TuneSettings {
+            random: 3,
+            generations: 2,
+            offspring: 3,
+            sigma0: 0.2,
+            seed: 5,
+        };
+        // A safe static start on `real` (inside the margin on every safety flight).
+        let start = Gains::from_array([1.0, -0.3, 6.0, 14.0, 1.5, 12.0]);
+        let scorer = Scorer::new(&p, &objective);
+        assert!(scorer.safe(&mut StaticGains(start)), "the start is safe");
+        let one = tune_schedule(&p, &settings, &objective, &start, Some(1)).unwrap();
+        let two = tune_schedule(&p, &settings, &objective, &start, Some(2)).unwrap();
+        assert_eq!(one, two);
+        assert_eq!(one.search.candidates, 1 + 3 + 2 * 3);
+        // No worse than the start (near = far = start, which was safe).
+        let start_score = scorer.score(&mut StaticGains(start));
+        let own = scorer.score(&mut one.schedule.clone());
+        assert!(own <= start_score + 1e-12, "{own} vs {start_score}");
+        assert_eq!(one.mix.as_ref().map(|m| m.ise_ratio), Some(own));
+        assert_eq!(one.safety.diverged, 0);
+        assert!(scorer.safe(&mut one.schedule.clone()));
+        // The start point maps back to the start's gains (up to rounding).
+        let s0 = schedule_at(&std::array::from_fn(|i| {
+            if i < 12 { point_of(&start)[i % 6] } else { 0.0 }
+        }));
+        for (a, b) in s0.near.to_array().iter().zip(start.to_array()) {
+            assert!((a - b).abs() < 1e-12, "{a} vs {b}");
+        }
+        assert!((s0.scale_x_m - 0.5).abs() < 1e-12 && (s0.scale_y_m - 0.5).abs() < 1e-12);
+        // The box's ends are the scale range's ends.
+        let ends = schedule_at(&std::array::from_fn(|i| if i == 12 { -1.0 } else { 1.0 }));
+        assert_eq!((ends.scale_x_m, ends.scale_y_m), (MIN_SCALE_M, MAX_SCALE_M));
     }
 
     #[test]

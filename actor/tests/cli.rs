@@ -502,3 +502,187 @@ fn tuning_options_need_tune_static_and_their_ranges() {
         }
     }
 }
+
+/// The committed tuned files of the `real` plant (deploy/real/make.sh).
+fn real_file(name: &str) -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../deploy/real")
+        .join(name)
+        .display()
+        .to_string()
+}
+
+#[test]
+fn suite_scores_every_controller_on_the_same_draws_and_draws_the_gains_figure() {
+    let dir = std::env::temp_dir().join(format!("qg-eval-suite-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let zero = dir.join("zero.ckpt");
+    checkpoint_with(vec![0.0; quadgain_protocol::layout::N_PARAMS])
+        .save(&zero)
+        .unwrap();
+    let (st, sc) = (real_file("static.json"), real_file("schedule.json"));
+    let plots = dir.join("plots");
+    let suite = |threads: &str| {
+        let out = run(&[
+            "--suite",
+            "--plant",
+            "real",
+            "--static",
+            &st,
+            "--schedule",
+            &sc,
+            "--checkpoint",
+            zero.to_str().unwrap(),
+            "--noise-seeds",
+            "1",
+            "--heldout",
+            "3",
+            "--threads",
+            threads,
+            "--json",
+            "-",
+            "--plots",
+            plots.to_str().unwrap(),
+        ]);
+        assert!(out.status.success(), "{}", stderr(&out));
+        out
+    };
+    let out = suite("1");
+    assert_eq!(
+        out.stdout,
+        suite("2").stdout,
+        "the same bytes on 1 and 2 threads"
+    );
+    assert!(
+        stderr(&out).contains("| tuned_schedule |"),
+        "{}",
+        stderr(&out)
+    );
+    let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let c = doc["controllers"].as_array().unwrap();
+    let labels: Vec<&str> = c
+        .iter()
+        .map(|r| r["controller"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        labels,
+        ["baseline", "tuned_static", "tuned_schedule", "policy"]
+    );
+    // The zero policy flies the baseline gains: the same numbers.
+    assert_eq!(c[0]["trajectories"], c[3]["trajectories"]);
+    assert_eq!(c[0]["heldout"], c[3]["heldout"]);
+    // K = 1: noise seed 0, the draws of the plain evaluation: `--schedule` scores the same.
+    let plain = run(&["--schedule", &sc, "--plant", "real", "--json", "-"]);
+    assert!(plain.status.success(), "{}", stderr(&plain));
+    let plain: serde_json::Value = serde_json::from_slice(&plain.stdout).unwrap();
+    assert_eq!(plain["controller"], "tuned_schedule");
+    for i in 0..3 {
+        assert_eq!(
+            plain["trajectories"][i]["ise"],
+            c[2]["trajectories"][i]["ise_per_seed"][0]
+        );
+    }
+    assert_eq!(plain["safety"]["diverged"], c[2]["safety"]["diverged"]);
+    let png = std::fs::read(plots.join("fig_gains_vs_error.png")).unwrap();
+    assert!(png.starts_with(b"\x89PNG\r\n\x1a\n") && png.len() > 10_000);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn tune_schedule_saves_a_schedule_that_schedule_evaluates() {
+    let dir = std::env::temp_dir().join(format!("qg-eval-tsched-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let out_file = |t: &str| dir.join(format!("schedule-{t}.json"));
+    for t in ["1", "2"] {
+        let out = run(&[
+            "--tune-schedule",
+            "--plant",
+            "real",
+            "--objective",
+            "mix",
+            "--episodes",
+            "2",
+            "--random",
+            "2",
+            "--generations",
+            "1",
+            "--from",
+            &real_file("static.json"),
+            "--threads",
+            t,
+            "--out",
+            out_file(t).to_str().unwrap(),
+        ]);
+        assert!(out.status.success(), "{}", stderr(&out));
+        assert!(
+            stderr(&out).contains("tuned schedule near ["),
+            "{}",
+            stderr(&out)
+        );
+    }
+    let one = std::fs::read(out_file("1")).unwrap();
+    assert_eq!(one, std::fs::read(out_file("2")).unwrap());
+    let doc: serde_json::Value = serde_json::from_slice(&one).unwrap();
+    assert_eq!(doc["mix"]["episodes"], 2);
+    assert_eq!(
+        doc["safety"],
+        serde_json::json!({"diverged": 0, "steps": 80})
+    );
+    let eval = run(&[
+        "--schedule",
+        out_file("1").to_str().unwrap(),
+        "--plant",
+        "real",
+    ]);
+    assert!(eval.status.success(), "{}", stderr(&eval));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn suite_and_schedule_options_are_checked() {
+    for (args, code, needle) in [
+        (
+            &["--baseline", "--noise-seeds", "3"][..],
+            1,
+            "--noise-seeds is an option of --suite",
+        ),
+        (
+            &["--baseline", "--from", "x.json"][..],
+            1,
+            "--from is an option of --tune-schedule",
+        ),
+        (&["--suite", "--baseline"][..], 2, "cannot be used together"),
+        (
+            &["--suite", "--tune-static"][..],
+            2,
+            "cannot be used together",
+        ),
+        (
+            &["--schedule", "a.json", "--static", "b.json"][..],
+            2,
+            "cannot be used together",
+        ),
+        (&["--suite", "--noise-seeds", "0"][..], 2, "--noise-seeds"),
+        (
+            &["--schedule", "/nonexistent/s.json"][..],
+            1,
+            "/nonexistent/s.json",
+        ),
+        (
+            &["--tune-static", "--objective", "step", "--episodes", "3"][..],
+            1,
+            "--episodes and --margin are options of --objective mix",
+        ),
+        (
+            &["--tune-static", "--objective", "mix", "--margin", "11"][..],
+            1,
+            "divergence_m = 11 is outside the allowed range [1, 10] m",
+        ),
+    ] {
+        let out = run(args);
+        let err = stderr(&out);
+        assert_eq!(out.status.code(), Some(code), "{args:?}: {err}");
+        assert!(err.contains(needle), "{args:?}: lacks {needle:?}: {err}");
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+    }
+}

@@ -2,7 +2,9 @@
 //! `eval.json` (Fig. 2 outcomes per monitoring window, Fig. 3 training curves, Fig. 4a mean
 //! episode reward, Fig. 4b/4c the training step flown by an early and a late policy, Fig. 5 the
 //! evaluation trajectories flown, Fig. 6 the gains over time) and the evaluation table of
-//! baseline, tuned static gains (`static.json`) and policy with their safety envelopes.
+//! baseline, tuned static gains (`static.json`) and policy with their safety envelopes; for a
+//! run on a non-ideal plant or the mix task also the evaluation suite's table (baseline, tuned
+//! static, tuned schedule, policy) and the gains-against-error figure.
 
 use std::path::{Path, PathBuf};
 

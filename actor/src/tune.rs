@@ -24,7 +24,7 @@ use crate::dynamics::DT_S;
 use crate::env::{MIN_BASELINE_D2_M2, QuadEnv};
 use crate::eval::{
     Controller, SAFETY_DIVERGENCE_M, SAFETY_STEPS, Safety, StaticGains, diverges_on_seeded,
-    exceeds_distance, fly, fly_seeded, is_safe, safety_task_count, safety_tasks,
+    exceeds_distance, fly, fly_seeded, safety_task_count, safety_tasks,
 };
 use crate::gains::{GAIN_NAMES, GainError, Gains};
 use crate::noise::mix64;
@@ -422,12 +422,9 @@ impl Scorer {
         sum / self.episodes.len() as f64
     }
 
-    /// Safe on the 80 steps with every safety seed (largest steps first, stops at the first
-    /// divergence). With the single seed 0 this is [`is_safe`].
+    /// Within the limit on the 80 steps with every safety seed (largest steps first, stops at
+    /// the first excess). With the single seed 0 and 10 m this is [`crate::eval::is_safe`].
     fn safe(&self, ctrl: &mut dyn Controller) -> bool {
-        if self.safety_seeds == [0] {
-            return is_safe(ctrl, &self.params);
-        }
         let tasks: Vec<Task> = safety_tasks().collect();
         !tasks.into_iter().rev().any(|task| {
             self.safety_seeds

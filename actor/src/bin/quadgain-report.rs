@@ -11,6 +11,8 @@ use quadgain_actor::report::{ReportOptions, write_report};
 /// flown by an early and a late policy, the evaluation trajectories flown and the gains over
 /// time) and its evaluation table (baseline, tuned static gains and policy, with safety).
 /// A run without static.json gets one, searched as `quadgain-eval --tune-static` does.
+/// A run whose config.toml has a non-ideal plant or task = "mix" also gets the evaluation
+/// suite's table and fig_gains_vs_error.png (docs/evaluation.md, "Suite on the realistic plant").
 #[derive(Debug, Parser)]
 #[command(name = "quadgain-report", version)]
 struct Args {

@@ -550,16 +550,20 @@ fn run_suite_job(config: &EvalConfig) -> Result<()> {
             .map(|c| run_suite(spec, &params, c.label(), &|| c.build()))
             .collect::<Result<_, _>>()
     })?;
+    // The timing goes to stderr: the table is deterministic (deploy/real/suite.md).
+    eprintln!(
+        "suite flown in {:.1} s ({:.1} s in all)",
+        t1.elapsed().as_secs_f64(),
+        t0.elapsed().as_secs_f64()
+    );
     let text = format!(
         "suite on plant {}: {} trajectories × {} noise seeds, {} held-out steps, safety \
-         envelope × {} noise seeds ({:.1} s flying, {:.1} s in all)\n{}",
+         envelope × {} noise seeds\n{}",
         params.plant_name(),
         reports[0].trajectories.len(),
         spec.noise_seeds,
         spec.heldout_steps,
         spec.noise_seeds,
-        t1.elapsed().as_secs_f64(),
-        t0.elapsed().as_secs_f64(),
         quadgain_actor::suite::table(&reports)
     );
     let doc = serde_json::json!({

@@ -2,6 +2,8 @@
 
 use quadgain_protocol::checkpoint::AdamState;
 
+use crate::two_core::TwoCore;
+
 /// Adam hyperparameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AdamConfig {
@@ -83,16 +85,28 @@ impl Adam {
         self.step_split(params, grad, None);
     }
 
-    /// [`Self::step`] with the element-wise work in two parts, `..split` and `split..`, on two
-    /// cores (`rayon::join`): the same bits, since every element is computed on its own.
+    /// [`Self::step`] with the element-wise work in two parts, `..split` on this core and
+    /// `split..` on `two_core`'s helper: the same bits, since every element is computed on its
+    /// own.
     ///
     /// # Panics
     /// As [`Self::step`], and if `split` exceeds the length.
-    pub fn step_parallel(&mut self, params: &mut [f32], grad: &[f32], split: usize) {
-        self.step_split(params, grad, Some(split));
+    pub fn step_parallel(
+        &mut self,
+        two_core: &mut TwoCore,
+        params: &mut [f32],
+        grad: &[f32],
+        split: usize,
+    ) {
+        self.step_split(params, grad, Some((two_core, split)));
     }
 
-    fn step_split(&mut self, params: &mut [f32], grad: &[f32], split: Option<usize>) {
+    fn step_split(
+        &mut self,
+        params: &mut [f32],
+        grad: &[f32],
+        split: Option<(&mut TwoCore, usize)>,
+    ) {
         let n = self.state.m.len();
         assert!(
             params.len() == n && grad.len() == n,
@@ -133,12 +147,12 @@ impl Adam {
         };
         match split {
             None => part(params, grad, m, v),
-            Some(k) => {
+            Some((two_core, k)) => {
                 let (p0, p1) = params.split_at_mut(k);
                 let (g0, g1) = grad.split_at(k);
                 let (m0, m1) = m.split_at_mut(k);
                 let (v0, v1) = v.split_at_mut(k);
-                rayon::join(|| part(p0, g0, m0, v0), || part(p1, g1, m1, v1));
+                two_core.join(|| part(p0, g0, m0, v0), || part(p1, g1, m1, v1));
             }
         }
     }

@@ -24,6 +24,7 @@ pub mod rollout_buffer;
 pub mod stats;
 pub mod synthetic;
 pub mod tensorboard;
+pub mod two_core;
 
 pub use config::{ConfigError, PpoConfig};
 pub use inproc::{InprocTrainer, UpdateLog};

@@ -17,6 +17,8 @@ use quadgain_protocol::layout::{HIDDEN, LAYOUT, N_PARAMS};
 use quadgain_protocol::mlp::{BatchScratch, Float, HALF_LN_2PI, MlpActivations, entropy, log_std};
 use quadgain_protocol::{ACT_DIM, OBS_DIM};
 
+use crate::two_core::TwoCore;
+
 /// Loss coefficients.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LossCoefs<T> {
@@ -207,10 +209,11 @@ impl<T: Float> LossWorkspace<T> {
     }
 
     /// The same loss and gradient, bit for bit, with the policy network (forward and backward)
-    /// on one core and the value network on another (`rayon::join`): the two share nothing but
+    /// on this core and the value network on `two_core`'s helper: the two share nothing but
     /// the read-only inputs, and write disjoint parts of `grad`.
     pub fn loss_and_grad_parallel(
         &mut self,
+        two_core: &mut TwoCore,
         params: &[T],
         mb: &Minibatch<T>,
         coefs: &LossCoefs<T>,
@@ -227,7 +230,7 @@ impl<T: Float> LossWorkspace<T> {
         let (adv, log_ratio, ratio) = (&mut self.adv, &mut self.log_ratio, &mut self.ratio);
         let (d_mean, dh2, dh1) = (&mut self.d_mean, &mut self.dh2, &mut self.dh1);
         let (d_value, dh2_v, dh1_v) = (&mut self.d_value, &mut self.dh2_v, &mut self.dh1_v);
-        let (p, sq) = rayon::join(
+        let (p, sq) = two_core.join(
             || {
                 let p = policy_forward(fwd_p, adv, log_ratio, ratio, params, mb, coefs);
                 crate::backward::policy_backward(

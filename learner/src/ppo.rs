@@ -12,6 +12,7 @@ use crate::config::{ConfigError, PpoConfig};
 use crate::init::init_params;
 use crate::loss::{LossCoefs, LossWorkspace, Minibatch};
 use crate::rollout_buffer::RolloutBuffer;
+use crate::two_core::TwoCore;
 
 /// What one update logs, under SB3's names (`train/…`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -87,6 +88,8 @@ pub struct Ppo {
     updates_done: u64,
     /// Run the policy and value networks of each minibatch on two cores.
     parallel: bool,
+    /// The second core's thread (started at the first two-core update).
+    two_core: TwoCore,
 }
 
 fn adam_config(c: &PpoConfig) -> AdamConfig {
@@ -135,6 +138,7 @@ impl Ppo {
             grad: vec![0.0; N_PARAMS],
             perm: Vec::with_capacity(config.rollout_size()),
             parallel: false,
+            two_core: TwoCore::default(),
             epochs_done: updates * config.n_epochs as u64,
             updates_done: updates,
             config,
@@ -149,6 +153,10 @@ impl Ppo {
     /// nothing else needs the second core during the update (sync mode).
     pub fn set_threads(&mut self, threads: usize) {
         self.parallel = threads >= 2;
+        if !self.parallel {
+            // Ends the helper thread, if one runs.
+            self.two_core = TwoCore::default();
+        }
     }
 
     /// **Benchmark only** (`run.bench_collect_only`): counts an update without changing
@@ -188,16 +196,6 @@ impl Ppo {
     /// If the buffer's advantages are stale (call
     /// [`RolloutBuffer::compute_returns_and_advantages`] first) or it is empty.
     pub fn update(&mut self, buffer: &RolloutBuffer) -> UpdateStats {
-        if self.parallel {
-            // The whole update runs on a pool thread, so each minibatch's rayon::join is a
-            // cheap fork inside the pool, not two hand-offs from an outside thread.
-            rayon::scope(|_| self.update_here(buffer))
-        } else {
-            self.update_here(buffer)
-        }
-    }
-
-    fn update_here(&mut self, buffer: &RolloutBuffer) -> UpdateStats {
         assert!(
             buffer.is_ready(),
             "PPO update on a rollout without advantages"
@@ -220,6 +218,7 @@ impl Ppo {
                 buffer.gather(chunk, &mut self.mb);
                 let t = if self.parallel {
                     self.ws.loss_and_grad_parallel(
+                        &mut self.two_core,
                         &self.params,
                         &self.mb,
                         &self.coefs,
@@ -233,7 +232,12 @@ impl Ppo {
                 if self.parallel {
                     // The policy's and the value network's parameters on one core each.
                     let split = LAYOUT.value.w1.offset;
-                    self.adam.step_parallel(&mut self.params, &self.grad, split);
+                    self.adam.step_parallel(
+                        &mut self.two_core,
+                        &mut self.params,
+                        &self.grad,
+                        split,
+                    );
                 } else {
                     self.adam.step(&mut self.params, &self.grad);
                 }

@@ -7,7 +7,8 @@
 //! subscriber's buffer of one keeps only the newest version and the versions in between are
 //! counted as skipped. While training goes on it scores on a thread at `SCHED_IDLE` priority
 //! (unless told otherwise), so on a busy machine it takes only CPU time that training leaves
-//! idle; the final version is scored at normal priority. It ends after scoring the final
+//! idle, and flies the safety envelope (~87 % of a scoring's work) only every
+//! `safety_every` versions; the final version is scored in full at normal priority. It ends after scoring the final
 //! version, once the learner has ordered shutdown (or has been gone for 5 s: then the newest
 //! checkpoint stands in for weights it may have missed), or on SIGINT/SIGTERM.
 
@@ -53,7 +54,14 @@ pub struct FollowConfig {
     /// Score at `SCHED_IDLE` while training goes on, so the follower only uses CPU that
     /// training leaves idle (default true).
     pub idle_priority: bool,
+    /// While training goes on, fly the safety envelope for a version only when the last
+    /// version it was flown for is at least this many versions older (default 10; 1 = every
+    /// version). The first version scored and the final one always get it.
+    pub safety_every: u64,
 }
+
+/// Default of [`FollowConfig::safety_every`].
+pub const SAFETY_EVERY: u64 = 10;
 
 impl FollowConfig {
     /// Defaults for run `run_id` in `run_dir`.
@@ -64,6 +72,7 @@ impl FollowConfig {
             join_timeout: Duration::from_secs(30),
             learner_timeout: Duration::from_secs(5),
             idle_priority: true,
+            safety_every: SAFETY_EVERY,
         }
     }
 }
@@ -146,38 +155,51 @@ pub struct CurveLine {
     pub eval_s: f64,
     /// The three trajectories of SPEC 1.5, as in `eval.json`.
     pub trajectories: Vec<TrajectoryScore>,
-    /// Safety-envelope steps (SPEC 5.1) this version diverges on.
+    /// Safety-envelope steps (SPEC 5.1) this version diverges on (0 when not flown).
     pub safety_diverged: usize,
-    /// Safety-envelope steps flown (80).
+    /// Safety-envelope steps flown: 80, or 0 for a version scored during training whose
+    /// envelope the cadence left out ([`FollowConfig::safety_every`]).
     pub safety_steps: usize,
 }
 
-/// Score a policy exactly as `quadgain-eval --checkpoint` does (deterministic); with `idle`,
-/// on a thread of its own at `SCHED_IDLE` (the receiving thread keeps its priority, so the
-/// final version, scored after training, runs at normal priority).
-fn score_at(params: &[f32], idle: bool) -> (Vec<TrajectoryScore>, usize, f64) {
+/// [`score`], with `idle` on a thread of its own at `SCHED_IDLE` (the receiving thread keeps
+/// its priority, so the final version, scored after training, runs at normal priority).
+fn score_at(params: &[f32], safety: bool, idle: bool) -> Scores {
     if !idle {
-        return score(params);
+        return score(params, safety);
     }
     std::thread::scope(|s| {
         s.spawn(|| {
             lower_priority();
-            score(params)
+            score(params, safety)
         })
         .join()
         .expect("scoring a checked parameter vector does not panic")
     })
 }
 
-/// Score a policy exactly as `quadgain-eval --checkpoint` does (deterministic).
-fn score(params: &[f32]) -> (Vec<TrajectoryScore>, usize, f64) {
+/// The trajectories' scores, the safety envelope's divergences (if flown) and the wall time, s.
+type Scores = (Vec<TrajectoryScore>, Option<usize>, f64);
+
+/// Score a policy exactly as `quadgain-eval --checkpoint` does (deterministic); the safety
+/// envelope only with `safety`.
+fn score(params: &[f32], safety: bool) -> Scores {
     let t0 = Instant::now();
     let p = QuadParams::default();
     let mut ctrl = PolicyController::new(params.to_vec())
         .expect("weights were checked against the layout (N_PARAMS values)");
     let report = evaluate(&mut ctrl, &p, false);
-    let diverged = safety_divergences(&mut ctrl, &p);
+    let diverged = safety.then(|| safety_divergences(&mut ctrl, &p));
     (report.trajectories, diverged, t0.elapsed().as_secs_f64())
+}
+
+/// The safety envelope alone: divergences and wall time, s.
+fn score_safety(params: &[f32]) -> (usize, f64) {
+    let t0 = Instant::now();
+    let mut ctrl = PolicyController::new(params.to_vec())
+        .expect("weights were checked against the layout (N_PARAMS values)");
+    let diverged = safety_divergences(&mut ctrl, &QuadParams::default());
+    (diverged, t0.elapsed().as_secs_f64())
 }
 
 /// `policy_version → env_steps` from the run's `metrics.jsonl`, read incrementally (only
@@ -350,6 +372,9 @@ struct Curve {
     file: File,
     index: StepsIndex,
     pending: VecDeque<CurveLine>,
+    /// The newest pending line lacks its safety envelope and may be the final version's:
+    /// it stays pending until a newer version is scored or the run ends.
+    hold_last: bool,
 }
 
 impl Curve {
@@ -366,6 +391,7 @@ impl Curve {
             file,
             index: StepsIndex::new(run_dir),
             pending: VecDeque::new(),
+            hold_last: false,
         })
     }
 
@@ -384,7 +410,11 @@ impl Curve {
             return Ok(());
         }
         self.index.refresh()?;
-        while let Some(front) = self.pending.front_mut() {
+        while !self.pending.is_empty() {
+            if self.hold_last && self.pending.len() == 1 && !all {
+                break;
+            }
+            let front = self.pending.front_mut().expect("checked non-empty");
             if front.env_steps.is_none() {
                 front.env_steps = self.index.get(front.policy_version);
             }
@@ -407,8 +437,15 @@ impl Curve {
 struct Follower {
     /// Score at `SCHED_IDLE` while training goes on.
     idle_priority: bool,
+    /// [`FollowConfig::safety_every`].
+    safety_every: u64,
     curve: Curve,
     last: Option<u64>,
+    /// The newest version whose safety envelope was flown.
+    last_safety: Option<u64>,
+    /// The parameters of the held line's version (`curve.hold_last`), to fly its envelope if
+    /// it turns out to be the final one.
+    held_params: Vec<f32>,
     evaluated: u64,
     skipped: u64,
 }
@@ -425,8 +462,15 @@ impl Follower {
         training: bool,
     ) {
         let skipped_before = self.last.map_or(0, |l| version.saturating_sub(l + 1));
+        let safety = !training
+            || self
+                .last_safety
+                .is_none_or(|l| version >= l.saturating_add(self.safety_every));
+        // A newer version is scored: the held line was not the final one; it stays without
+        // its envelope.
+        self.curve.hold_last = false;
         let (trajectories, safety_diverged, eval_s) =
-            score_at(params, training && self.idle_priority);
+            score_at(params, safety, training && self.idle_priority);
         tracing::info!(
             version,
             skipped_before,
@@ -438,6 +482,13 @@ impl Follower {
         self.skipped += skipped_before;
         self.evaluated += 1;
         self.last = Some(version);
+        if safety {
+            self.last_safety = Some(version);
+        } else {
+            self.curve.hold_last = true;
+            self.held_params.clear();
+            self.held_params.extend_from_slice(params);
+        }
         self.curve.pending.push_back(CurveLine {
             policy_version: version,
             env_steps,
@@ -445,9 +496,32 @@ impl Follower {
             skipped_before,
             eval_s,
             trajectories,
-            safety_diverged,
-            safety_steps: safety_task_count(),
+            safety_diverged: safety_diverged.unwrap_or(0),
+            safety_steps: if safety { safety_task_count() } else { 0 },
         });
+    }
+
+    /// At the end of the run: the newest line was scored during training without its safety
+    /// envelope, and no newer version came, so it is the final version's: fly the envelope
+    /// now (at normal priority) and complete the line.
+    fn complete_held(&mut self) {
+        if !self.curve.hold_last {
+            return;
+        }
+        self.curve.hold_last = false;
+        let Some(line) = self.curve.pending.back_mut() else {
+            return;
+        };
+        let (diverged, s) = score_safety(&self.held_params);
+        tracing::info!(
+            version = line.policy_version,
+            safety_diverged = diverged,
+            "flew the final version's safety envelope"
+        );
+        line.safety_diverged = diverged;
+        line.safety_steps = safety_task_count();
+        line.eval_s += s;
+        self.last_safety = Some(line.policy_version);
     }
 
     /// Score `latest.ckpt` if it holds a version newer than the last one scored.
@@ -540,8 +614,11 @@ pub fn follow(cfg: &FollowConfig, stop: &AtomicBool) -> Result<FollowSummary, Fo
     let mut inbox = Inbox::new(domain.clone(), session);
     let mut f = Follower {
         idle_priority: cfg.idle_priority,
+        safety_every: cfg.safety_every.max(1),
         curve,
         last: None,
+        last_safety: None,
+        held_params: Vec::with_capacity(N_PARAMS),
         evaluated: 0,
         skipped: 0,
     };
@@ -578,6 +655,7 @@ pub fn follow(cfg: &FollowConfig, stop: &AtomicBool) -> Result<FollowSummary, Fo
         // The shutdown order names the final version; if its weights never arrived, the
         // learner's last checkpoint (written before the order) holds it.
         f.catch_up_from_checkpoint(&cfg.run_dir);
+        f.complete_held();
     }
     f.curve.flush(true)?;
     f.curve.file.sync_all().map_err(io_err(&f.curve.path))?;
@@ -620,6 +698,13 @@ pub struct FollowArgs {
     /// machine, but it then competes with training for the cores).
     #[arg(long)]
     pub follow_normal_priority: bool,
+    /// With --follow: while training goes on, fly the safety envelope (80 setpoint steps,
+    /// ~87 % of a version's scoring) only when the last version it was flown for is at least
+    /// N versions older, 1..=1000 (1 = every version); the first and the final version always
+    /// get it.
+    #[arg(long, value_name = "N", default_value_t = SAFETY_EVERY,
+          value_parser = clap::value_parser!(u64).range(1..=1000))]
+    pub follow_safety_every: u64,
 }
 
 impl FollowArgs {
@@ -631,6 +716,10 @@ impl FollowArgs {
                 (self.run_dir.is_some(), "--run-dir"),
                 (self.follow_join_timeout_s != 30, "--follow-join-timeout-s"),
                 (self.follow_normal_priority, "--follow-normal-priority"),
+                (
+                    self.follow_safety_every != SAFETY_EVERY,
+                    "--follow-safety-every",
+                ),
             ];
             return match stray.iter().find(|(given, _)| *given) {
                 Some((_, flag)) => Err(format!("{flag} is only valid with --follow RUN_ID")),
@@ -641,6 +730,7 @@ impl FollowArgs {
         let mut cfg = FollowConfig::new(run_id, &dir);
         cfg.join_timeout = Duration::from_secs(self.follow_join_timeout_s);
         cfg.idle_priority = !self.follow_normal_priority;
+        cfg.safety_every = self.follow_safety_every;
         Ok(Some(cfg))
     }
 
@@ -787,6 +877,56 @@ mod tests {
     }
 
     #[test]
+    fn the_safety_envelope_is_flown_every_n_versions_and_for_the_final_one() {
+        // Versions 0..=12 scored during training with safety_every = 5, then the run ends:
+        // the envelope is flown for 0, 5, 10 and (after the end) 12, the final version.
+        let d = temp_dir("cadence");
+        let mut f = Follower {
+            idle_priority: false,
+            safety_every: 5,
+            curve: Curve::open(&d).unwrap(),
+            last: None,
+            last_safety: None,
+            held_params: Vec::new(),
+            evaluated: 0,
+            skipped: 0,
+        };
+        let params = |v: u64| vec![0.0005 * v as f32; N_PARAMS];
+        for v in 0..=12 {
+            f.record(&params(v), v, Some(100 * v), "broadcast", true);
+            f.curve.flush(false).unwrap();
+            // The newest line waits while it lacks its envelope (it may be the final one).
+            assert_eq!(f.curve.pending.len(), usize::from(v % 5 != 0), "v{v}");
+        }
+        f.complete_held();
+        f.curve.flush(true).unwrap();
+        let lines: Vec<CurveLine> = std::fs::read_to_string(d.join(CURVE_FILE))
+            .unwrap()
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect();
+        let flown: Vec<u64> = lines
+            .iter()
+            .filter(|l| l.safety_steps == 80)
+            .map(|l| l.policy_version)
+            .collect();
+        assert_eq!(flown, [0, 5, 10, 12]);
+        assert_eq!(lines.len(), 13);
+        assert!(
+            lines
+                .iter()
+                .all(|l| l.safety_steps == 80 || (l.safety_steps == 0 && l.safety_diverged == 0))
+        );
+        // The completed final line is what a full scoring of its weights gives.
+        let (want, diverged, _) = score(&params(12), true);
+        let want: Vec<TrajectoryScore> =
+            serde_json::from_str(&serde_json::to_string(&want).unwrap()).unwrap();
+        assert_eq!(lines[12].trajectories, want);
+        assert_eq!(Some(lines[12].safety_diverged), diverged);
+        std::fs::remove_dir_all(&d).ok();
+    }
+
+    #[test]
     fn follows_broadcasts_to_the_shutdown_and_rejects_foreign_weights() {
         // A learner's ports in this process: broadcast versions 0, 1, 2, one foreign message,
         // then shutdown at version 2.
@@ -877,11 +1017,14 @@ mod tests {
         assert_eq!(summary.skipped, 1);
         // Version 2's score is the one of a direct evaluation of its weights (compared through
         // the same JSON text: serde_json's parser may round the last bit).
-        let (want, diverged, _) = score(&vec![0.002; N_PARAMS]);
+        let (want, diverged, _) = score(&vec![0.002; N_PARAMS], true);
         let want: Vec<TrajectoryScore> =
             serde_json::from_str(&serde_json::to_string(&want).unwrap()).unwrap();
         assert_eq!(lines[1].trajectories, want);
-        assert_eq!(lines[1].safety_diverged, diverged);
+        assert_eq!(Some(lines[1].safety_diverged), diverged);
+        // Both lines have their envelope: version 0 is the first, 2 the final one.
+        assert_eq!(lines[0].safety_steps, 80);
+        assert_eq!(lines[1].safety_steps, 80);
         std::fs::remove_dir_all(&d).ok();
     }
 }

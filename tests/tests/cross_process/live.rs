@@ -79,8 +79,17 @@ fn the_live_evaluator_follows_a_run_to_its_final_version_and_tensorboard_files_p
                 assert!(val.is_finite() && val > 0.0, "{k} = {val} in {l}");
             }
         }
-        assert_eq!(l["safety_steps"], 80);
+        // The envelope: every --follow-safety-every (10) versions during training, 0 steps
+        // on the versions in between.
+        let safety = l["safety_steps"].as_u64().unwrap();
+        assert!(
+            safety == 80 || (safety == 0 && l["safety_diverged"] == 0),
+            "{l}"
+        );
     }
+    // The first version scored and the final one always fly it.
+    assert_eq!(curve[0]["safety_steps"], 80, "{:?}", curve[0]);
+    assert_eq!(curve.last().unwrap()["safety_steps"], 80);
 
     // The final line scores exactly what the evaluation job reports for the final checkpoint.
     let (st, out, log) = run_with_timeout(

@@ -8,6 +8,7 @@ use quadgain_protocol::mlp::{ForwardScratch, value, with_wide_simd};
 
 use crate::rollout_buffer::RolloutBuffer;
 use crate::stats::EpisodeStats;
+use crate::two_core::TwoCore;
 
 /// One actor's fragment as received: `n_envs × n_steps` records, environment-major, and the
 /// observation after the last step of each environment.
@@ -45,7 +46,8 @@ pub fn outcome_of(code: u8) -> Outcome {
 /// Fill `buffer` from `fragments` in the order given (buffer env `k` is the `k`-th environment
 /// over all fragments): observations, unclipped actions, behaviour log-probs, rewards and done
 /// flags as recorded; `V(s)` and the bootstrap `V(s_n)` computed with `params` (the policy the
-/// samples were made with in sync mode). Finished episodes go into `stats`.
+/// samples were made with in sync mode), the rollout's values on both cores with `two_core`.
+/// Finished episodes go into `stats`.
 ///
 /// # Panics
 /// If the buffer's shape does not match the fragments (the caller sizes it from them).
@@ -55,6 +57,7 @@ pub fn assemble<'a>(
     params: &[f32],
     scratch: &mut ForwardScratch<f32>,
     stats: &mut EpisodeStats,
+    two_core: Option<&mut TwoCore>,
 ) -> OutcomeCounts {
     let n_steps = buffer.n_steps();
     let mut counts = OutcomeCounts::default();
@@ -87,35 +90,38 @@ pub fn assemble<'a>(
         buffer.n_envs(),
         "fragments fill every env of the buffer"
     );
-    rollout_values(buffer, params);
+    rollout_values(buffer, params, two_core);
     counts
 }
 
-/// Samples per task of [`rollout_values`].
-const VALUE_CHUNK: usize = 512;
-
 /// `V(s)` of every stored observation with the single-observation pass (each value on its
-/// own, so the same bits however the work is split), in chunks on rayon's pool — two cores
-/// while the actors wait in sync mode — each compiled for 256-bit vectors where the CPU has
-/// them. Nothing is allocated per sample (a scratch per chunk lives on the stack).
-fn rollout_values(buffer: &mut RolloutBuffer, params: &[f32]) {
-    use rayon::prelude::*;
-    let (obs, values) = (&buffer.obs, &mut buffer.values);
-    values
-        .par_chunks_mut(VALUE_CHUNK)
-        .zip(obs.par_chunks(VALUE_CHUNK * OBS_DIM))
-        .for_each(|(v, o)| {
-            let mut scratch = ForwardScratch::new();
-            with_wide_simd(
-                #[inline(always)]
-                || {
-                    for (vi, oi) in v.iter_mut().zip(o.chunks_exact(OBS_DIM)) {
-                        let oi: &[f32; OBS_DIM] = oi
-                            .try_into()
-                            .expect("chunks_exact yields OBS_DIM-long observations");
-                        *vi = value(params, oi, &mut scratch);
-                    }
-                },
-            )
-        });
+/// own, so the same bits however the work is split): with `two_core`, the two halves of the
+/// rollout on the two cores (the actors wait in sync mode; the update's own helper thread,
+/// see [`crate::two_core`] for why not rayon's pool), compiled for 256-bit vectors where the
+/// CPU has them. Nothing is allocated per sample (a scratch per half lives on the stack).
+fn rollout_values(buffer: &mut RolloutBuffer, params: &[f32], two_core: Option<&mut TwoCore>) {
+    let (obs, values) = (&buffer.obs, &mut buffer.values[..]);
+    let part = |v: &mut [f32], o: &[f32]| {
+        let mut scratch = ForwardScratch::new();
+        with_wide_simd(
+            #[inline(always)]
+            || {
+                for (vi, oi) in v.iter_mut().zip(o.chunks_exact(OBS_DIM)) {
+                    let oi: &[f32; OBS_DIM] = oi
+                        .try_into()
+                        .expect("chunks_exact yields OBS_DIM-long observations");
+                    *vi = value(params, oi, &mut scratch);
+                }
+            },
+        )
+    };
+    match two_core {
+        Some(tc) => {
+            let half = values.len() / 2;
+            let (v0, v1) = values.split_at_mut(half);
+            let (o0, o1) = obs.split_at(half * OBS_DIM);
+            tc.join(|| part(v0, o0), || part(v1, o1));
+        }
+        None => part(values, obs),
+    }
 }

@@ -137,7 +137,7 @@ impl InprocTrainer {
         let c = self.ppo.config();
         let (n_envs, n_steps) = (c.n_envs, c.n_steps);
         let (gamma, gae_lambda) = (c.gamma, c.gae_lambda);
-        let params = self.ppo.params();
+        let (params, two_core) = self.ppo.params_and_two_core();
         for ((rollout, records), boot) in self
             .rollouts
             .iter_mut()
@@ -161,6 +161,7 @@ impl InprocTrainer {
             params,
             &mut self.scratch,
             &mut self.stats,
+            two_core,
         );
         self.buffer
             .compute_returns_and_advantages(gamma, gae_lambda);

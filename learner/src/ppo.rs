@@ -181,6 +181,13 @@ impl Ppo {
         self.updates_done
     }
 
+    /// The parameters, and the update's second core when it runs on two (for the learner's
+    /// value pass over a rollout, [`crate::assemble::assemble`]).
+    pub fn params_and_two_core(&mut self) -> (&[f32], Option<&mut TwoCore>) {
+        let tc = self.parallel.then_some(&mut self.two_core);
+        (&self.params, tc)
+    }
+
     /// The optimiser.
     pub fn adam(&self) -> &Adam {
         &self.adam

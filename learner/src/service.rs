@@ -663,7 +663,6 @@ impl Learner {
             Some(b) if b.n_envs() == n_envs && b.n_steps() == n_steps => b,
             _ => RolloutBuffer::new(n_envs, n_steps),
         };
-        let params = self.ppo.params();
         let current = self.ppo.policy_version();
         let lag_sum: f64 = round
             .iter()
@@ -685,6 +684,7 @@ impl Learner {
                 OutcomeCounts::default(),
             );
         }
+        let (params, two_core) = self.ppo.params_and_two_core();
         let fragments = round.iter().map(|f| FragmentRef {
             n_envs: f.header.n_envs as usize,
             records: &f.records,
@@ -696,6 +696,7 @@ impl Learner {
             params,
             &mut self.scratch,
             &mut self.stats,
+            two_core,
         );
         let c = &self.opts.config.ppo;
         buffer.compute_returns_and_advantages(c.gamma, c.gae_lambda);

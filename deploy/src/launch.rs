@@ -30,6 +30,36 @@ pub struct LaunchConfig {
     /// Start the live evaluator (`quadgain-eval --follow`) beside the run; it writes
     /// `eval_curve.jsonl` and is waited for (up to 60 s) after training.
     pub live_eval: bool,
+    /// Niceness added to every actor process, 0..=19 ([`ActorNice::default_for`]: 10 in
+    /// async mode, 0 in sync mode).
+    pub actor_nice: ActorNice,
+}
+
+/// Niceness added to the actor processes (`nice(2)` in each child before it runs): 0..=19.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ActorNice(u8);
+
+impl ActorNice {
+    /// `n` if it is in 0..=19.
+    pub fn new(n: u8) -> Option<Self> {
+        (n <= 19).then_some(Self(n))
+    }
+
+    /// The default for `mode`: 10 in async mode, where the actors collect while the learner
+    /// updates on both cores, so that the update's two threads keep their cores and the
+    /// rollouts fill the gaps (a nice-10 process weighs ~1/10 of a normal one); 0 in sync
+    /// mode, where actors and update never run at once.
+    pub fn default_for(mode: quadgain_learner::run_config::Mode) -> Self {
+        match mode {
+            quadgain_learner::run_config::Mode::Async => Self(10),
+            quadgain_learner::run_config::Mode::Sync => Self(0),
+        }
+    }
+
+    /// The niceness increment.
+    pub fn get(self) -> u8 {
+        self.0
+    }
 }
 
 /// Why a launch failed.
@@ -188,6 +218,7 @@ pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
             let config_path = config_path.clone();
             let envs = cfg.config.run.envs_per_actor.to_string();
             let log_path = log_path.clone();
+            let nice = libc::c_int::from(cfg.actor_nice.get());
             move || -> std::io::Result<Command> {
                 let log = std::fs::OpenOptions::new().append(true).open(&log_path)?;
                 let mut cmd = Command::new(&exe);
@@ -201,6 +232,16 @@ pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
                     .arg(&config_path)
                     .stdout(Stdio::null())
                     .stderr(log);
+                if nice > 0 {
+                    // SAFETY: nice(2) is a single system call (async-signal-safe), run in the
+                    // forked child before exec; raising one's own niceness needs no privilege.
+                    unsafe {
+                        cmd.pre_exec(move || {
+                            libc::nice(nice);
+                            Ok(())
+                        });
+                    }
+                }
                 Ok(cmd)
             }
         };

@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use quadgain_deploy::launch::{LaunchConfig, launch};
+use quadgain_deploy::launch::{ActorNice, LaunchConfig, launch};
 use quadgain_learner::run_config::{Mode, RunConfig};
 
 /// Run the end-to-end benchmarks and print a Markdown report.
@@ -217,6 +217,7 @@ async fn run_with(
     let _ = std::fs::remove_dir_all(&run_dir);
     let (cpu0, _) = children_usage();
     let sampler = Sampler::start(interval);
+    let mode = config.run.mode;
     // Training only: the evaluation runs below, after the CPU time is taken.
     let out = launch(LaunchConfig {
         run_id: quadgain_deploy::run_id::run_id_for_dir(&run_dir),
@@ -227,6 +228,7 @@ async fn run_with(
         evaluate: false,
         restart_actors: false,
         live_eval,
+        actor_nice: ActorNice::default_for(mode),
     })
     .await
     .with_context(|| format!("run {name}"))?;

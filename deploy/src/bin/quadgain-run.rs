@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
-use quadgain_deploy::launch::{LaunchConfig, LaunchError, launch};
+use quadgain_deploy::launch::{ActorNice, LaunchConfig, LaunchError, launch};
 use quadgain_deploy::run_id::run_id_for_dir;
 use quadgain_learner::run_config::{Mode, RunConfig};
 
@@ -51,6 +51,10 @@ struct Args {
     /// broadcast (the newest when behind) into RUN_DIR/eval_curve.jsonl.
     #[arg(long)]
     live_eval: bool,
+    /// Niceness added to the actor processes, 0..=19 [default: 10 in async mode, where actors
+    /// and the two-thread update share the cores; 0 in sync mode].
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u8).range(0..=19))]
+    actor_nice: Option<u8>,
     /// Directory of the quadgain binaries [default: this binary's directory].
     #[arg(long, hide = true)]
     bin_dir: Option<PathBuf>,
@@ -109,6 +113,7 @@ fn resolve(args: Args) -> anyhow::Result<LaunchConfig> {
         );
     }
     let run_id = args.run_id.unwrap_or_else(|| run_id_for_dir(&run_dir));
+    let mode = config.run.mode;
     quadgain_protocol::transport::RunDomain::new(&run_id)?;
     let bin_dir = match args.bin_dir {
         Some(d) => d,
@@ -126,6 +131,10 @@ fn resolve(args: Args) -> anyhow::Result<LaunchConfig> {
         evaluate: !args.no_eval,
         restart_actors: args.restart_actors,
         live_eval: args.live_eval,
+        actor_nice: args
+            .actor_nice
+            .and_then(ActorNice::new)
+            .unwrap_or(ActorNice::default_for(mode)),
     })
 }
 

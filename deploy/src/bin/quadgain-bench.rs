@@ -39,6 +39,10 @@ struct Args {
     /// The memory run trains this many times the paper's steps, 0..=100 (0 = no memory run).
     #[arg(long, default_value_t = 10)]
     memory_factor: u64,
+    /// Also train and evaluate seeds 0..N of the paper run in sync and in async mode and
+    /// tabulate their learning results, 0..=20 (0 = skip).
+    #[arg(long, default_value_t = 0)]
+    learning_seeds: u64,
     /// A line of `cargo bench --bench ppo -- --ratio-only` output to include (bench.sh).
     #[arg(long)]
     update_ratio_line: Option<String>,
@@ -429,6 +433,9 @@ async fn report(args: &Args, work: &Path, bin_dir: &Path) -> Result<Report> {
     if args.live_eval_pairs > 0 {
         md += &live_eval_overhead(args.live_eval_pairs, work, bin_dir).await?;
     }
+    if args.learning_seeds > 0 {
+        md += &learning_seeds(args.learning_seeds, work, bin_dir).await?;
+    }
     targets += &format!(
         "| 1. paper run ≥ 20× SB3 (109 s), aim 40× | sync {:.2} s = {:.1}× | {} |\n",
         sync.train_s,
@@ -634,9 +641,61 @@ fn median(mut xs: Vec<f64>) -> f64 {
 
 /// The sync paper run without and with `--live-eval`, alternated `pairs` times in this run, so
 /// both see the same machine: training wall times, their ratio, and what the follower scored.
+/// Worst ΔISE / ΔITSE (the largest, i.e. least negative, % change over the trajectories).
+fn worst_change(e: &Option<serde_json::Value>) -> f64 {
+    e.as_ref()
+        .and_then(|e| e["trajectories"].as_array().cloned())
+        .map(|ts| {
+            ts.iter()
+                .flat_map(|t| [&t["ise_change_pct"], &t["itse_change_pct"]])
+                .filter_map(|v| v.as_f64())
+                .fold(f64::NEG_INFINITY, f64::max)
+        })
+        .unwrap_or(f64::NAN)
+}
+
+/// Seeds 0..n of the paper run, sync and async alternated, each evaluated.
+async fn learning_seeds(n: u64, work: &Path, bin_dir: &Path) -> Result<String> {
+    let mut md = format!(
+        "\nLearning result of the paper run for seeds 0–{} (`quadgain-bench --learning-seeds {n}`): \
+         ΔISE waypoints / circle / figure_eight %, and the worst ΔISE or ΔITSE of the three \
+         (target ≤ −40 %):\n\n| seed | sync | worst | async | worst |\n|---|---|---|---|---|\n",
+        n - 1
+    );
+    let (mut w_sync, mut w_async) = (Vec::new(), Vec::new());
+    for seed in 0..n {
+        let mut cells = Vec::new();
+        for mode in [Mode::Sync, Mode::Async] {
+            let mut cfg = RunConfig::default();
+            cfg.run.mode = mode;
+            cfg.ppo.seed = seed;
+            let name = format!("seed-{seed}-{mode:?}").to_lowercase();
+            let o = run(&name, work, cfg, true, bin_dir, Duration::from_millis(200)).await?;
+            let w = worst_change(&o.eval);
+            match mode {
+                Mode::Sync => w_sync.push(w),
+                Mode::Async => w_async.push(w),
+            }
+            cells.push(format!("{} | {w:.1}", eval_cell(&o.eval)));
+        }
+        md += &format!("| {seed} | {} |\n", cells.join(" | "));
+    }
+    let met = |v: &[f64]| v.iter().filter(|&&w| w <= -40.0).count();
+    md += &format!(
+        "\nSeeds meeting −40 % on every trajectory: sync {} of {n}, async {} of {n}; median worst: \
+         sync {:.1} %, async {:.1} %.\n",
+        met(&w_sync),
+        met(&w_async),
+        median(w_sync.clone()),
+        median(w_async.clone()),
+    );
+    Ok(md)
+}
+
 async fn live_eval_overhead(pairs: usize, work: &Path, bin_dir: &Path) -> Result<String> {
     let (mut off, mut on) = (Vec::new(), Vec::new());
     let (mut scored, mut skipped, mut versions) = (Vec::new(), Vec::new(), 0u64);
+    let mut with_safety = Vec::new();
     for i in 0..pairs {
         for live in [false, true] {
             let name = format!("live-{}-{i}", if live { "on" } else { "off" });
@@ -665,6 +724,12 @@ async fn live_eval_overhead(pairs: usize, work: &Path, bin_dir: &Path) -> Result
                 .collect::<Result<_, _>>()
                 .with_context(|| format!("parsing {}", p.display()))?;
             scored.push(lines.len() as f64);
+            with_safety.push(
+                lines
+                    .iter()
+                    .filter(|l| l["safety_steps"].as_u64().is_some_and(|n| n > 0))
+                    .count() as f64,
+            );
             skipped.push(
                 lines
                     .iter()
@@ -674,6 +739,12 @@ async fn live_eval_overhead(pairs: usize, work: &Path, bin_dir: &Path) -> Result
         }
     }
     let (m_off, m_on) = (median(off.clone()), median(on.clone()));
+    let spread = |v: &[f64]| {
+        let (lo, hi) = v.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), &x| {
+            (lo.min(x), hi.max(x))
+        });
+        hi / lo
+    };
     let list = |v: &[f64]| {
         v.iter()
             .map(|x| format!("{x:.2}"))
@@ -681,17 +752,33 @@ async fn live_eval_overhead(pairs: usize, work: &Path, bin_dir: &Path) -> Result
             .join(", ")
     };
     Ok(format!(
-        "\nLive evaluator (`--live-eval`, SCHED_IDLE) beside the sync paper run, {pairs} pair(s) \
-         alternated in this run:\n\n\
-         | | training s (each run) | median |\n|---|---|---|\n\
-         | without | {} | {m_off:.2} |\n| with | {} | {m_on:.2} |\n\n\
-         Ratio with / without (medians): **{:.3}**. The follower scored a median {:.0} of the \
-         {versions} policy versions (0–{}) and skipped {:.0}; it always scores the final one.\n",
+        "\nLive evaluator (`--live-eval`: scoring at SCHED_IDLE, the safety envelope every 10 \
+         versions and for the final one) beside the sync paper run, {pairs} pair(s) alternated in \
+         this run:\n\n\
+         | | training s (each run) | median | slowest / fastest |\n|---|---|---|---|\n\
+         | without | {} | {m_off:.2} | {:.3} |\n| with | {} | {m_on:.2} | {:.3} |\n\n\
+         Ratio with / without (medians): **{:.3}** (issue 7 asks for no measurable slow-down: \
+         within the run-to-run noise, ≤ ~1.03). The follower scored a median {:.0} of the \
+         {versions} policy versions (0–{}), {:.0} of them with the safety envelope, and skipped \
+         {:.0}; it always scores the final one in full.\n\n\
+         Why it used to cost 1.34× (2026-12-12 16:46Z, rayon): the update forked and joined \
+         twice per minibatch with `rayon::join`, whose idle workers spin with \
+         `sched_yield` before they sleep; a yield hands the core to any runnable thread, the \
+         follower's SCHED_IDLE scorer included, and the yielding thread, still runnable, gets \
+         it back only at a tick, since wake-up preemption needs a wake-up. The update now forks \
+         on `learner::two_core` (a persistent helper; both sides spin with `spin_loop` ≤ 50 µs, \
+         then block on a futex, so a woken update thread preempts the scorer at once), and the \
+         follower flies the safety envelope (~87 % of a scoring) every 10 versions. \
+         `cargo bench -p quadgain-learner --bench fork_join` shows the mechanism alone: the \
+         update's fork/join pattern beside two SCHED_IDLE spinners, rayon vs TwoCore.\n",
         list(&off),
+        spread(&off),
         list(&on),
+        spread(&on),
         m_on / m_off,
         median(scored),
         versions.saturating_sub(1),
+        median(with_safety),
         median(skipped),
     ))
 }
@@ -726,6 +813,12 @@ fn main() -> Result<()> {
         anyhow::bail!(
             "--live-eval-pairs {} is out of range: allowed 0..=10",
             args.live_eval_pairs
+        );
+    }
+    if args.learning_seeds > 20 {
+        anyhow::bail!(
+            "--learning-seeds {} is out of range: allowed 0..=20",
+            args.learning_seeds
         );
     }
     if !(1..=100).contains(&args.scaling_updates) {

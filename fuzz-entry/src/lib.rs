@@ -189,6 +189,7 @@ pub fn accept_fragment(
         learner_params(),
         &mut scratch,
         &mut stats,
+        None,
     );
     buffer.compute_returns_and_advantages(GAMMA, GAE_LAMBDA);
     assert!(

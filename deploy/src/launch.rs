@@ -30,7 +30,7 @@ pub struct LaunchConfig {
     /// Start the live evaluator (`quadgain-eval --follow`) beside the run; it writes
     /// `eval_curve.jsonl` and is waited for (up to 60 s) after training.
     pub live_eval: bool,
-    /// Niceness added to every actor process, 0..=19 ([`ActorNice::default_for`]: 10 in
+    /// Niceness added to every actor process, 0..=19 ([`ActorNice::default_for`]: 19 in
     /// async mode, 0 in sync mode).
     pub actor_nice: ActorNice,
 }
@@ -45,13 +45,15 @@ impl ActorNice {
         (n <= 19).then_some(Self(n))
     }
 
-    /// The default for `mode`: 10 in async mode, where the actors collect while the learner
+    /// The default for `mode`: 19 in async mode, where the actors collect while the learner
     /// updates on both cores, so that the update's two threads keep their cores and the
-    /// rollouts fill the gaps (a nice-10 process weighs ~1/10 of a normal one); 0 in sync
-    /// mode, where actors and update never run at once.
+    /// rollouts fill the gaps (a nice-19 process weighs 15/1024 of a normal one; it still gets
+    /// every idle moment); 0 in sync mode, where actors and update never run at once.
+    /// Measured (docs/performance.md): paper async runs at nice 0 / 10 / 19 took 0.92 / 0.91 /
+    /// 0.86× the sync run's time in one alternated batch.
     pub fn default_for(mode: quadgain_learner::run_config::Mode) -> Self {
         match mode {
-            quadgain_learner::run_config::Mode::Async => Self(10),
+            quadgain_learner::run_config::Mode::Async => Self(19),
             quadgain_learner::run_config::Mode::Sync => Self(0),
         }
     }

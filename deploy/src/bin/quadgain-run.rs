@@ -51,7 +51,7 @@ struct Args {
     /// broadcast (the newest when behind) into RUN_DIR/eval_curve.jsonl.
     #[arg(long)]
     live_eval: bool,
-    /// Niceness added to the actor processes, 0..=19 [default: 10 in async mode, where actors
+    /// Niceness added to the actor processes, 0..=19 [default: 19 in async mode, where actors
     /// and the two-thread update share the cores; 0 in sync mode].
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u8).range(0..=19))]
     actor_nice: Option<u8>,

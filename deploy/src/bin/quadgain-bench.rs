@@ -407,6 +407,7 @@ async fn report(args: &Args, work: &Path, bin_dir: &Path) -> Result<Report> {
          |---|---|---|---|---|---|---|\n",
     );
     let mut paper = Vec::new();
+    let mut live_ratio = None;
     for mode in [Mode::Sync, Mode::Async] {
         let mut cfg = RunConfig::default();
         cfg.run.mode = mode;
@@ -431,7 +432,9 @@ async fn report(args: &Args, work: &Path, bin_dir: &Path) -> Result<Report> {
     md += "\nThe async run's:\n\n";
     md += &breakdown_rows(&asy.summary);
     if args.live_eval_pairs > 0 {
-        md += &live_eval_overhead(args.live_eval_pairs, work, bin_dir).await?;
+        let (text, ratio) = live_eval_overhead(args.live_eval_pairs, work, bin_dir).await?;
+        md += &text;
+        live_ratio = Some(ratio);
     }
     if args.learning_seeds > 0 {
         md += &learning_seeds(args.learning_seeds, work, bin_dir).await?;
@@ -612,6 +615,13 @@ async fn report(args: &Args, work: &Path, bin_dir: &Path) -> Result<Report> {
             met(worst <= 2.0)
         );
     }
+    if let Some(r) = live_ratio {
+        targets += &format!(
+            "| 7. (issue 7) the live evaluator does not slow training: sync paper run with / \
+             without `--live-eval`, ratio of medians ≤ 1.03 | {r:.3} | {} |\n",
+            met(r <= 1.03)
+        );
+    }
     head += "## Targets\n\n";
     // Rows in the issue's order (they are measured in another); the header stays first.
     let mut rows: Vec<&str> = targets.lines().collect();
@@ -692,7 +702,9 @@ async fn learning_seeds(n: u64, work: &Path, bin_dir: &Path) -> Result<String> {
     Ok(md)
 }
 
-async fn live_eval_overhead(pairs: usize, work: &Path, bin_dir: &Path) -> Result<String> {
+/// The live evaluator's section of the report, and the ratio of the median training times
+/// with / without it.
+async fn live_eval_overhead(pairs: usize, work: &Path, bin_dir: &Path) -> Result<(String, f64)> {
     let (mut off, mut on) = (Vec::new(), Vec::new());
     let (mut scored, mut skipped, mut versions) = (Vec::new(), Vec::new(), 0u64);
     let mut with_safety = Vec::new();
@@ -751,7 +763,7 @@ async fn live_eval_overhead(pairs: usize, work: &Path, bin_dir: &Path) -> Result
             .collect::<Vec<_>>()
             .join(", ")
     };
-    Ok(format!(
+    let text = format!(
         "\nLive evaluator (`--live-eval`: scoring at SCHED_IDLE, the safety envelope every 10 \
          versions and for the final one) beside the sync paper run, {pairs} pair(s) alternated in \
          this run:\n\n\
@@ -780,7 +792,8 @@ async fn live_eval_overhead(pairs: usize, work: &Path, bin_dir: &Path) -> Result
         versions.saturating_sub(1),
         median(with_safety),
         median(skipped),
-    ))
+    );
+    Ok((text, m_on / m_off))
 }
 
 fn cpu_model() -> String {

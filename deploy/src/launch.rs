@@ -441,3 +441,18 @@ pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
         eval_s: t_eval.elapsed().as_secs_f64(),
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use quadgain_learner::run_config::Mode;
+
+    #[test]
+    fn actor_nice_is_0_to_19_and_defaults_by_mode() {
+        assert_eq!(ActorNice::new(0).map(ActorNice::get), Some(0));
+        assert_eq!(ActorNice::new(19).map(ActorNice::get), Some(19));
+        assert_eq!(ActorNice::new(20), None);
+        assert_eq!(ActorNice::default_for(Mode::Sync).get(), 0);
+        assert_eq!(ActorNice::default_for(Mode::Async).get(), 19);
+    }
+}

@@ -10,6 +10,16 @@ fn short_run(tag: &str) -> (std::path::PathBuf, serde_json::Value) {
     let dir = temp_dir(tag);
     let run = dir.join("run");
     let cfg = small_config(&dir, 512, 3, 5, "sync");
+    // These runs assert that every update trains on all three actors: on a loaded machine an
+    // actor can start more than small_config's 1 s join grace after the others (a CI run saw
+    // a first update with two actors, then six updates), so give them 20 s to join.
+    let text = std::fs::read_to_string(&cfg).expect("small_config wrote it");
+    assert_eq!(text.matches("join_grace_s = 1.0").count(), 1, "{text}");
+    std::fs::write(
+        &cfg,
+        text.replace("join_grace_s = 1.0", "join_grace_s = 20.0"),
+    )
+    .expect("temp dir is writable");
     let id = run_id(tag);
     let (mut learner, mut actors) =
         start_run(&id, &run, &dir, &["--config", cfg.to_str().unwrap()], 3);

@@ -2,6 +2,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::lr_schedule::LrSchedule;
+
 /// PPO hyperparameters. Defaults are the paper's settings (SPEC 2) and, where the paper is
 /// silent, Stable-Baselines3's defaults.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -29,8 +31,11 @@ pub struct PpoConfig {
     pub vf_coef: f64,
     /// Global gradient-norm clip. Default 0.5.
     pub max_grad_norm: f64,
-    /// Adam learning rate (constant). Default 3·10⁻⁴.
+    /// Adam learning rate (the start value of `lr_schedule`). Default 3·10⁻⁴.
     pub learning_rate: f64,
+    /// How the learning rate moves over the run: `constant` (the paper's) or `linear`
+    /// (SB3's linear decay to 0 over `n_updates`). Default `constant`.
+    pub lr_schedule: LrSchedule,
     /// Adam β₁. Default 0.9.
     pub adam_beta1: f64,
     /// Adam β₂. Default 0.999.
@@ -41,6 +46,13 @@ pub struct PpoConfig {
     pub normalize_advantage: bool,
     /// Initial value of every log-std entry. Default 0.0.
     pub log_std_init: f64,
+    /// **Warm start** (not the paper's): the six gains `[Kpx, KpVx, Kpθ, Kpω, Kpy, KpVy]` the
+    /// initial policy's mean should choose. The policy head's bias is set to their action
+    /// (`a = 2·(gain − lo)/(hi − lo) − 1`, SPEC 1.3), so with the head's 0.01-gain weights the
+    /// untrained policy flies close to these static gains. Each must lie in its SPEC 1.3
+    /// range. Default none (zero bias: the baseline's action, as in the paper).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub warm_start_gains: Option<[f64; 6]>,
     /// Seed of parameter init, minibatch permutations and (in-process) action sampling.
     /// Default 0.
     pub seed: u64,
@@ -64,11 +76,13 @@ impl Default for PpoConfig {
             vf_coef: 0.5,
             max_grad_norm: 0.5,
             learning_rate: 3e-4,
+            lr_schedule: LrSchedule::Constant,
             adam_beta1: 0.9,
             adam_beta2: 0.999,
             adam_eps: 1e-5,
             normalize_advantage: true,
             log_std_init: 0.0,
+            warm_start_gains: None,
             seed: 0,
             monitor_window_updates: 2,
         }
@@ -114,6 +128,15 @@ impl PpoConfig {
     /// checked after each rollout (SB3), i.e. `ceil(total / rollout_size)`.
     pub fn n_updates(&self) -> u64 {
         self.total_timesteps.div_ceil(self.rollout_size() as u64)
+    }
+
+    /// The policy head's initial bias: the action of `warm_start_gains` (zero without).
+    pub fn initial_action(&self) -> [f64; 6] {
+        let Some(g) = self.warm_start_gains else {
+            return [0.0; 6];
+        };
+        let r = quadgain_actor::GainRanges::SPEC.to_array();
+        std::array::from_fn(|i| 2.0 * (g[i] - r[i].lo) / (r[i].hi - r[i].lo) - 1.0)
     }
 
     /// Checks every field; the error names the first bad field and its allowed range.
@@ -221,6 +244,15 @@ impl PpoConfig {
             self.log_std_init,
             "[-20, 2]",
         )?;
+        if let Some(g) = self.warm_start_gains {
+            check(
+                quadgain_actor::Gains::try_new(g, &quadgain_actor::GainRanges::SPEC).is_ok(),
+                "warm_start_gains",
+                format!("{g:?}"),
+                "six gains, each in its SPEC 1.3 range: Kpx 0.5..=2, KpVx -0.5..=-0.1, \
+                 Kpθ 5..=10, Kpω 10..=16, Kpy 0.5..=3, KpVy 5..=15",
+            )?;
+        }
         check(
             self.monitor_window_updates >= 1,
             "monitor_window_updates",
@@ -248,13 +280,21 @@ mod tests {
     #[test]
     fn errors_name_the_field_and_range() {
         type Case = (fn(&mut PpoConfig), &'static str);
-        let cases: [Case; 6] = [
+        let cases: [Case; 8] = [
             (|c| c.gamma = 1.5, "gamma"),
             (|c| c.clip_range = 0.0, "clip_range"),
             (|c| c.batch_size = 1, "batch_size"),
             (|c| c.learning_rate = f64::NAN, "learning_rate"),
             (|c| c.n_envs = 0, "n_envs"),
             (|c| c.adam_eps = -1.0, "adam_eps"),
+            (
+                |c| c.warm_start_gains = Some([2.5, -0.3, 7.5, 13.0, 1.75, 10.0]),
+                "warm_start_gains",
+            ),
+            (
+                |c| c.warm_start_gains = Some([1.25, -0.3, 7.5, 13.0, 1.75, f64::NAN]),
+                "warm_start_gains",
+            ),
         ];
         for (mutate, field) in cases {
             let mut c = PpoConfig::default();
@@ -277,5 +317,31 @@ mod tests {
         assert!(serde_json::from_str::<PpoConfig>(r#"{"gamma_typo": 1}"#).is_err());
         let partial: PpoConfig = serde_json::from_str(r#"{"seed": 3}"#).expect("defaults fill in");
         assert_eq!(partial.n_steps, 2048);
+    }
+
+    #[test]
+    fn the_warm_start_action_inverts_the_gain_map() {
+        assert_eq!(PpoConfig::default().initial_action(), [0.0; 6]);
+        let baseline = PpoConfig {
+            warm_start_gains: Some([1.25, -0.3, 7.5, 13.0, 1.75, 10.0]),
+            ..PpoConfig::default()
+        };
+        for a in baseline.initial_action() {
+            assert!(a.abs() < 1e-12, "the baseline gains are the action 0: {a}");
+        }
+        let corner = PpoConfig {
+            warm_start_gains: Some([2.0, -0.5, 10.0, 10.0, 3.0, 15.0]),
+            ..PpoConfig::default()
+        };
+        let a = corner.initial_action();
+        let want = [1.0, -1.0, 1.0, -1.0, 1.0, 1.0];
+        for (got, want) in a.iter().zip(want) {
+            assert!((got - want).abs() < 1e-12, "{a:?}");
+        }
+        // Round trip through the actor's map.
+        let g = quadgain_actor::Gains::from_action(&a).to_array();
+        for (got, want) in g.iter().zip([2.0, -0.5, 10.0, 10.0, 3.0, 15.0]) {
+            assert!((got - want).abs() < 1e-12, "{g:?}");
+        }
     }
 }

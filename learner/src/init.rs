@@ -5,6 +5,8 @@ use quadgain_protocol::layout::{Group, LAYOUT, N_PARAMS};
 use rand::Rng;
 use rand_distr::StandardNormal;
 
+use crate::config::PpoConfig;
+
 /// Gain of the hidden layers, √2.
 pub const HIDDEN_GAIN: f64 = std::f64::consts::SQRT_2;
 /// Gain of the action-mean head.
@@ -61,6 +63,22 @@ pub fn init_params<R: Rng + ?Sized>(rng: &mut R, log_std_init: f32) -> Vec<f32> 
         }
     }
     p[LAYOUT.log_std.range()].fill(log_std_init);
+    p
+}
+
+/// The initial parameters of a run: [`init_params`] with `config.log_std_init`, and the policy
+/// head's bias set to [`PpoConfig::initial_action`] (the warm start; zero by default, so a
+/// paper run's parameters are exactly [`init_params`]'s).
+pub fn init_for<R: Rng + ?Sized>(config: &PpoConfig, rng: &mut R) -> Vec<f32> {
+    let mut p = init_params(rng, config.log_std_init as f32);
+    if config.warm_start_gains.is_some() {
+        for (b, a) in p[LAYOUT.policy.b3.range()]
+            .iter_mut()
+            .zip(config.initial_action())
+        {
+            *b = a as f32;
+        }
+    }
     p
 }
 
@@ -123,6 +141,37 @@ mod tests {
         }
         let p2 = init_params(&mut ChaCha8Rng::seed_from_u64(0), -0.5);
         assert!(p2[LAYOUT.log_std.range()].iter().all(|&x| x == -0.5));
+    }
+
+    #[test]
+    fn a_warm_start_sets_the_head_bias_to_the_gains_action_and_nothing_else() {
+        let paper = PpoConfig::default();
+        let base = init_params(&mut ChaCha8Rng::seed_from_u64(4), 0.0);
+        assert_eq!(init_for(&paper, &mut ChaCha8Rng::seed_from_u64(4)), base);
+        // Hand-derived actions: Kpx 2.0 → +1, KpVx −0.3 → 0, Kpθ 6.25 → −0.5, Kpω 10 → −1,
+        // Kpy 2.375 → +0.5, KpVy 10 → 0 (SPEC 1.3 ranges).
+        let warm = PpoConfig {
+            warm_start_gains: Some([2.0, -0.3, 6.25, 10.0, 2.375, 10.0]),
+            ..PpoConfig::default()
+        };
+        let p = init_for(&warm, &mut ChaCha8Rng::seed_from_u64(4));
+        let b3 = &p[LAYOUT.policy.b3.range()];
+        let want = [1.0f32, 0.0, -0.5, -1.0, 0.5, 0.0];
+        for (got, want) in b3.iter().zip(want) {
+            assert!((got - want).abs() < 1e-6, "{b3:?}");
+        }
+        let differing = p.iter().zip(&base).filter(|(a, b)| a != b).count();
+        assert!(
+            differing <= 6,
+            "only the head bias may change, {differing} did"
+        );
+        // The untrained policy's mean is the bias up to the 0.01-gain head's output.
+        let mut scratch = quadgain_protocol::mlp::ForwardScratch::<f32>::new();
+        let mut mean = [0.0f32; 6];
+        quadgain_protocol::mlp::policy_mean(&p, &[0.1; 6], &mut scratch, &mut mean);
+        for (m, w) in mean.iter().zip(want) {
+            assert!((m - w).abs() < 0.05, "{mean:?}");
+        }
     }
 
     #[test]

@@ -18,6 +18,7 @@ pub mod gae;
 pub mod init;
 pub mod inproc;
 pub mod loss;
+pub mod lr_schedule;
 
 pub mod ppo;
 pub mod rollout_buffer;

@@ -9,7 +9,7 @@ use serde::Serialize;
 
 use crate::adam::{Adam, AdamConfig};
 use crate::config::{ConfigError, PpoConfig};
-use crate::init::init_params;
+use crate::init::init_for;
 use crate::loss::{LossCoefs, LossWorkspace, Minibatch};
 use crate::rollout_buffer::RolloutBuffer;
 
@@ -104,7 +104,7 @@ impl Ppo {
     pub fn new(config: PpoConfig) -> Result<Self, ConfigError> {
         config.validate()?;
         let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
-        let params = init_params(&mut rng, config.log_std_init as f32);
+        let params = init_for(&config, &mut rng);
         Ok(Self::assemble(
             config,
             params,
@@ -204,6 +204,11 @@ impl Ppo {
         );
         let n = buffer.len();
         assert!(n > 0, "PPO update on an empty rollout");
+        let c = &self.config;
+        let lr = c
+            .lr_schedule
+            .rate(c.learning_rate, self.updates_done, c.n_updates());
+        self.adam.set_lr(lr);
         self.perm.clear();
         self.perm.extend(0..n);
         let bs = self.config.batch_size;

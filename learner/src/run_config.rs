@@ -343,6 +343,29 @@ mod tests {
             err.contains("ppo.n_steps: ") && err.contains("(line 2)"),
             "{err}"
         );
+        let err = RunConfig::from_toml("[ppo]\nlr_schedule = \"cosine\"\n", "f.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("ppo.lr_schedule") && err.contains("linear"),
+            "{err}"
+        );
+        let err = RunConfig::from_toml(
+            "[ppo]\nwarm_start_gains = [1.25, -0.3, 7.5, 13.0, 1.75, 99.0]\n",
+            "f.toml",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            err.contains("ppo.warm_start_gains") && err.contains("KpVy 5..=15"),
+            "{err}"
+        );
+        let cfg = RunConfig::from_toml(
+            "[ppo]\nlr_schedule = \"linear\"\nwarm_start_gains = [2.0, -0.5, 10.0, 10.0, 3.0, 15.0]\n",
+            "f.toml",
+        )
+        .unwrap();
+        assert_eq!(RunConfig::from_toml(&cfg.to_toml(), "x").unwrap(), cfg);
         let err = RunConfig::from_toml("[ppo]\nlearning_rate = -1.0\n", "f.toml")
             .unwrap_err()
             .to_string();

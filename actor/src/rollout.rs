@@ -45,6 +45,29 @@ pub struct SamplerPosition {
     pub word_pos: Vec<u128>,
 }
 
+/// How an actor turns environment steps into the records PPO trains on. The default (one env
+/// step per record, rewards as the environment gives them) is the paper's.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Shaping {
+    /// Environment steps per recorded decision (frame skip): the sampled action is held for
+    /// this many steps and the record's reward is their sum (SB3's `MaxAndSkip` convention).
+    /// Default 1.
+    pub action_repeat: u32,
+    /// Factor on every reward before it is recorded (the truncation bootstrap `γ·V` is added
+    /// after, in the scaled units the value net learns). Episode returns stay unscaled.
+    /// Default 1.
+    pub reward_scale: f32,
+}
+
+impl Default for Shaping {
+    fn default() -> Self {
+        Self {
+            action_repeat: 1,
+            reward_scale: 1.0,
+        }
+    }
+}
+
 /// K environments, their samplers and every buffer one step needs; [`Rollout::collect`] writes a
 /// whole fragment without allocating.
 #[derive(Debug)]
@@ -58,6 +81,9 @@ pub struct Rollout {
     env_steps: u64,
     /// Discount of the bootstrap folded into a truncated step's reward.
     gamma: f32,
+    shaping: Shaping,
+    /// Per env: the current record's decision already ended its episode (action repeat).
+    finished: Vec<bool>,
 }
 
 impl Rollout {
@@ -103,7 +129,18 @@ impl Rollout {
             scratch: ForwardScratch::new(),
             env_steps: 0,
             gamma,
+            shaping: Shaping::default(),
+            finished: vec![false; n_envs],
         }
+    }
+
+    /// Sets the action repeat and reward scale ([`Shaping`]); the default is the paper's.
+    ///
+    /// # Panics
+    /// If `action_repeat` is 0 (the run config validates it as 1..=100).
+    pub fn set_shaping(&mut self, shaping: Shaping) {
+        assert!(shaping.action_repeat >= 1, "action_repeat must be >= 1");
+        self.shaping = shaping;
     }
 
     /// Number of environments.
@@ -194,50 +231,61 @@ impl Rollout {
                     *dst = f64::from(*a);
                 }
             }
-            self.envs.step(&self.actions, &mut self.step_out);
-            self.obs.copy_from_slice(&self.step_out.obs);
-            for e in 0..k {
-                let rec = &mut records[e * n_steps + t];
-                let truncated = self.step_out.truncated[e];
-                let done = self.step_out.terminated[e] || truncated;
-                rec.reward = self.step_out.reward[e] as f32;
-                if truncated {
-                    let mut last = [0.0f32; OBS_DIM];
-                    for (o, x) in last
-                        .iter_mut()
-                        .zip(&self.step_out.terminal_obs[e * OBS_DIM..(e + 1) * OBS_DIM])
-                    {
-                        *o = *x as f32;
+            self.finished.fill(false);
+            for rep in 0..self.shaping.action_repeat {
+                self.envs.step(&self.actions, &mut self.step_out);
+                for e in 0..k {
+                    if self.finished[e] {
+                        // This env's episode ended earlier in the repeat: the rest of the
+                        // repeat flies its next episode's first steps unrecorded.
+                        continue;
                     }
-                    rec.reward += self.gamma * value(params, &last, &mut self.scratch);
+                    let rec = &mut records[e * n_steps + t];
+                    let truncated = self.step_out.truncated[e];
+                    let done = self.step_out.terminated[e] || truncated;
+                    let r = self.step_out.reward[e] as f32 * self.shaping.reward_scale;
+                    // rep 0 assigns (bit for bit the unrepeated reward), later reps add.
+                    rec.reward = if rep == 0 { r } else { rec.reward + r };
+                    if truncated {
+                        let mut last = [0.0f32; OBS_DIM];
+                        for (o, x) in last
+                            .iter_mut()
+                            .zip(&self.step_out.terminal_obs[e * OBS_DIM..(e + 1) * OBS_DIM])
+                        {
+                            *o = *x as f32;
+                        }
+                        rec.reward += self.gamma * value(params, &last, &mut self.scratch);
+                    }
+                    rec.done = u8::from(done);
+                    // A time-limit truncation goes on the wire as a time-out (ran out of
+                    // time); its reward already carries the bootstrap.
+                    rec.outcome = if truncated {
+                        outcome::TIMEOUT
+                    } else {
+                        outcome_code(self.step_out.outcome[e])
+                    };
+                    rec.episode_return = if done {
+                        self.step_out.episode_return[e] as f32
+                    } else {
+                        0.0
+                    };
+                    rec.episode_len = if done {
+                        self.step_out.episode_len[e]
+                    } else {
+                        0
+                    };
+                    rec.reserved = [0; 6];
+                    self.finished[e] = done;
                 }
-                rec.done = u8::from(done);
-                // A time-limit truncation goes on the wire as a time-out (ran out of time); its
-                // reward already carries the bootstrap.
-                rec.outcome = if truncated {
-                    outcome::TIMEOUT
-                } else {
-                    outcome_code(self.step_out.outcome[e])
-                };
-                rec.episode_return = if done {
-                    self.step_out.episode_return[e] as f32
-                } else {
-                    0.0
-                };
-                rec.episode_len = if done {
-                    self.step_out.episode_len[e]
-                } else {
-                    0
-                };
-                rec.reserved = [0; 6];
             }
+            self.obs.copy_from_slice(&self.step_out.obs);
         }
         for (e, b) in bootstrap.iter_mut().take(k).enumerate() {
             for (dst, x) in b.iter_mut().zip(&self.obs[e * OBS_DIM..(e + 1) * OBS_DIM]) {
                 *dst = *x as f32;
             }
         }
-        self.env_steps += (k * n_steps) as u64;
+        self.env_steps += (k * n_steps) as u64 * u64::from(self.shaping.action_repeat);
     }
 }
 
@@ -374,6 +422,62 @@ mod tests {
                 rec.log_prob
             );
         }
+    }
+
+    #[test]
+    fn a_repeated_action_records_the_scaled_sum_of_its_steps() {
+        use crate::env::{RewardMode, TaskFamily};
+        // All-zero weights: mean 0, std 1, and V ≡ 0, so a truncation folds in nothing.
+        let p = vec![0.0f32; N_PARAMS];
+        let setup = EpisodeSetup {
+            family: TaskFamily::Mix,
+            reward: RewardMode::BaselineNormalised,
+        };
+        let (repeat, scale) = (4u32, 0.5f32);
+        let mut r = Rollout::with_setup(1, QuadParams::REAL, Task::training(), setup, 0.99, 8, 0);
+        r.set_shaping(Shaping {
+            action_repeat: repeat,
+            reward_scale: scale,
+        });
+        let mut twin = VecEnv::with_setup(1, QuadParams::REAL, Task::training(), setup);
+        let mut obs = vec![0.0; 6];
+        twin.reset(sampler_seed(8, 0, u32::MAX), &mut obs);
+        let n = 1000;
+        let mut recs = vec![StepRecord::default(); n];
+        let mut boot = [[0.0f32; 6]; 1];
+        r.collect(&p, n, &mut recs, &mut boot);
+        assert_eq!(r.env_steps(), 4000, "env steps count every repeated step");
+        let mut out = VecStep::new(1);
+        let mut ends = 0;
+        for rec in &recs {
+            // The record's observation is the twin's, so both fly the same flight.
+            for (a, b) in rec.obs.iter().zip(&obs) {
+                assert_eq!(*a, *b as f32);
+            }
+            let a: Vec<f64> = rec.action.iter().map(|&x| f64::from(x)).collect();
+            let (mut sum, mut done, mut outcome) = (0.0f32, false, outcome::NONE);
+            for rep in 0..repeat {
+                twin.step(&a, &mut out);
+                if !done {
+                    let x = out.reward[0] as f32 * scale;
+                    sum = if rep == 0 { x } else { sum + x };
+                    done = out.terminated[0] || out.truncated[0];
+                    outcome = if out.truncated[0] {
+                        outcome::TIMEOUT
+                    } else {
+                        outcome_code(out.outcome[0])
+                    };
+                }
+            }
+            obs.copy_from_slice(&out.obs);
+            assert_eq!(rec.reward, sum);
+            assert_eq!(rec.done, u8::from(done));
+            if done {
+                ends += 1;
+                assert_eq!(rec.outcome, outcome);
+            }
+        }
+        assert!(ends >= 1, "4000 steps hold at least one time limit");
     }
 
     #[test]

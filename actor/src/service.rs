@@ -28,7 +28,7 @@ use quadgain_protocol::transport::{
 
 use crate::env::EpisodeSetup;
 use crate::params::QuadParams;
-use crate::rollout::{Rollout, SamplerPosition};
+use crate::rollout::{Rollout, SamplerPosition, Shaping};
 use crate::task::Task;
 
 /// Settings of one actor process.
@@ -52,6 +52,9 @@ pub struct ActorConfig {
     /// The learner's discount, folded into truncated steps' rewards (default 0.99, SPEC 2;
     /// the launcher takes it from the run's `[ppo]` table).
     pub gamma: f32,
+    /// Action repeat and reward scale of the records (default: the paper's, none); the
+    /// launcher takes them from the run's `ppo.action_repeat` / `ppo.reward_scale`.
+    pub shaping: Shaping,
 }
 
 impl ActorConfig {
@@ -66,6 +69,7 @@ impl ActorConfig {
             params: QuadParams::default(),
             setup: EpisodeSetup::default(),
             gamma: 0.99,
+            shaping: Shaping::default(),
         }
     }
 }
@@ -225,6 +229,7 @@ struct Actor {
     plant: QuadParams,
     setup: EpisodeSetup,
     gamma: f32,
+    shaping: Shaping,
     params: Vec<f32>,
     weights_version: Option<u64>,
     /// Learner send → pickup latency of the current weights, ns.
@@ -377,12 +382,19 @@ impl Actor {
             .weights_version
             .expect("may_produce checked that weights arrived");
         let n_steps = ctrl.n_steps as usize;
-        let (n_envs, id, plant, setup, gamma) =
-            (self.n_envs, self.id, self.plant, self.setup, self.gamma);
+        let (n_envs, id, plant, setup, gamma, shaping) = (
+            self.n_envs,
+            self.id,
+            self.plant,
+            self.setup,
+            self.gamma,
+            self.shaping,
+        );
         let domain = &self.domain;
         let rollout = self.rollout.get_or_insert_with(|| {
             let mut r =
                 Rollout::with_setup(n_envs, plant, Task::training(), setup, gamma, ctrl.seed, id);
+            r.set_shaping(shaping);
             // A process of this actor id ran before in this run (crashed and restarted):
             // continue its sampler streams rather than replaying them from the start.
             if let Some(pos) = load_sampler(domain, id, ctrl.seed, n_envs) {
@@ -480,6 +492,7 @@ pub fn run_actor(cfg: &ActorConfig) -> Result<ActorSummary, ActorError> {
         plant: cfg.params,
         setup: cfg.setup,
         gamma: cfg.gamma,
+        shaping: cfg.shaping,
         params: vec![0.0; N_PARAMS],
         weights_version: None,
         weights_latency_ns: 0,

@@ -53,6 +53,14 @@ pub struct PpoConfig {
     /// range. Default none (zero bias: the baseline's action, as in the paper).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub warm_start_gains: Option<[f64; 6]>,
+    /// **Actor side.** Environment steps per recorded decision (frame skip): the actors hold
+    /// each sampled action this many steps and record the sum of their rewards. `n_steps`,
+    /// `total_timesteps` and `gamma` then count decisions, not environment steps. Default 1
+    /// (the paper's: a decision every step).
+    pub action_repeat: u32,
+    /// **Actor side.** Factor on every reward before it is recorded (episode returns in the
+    /// logs stay unscaled). Default 1.
+    pub reward_scale: f64,
     /// Seed of parameter init, minibatch permutations and (in-process) action sampling.
     /// Default 0.
     pub seed: u64,
@@ -83,6 +91,8 @@ impl Default for PpoConfig {
             normalize_advantage: true,
             log_std_init: 0.0,
             warm_start_gains: None,
+            action_repeat: 1,
+            reward_scale: 1.0,
             seed: 0,
             monitor_window_updates: 2,
         }
@@ -254,6 +264,18 @@ impl PpoConfig {
             )?;
         }
         check(
+            (1..=100).contains(&self.action_repeat),
+            "action_repeat",
+            self.action_repeat,
+            "1..=100",
+        )?;
+        check(
+            self.reward_scale.is_finite() && self.reward_scale > 0.0 && self.reward_scale <= 1000.0,
+            "reward_scale",
+            self.reward_scale,
+            "(0, 1000]",
+        )?;
+        check(
             self.monitor_window_updates >= 1,
             "monitor_window_updates",
             self.monitor_window_updates,
@@ -280,13 +302,16 @@ mod tests {
     #[test]
     fn errors_name_the_field_and_range() {
         type Case = (fn(&mut PpoConfig), &'static str);
-        let cases: [Case; 8] = [
+        let cases: [Case; 11] = [
             (|c| c.gamma = 1.5, "gamma"),
             (|c| c.clip_range = 0.0, "clip_range"),
             (|c| c.batch_size = 1, "batch_size"),
             (|c| c.learning_rate = f64::NAN, "learning_rate"),
             (|c| c.n_envs = 0, "n_envs"),
             (|c| c.adam_eps = -1.0, "adam_eps"),
+            (|c| c.action_repeat = 0, "action_repeat"),
+            (|c| c.reward_scale = 0.0, "reward_scale"),
+            (|c| c.reward_scale = f64::INFINITY, "reward_scale"),
             (
                 |c| c.warm_start_gains = Some([2.5, -0.3, 7.5, 13.0, 1.75, 10.0]),
                 "warm_start_gains",

@@ -15,7 +15,7 @@
 
 use std::time::Instant;
 
-use quadgain_actor::rollout::Rollout;
+use quadgain_actor::rollout::{Rollout, Shaping};
 use quadgain_actor::{QuadParams, Task};
 use quadgain_protocol::OBS_DIM;
 use quadgain_protocol::message::StepRecord;
@@ -83,7 +83,14 @@ impl InprocTrainer {
         let c = ppo.config().clone();
         Ok(Self {
             rollouts: (0..c.n_envs)
-                .map(|e| Rollout::new(1, params, task, c.seed, e as u32))
+                .map(|e| {
+                    let mut r = Rollout::new(1, params, task, c.seed, e as u32);
+                    r.set_shaping(Shaping {
+                        action_repeat: c.action_repeat,
+                        reward_scale: c.reward_scale as f32,
+                    });
+                    r
+                })
                 .collect(),
             records: (0..c.n_envs)
                 .map(|_| vec![StepRecord::default(); c.n_steps])

@@ -58,7 +58,14 @@ fn config(args: Args) -> Result<ActorConfig, String> {
         (None, Some(path)) => {
             let text = std::fs::read_to_string(path)
                 .map_err(|e| format!("--env-config {}: {e}", path.display()))?;
-            cfg.gamma = ppo_gamma(&text).unwrap_or(cfg.gamma);
+            let keys = ppo_keys(&text);
+            cfg.gamma = keys.gamma.map_or(cfg.gamma, |g| g as f32);
+            if let Some(k) = keys.action_repeat {
+                cfg.shaping.action_repeat = k;
+            }
+            if let Some(x) = keys.reward_scale {
+                cfg.shaping.reward_scale = x as f32;
+            }
             EnvConfig::from_toml_table(&text, &path.display().to_string())?
         }
         (None, None) => EnvConfig::default(),
@@ -72,19 +79,28 @@ fn config(args: Args) -> Result<ActorConfig, String> {
     Ok(cfg)
 }
 
-/// `ppo.gamma` of a run configuration, if it sets one (the discount of truncation
-/// bootstraps; the learner validates the file, so a bad value never gets this far).
-fn ppo_gamma(text: &str) -> Option<f32> {
-    #[derive(serde::Deserialize)]
-    struct Ppo {
-        gamma: Option<f64>,
-    }
+/// The `[ppo]` keys an actor needs, where a run configuration sets them: `gamma` (the discount
+/// of truncation bootstraps), `action_repeat` and `reward_scale` (the records' shaping). The
+/// learner validates the file, so a bad value never gets this far; an action repeat of 0 is
+/// still ignored here rather than trusted.
+#[derive(Debug, Default, serde::Deserialize)]
+struct PpoKeys {
+    gamma: Option<f64>,
+    action_repeat: Option<u32>,
+    reward_scale: Option<f64>,
+}
+
+fn ppo_keys(text: &str) -> PpoKeys {
     #[derive(serde::Deserialize)]
     struct Doc {
-        ppo: Option<Ppo>,
+        ppo: Option<PpoKeys>,
     }
-    let doc: Doc = toml::from_str(text).ok()?;
-    doc.ppo?.gamma.map(|g| g as f32)
+    let mut keys = toml::from_str::<Doc>(text)
+        .ok()
+        .and_then(|d| d.ppo)
+        .unwrap_or_default();
+    keys.action_repeat = keys.action_repeat.filter(|&k| k >= 1);
+    keys
 }
 
 fn main() -> ExitCode {
@@ -149,6 +165,21 @@ mod tests {
         assert_eq!(cfg.params, quadgain_actor::QuadParams::REAL);
         assert_eq!(cfg.setup.family, quadgain_actor::TaskFamily::Mix);
         assert_eq!(cfg.gamma, 0.95);
+        assert_eq!(cfg.shaping, quadgain_actor::rollout::Shaping::default());
+        std::fs::write(
+            &file,
+            "[ppo]\naction_repeat = 5\nreward_scale = 0.5\n[env]\nplant = \"real\"\n",
+        )
+        .unwrap();
+        let cfg = config(args(&["--env-config", file.to_str().unwrap()])).unwrap();
+        assert_eq!(
+            (
+                cfg.gamma,
+                cfg.shaping.action_repeat,
+                cfg.shaping.reward_scale
+            ),
+            (0.99, 5, 0.5)
+        );
         std::fs::write(&file, "[env]\nplant = \"real\"\nrotor_max = 20.0\n").unwrap();
         let err = config(args(&["--env-config", file.to_str().unwrap()])).unwrap_err();
         assert!(err.contains("env.rotor_max = 20"), "{err}");

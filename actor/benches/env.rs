@@ -45,6 +45,7 @@ fn env_step(c: &mut Criterion) {
     let setup = quadgain_actor::EpisodeSetup {
         family: quadgain_actor::TaskFamily::Mix,
         reward: quadgain_actor::RewardMode::BaselineNormalised,
+        ..Default::default()
     };
     let mut env = QuadEnv::with_setup(QuadParams::REAL, Task::training(), setup);
     g.bench_function("step_real_mix_normalised", |b| {

@@ -87,12 +87,31 @@ pub enum RewardMode {
 
 /// The episode setup of an environment beyond the plant: task family and reward mode.
 /// `Default` is the paper's (fixed task, SPEC 1.4 reward).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct EpisodeSetup {
     /// Where tasks come from. Default: fixed.
     pub family: TaskFamily,
     /// The reward. Default: the paper's.
     pub reward: RewardMode,
+    /// Distance from the reference that ends a training episode as a deviation under the
+    /// normalised reward, m. Default [`DEVIATION_LIMIT_M`] (SPEC 5.3's 10 m); a smaller
+    /// value is a safety margin for training only — evaluation always judges at 10 m.
+    #[serde(default = "default_deviation_limit_m")]
+    pub deviation_limit_m: f64,
+}
+
+fn default_deviation_limit_m() -> f64 {
+    DEVIATION_LIMIT_M
+}
+
+impl Default for EpisodeSetup {
+    fn default() -> Self {
+        EpisodeSetup {
+            family: TaskFamily::default(),
+            reward: RewardMode::default(),
+            deviation_limit_m: DEVIATION_LIMIT_M,
+        }
+    }
 }
 
 /// Floor of the baseline's mean squared distance in the normalised reward, m².
@@ -356,10 +375,11 @@ impl QuadEnv {
         }
     }
 
-    /// SPEC 5.3's reward: deviation (or a non-finite state) ends with
-    /// `−min(1000, 10 × remaining steps)`; otherwise `max(−0.1·d²/d̄²_base, −10)`.
+    /// SPEC 5.3's reward: deviation (`d` beyond the setup's limit, 10 m unless a training
+    /// margin is set, or a non-finite state) ends with `−min(1000, 10 × remaining steps)`;
+    /// otherwise `max(−0.1·d²/d̄²_base, −10)`.
     fn judge_normalised(&self, d: f64) -> (Outcome, f64) {
-        if d.is_nan() || d > DEVIATION_LIMIT_M {
+        if d.is_nan() || d > self.setup.deviation_limit_m {
             let remaining = self.limit_steps.unwrap_or(0).saturating_sub(self.steps);
             return (
                 Outcome::Deviation,
@@ -737,6 +757,7 @@ mod tests {
         EpisodeSetup {
             family: TaskFamily::Mix,
             reward,
+            ..Default::default()
         }
     }
 
@@ -806,6 +827,7 @@ mod tests {
         let setup = EpisodeSetup {
             family: TaskFamily::Fixed,
             reward: RewardMode::BaselineNormalised,
+            ..Default::default()
         };
         let mut env = QuadEnv::with_setup(QuadParams::default(), task, setup);
         let nan = Gains {
@@ -827,6 +849,30 @@ mod tests {
         env.reset(0);
         let r = env.step_gains(&nan);
         assert_eq!(r.reward, -1000.0, "capped at 1000");
+    }
+
+    #[test]
+    fn a_training_margin_ends_the_episode_before_ten_metres() {
+        // A reference 7 m away: inside SPEC's 10 m, beyond a 5 m training margin.
+        let task = Task {
+            time_limit_s: Some(0.5),
+            ..Task::step_to(7.0, 0.0)
+        };
+        let setup = |limit| EpisodeSetup {
+            family: TaskFamily::Fixed,
+            reward: RewardMode::BaselineNormalised,
+            deviation_limit_m: limit,
+        };
+        let mut env = QuadEnv::with_setup(QuadParams::default(), task, setup(10.0));
+        let r = env.step_gains(&Gains::baseline());
+        assert_eq!((r.outcome, r.terminated), (Outcome::None, false));
+        let mut env = QuadEnv::with_setup(QuadParams::default(), task, setup(5.0));
+        let r = env.step_gains(&Gains::baseline());
+        // 50 steps in the horizon, 49 left after the first: −min(1000, 490).
+        assert_eq!(
+            (r.outcome, r.reward, r.terminated),
+            (Outcome::Deviation, -490.0, true)
+        );
     }
 
     #[test]

@@ -218,6 +218,11 @@ pub struct EnvConfig {
     /// Correlation time of the gusts, s; 0.01..=100.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub gust_tau_s: Option<f64>,
+    /// Training safety margin: distance from the reference that ends a training episode as a
+    /// deviation (with its penalty), m; 1..=10, default 10 (SPEC 5.3). Needs
+    /// `reward = "baseline_normalised"`; evaluation always judges divergence at 10 m.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub deviation_limit_m: Option<f64>,
 }
 
 /// Checks `value` against `ok`; the error names `key` and `allowed`.
@@ -257,9 +262,26 @@ impl EnvConfig {
                 allowed: "paper with task = \"paper\"; baseline_normalised needs task = \"mix\"",
             });
         }
+        let deviation_limit_m = match self.deviation_limit_m {
+            None => crate::env::DEVIATION_LIMIT_M,
+            Some(_) if self.reward != RewardMode::BaselineNormalised => {
+                return Err(PlantError::Invalid {
+                    key: "env.deviation_limit_m",
+                    value: "set with reward = \"paper\"".to_owned(),
+                    allowed: "only with reward = \"baseline_normalised\" (SPEC 1.4 fixes 10 m)",
+                });
+            }
+            Some(v) => check(
+                "env.deviation_limit_m",
+                v,
+                (1.0..=crate::env::DEVIATION_LIMIT_M).contains(&v),
+                "1..=10 m",
+            )?,
+        };
         Ok(EpisodeSetup {
             family: self.task,
             reward: self.reward,
+            deviation_limit_m,
         })
     }
 
@@ -469,8 +491,33 @@ mod tests {
             c.setup().unwrap(),
             EpisodeSetup {
                 family: TaskFamily::Mix,
-                reward: RewardMode::BaselineNormalised
+                reward: RewardMode::BaselineNormalised,
+                deviation_limit_m: 10.0,
             }
+        );
+        let c = EnvConfig::from_toml_table(
+            "[env]\ntask = \"mix\"\nreward = \"baseline_normalised\"\ndeviation_limit_m = 5.0\n",
+            "f",
+        )
+        .unwrap();
+        assert_eq!(c.setup().unwrap().deviation_limit_m, 5.0);
+        for bad in ["0.5", "10.5", "nan"] {
+            let e = EnvConfig::from_toml_table(
+                &format!(
+                    "[env]\ntask = \"mix\"\nreward = \"baseline_normalised\"\ndeviation_limit_m = {bad}\n"
+                ),
+                "f",
+            )
+            .unwrap_err();
+            assert!(
+                e.contains("env.deviation_limit_m") && e.contains("1..=10 m"),
+                "{e}"
+            );
+        }
+        let e = EnvConfig::from_toml_table("[env]\ndeviation_limit_m = 5.0\n", "f").unwrap_err();
+        assert!(
+            e.contains("env.deviation_limit_m") && e.contains("baseline_normalised"),
+            "{e}"
         );
         assert_eq!(
             EnvConfig::default().setup().unwrap(),

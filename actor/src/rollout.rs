@@ -432,6 +432,7 @@ mod tests {
         let setup = EpisodeSetup {
             family: TaskFamily::Mix,
             reward: RewardMode::BaselineNormalised,
+            ..Default::default()
         };
         let (repeat, scale) = (4u32, 0.5f32);
         let mut r = Rollout::with_setup(1, QuadParams::REAL, Task::training(), setup, 0.99, 8, 0);
@@ -487,6 +488,7 @@ mod tests {
         let setup = EpisodeSetup {
             family: TaskFamily::Mix,
             reward: RewardMode::BaselineNormalised,
+            ..Default::default()
         };
         let gamma = 0.9f32;
         let mut r = Rollout::with_setup(

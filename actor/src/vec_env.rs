@@ -244,6 +244,7 @@ mod tests {
         let setup = EpisodeSetup {
             family: TaskFamily::Mix,
             reward: RewardMode::BaselineNormalised,
+            ..Default::default()
         };
         let mut v = VecEnv::with_setup(2, QuadParams::default(), Task::training(), setup);
         let mut obs = vec![0.0; 12];

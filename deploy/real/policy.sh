@@ -1,0 +1,41 @@
+#!/bin/sh
+# Train a configuration on the realistic plant for several seeds (through deploy/sweep.sh, i.e.
+# the real launcher, learner and actor processes) and score every final policy on the
+# evaluation suite beside the tuned static gains and the tuned schedule of this directory
+# (docs/evaluation.md "Suite on the realistic plant", docs/sweep.md).
+#
+# usage: deploy/real/policy.sh [--out DIR] [--seeds "0 1 2"] [CONFIG.toml]
+#   CONFIG  default deploy/real-mix.toml;  DIR  default runs/real-policy-<UTC timestamp>
+# Writes DIR/<config>-s<seed>.suite.{md,json} and DIR/policy-suite.md (one row per seed).
+set -eu
+HERE=$(cd "$(dirname "$0")" && pwd)
+ROOT=$(dirname "$(dirname "$HERE")")
+OUT="$ROOT/runs/real-policy-$(date -u +%Y%m%dT%H%M%SZ)"
+SEEDS="0 1 2"
+CONFIG="$ROOT/deploy/real-mix.toml"
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --out) OUT="$2"; shift 2 ;;
+    --seeds) SEEDS="$2"; shift 2 ;;
+    -h|--help) sed -n '2,9p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    -*) echo "policy.sh: unknown option $1 (see --help)" >&2; exit 2 ;;
+    *) CONFIG="$1"; shift ;;
+  esac
+done
+[ -f "$CONFIG" ] || { echo "policy.sh: no config file $CONFIG" >&2; exit 2; }
+"$ROOT/deploy/sweep.sh" --out "$OUT" --seeds "$SEEDS" "$CONFIG"
+Q="$ROOT/target/release/quadgain-eval"
+NAME=$(basename "$CONFIG" .toml)
+{
+  echo "policy $NAME on the suite (deploy/real/policy.sh); % vs baseline / vs tuned static"
+  echo
+  sed -n 2,3p "$HERE/suite.md"
+  for S in $SEEDS; do
+    RUN="$OUT/$NAME-s$S"
+    "$Q" --suite --env-config "$RUN/config.toml" --static "$HERE/static.json" \
+      --schedule "$HERE/schedule.json" --checkpoint "$RUN/checkpoints/latest.ckpt" \
+      --json "$RUN.suite.json" > "$RUN.suite.md" 2>/dev/null
+    grep '^| policy' "$RUN.suite.md" | sed "s/^| policy /| policy seed $S /"
+  done
+} > "$OUT/policy-suite.md"
+cat "$OUT/policy-suite.md"

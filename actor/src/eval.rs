@@ -294,6 +294,19 @@ pub fn exceeds_distance(
     steps: u32,
     limit_m: f64,
 ) -> bool {
+    ise_within(ctrl, params, task, seed, steps, limit_m).is_none()
+}
+
+/// The ISE (m²·s) of `steps` steps of `task` flown from reset `seed`, or `None` as soon as
+/// `d > limit_m` (or a non-finite distance) after some step.
+pub fn ise_within(
+    ctrl: &mut dyn Controller,
+    params: &QuadParams,
+    task: Task,
+    seed: u64,
+    steps: u32,
+    limit_m: f64,
+) -> Option<f64> {
     ctrl.reset();
     let mut env = QuadEnv::new(*params, task);
     let mut obs = env.reset(seed);
@@ -302,10 +315,10 @@ pub fn exceeds_distance(
         obs = env.step_gains(&g).observation;
         let d = env.distance_m();
         if d.is_nan() || d > limit_m {
-            return true;
+            return None;
         }
     }
-    false
+    Some(env.ise())
 }
 
 /// SPEC 5.1: on how many of the 80 setpoint steps `ctrl` diverges (`d > 10 m` at any step

@@ -21,10 +21,10 @@ use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
 use crate::dynamics::DT_S;
-use crate::env::{MIN_BASELINE_D2_M2, QuadEnv};
+use crate::env::MIN_BASELINE_D2_M2;
 use crate::eval::{
     Controller, SAFETY_DIVERGENCE_M, SAFETY_STEPS, Safety, StaticGains, diverges_on_seeded,
-    exceeds_distance, fly, fly_seeded, safety_task_count, safety_tasks,
+    exceeds_distance, fly, fly_seeded, ise_within, safety_task_count, safety_tasks,
 };
 use crate::gains::{GAIN_NAMES, GainError, Gains};
 use crate::noise::mix64;
@@ -335,30 +335,6 @@ struct Scorer {
     limit_m: f64,
 }
 
-/// Flight of `task` with an early stop at the first `d > 10 m` (or non-finite `d`): the ISE
-/// over `steps`, or `None` if it diverged.
-fn ise_unless_diverged(
-    ctrl: &mut dyn Controller,
-    params: &QuadParams,
-    task: Task,
-    steps: u32,
-    seed: u64,
-    limit_m: f64,
-) -> Option<f64> {
-    ctrl.reset();
-    let mut env = QuadEnv::new(*params, task);
-    let mut obs = env.reset(seed);
-    for _ in 0..steps {
-        let g = ctrl.gains(&obs);
-        obs = env.step_gains(&g).observation;
-        let d = env.distance_m();
-        if d.is_nan() || d > limit_m {
-            return None;
-        }
-    }
-    Some(env.ise())
-}
-
 impl Scorer {
     fn new(params: &QuadParams, objective: &Objective) -> Self {
         match objective {
@@ -414,7 +390,7 @@ impl Scorer {
         }
         let mut sum = 0.0;
         for e in &self.episodes {
-            match ise_unless_diverged(ctrl, &self.params, e.task, e.steps, e.seed, self.limit_m) {
+            match ise_within(ctrl, &self.params, e.task, e.seed, e.steps, self.limit_m) {
                 Some(ise) => sum += ise / e.baseline_ise,
                 None => return f64::INFINITY,
             }

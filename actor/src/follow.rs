@@ -58,10 +58,24 @@ pub struct FollowConfig {
     /// version it was flown for is at least this many versions older (default 10; 1 = every
     /// version). The first version scored and the final one always get it.
     pub safety_every: u64,
+    /// While training goes on, score a version only while the scoring's time so far is at
+    /// most this fraction of the time since the follower started (of one core; default
+    /// 0.05); otherwise wait and then score the newest version. 1 = no budget.
+    pub cpu_budget: f64,
 }
 
 /// Default of [`FollowConfig::safety_every`].
 pub const SAFETY_EVERY: u64 = 10;
+
+/// Default of [`FollowConfig::cpu_budget`].
+pub const CPU_BUDGET: f64 = 0.05;
+
+/// Whether a scoring may start now: `spent_s` of scoring so far is within `budget` of the
+/// `elapsed_s` since the follower started. The budget accrues with time, so a follower that
+/// is over it scores again (the newest version) once enough time has passed.
+fn within_budget(spent_s: f64, elapsed_s: f64, budget: f64) -> bool {
+    budget >= 1.0 || spent_s <= budget * elapsed_s
+}
 
 impl FollowConfig {
     /// Defaults for run `run_id` in `run_dir`.
@@ -73,6 +87,7 @@ impl FollowConfig {
             learner_timeout: Duration::from_secs(5),
             idle_priority: true,
             safety_every: SAFETY_EVERY,
+            cpu_budget: CPU_BUDGET,
         }
     }
 }
@@ -448,6 +463,8 @@ struct Follower {
     held_params: Vec<f32>,
     evaluated: u64,
     skipped: u64,
+    /// Wall time spent scoring so far, s (an upper bound of its CPU time).
+    spent_s: f64,
 }
 
 impl Follower {
@@ -481,6 +498,7 @@ impl Follower {
         );
         self.skipped += skipped_before;
         self.evaluated += 1;
+        self.spent_s += eval_s;
         self.last = Some(version);
         if safety {
             self.last_safety = Some(version);
@@ -621,7 +639,9 @@ pub fn follow(cfg: &FollowConfig, stop: &AtomicBool) -> Result<FollowSummary, Fo
         held_params: Vec::with_capacity(N_PARAMS),
         evaluated: 0,
         skipped: 0,
+        spent_s: 0.0,
     };
+    let started = Instant::now();
     let mut learner_seen = Instant::now();
     let mut last_check = Instant::now();
     let end = loop {
@@ -630,11 +650,17 @@ pub fn follow(cfg: &FollowConfig, stop: &AtomicBool) -> Result<FollowSummary, Fo
         }
         inbox.drain(&ports)?;
         if let Some(v) = inbox.newest.filter(|&v| Some(v) > f.last) {
-            let steps = f.curve.index.get(v);
             let training = inbox.shutdown.is_none();
-            f.record(&inbox.params, v, steps, "broadcast", training);
-            // Take in what arrived meanwhile before waiting again.
-            continue;
+            // Over the CPU budget while training goes on: wait (the next broadcast or the
+            // timeout below), then score the newest version.
+            if !training
+                || within_budget(f.spent_s, started.elapsed().as_secs_f64(), cfg.cpu_budget)
+            {
+                let steps = f.curve.index.get(v);
+                f.record(&inbox.params, v, steps, "broadcast", training);
+                // Take in what arrived meanwhile before waiting again.
+                continue;
+            }
         }
         f.curve.flush(false)?;
         if inbox.shutdown.is_some() {
@@ -705,6 +731,20 @@ pub struct FollowArgs {
     #[arg(long, value_name = "N", default_value_t = SAFETY_EVERY,
           value_parser = clap::value_parser!(u64).range(1..=1000))]
     pub follow_safety_every: u64,
+    /// With --follow: while training goes on, score only while the scoring's time stays within
+    /// this fraction of one core since the follower started, 0.001..=1 (1 = no budget); when
+    /// over it, the newest version is scored once the budget allows.
+    #[arg(long, value_name = "F", default_value_t = CPU_BUDGET, value_parser = parse_budget)]
+    pub follow_cpu_budget: f64,
+}
+
+fn parse_budget(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if (0.001..=1.0).contains(&v) => Ok(v),
+        _ => Err(format!(
+            "{s} is out of range: allowed 0.001..=1 (a fraction of one core)"
+        )),
+    }
 }
 
 impl FollowArgs {
@@ -720,6 +760,7 @@ impl FollowArgs {
                     self.follow_safety_every != SAFETY_EVERY,
                     "--follow-safety-every",
                 ),
+                (self.follow_cpu_budget != CPU_BUDGET, "--follow-cpu-budget"),
             ];
             return match stray.iter().find(|(given, _)| *given) {
                 Some((_, flag)) => Err(format!("{flag} is only valid with --follow RUN_ID")),
@@ -731,6 +772,7 @@ impl FollowArgs {
         cfg.join_timeout = Duration::from_secs(self.follow_join_timeout_s);
         cfg.idle_priority = !self.follow_normal_priority;
         cfg.safety_every = self.follow_safety_every;
+        cfg.cpu_budget = self.follow_cpu_budget;
         Ok(Some(cfg))
     }
 
@@ -877,6 +919,25 @@ mod tests {
     }
 
     #[test]
+    fn the_cpu_budget_accrues_with_time_and_one_means_none() {
+        // 5 % of one core: 50 ms of scoring is allowed after 1 s, not after 0.9 s.
+        assert!(within_budget(0.05, 1.0, 0.05));
+        assert!(!within_budget(0.05, 0.9, 0.05));
+        // Over budget now, within it again once time has passed.
+        assert!(!within_budget(0.2, 2.0, 0.05));
+        assert!(within_budget(0.2, 4.0, 0.05));
+        // The first scoring (nothing spent) is always allowed; 1 is no budget at all.
+        assert!(within_budget(0.0, 0.0, 0.05));
+        assert!(within_budget(100.0, 1.0, 1.0));
+        // The flag names its range.
+        assert_eq!(parse_budget("0.25"), Ok(0.25));
+        for bad in ["0", "1.5", "nan", "x"] {
+            let e = parse_budget(bad).unwrap_err();
+            assert!(e.contains("0.001..=1"), "{e}");
+        }
+    }
+
+    #[test]
     fn the_safety_envelope_is_flown_every_n_versions_and_for_the_final_one() {
         // Versions 0..=12 scored during training with safety_every = 5, then the run ends:
         // the envelope is flown for 0, 5, 10 and (after the end) 12, the final version.
@@ -890,6 +951,7 @@ mod tests {
             held_params: Vec::new(),
             evaluated: 0,
             skipped: 0,
+            spent_s: 0.0,
         };
         let params = |v: u64| vec![0.0005 * v as f32; N_PARAMS];
         for v in 0..=12 {

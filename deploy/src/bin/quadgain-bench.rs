@@ -4,8 +4,8 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, OnceLock};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
@@ -43,6 +43,10 @@ struct Args {
     /// tabulate their learning results, 0..=20 (0 = skip).
     #[arg(long, default_value_t = 0)]
     learning_seeds: u64,
+    /// Niceness of the actors in the async runs (the async paper run and the collection
+    /// table), 0..=19 [default: the launcher's, 19].
+    #[arg(long)]
+    async_actor_nice: Option<u8>,
     /// A line of `cargo bench --bench ppo -- --ratio-only` output to include (bench.sh).
     #[arg(long)]
     update_ratio_line: Option<String>,
@@ -207,6 +211,9 @@ async fn run(
     run_with(name, work, config, evaluate, false, bin_dir, interval).await
 }
 
+/// `--async-actor-nice`, when given (set once in `main`).
+static ASYNC_ACTOR_NICE: OnceLock<ActorNice> = OnceLock::new();
+
 /// [`run`], with or without the live evaluator beside the training.
 async fn run_with(
     name: &str,
@@ -232,7 +239,10 @@ async fn run_with(
         evaluate: false,
         restart_actors: false,
         live_eval,
-        actor_nice: ActorNice::default_for(mode),
+        actor_nice: match (mode, ASYNC_ACTOR_NICE.get()) {
+            (Mode::Async, Some(&n)) => n,
+            _ => ActorNice::default_for(mode),
+        },
     })
     .await
     .with_context(|| format!("run {name}"))?;
@@ -810,6 +820,14 @@ fn cpu_model() -> String {
 
 fn main() -> Result<()> {
     let args = Args::parse();
+    if let Some(n) = args.async_actor_nice {
+        let nice = ActorNice::new(n).ok_or_else(|| {
+            anyhow::anyhow!("--async-actor-nice {n} is out of range: allowed 0..=19")
+        })?;
+        ASYNC_ACTOR_NICE
+            .set(nice)
+            .expect("main sets it once, before any run");
+    }
     if !(2..=1000).contains(&args.collect_updates) {
         anyhow::bail!(
             "--collect-updates {} is out of range: allowed 2..=1000",

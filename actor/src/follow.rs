@@ -1088,5 +1088,9 @@ mod tests {
         assert_eq!(lines[0].safety_steps, 80);
         assert_eq!(lines[1].safety_steps, 80);
         std::fs::remove_dir_all(&d).ok();
+        // The follower's node is gone with it; the learner's goes now: nothing may stay.
+        drop(learner);
+        assert!(domain.remove_if_unused(true));
+        assert!(!domain.root_dir().exists());
     }
 }

@@ -765,74 +765,89 @@ mod tests {
     fn fragment_weights_and_control_travel_between_ports() {
         use crate::message::*;
         let domain = RunDomain::new(&format!("unit-{}", std::process::id())).unwrap();
-        let learner = LearnerPorts::create(&domain, 10).unwrap();
-        let actor = ActorPorts::open(&domain, &actor_node_name(3)).unwrap();
-        let publisher = actor.fragment_publisher(8).unwrap();
+        {
+            let learner = LearnerPorts::create(&domain, 10).unwrap();
+            let actor = ActorPorts::open(&domain, &actor_node_name(3)).unwrap();
+            let publisher = actor.fragment_publisher(8).unwrap();
 
-        // Actor -> learner: one fragment written in place into the loaned sample.
-        let mut sample = publisher.loan_slice(8).unwrap();
-        let h = sample.user_header_mut();
-        h.msg = MsgHeader::new(MAGIC_FRAGMENT, domain.key(), 9, 3, 0, 0);
-        h.n_envs = 2;
-        h.n_steps = 4;
-        for (i, r) in sample.payload_mut().iter_mut().enumerate() {
-            r.reward = i as f32;
+            // Actor -> learner: one fragment written in place into the loaned sample.
+            let mut sample = publisher.loan_slice(8).unwrap();
+            let h = sample.user_header_mut();
+            h.msg = MsgHeader::new(MAGIC_FRAGMENT, domain.key(), 9, 3, 0, 0);
+            h.n_envs = 2;
+            h.n_steps = 4;
+            for (i, r) in sample.payload_mut().iter_mut().enumerate() {
+                r.reward = i as f32;
+            }
+            assert_eq!(
+                sample.send().unwrap(),
+                1,
+                "the learner's subscriber is connected"
+            );
+            actor.wake_learner.notify().unwrap();
+            assert!(wait_events(&learner.wake, Duration::from_secs(2)).unwrap());
+            let got = learner
+                .fragments
+                .receive()
+                .unwrap()
+                .expect("fragment arrives");
+            assert_eq!(got.payload().len(), 8);
+            assert_eq!(got.payload()[7].reward, 7.0);
+            let expect = FragmentExpectation {
+                run_key: domain.key(),
+                session: 9,
+                n_steps: 4,
+            };
+            assert_eq!(
+                validate_fragment(got.user_header(), got.payload(), &expect),
+                Ok(())
+            );
+
+            // Learner -> actor: the newest weights reach a subscriber that joined earlier.
+            learner.update_broadcast_connections().unwrap();
+            let mut w = learner.weights.loan_slice(10).unwrap();
+            w.payload_mut().copy_from_slice(&[0.25; 10]);
+            w.user_header_mut().msg =
+                MsgHeader::new(MAGIC_WEIGHTS, domain.key(), 9, LEARNER_SENDER, 5, 0);
+            w.send().unwrap();
+            learner.wake_actors.notify().unwrap();
+            assert!(wait_events(&actor.wake, Duration::from_secs(2)).unwrap());
+            let got = actor.weights.receive().unwrap().expect("weights arrive");
+            assert_eq!(got.user_header().msg.policy_version, 5);
+            assert_eq!(got.payload(), &[0.25; 10]);
         }
-        assert_eq!(
-            sample.send().unwrap(),
-            1,
-            "the learner's subscriber is connected"
-        );
-        actor.wake_learner.notify().unwrap();
-        assert!(wait_events(&learner.wake, Duration::from_secs(2)).unwrap());
-        let got = learner
-            .fragments
-            .receive()
-            .unwrap()
-            .expect("fragment arrives");
-        assert_eq!(got.payload().len(), 8);
-        assert_eq!(got.payload()[7].reward, 7.0);
-        let expect = FragmentExpectation {
-            run_key: domain.key(),
-            session: 9,
-            n_steps: 4,
-        };
-        assert_eq!(
-            validate_fragment(got.user_header(), got.payload(), &expect),
-            Ok(())
-        );
-
-        // Learner -> actor: the newest weights reach a subscriber that joined earlier.
-        learner.update_broadcast_connections().unwrap();
-        let mut w = learner.weights.loan_slice(10).unwrap();
-        w.payload_mut().copy_from_slice(&[0.25; 10]);
-        w.user_header_mut().msg =
-            MsgHeader::new(MAGIC_WEIGHTS, domain.key(), 9, LEARNER_SENDER, 5, 0);
-        w.send().unwrap();
-        learner.wake_actors.notify().unwrap();
-        assert!(wait_events(&actor.wake, Duration::from_secs(2)).unwrap());
-        let got = actor.weights.receive().unwrap().expect("weights arrive");
-        assert_eq!(got.user_header().msg.policy_version, 5);
-        assert_eq!(got.payload(), &[0.25; 10]);
+        // Every port and node is gone: nothing of the test's run may stay behind.
+        assert!(domain.remove_if_unused(true));
+        assert!(!domain.root_dir().exists());
     }
 
     #[test]
     fn a_waiting_listener_times_out_without_events() {
         let domain = RunDomain::new(&format!("idle-{}", std::process::id())).unwrap();
-        let learner = LearnerPorts::create(&domain, 4).unwrap();
-        let t0 = std::time::Instant::now();
-        assert!(!wait_events(&learner.wake, Duration::from_millis(100)).unwrap());
-        assert!(t0.elapsed() >= Duration::from_millis(90));
+        {
+            let learner = LearnerPorts::create(&domain, 4).unwrap();
+            let t0 = std::time::Instant::now();
+            assert!(!wait_events(&learner.wake, Duration::from_millis(100)).unwrap());
+            assert!(t0.elapsed() >= Duration::from_millis(90));
+        }
+        // Every port and node is gone: nothing of the test's run may stay behind.
+        assert!(domain.remove_if_unused(true));
+        assert!(!domain.root_dir().exists());
     }
 
     #[test]
     fn actors_without_a_learner_get_a_clear_error() {
         let domain = RunDomain::new(&format!("none-{}", std::process::id())).unwrap();
-        let err = ActorPorts::open(&domain, "actor-0")
-            .err()
-            .unwrap()
-            .to_string();
-        assert!(err.contains("no learner"), "{err}");
+        {
+            let err = ActorPorts::open(&domain, "actor-0")
+                .err()
+                .unwrap()
+                .to_string();
+            assert!(err.contains("no learner"), "{err}");
+        }
+        // Every port and node is gone: nothing of the test's run may stay behind.
+        assert!(domain.remove_if_unused(true));
+        assert!(!domain.root_dir().exists());
     }
 
     #[test]

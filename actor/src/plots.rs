@@ -463,28 +463,7 @@ pub fn plot_gains_compare(
                 .flat_map(|f| f.trace.gains.iter().map(move |g| g[i]));
             let values: Vec<f64> = values.collect();
             let (lo, hi) = padded_range(values.iter().chain([&range.lo, &range.hi]), 0.0);
-            let mut chart = ChartBuilder::on(panel)
-                .caption(
-                    format!("{} ({})", GAIN_NAMES[i], GAIN_UNITS[i]),
-                    ("sans-serif", 22),
-                )
-                .margin(10)
-                .x_label_area_size(45)
-                .y_label_area_size(65)
-                .build_cartesian_2d(0.0..t_end, lo..hi)
-                .map_err(|e| err(Box::new(e)))?;
-            chart
-                .configure_mesh()
-                // No minor grid: cleaner, and smaller files.
-                .light_line_style(WHITE)
-                .x_desc("t (s)")
-                .y_desc(GAIN_UNITS[i])
-                .label_style(("sans-serif", 16))
-                .axis_desc_style(("sans-serif", 18))
-                .x_labels(6)
-                .y_labels(5)
-                .draw()
-                .map_err(|e| err(Box::new(e)))?;
+            let mut chart = gain_panel(panel, i, 0.0..t_end, (lo, hi), "t (s)", path)?;
             for f in flights {
                 let series = f
                     .trace
@@ -501,6 +480,50 @@ pub fn plot_gains_compare(
     }
     save_indexed(path, size, &buf)?;
     Ok(())
+}
+
+/// One of the six panels of the side-by-side gain figures ([`plot_gains_compare`],
+/// [`plot_gains_vs_error`]): gain `i`'s name and unit as caption, x over `x` labelled
+/// `x_desc`, y over `lo..hi` in the gain's unit, the mesh drawn without a minor grid
+/// (cleaner, and smaller files).
+fn gain_panel<'a, DB: DrawingBackend>(
+    panel: &'a DrawingArea<DB, plotters::coord::Shift>,
+    i: usize,
+    x: std::ops::Range<f64>,
+    (lo, hi): (f64, f64),
+    x_desc: &str,
+    path: &Path,
+) -> Result<
+    ChartContext<
+        'a,
+        DB,
+        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+    >,
+    PlotError,
+> {
+    let err = draw_err(path);
+    let mut chart = ChartBuilder::on(panel)
+        .caption(
+            format!("{} ({})", GAIN_NAMES[i], GAIN_UNITS[i]),
+            ("sans-serif", 22),
+        )
+        .margin(10)
+        .x_label_area_size(45)
+        .y_label_area_size(65)
+        .build_cartesian_2d(x, lo..hi)
+        .map_err(|e| err(Box::new(e)))?;
+    chart
+        .configure_mesh()
+        .light_line_style(WHITE)
+        .x_desc(x_desc)
+        .y_desc(GAIN_UNITS[i])
+        .label_style(("sans-serif", 16))
+        .axis_desc_style(("sans-serif", 18))
+        .x_labels(6)
+        .y_labels(5)
+        .draw()
+        .map_err(|e| err(Box::new(e)))?;
+    Ok(chart)
 }
 
 /// Most policy points drawn in one panel of [`plot_gains_vs_error`] (evenly thinned beyond).
@@ -566,27 +589,7 @@ pub fn plot_gains_vs_error(
                 .min(10.0);
             let (lo, hi) = padded_range([range.lo, range.hi].iter(), 0.0);
             let axis = if on_x(i) { "|e_x| (m)" } else { "|e_y| (m)" };
-            let mut chart = ChartBuilder::on(panel)
-                .caption(
-                    format!("{} ({})", GAIN_NAMES[i], GAIN_UNITS[i]),
-                    ("sans-serif", 22),
-                )
-                .margin(10)
-                .x_label_area_size(45)
-                .y_label_area_size(65)
-                .build_cartesian_2d(0.0..e_max, lo..hi)
-                .map_err(|e| err(Box::new(e)))?;
-            chart
-                .configure_mesh()
-                .light_line_style(WHITE)
-                .x_desc(axis)
-                .y_desc(GAIN_UNITS[i])
-                .label_style(("sans-serif", 16))
-                .axis_desc_style(("sans-serif", 18))
-                .x_labels(6)
-                .y_labels(5)
-                .draw()
-                .map_err(|e| err(Box::new(e)))?;
+            let mut chart = gain_panel(panel, i, 0.0..e_max, (lo, hi), axis, path)?;
             let points = samples
                 .iter()
                 .step_by(stride)

@@ -88,6 +88,17 @@ pub enum Profile {
     },
 }
 
+/// The reference on the straight segment `p → q` (m) at profile value `s` (σ, 0..=1) and
+/// profile rate `rate` (dσ/dt, 1/s): position `p + (q − p)·s`, velocity `(q − p)·rate`.
+fn segment_reference(p: (f64, f64), q: (f64, f64), s: f64, rate: f64) -> Reference {
+    Reference {
+        x_m: p.0 + (q.0 - p.0) * s,
+        y_m: p.1 + (q.1 - p.1) * s,
+        vx_m_s: (q.0 - p.0) * rate,
+        vy_m_s: (q.1 - p.1) * rate,
+    }
+}
+
 /// Minimum-jerk profile `σ(u) = 10u³ − 15u⁴ + 6u⁵` and its derivative `dσ/du`,
 /// with `u` clamped to `[0, 1]` (so the derivative is 0 outside).
 pub fn min_jerk(u: f64) -> (f64, f64) {
@@ -113,14 +124,7 @@ impl Profile {
                 let last = points.len() - 1;
                 let i = ((t_s / segment_s).floor().max(0.0) as usize).min(last - 1);
                 let (s, ds) = min_jerk((t_s - i as f64 * segment_s) / segment_s);
-                let (p, q) = (points[i], points[i + 1]);
-                let rate = ds / segment_s;
-                Reference {
-                    x_m: p.0 + (q.0 - p.0) * s,
-                    y_m: p.1 + (q.1 - p.1) * s,
-                    vx_m_s: (q.0 - p.0) * rate,
-                    vy_m_s: (q.1 - p.1) * rate,
-                }
+                segment_reference(points[i], points[i + 1], s, ds / segment_s)
             }
             Profile::Segments {
                 points,
@@ -136,14 +140,7 @@ impl Profile {
                 }
                 let seg = durations_s[i];
                 let (s, ds) = min_jerk((t_s - start) / seg);
-                let (p, q) = (points[i], points[i + 1]);
-                let rate = ds / seg;
-                Reference {
-                    x_m: p.0 + (q.0 - p.0) * s,
-                    y_m: p.1 + (q.1 - p.1) * s,
-                    vx_m_s: (q.0 - p.0) * rate,
-                    vy_m_s: (q.1 - p.1) * rate,
-                }
+                segment_reference(points[i], points[i + 1], s, ds / seg)
             }
             Profile::Lissajous {
                 x_amp_m,

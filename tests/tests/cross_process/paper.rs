@@ -7,24 +7,23 @@ use std::time::Duration;
 
 use quadgain_tests::*;
 
+/// `deploy/run-local.sh` for the seed-0 sync paper run with 3 actors as run `id` in `run`,
+/// plus `extra` flags.
+fn paper_run(id: &str, run: &std::path::Path, extra: &[&str]) -> Command {
+    let mut cmd = Command::new(repo_root().join("deploy/run-local.sh"));
+    cmd.args(["--seed", "0", "--mode", "sync", "--actors", "3"])
+        .args(extra)
+        .args(["--run-id", id, "--run-dir"])
+        .arg(run);
+    cmd
+}
+
 #[test]
 fn the_paper_run_lowers_ise_and_itse_by_40_percent_on_every_trajectory() {
     let dir = temp_dir("paper");
     let run = dir.join("run");
     let id = run_id("paper");
-    let mut cmd = Command::new(repo_root().join("deploy/run-local.sh"));
-    cmd.args([
-        "--seed",
-        "0",
-        "--mode",
-        "sync",
-        "--actors",
-        "3",
-        "--run-id",
-        &id,
-        "--run-dir",
-    ])
-    .arg(&run);
+    let mut cmd = paper_run(&id, &run, &[]);
     let mut p = Proc::spawn("run-local", &mut cmd, &dir);
     // While it trains: every shared-memory file and every file of the run's iceoryx2 root
     // (node and service records, sockets, the session token) is owner-only.
@@ -149,20 +148,7 @@ fn the_paper_run_with_actors_killed_at_random_still_reaches_the_40_percent_resul
     let dir = temp_dir("paper-chaos");
     let run = dir.join("run");
     let id = run_id("paper-chaos");
-    let mut cmd = Command::new(repo_root().join("deploy/run-local.sh"));
-    cmd.args([
-        "--seed",
-        "0",
-        "--mode",
-        "sync",
-        "--actors",
-        "3",
-        "--restart-actors",
-        "--run-id",
-        &id,
-        "--run-dir",
-    ])
-    .arg(&run);
+    let mut cmd = paper_run(&id, &run, &["--restart-actors"]);
     let mut p = Proc::spawn("run-local", &mut cmd, &dir);
     assert!(
         wait_until(Duration::from_secs(300), || !metrics(&run).is_empty()),

@@ -26,6 +26,7 @@ pub mod policy;
 pub mod report;
 pub mod rollout;
 pub mod schedule;
+pub mod select;
 pub mod service;
 pub mod suite;
 pub mod task;

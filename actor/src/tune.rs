@@ -327,7 +327,7 @@ struct Episode {
 }
 
 /// The objective, ready to score candidates (the mix episodes and baseline ISEs made once).
-struct Scorer {
+pub(crate) struct Scorer {
     params: QuadParams,
     episodes: Vec<Episode>,
     safety_seeds: Vec<u64>,
@@ -336,6 +336,19 @@ struct Scorer {
 }
 
 impl Scorer {
+    /// The mix objective `m` on `params`, its safety check flown with `safety_seeds` instead
+    /// of `m`'s own (the checkpoint selection's validation seeds, `crate::select`).
+    pub(crate) fn mix_with_safety_seeds(
+        params: &QuadParams,
+        m: &MixObjective,
+        safety_seeds: Vec<u64>,
+    ) -> Self {
+        Scorer {
+            safety_seeds,
+            ..Scorer::new(params, &Objective::Mix(*m))
+        }
+    }
+
     fn new(params: &QuadParams, objective: &Objective) -> Self {
         match objective {
             Objective::TrainingStep => Scorer {
@@ -384,7 +397,7 @@ impl Scorer {
     }
 
     /// The candidate's score (lower is better; `+∞` disqualifies).
-    fn score(&self, ctrl: &mut dyn Controller) -> f64 {
+    pub(crate) fn score(&self, ctrl: &mut dyn Controller) -> f64 {
         if self.episodes.is_empty() {
             return training_ise_of(ctrl, &self.params);
         }
@@ -407,6 +420,26 @@ impl Scorer {
                 .iter()
                 .any(|&s| exceeds_distance(ctrl, &self.params, task, s, SAFETY_STEPS, self.limit_m))
         })
+    }
+
+    /// Of the 80 steps, how many go past the search's limit on some safety seed, and how many
+    /// diverge (past 10 m) on some safety seed: `(over_limit, diverged)`.
+    pub(crate) fn envelope_counts(&self, ctrl: &mut dyn Controller) -> (usize, usize) {
+        let (mut over, mut diverged) = (0, 0);
+        for task in safety_tasks() {
+            let past = |limit: f64, c: &mut dyn Controller| {
+                self.safety_seeds
+                    .iter()
+                    .any(|&s| exceeds_distance(c, &self.params, task, s, SAFETY_STEPS, limit))
+            };
+            if past(self.limit_m, ctrl) {
+                over += 1;
+                if self.limit_m >= SAFETY_DIVERGENCE_M || past(SAFETY_DIVERGENCE_M, ctrl) {
+                    diverged += 1;
+                }
+            }
+        }
+        (over, diverged)
     }
 
     fn safety_of(&self, ctrl: &mut dyn Controller) -> Safety {

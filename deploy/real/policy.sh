@@ -6,7 +6,9 @@
 #
 # usage: deploy/real/policy.sh [--out DIR] [--seeds "0 1 2"] [CONFIG.toml]
 #   CONFIG  default deploy/real-mix.toml;  DIR  default runs/real-policy-<UTC timestamp>
-# Writes DIR/<config>-s<seed>.suite.{md,json} and DIR/policy-suite.md (one row per seed).
+# Writes DIR/<config>-s<seed>.suite.{md,json} (the final policy), quadgain-select's choice
+# (RUN/selection.md, RUN/checkpoints/selected.ckpt) and its DIR/<config>-s<seed>.selected.suite.*,
+# and DIR/policy-suite.md (two rows per seed: final, selected).
 set -eu
 HERE=$(cd "$(dirname "$0")" && pwd)
 ROOT=$(dirname "$(dirname "$HERE")")
@@ -17,7 +19,7 @@ while [ $# -gt 0 ]; do
   case "$1" in
     --out) OUT="$2"; shift 2 ;;
     --seeds) SEEDS="$2"; shift 2 ;;
-    -h|--help) sed -n '2,9p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    -h|--help) sed -n '2,11p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
     -*) echo "policy.sh: unknown option $1 (see --help)" >&2; exit 2 ;;
     *) CONFIG="$1"; shift ;;
   esac
@@ -35,7 +37,15 @@ NAME=$(basename "$CONFIG" .toml)
     "$Q" --suite --env-config "$RUN/config.toml" --static "$HERE/static.json" \
       --schedule "$HERE/schedule.json" --checkpoint "$RUN/checkpoints/latest.ckpt" \
       --json "$RUN.suite.json" > "$RUN.suite.md" 2>/dev/null
-    grep '^| policy' "$RUN.suite.md" | sed "s/^| policy /| policy seed $S /"
+    grep '^| policy' "$RUN.suite.md" | sed "s/^| policy /| policy seed $S, final /"
+    # The checkpoint chosen on training-side data only (docs/sweep.md, "Checkpoint selection").
+    "$ROOT/target/release/quadgain-select" "$RUN" > /dev/null 2>&1
+    U=$(sed -n 's/^chosen: update \([0-9]*\) .*/\1/p' "$RUN/selection.md")
+    "$Q" --suite --env-config "$RUN/config.toml" --static "$HERE/static.json" \
+      --schedule "$HERE/schedule.json" --checkpoint "$RUN/checkpoints/selected.ckpt" \
+      --json "$RUN.selected.suite.json" \
+      > "$RUN.selected.suite.md" 2>/dev/null
+    grep '^| policy' "$RUN.selected.suite.md" | sed "s/^| policy /| policy seed $S, selected (update $U) /"
   done
 } > "$OUT/policy-suite.md"
 cat "$OUT/policy-suite.md"

@@ -1,4 +1,5 @@
-//! Whole runs: a short run's policy version rises; the same sync run twice is bit-identical.
+//! Whole runs: a short run's policy version rises and its checkpoint is selected; the same sync
+//! run twice is bit-identical.
 
 use std::time::Duration;
 
@@ -58,6 +59,66 @@ fn a_short_run_with_three_actors_completes_and_its_policy_version_rises() {
     }
     assert!(run.join("checkpoints/latest.ckpt").exists());
     assert!(run.join("config.toml").exists());
+}
+
+/// `quadgain-select` on a real run's checkpoints: update-0004 and the final latest.ckpt (update
+/// 5) are the candidates, the choice follows the rule over the scores it reports, the saved
+/// `selected.ckpt` is the chosen file byte for byte, and one or two threads give the same
+/// selection.
+#[test]
+fn a_runs_checkpoint_is_selected_by_the_rule_on_its_scores_whatever_the_threads() {
+    let (run, _) = short_run("select");
+    let select = |threads: &str| {
+        let mut cmd = std::process::Command::new(bin("quadgain-select"));
+        cmd.arg(&run).args([
+            "--from-update",
+            "0",
+            "--episodes",
+            "2",
+            "--validation-seeds",
+            "1",
+            "--threads",
+            threads,
+        ]);
+        let (st, out, log) =
+            run_with_timeout("quadgain-select", &mut cmd, &run, Duration::from_secs(120));
+        assert!(st.success(), "quadgain-select failed: {log}");
+        assert!(out.contains("chosen: update"), "{out}");
+        std::fs::read_to_string(run.join("selection.json")).expect("selection.json is written")
+    };
+    let one = select("1");
+    assert_eq!(one, select("2"), "the selection depends on the threads");
+    let sel: serde_json::Value = serde_json::from_str(&one).expect("selection.json is JSON");
+    let cands = sel["candidates"].as_array().expect("candidates");
+    let updates: Vec<u64> = cands
+        .iter()
+        .map(|c| c["update"].as_u64().unwrap())
+        .collect();
+    assert_eq!(
+        updates,
+        [4, 5],
+        "update-0004.ckpt, then latest.ckpt (update 5)"
+    );
+    // The rule, recomputed from the reported scores: eligible = no divergence and a finite
+    // objective; the lowest objective among them, ties to the later update.
+    let eligible: Vec<(usize, f64)> = cands
+        .iter()
+        .enumerate()
+        .filter(|(_, c)| c["diverged"] == 0 && c["objective"].is_number())
+        .map(|(i, c)| (i, c["objective"].as_f64().unwrap()))
+        .collect();
+    assert!(!eligible.is_empty(), "an early paper policy is safe: {one}");
+    let best = eligible
+        .iter()
+        .fold(eligible[0], |b, &(i, o)| if o <= b.1 { (i, o) } else { b });
+    assert_eq!(sel["chosen"].as_u64().unwrap() as usize, best.0, "{one}");
+    assert_eq!(sel["safe"], true);
+    let chosen = cands[best.0]["path"].as_str().unwrap();
+    assert_eq!(
+        std::fs::read(run.join("checkpoints/selected.ckpt")).unwrap(),
+        std::fs::read(chosen).unwrap(),
+        "selected.ckpt is a copy of the chosen checkpoint"
+    );
 }
 
 #[test]

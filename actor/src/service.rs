@@ -241,6 +241,10 @@ struct Actor {
     outstanding: u32,
     /// Whether this actor has been in the roster since its last join.
     was_member: bool,
+    /// `CLOCK_MONOTONIC` time of this process's first `JOIN`, ns: the roster of a control
+    /// message sent before it (history, e.g. still listing a crashed predecessor under this
+    /// id) says nothing about this process.
+    joined_at_ns: u64,
     fragment_seq: u64,
     member_seq: u64,
     summary: ActorSummary,
@@ -353,10 +357,16 @@ impl Actor {
         Ok(shutdown)
     }
 
-    /// Whether the latest control message lists this actor in the learner's roster.
+    /// Whether the latest control message lists this actor in the learner's roster, and was
+    /// sent after this process joined — so the learner has taken in this process's `JOIN`, and
+    /// a restarted actor does not collect with the history weights while the learner is still
+    /// training the update its predecessor delivered for (a fragment that would then be stale).
     fn is_member(&self) -> bool {
-        self.control
-            .is_some_and(|c| self.id < MAX_ACTOR_ID && c.roster & (1u64 << self.id) != 0)
+        self.control.is_some_and(|c| {
+            self.id < MAX_ACTOR_ID
+                && c.roster & (1u64 << self.id) != 0
+                && c.msg.sent_at_ns >= self.joined_at_ns
+        })
     }
 
     /// Whether the flow control lets this actor make one more fragment now: in sync mode one
@@ -500,6 +510,7 @@ pub fn run_actor(cfg: &ActorConfig) -> Result<ActorSummary, ActorError> {
         rollout: None,
         outstanding: 0,
         was_member: false,
+        joined_at_ns: 0,
         fragment_seq: 0,
         member_seq: 0,
         summary: ActorSummary {
@@ -514,6 +525,7 @@ pub fn run_actor(cfg: &ActorConfig) -> Result<ActorSummary, ActorError> {
         plant = cfg.params.plant_name(),
         "joining"
     );
+    actor.joined_at_ns = monotonic_ns();
     actor.send_member(member_kind::JOIN)?;
     let mut last_join = Instant::now();
     let mut learner_seen = Instant::now();

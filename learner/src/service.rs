@@ -150,6 +150,17 @@ struct Fragment {
     received_ns: u64,
 }
 
+/// Why a member leaves the roster.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Departure {
+    /// It sent `LEAVE`.
+    Left,
+    /// Alive but owed its fragment longer than `run.stall_timeout_s`.
+    Stalled,
+    /// Its node is dead or absent, or a new process joined under its id.
+    Died,
+}
+
 #[derive(Debug)]
 struct Member {
     n_envs: u32,
@@ -238,6 +249,9 @@ struct Learner {
     env_steps: u64,
     stats: EpisodeStats,
     roster: BTreeMap<u32, Member>,
+    /// Sync mode: the fragment an actor delivered for the current version before it died, by
+    /// actor id; trained on in its round like a member's (see [`Learner::forget`]).
+    orphans: BTreeMap<u32, Fragment>,
     rejected: RejectCounters,
     fragments_accepted: u64,
     fragments_rejected: u64,
@@ -371,6 +385,29 @@ impl Learner {
             match m.kind {
                 member_kind::JOIN => {
                     let known = self.roster.get(&id).map(|x| x.pid);
+                    if known.is_some_and(|pid| pid != m.pid) {
+                        // A restarted process under the same id: the old one died (its node
+                        // may not be listed as dead yet).
+                        if let Some(old) = self.roster.remove(&id) {
+                            tracing::warn!(
+                                actor_id = id,
+                                pid = old.pid,
+                                "actor was replaced by a new process (the old one died)"
+                            );
+                            self.forget(id, old, Departure::Died);
+                        }
+                    }
+                    if self.orphans.contains_key(&id) {
+                        // Its dead predecessor's fragment still stands for this id in the
+                        // coming update: admitting the new process now would let it make a
+                        // second fragment for the same version. It sends JOIN again every
+                        // second until it is listed; by then that update is done.
+                        tracing::info!(
+                            actor_id = id,
+                            "join deferred until the dead predecessor's fragment is trained on"
+                        );
+                        continue;
+                    }
                     if known != Some(m.pid) {
                         tracing::info!(
                             actor_id = id,
@@ -379,7 +416,7 @@ impl Learner {
                             "actor joined"
                         );
                         self.roster_published = false;
-                        let replaced = self.roster.insert(
+                        self.roster.insert(
                             id,
                             Member {
                                 n_envs: m.n_envs,
@@ -389,25 +426,18 @@ impl Learner {
                                 waiting_since: Instant::now(),
                             },
                         );
-                        if let Some(old) = replaced {
-                            // A restarted process under the same id: what the old one
-                            // delivered and was not trained on is dropped and counted.
-                            self.fragments_stale += old.pending.len() as u64;
-                            self.fragments_dropped += old.pending.len() as u64;
-                            self.pool.extend(old.pending.into_iter().map(|f| f.records));
-                        }
                     }
                     joined = true;
                 }
                 _ => {
                     if let Some(m) = self.roster.remove(&id) {
                         tracing::info!(actor_id = id, "actor left");
-                        self.forget(m);
+                        self.forget(id, m, Departure::Left);
                     }
                 }
             }
         }
-        self.expected_envs = self.expected_envs.max(self.roster_envs());
+        self.expected_envs = self.expected_envs.max(self.round_envs());
         if joined {
             // Hand the newest weights and control to the new subscribers, then wake them.
             self.ports.update_broadcast_connections()?;
@@ -543,7 +573,7 @@ impl Learner {
                     m.waiting_since.elapsed().as_secs_f64()
                 );
                 self.actors_stalled += 1;
-                self.forget(m);
+                self.forget(id, m, Departure::Stalled);
             }
         }
     }
@@ -568,18 +598,43 @@ impl Learner {
                     pid = m.pid,
                     "actor is gone (its node is dead or absent); carrying on without it"
                 );
-                self.forget(m);
+                self.forget(id, m, Departure::Died);
             }
         }
         Ok(())
     }
 
-    /// Drop a member that left or died: its undelivered share is no longer waited for, and
-    /// fragments it had delivered but that were not trained on yet are dropped and counted.
-    fn forget(&mut self, m: Member) {
-        self.expected_envs = self.expected_envs.saturating_sub(m.n_envs as usize);
+    /// Take member `id` out of the roster because it left, stalled or died.
+    ///
+    /// Sync mode, death: the fragment it delivered for the current version stays in the
+    /// coming update (an orphan: made by the newest policy, so still valid) and its share of
+    /// environments is still expected, so the update waits up to `run.join_grace_s` for a
+    /// replacement (`--restart-actors` brings one within a second) instead of training on
+    /// fewer samples; the restarted process joins once the orphan is trained on. Every other
+    /// case: its share is no longer waited for, and what it delivered but was not trained on
+    /// is dropped and counted.
+    fn forget(&mut self, id: u32, mut m: Member, why: Departure) {
         self.roster_changed = Instant::now();
         self.roster_published = false;
+        let keep = self.opts.config.run.mode == Mode::Sync && why == Departure::Died;
+        if keep {
+            let current = self.ppo.policy_version();
+            if let Some(i) = m
+                .pending
+                .iter()
+                .position(|f| f.header.msg.policy_version == current)
+            {
+                let f = m.pending.remove(i);
+                tracing::info!(
+                    actor_id = id,
+                    policy_version = current,
+                    "keeping the fragment it delivered before it died for the coming update"
+                );
+                self.orphans.insert(id, f);
+            }
+        } else {
+            self.expected_envs = self.expected_envs.saturating_sub(m.n_envs as usize);
+        }
         for f in m.pending {
             self.fragments_stale += 1;
             self.fragments_dropped += 1;
@@ -608,10 +663,33 @@ impl Learner {
             self.fragments_stale += (before - m.pending.len()) as u64;
             self.fragments_dropped += (before - m.pending.len()) as u64;
         }
+        let stale: Vec<u32> = self
+            .orphans
+            .iter()
+            .filter(|(_, f)| f.header.msg.policy_version + max_lag < current)
+            .map(|(&id, _)| id)
+            .collect();
+        for id in stale {
+            if let Some(f) = self.orphans.remove(&id) {
+                self.fragments_stale += 1;
+                self.fragments_dropped += 1;
+                self.pool.push(f.records);
+            }
+        }
     }
 
     fn roster_envs(&self) -> usize {
         self.roster.values().map(|m| m.n_envs as usize).sum()
+    }
+
+    /// Environments the next round would hold: the members' and the orphans'.
+    fn round_envs(&self) -> usize {
+        self.roster_envs()
+            + self
+                .orphans
+                .values()
+                .map(|f| f.header.n_envs as usize)
+                .sum::<usize>()
     }
 
     /// Whether the next update can start: every member alive has delivered a fragment and the
@@ -621,10 +699,12 @@ impl Learner {
     /// `run.join_grace_s` and then goes on with the actors it has (a late or lone actor).
     fn ready(&mut self) -> bool {
         self.drop_stale();
-        if self.roster.is_empty() || self.roster.values().any(|m| m.pending.is_empty()) {
+        if (self.roster.is_empty() && self.orphans.is_empty())
+            || self.roster.values().any(|m| m.pending.is_empty())
+        {
             return false;
         }
-        let envs = self.roster_envs();
+        let envs = self.round_envs();
         if envs >= self.expected_envs {
             return true;
         }
@@ -641,17 +721,26 @@ impl Learner {
         false
     }
 
+    /// One fragment of every member (the oldest) and every orphan, in actor-id order (the
+    /// order of an undisturbed run, so a run with deaths at the same points is reproducible).
     fn take_round(&mut self) -> Vec<Fragment> {
         let current = self.ppo.policy_version();
-        let mut round = Vec::with_capacity(self.roster.len());
-        self.fragments_trained += self.roster.len() as u64;
-        for m in self.roster.values_mut() {
+        let mut round: Vec<(u32, Fragment)> =
+            Vec::with_capacity(self.roster.len() + self.orphans.len());
+        for (&id, m) in self.roster.iter_mut() {
             // In async mode a member may hold two fragments; use the oldest first.
-            let f = m.pending.remove(0);
-            debug_assert!(f.header.msg.policy_version <= current);
-            round.push(f);
+            round.push((id, m.pending.remove(0)));
         }
+        round.extend(std::mem::take(&mut self.orphans));
+        round.sort_by_key(|(id, _)| *id);
+        self.fragments_trained += round.len() as u64;
         round
+            .into_iter()
+            .map(|(_, f)| {
+                debug_assert!(f.header.msg.policy_version <= current);
+                f
+            })
+            .collect()
     }
 
     fn train_on(&mut self, round: Vec<Fragment>) -> (UpdateStats, usize, f64, OutcomeCounts) {
@@ -846,6 +935,7 @@ pub fn run_learner(
         env_steps,
         stats: EpisodeStats::new(),
         roster: BTreeMap::new(),
+        orphans: BTreeMap::new(),
         rejected: RejectCounters::default(),
         fragments_accepted: 0,
         fragments_rejected: 0,
@@ -916,6 +1006,9 @@ pub fn run_learner(
         l.drain_fragments()?;
         if last_liveness.elapsed() >= Duration::from_millis(500) {
             last_liveness = Instant::now();
+            // A fragment an actor sent just before it died is taken in first, so that it
+            // counts as delivered (see `forget`) however the death and the listing interleave.
+            l.drain_fragments()?;
             l.check_liveness()?;
             l.check_stalls();
             if !l.roster.is_empty() {
@@ -1067,7 +1160,12 @@ pub fn run_learner(
         l.check_liveness()?;
     }
     l.drain_late_fragments()?;
-    let fragments_unused: u64 = l.roster.values().map(|m| m.pending.len() as u64).sum();
+    let fragments_unused: u64 = l
+        .roster
+        .values()
+        .map(|m| m.pending.len() as u64)
+        .sum::<u64>()
+        + l.orphans.len() as u64;
     let summary = LearnerSummary {
         interrupted,
         updates: l.ppo.policy_version(),

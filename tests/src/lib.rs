@@ -318,3 +318,102 @@ pub fn find_pids(needles: &[&str]) -> Vec<u32> {
     }
     out
 }
+
+/// Environment steps actor `actor` of run `run_id` had taken after its last delivered
+/// fragment, from the sampler position it stores in the run's root after every delivery
+/// (`None` before its first delivery or once the run removed the file).
+pub fn actor_delivered_steps(run_id: &str, actor: u32) -> Option<u64> {
+    let domain = quadgain_protocol::transport::RunDomain::new(run_id).ok()?;
+    let path = quadgain_actor::service::sampler_file(&domain, actor);
+    // `seed n_envs env_steps word_pos…`; written by rename, so never torn.
+    let text = std::fs::read_to_string(path).ok()?;
+    text.split_whitespace().nth(2)?.parse().ok()
+}
+
+/// Whether process `pid` is alive (not gone, not a zombie: a zombie's cmdline is empty).
+fn alive(pid: u32) -> bool {
+    std::fs::read(format!("/proc/{pid}/cmdline")).is_ok_and(|c| !c.is_empty())
+}
+
+/// SIGKILL actor `actor` of run `run_id` at a training-progress point: right after it has
+/// delivered the fragment that brings its environment steps to `steps` (and before it
+/// delivers the next one), found from its stored sampler position, checked every 1 ms for up
+/// to `timeout`. In sync mode the next fragment needs a whole PPO update first, so the window
+/// is an update long. Returns the pid killed, or why the kill missed its point (the actor
+/// passed `steps`, or never reached it).
+pub fn kill_actor_after(
+    run_id: &str,
+    actor: u32,
+    steps: u64,
+    timeout: Duration,
+) -> Result<u32, String> {
+    signal_actor_after(run_id, actor, steps, libc::SIGKILL, timeout)
+}
+
+/// As [`kill_actor_after`] with signal `sig`: `SIGKILL` (waits until the process is dead) or
+/// `SIGSTOP` (waits until it is stopped; continue it with `SIGCONT` on the pid returned).
+pub fn signal_actor_after(
+    run_id: &str,
+    actor: u32,
+    steps: u64,
+    sig: i32,
+    timeout: Duration,
+) -> Result<u32, String> {
+    let needle = format!("--run-id {run_id} --actor-id {actor} ");
+    let t0 = Instant::now();
+    let mut pid = None;
+    loop {
+        if t0.elapsed() > timeout {
+            return Err(format!(
+                "actor {actor} did not reach {steps} steps within {timeout:?} (at {:?})",
+                actor_delivered_steps(run_id, actor)
+            ));
+        }
+        if !pid.is_some_and(alive) {
+            // The process of this id now (a restarted actor has a new pid).
+            pid = match find_pids(&["quadgain-actor ", &needle])[..] {
+                [p] => Some(p),
+                _ => None,
+            };
+        }
+        let at = actor_delivered_steps(run_id, actor).unwrap_or(0);
+        if at > steps {
+            return Err(format!(
+                "actor {actor} passed its point: {at} > {steps} steps"
+            ));
+        }
+        if let (true, Some(p)) = (at == steps, pid) {
+            // SAFETY: kill(2) on the pid of this run's actor, found just above.
+            unsafe {
+                libc::kill(p as libc::pid_t, sig);
+            }
+            let settled = if sig == libc::SIGKILL {
+                wait_until(Duration::from_secs(10), || !alive(p))
+            } else {
+                wait_until(Duration::from_secs(10), || stopped(p))
+            };
+            if !settled {
+                return Err(format!("actor {actor} (pid {p}) did not take signal {sig}"));
+            }
+            // Dead or stopped now, so the file stays put: it must still be at the point.
+            let after = actor_delivered_steps(run_id, actor).unwrap_or(0);
+            return if after == steps {
+                Ok(p)
+            } else {
+                Err(format!(
+                    "actor {actor} delivered another fragment before the signal: {after} > {steps}"
+                ))
+            };
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+}
+
+/// Whether process `pid` is stopped (state `T` in /proc/PID/stat).
+fn stopped(pid: u32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/stat")).is_ok_and(|s| {
+        // `pid (comm) state …`; comm may hold spaces, so read after the last ')'.
+        s.rsplit_once(')')
+            .is_some_and(|(_, rest)| rest.trim_start().starts_with('T'))
+    })
+}

@@ -242,19 +242,13 @@ fn panel(title: &str, y_label: &str, series: Vec<Series>) -> Panel {
     }
 }
 
-/// Fly the training step task for 5 s with the policy of `ckpt`, recording the path.
-fn fly_step(ckpt: &Path) -> Result<Trace, ReportError> {
+/// Fly the training step task for 5 s with the policy of `ckpt` on `params`, recording the path.
+fn fly_step(ckpt: &Path, params: &QuadParams) -> Result<Trace, ReportError> {
     let c = Checkpoint::load(ckpt)?;
     let mut ctrl = PolicyController::new(c.params)
         .expect("a verified checkpoint holds a full parameter vector");
     let mut trace = Trace::default();
-    fly(
-        &mut ctrl,
-        &QuadParams::default(),
-        Task::training(),
-        500,
-        Some(&mut trace),
-    );
+    fly(&mut ctrl, params, Task::training(), 500, Some(&mut trace));
     Ok(trace)
 }
 
@@ -436,12 +430,16 @@ fn score(
 
 /// The run's tuned static gains: `static.json` if there is one, else a search with
 /// `settings`, saved there; the note says which.
-fn tuned_static(run_dir: &Path, settings: &TuneSettings) -> Result<(Gains, String), ReportError> {
+fn tuned_static(
+    run_dir: &Path,
+    params: &QuadParams,
+    settings: &TuneSettings,
+) -> Result<(Gains, String), ReportError> {
     let path = run_dir.join("static.json");
     if path.exists() {
         return Ok((load_static(&path)?, "from static.json".into()));
     }
-    let t = tune(&QuadParams::default(), settings, None)?;
+    let t = tune(params, settings, None)?;
     let json = serde_json::to_string_pretty(&t)
         .expect("a TunedStatic serialises: plain numbers and strings");
     std::fs::write(&path, json + "\n").map_err(|source| ReportError::Write {
@@ -607,6 +605,16 @@ pub fn write_report(run_dir: &Path, options: &ReportOptions) -> Result<Vec<PathB
     )?;
     files.push(f4a);
 
+    // The run's plant (config.toml's [env]; the ideal one without it): every flight of the
+    // report is flown on it, so the table's rows (and eval.json's policy row, flown by the
+    // launcher on the same plant) compare like with like.
+    let plant = match run_env(run_dir)? {
+        Some(env) => env
+            .resolve()
+            .map_err(|e| ReportError::Config(format!("config.toml: {e}")))?,
+        None => QuadParams::default(),
+    };
+
     // Fig. 4b/4c: the step task flown by an early and a late policy.
     let ckpt = |u: u64| {
         run_dir
@@ -616,7 +624,7 @@ pub fn write_report(run_dir: &Path, options: &ReportOptions) -> Result<Vec<PathB
     let mut flights = Vec::new();
     for (u, colour) in [(early, ORANGE), (late, BLUE)] {
         if ckpt(u).exists() {
-            flights.push((u, colour, fly_step(&ckpt(u))?));
+            flights.push((u, colour, fly_step(&ckpt(u), &plant)?));
         } else {
             notes.push(format!(
                 "no checkpoint of update {u} ({}); its flight is not drawn",
@@ -693,15 +701,15 @@ pub fn write_report(run_dir: &Path, options: &ReportOptions) -> Result<Vec<PathB
     }
 
     // The evaluation: baseline, tuned static gains and the final policy on the three
-    // trajectories (Fig. 5, Fig. 6 and the table).
-    let params = QuadParams::default();
+    // trajectories (Fig. 5, Fig. 6 and the table), on the run's plant.
+    let params = plant;
     let mut scored = vec![score(
         "baseline",
         BLUE,
         &mut StaticGains::baseline(),
         &params,
     )];
-    let (tuned_gains, tuned_from) = tuned_static(run_dir, &options.tune)?;
+    let (tuned_gains, tuned_from) = tuned_static(run_dir, &params, &options.tune)?;
     scored.push(score(
         "tuned static",
         GREEN,
@@ -782,9 +790,13 @@ pub fn write_report(run_dir: &Path, options: &ReportOptions) -> Result<Vec<PathB
     }
 
     let mut md = String::from("# Run report\n\n## Evaluation (paper Table 3)\n\n");
-    md += "ISE (m²·s) and ITSE (m²·s²) on the three evaluation trajectories (SPEC 1.5), \
-           the change against the baseline in brackets; the safety envelope (SPEC 5.1) counts \
-           the setpoint steps, of 80, on which a controller diverges (d > 10 m).\n\n";
+    md += &format!(
+        "ISE (m²·s) and ITSE (m²·s²) on the three evaluation trajectories (SPEC 1.5), flown on \
+         the run's plant ({}), the change against the baseline in brackets; the safety envelope \
+         (SPEC 5.1) counts the setpoint steps, of 80, on which a controller diverges \
+         (d > 10 m).\n\n",
+        params.plant_name()
+    );
     let refs: Vec<(&str, &EvalReport)> = rows.iter().map(|(l, r)| (*l, r)).collect();
     md += &table(&refs);
     md += &format!(
@@ -991,6 +1003,40 @@ mod tests {
         assert_eq!(b[0].split(' ').next(), p[0].split(' ').next(), "{md}");
         assert_eq!(b[6..], p[6..], "held-out and safety columns: {md}");
         assert!(row("tuned_schedule").contains("of 80"), "{md}");
+        std::fs::remove_dir_all(&d).ok();
+    }
+
+    #[test]
+    fn the_table_is_flown_on_the_runs_plant() {
+        // A run on `real` (config.toml's [env]): baseline, tuned static (static.json: the
+        // baseline gains) and the policy (zero weights: the baseline gains too) are all flown
+        // on `real`, so all three rows are the baseline's ISE on `real`, 0.2566 on waypoints,
+        // not the ideal plant's 0.2512.
+        let d = run_dir("plant");
+        write_metrics(&d);
+        zero_checkpoint(40)
+            .save(&d.join("checkpoints/latest.ckpt"))
+            .unwrap();
+        std::fs::write(d.join("config.toml"), "[env]\nplant = \"real\"\n").unwrap();
+        std::fs::write(
+            d.join("static.json"),
+            serde_json::json!({"gains": Gains::baseline()}).to_string(),
+        )
+        .unwrap();
+        write_report(&d, &small()).unwrap();
+        let md = std::fs::read_to_string(d.join("report/report.md")).unwrap();
+        let real = evaluate(&mut StaticGains::baseline(), &QuadParams::REAL, false);
+        let wp = format!("{:.4}", real.trajectories[0].ise);
+        assert_eq!(wp, "0.2566");
+        for row in ["baseline", "tuned static", "policy"] {
+            let want = if row == "baseline" {
+                format!("| {row} | {wp} |")
+            } else {
+                format!("| {row} | {wp} (+0.0 %) |")
+            };
+            assert!(md.contains(&want), "{want}\n{md}");
+        }
+        assert!(md.contains("flown on the run's plant (real)"), "{md}");
         std::fs::remove_dir_all(&d).ok();
     }
 

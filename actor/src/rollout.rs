@@ -43,6 +43,9 @@ pub struct SamplerPosition {
     pub env_steps: u64,
     /// ChaCha8 word position of each environment's sampler.
     pub word_pos: Vec<u128>,
+    /// Reset seed of each environment's next episode (its episode-seed sequence); empty when
+    /// not known (a position stored before this field existed).
+    pub next_episode_seed: Vec<u64>,
 }
 
 /// How an actor turns environment steps into the records PPO trains on. The default (one env
@@ -160,18 +163,25 @@ impl Rollout {
         SamplerPosition {
             env_steps: self.env_steps,
             word_pos: self.rngs.iter().map(|r| r.get_word_pos()).collect(),
+            next_episode_seed: self.envs.next_seeds().to_vec(),
         }
     }
 
     /// Position every sampler at `pos` (taken from a rollout with the same seed, actor id and
-    /// number of environments). Returns false, changing nothing, when `pos` has another number
-    /// of environments.
+    /// number of environments), and start each environment's next episode with the next seed
+    /// of its episode-seed sequence (so a restarted actor flies new tasks, not its first ones
+    /// again). Returns false, changing nothing, when `pos` has another number of environments.
     pub fn continue_from(&mut self, pos: &SamplerPosition) -> bool {
-        if pos.word_pos.len() != self.rngs.len() {
+        let n = self.rngs.len();
+        let seeds_fit = pos.next_episode_seed.is_empty() || pos.next_episode_seed.len() == n;
+        if pos.word_pos.len() != n || !seeds_fit {
             return false;
         }
         for (r, &w) in self.rngs.iter_mut().zip(&pos.word_pos) {
             r.set_word_pos(w);
+        }
+        if !pos.next_episode_seed.is_empty() {
+            self.envs.reset_each(&pos.next_episode_seed, &mut self.obs);
         }
         self.env_steps = pos.env_steps;
         true
@@ -358,6 +368,58 @@ mod tests {
         }
         // The two envs draw different noise.
         assert_ne!(recs[0].action, recs[700].action);
+    }
+
+    #[test]
+    fn a_restarted_rollout_starts_the_next_episodes_of_its_sequence() {
+        use crate::env::{RewardMode, TaskFamily};
+        let setup = EpisodeSetup {
+            family: TaskFamily::Mix,
+            reward: RewardMode::BaselineNormalised,
+            ..Default::default()
+        };
+        let p = vec![0.0f32; N_PARAMS];
+        let mk = || Rollout::with_setup(2, QuadParams::REAL, Task::training(), setup, 0.99, 5, 1);
+        let mut first = mk();
+        let base = sampler_seed(5, 1, u32::MAX);
+        let start = first.sampler_position().next_episode_seed;
+        assert_eq!(start, [base.wrapping_add(2), base.wrapping_add(3)]);
+        let mut recs = vec![StepRecord::default(); 2 * 3000];
+        let mut boot = [[0.0f32; 6]; 2];
+        // 30 s per env: mix episodes last at most 18 s, so each env ended at least one.
+        first.collect(&p, 3000, &mut recs, &mut boot);
+        let pos = first.sampler_position();
+        assert!(
+            pos.next_episode_seed
+                .iter()
+                .zip(&start)
+                .all(|(a, b)| a != b)
+        );
+        drop(first); // the actor process dies here
+        let mut restarted = mk();
+        assert!(restarted.continue_from(&pos));
+        let mut twin = VecEnv::with_setup(2, QuadParams::REAL, Task::training(), setup);
+        let mut obs = vec![0.0; 12];
+        twin.reset_each(&pos.next_episode_seed, &mut obs);
+        assert_eq!(restarted.obs, obs, "the next episodes of the sequence");
+        assert_eq!(restarted.envs.next_seeds(), twin.next_seeds());
+        // A fresh rollout flies its first episodes again (other noise, other observations).
+        assert_ne!(mk().obs, obs);
+        // A position stored without episode seeds keeps the first episodes, as before.
+        let old = SamplerPosition {
+            next_episode_seed: Vec::new(),
+            ..pos.clone()
+        };
+        let mut r = mk();
+        assert!(r.continue_from(&old));
+        assert_eq!(r.obs, mk().obs);
+        assert_eq!(r.env_steps(), pos.env_steps);
+        // Episode seeds for another number of environments are refused.
+        let odd = SamplerPosition {
+            next_episode_seed: vec![1],
+            ..pos
+        };
+        assert!(!mk().continue_from(&odd));
     }
 
     #[test]

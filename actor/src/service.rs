@@ -135,9 +135,48 @@ pub fn sampler_file(domain: &RunDomain, id: u32) -> PathBuf {
     domain.root_dir().join(format!("actor-{id}.sampler"))
 }
 
-/// Store the sampler position (`seed n_envs env_steps word_pos…`, one line) owner-only and
-/// atomically: a crash of this process leaves the old or the new line. No fsync: it must
-/// survive the process, not the machine.
+/// The stored line of a sampler position: `seed n_envs env_steps word_pos… next_episode_seed…`.
+fn sampler_line(seed: u64, pos: &SamplerPosition) -> String {
+    let mut line = format!("{seed} {} {}", pos.word_pos.len(), pos.env_steps);
+    for w in &pos.word_pos {
+        line.push_str(&format!(" {w}"));
+    }
+    for s in &pos.next_episode_seed {
+        line.push_str(&format!(" {s}"));
+    }
+    line
+}
+
+/// The position in a stored line, if it is for this seed and number of environments. A line
+/// of the format before the episode seeds were stored (`k` word positions only) gives a
+/// position without them.
+fn parse_sampler(text: &str, seed: u64, n_envs: usize) -> Option<SamplerPosition> {
+    let mut it = text.split_whitespace();
+    let s: u64 = it.next()?.parse().ok()?;
+    let k: usize = it.next()?.parse().ok()?;
+    let env_steps: u64 = it.next()?.parse().ok()?;
+    let rest: Vec<&str> = it.collect();
+    if s != seed || k != n_envs || !(rest.len() == k || rest.len() == 2 * k) {
+        return None;
+    }
+    let word_pos: Vec<u128> = rest[..k]
+        .iter()
+        .map(|w| w.parse().ok())
+        .collect::<Option<_>>()?;
+    let next_episode_seed: Vec<u64> = rest[k..]
+        .iter()
+        .map(|w| w.parse().ok())
+        .collect::<Option<_>>()?;
+    Some(SamplerPosition {
+        env_steps,
+        word_pos,
+        next_episode_seed,
+    })
+}
+
+/// Store the sampler position ([`sampler_line`]) owner-only and atomically: a crash of this
+/// process leaves the old or the new line. No fsync: it must survive the process, not the
+/// machine.
 fn save_sampler(
     domain: &RunDomain,
     id: u32,
@@ -146,17 +185,13 @@ fn save_sampler(
 ) -> std::io::Result<()> {
     let path = sampler_file(domain, id);
     let tmp = path.with_extension("sampler.tmp");
-    let mut line = format!("{seed} {} {}", pos.word_pos.len(), pos.env_steps);
-    for w in &pos.word_pos {
-        line.push_str(&format!(" {w}"));
-    }
     let mut f = std::fs::OpenOptions::new()
         .write(true)
         .create(true)
         .truncate(true)
         .mode(0o600)
         .open(&tmp)?;
-    writeln!(f, "{line}")?;
+    writeln!(f, "{}", sampler_line(seed, pos))?;
     drop(f);
     std::fs::rename(&tmp, &path)
 }
@@ -165,15 +200,7 @@ fn save_sampler(
 /// environments, if any.
 fn load_sampler(domain: &RunDomain, id: u32, seed: u64, n_envs: usize) -> Option<SamplerPosition> {
     let text = std::fs::read_to_string(sampler_file(domain, id)).ok()?;
-    let mut it = text.split_whitespace();
-    let s: u64 = it.next()?.parse().ok()?;
-    let k: usize = it.next()?.parse().ok()?;
-    let env_steps: u64 = it.next()?.parse().ok()?;
-    let word_pos: Vec<u128> = it.map(|w| w.parse().ok()).collect::<Option<_>>()?;
-    (s == seed && k == n_envs && word_pos.len() == n_envs).then_some(SamplerPosition {
-        env_steps,
-        word_pos,
-    })
+    parse_sampler(&text, seed, n_envs)
 }
 
 fn choose_actor_id(domain: &RunDomain, wanted: Option<u32>) -> Result<u32, ActorError> {
@@ -586,6 +613,37 @@ pub fn run_actor(cfg: &ActorConfig) -> Result<ActorSummary, ActorError> {
             actor.produce()?;
         } else {
             wait_events(&actor.ports.wake, Duration::from_millis(500))?;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_stored_sampler_line_round_trips_and_bad_or_foreign_lines_are_ignored() {
+        let pos = SamplerPosition {
+            env_steps: 6144,
+            word_pos: vec![3, u128::MAX],
+            next_episode_seed: vec![17, u64::MAX],
+        };
+        let line = sampler_line(9, &pos);
+        assert_eq!(line, format!("9 2 6144 3 {} 17 {}", u128::MAX, u64::MAX));
+        assert_eq!(parse_sampler(&line, 9, 2), Some(pos.clone()));
+        // The format before the episode seeds: word positions only.
+        let old = parse_sampler("9 2 6144 3 4", 9, 2).expect("the old format still loads");
+        assert_eq!((old.word_pos, old.next_episode_seed), (vec![3, 4], vec![]));
+        // Another run seed or environment count, a torn or garbled line: nothing.
+        for (text, seed, n) in [
+            (line.as_str(), 8, 2),
+            (line.as_str(), 9, 3),
+            ("9 2 6144 3", 9, 2),
+            ("9 2 6144 3 4 5", 9, 2),
+            ("9 2 6144 3 x", 9, 2),
+            ("", 9, 2),
+        ] {
+            assert_eq!(parse_sampler(text, seed, n), None, "{text:?}");
         }
     }
 }

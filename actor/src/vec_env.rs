@@ -120,6 +120,37 @@ impl VecEnv {
         }
     }
 
+    /// Reset seed of each env's next episode (env `i`'s sequence is `s_i, s_i + n, …`).
+    pub fn next_seeds(&self) -> &[u64] {
+        &self.next_seed
+    }
+
+    /// Reset env `i` with `seeds[i]` (continuing its sequence from there) and write the first
+    /// observations.
+    ///
+    /// # Panics
+    /// If `seeds.len() != n_envs` or `obs_out.len() != n_envs·6`.
+    pub fn reset_each(&mut self, seeds: &[u64], obs_out: &mut [f64]) {
+        let n = self.envs.len();
+        assert_eq!(seeds.len(), n, "VecEnv::reset_each: one seed per env");
+        assert_eq!(
+            obs_out.len(),
+            n * OBS_DIM,
+            "VecEnv::reset_each: obs_out must be n_envs·6 long"
+        );
+        for (i, (env, out)) in self
+            .envs
+            .iter_mut()
+            .zip(obs_out.chunks_exact_mut(OBS_DIM))
+            .enumerate()
+        {
+            out.copy_from_slice(&env.reset(seeds[i]));
+            self.next_seed[i] = seeds[i].wrapping_add(n as u64);
+            self.episode_return[i] = 0.0;
+            self.episode_len[i] = 0;
+        }
+    }
+
     /// Step every env with its slice of `actions` (`n_envs·6`, any reals: clipped to
     /// `[-1, 1]` inside), writing into `out`; terminated envs are reset at once. Allocates
     /// nothing.

@@ -353,18 +353,18 @@ fn suite_controllers(
 
 /// The suite section of `report.md` and `fig_gains_vs_error.png`, when the run's plant is not
 /// the ideal one or its task is mix; `None` otherwise.
+/// `env` is the run's `[env]` (if it has a config.toml) and `params` its resolved plant.
 fn suite_section(
     run_dir: &Path,
     out: &Path,
+    env: Option<&EnvConfig>,
+    params: QuadParams,
     policy: Option<&[f32]>,
     options: &ReportOptions,
 ) -> Result<Option<(String, PathBuf)>, ReportError> {
-    let Some(env) = run_env(run_dir)? else {
+    let Some(env) = env else {
         return Ok(None);
     };
-    let params = env
-        .resolve()
-        .map_err(|e| ReportError::Config(format!("config.toml: {e}")))?;
     if params == QuadParams::SPEC && env.task != TaskFamily::Mix {
         return Ok(None);
     }
@@ -608,7 +608,8 @@ pub fn write_report(run_dir: &Path, options: &ReportOptions) -> Result<Vec<PathB
     // The run's plant (config.toml's [env]; the ideal one without it): every flight of the
     // report is flown on it, so the table's rows (and eval.json's policy row, flown by the
     // launcher on the same plant) compare like with like.
-    let plant = match run_env(run_dir)? {
+    let env = run_env(run_dir)?;
+    let plant = match &env {
         Some(env) => env
             .resolve()
             .map_err(|e| ReportError::Config(format!("config.toml: {e}")))?,
@@ -809,7 +810,14 @@ pub fn write_report(run_dir: &Path, options: &ReportOptions) -> Result<Vec<PathB
             .collect::<Vec<_>>()
             .join(", ")
     );
-    if let Some((section, fig)) = suite_section(run_dir, &out, policy_params.as_deref(), options)? {
+    if let Some((section, fig)) = suite_section(
+        run_dir,
+        &out,
+        env.as_ref(),
+        plant,
+        policy_params.as_deref(),
+        options,
+    )? {
         md += &section;
         files.push(fig);
     }

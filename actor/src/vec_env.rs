@@ -100,24 +100,7 @@ impl VecEnv {
     /// # Panics
     /// If `obs_out.len() != n_envs·6`.
     pub fn reset(&mut self, seed: u64, obs_out: &mut [f64]) {
-        let n = self.envs.len();
-        assert_eq!(
-            obs_out.len(),
-            n * OBS_DIM,
-            "VecEnv::reset: obs_out must be n_envs·6 long"
-        );
-        for (i, (env, out)) in self
-            .envs
-            .iter_mut()
-            .zip(obs_out.chunks_exact_mut(OBS_DIM))
-            .enumerate()
-        {
-            let s = seed.wrapping_add(i as u64);
-            out.copy_from_slice(&env.reset(s));
-            self.next_seed[i] = s.wrapping_add(n as u64);
-            self.episode_return[i] = 0.0;
-            self.episode_len[i] = 0;
-        }
+        self.reset_with(|i| seed.wrapping_add(i as u64), obs_out, "VecEnv::reset");
     }
 
     /// Reset seed of each env's next episode (env `i`'s sequence is `s_i, s_i + n, …`).
@@ -131,12 +114,21 @@ impl VecEnv {
     /// # Panics
     /// If `seeds.len() != n_envs` or `obs_out.len() != n_envs·6`.
     pub fn reset_each(&mut self, seeds: &[u64], obs_out: &mut [f64]) {
+        assert_eq!(
+            seeds.len(),
+            self.envs.len(),
+            "VecEnv::reset_each: one seed per env"
+        );
+        self.reset_with(|i| seeds[i], obs_out, "VecEnv::reset_each");
+    }
+
+    /// Reset env `i` with `seed_of(i)`, its sequence going on from there in steps of `n_envs`.
+    fn reset_with(&mut self, seed_of: impl Fn(usize) -> u64, obs_out: &mut [f64], who: &str) {
         let n = self.envs.len();
-        assert_eq!(seeds.len(), n, "VecEnv::reset_each: one seed per env");
         assert_eq!(
             obs_out.len(),
             n * OBS_DIM,
-            "VecEnv::reset_each: obs_out must be n_envs·6 long"
+            "{who}: obs_out must be n_envs·6 long"
         );
         for (i, (env, out)) in self
             .envs
@@ -144,8 +136,9 @@ impl VecEnv {
             .zip(obs_out.chunks_exact_mut(OBS_DIM))
             .enumerate()
         {
-            out.copy_from_slice(&env.reset(seeds[i]));
-            self.next_seed[i] = seeds[i].wrapping_add(n as u64);
+            let s = seed_of(i);
+            out.copy_from_slice(&env.reset(s));
+            self.next_seed[i] = s.wrapping_add(n as u64);
             self.episode_return[i] = 0.0;
             self.episode_len[i] = 0;
         }

@@ -8,7 +8,9 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 use clap::Parser;
 use quadgain_actor::EnvConfig;
-use quadgain_actor::select::{Policy, SelectSettings, numbered_checkpoints, select, table};
+use quadgain_actor::select::{
+    Policy, SelectError, SelectSettings, numbered_checkpoints, select, table,
+};
 use quadgain_protocol::checkpoint::{Checkpoint, write_atomically};
 use quadgain_protocol::layout::N_PARAMS;
 
@@ -63,34 +65,38 @@ fn run(cli: &Cli) -> Result<()> {
     let all = numbered_checkpoints(&dir, 0)?;
     let last = all.last().map_or(0, |(u, _)| *u);
     let from = cli.from_update.unwrap_or(last / 2);
-    let mut files = numbered_checkpoints(&dir, from)?;
+    let files: Vec<(u64, PathBuf)> = all.into_iter().filter(|(u, _)| *u >= from).collect();
+    if files.is_empty() {
+        return Err(SelectError::NoCheckpoint { dir, from }.into());
+    }
+    let policy = |update: u64, path: PathBuf, ckpt: Checkpoint| -> Result<Policy> {
+        if ckpt.params.len() != N_PARAMS {
+            anyhow::bail!(
+                "{}: holds {} parameters, this build's layout has {N_PARAMS}",
+                path.display(),
+                ckpt.params.len()
+            );
+        }
+        Ok(Policy {
+            update,
+            path,
+            params: ckpt.params,
+        })
+    };
+    let mut policies = files
+        .into_iter()
+        .map(|(update, path)| policy(update, path.clone(), Checkpoint::load(&path)?))
+        .collect::<Result<Vec<_>>>()?;
     // The final policy is in latest.ckpt only when the run's last update is not a multiple of
     // `checkpoint_every`: a candidate too, under its own update number.
     let latest = dir.join("latest.ckpt");
     if latest.exists() {
-        let update = Checkpoint::load(&latest)?.header.update_index;
+        let ckpt = Checkpoint::load(&latest)?;
+        let update = ckpt.header.update_index;
         if update > last {
-            files.push((update, latest));
+            policies.push(policy(update, latest, ckpt)?);
         }
     }
-    let policies = files
-        .into_iter()
-        .map(|(update, path)| {
-            let ckpt = Checkpoint::load(&path)?;
-            if ckpt.params.len() != N_PARAMS {
-                anyhow::bail!(
-                    "{}: holds {} parameters, this build's layout has {N_PARAMS}",
-                    path.display(),
-                    ckpt.params.len()
-                );
-            }
-            Ok(Policy {
-                update,
-                path,
-                params: ckpt.params,
-            })
-        })
-        .collect::<Result<Vec<_>>>()?;
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(cli.threads.map_or(0, usize::from))
         .build()

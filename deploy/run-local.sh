@@ -8,6 +8,7 @@
 #   deploy/run-local.sh [--actors N] [--envs-per-actor K] [--mode sync|async] [--steps N]
 #                       [--seed S] [--run-dir DIR] [--run-id ID] [--resume DIR] [--config FILE]
 #                       [--restart-actors] [--live-eval] [--no-eval]
+#   deploy/run-local.sh --clean [--all]   (remove the leftovers of runs no process serves)
 #
 # Builds the release binaries first if they are missing or stale. Ctrl-C stops every process
 # and leaves a resumable checkpoint (continue with --resume DIR).
@@ -20,7 +21,7 @@ cargo build --release --quiet --manifest-path "$root/Cargo.toml" --bins >&2
 args=("$@")
 has_config=0
 for a in "$@"; do
-  case "$a" in --config|--config=*|--resume|--resume=*) has_config=1 ;; esac
+  case "$a" in --config|--config=*|--resume|--resume=*|--clean) has_config=1 ;; esac
 done
 if [ "$has_config" = 0 ]; then
   args+=(--config "$here/paper.toml")

@@ -36,6 +36,8 @@ use iceoryx2::prelude::*;
 
 use crate::message::{ControlMsg, FragmentHeader, MemberMsg, StepRecord, WeightsHeader, run_key};
 
+/// The directory that holds every run's root directory (`<DOMAINS_ROOT>/<16 hex of the key>/`).
+pub const DOMAINS_ROOT: &str = "/tmp/quadgain";
 /// Largest number of actor processes in one run.
 pub const MAX_ACTORS: usize = 64;
 /// Extra ports for tools beside the actors (a live evaluator, a test publisher).
@@ -117,17 +119,24 @@ impl RunDomain {
         if !ok {
             return Err(TransportError::BadRunId(run_id.to_owned()));
         }
-        let key = run_key(run_id);
+        let mut domain = Self::of_key(run_key(run_id))?;
+        domain.run_id = run_id.to_owned();
+        Ok(domain)
+    }
+
+    /// The domain of run key `key`, its run id unknown (the sweep of stale domains finds keys
+    /// in [`DOMAINS_ROOT`], not ids).
+    fn of_key(key: u64) -> Result<Self, TransportError> {
         let mut config = Config::default();
         let prefix = format!("qg{:012x}_", key >> 16);
         config.global.prefix = FileName::new(prefix.as_bytes()).map_err(ipc_err("prefix"))?;
         // Short root: Unix socket paths are limited to 108 bytes.
-        let root = format!("/tmp/quadgain/{key:016x}/");
+        let root = format!("{DOMAINS_ROOT}/{key:016x}/");
         config
             .global
             .set_root_path(&Path::new(root.as_bytes()).map_err(ipc_err("root path"))?);
         Ok(Self {
-            run_id: run_id.to_owned(),
+            run_id: String::new(),
             key,
             config,
         })
@@ -151,7 +160,7 @@ impl RunDomain {
     /// The run's root directory, `/tmp/quadgain/<16 hex of the key>/` (iceoryx2's node and
     /// service records, and the session token).
     pub fn root_dir(&self) -> PathBuf {
-        PathBuf::from(format!("/tmp/quadgain/{:016x}", self.key))
+        PathBuf::from(format!("{DOMAINS_ROOT}/{:016x}", self.key))
     }
 
     /// Path of the run's session token file.
@@ -263,6 +272,52 @@ impl RunDomain {
         true
     }
 
+    /// Remove every trace of the domain — crashed nodes' resources, every `/dev/shm` file of
+    /// its prefix, and the root directory with the session token and the actors' sampler
+    /// positions — if none of its nodes is alive; returns whether it did. A purged run can still
+    /// be resumed from its checkpoints, but its actors' sampler streams start again from the seed.
+    pub fn purge(&self) -> Result<bool, TransportError> {
+        if !self.alive_nodes()?.is_empty() {
+            return Ok(false);
+        }
+        for f in self.shm_files() {
+            let _ = std::fs::remove_file(&f);
+        }
+        match std::fs::remove_dir_all(self.root_dir()) {
+            Ok(()) => {}
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            Err(e) => {
+                return Err(TransportError::Ipc {
+                    what: "remove the run's root directory",
+                    detail: format!("{}: {e}", self.root_dir().display()),
+                });
+            }
+        }
+        Ok(true)
+    }
+
+    /// Whether the root directory holds state a `--resume` continues from: the session token
+    /// (left by a run that did not finish) or an actor's sampler position.
+    fn has_resume_state(&self) -> bool {
+        std::fs::read_dir(self.root_dir()).is_ok_and(|dir| {
+            dir.flatten().any(|e| {
+                let name = e.file_name();
+                let name = name.to_string_lossy();
+                name == "session.token" || name.ends_with(".sampler")
+            })
+        })
+    }
+
+    /// Time since the root directory or its `nodes/` changed (a node came or went), if known.
+    fn idle_for(&self) -> Option<Duration> {
+        let root = self.root_dir();
+        let newest = [root.clone(), root.join("nodes")]
+            .iter()
+            .filter_map(|d| std::fs::metadata(d).and_then(|m| m.modified()).ok())
+            .max()?;
+        Some(newest.elapsed().unwrap_or(Duration::ZERO))
+    }
+
     /// A node named `name` in this domain. iceoryx2's own signal handling is off: the
     /// processes handle SIGINT/SIGTERM themselves.
     pub fn node(&self, name: &str) -> Result<Node<Ipc>, TransportError> {
@@ -315,6 +370,114 @@ impl RunDomain {
         .map_err(ipc_err("list nodes"))?;
         Ok(dead)
     }
+}
+
+/// What [`sweep_stale_domains`] found on the host.
+#[derive(Debug, Default, Clone, PartialEq, Eq)]
+pub struct SweepReport {
+    /// Domains removed entirely (no node alive, idle long enough, nothing to resume).
+    pub removed: usize,
+    /// Domains with a live process, left alone (their crashed nodes' resources removed).
+    pub alive: usize,
+    /// Domains of unfinished runs kept for `--resume` (crashed nodes' resources removed).
+    pub resumable: usize,
+    /// Domains that changed within the idle time (perhaps a run starting), left alone.
+    pub recent: usize,
+    /// `/dev/shm` files of a quadgain prefix whose run has no root directory any more (the
+    /// node counter of a run cleaned up by hand), idle long enough, removed.
+    pub orphan_files: usize,
+}
+
+/// Clean up after quadgain runs on this host that no process serves any more: for every run
+/// domain under [`DOMAINS_ROOT`], free crashed nodes' shared memory, and [`RunDomain::purge`]
+/// the domain when no node is alive, nothing changed in it for `min_idle`, and — unless
+/// `include_resumable` — it holds no resume state. Never touches a domain with a live process.
+pub fn sweep_stale_domains(min_idle: Duration, include_resumable: bool) -> SweepReport {
+    sweep_domains_where(min_idle, include_resumable, |_| true)
+}
+
+/// [`sweep_stale_domains`] over the domains whose 48-bit prefix key (`key >> 16`) `pick`
+/// accepts (tests sweep only their own).
+fn sweep_domains_where(
+    min_idle: Duration,
+    include_resumable: bool,
+    pick: impl Fn(u64) -> bool,
+) -> SweepReport {
+    let mut report = SweepReport::default();
+    let Ok(dir) = std::fs::read_dir(DOMAINS_ROOT) else {
+        return report;
+    };
+    for e in dir.flatten() {
+        let name = e.file_name();
+        let name = name.to_string_lossy();
+        let Some(key) = (name.len() == 16)
+            .then(|| u64::from_str_radix(&name, 16).ok())
+            .flatten()
+            .filter(|k| pick(k >> 16))
+        else {
+            continue;
+        };
+        let Ok(domain) = RunDomain::of_key(key) else {
+            continue;
+        };
+        match domain.alive_nodes() {
+            Ok(alive) if alive.is_empty() => {}
+            _ => {
+                report.alive += 1;
+                continue;
+            }
+        }
+        if !include_resumable && domain.has_resume_state() {
+            report.resumable += 1;
+        } else if domain.idle_for().is_some_and(|t| t < min_idle) {
+            report.recent += 1;
+        } else if domain.purge().unwrap_or(false) {
+            report.removed += 1;
+        }
+    }
+    report.orphan_files = remove_orphan_shm_files(min_idle, &pick);
+    report
+}
+
+/// Remove `/dev/shm/qg<12 hex>_…` files no run root under [`DOMAINS_ROOT`] claims (a root's
+/// prefix is `qg` and the top 48 bits of its key) and unchanged for `min_idle`; returns how
+/// many went. Without a root no node of that domain can exist, so nothing live uses them.
+fn remove_orphan_shm_files(min_idle: Duration, pick: &impl Fn(u64) -> bool) -> usize {
+    let claimed: std::collections::HashSet<String> = std::fs::read_dir(DOMAINS_ROOT)
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter_map(|e| {
+            let name = e.file_name().to_string_lossy().into_owned();
+            let key = u64::from_str_radix(&name, 16)
+                .ok()
+                .filter(|_| name.len() == 16)?;
+            Some(format!("qg{:012x}_", key >> 16))
+        })
+        .collect();
+    let Ok(dir) = std::fs::read_dir("/dev/shm") else {
+        return 0;
+    };
+    let mut removed = 0;
+    for e in dir.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        let Some(prefix) = name.get(..15) else {
+            continue;
+        };
+        let ours = prefix.starts_with("qg")
+            && prefix.ends_with('_')
+            && u64::from_str_radix(&prefix[2..14], 16).is_ok_and(pick);
+        let idle = e
+            .metadata()
+            .and_then(|m| m.modified())
+            .ok()
+            .and_then(|t| t.elapsed().ok())
+            .is_some_and(|t| t >= min_idle);
+        if ours && idle && !claimed.contains(prefix) && std::fs::remove_file(e.path()).is_ok() {
+            removed += 1;
+        }
+    }
+    removed
 }
 
 fn session_err(path: &std::path::Path, detail: impl core::fmt::Display) -> TransportError {
@@ -913,6 +1076,112 @@ mod tests {
         assert!(domain.remove_if_unused(true));
         assert_eq!(domain.shm_files(), Vec::<PathBuf>::new());
         assert!(!domain.root_dir().exists());
+    }
+
+    /// Set the modification time of `p` (a file or a directory) `by` into the past.
+    fn backdate(p: &std::path::Path, by: Duration) {
+        let f = std::fs::File::open(p).unwrap();
+        f.set_modified(std::time::SystemTime::now() - by).unwrap();
+    }
+
+    /// A domain whose one node has come and gone, as a finished process leaves it, with its
+    /// root directories backdated two hours.
+    fn idle_domain(tag: &str) -> RunDomain {
+        let domain = RunDomain::new(&format!("{tag}-{}", std::process::id())).unwrap();
+        drop(domain.node("learner").unwrap());
+        assert!(domain.root_dir().exists() && !domain.shm_files().is_empty());
+        for d in [domain.root_dir(), domain.root_dir().join("nodes")] {
+            backdate(&d, Duration::from_secs(7200));
+        }
+        domain
+    }
+
+    #[test]
+    fn purge_removes_every_trace_but_never_under_a_live_node() {
+        let domain = RunDomain::new(&format!("purge-{}", std::process::id())).unwrap();
+        let node = domain.node("learner").unwrap();
+        create_session_token(&domain).unwrap();
+        std::fs::write(domain.root_dir().join("actor-0.sampler"), "x").unwrap();
+        assert!(!domain.purge().unwrap(), "a live node keeps the domain");
+        assert!(domain.session_token_path().exists() && !domain.shm_files().is_empty());
+        drop(node);
+        assert!(domain.purge().unwrap());
+        assert_eq!(domain.shm_files(), Vec::<PathBuf>::new());
+        assert!(!domain.root_dir().exists());
+        assert!(
+            domain.purge().unwrap(),
+            "purging a purged domain is a no-op"
+        );
+    }
+
+    #[test]
+    fn the_sweep_removes_idle_domains_and_keeps_live_recent_and_resumable_ones() {
+        let hour = Duration::from_secs(3600);
+        let idle = idle_domain("sweep-idle");
+        let resumable = idle_domain("sweep-resumable");
+        std::fs::write(resumable.root_dir().join("actor-3.sampler"), "x").unwrap();
+        backdate(&resumable.root_dir(), Duration::from_secs(7200));
+        let live = idle_domain("sweep-live");
+        let _node = live.node("actor-0").unwrap();
+        backdate(&live.root_dir(), Duration::from_secs(7200));
+        backdate(&live.root_dir().join("nodes"), Duration::from_secs(7200));
+        let recent = RunDomain::new(&format!("sweep-recent-{}", std::process::id())).unwrap();
+        drop(recent.node("learner").unwrap());
+        // A node counter whose run root is gone, and one that is fresh.
+        let pid = u64::from(std::process::id());
+        let orphan = PathBuf::from(format!(
+            "/dev/shm/qg{:012x}_x.global_mgmt",
+            0xabc0_0000 + pid
+        ));
+        let fresh = PathBuf::from(format!(
+            "/dev/shm/qg{:012x}_x.global_mgmt",
+            0xabd0_0000 + pid
+        ));
+        std::fs::write(&orphan, [0u8; 16]).unwrap();
+        std::fs::write(&fresh, [0u8; 16]).unwrap();
+        backdate(&orphan, Duration::from_secs(7200));
+
+        let mine: Vec<u64> = [&idle, &resumable, &live, &recent]
+            .iter()
+            .map(|d| d.key() >> 16)
+            .chain([0xabc0_0000 + pid, 0xabd0_0000 + pid])
+            .collect();
+        let pick = |k: u64| mine.contains(&k);
+        let report = sweep_domains_where(hour, false, pick);
+        assert!(
+            !idle.root_dir().exists() && idle.shm_files().is_empty(),
+            "{report:?}"
+        );
+        assert!(
+            resumable.root_dir().join("actor-3.sampler").exists(),
+            "{report:?}"
+        );
+        assert!(
+            live.root_dir().exists() && !live.shm_files().is_empty(),
+            "{report:?}"
+        );
+        assert!(recent.root_dir().exists(), "{report:?}");
+        assert!(!orphan.exists() && fresh.exists(), "{report:?}");
+        let expected = SweepReport {
+            removed: 1,
+            alive: 1,
+            resumable: 1,
+            recent: 1,
+            orphan_files: 1,
+        };
+        assert_eq!(report, expected);
+
+        sweep_domains_where(hour, true, pick);
+        assert!(
+            !resumable.root_dir().exists(),
+            "--all takes resumable domains too"
+        );
+        assert!(live.root_dir().exists() && recent.root_dir().exists());
+        drop(_node);
+        for d in [live, recent] {
+            assert!(d.purge().unwrap());
+        }
+        std::fs::remove_file(&fresh).unwrap();
     }
 
     #[test]

@@ -44,17 +44,84 @@ pub fn repo_root() -> PathBuf {
         .to_path_buf()
 }
 
+/// A test's temporary directory: removed when dropped, but kept (its path printed) when the
+/// test is failing, so its logs, checkpoints and metrics stay for inspection.
+pub struct TestDir(PathBuf);
+
+impl std::ops::Deref for TestDir {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl AsRef<Path> for TestDir {
+    fn as_ref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl AsRef<std::ffi::OsStr> for TestDir {
+    fn as_ref(&self) -> &std::ffi::OsStr {
+        self.0.as_os_str()
+    }
+}
+
+impl Drop for TestDir {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            eprintln!("kept {} for inspection", self.0.display());
+        } else {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+}
+
 /// A fresh, empty temporary directory named after `tag` and this process.
-pub fn temp_dir(tag: &str) -> PathBuf {
+pub fn temp_dir(tag: &str) -> TestDir {
     let d = std::env::temp_dir().join(format!("quadgain-test-{tag}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).expect("the temp dir is writable");
-    d
+    TestDir(d)
+}
+
+/// A test's run id: when dropped — after the test's processes, if made before them — every
+/// trace of the run's iceoryx2 domain goes (crashed nodes' shared memory included), so tests
+/// that kill processes leave nothing in `/dev/shm` or `/tmp/quadgain`.
+pub struct TestRunId(String);
+
+impl std::ops::Deref for TestRunId {
+    type Target = str;
+    fn deref(&self) -> &str {
+        &self.0
+    }
+}
+
+impl AsRef<std::ffi::OsStr> for TestRunId {
+    fn as_ref(&self) -> &std::ffi::OsStr {
+        self.0.as_ref()
+    }
+}
+
+impl std::fmt::Display for TestRunId {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl Drop for TestRunId {
+    fn drop(&mut self) {
+        if let Ok(domain) = quadgain_protocol::transport::RunDomain::new(&self.0) {
+            // A launcher's grandchildren die with its process group but are reaped by init:
+            // give their nodes a moment to read as dead.
+            wait_until(Duration::from_secs(5), || domain.purge().unwrap_or(false));
+        }
+    }
 }
 
 /// A run id unique to this test process.
-pub fn run_id(tag: &str) -> String {
-    format!("t-{tag}-{}", std::process::id())
+pub fn run_id(tag: &str) -> TestRunId {
+    TestRunId(format!("t-{tag}-{}", std::process::id()))
 }
 
 /// A child process that is killed (SIGKILL, with its whole process group, so a launcher's

@@ -20,7 +20,8 @@ struct Args {
     /// Also write the report to FILE.
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Work directory for the runs [default: a fresh temporary directory].
+    /// Work directory for the runs, kept [default: a fresh temporary directory, removed after
+    /// a successful benchmark].
     #[arg(long)]
     work_dir: Option<PathBuf>,
     /// Updates per configuration of the scaling table, 1..=100.
@@ -870,7 +871,17 @@ fn main() -> Result<()> {
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()?;
-    let r = rt.block_on(report(&args, &work, &bin_dir))?;
+    let r = rt.block_on(report(&args, &work, &bin_dir));
+    if args.work_dir.is_none() {
+        // Its own scratch directory (the runs' checkpoints and logs): kept only on failure.
+        match &r {
+            Ok(_) => {
+                let _ = std::fs::remove_dir_all(&work);
+            }
+            Err(_) => eprintln!("kept {} for inspection", work.display()),
+        }
+    }
+    let r = r?;
     println!("{}", r.md);
     if let Some(out) = &args.out {
         std::fs::write(out, &r.md).with_context(|| format!("writing {}", out.display()))?;

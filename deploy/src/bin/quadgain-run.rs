@@ -3,11 +3,13 @@
 
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::time::Duration;
 
 use clap::Parser;
 use quadgain_deploy::launch::{ActorNice, LaunchConfig, LaunchError, launch};
 use quadgain_deploy::run_id::run_id_for_dir;
 use quadgain_learner::run_config::{Mode, RunConfig};
+use quadgain_protocol::transport::sweep_stale_domains;
 
 /// Train the paper's PPO gain scheduler with separate actor processes and evaluate it.
 #[derive(Debug, Parser)]
@@ -55,6 +57,16 @@ struct Args {
     /// and the two-thread update share the cores; 0 in sync mode].
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u8).range(0..=19))]
     actor_nice: Option<u8>,
+    /// Remove the iceoryx2 resources (`/dev/shm`, `/tmp/quadgain`) of every quadgain run on
+    /// this host that no process serves and that has not changed for a minute, then exit.
+    /// Runs that did not finish keep theirs for `--resume` unless `--all`.
+    #[arg(long, conflicts_with_all = ["resume", "run_dir", "config"])]
+    clean: bool,
+    /// With `--clean`: also remove unfinished runs' resume state (the session token and the
+    /// actors' sampler positions; their checkpoints stay and `--resume` still works, with
+    /// sampler streams restarted from the seed).
+    #[arg(long)]
+    all: bool,
     /// Directory of the quadgain binaries [default: this binary's directory].
     #[arg(long, hide = true)]
     bin_dir: Option<PathBuf>,
@@ -138,9 +150,40 @@ fn resolve(args: Args) -> anyhow::Result<LaunchConfig> {
     })
 }
 
+/// `--clean`: sweep the host's stale run domains and say what was done.
+fn clean(all: bool) -> ExitCode {
+    let r = sweep_stale_domains(Duration::from_secs(60), all);
+    eprintln!(
+        "quadgain: removed {} stale run domain(s) and {} orphaned shared-memory file(s); kept {} \
+         with a live process, {} changed in the last minute, {} unfinished (for --resume; \
+         --all removes them)",
+        r.removed, r.orphan_files, r.alive, r.recent, r.resumable
+    );
+    ExitCode::SUCCESS
+}
+
 fn main() -> ExitCode {
     quadgain_protocol::transport::owner_only_files();
-    let cfg = match resolve(Args::parse()) {
+    let args = Args::parse();
+    if args.clean {
+        return clean(args.all);
+    }
+    if args.all {
+        // Checked here, not with clap's `requires`: with `--config` given (run-local.sh adds
+        // one), clap 4 let `--all` through alone and a training run started.
+        eprintln!("error: --all is an option of --clean (deploy/run-local.sh --clean --all)");
+        return ExitCode::from(2);
+    }
+    // What crashed runs left (shared memory, empty node records) goes before a new run adds
+    // its own; only domains idle for 10 minutes with nothing to resume.
+    let swept = sweep_stale_domains(Duration::from_secs(600), false);
+    if swept.removed + swept.orphan_files > 0 {
+        eprintln!(
+            "quadgain: removed the leftovers of {} finished or crashed run(s) ({} orphaned file(s))",
+            swept.removed, swept.orphan_files
+        );
+    }
+    let cfg = match resolve(args) {
         Ok(c) => c,
         Err(e) => {
             eprintln!("error: {e:#}");

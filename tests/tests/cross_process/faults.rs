@@ -162,13 +162,9 @@ fn a_stopped_actor_is_dropped_within_3_s_and_rejoins_when_continued() {
          [ppo]\nn_steps = 512\nn_envs = 3\nn_epochs = 2\ntotal_timesteps = 2304000\n",
     )
     .unwrap();
-    let (mut learner, mut actors) = start_run(
-        &run_id("sigstop"),
-        &run,
-        &dir,
-        &["--config", cfg.to_str().unwrap()],
-        3,
-    );
+    let id = run_id("sigstop");
+    let (mut learner, mut actors) =
+        start_run(&id, &run, &dir, &["--config", cfg.to_str().unwrap()], 3);
     assert!(
         wait_until(Duration::from_secs(60), || metrics(&run).len() >= 3),
         "no updates: {}",
@@ -475,13 +471,9 @@ fn a_full_or_read_only_checkpoint_disk_warns_keeps_the_last_good_checkpoint_and_
     let _guard = Unmount(ckpts.clone());
     // One actor with one env: 180 updates of 512 steps.
     let cfg = fault_config(&dir, 60, "");
-    let (mut learner, mut actors) = start_run(
-        &run_id("disk-full"),
-        &run,
-        &dir,
-        &["--config", cfg.to_str().unwrap()],
-        1,
-    );
+    let id = run_id("disk-full");
+    let (mut learner, mut actors) =
+        start_run(&id, &run, &dir, &["--config", cfg.to_str().unwrap()], 1);
     let failures = |learner: &Proc| {
         learner
             .log()

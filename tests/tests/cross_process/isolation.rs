@@ -10,16 +10,17 @@ use crate::small_config;
 fn two_concurrent_runs_stay_apart() {
     let dir = temp_dir("two-runs");
     let cfg = small_config(&dir, 512, 1, 4, "sync");
+    // The ids outlive the processes: dropping one removes its run's domain.
+    let ids = ["a", "b"].map(|tag| run_id(&format!("iso-{tag}")));
     let mut learners = Vec::new();
     let mut actors = Vec::new();
-    for tag in ["a", "b"] {
-        let id = run_id(&format!("iso-{tag}"));
+    for (tag, id) in ["a", "b"].into_iter().zip(&ids) {
         let run = dir.join(tag);
         learners.push((
             run.clone(),
             Proc::spawn(
                 &format!("learner-{tag}"),
-                &mut learner_cmd(&id, &run, &["--config", cfg.to_str().unwrap()]),
+                &mut learner_cmd(id, &run, &["--config", cfg.to_str().unwrap()]),
                 &dir,
             ),
         ));
@@ -27,7 +28,7 @@ fn two_concurrent_runs_stay_apart() {
         // doubled sample count.
         actors.push(Proc::spawn(
             &format!("actor-{tag}"),
-            &mut actor_cmd(&id, &["--actor-id", "0"]),
+            &mut actor_cmd(id, &["--actor-id", "0"]),
             &dir,
         ));
     }

@@ -182,11 +182,10 @@ fn the_live_evaluator_follows_a_run_to_its_final_version_and_tensorboard_files_p
 #[test]
 fn a_follower_without_a_learner_gives_up_and_sigint_stops_one_that_waits() {
     let dir = temp_dir("live-none");
+    let id = run_id("live-none");
     let follow = |extra: &[&str]| {
         let mut c = Command::new(bin("quadgain-eval"));
-        c.args(["--follow", &run_id("live-none"), "--run-dir"])
-            .arg(&dir)
-            .args(extra);
+        c.args(["--follow", &id, "--run-dir"]).arg(&dir).args(extra);
         c
     };
     let (st, _, log) = run_with_timeout(

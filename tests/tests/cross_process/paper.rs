@@ -185,7 +185,7 @@ fn assert_every_fragment_trained(run: &std::path::Path, updates: u64) -> serde_j
 /// took, and the runs differed.)
 #[test]
 fn kills_at_the_same_training_points_give_bit_identical_sync_runs() {
-    let one = |tag: &str, hold_round_open: bool| -> std::path::PathBuf {
+    let one = |tag: &str, hold_round_open: bool| -> (TestDir, std::path::PathBuf) {
         let dir = temp_dir(tag);
         let run = dir.join("run");
         let cfg = dir.join("chaos.toml");
@@ -248,9 +248,9 @@ fn kills_at_the_same_training_points_give_bit_identical_sync_runs() {
             );
         }
         assert_every_fragment_trained(&run, 12);
-        run
+        (dir, run)
     };
-    let (a, b) = (one("chaos-repro-a", false), one("chaos-repro-b", true));
+    let ((_da, a), (_db, b)) = (one("chaos-repro-a", false), one("chaos-repro-b", true));
     assert!(
         std::fs::read(a.join("checkpoints/latest.ckpt")).unwrap()
             == std::fs::read(b.join("checkpoints/latest.ckpt")).unwrap(),

@@ -7,7 +7,8 @@ use quadgain_tests::*;
 
 use crate::small_config;
 
-fn short_run(tag: &str) -> (std::path::PathBuf, serde_json::Value) {
+/// A short run: its temporary directory (kept alive by the caller), run directory and summary.
+fn short_run(tag: &str) -> (TestDir, std::path::PathBuf, serde_json::Value) {
     let dir = temp_dir(tag);
     let run = dir.join("run");
     let cfg = small_config(&dir, 512, 3, 5, "sync");
@@ -29,12 +30,12 @@ fn short_run(tag: &str) -> (std::path::PathBuf, serde_json::Value) {
     expect_actors_exit_cleanly(&mut actors, Duration::from_secs(15));
     let summary: serde_json::Value =
         serde_json::from_str(out.trim()).expect("the learner prints its summary as JSON");
-    (run, summary)
+    (dir, run, summary)
 }
 
 #[test]
 fn a_short_run_with_three_actors_completes_and_its_policy_version_rises() {
-    let (run, summary) = short_run("short");
+    let (_dir, run, summary) = short_run("short");
     assert_eq!(summary["updates"], 5);
     assert_eq!(summary["env_steps"], 5 * 3 * 512);
     assert_eq!(summary["messages_rejected"], 0);
@@ -67,7 +68,7 @@ fn a_short_run_with_three_actors_completes_and_its_policy_version_rises() {
 /// selection.
 #[test]
 fn a_runs_checkpoint_is_selected_by_the_rule_on_its_scores_whatever_the_threads() {
-    let (run, _) = short_run("select");
+    let (_dir, run, _) = short_run("select");
     let select = |threads: &str| {
         let mut cmd = std::process::Command::new(bin("quadgain-select"));
         cmd.arg(&run).args([
@@ -123,8 +124,8 @@ fn a_runs_checkpoint_is_selected_by_the_rule_on_its_scores_whatever_the_threads(
 
 #[test]
 fn the_same_sync_run_twice_is_bit_identical() {
-    let (a, _) = short_run("repro-a");
-    let (b, _) = short_run("repro-b");
+    let (_da, a, _) = short_run("repro-a");
+    let (_db, b, _) = short_run("repro-b");
     let ca = std::fs::read(a.join("checkpoints/latest.ckpt")).unwrap();
     let cb = std::fs::read(b.join("checkpoints/latest.ckpt")).unwrap();
     assert!(
@@ -311,7 +312,7 @@ fn ctrl_c_leaves_a_resumable_checkpoint_and_resume_reaches_the_same_total() {
 fn bad_flags_and_config_values_name_the_key_and_the_allowed_range() {
     use std::process::Command;
     let dir = temp_dir("badcfg");
-    let cases: [(&[&str], &str, &str); 3] = [
+    let cases: [(&[&str], &str, &str); 4] = [
         (
             &["--envs-per-actor", "0"],
             "run.envs_per_actor = 0",
@@ -319,6 +320,7 @@ fn bad_flags_and_config_values_name_the_key_and_the_allowed_range() {
         ),
         (&["--actors", "65"], "run.actors = 65", "0..=64"),
         (&["--mode", "fast"], "fast", "sync, async"),
+        (&["--all"], "--all is an option", "--clean"),
     ];
     for (args, key, range) in cases {
         let out = Command::new(repo_root().join("deploy/run-local.sh"))

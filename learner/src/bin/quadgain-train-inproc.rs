@@ -87,7 +87,7 @@ fn main() -> Result<()> {
         "\n| seed | trajectory | baseline ISE | policy ISE | ΔISE | baseline ITSE | policy ITSE | ΔITSE |"
     );
     println!("|---|---|---|---|---|---|---|---|");
-    for (seed, _, report) in &rows {
+    for SeedRun { seed, report, .. } in &rows {
         for t in &report.trajectories {
             println!(
                 "| {seed} | {} | {:.4} | {:.4} | {:+.1} % | {:.4} | {:.4} | {:+.1} % |",
@@ -101,37 +101,53 @@ fn main() -> Result<()> {
             );
         }
     }
-    for (seed, wall, _) in &rows {
-        println!("seed {seed}: wall time {wall:.1} s");
+    for SeedRun { seed, wall_s, .. } in &rows {
+        println!("seed {seed}: wall time {wall_s:.1} s");
     }
     summarise(&rows);
     Ok(())
 }
 
-/// Pass rate of the paper's criterion (ISE and ITSE ≥ 40 % lower on every trajectory) and the
-/// mean and median change per trajectory over the seeds run.
-fn summarise(rows: &[(u64, f64, EvalReport)]) {
+/// One seed's training and evaluation.
+struct SeedRun {
+    seed: u64,
+    /// Training wall time, s.
+    wall_s: f64,
+    /// Mean episode reward of the last update's 100 most recent episodes (NaN if none ended).
+    final_reward: f64,
+    report: EvalReport,
+}
+
+/// Pass rate of the paper's criterion (ISE and ITSE ≥ 40 % lower on every trajectory) with its
+/// 95 % Wilson interval, the mean and median change per trajectory over the seeds run, and how
+/// well the final training reward predicts the evaluation (Pearson r with the mean ΔISE).
+fn summarise(rows: &[SeedRun]) {
     if rows.is_empty() {
         return;
     }
     let passing: Vec<u64> = rows
         .iter()
-        .filter(|(_, _, r)| {
-            r.trajectories
+        .filter(|r| {
+            r.report
+                .trajectories
                 .iter()
                 .all(|t| t.ise_change_pct <= -40.0 && t.itse_change_pct <= -40.0)
         })
-        .map(|(s, _, _)| *s)
+        .map(|r| r.seed)
         .collect();
+    let (lo, hi) = wilson_95(passing.len(), rows.len());
     println!(
-        "\n{} of {} seeds lower ISE and ITSE by >= 40 % on every trajectory (passing: {passing:?})",
+        "\n{} of {} seeds lower ISE and ITSE by >= 40 % on every trajectory (95 % Wilson interval \
+         {:.0}-{:.0} %; passing: {passing:?})",
         passing.len(),
-        rows.len()
+        rows.len(),
+        100.0 * lo,
+        100.0 * hi
     );
-    for (k, t0) in rows[0].2.trajectories.iter().enumerate() {
+    for (k, t0) in rows[0].report.trajectories.iter().enumerate() {
         let mut v: Vec<f64> = rows
             .iter()
-            .map(|(_, _, r)| r.trajectories[k].ise_change_pct)
+            .map(|r| r.report.trajectories[k].ise_change_pct)
             .collect();
         v.sort_by(f64::total_cmp);
         let mean = v.iter().sum::<f64>() / v.len() as f64;
@@ -143,9 +159,56 @@ fn summarise(rows: &[(u64, f64, EvalReport)]) {
             v[0]
         );
     }
+    let rewards: Vec<f64> = rows.iter().map(|r| r.final_reward).collect();
+    let mean_dise: Vec<f64> = rows
+        .iter()
+        .map(|r| {
+            let t = &r.report.trajectories;
+            t.iter().map(|t| t.ise_change_pct).sum::<f64>() / t.len() as f64
+        })
+        .collect();
+    if let Some(r) = pearson(&rewards, &mean_dise) {
+        println!(
+            "final training reward ({:.2} to {:.2}) vs mean ΔISE over the trajectories: Pearson r = {r:+.2}",
+            rewards.iter().copied().fold(f64::INFINITY, f64::min),
+            rewards.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+        );
+    }
 }
 
-fn train_seed(seed: u64, base: &PpoConfig, args: &Args) -> Result<(u64, f64, EvalReport)> {
+/// 95 % Wilson score interval of a proportion of `k` in `n` (z = 1.96).
+fn wilson_95(k: usize, n: usize) -> (f64, f64) {
+    if n == 0 {
+        return (0.0, 1.0);
+    }
+    let (z, n) = (1.96_f64, n as f64);
+    let p = k as f64 / n;
+    let centre = (p + z * z / (2.0 * n)) / (1.0 + z * z / n);
+    let half = z * (p * (1.0 - p) / n + z * z / (4.0 * n * n)).sqrt() / (1.0 + z * z / n);
+    (centre - half, centre + half)
+}
+
+/// Pearson correlation of `x` and `y`; `None` with fewer than 3 pairs, a non-finite value or
+/// no spread.
+fn pearson(x: &[f64], y: &[f64]) -> Option<f64> {
+    let n = x.len();
+    if n < 3 || y.len() != n || x.iter().chain(y).any(|v| !v.is_finite()) {
+        return None;
+    }
+    let (mx, my) = (
+        x.iter().sum::<f64>() / n as f64,
+        y.iter().sum::<f64>() / n as f64,
+    );
+    let (mut sxy, mut sxx, mut syy) = (0.0, 0.0, 0.0);
+    for (a, b) in x.iter().zip(y) {
+        sxy += (a - mx) * (b - my);
+        sxx += (a - mx) * (a - mx);
+        syy += (b - my) * (b - my);
+    }
+    (sxx > 0.0 && syy > 0.0).then(|| sxy / (sxx * syy).sqrt())
+}
+
+fn train_seed(seed: u64, base: &PpoConfig, args: &Args) -> Result<SeedRun> {
     let config = PpoConfig {
         seed,
         ..base.clone()
@@ -159,9 +222,11 @@ fn train_seed(seed: u64, base: &PpoConfig, args: &Args) -> Result<(u64, f64, Eva
         1
     });
     let mut log_lines = String::new();
+    let mut final_reward = f64::NAN;
     trainer.run(|log| {
         log_lines.push_str(&serde_json::to_string(log).unwrap_or_default());
         log_lines.push('\n');
+        final_reward = log.ep_rew_mean.unwrap_or(f64::NAN);
         if args.quiet {
             return;
         }
@@ -221,5 +286,42 @@ fn train_seed(seed: u64, base: &PpoConfig, args: &Args) -> Result<(u64, f64, Eva
         total.timeouts,
         ckpt_path.display()
     );
-    Ok((seed, wall, report))
+    Ok(SeedRun {
+        seed,
+        wall_s: wall,
+        final_reward,
+        report,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_wilson_interval_matches_hand_worked_values() {
+        // 62 of 100: centre (0.62 + 0.019208) / 1.038416 = 0.615561, half-width
+        // 1.96 * sqrt(0.002356 + 0.00009604) / 1.038416 = 1.96 * 0.049518 / 1.038416 = 0.093465.
+        let (lo, hi) = wilson_95(62, 100);
+        assert!(
+            (lo - 0.522096).abs() < 1e-5 && (hi - 0.709026).abs() < 1e-5,
+            "{lo} {hi}"
+        );
+        // 0 of 10: [0, 3.8416 / 13.8416 = 0.277540].
+        let (lo, hi) = wilson_95(0, 10);
+        assert!(
+            lo.abs() < 1e-12 && (hi - 0.277540).abs() < 1e-5,
+            "{lo} {hi}"
+        );
+    }
+
+    #[test]
+    fn pearson_matches_a_hand_worked_example() {
+        // x = 1, 2, 3; y = 2, 4, 7: sxy = 5, sxx = 2, syy = 38/3, r = 5 / sqrt(76/3).
+        let r = pearson(&[1.0, 2.0, 3.0], &[2.0, 4.0, 7.0]).unwrap();
+        assert!((r - 5.0 / (76.0_f64 / 3.0).sqrt()).abs() < 1e-12, "{r}");
+        assert!((pearson(&[1.0, 2.0, 3.0], &[3.0, 2.0, 1.0]).unwrap() + 1.0).abs() < 1e-12);
+        assert_eq!(pearson(&[1.0, 1.0, 1.0], &[1.0, 2.0, 3.0]), None);
+        assert_eq!(pearson(&[1.0, f64::NAN, 3.0], &[1.0, 2.0, 3.0]), None);
+    }
 }

@@ -128,7 +128,7 @@ impl RunDomain {
     /// in [`DOMAINS_ROOT`], not ids).
     fn of_key(key: u64) -> Result<Self, TransportError> {
         let mut config = Config::default();
-        let prefix = format!("qg{:012x}_", key >> 16);
+        let prefix = shm_prefix_of(key);
         config.global.prefix = FileName::new(prefix.as_bytes()).map_err(ipc_err("prefix"))?;
         // Short root: Unix socket paths are limited to 108 bytes.
         let root = format!("{DOMAINS_ROOT}/{key:016x}/");
@@ -185,7 +185,7 @@ impl RunDomain {
 
     /// The prefix of the run's files in `/dev/shm`.
     pub fn shm_prefix(&self) -> String {
-        format!("qg{:012x}_", self.key >> 16)
+        shm_prefix_of(self.key)
     }
 
     /// The run's files in `/dev/shm` (shared-memory segments, the node counter).
@@ -408,13 +408,7 @@ fn sweep_domains_where(
         return report;
     };
     for e in dir.flatten() {
-        let name = e.file_name();
-        let name = name.to_string_lossy();
-        let Some(key) = (name.len() == 16)
-            .then(|| u64::from_str_radix(&name, 16).ok())
-            .flatten()
-            .filter(|k| pick(k >> 16))
-        else {
+        let Some(key) = root_key(&e.file_name().to_string_lossy()).filter(|k| pick(k >> 16)) else {
             continue;
         };
         let Ok(domain) = RunDomain::of_key(key) else {
@@ -439,6 +433,18 @@ fn sweep_domains_where(
     report
 }
 
+/// The `/dev/shm` prefix of run key `key`: `qg`, the top 48 bits in hex, `_`.
+fn shm_prefix_of(key: u64) -> String {
+    format!("qg{:012x}_", key >> 16)
+}
+
+/// The run key a root directory's name (16 hex digits) stands for.
+fn root_key(name: &str) -> Option<u64> {
+    (name.len() == 16)
+        .then(|| u64::from_str_radix(name, 16).ok())
+        .flatten()
+}
+
 /// Remove `/dev/shm/qg<12 hex>_…` files no run root under [`DOMAINS_ROOT`] claims (a root's
 /// prefix is `qg` and the top 48 bits of its key) and unchanged for `min_idle`; returns how
 /// many went. Without a root no node of that domain can exist, so nothing live uses them.
@@ -447,13 +453,8 @@ fn remove_orphan_shm_files(min_idle: Duration, pick: &impl Fn(u64) -> bool) -> u
         .into_iter()
         .flatten()
         .flatten()
-        .filter_map(|e| {
-            let name = e.file_name().to_string_lossy().into_owned();
-            let key = u64::from_str_radix(&name, 16)
-                .ok()
-                .filter(|_| name.len() == 16)?;
-            Some(format!("qg{:012x}_", key >> 16))
-        })
+        .filter_map(|e| root_key(&e.file_name().to_string_lossy()))
+        .map(shm_prefix_of)
         .collect();
     let Ok(dir) = std::fs::read_dir("/dev/shm") else {
         return 0;

@@ -7,6 +7,7 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use clap::Parser;
 use quadgain_actor::{EvalReport, QuadParams, evaluate};
+use quadgain_learner::run_config::RunConfig;
 use quadgain_learner::{InprocTrainer, PolicyController, PpoConfig};
 use quadgain_protocol::checkpoint::Checkpoint;
 
@@ -22,7 +23,12 @@ struct Args {
     /// Override SPEC's 240 000 environment steps.
     #[arg(long)]
     total_timesteps: Option<u64>,
-    /// A JSON `PpoConfig` (missing fields take SPEC defaults); `--seeds` overrides its seed.
+    /// Override the learning rate (SPEC: 3e-4), after `--config`.
+    #[arg(long)]
+    learning_rate: Option<f64>,
+    /// A run config (`.toml`, as deploy/run-local.sh takes: its `[ppo]` table; its `[env]`
+    /// must be the paper's) or a JSON `PpoConfig`; missing keys take SPEC defaults, and
+    /// `--seeds` overrides the seed.
     #[arg(long)]
     config: Option<PathBuf>,
     /// Print only the final table.
@@ -36,6 +42,17 @@ struct Args {
 fn main() -> Result<()> {
     let args = Args::parse();
     let mut base = match &args.config {
+        Some(p) if p.extension().is_some_and(|e| e == "toml") => {
+            let run = RunConfig::load(p)?;
+            if run.env != quadgain_actor::EnvConfig::default() {
+                anyhow::bail!(
+                    "{}: [env] must be the paper's (ideal plant, paper task and reward): the \
+                     in-process loop trains and evaluates SPEC 1 only",
+                    p.display()
+                );
+            }
+            run.ppo
+        }
         Some(p) => serde_json::from_str::<PpoConfig>(
             &std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
         )
@@ -44,6 +61,9 @@ fn main() -> Result<()> {
     };
     if let Some(t) = args.total_timesteps {
         base.total_timesteps = t;
+    }
+    if let Some(lr) = args.learning_rate {
+        base.learning_rate = lr;
     }
     std::fs::create_dir_all(&args.out_dir)
         .with_context(|| format!("creating {}", args.out_dir.display()))?;

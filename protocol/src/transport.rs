@@ -174,9 +174,7 @@ impl RunDomain {
         if let Ok(dir) = std::fs::read_dir(self.root_dir()) {
             for e in dir.flatten() {
                 let name = e.file_name().to_string_lossy().into_owned();
-                if name.starts_with("actor-")
-                    && (name.ends_with(".sampler") || name.ends_with(".sampler.tmp"))
-                {
+                if is_sampler_file(name.strip_suffix(".tmp").unwrap_or(&name)) {
                     let _ = std::fs::remove_file(e.path());
                 }
             }
@@ -299,13 +297,11 @@ impl RunDomain {
     /// Whether the root directory holds state a `--resume` continues from: the session token
     /// (left by a run that did not finish) or an actor's sampler position.
     fn has_resume_state(&self) -> bool {
-        std::fs::read_dir(self.root_dir()).is_ok_and(|dir| {
-            dir.flatten().any(|e| {
-                let name = e.file_name();
-                let name = name.to_string_lossy();
-                name == "session.token" || name.ends_with(".sampler")
+        self.session_token_path().exists()
+            || std::fs::read_dir(self.root_dir()).is_ok_and(|dir| {
+                dir.flatten()
+                    .any(|e| is_sampler_file(&e.file_name().to_string_lossy()))
             })
-        })
     }
 
     /// Time since the root directory or its `nodes/` changed (a node came or went), if known.
@@ -431,6 +427,11 @@ fn sweep_domains_where(
     }
     report.orphan_files = remove_orphan_shm_files(min_idle, &pick);
     report
+}
+
+/// Whether `name` is an actor's stored sampler position in a run root (`actor-<id>.sampler`).
+fn is_sampler_file(name: &str) -> bool {
+    name.starts_with("actor-") && name.ends_with(".sampler")
 }
 
 /// The `/dev/shm` prefix of run key `key`: `qg`, the top 48 bits in hex, `_`.

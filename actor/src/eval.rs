@@ -131,6 +131,37 @@ pub struct EvalReport {
     pub safety: Option<Safety>,
 }
 
+/// The paper's learning criterion: the policy lowers ISE **and** ITSE by at least this much on
+/// every evaluation trajectory, % of the baseline.
+pub const PAPER_REDUCTION_PCT: f64 = 40.0;
+
+impl EvalReport {
+    /// The least improvement over the trajectories: the largest of their ISE and ITSE changes,
+    /// % (−57.1 means every ISE and ITSE is at least 57.1 % below the baseline's). NaN with no
+    /// trajectory, or if any change is NaN.
+    pub fn worst_change_pct(&self) -> f64 {
+        if self.trajectories.is_empty() {
+            return f64::NAN;
+        }
+        self.trajectories
+            .iter()
+            .flat_map(|t| [t.ise_change_pct, t.itse_change_pct])
+            .fold(f64::NEG_INFINITY, |w, c| {
+                if w.is_nan() || c.is_nan() {
+                    f64::NAN
+                } else {
+                    w.max(c)
+                }
+            })
+    }
+
+    /// Whether the report meets the paper's criterion ([`PAPER_REDUCTION_PCT`] on every
+    /// trajectory, ISE and ITSE).
+    pub fn meets_paper_criterion(&self) -> bool {
+        self.worst_change_pct() <= -PAPER_REDUCTION_PCT
+    }
+}
+
 /// A controller's safety envelope (SPEC 5.1): on how many of the setpoint steps it diverges.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Safety {
@@ -350,6 +381,45 @@ pub fn is_safe(ctrl: &mut dyn Controller, params: &QuadParams) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn report_with(changes: &[(f64, f64)]) -> EvalReport {
+        EvalReport {
+            controller: "policy".into(),
+            trajectories: changes
+                .iter()
+                .map(|&(ise, itse)| TrajectoryScore {
+                    name: "t".into(),
+                    steps: 1,
+                    ise: 1.0,
+                    itse: 1.0,
+                    baseline_ise: 1.0,
+                    baseline_itse: 1.0,
+                    ise_change_pct: ise,
+                    itse_change_pct: itse,
+                    trace: None,
+                })
+                .collect(),
+            safety: None,
+        }
+    }
+
+    #[test]
+    fn the_paper_criterion_judges_the_worst_ise_or_itse_change() {
+        // Seed 1 of the paper run: waypoints −39.1 / −40.1 % misses, the rest pass.
+        let seed1 = report_with(&[(-39.1, -40.1), (-43.7, -43.6), (-53.0, -52.8)]);
+        assert_eq!(seed1.worst_change_pct(), -39.1);
+        assert!(!seed1.meets_paper_criterion());
+        // The ITSE alone can fail it, and exactly −40 % passes.
+        let itse = report_with(&[(-57.1, -39.9), (-59.6, -61.5)]);
+        assert_eq!(itse.worst_change_pct(), -39.9);
+        assert!(!itse.meets_paper_criterion());
+        assert!(report_with(&[(-40.0, -40.0), (-66.8, -68.3)]).meets_paper_criterion());
+        // Nothing to judge, or a NaN, never passes.
+        assert!(report_with(&[]).worst_change_pct().is_nan());
+        assert!(!report_with(&[]).meets_paper_criterion());
+        assert!(!report_with(&[(-50.0, f64::NAN), (-60.0, -60.0)]).meets_paper_criterion());
+        assert!(!report_with(&[(f64::NAN, -50.0)]).meets_paper_criterion());
+    }
 
     #[test]
     fn baseline_against_itself_changes_nothing() {

@@ -37,8 +37,8 @@ pub mod wind;
 pub use dynamics::{DT_S, State, Thrusts};
 pub use env::{EpisodeSetup, Outcome, QuadEnv, RewardMode, StepResult, TaskFamily};
 pub use eval::{
-    Controller, ControllerChoice, EvalReport, Safety, StaticGains, Trace, TrajectoryScore,
-    evaluate, safety, safety_divergences,
+    Controller, ControllerChoice, EvalReport, PAPER_REDUCTION_PCT, Safety, StaticGains, Trace,
+    TrajectoryScore, evaluate, safety, safety_divergences,
 };
 pub use gains::{GainError, Gains};
 pub use params::{GainRange, GainRanges, QuadParams};

@@ -5,7 +5,8 @@
 //! [`config`] (hyperparameters), [`init`] (orthogonal init), [`rollout_buffer`] and [`gae`]
 //! (samples and advantages), [`loss`] and [`backward`] (the loss and its hand-written
 //! gradient), [`adam`], [`ppo`] (the update), [`stats`] (episode counters), [`assemble`]
-//! (fragments into a rollout buffer), [`inproc`] (a single-process training loop), and the
+//! (fragments into a rollout buffer), [`inproc`] (a single-process training loop),
+//! [`seed_study`] (many seeds trained side by side and judged together), and the
 //! learner process: [`run_config`] and [`service`], which also writes [`tensorboard`] event files.
 
 pub mod adam;
@@ -22,6 +23,7 @@ pub mod lr_schedule;
 
 pub mod ppo;
 pub mod rollout_buffer;
+pub mod seed_study;
 pub mod stats;
 pub mod synthetic;
 pub mod tensorboard;

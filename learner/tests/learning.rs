@@ -10,40 +10,35 @@
 //! AVX-512 / AVX2 / SSE at run time) rounds differently and draws another trajectory — which is
 //! why the second test judges ten seeds together.
 
-use quadgain_actor::{EvalReport, QuadParams, evaluate};
-use quadgain_learner::{InprocTrainer, PolicyController, PpoConfig};
+use quadgain_actor::PAPER_REDUCTION_PCT;
+use quadgain_learner::PpoConfig;
+use quadgain_learner::seed_study::{for_each_seed, summarise, train_and_evaluate};
 
 #[test]
 fn seed_0_lowers_ise_and_itse_by_40_percent_on_every_trajectory() {
-    let mut trainer = InprocTrainer::new(PpoConfig {
+    let mut last = None;
+    let config = PpoConfig {
         seed: 0,
         ..PpoConfig::default()
-    })
-    .expect("SPEC defaults are valid");
-    let mut last = None;
-    trainer.run(|log| last = Some(*log));
+    };
+    let (trainer, result) =
+        train_and_evaluate(config, 2, |log| last = Some(*log)).expect("SPEC defaults are valid");
     let last = last.expect("40 updates ran");
     assert_eq!(last.update, 40);
     assert_eq!(trainer.env_steps(), 245_760);
 
-    let total = trainer.stats().total();
     assert_eq!(
-        (total.deviations, total.timeouts),
+        (result.deviations, result.timeouts),
         (0, 0),
         "training left the envelope"
     );
-    assert!(
-        total.successes > 1000,
-        "{} successful episodes",
-        total.successes
-    );
+    let successes = trainer.stats().total().successes;
+    assert!(successes > 1000, "{successes} successful episodes");
     let (ev, std) = (last.train.explained_variance, last.train.std);
     assert!(ev > 0.95, "final explained variance {ev}");
     assert!((0.8..0.98).contains(&std), "final policy std {std}");
 
-    let mut ctrl = PolicyController::new(trainer.ppo().params().to_vec())
-        .expect("the learner holds a full parameter vector");
-    let report = evaluate(&mut ctrl, &QuadParams::default(), false);
+    let report = &result.report;
     assert_eq!(report.trajectories.len(), 3);
     for t in &report.trajectories {
         println!(
@@ -57,31 +52,11 @@ fn seed_0_lowers_ise_and_itse_by_40_percent_on_every_trajectory() {
             t.itse_change_pct
         );
     }
-    for t in &report.trajectories {
-        assert!(
-            t.ise_change_pct <= -40.0 && t.itse_change_pct <= -40.0,
-            "{}: ΔISE {:.1} %, ΔITSE {:.1} % (need ≤ −40 %)",
-            t.name,
-            t.ise_change_pct,
-            t.itse_change_pct
-        );
-    }
-}
-
-/// Train `seed` with SPEC's settings on one thread; the episode outcomes and the evaluation.
-fn train_and_evaluate(seed: u64) -> (u32, u32, EvalReport) {
-    let mut trainer = InprocTrainer::new(PpoConfig {
-        seed,
-        ..PpoConfig::default()
-    })
-    .expect("SPEC defaults are valid");
-    trainer.set_threads(1);
-    trainer.run(|_| {});
-    let total = trainer.stats().total();
-    let mut ctrl = PolicyController::new(trainer.ppo().params().to_vec())
-        .expect("the learner holds a full parameter vector");
-    let report = evaluate(&mut ctrl, &QuadParams::default(), false);
-    (total.deviations, total.timeouts, report)
+    assert!(
+        report.meets_paper_criterion(),
+        "worst ΔISE or ΔITSE {:.1} % (need ≤ −{PAPER_REDUCTION_PCT} % on every trajectory)",
+        report.worst_change_pct()
+    );
 }
 
 /// Seeds 0–9 judged together, so that the test guards the distribution of results rather than
@@ -100,55 +75,39 @@ fn train_and_evaluate(seed: u64) -> (u32, u32, EvalReport) {
 #[test]
 fn ten_seeds_lower_ise_and_itse_by_30_percent_on_average() {
     let seeds: Vec<u64> = (0..10).collect();
-    let results = std::sync::Mutex::new(Vec::new());
-    std::thread::scope(|scope| {
-        for worker in 0..2 {
-            let (seeds, results) = (&seeds, &results);
-            scope.spawn(move || {
-                for &seed in seeds.iter().skip(worker).step_by(2) {
-                    let r = train_and_evaluate(seed);
-                    results
-                        .lock()
-                        .expect("no worker panics while holding the lock")
-                        .push((seed, r));
-                }
-            });
-        }
+    let rows = for_each_seed(&seeds, 2, |seed| {
+        let config = PpoConfig {
+            seed,
+            ..PpoConfig::default()
+        };
+        train_and_evaluate(config, 1, |_| {})
+            .expect("SPEC defaults are valid")
+            .1
     });
-    let mut results = results.into_inner().expect("both workers finished");
-    results.sort_by_key(|(seed, _)| *seed);
-    assert_eq!(results.len(), 10);
-    let (mut ise, mut itse, mut n, mut passing) = (0.0, 0.0, 0.0, 0);
-    for (seed, (deviations, timeouts, report)) in &results {
-        assert_eq!(
-            (*deviations, *timeouts),
-            (0, 0),
-            "seed {seed}: training left the envelope"
-        );
-        let t = &report.trajectories;
+    assert_eq!(rows.len(), 10);
+    for r in &rows {
+        let t = &r.report.trajectories;
         println!(
-            "seed {seed}: ΔISE {:+.1} / {:+.1} / {:+.1} %",
-            t[0].ise_change_pct, t[1].ise_change_pct, t[2].ise_change_pct
+            "seed {}: ΔISE {:+.1} / {:+.1} / {:+.1} %, {} deviations, {} time-outs",
+            r.seed,
+            t[0].ise_change_pct,
+            t[1].ise_change_pct,
+            t[2].ise_change_pct,
+            r.deviations,
+            r.timeouts
         );
-        for t in t {
-            ise += t.ise_change_pct;
-            itse += t.itse_change_pct;
-            n += 1.0;
-        }
-        if t.iter()
-            .all(|t| t.ise_change_pct <= -40.0 && t.itse_change_pct <= -40.0)
-        {
-            passing += 1;
-        }
     }
-    let (ise, itse) = (ise / n, itse / n);
-    println!("mean ΔISE {ise:+.1} %, mean ΔITSE {itse:+.1} %, {passing} of 10 pass");
+    let s = summarise(&rows);
+    print!("{s}");
+    assert_eq!(s.failed_training_episodes, 0, "training left the envelope");
+    let (ise, itse) = (s.mean_ise_change_pct, s.mean_itse_change_pct);
     assert!(
         ise <= -30.0 && itse <= -30.0,
         "mean ΔISE {ise:.1} %, mean ΔITSE {itse:.1} % (need ≤ −30 %)"
     );
     assert!(
-        passing >= 2,
-        "{passing} of 10 seeds meet the 40 % criterion (need ≥ 2)"
+        s.passing.len() >= 2,
+        "{} of 10 seeds meet the 40 % criterion (need ≥ 2)",
+        s.passing.len()
     );
 }

@@ -10,6 +10,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use clap::Parser;
+use quadgain_actor::{EvalReport, PAPER_REDUCTION_PCT};
 use quadgain_deploy::launch::{ActorNice, LaunchConfig, launch};
 use quadgain_learner::run_config::{Mode, RunConfig};
 
@@ -197,7 +198,7 @@ struct Outcome {
     summary: serde_json::Value,
     /// metrics.jsonl, one value per update.
     metrics: Vec<serde_json::Value>,
-    eval: Option<serde_json::Value>,
+    eval: Option<EvalReport>,
     procs: BTreeMap<i32, Proc>,
 }
 
@@ -273,7 +274,10 @@ async fn run_with(
             .status()
             .context("running quadgain-eval")?;
         anyhow::ensure!(status.success(), "quadgain-eval failed: {status}");
-        Some(read("eval.json")?)
+        Some(
+            serde_json::from_value::<EvalReport>(read("eval.json")?)
+                .context("parsing eval.json")?,
+        )
     } else {
         None
     };
@@ -329,22 +333,6 @@ fn steady_rate(o: &Outcome) -> f64 {
 }
 
 /// The smallest ΔISE reduction over the trajectories, % (positive = better than baseline).
-fn worst_reduction(e: &Option<serde_json::Value>) -> f64 {
-    e.as_ref()
-        .and_then(|e| e["trajectories"].as_array())
-        .map(|ts| {
-            ts.iter()
-                .flat_map(|t| {
-                    [
-                        -t["ise_change_pct"].as_f64().unwrap_or(f64::NAN),
-                        -t["itse_change_pct"].as_f64().unwrap_or(f64::NAN),
-                    ]
-                })
-                .fold(f64::INFINITY, f64::min)
-        })
-        .unwrap_or(f64::NAN)
-}
-
 fn met(ok: bool) -> &'static str {
     if ok { "met" } else { "**missed**" }
 }
@@ -377,19 +365,15 @@ fn breakdown_rows(s: &serde_json::Value) -> String {
     t
 }
 
-fn eval_cell(e: &Option<serde_json::Value>) -> String {
+fn eval_cell(e: &Option<EvalReport>) -> String {
     let Some(e) = e else {
         return "—".into();
     };
-    e["trajectories"]
-        .as_array()
-        .map(|ts| {
-            ts.iter()
-                .map(|t| format!("{:.1}", t["ise_change_pct"].as_f64().unwrap_or(f64::NAN)))
-                .collect::<Vec<_>>()
-                .join(" / ")
-        })
-        .unwrap_or_default()
+    e.trajectories
+        .iter()
+        .map(|t| format!("{:.1}", t.ise_change_pct))
+        .collect::<Vec<_>>()
+        .join(" / ")
 }
 
 /// `ppo.n_envs = n·k` environments of `n` actors, `steps` steps per env in total.
@@ -489,9 +473,12 @@ async fn report(args: &Args, work: &Path, bin_dir: &Path) -> Result<Report> {
         b_wait(asy),
         b_wait(sync),
         met(asy.train_s < sync.train_s),
-        worst_reduction(&asy.eval),
-        worst_reduction(&sync.eval),
-        met(worst_reduction(&asy.eval) >= 40.0)
+        -worst_change(&asy.eval),
+        -worst_change(&sync.eval),
+        met(asy
+            .eval
+            .as_ref()
+            .is_some_and(EvalReport::meets_paper_criterion))
     );
     let ipc = sync.summary["breakdown"]["ipc_share_pct"]
         .as_f64()
@@ -663,16 +650,10 @@ fn median(mut xs: Vec<f64>) -> f64 {
 /// The sync paper run without and with `--live-eval`, alternated `pairs` times in this run, so
 /// both see the same machine: training wall times, their ratio, and what the follower scored.
 /// Worst ΔISE / ΔITSE (the largest, i.e. least negative, % change over the trajectories).
-fn worst_change(e: &Option<serde_json::Value>) -> f64 {
-    e.as_ref()
-        .and_then(|e| e["trajectories"].as_array().cloned())
-        .map(|ts| {
-            ts.iter()
-                .flat_map(|t| [&t["ise_change_pct"], &t["itse_change_pct"]])
-                .filter_map(|v| v.as_f64())
-                .fold(f64::NEG_INFINITY, f64::max)
-        })
-        .unwrap_or(f64::NAN)
+/// The least improvement of a run's evaluation ([`EvalReport::worst_change_pct`]); NaN if it
+/// was not evaluated.
+fn worst_change(e: &Option<EvalReport>) -> f64 {
+    e.as_ref().map_or(f64::NAN, EvalReport::worst_change_pct)
 }
 
 /// Seeds 0..n of the paper run, sync and async alternated, each evaluated.
@@ -701,7 +682,7 @@ async fn learning_seeds(n: u64, work: &Path, bin_dir: &Path) -> Result<String> {
         }
         md += &format!("| {seed} | {} |\n", cells.join(" | "));
     }
-    let met = |v: &[f64]| v.iter().filter(|&&w| w <= -40.0).count();
+    let met = |v: &[f64]| v.iter().filter(|&&w| w <= -PAPER_REDUCTION_PCT).count();
     md += &format!(
         "\nSeeds meeting −40 % on every trajectory: sync {} of {n}, async {} of {n}; median worst: \
          sync {:.1} %, async {:.1} %.\n",

@@ -13,6 +13,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 use quadgain_actor::{EvalReport, QuadParams, evaluate};
+use serde::Serialize;
 
 use crate::PolicyController;
 use crate::config::{ConfigError, PpoConfig};
@@ -27,7 +28,7 @@ pub const SB3_ISE_CHANGE_PCT: [[f64; 3]; 3] = [
 ];
 
 /// One seed's training and evaluation.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Serialize)]
 pub struct SeedResult {
     /// The seed trained.
     pub seed: u64,
@@ -104,7 +105,7 @@ pub fn train_and_evaluate(
 }
 
 /// ΔISE over the seeds on one trajectory, %.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct TrajectorySpread {
     /// The trajectory's name.
     pub name: String,
@@ -123,7 +124,7 @@ pub struct TrajectorySpread {
 /// (−53.9 %), and the fraction whose nine ΔISE are all at least as good as SB3's worst
 /// (−45.2 %). A small fraction (say < 1 %) would say the implementation learns worse than SB3;
 /// a fraction of 10–50 % says SB3's reported seeds are an ordinary draw.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Sb3Typicality {
     /// Sets of three seeds compared: C(n, 3).
     pub triples: u64,
@@ -133,8 +134,8 @@ pub struct Sb3Typicality {
     pub all_as_good: f64,
 }
 
-/// What a study's seeds say together.
-#[derive(Debug, Clone, PartialEq)]
+/// What a study's seeds say together (serialised: `study.json`'s `summary`; NaN as `null`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct StudySummary {
     /// Seeds in the study.
     pub seeds: usize,

@@ -9,7 +9,7 @@ use clap::Parser;
 use quadgain_learner::PpoConfig;
 use quadgain_learner::run_config::RunConfig;
 use quadgain_learner::seed_study::{SeedResult, for_each_seed, summarise, train_and_evaluate};
-use quadgain_protocol::checkpoint::Checkpoint;
+use quadgain_protocol::checkpoint::{Checkpoint, write_atomically};
 
 #[derive(Debug, Parser)]
 #[command(about = "In-process PPO training on the SPEC task, evaluation table and checkpoints")]
@@ -17,7 +17,8 @@ struct Args {
     /// Seeds to train, comma-separated.
     #[arg(long, value_delimiter = ',', default_value = "0,1,2")]
     seeds: Vec<u64>,
-    /// Directory for `seed<N>.ckpt` and `seed<N>.log.jsonl`.
+    /// Directory for `seed<N>.ckpt`, `seed<N>.log.jsonl` and `study.json` (the configuration,
+    /// every seed's evaluation and the summary).
     #[arg(long, default_value = "runs/inproc")]
     out_dir: PathBuf,
     /// Override SPEC's 240 000 environment steps.
@@ -107,9 +108,17 @@ fn main() -> Result<()> {
     for SeedResult { seed, wall_s, .. } in &rows {
         println!("seed {seed}: wall time {wall_s:.1} s");
     }
+    let summary = summarise(&rows);
     if !rows.is_empty() {
-        print!("\n{}", summarise(&rows));
+        print!("\n{summary}");
     }
+    // The whole study for scripts: the configuration, every seed's outcome and the summary.
+    let study = serde_json::json!({ "config": base, "seeds": rows, "summary": summary });
+    let path = args.out_dir.join("study.json");
+    let mut bytes = serde_json::to_vec_pretty(&study).context("serialising the study")?;
+    bytes.push(b'\n');
+    write_atomically(&path, &bytes).with_context(|| format!("writing {}", path.display()))?;
+    println!("study: {}", path.display());
     Ok(())
 }
 

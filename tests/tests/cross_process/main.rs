@@ -1,12 +1,14 @@
 //! Cross-process tests: the real `quadgain-learner`, `quadgain-actor`, `quadgain-eval` and
-//! `run-local.sh` binaries talking over real iceoryx2 services. Every child is killed when its
-//! test ends, and every wait has a watchdog: a test fails, it never hangs.
+//! `run-local.sh` binaries talking over real iceoryx2 services, and the seed-study binary's
+//! files checked by the eval job. Every child is killed when its test ends, and every wait has
+//! a watchdog: a test fails, it never hangs.
 
 mod faults;
 mod isolation;
 mod live;
 mod paper;
 mod runs;
+mod study;
 mod validation;
 
 use std::path::{Path, PathBuf};

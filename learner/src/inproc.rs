@@ -79,9 +79,15 @@ impl InprocTrainer {
         params: QuadParams,
         task: Task,
     ) -> Result<Self, ConfigError> {
-        let ppo = Ppo::new(config)?;
+        Ok(Self::from_ppo(Ppo::new(config)?, params, task))
+    }
+
+    /// A run that starts from `ppo` as it stands (e.g. [`Ppo::from_checkpoint`]) with fresh
+    /// environments and samplers, seeded from its config as [`InprocTrainer::with_env`] seeds
+    /// them; the step count starts at 0.
+    pub fn from_ppo(ppo: Ppo, params: QuadParams, task: Task) -> Self {
         let c = ppo.config().clone();
-        Ok(Self {
+        Self {
             rollouts: (0..c.n_envs)
                 .map(|e| {
                     let mut r = Rollout::new(1, params, task, c.seed, e as u32);
@@ -104,7 +110,7 @@ impl InprocTrainer {
             rollout_s: 0.0,
             update_s: 0.0,
             ppo,
-        })
+        }
     }
 
     /// Use `threads` cores (1 or 2) for each PPO update; results are identical either way.
@@ -215,6 +221,30 @@ impl InprocTrainer {
 mod tests {
     use super::*;
     use crate::loss::{LossCoefs, LossWorkspace, Minibatch};
+
+    #[test]
+    fn a_trainer_from_a_fresh_learners_checkpoint_trains_like_a_fresh_trainer() {
+        let config = PpoConfig {
+            n_steps: 256,
+            n_epochs: 2,
+            ..PpoConfig::default()
+        };
+        let mut fresh = InprocTrainer::new(config.clone()).expect("valid config");
+        let ckpt = Ppo::new(config).expect("valid config").checkpoint(0);
+        // Through bincode too, as a checkpoint on disk would be.
+        let origin = std::path::Path::new("in-memory");
+        let bytes = ckpt.to_bytes(origin).expect("a checkpoint encodes");
+        let ckpt = quadgain_protocol::checkpoint::Checkpoint::from_bytes(&bytes, origin)
+            .expect("a checkpoint reads back");
+        let ppo = Ppo::from_checkpoint(&ckpt).expect("a fresh checkpoint resumes");
+        let mut resumed = InprocTrainer::from_ppo(ppo, QuadParams::default(), Task::training());
+        for _ in 0..2 {
+            fresh.train_step();
+            resumed.train_step();
+        }
+        assert_eq!(fresh.ppo().params(), resumed.ppo().params());
+        assert_eq!(fresh.env_steps(), resumed.env_steps());
+    }
 
     #[test]
     fn stored_log_probs_and_values_match_the_loss_at_unchanged_params() {

@@ -8,7 +8,11 @@
 //! `quadgain-train-inproc --quiet --seeds $(seq -s, 0 99)`). Runs are bit-for-bit
 //! deterministic on one machine; a CPU with other SIMD kernels (matrixmultiply picks
 //! AVX-512 / AVX2 / SSE at run time) rounds differently and draws another trajectory — which is
-//! why the second test judges ten seeds together.
+//! why the second test judges ten seeds together. How much that matters, measured by moving one
+//! initial weight by one ulp (`cargo run --release -p quadgain-learner --example
+//! rounding_lottery -- 0 20`): 17 of 20 such variants of seed 0 still pass, so on such a CPU
+//! the seed-0 test would fail about one time in seven; for the ten-seed test such a CPU draws
+//! ten seeds afresh, and each of the ten blocks of ten in seeds 0–99 clears its bounds.
 
 use quadgain_actor::PAPER_REDUCTION_PCT;
 use quadgain_learner::PpoConfig;

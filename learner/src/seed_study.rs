@@ -12,7 +12,7 @@ use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
-use quadgain_actor::{EvalReport, QuadParams, evaluate};
+use quadgain_actor::{EvalReport, PAPER_REDUCTION_PCT, QuadParams, evaluate};
 use serde::Serialize;
 
 use crate::PolicyController;
@@ -117,6 +117,8 @@ pub struct TrajectorySpread {
     pub worst: f64,
     /// Smallest (best) ΔISE.
     pub best: f64,
+    /// Mean ΔITSE.
+    pub mean_itse: f64,
 }
 
 /// How typical SPEC 4's three SB3 seeds are of a study's seeds, over every set of three of
@@ -145,6 +147,10 @@ pub struct StudySummary {
     pub pass_rate_95: (f64, f64),
     /// Per trajectory, in the table order.
     pub trajectories: Vec<TrajectorySpread>,
+    /// The paper's criterion on the means over the seeds (SPEC 4's convention for SB3's ΔITSE):
+    /// mean ΔISE and mean ΔITSE at least [`PAPER_REDUCTION_PCT`] below the baseline on every
+    /// trajectory.
+    pub mean_meets_paper_criterion: bool,
     /// Mean ΔISE over seeds and trajectories, %.
     pub mean_ise_change_pct: f64,
     /// Mean ΔITSE over seeds and trajectories, %.
@@ -168,7 +174,7 @@ pub fn summarise(rows: &[SeedResult]) -> StudySummary {
         .map(|r| r.seed)
         .collect();
     let n_traj = rows.first().map_or(0, |r| r.report.trajectories.len());
-    let trajectories = (0..n_traj)
+    let trajectories: Vec<TrajectorySpread> = (0..n_traj)
         .map(|k| {
             let mut v: Vec<f64> = rows
                 .iter()
@@ -181,9 +187,19 @@ pub fn summarise(rows: &[SeedResult]) -> StudySummary {
                 median: v[v.len() / 2],
                 worst: v[v.len() - 1],
                 best: v[0],
+                mean_itse: mean(
+                    &rows
+                        .iter()
+                        .map(|r| r.report.trajectories[k].itse_change_pct)
+                        .collect::<Vec<_>>(),
+                ),
             }
         })
         .collect();
+    let mean_meets_paper_criterion = !trajectories.is_empty()
+        && trajectories
+            .iter()
+            .all(|t| t.mean <= -PAPER_REDUCTION_PCT && t.mean_itse <= -PAPER_REDUCTION_PCT);
     let all = |f: fn(&quadgain_actor::TrajectoryScore) -> f64| {
         mean(
             &rows
@@ -210,6 +226,7 @@ pub fn summarise(rows: &[SeedResult]) -> StudySummary {
         pass_rate_95: wilson_95(passing.len(), rows.len()),
         passing,
         trajectories,
+        mean_meets_paper_criterion,
         mean_ise_change_pct: all(|t| t.ise_change_pct),
         mean_itse_change_pct: all(|t| t.itse_change_pct),
         failed_training_episodes: rows.iter().map(|r| r.deviations + r.timeouts).sum(),
@@ -279,10 +296,20 @@ impl fmt::Display for StudySummary {
         for t in &self.trajectories {
             writeln!(
                 f,
-                "{:<13} ΔISE mean {:+.1} %, median {:+.1} %, worst {:+.1} %, best {:+.1} %",
-                t.name, t.mean, t.median, t.worst, t.best
+                "{:<13} ΔISE mean {:+.1} %, median {:+.1} %, worst {:+.1} %, best {:+.1} %; ΔITSE \
+                 mean {:+.1} %",
+                t.name, t.mean, t.median, t.worst, t.best, t.mean_itse
             )?;
         }
+        writeln!(
+            f,
+            "the means over the seeds {} ISE and ITSE by >= 40 % on every trajectory",
+            if self.mean_meets_paper_criterion {
+                "lower"
+            } else {
+                "do not lower"
+            }
+        )?;
         writeln!(
             f,
             "mean over seeds and trajectories: ΔISE {:+.1} %, ΔITSE {:+.1} %; training episodes \
@@ -404,6 +431,9 @@ mod tests {
             (w.mean, w.median, w.worst, w.best),
             (-51.0, -44.0, -40.0, -70.0)
         );
+        assert_eq!(w.mean_itse, -52.0);
+        // Means per trajectory: waypoints and circle −55, figure_eight −51: all ≤ −40.
+        assert!(s.mean_meets_paper_criterion);
         // Mean over 12 values: (−210 − 150 − 164 − 120) / 12 = −53.667; ITSE 1 point lower.
         assert!((s.mean_ise_change_pct + 644.0 / 12.0).abs() < 1e-12);
         assert!((s.mean_itse_change_pct + 656.0 / 12.0).abs() < 1e-12);
@@ -416,6 +446,17 @@ mod tests {
         assert_eq!((sb3.mean_as_good, sb3.all_as_good), (0.5, 0.0));
         let text = s.to_string();
         assert!(text.starts_with("4 of 4 seeds"), "{text}");
+        assert!(text.contains("the means over the seeds lower"), "{text}");
+        // Seed d's waypoints at +20 puts the waypoints mean at exactly −40 (ITSE −41): still
+        // met; at +24, −39: not.
+        let mut moved = rows.clone();
+        moved[3].report.trajectories[0].ise_change_pct = 20.0;
+        moved[3].report.trajectories[0].itse_change_pct = 19.0;
+        assert!(summarise(&moved).mean_meets_paper_criterion);
+        moved[3].report.trajectories[0].ise_change_pct = 24.0;
+        let s = summarise(&moved);
+        assert!(!s.mean_meets_paper_criterion);
+        assert!(s.to_string().contains("do not lower"));
         assert!(text.contains("50.0 % have a mean ΔISE as good"), "{text}");
     }
 
@@ -448,6 +489,7 @@ mod tests {
         let s = summarise(&[]);
         assert_eq!((s.seeds, s.passing.len(), s.trajectories.len()), (0, 0, 0));
         assert_eq!((s.reward_vs_ise_r, s.sb3), (None, None));
+        assert!(!s.mean_meets_paper_criterion);
     }
 
     #[test]

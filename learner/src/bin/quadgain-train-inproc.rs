@@ -66,15 +66,21 @@ fn main() -> Result<()> {
     if let Some(lr) = args.learning_rate {
         base.learning_rate = lr;
     }
-    std::fs::create_dir_all(&args.out_dir)
-        .with_context(|| format!("creating {}", args.out_dir.display()))?;
-
+    // Every flag is checked before anything is written or trained.
+    base.validate()?;
+    // A seed given twice would train twice and count twice in the study's statistics.
+    let mut seen = std::collections::BTreeSet::new();
+    if let Some(dup) = args.seeds.iter().find(|&&s| !seen.insert(s)) {
+        anyhow::bail!("--seeds: seed {dup} is given twice (each seed may appear once)");
+    }
     let jobs = args
         .jobs
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     if !(1..=64).contains(&jobs) {
         anyhow::bail!("--jobs {jobs} is out of range: allowed 1..=64");
     }
+    std::fs::create_dir_all(&args.out_dir)
+        .with_context(|| format!("creating {}", args.out_dir.display()))?;
     // One seed at a time: give its updates both cores (results do not depend on it).
     let threads = if jobs == 1 || args.seeds.len() == 1 {
         2

@@ -91,8 +91,10 @@ fn bad_study_flags_name_the_flag_and_the_allowed_range() {
     let dir = temp_dir("study-bad");
     let real = dir.join("real.toml");
     std::fs::write(&real, "[env]\nplant = \"real\"\n").expect("temp dir is writable");
-    let cases: [(&[&str], &str, &str); 2] = [
+    let cases: [(&[&str], &str, &str); 4] = [
+        (&["--learning-rate=-1"], "learning_rate = -1", "(0, 1)"),
         (&["--jobs", "0"], "--jobs 0", "1..=64"),
+        (&["--seeds", "4,1,4"], "seed 4 is given twice", "once"),
         (
             &["--config", real.to_str().unwrap()],
             "real.toml",
@@ -111,9 +113,6 @@ fn bad_study_flags_name_the_flag_and_the_allowed_range() {
         );
         assert!(!st.success(), "{args:?} was accepted: {stdout}");
         assert!(log.contains(what) && log.contains(why), "{args:?}: {log}");
-        assert!(
-            !dir.join("never").join("study.json").exists(),
-            "{args:?}: nothing is trained"
-        );
+        assert!(!dir.join("never").exists(), "{args:?}: nothing is written");
     }
 }

@@ -51,7 +51,7 @@ fn main() -> Result<()> {
     };
     let start = Ppo::new(config.clone())?.checkpoint(0);
 
-    // Variant 0 is the seed as is; variant k moves policy.w1[k - 1] up by one ulp.
+    // Variant 0 is the seed as is; variant k moves policy.w1[k - 1] one ulp away from zero.
     let jobs = std::thread::available_parallelism().map_or(1, |n| n.get());
     let ids: Vec<u64> = (0..=variants as u64).collect();
     let runs = for_each_seed(&ids, jobs, |k| -> Result<(Option<f32>, EvalReport)> {

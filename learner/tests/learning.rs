@@ -6,13 +6,15 @@
 //! it never saw, so the outcome varies a lot with the seed: over seeds 0–99, 62 meet the 40 %
 //! criterion on all three trajectories (seed 0: −57.1 / −59.6 / −66.8 % ISE;
 //! `quadgain-train-inproc --quiet --seeds $(seq -s, 0 99)`). Runs are bit-for-bit
-//! deterministic on one machine; a CPU with other SIMD kernels (matrixmultiply picks
-//! AVX-512 / AVX2 / SSE at run time) rounds differently and draws another trajectory — which is
-//! why the second test judges ten seeds together. How much that matters, measured by moving one
-//! initial weight by one ulp (`cargo run --release -p quadgain-learner --example
+//! deterministic on one machine and on any x86-64 CPU with FMA (matrixmultiply's AVX2+FMA and
+//! AVX-512 kernels give identical tables over seeds 0–99: `deploy/kernels.sh`); a CPU without
+//! FMA rounds differently and draws another trajectory (seed 0 there: −64.1 % worst) — which
+//! is why the second test judges ten seeds together. How much one rounding matters, measured by
+//! moving one initial weight by one ulp (`cargo run --release -p quadgain-learner --example
 //! rounding_lottery -- 0 20`): 17 of 20 such variants of seed 0 still pass, so on such a CPU
-//! the seed-0 test would fail about one time in seven; for the ten-seed test such a CPU draws
-//! ten seeds afresh, and each of the ten blocks of ten in seeds 0–99 clears its bounds.
+//! the seed-0 test would fail about one time in seven. The ten-seed test holds on both: seeds
+//! 0–9 give −47.4 % / −48.4 % with 7 passing on the AVX kernel, and each of the ten blocks of
+//! ten in seeds 0–99 clears its bounds on either kernel.
 
 use quadgain_actor::PAPER_REDUCTION_PCT;
 use quadgain_learner::PpoConfig;

@@ -1,0 +1,50 @@
+#!/usr/bin/env bash
+# Does the learning result depend on the CPU's SIMD? The PPO update's matrix products go through
+# matrixmultiply, which picks its kernel at run time (AVX-512, AVX2+FMA, AVX, SSE2). This builds
+# quadgain-train-inproc three times -- the kernel this CPU picks, and matrixmultiply restricted
+# to AVX2+FMA and to AVX (no FMA) through its build-time MMTEST_FEATURE switch, as on CPUs that
+# have no more -- trains the same seeds with each and compares the tables byte for byte.
+#
+#   deploy/kernels.sh [SEEDS]     (comma-separated; default 0,1,2; e.g. "$(seq -s, 0 99)")
+#
+# Each restricted build has its own target directory (target/kernel-<features>, ~2 min to build
+# the first time). A kernel the CPU lacks is skipped with a note (matrixmultiply falls back).
+set -euo pipefail
+root="$(cd "$(dirname "$0")/.." && pwd)"
+seeds="${1:-0,1,2}"
+work="$(mktemp -d "${TMPDIR:-/tmp}/quadgain-kernels-XXXXXX")"
+trap 'rm -rf "$work"' EXIT
+
+study() { # name binary
+  "$2" --quiet --seeds "$seeds" --out-dir "$work/$1" >"$work/$1.out"
+  grep '^| [0-9]' "$work/$1.out" >"$work/$1.table"
+  grep -E '^[0-9]+ of [0-9]+ seeds' "$work/$1.out" | sed "s/^/$1: /"
+}
+
+has() { grep -qw "$1" /proc/cpuinfo; }
+if has avx512f; then native="AVX-512"
+elif has fma && has avx2; then native="AVX2+FMA"
+elif has avx; then native="AVX"
+else native="SSE2"; fi
+echo "native: this CPU's best kernel is $native"
+cargo build --release --quiet --manifest-path "$root/Cargo.toml" -p quadgain-learner \
+  --bin quadgain-train-inproc >&2
+study native "$root/target/release/quadgain-train-inproc"
+for features in fma,avx2 avx; do
+  for f in ${features//,/ }; do
+    if ! has "$f"; then
+      echo "$features: skipped, this CPU has no $f"
+      continue 2
+    fi
+  done
+  MMTEST_FEATURE="$features" CARGO_TARGET_DIR="$root/target/kernel-${features/,/-}" \
+    cargo build --release --quiet --manifest-path "$root/Cargo.toml" -p quadgain-learner \
+    --bin quadgain-train-inproc >&2
+  study "$features" "$root/target/kernel-${features/,/-}/release/quadgain-train-inproc"
+  if cmp -s "$work/native.table" "$work/$features.table"; then
+    echo "$features: bit-identical to the native kernel on seeds $seeds"
+  else
+    echo "$features: differs from the native kernel; the rows that differ (native, then $features):"
+    diff "$work/native.table" "$work/$features.table" | grep '^[<>]' | head -18 || true
+  fi
+done

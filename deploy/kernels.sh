@@ -15,10 +15,12 @@ seeds="${1:-0,1,2}"
 work="$(mktemp -d "${TMPDIR:-/tmp}/quadgain-kernels-XXXXXX")"
 trap 'rm -rf "$work"' EXIT
 
-study() { # name binary
+study() { # name binary: train, keep the table and the passing seeds, print the summary lines
   "$2" --quiet --seeds "$seeds" --out-dir "$work/$1" >"$work/$1.out"
   grep '^| [0-9]' "$work/$1.out" >"$work/$1.table"
-  grep -E '^[0-9]+ of [0-9]+ seeds' "$work/$1.out" | sed "s/^/$1: /"
+  grep -E '^[0-9]+ of [0-9]+ seeds' "$work/$1.out" | sed 's/; passing: .*/)/' | sed "s/^/$1: /"
+  grep '^mean over seeds' "$work/$1.out" | sed "s/^/$1: /"
+  grep -oE 'passing: \[[0-9, ]*\]' "$work/$1.out" | grep -oE '[0-9]+' | LC_ALL=C sort >"$work/$1.passing"
 }
 
 has() { grep -qw "$1" /proc/cpuinfo; }
@@ -41,10 +43,16 @@ for features in fma,avx2 avx; do
     cargo build --release --quiet --manifest-path "$root/Cargo.toml" -p quadgain-learner \
     --bin quadgain-train-inproc >&2
   study "$features" "$root/target/kernel-${features/,/-}/release/quadgain-train-inproc"
+  n="$(grep -c '^| [0-9]* | waypoints' "$work/native.table")"
   if cmp -s "$work/native.table" "$work/$features.table"; then
-    echo "$features: bit-identical to the native kernel on seeds $seeds"
+    echo "$features: bit-identical to the native kernel on all $n seeds"
   else
     echo "$features: differs from the native kernel; the rows that differ (native, then $features):"
     diff "$work/native.table" "$work/$features.table" | grep '^[<>]' | head -18 || true
+    a="$(wc -l <"$work/native.passing")"
+    b="$(wc -l <"$work/$features.passing")"
+    both="$(LC_ALL=C comm -12 "$work/native.passing" "$work/$features.passing" | wc -l)"
+    awk -v f="$features" -v n="$n" -v a="$a" -v b="$b" -v c="$both" 'BEGIN {
+      printf "%s: %d seeds pass on both kernels (%d and %d pass on each; %.1f expected on both if the kernels drew independently)\n", f, c, a, b, a * b / n }'
   fi
 done

@@ -13,8 +13,9 @@
 //! moving one initial weight by one ulp (`cargo run --release -p quadgain-learner --example
 //! rounding_lottery -- 0 20`): 17 of 20 such variants of seed 0 still pass, so on such a CPU
 //! the seed-0 test would fail about one time in seven. The ten-seed test holds on both: seeds
-//! 0–9 give −47.4 % / −48.4 % with 7 passing on the AVX kernel, and each of the ten blocks of
-//! ten in seeds 0–99 clears its bounds on either kernel.
+//! 0–9 give −47.4 % / −48.4 % with 7 passing on the AVX kernel (`deploy/kernels.sh
+//! "$(seq -s, 0 9)"`), and each of the ten blocks of ten in seeds 0–99 clears its bounds on
+//! either kernel (the same command for 10–19 … 90–99).
 
 use quadgain_actor::PAPER_REDUCTION_PCT;
 use quadgain_learner::PpoConfig;

@@ -173,7 +173,13 @@ pub fn summarise(rows: &[SeedResult]) -> StudySummary {
         .filter(|r| r.report.meets_paper_criterion())
         .map(|r| r.seed)
         .collect();
-    let n_traj = rows.first().map_or(0, |r| r.report.trajectories.len());
+    // Every report holds evaluate's three trajectories; a shorter one limits the spread (no
+    // panic on a hand-made row).
+    let n_traj = rows
+        .iter()
+        .map(|r| r.report.trajectories.len())
+        .min()
+        .unwrap_or(0);
     let trajectories: Vec<TrajectorySpread> = (0..n_traj)
         .map(|k| {
             let mut v: Vec<f64> = rows
@@ -490,6 +496,13 @@ mod tests {
         assert_eq!((s.seeds, s.passing.len(), s.trajectories.len()), (0, 0, 0));
         assert_eq!((s.reward_vs_ise_r, s.sb3), (None, None));
         assert!(!s.mean_meets_paper_criterion);
+        // A report with fewer trajectories limits the spread instead of panicking.
+        let mut short = row(1, [-50.0, -50.0, -50.0], 1.0);
+        short.report.trajectories.pop();
+        let s = summarise(&[row(0, [-60.0, -60.0, -60.0], 1.0), short]);
+        assert_eq!(s.trajectories.len(), 2);
+        assert_eq!(s.trajectories[1].mean, -55.0);
+        assert_eq!(s.sb3, None);
     }
 
     #[test]

@@ -643,39 +643,30 @@ impl Learner {
     }
 
     /// Drop pending fragments that updates since their receipt made too old (async: more than
-    /// one version behind; sync: any older version) and count them.
+    /// one version behind; sync: any older version), the members' and the orphans', and count them.
     fn drop_stale(&mut self) {
         let current = self.ppo.policy_version();
         let max_lag = match self.opts.config.run.mode {
             Mode::Sync => 0,
             Mode::Async => 1,
         };
-        for m in self.roster.values_mut() {
-            let before = m.pending.len();
-            let pool = &mut self.pool;
-            m.pending.retain_mut(|f| {
-                let keep = f.header.msg.policy_version + max_lag >= current;
-                if !keep {
-                    pool.push(std::mem::take(&mut f.records));
-                }
-                keep
-            });
-            self.fragments_stale += (before - m.pending.len()) as u64;
-            self.fragments_dropped += (before - m.pending.len()) as u64;
-        }
-        let stale: Vec<u32> = self
-            .orphans
-            .iter()
-            .filter(|(_, f)| f.header.msg.policy_version + max_lag < current)
-            .map(|(&id, _)| id)
-            .collect();
-        for id in stale {
-            if let Some(f) = self.orphans.remove(&id) {
-                self.fragments_stale += 1;
-                self.fragments_dropped += 1;
-                self.pool.push(f.records);
+        // Keeps a fragment that is fresh enough; hands a stale one's records back to the pool.
+        let pool = &mut self.pool;
+        let mut dropped = 0u64;
+        let mut sift = |f: &mut Fragment| {
+            let keep = f.header.msg.policy_version + max_lag >= current;
+            if !keep {
+                pool.push(std::mem::take(&mut f.records));
+                dropped += 1;
             }
+            keep
+        };
+        for m in self.roster.values_mut() {
+            m.pending.retain_mut(&mut sift);
         }
+        self.orphans.retain(|_, f| sift(f));
+        self.fragments_stale += dropped;
+        self.fragments_dropped += dropped;
     }
 
     fn roster_envs(&self) -> usize {

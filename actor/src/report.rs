@@ -609,7 +609,7 @@ pub fn write_report(run_dir: &Path, options: &ReportOptions) -> Result<Vec<PathB
     // report is flown on it, so the table's rows (and eval.json's policy row, flown by the
     // launcher on the same plant) compare like with like.
     let env = run_env(run_dir)?;
-    let plant = match &env {
+    let params = match &env {
         Some(env) => env
             .resolve()
             .map_err(|e| ReportError::Config(format!("config.toml: {e}")))?,
@@ -625,7 +625,7 @@ pub fn write_report(run_dir: &Path, options: &ReportOptions) -> Result<Vec<PathB
     let mut flights = Vec::new();
     for (u, colour) in [(early, ORANGE), (late, BLUE)] {
         if ckpt(u).exists() {
-            flights.push((u, colour, fly_step(&ckpt(u), &plant)?));
+            flights.push((u, colour, fly_step(&ckpt(u), &params)?));
         } else {
             notes.push(format!(
                 "no checkpoint of update {u} ({}); its flight is not drawn",
@@ -703,7 +703,6 @@ pub fn write_report(run_dir: &Path, options: &ReportOptions) -> Result<Vec<PathB
 
     // The evaluation: baseline, tuned static gains and the final policy on the three
     // trajectories (Fig. 5, Fig. 6 and the table), on the run's plant.
-    let params = plant;
     let mut scored = vec![score(
         "baseline",
         BLUE,
@@ -814,7 +813,7 @@ pub fn write_report(run_dir: &Path, options: &ReportOptions) -> Result<Vec<PathB
         run_dir,
         &out,
         env.as_ref(),
-        plant,
+        params,
         policy_params.as_deref(),
         options,
     )? {

@@ -147,16 +147,16 @@ fn sampler_line(seed: u64, pos: &SamplerPosition) -> String {
     line
 }
 
-/// The position in a stored line, if it is for this seed and number of environments. A line
-/// of the format before the episode seeds were stored (`k` word positions only) gives a
-/// position without them.
-fn parse_sampler(text: &str, seed: u64, n_envs: usize) -> Option<SamplerPosition> {
+/// The run seed and position of a stored line, if it is well formed. A line of the format
+/// before the episode seeds were stored (`k` word positions only) gives a position without
+/// them.
+fn parse_sampler_line(text: &str) -> Option<(u64, SamplerPosition)> {
     let mut it = text.split_whitespace();
-    let s: u64 = it.next()?.parse().ok()?;
+    let seed: u64 = it.next()?.parse().ok()?;
     let k: usize = it.next()?.parse().ok()?;
     let env_steps: u64 = it.next()?.parse().ok()?;
     let rest: Vec<&str> = it.collect();
-    if s != seed || k != n_envs || !(rest.len() == k || rest.len() == 2 * k) {
+    if !(rest.len() == k || rest.len() == 2 * k) {
         return None;
     }
     let word_pos: Vec<u128> = rest[..k]
@@ -167,11 +167,28 @@ fn parse_sampler(text: &str, seed: u64, n_envs: usize) -> Option<SamplerPosition
         .iter()
         .map(|w| w.parse().ok())
         .collect::<Option<_>>()?;
-    Some(SamplerPosition {
+    let pos = SamplerPosition {
         env_steps,
         word_pos,
         next_episode_seed,
-    })
+    };
+    Some((seed, pos))
+}
+
+/// The position in a stored line, if it is well formed and for this seed and number of
+/// environments.
+fn parse_sampler(text: &str, seed: u64, n_envs: usize) -> Option<SamplerPosition> {
+    parse_sampler_line(text)
+        .and_then(|(s, pos)| (s == seed && pos.word_pos.len() == n_envs).then_some(pos))
+}
+
+/// Environment steps actor `id` had taken at its last delivered fragment, from the sampler
+/// position it stores after every delivery (`None` before its first delivery, once the run
+/// removed the file, or if the line is not well formed). For tools that follow a run's
+/// progress from outside.
+pub fn stored_env_steps(domain: &RunDomain, id: u32) -> Option<u64> {
+    let text = std::fs::read_to_string(sampler_file(domain, id)).ok()?;
+    parse_sampler_line(&text).map(|(_, pos)| pos.env_steps)
 }
 
 /// Store the sampler position ([`sampler_line`]) owner-only and atomically: a crash of this
@@ -631,6 +648,8 @@ mod tests {
         let line = sampler_line(9, &pos);
         assert_eq!(line, format!("9 2 6144 3 {} 17 {}", u128::MAX, u64::MAX));
         assert_eq!(parse_sampler(&line, 9, 2), Some(pos.clone()));
+        // Read without knowing the seed (stored_env_steps): the seed comes with the position.
+        assert_eq!(parse_sampler_line(&line), Some((9, pos.clone())));
         // The format before the episode seeds: word positions only.
         let old = parse_sampler("9 2 6144 3 4", 9, 2).expect("the old format still loads");
         assert_eq!((old.word_pos, old.next_episode_seed), (vec![3, 4], vec![]));

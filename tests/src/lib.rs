@@ -391,10 +391,8 @@ pub fn find_pids(needles: &[&str]) -> Vec<u32> {
 /// (`None` before its first delivery or once the run removed the file).
 pub fn actor_delivered_steps(run_id: &str, actor: u32) -> Option<u64> {
     let domain = quadgain_protocol::transport::RunDomain::new(run_id).ok()?;
-    let path = quadgain_actor::service::sampler_file(&domain, actor);
-    // `seed n_envs env_steps word_pos…`; written by rename, so never torn.
-    let text = std::fs::read_to_string(path).ok()?;
-    text.split_whitespace().nth(2)?.parse().ok()
+    // Written by rename, so never torn.
+    quadgain_actor::service::stored_env_steps(&domain, actor)
 }
 
 /// Whether process `pid` is alive (not gone, not a zombie: a zombie's cmdline is empty).

@@ -332,7 +332,7 @@ fn steady_rate(o: &Outcome) -> f64 {
     }
 }
 
-/// The smallest ΔISE reduction over the trajectories, % (positive = better than baseline).
+/// A target's verdict cell.
 fn met(ok: bool) -> &'static str {
     if ok { "met" } else { "**missed**" }
 }
@@ -647,9 +647,6 @@ fn median(mut xs: Vec<f64>) -> f64 {
     }
 }
 
-/// The sync paper run without and with `--live-eval`, alternated `pairs` times in this run, so
-/// both see the same machine: training wall times, their ratio, and what the follower scored.
-/// Worst ΔISE / ΔITSE (the largest, i.e. least negative, % change over the trajectories).
 /// The least improvement of a run's evaluation ([`EvalReport::worst_change_pct`]); NaN if it
 /// was not evaluated.
 fn worst_change(e: &Option<EvalReport>) -> f64 {
@@ -695,7 +692,9 @@ async fn learning_seeds(n: u64, work: &Path, bin_dir: &Path) -> Result<String> {
 }
 
 /// The live evaluator's section of the report, and the ratio of the median training times
-/// with / without it.
+/// with / without it: the sync paper run without and with `--live-eval`, alternated `pairs`
+/// times in this run, so both see the same machine (training wall times, their ratio, and
+/// what the follower scored).
 async fn live_eval_overhead(pairs: usize, work: &Path, bin_dir: &Path) -> Result<(String, f64)> {
     let (mut off, mut on) = (Vec::new(), Vec::new());
     let (mut scored, mut skipped, mut versions) = (Vec::new(), Vec::new(), 0u64);

@@ -9,24 +9,10 @@
 //! checks it against a fresh trainer before it reports anything.
 
 use anyhow::{Context, Result, bail};
-use quadgain_actor::{EvalReport, PAPER_REDUCTION_PCT, QuadParams, Task};
-use quadgain_learner::seed_study::{for_each_seed, train_and_evaluate};
-use quadgain_learner::{InprocTrainer, Ppo, PpoConfig};
+use quadgain_actor::{EvalReport, PAPER_REDUCTION_PCT};
+use quadgain_learner::seed_study::{for_each_seed, train_and_evaluate, train_and_evaluate_from};
+use quadgain_learner::{Ppo, PpoConfig};
 use quadgain_protocol::layout::LAYOUT;
-
-/// Trains from `ppo` to the step budget on one core and evaluates the final parameters.
-fn train_from(ppo: Ppo) -> Result<EvalReport> {
-    let mut trainer = InprocTrainer::from_ppo(ppo, QuadParams::default(), Task::training());
-    trainer.set_threads(1);
-    trainer.run(|_| {});
-    let mut ctrl = quadgain_learner::PolicyController::new(trainer.ppo().params().to_vec())
-        .context("the learner holds a full parameter vector")?;
-    Ok(quadgain_actor::evaluate(
-        &mut ctrl,
-        &QuadParams::default(),
-        false,
-    ))
-}
 
 fn main() -> Result<()> {
     let mut args = std::env::args().skip(1);
@@ -61,7 +47,8 @@ fn main() -> Result<()> {
             *p = f32::from_bits(p.to_bits() + 1);
             *p
         });
-        Ok((moved, train_from(Ppo::from_checkpoint(&ckpt)?)?))
+        let ppo = Ppo::from_checkpoint(&ckpt)?;
+        Ok((moved, train_and_evaluate_from(ppo, 1, |_| {}).1.report))
     })
     .into_iter()
     .collect::<Result<Vec<_>>>()?;

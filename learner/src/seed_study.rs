@@ -12,12 +12,13 @@ use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
-use quadgain_actor::{EvalReport, PAPER_REDUCTION_PCT, QuadParams, evaluate};
+use quadgain_actor::{EvalReport, PAPER_REDUCTION_PCT, QuadParams, Task, evaluate};
 use serde::Serialize;
 
 use crate::PolicyController;
 use crate::config::{ConfigError, PpoConfig};
 use crate::inproc::{InprocTrainer, UpdateLog};
+use crate::ppo::Ppo;
 
 /// SPEC 4: Stable-Baselines3's ΔISE, %, for seeds 0, 1, 2 (rows) on waypoints, circle and
 /// figure_eight (columns).
@@ -77,11 +78,25 @@ pub fn for_each_seed<R: Send>(seeds: &[u64], jobs: usize, f: impl Fn(u64) -> R +
 pub fn train_and_evaluate(
     config: PpoConfig,
     threads: usize,
-    mut on_update: impl FnMut(&UpdateLog),
+    on_update: impl FnMut(&UpdateLog),
 ) -> Result<(InprocTrainer, SeedResult), ConfigError> {
-    let seed = config.seed;
+    Ok(train_and_evaluate_from(
+        Ppo::new(config)?,
+        threads,
+        on_update,
+    ))
+}
+
+/// [`train_and_evaluate`] from a learner as it stands (e.g. [`Ppo::from_checkpoint`]), with
+/// fresh environments and samplers ([`InprocTrainer::from_ppo`]).
+pub fn train_and_evaluate_from(
+    ppo: Ppo,
+    threads: usize,
+    mut on_update: impl FnMut(&UpdateLog),
+) -> (InprocTrainer, SeedResult) {
+    let seed = ppo.config().seed;
     let start = Instant::now();
-    let mut trainer = InprocTrainer::new(config)?;
+    let mut trainer = InprocTrainer::from_ppo(ppo, QuadParams::default(), Task::training());
     trainer.set_threads(threads);
     let mut final_reward = f64::NAN;
     trainer.run(|log| {
@@ -101,7 +116,7 @@ pub fn train_and_evaluate(
         timeouts: total.timeouts.into(),
         report,
     };
-    Ok((trainer, result))
+    (trainer, result)
 }
 
 /// ΔISE over the seeds on one trajectory, %.

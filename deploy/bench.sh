@@ -6,7 +6,7 @@
 # docs/performance.md (and stdout) and copies its targets and scaling tables into README.md
 # between the bench markers; arguments go to quadgain-bench (--help). Component
 # benchmarks are criterion's:
-#   cargo bench -p quadgain-actor --bench env;  cargo bench -p quadgain-learner --bench ppo
+#   cargo bench -p quadgain-mdp --bench env;  cargo bench -p quadgain-learner --bench ppo
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 root="$(dirname "$here")"

@@ -8,10 +8,10 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
-use crate::env::{EpisodeSetup, Outcome};
-use crate::params::QuadParams;
-use crate::task::Task;
-use crate::vec_env::{VecEnv, VecStep};
+use quadgain_mdp::env::{EpisodeSetup, Outcome};
+use quadgain_mdp::params::QuadParams;
+use quadgain_mdp::task::Task;
+use quadgain_mdp::vec_env::{VecEnv, VecStep};
 
 /// SplitMix64 finaliser: spreads nearby integers over the whole 64-bit range.
 fn mix64(mut z: u64) -> u64 {
@@ -372,7 +372,7 @@ mod tests {
 
     #[test]
     fn a_restarted_rollout_starts_the_next_episodes_of_its_sequence() {
-        use crate::env::{RewardMode, TaskFamily};
+        use quadgain_mdp::env::{RewardMode, TaskFamily};
         let setup = EpisodeSetup {
             family: TaskFamily::Mix,
             reward: RewardMode::BaselineNormalised,
@@ -488,7 +488,7 @@ mod tests {
 
     #[test]
     fn a_repeated_action_records_the_scaled_sum_of_its_steps() {
-        use crate::env::{RewardMode, TaskFamily};
+        use quadgain_mdp::env::{RewardMode, TaskFamily};
         // All-zero weights: mean 0, std 1, and V ≡ 0, so a truncation folds in nothing.
         let p = vec![0.0f32; N_PARAMS];
         let setup = EpisodeSetup {
@@ -545,7 +545,7 @@ mod tests {
 
     #[test]
     fn a_truncated_step_carries_its_bootstrap() {
-        use crate::env::{RewardMode, TaskFamily};
+        use quadgain_mdp::env::{RewardMode, TaskFamily};
         let p = params();
         let setup = EpisodeSetup {
             family: TaskFamily::Mix,

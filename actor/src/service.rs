@@ -26,10 +26,10 @@ use quadgain_protocol::transport::{
     actor_node_name, read_session_token, wait_events,
 };
 
-use crate::env::EpisodeSetup;
-use crate::params::QuadParams;
 use crate::rollout::{Rollout, SamplerPosition, Shaping};
-use crate::task::Task;
+use quadgain_mdp::env::EpisodeSetup;
+use quadgain_mdp::params::QuadParams;
+use quadgain_mdp::task::Task;
 
 /// Settings of one actor process.
 #[derive(Debug, Clone)]

@@ -1,10 +1,10 @@
 //! Trajectory fragments → a PPO rollout buffer: values at rollout time, bootstrap values and
 //! episode statistics. The learner process and the in-process loop share this one path.
 
-use quadgain_actor::Outcome;
 use quadgain_protocol::OBS_DIM;
 use quadgain_protocol::message::{StepRecord, outcome};
 use quadgain_protocol::mlp::{ForwardScratch, value, with_wide_simd};
+use quadgain_protocol::outcome::Outcome;
 
 use crate::rollout_buffer::RolloutBuffer;
 use crate::stats::EpisodeStats;

@@ -3,6 +3,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::lr_schedule::LrSchedule;
+use quadgain_protocol::action_map::{GainRanges, action_of_gains};
 
 /// PPO hyperparameters. Defaults are the paper's settings (SPEC 2) and, where the paper is
 /// silent, Stable-Baselines3's defaults.
@@ -145,8 +146,7 @@ impl PpoConfig {
         let Some(g) = self.warm_start_gains else {
             return [0.0; 6];
         };
-        let r = quadgain_actor::GainRanges::SPEC.to_array();
-        std::array::from_fn(|i| 2.0 * (g[i] - r[i].lo) / (r[i].hi - r[i].lo) - 1.0)
+        action_of_gains(&g, &GainRanges::SPEC)
     }
 
     /// Checks every field; the error names the first bad field and its allowed range.
@@ -256,7 +256,11 @@ impl PpoConfig {
         )?;
         if let Some(g) = self.warm_start_gains {
             check(
-                quadgain_actor::Gains::try_new(g, &quadgain_actor::GainRanges::SPEC).is_ok(),
+                GainRanges::SPEC
+                    .to_array()
+                    .iter()
+                    .zip(g)
+                    .all(|(r, v)| r.contains(v)),
                 "warm_start_gains",
                 format!("{g:?}"),
                 "six gains, each in its SPEC 1.3 range: Kpx 0.5..=2, KpVx -0.5..=-0.1, \
@@ -363,8 +367,8 @@ mod tests {
         for (got, want) in a.iter().zip(want) {
             assert!((got - want).abs() < 1e-12, "{a:?}");
         }
-        // Round trip through the actor's map.
-        let g = quadgain_actor::Gains::from_action(&a).to_array();
+        // Round trip through the contract's map.
+        let g = quadgain_protocol::action_map::gains_of_action(&a, &GainRanges::SPEC);
         for (got, want) in g.iter().zip([2.0, -0.5, 10.0, 10.0, 3.0, 15.0]) {
             assert!((got - want).abs() < 1e-12, "{g:?}");
         }

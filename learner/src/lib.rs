@@ -5,9 +5,10 @@
 //! [`config`] (hyperparameters), [`init`] (orthogonal init), [`rollout_buffer`] and [`gae`]
 //! (samples and advantages), [`loss`] and [`backward`] (the loss and its hand-written
 //! gradient), [`adam`], [`ppo`] (the update), [`stats`] (episode counters), [`assemble`]
-//! (fragments into a rollout buffer), [`inproc`] (a single-process training loop),
-//! [`seed_study`] (many seeds trained side by side and judged together), and the
-//! learner process: [`run_config`] and [`service`], which also writes [`tensorboard`] event files.
+//! (fragments into a rollout buffer), and the learner process: [`run_config`] and [`service`],
+//! which also writes [`tensorboard`] event files. It links the contract (`quadgain_protocol`)
+//! alone: never the MDP, the actor or the evaluation (the in-process loop and the seed studies
+//! that need them live in `quadgain-study`).
 
 pub mod adam;
 pub mod assemble;
@@ -17,22 +18,18 @@ pub mod ckpt_writer;
 pub mod config;
 pub mod gae;
 pub mod init;
-pub mod inproc;
 pub mod loss;
 pub mod lr_schedule;
 
 pub mod ppo;
 pub mod rollout_buffer;
-pub mod seed_study;
 pub mod stats;
 pub mod synthetic;
 pub mod tensorboard;
 pub mod two_core;
 
 pub use config::{ConfigError, PpoConfig};
-pub use inproc::{InprocTrainer, UpdateLog};
 pub use ppo::{Ppo, PpoError, UpdateStats};
-pub use quadgain_actor::PolicyController;
 pub use rollout_buffer::RolloutBuffer;
 pub mod run_config;
 pub mod service;

@@ -159,6 +159,16 @@ impl<T: Float> LossWorkspace<T> {
         self.adv.len()
     }
 
+    /// The probability ratios `π/π_old` of the last [`LossWorkspace::forward`], per sample.
+    pub fn ratios(&self) -> &[T] {
+        &self.ratio
+    }
+
+    /// The value network's output for sample `j` of the last [`LossWorkspace::forward`].
+    pub fn value_of(&self, j: usize) -> T {
+        self.fwd.value.out[(0, j)]
+    }
+
     /// Evaluates the loss of `mb` at `params`, keeping the intermediates that
     /// [`Self::backward`] needs. Allocates nothing.
     ///

@@ -6,6 +6,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use crate::config::PpoConfig;
+use quadgain_protocol::env_config::{EnvConfig, EnvConfigError};
 
 /// How actors and learner take turns (SPEC 3).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -99,7 +100,7 @@ pub struct RunConfig {
     /// PPO hyperparameters.
     pub ppo: PpoConfig,
     /// The plant the actors fly (SPEC 5.2 presets and options). Default: `ideal` (SPEC 1.1).
-    pub env: quadgain_actor::EnvConfig,
+    pub env: EnvConfig,
 }
 
 /// A configuration that cannot be used.
@@ -253,25 +254,19 @@ impl RunConfig {
             allowed: e.allowed.to_owned(),
         })?;
         let env_err = |e| match e {
-            quadgain_actor::PlantError::Range {
+            EnvConfigError::Range {
                 key,
                 value,
                 allowed,
             } => range(key, value.to_string(), allowed),
-            quadgain_actor::PlantError::Invalid {
+            EnvConfigError::Invalid {
                 key,
                 value,
                 allowed,
             } => range(key, value, allowed),
             other => range("env.plant", other.to_string(), "ideal, real"),
         };
-        self.plant().map_err(env_err)?;
-        self.env.setup().map(drop).map_err(env_err)
-    }
-
-    /// The plant of `[env]`: its preset with the overrides applied.
-    pub fn plant(&self) -> Result<quadgain_actor::QuadParams, quadgain_actor::PlantError> {
-        self.env.resolve()
+        self.env.validate().map_err(env_err)
     }
 
     /// The configuration as TOML, as written into the run directory.
@@ -284,6 +279,7 @@ impl RunConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use quadgain_protocol::env_config::PlantPreset;
 
     #[test]
     fn the_paper_config_is_the_default() {
@@ -375,11 +371,8 @@ mod tests {
     #[test]
     fn the_env_table_selects_the_plant() {
         let cfg = RunConfig::from_toml("[env]\nplant = \"real\"\n", "f.toml").unwrap();
-        assert_eq!(cfg.plant().unwrap(), quadgain_actor::QuadParams::REAL);
-        assert_eq!(
-            RunConfig::default().plant().unwrap(),
-            quadgain_actor::QuadParams::default()
-        );
+        assert_eq!(cfg.env, EnvConfig::preset(PlantPreset::Real));
+        assert_eq!(RunConfig::default().env, EnvConfig::default());
         let back = RunConfig::from_toml(&cfg.to_toml(), "x").unwrap();
         assert_eq!(back, cfg);
         let err = RunConfig::from_toml("[env]\nplant = \"moon\"\n", "f.toml")

@@ -2,7 +2,7 @@
 
 use std::collections::VecDeque;
 
-use quadgain_actor::Outcome;
+use quadgain_protocol::outcome::Outcome;
 use serde::Serialize;
 
 /// Episodes finished within one monitoring window (SPEC 2: 2 updates = 12 288 steps).

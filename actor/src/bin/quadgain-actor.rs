@@ -6,7 +6,7 @@ use std::time::Duration;
 
 use clap::Parser;
 use quadgain_actor::service::{ActorConfig, run_actor};
-use quadgain_actor::{EnvConfig, PlantPreset};
+use quadgain_mdp::{EnvConfig, PlantPreset, QuadParams};
 
 /// Join a quadgain run as an actor. With only `--run-id` it joins a running learner and takes
 /// every other setting (seed, fragment size, mode) from it.
@@ -70,7 +70,7 @@ fn config(args: Args) -> Result<ActorConfig, String> {
         }
         (None, None) => EnvConfig::default(),
     };
-    cfg.params = env.resolve().map_err(|e| e.to_string())?;
+    cfg.params = QuadParams::from_env(&env).map_err(|e| e.to_string())?;
     cfg.setup = env.setup().map_err(|e| e.to_string())?;
     cfg.actor_id = args.actor_id;
     cfg.n_envs = args.envs;
@@ -162,8 +162,8 @@ mod tests {
         )
         .unwrap();
         let cfg = config(args(&["--env-config", file.to_str().unwrap()])).unwrap();
-        assert_eq!(cfg.params, quadgain_actor::QuadParams::REAL);
-        assert_eq!(cfg.setup.family, quadgain_actor::TaskFamily::Mix);
+        assert_eq!(cfg.params, quadgain_mdp::QuadParams::REAL);
+        assert_eq!(cfg.setup.family, quadgain_mdp::TaskFamily::Mix);
         assert_eq!(cfg.gamma, 0.95);
         assert_eq!(cfg.shaping, quadgain_actor::rollout::Shaping::default());
         std::fs::write(
@@ -187,7 +187,7 @@ mod tests {
         let cfg = config(args(&["--plant", "real"])).unwrap();
         assert_eq!(
             (cfg.params, cfg.gamma),
-            (quadgain_actor::QuadParams::REAL, 0.99)
+            (quadgain_mdp::QuadParams::REAL, 0.99)
         );
         let err = config(args(&["--plant", "moon"])).unwrap_err();
         assert!(
@@ -195,6 +195,6 @@ mod tests {
             "{err}"
         );
         let cfg = config(args(&[])).unwrap();
-        assert_eq!(cfg.params, quadgain_actor::QuadParams::default());
+        assert_eq!(cfg.params, quadgain_mdp::QuadParams::default());
     }
 }

@@ -10,8 +10,8 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use quadgain_actor::{EvalReport, PAPER_REDUCTION_PCT};
 use quadgain_deploy::launch::{ActorNice, LaunchConfig, launch};
+use quadgain_evaluation::{EvalReport, PAPER_REDUCTION_PCT};
 use quadgain_learner::run_config::{Mode, RunConfig};
 
 /// Run the end-to-end benchmarks and print a Markdown report.

@@ -184,7 +184,7 @@ fn a_sync_service_run_equals_the_in_process_reference_bit_for_bit() {
         .unwrap()
         .ppo;
     cfg.seed = 3;
-    let mut reference = quadgain_learner::InprocTrainer::new(cfg).unwrap();
+    let mut reference = quadgain_study::InprocTrainer::new(cfg).unwrap();
     reference.run(|_| {});
     assert_eq!(
         reference.ppo().policy_version(),

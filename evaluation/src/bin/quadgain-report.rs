@@ -1,0 +1,49 @@
+//! `quadgain-report RUN_DIR`: the paper's figures and table of a training run, into
+//! `RUN_DIR/report/`.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::Parser;
+use quadgain_evaluation::report::{ReportOptions, write_report};
+
+/// Draw a run's figures (outcomes per window, training curves, mean reward, the step task
+/// flown by an early and a late policy, the evaluation trajectories flown and the gains over
+/// time) and its evaluation table (baseline, tuned static gains and policy, with safety).
+/// A run without static.json gets one, searched as `quadgain-eval --tune-static` does.
+/// A run whose config.toml has a non-ideal plant or task = "mix" also gets the evaluation
+/// suite's table and fig_gains_vs_error.png (docs/evaluation.md, "Suite on the realistic plant").
+#[derive(Debug, Parser)]
+#[command(name = "quadgain-report", version)]
+struct Args {
+    /// The run directory (holds metrics.jsonl, checkpoints/, eval.json and static.json).
+    run_dir: PathBuf,
+    /// Update of the early policy flown on the step task (the paper: 12).
+    #[arg(long, default_value_t = 12)]
+    early: u64,
+    /// Update of the late policy (the paper: 28).
+    #[arg(long, default_value_t = 28)]
+    late: u64,
+}
+
+fn main() -> ExitCode {
+    quadgain_protocol::transport::owner_only_files();
+    let args = Args::parse();
+    let options = ReportOptions {
+        early: args.early,
+        late: args.late,
+        ..ReportOptions::default()
+    };
+    match write_report(&args.run_dir, &options) {
+        Ok(files) => {
+            for f in files {
+                eprintln!("wrote {}", f.display());
+            }
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("quadgain-report: error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,27 @@
+//! Evaluation of controllers on the MDP: the paper's table, the suite and the safety envelope,
+//! tuned static gains and gain schedules, checkpoint selection, the run report and its figures,
+//! and the live follower of a training run.
+//!
+//! [`eval`] (the paper's evaluation and safety envelope), [`policy`] (a checkpoint's policy as
+//! a controller), [`suite`] (trajectories × noise seeds, held-out steps; SPEC 5.4), [`tune`]
+//! (tuned static gains and schedules), [`schedule`] (the error-magnitude gain schedule),
+//! [`select`] (choosing a run's checkpoint), [`report`] (a run's table and figures), [`plots`],
+//! [`follow`] (the live evaluator of a training run) and [`curve`] (its figure). A new metric
+//! goes into [`eval`] (`TrajectoryScore`) and, if it belongs in the table, [`report`].
+
+pub mod curve;
+pub mod eval;
+pub mod follow;
+pub mod plots;
+pub mod policy;
+pub mod report;
+pub mod schedule;
+pub mod select;
+pub mod suite;
+pub mod tune;
+
+pub use eval::{
+    Controller, ControllerChoice, EvalReport, PAPER_REDUCTION_PCT, Safety, StaticGains, Trace,
+    TrajectoryScore, evaluate, safety, safety_divergences,
+};
+pub use policy::PolicyController;

@@ -1,0 +1,487 @@
+//! The `[env]` table of a run: the plant preset and its overrides, the training task family
+//! and the reward (SPEC 1.4, 5.2, 5.3), checked against their ranges. The learner validates a
+//! run's table with it and hands it to every actor in the run's contract ([`crate::contract`]);
+//! the MDP crate turns it into a plant.
+
+use serde::{Deserialize, Serialize};
+
+/// Deviation limit: an episode ends when the distance from the reference exceeds it, m
+/// (SPEC 1.4; a training margin of SPEC 5.3 may lower it, evaluation never does).
+pub const DEVIATION_LIMIT_M: f64 = 10.0;
+
+/// Where an episode's task comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TaskFamily {
+    /// The task given to the environment, every episode (the paper: the unit step). In a
+    /// configuration: `paper`.
+    #[default]
+    #[serde(rename = "paper")]
+    Fixed,
+    /// SPEC 5.3's "mix": a fresh track drawn from the reset seed every episode
+    /// (`quadgain_mdp::mix::mix_task`), with a time-limit horizon.
+    Mix,
+}
+
+/// How steps are rewarded.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RewardMode {
+    /// SPEC 1.4 (the paper's shaped reward, success / deviation / time-out endings).
+    #[default]
+    Paper,
+    /// SPEC 5.3: `max(−0.1·d²/d̄²_base, −10)` per step, `d̄²_base` the baseline controller's mean
+    /// `d²` on the same episode with the same draws; `d > 10 m` ends the episode with
+    /// `−min(1000, 10 × remaining steps)`; no success ending (the episode runs to its time
+    /// limit). Needs a task with a time limit.
+    BaselineNormalised,
+}
+
+/// The episode setup of an environment beyond the plant: task family and reward mode.
+/// `Default` is the paper's (fixed task, SPEC 1.4 reward).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeSetup {
+    /// Where tasks come from. Default: fixed.
+    pub family: TaskFamily,
+    /// The reward. Default: the paper's.
+    pub reward: RewardMode,
+    /// Distance from the reference that ends a training episode as a deviation under the
+    /// normalised reward, m. Default [`DEVIATION_LIMIT_M`] (SPEC 5.3's 10 m); a smaller
+    /// value is a safety margin for training only — evaluation always judges at 10 m.
+    #[serde(default = "default_deviation_limit_m")]
+    pub deviation_limit_m: f64,
+}
+
+fn default_deviation_limit_m() -> f64 {
+    DEVIATION_LIMIT_M
+}
+
+impl Default for EpisodeSetup {
+    fn default() -> Self {
+        EpisodeSetup {
+            family: TaskFamily::default(),
+            reward: RewardMode::default(),
+            deviation_limit_m: DEVIATION_LIMIT_M,
+        }
+    }
+}
+
+/// The named plants of SPEC 5.2.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PlantPreset {
+    /// SPEC 1.1: no lag, rotors up to `m·g`, no noise, no wind.
+    #[default]
+    Ideal,
+    /// SPEC 5.2: rotor lag 0.04 s, rotors up to `0.8·m·g` (thrust-to-weight 1.6), sensor noise
+    /// σ = 0.05 m, 0.1 m/s, 0.01 rad, 0.05 rad/s.
+    Real,
+}
+
+impl PlantPreset {
+    /// `ideal` or `real`.
+    pub fn name(self) -> &'static str {
+        match self {
+            PlantPreset::Ideal => "ideal",
+            PlantPreset::Real => "real",
+        }
+    }
+}
+
+impl std::str::FromStr for PlantPreset {
+    type Err = EnvConfigError;
+    fn from_str(s: &str) -> Result<Self, EnvConfigError> {
+        match s {
+            "ideal" => Ok(PlantPreset::Ideal),
+            "real" => Ok(PlantPreset::Real),
+            other => Err(EnvConfigError::UnknownPreset(other.to_owned())),
+        }
+    }
+}
+
+/// A setting of the `[env]` table that cannot be used.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum EnvConfigError {
+    /// Not a preset name.
+    #[error("plant {0:?} is unknown: allowed ideal, real")]
+    UnknownPreset(String),
+    /// A setting that does not fit the others.
+    #[error("{key} = {value} is invalid here; allowed: {allowed}")]
+    Invalid {
+        /// The key, e.g. `env.reward`.
+        key: &'static str,
+        /// The value given.
+        value: String,
+        /// What is allowed.
+        allowed: &'static str,
+    },
+    /// A value outside its range.
+    #[error("{key} = {value} is out of range; allowed: {allowed}")]
+    Range {
+        /// The option's key in the `[env]` table, e.g. `env.rotor_tau_s`.
+        key: &'static str,
+        /// The value given.
+        value: f64,
+        /// The allowed range.
+        allowed: &'static str,
+    },
+}
+
+/// The `[env]` table of a run configuration: a plant preset and optional overrides of each
+/// option, the training task family and the reward.
+///
+/// ```toml
+/// [env]
+/// plant = "real"        # ideal | real
+/// rotor_tau_s = 0.05    # any plant option below overrides the preset's value
+/// task = "mix"          # paper | mix
+/// reward = "baseline_normalised"   # paper | baseline_normalised (needs task = "mix")
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EnvConfig {
+    /// The plant preset. Default: `ideal`.
+    pub plant: PlantPreset,
+    /// Training tasks: `paper` (the unit step of SPEC 1.5) or `mix` (SPEC 5.3). Default: paper.
+    pub task: TaskFamily,
+    /// Reward: `paper` (SPEC 1.4) or `baseline_normalised` (SPEC 5.3). Default: paper.
+    pub reward: RewardMode,
+    /// Rotor time constant, s; 0 (off) or 0.005..=1.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rotor_tau_s: Option<f64>,
+    /// Per-rotor thrust limit, × m·g; 0.5 < x ≤ 10.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rotor_max: Option<f64>,
+    /// Position noise σ, m; 0..=1.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub noise_pos_m: Option<f64>,
+    /// Velocity noise σ, m/s; 0..=2.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub noise_vel_m_s: Option<f64>,
+    /// Attitude noise σ, rad; 0..=0.5.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub noise_att_rad: Option<f64>,
+    /// Rate noise σ, rad/s; 0..=5.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub noise_rate_rad_s: Option<f64>,
+    /// Factor on the mass; 0.25..=4.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mass_factor: Option<f64>,
+    /// Factor on the inertia; 0.25..=4.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub inertia_factor: Option<f64>,
+    /// Time of the payload change, s; 0..=3600.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub payload_at_s: Option<f64>,
+    /// Mass factor of the payload change (1 = off); 0.25..=4.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub payload_mass_factor: Option<f64>,
+    /// Mean wind along x, m/s; −20..=20.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub wind_x_m_s: Option<f64>,
+    /// Mean wind along y, m/s; −20..=20.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub wind_y_m_s: Option<f64>,
+    /// Stationary standard deviation of the gusts per axis, m/s; 0..=10.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gust_sigma_m_s: Option<f64>,
+    /// Correlation time of the gusts, s; 0.01..=100.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gust_tau_s: Option<f64>,
+    /// Training safety margin: distance from the reference that ends a training episode as a
+    /// deviation (with its penalty), m; 1..=10, default 10 (SPEC 5.3). Needs
+    /// `reward = "baseline_normalised"`; evaluation always judges divergence at 10 m.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub deviation_limit_m: Option<f64>,
+}
+
+/// One range rule of [`EnvConfig::validate`]: the key, the value given (if any), the test and
+/// the allowed range as the error states it.
+type Rule<'a> = (
+    &'static str,
+    Option<f64>,
+    &'a dyn Fn(f64) -> bool,
+    &'static str,
+);
+
+/// Checks `value` against `ok`; the error names `key` and `allowed`.
+fn check(
+    key: &'static str,
+    value: f64,
+    ok: bool,
+    allowed: &'static str,
+) -> Result<f64, EnvConfigError> {
+    if value.is_finite() && ok {
+        Ok(value)
+    } else {
+        Err(EnvConfigError::Range {
+            key,
+            value,
+            allowed,
+        })
+    }
+}
+
+impl EnvConfig {
+    /// A configuration of the preset alone.
+    pub fn preset(plant: PlantPreset) -> Self {
+        EnvConfig {
+            plant,
+            ..EnvConfig::default()
+        }
+    }
+
+    /// The episode setup (task family and reward), checked: the normalised reward needs the
+    /// time-limit horizons of `mix`.
+    pub fn setup(&self) -> Result<EpisodeSetup, EnvConfigError> {
+        if self.reward == RewardMode::BaselineNormalised && self.task != TaskFamily::Mix {
+            return Err(EnvConfigError::Invalid {
+                key: "env.reward",
+                value: "baseline_normalised".to_owned(),
+                allowed: "paper with task = \"paper\"; baseline_normalised needs task = \"mix\"",
+            });
+        }
+        let deviation_limit_m = match self.deviation_limit_m {
+            None => DEVIATION_LIMIT_M,
+            Some(_) if self.reward != RewardMode::BaselineNormalised => {
+                return Err(EnvConfigError::Invalid {
+                    key: "env.deviation_limit_m",
+                    value: "set with reward = \"paper\"".to_owned(),
+                    allowed: "only with reward = \"baseline_normalised\" (SPEC 1.4 fixes 10 m)",
+                });
+            }
+            Some(v) => check(
+                "env.deviation_limit_m",
+                v,
+                (1.0..=DEVIATION_LIMIT_M).contains(&v),
+                "1..=10 m",
+            )?,
+        };
+        Ok(EpisodeSetup {
+            family: self.task,
+            reward: self.reward,
+            deviation_limit_m,
+        })
+    }
+
+    /// Checks every given override against its range, then the episode setup with
+    /// [`EnvConfig::setup`] (the error names the first bad key). This is the one place the ranges live: the MDP applies a checked
+    /// table to its preset (`quadgain_mdp::QuadParams::from_env`).
+    pub fn validate(&self) -> Result<(), EnvConfigError> {
+        let in_range = |lo: f64, hi: f64| move |v: f64| (lo..=hi).contains(&v);
+        let rules: [Rule; 14] = [
+            (
+                "env.rotor_tau_s",
+                self.rotor_tau_s,
+                &|v| v == 0.0 || (0.005..=1.0).contains(&v),
+                "0 (off) or 0.005..=1 s",
+            ),
+            (
+                "env.rotor_max",
+                self.rotor_max,
+                &|v| v > 0.5 && v <= 10.0,
+                "0.5 < rotor_max <= 10 (× m·g per rotor; hover needs 0.5)",
+            ),
+            (
+                "env.noise_pos_m",
+                self.noise_pos_m,
+                &in_range(0.0, 1.0),
+                "0..=1 m",
+            ),
+            (
+                "env.noise_vel_m_s",
+                self.noise_vel_m_s,
+                &in_range(0.0, 2.0),
+                "0..=2 m/s",
+            ),
+            (
+                "env.noise_att_rad",
+                self.noise_att_rad,
+                &in_range(0.0, 0.5),
+                "0..=0.5 rad",
+            ),
+            (
+                "env.noise_rate_rad_s",
+                self.noise_rate_rad_s,
+                &in_range(0.0, 5.0),
+                "0..=5 rad/s",
+            ),
+            (
+                "env.mass_factor",
+                self.mass_factor,
+                &in_range(0.25, 4.0),
+                "0.25..=4",
+            ),
+            (
+                "env.inertia_factor",
+                self.inertia_factor,
+                &in_range(0.25, 4.0),
+                "0.25..=4",
+            ),
+            (
+                "env.payload_mass_factor",
+                self.payload_mass_factor,
+                &in_range(0.25, 4.0),
+                "0.25..=4",
+            ),
+            (
+                "env.payload_at_s",
+                self.payload_at_s,
+                &in_range(0.0, 3600.0),
+                "0..=3600 s",
+            ),
+            (
+                "env.wind_x_m_s",
+                self.wind_x_m_s,
+                &in_range(-20.0, 20.0),
+                "-20..=20 m/s",
+            ),
+            (
+                "env.wind_y_m_s",
+                self.wind_y_m_s,
+                &in_range(-20.0, 20.0),
+                "-20..=20 m/s",
+            ),
+            (
+                "env.gust_sigma_m_s",
+                self.gust_sigma_m_s,
+                &in_range(0.0, 10.0),
+                "0..=10 m/s",
+            ),
+            (
+                "env.gust_tau_s",
+                self.gust_tau_s,
+                &in_range(0.01, 100.0),
+                "0.01..=100 s",
+            ),
+        ];
+        for (key, value, ok, allowed) in rules {
+            if let Some(v) = value {
+                check(key, v, ok(v), allowed)?;
+            }
+        }
+        self.setup().map(|_| ())
+    }
+
+    /// Read the `[env]` table of a TOML document (other tables are ignored; a missing `[env]`
+    /// is the default, `ideal`). `origin` names the source in errors.
+    pub fn from_toml_table(text: &str, origin: &str) -> Result<EnvConfig, String> {
+        #[derive(Deserialize)]
+        struct Doc {
+            #[serde(default)]
+            env: EnvConfig,
+        }
+        let doc: Doc = toml::from_str(text).map_err(|e| format!("{origin}: {}", e.message()))?;
+        doc.env.validate().map_err(|e| format!("{origin}: {e}"))?;
+        Ok(doc.env)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bad_values_are_named() {
+        let bad = EnvConfig {
+            rotor_tau_s: Some(-0.1),
+            ..EnvConfig::default()
+        };
+        let e = bad.validate().unwrap_err().to_string();
+        assert!(
+            e.contains("env.rotor_tau_s = -0.1") && e.contains("0.005..=1"),
+            "{e}"
+        );
+        for (bad, key) in [
+            (
+                EnvConfig {
+                    rotor_max: Some(0.5),
+                    ..EnvConfig::default()
+                },
+                "env.rotor_max",
+            ),
+            (
+                EnvConfig {
+                    gust_sigma_m_s: Some(f64::NAN),
+                    ..EnvConfig::default()
+                },
+                "env.gust_sigma_m_s",
+            ),
+            (
+                EnvConfig {
+                    wind_y_m_s: Some(20.5),
+                    ..EnvConfig::default()
+                },
+                "env.wind_y_m_s",
+            ),
+        ] {
+            let e = bad.validate().unwrap_err().to_string();
+            assert!(e.contains(key), "{e}");
+        }
+        assert_eq!(EnvConfig::preset(PlantPreset::Real).validate(), Ok(()));
+        let e = "fast".parse::<PlantPreset>().unwrap_err().to_string();
+        assert!(e.contains("\"fast\"") && e.contains("ideal, real"), "{e}");
+    }
+
+    #[test]
+    fn toml_table() {
+        let c = EnvConfig::from_toml_table("[run]\nx = 1\n[env]\nplant = \"real\"\n", "f").unwrap();
+        assert_eq!(c, EnvConfig::preset(PlantPreset::Real));
+        assert_eq!(
+            EnvConfig::from_toml_table("", "f").unwrap(),
+            EnvConfig::default()
+        );
+        let e = EnvConfig::from_toml_table("[env]\nplant = \"moon\"\n", "f").unwrap_err();
+        assert!(e.contains("moon"), "{e}");
+        let e = EnvConfig::from_toml_table("[env]\nrotor_tau = 1\n", "f").unwrap_err();
+        assert!(e.contains("rotor_tau"), "{e}");
+        let e = EnvConfig::from_toml_table("[env]\nmass_factor = 9.0\n", "f").unwrap_err();
+        assert!(e.contains("env.mass_factor = 9"), "{e}");
+        let c = EnvConfig::from_toml_table(
+            "[env]\ntask = \"mix\"\nreward = \"baseline_normalised\"\n",
+            "f",
+        )
+        .unwrap();
+        assert_eq!(
+            c.setup().unwrap(),
+            EpisodeSetup {
+                family: TaskFamily::Mix,
+                reward: RewardMode::BaselineNormalised,
+                deviation_limit_m: 10.0,
+            }
+        );
+        let c = EnvConfig::from_toml_table(
+            "[env]\ntask = \"mix\"\nreward = \"baseline_normalised\"\ndeviation_limit_m = 5.0\n",
+            "f",
+        )
+        .unwrap();
+        assert_eq!(c.setup().unwrap().deviation_limit_m, 5.0);
+        for bad in ["0.5", "10.5", "nan"] {
+            let e = EnvConfig::from_toml_table(
+                &format!(
+                    "[env]\ntask = \"mix\"\nreward = \"baseline_normalised\"\ndeviation_limit_m = {bad}\n"
+                ),
+                "f",
+            )
+            .unwrap_err();
+            assert!(
+                e.contains("env.deviation_limit_m") && e.contains("1..=10 m"),
+                "{e}"
+            );
+        }
+        let e = EnvConfig::from_toml_table("[env]\ndeviation_limit_m = 5.0\n", "f").unwrap_err();
+        assert!(
+            e.contains("env.deviation_limit_m") && e.contains("baseline_normalised"),
+            "{e}"
+        );
+        assert_eq!(
+            EnvConfig::default().setup().unwrap(),
+            EpisodeSetup::default()
+        );
+        let e = EnvConfig::from_toml_table("[env]\nreward = \"baseline_normalised\"\n", "f")
+            .unwrap_err();
+        assert!(e.contains("env.reward") && e.contains("mix"), "{e}");
+        let e = EnvConfig::from_toml_table("[env]\ntask = \"random\"\n", "f").unwrap_err();
+        assert!(e.contains("random") && e.contains("mix"), "{e}");
+    }
+}

@@ -1,8 +1,9 @@
 //! Collecting trajectory fragments: K environments stepped with a Gaussian policy, written
 //! straight into caller-provided step records (a loaned shared-memory sample in the actor).
 
-use quadgain_protocol::message::{StepRecord, outcome};
+use quadgain_protocol::message::StepRecord;
 use quadgain_protocol::mlp::{ForwardScratch, log_prob, log_std, policy_mean, value};
+use quadgain_protocol::seed::sampler_seed;
 use quadgain_protocol::{ACT_DIM, OBS_DIM};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -14,28 +15,6 @@ use quadgain_mdp::task::Task;
 use quadgain_mdp::vec_env::{VecEnv, VecStep};
 
 /// SplitMix64 finaliser: spreads nearby integers over the whole 64-bit range.
-fn mix64(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9e37_79b9_7f4a_7c15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    z ^ (z >> 31)
-}
-
-/// Seed of the sampler of environment `env_id` of actor `actor_id` in a run seeded `seed`.
-pub fn sampler_seed(seed: u64, actor_id: u32, env_id: u32) -> u64 {
-    mix64(mix64(mix64(seed) ^ u64::from(actor_id)) ^ u64::from(env_id))
-}
-
-/// Outcome code of the wire format for an environment outcome.
-pub fn outcome_code(o: Outcome) -> u8 {
-    match o {
-        Outcome::None => outcome::NONE,
-        Outcome::Success => outcome::SUCCESS,
-        Outcome::Deviation => outcome::DEVIATION,
-        Outcome::Timeout => outcome::TIMEOUT,
-    }
-}
-
 /// How far an actor's sampler streams got: see [`Rollout::sampler_position`].
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct SamplerPosition {
@@ -270,9 +249,9 @@ impl Rollout {
                     // A time-limit truncation goes on the wire as a time-out (ran out of
                     // time); its reward already carries the bootstrap.
                     rec.outcome = if truncated {
-                        outcome::TIMEOUT
+                        Outcome::Timeout.code()
                     } else {
-                        outcome_code(self.step_out.outcome[e])
+                        self.step_out.outcome[e].code()
                     };
                     rec.episode_return = if done {
                         self.step_out.episode_return[e] as f32
@@ -317,15 +296,6 @@ mod tests {
     }
 
     #[test]
-    fn sampler_seeds_differ_per_actor_and_env() {
-        let a = sampler_seed(0, 0, 0);
-        assert_ne!(a, sampler_seed(0, 0, 1));
-        assert_ne!(a, sampler_seed(0, 1, 0));
-        assert_ne!(a, sampler_seed(1, 0, 0));
-        assert_eq!(a, sampler_seed(0, 0, 0));
-    }
-
-    #[test]
     fn a_fragment_is_valid_and_reproducible() {
         let p = params();
         let collect = || {
@@ -356,6 +326,7 @@ mod tests {
             run_key: 5,
             session: 77,
             n_steps: 700,
+            contract: 0,
         };
         assert_eq!(validate_fragment(&h, &recs, &expect), Ok(()));
         // 700 steps exceed the 600-step time limit: every env ended at least one episode.
@@ -518,7 +489,7 @@ mod tests {
                 assert_eq!(*a, *b as f32);
             }
             let a: Vec<f64> = rec.action.iter().map(|&x| f64::from(x)).collect();
-            let (mut sum, mut done, mut outcome) = (0.0f32, false, outcome::NONE);
+            let (mut sum, mut done, mut outcome) = (0.0f32, false, Outcome::None.code());
             for rep in 0..repeat {
                 twin.step(&a, &mut out);
                 if !done {
@@ -526,9 +497,9 @@ mod tests {
                     sum = if rep == 0 { x } else { sum + x };
                     done = out.terminated[0] || out.truncated[0];
                     outcome = if out.truncated[0] {
-                        outcome::TIMEOUT
+                        Outcome::Timeout.code()
                     } else {
-                        outcome_code(out.outcome[0])
+                        out.outcome[0].code()
                     };
                 }
             }
@@ -584,7 +555,7 @@ mod tests {
                 }
                 let expected = out.reward[0] as f32 + gamma * value(&p, &last, &mut scratch);
                 assert_eq!(rec.reward, expected);
-                assert_eq!((rec.done, rec.outcome), (1, outcome::TIMEOUT));
+                assert_eq!((rec.done, rec.outcome), (1, Outcome::Timeout.code()));
             } else {
                 assert_eq!(rec.reward, out.reward[0] as f32);
                 assert_eq!(rec.done, u8::from(out.terminated[0]));

@@ -30,6 +30,8 @@ use crate::rollout::{Rollout, SamplerPosition, Shaping};
 use quadgain_mdp::env::EpisodeSetup;
 use quadgain_mdp::params::QuadParams;
 use quadgain_mdp::task::Task;
+use quadgain_protocol::contract::{ContractDifference, ContractError, RunContract};
+use quadgain_protocol::env_config::{EnvConfig, PlantPreset};
 
 /// Settings of one actor process.
 #[derive(Debug, Clone)]
@@ -44,17 +46,68 @@ pub struct ActorConfig {
     pub join_timeout: Duration,
     /// How long the learner may be gone before the actor gives up (default 5 s).
     pub learner_timeout: Duration,
-    /// The plant the environments fly (default: SPEC 1.1, the `ideal` preset). It must be
-    /// the run's `[env]` plant; the launcher passes it with `--env-config`.
-    pub params: QuadParams,
-    /// Training task family and reward (default: the paper's), the run's `[env]` setup.
-    pub setup: EpisodeSetup,
-    /// The learner's discount, folded into truncated steps' rewards (default 0.99, SPEC 2;
-    /// the launcher takes it from the run's `[ppo]` table).
-    pub gamma: f32,
-    /// Action repeat and reward scale of the records (default: the paper's, none); the
-    /// launcher takes them from the run's `ppo.action_repeat` / `ppo.reward_scale`.
-    pub shaping: Shaping,
+    /// Settings this actor was started with that the run's contract must match (default:
+    /// none). The actor always flies the contract the learner sends; a claim only makes a
+    /// conflicting start fail loudly instead of training on the wrong data.
+    pub claims: ContractClaims,
+}
+
+/// What an actor's own flags say about the run (`--plant`, `--env-config`): a check against
+/// the contract the learner sends, never a source of settings.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ContractClaims {
+    /// The plant preset alone (`--plant`).
+    pub plant: Option<PlantPreset>,
+    /// The whole `[env]` table (`--env-config FILE`).
+    pub env: Option<EnvConfig>,
+    /// `ppo.gamma`, where the file sets it.
+    pub gamma: Option<f64>,
+    /// `ppo.action_repeat`, where the file sets it.
+    pub action_repeat: Option<u32>,
+    /// `ppo.reward_scale`, where the file sets it.
+    pub reward_scale: Option<f64>,
+}
+
+impl ContractClaims {
+    /// The first claimed setting the run's contract has another value of, if any.
+    pub fn check(&self, run: &RunContract) -> Result<(), ContractDifference> {
+        let mut ours = *run;
+        if let Some(env) = self.env {
+            ours.env = env;
+        }
+        if let Some(plant) = self.plant {
+            ours.env.plant = plant;
+        }
+        ours.gamma = self.gamma.unwrap_or(ours.gamma);
+        ours.action_repeat = self.action_repeat.unwrap_or(ours.action_repeat);
+        ours.reward_scale = self.reward_scale.unwrap_or(ours.reward_scale);
+        ours.first_difference(run).map_or(Ok(()), Err)
+    }
+}
+
+/// The run's contract as this actor flies it: taken from the first valid control message.
+#[derive(Debug, Clone, Copy)]
+struct Adopted {
+    plant: QuadParams,
+    setup: EpisodeSetup,
+    gamma: f32,
+    shaping: Shaping,
+    fingerprint: u64,
+}
+
+impl Adopted {
+    fn of(contract: &RunContract) -> Result<Adopted, ContractError> {
+        Ok(Adopted {
+            plant: QuadParams::from_env(&contract.env)?,
+            setup: contract.env.setup()?,
+            gamma: contract.gamma as f32,
+            shaping: Shaping {
+                action_repeat: contract.action_repeat,
+                reward_scale: contract.reward_scale as f32,
+            },
+            fingerprint: contract.fingerprint(),
+        })
+    }
 }
 
 impl ActorConfig {
@@ -66,10 +119,7 @@ impl ActorConfig {
             n_envs: 1,
             join_timeout: Duration::from_secs(30),
             learner_timeout: Duration::from_secs(5),
-            params: QuadParams::default(),
-            setup: EpisodeSetup::default(),
-            gamma: 0.99,
-            shaping: Shaping::default(),
+            claims: ContractClaims::default(),
         }
     }
 }
@@ -108,6 +158,32 @@ pub enum ActorError {
     /// A loan or send on a port failed.
     #[error("iceoryx2: {0}")]
     Port(String),
+    /// This actor's flags conflict with the run's contract.
+    #[error(
+        "this actor's flags conflict with the contract of run {run_id:?}: {difference}; start it \
+         with --run-id alone to fly the run's settings"
+    )]
+    ContractConflict {
+        /// The run.
+        run_id: String,
+        /// The first conflicting setting.
+        difference: ContractDifference,
+    },
+    /// The learner's control message carries another contract than the one this actor adopted
+    /// (a learner of another configuration took over the run id).
+    #[error(
+        "the contract of run {0:?} changed under this actor (another learner configuration?); \
+         stopping"
+    )]
+    ContractChanged(String),
+    /// The learner's contract names a plant this actor cannot build.
+    #[error("the contract of run {run_id:?} cannot be flown: {source}")]
+    BadContract {
+        /// The run.
+        run_id: String,
+        /// Why.
+        source: ContractError,
+    },
     /// The learner restarted with a new session token: this process belongs to the old one.
     #[error(
         "the learner of run {0:?} started a new session (restarted?); this actor belonged to the previous one and stops"
@@ -270,10 +346,10 @@ struct Actor {
     session: u64,
     id: u32,
     n_envs: usize,
-    plant: QuadParams,
-    setup: EpisodeSetup,
-    gamma: f32,
-    shaping: Shaping,
+    /// Settings the actor's flags claim, checked against the run's contract when it arrives.
+    claims: ContractClaims,
+    /// The run's contract, from the first valid control message.
+    contract: Option<Adopted>,
     params: Vec<f32>,
     weights_version: Option<u64>,
     /// Learner send → pickup latency of the current weights, ns.
@@ -322,6 +398,46 @@ impl Actor {
         Ok(())
     }
 
+    /// Take the run's contract from a valid control message: the first one is checked against
+    /// this actor's claims and adopted; a later one must carry the same contract.
+    fn adopt_contract(&mut self, msg: &ControlMsg) -> Result<(), ActorError> {
+        let run_id = || self.domain.run_id().to_owned();
+        if let Some(adopted) = &self.contract {
+            if adopted.fingerprint != msg.contract.fingerprint {
+                return Err(ActorError::ContractChanged(run_id()));
+            }
+            return Ok(());
+        }
+        let contract =
+            RunContract::from_wire(&msg.contract).map_err(|source| ActorError::BadContract {
+                run_id: run_id(),
+                source,
+            })?;
+        self.claims
+            .check(&contract)
+            .map_err(|difference| ActorError::ContractConflict {
+                run_id: run_id(),
+                difference,
+            })?;
+        let adopted = Adopted::of(&contract).map_err(|source| ActorError::BadContract {
+            run_id: run_id(),
+            source,
+        })?;
+        tracing::info!(
+            plant = contract.env.plant.name(),
+            plant_params = adopted.plant.plant_name(),
+            task = contract.env.task.name(),
+            reward = contract.env.reward.name(),
+            gamma = contract.gamma,
+            action_repeat = contract.action_repeat,
+            reward_scale = contract.reward_scale,
+            fingerprint = format!("{:016x}", adopted.fingerprint),
+            "flying the run's contract"
+        );
+        self.contract = Some(adopted);
+        Ok(())
+    }
+
     /// A message from the learner carried another session token: if the token file says the
     /// learner started a new session, this process belongs to the old one and stops.
     fn check_session(&self) -> Result<(), ActorError> {
@@ -348,6 +464,7 @@ impl Actor {
             let msg = *sample.payload();
             match validate_control(&msg, key, session) {
                 Ok(()) => {
+                    self.adopt_contract(&msg)?;
                     shutdown |= msg.state == run_state::SHUTDOWN;
                     self.control = Some(msg);
                 }
@@ -436,14 +553,17 @@ impl Actor {
             .weights_version
             .expect("may_produce checked that weights arrived");
         let n_steps = ctrl.n_steps as usize;
-        let (n_envs, id, plant, setup, gamma, shaping) = (
-            self.n_envs,
-            self.id,
-            self.plant,
-            self.setup,
-            self.gamma,
-            self.shaping,
-        );
+        let contract = self
+            .contract
+            .expect("a valid control message arrived, and with it the contract");
+        let (n_envs, id) = (self.n_envs, self.id);
+        let Adopted {
+            plant,
+            setup,
+            gamma,
+            shaping,
+            fingerprint,
+        } = contract;
         let domain = &self.domain;
         let rollout = self.rollout.get_or_insert_with(|| {
             let mut r =
@@ -481,6 +601,7 @@ impl Actor {
         h.actor_env_steps = steps_before;
         h.collect_ns = collect_ns;
         h.weights_latency_ns = self.weights_latency_ns;
+        h.contract = fingerprint;
         h.bootstrap_obs = bootstrap;
         h.msg = MsgHeader::new(
             MAGIC_FRAGMENT,
@@ -543,10 +664,8 @@ pub fn run_actor(cfg: &ActorConfig) -> Result<ActorSummary, ActorError> {
         session,
         id,
         n_envs: cfg.n_envs,
-        plant: cfg.params,
-        setup: cfg.setup,
-        gamma: cfg.gamma,
-        shaping: cfg.shaping,
+        claims: cfg.claims,
+        contract: None,
         params: vec![0.0; N_PARAMS],
         weights_version: None,
         weights_latency_ns: 0,
@@ -566,7 +685,6 @@ pub fn run_actor(cfg: &ActorConfig) -> Result<ActorSummary, ActorError> {
         actor_id = id,
         n_envs = cfg.n_envs,
         run_id = %cfg.run_id,
-        plant = cfg.params.plant_name(),
         "joining"
     );
     actor.joined_at_ns = monotonic_ns();
@@ -575,7 +693,20 @@ pub fn run_actor(cfg: &ActorConfig) -> Result<ActorSummary, ActorError> {
     let mut learner_seen = Instant::now();
     let mut last_check = Instant::now();
     loop {
-        if actor.drain_inbox()? {
+        let shutdown = match actor.drain_inbox() {
+            Ok(shutdown) => shutdown,
+            Err(
+                e @ (ActorError::ContractConflict { .. }
+                | ActorError::ContractChanged(_)
+                | ActorError::BadContract { .. }),
+            ) => {
+                // Leave cleanly, so the learner does not wait for a fragment that never comes.
+                let _ = actor.send_member(member_kind::LEAVE);
+                return Err(e);
+            }
+            Err(e) => return Err(e),
+        };
+        if shutdown {
             tracing::info!(
                 fragments = actor.summary.fragments_sent,
                 undelivered = actor.summary.fragments_undelivered,

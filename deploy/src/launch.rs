@@ -217,7 +217,6 @@ pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
         let make_cmd = {
             let (exe, run_id) = (bin("quadgain-actor"), cfg.run_id.clone());
             // The actors fly the plant of the run's [env] table.
-            let config_path = config_path.clone();
             let envs = cfg.config.run.envs_per_actor.to_string();
             let log_path = log_path.clone();
             let nice = libc::c_int::from(cfg.actor_nice.get());
@@ -230,8 +229,8 @@ pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
                     .arg(id.to_string())
                     .arg("--envs")
                     .arg(&envs)
-                    .arg("--env-config")
-                    .arg(&config_path)
+                    // Nothing else: the actor takes the run's contract (plant, task, reward,
+                    // γ, action repeat, reward scale) from the learner's control message.
                     .stdout(Stdio::null())
                     .stderr(log);
                 if nice > 0 {

@@ -1039,6 +1039,7 @@ mod tests {
                 layout_id: LAYOUT_ID,
                 total_steps: 200,
                 roster: 0,
+                contract: quadgain_protocol::contract::RunContract::default().to_wire(),
             };
             learner.control.send_copy(msg).unwrap();
             learner.wake_actors.notify().unwrap();

@@ -47,6 +47,11 @@ pub fn fuzz_key() -> u64 {
     run_key(FUZZ_RUN_ID)
 }
 
+/// The run contract's fingerprint the fuzzed receiver expects: the paper run's.
+pub fn fuzz_contract() -> u64 {
+    quadgain_protocol::contract::RunContract::default().fingerprint()
+}
+
 /// The session token the fuzzed receiver expects (any non-zero value; the learner's is random).
 pub const FUZZ_SESSION: u64 = 0x5eed_0ff0_22c0_ffee;
 
@@ -171,6 +176,7 @@ pub fn accept_fragment(
         run_key: fuzz_key(),
         session: FUZZ_SESSION,
         n_steps,
+        contract: fuzz_contract(),
     };
     validate_fragment(header, records, &expect)?;
     let n_envs = header.n_envs as usize;

@@ -4,14 +4,16 @@
 
 use quadgain_learner::run_config::{Mode, RunConfig};
 use quadgain_protocol::checkpoint::{AdamState, Checkpoint, CheckpointHeader, RngState};
+use quadgain_protocol::contract::RunContract;
 use quadgain_protocol::layout::{LAYOUT_ID, N_PARAMS};
 use quadgain_protocol::message::{
     ControlMsg, FragmentHeader, LEARNER_SENDER, MAGIC_CONTROL, MAGIC_FRAGMENT, MAGIC_MEMBER,
     MAGIC_WEIGHTS, MAX_ACTOR_ID, MemberMsg, MsgHeader, StepRecord, WeightsHeader, member_kind,
-    mode, outcome, run_state, weights_crc32,
+    mode, run_state, weights_crc32,
 };
+use quadgain_protocol::outcome::Outcome;
 
-use crate::{CHECKPOINT_ORIGIN, FUZZ_SESSION, Target, fuzz_key, wire};
+use crate::{CHECKPOINT_ORIGIN, FUZZ_SESSION, Target, fuzz_contract, fuzz_key, wire};
 
 /// A header as a sender would fill it (fixed send time, so seeds are reproducible).
 pub fn msg_header(magic: u32, sender: u32, policy_version: u64, seq: u64) -> MsgHeader {
@@ -38,13 +40,18 @@ pub fn valid_fragment(sender: u32, n_envs: u32, n_steps: u32) -> (FragmentHeader
         actor_env_steps: 4096,
         collect_ns: 12_345,
         weights_latency_ns: 678,
+        contract: fuzz_contract(),
         ..FragmentHeader::default()
     };
     for (e, o) in h.bootstrap_obs.iter_mut().take(n_envs as usize).enumerate() {
         *o = core::array::from_fn(|k| 0.1 * (e as f32 + 1.0) - 0.05 * k as f32);
     }
     let n = (n_envs * n_steps) as usize;
-    let outcomes = [outcome::SUCCESS, outcome::DEVIATION, outcome::TIMEOUT];
+    let outcomes = [
+        Outcome::Success.code(),
+        Outcome::Deviation.code(),
+        Outcome::Timeout.code(),
+    ];
     let recs = (0..n)
         .map(|i| {
             let x = i as f32;
@@ -60,7 +67,7 @@ pub fn valid_fragment(sender: u32, n_envs: u32, n_steps: u32) -> (FragmentHeader
                 outcome: if done {
                     outcomes[(i / 5) % 3]
                 } else {
-                    outcome::NONE
+                    Outcome::None.code()
                 },
                 reserved: [0; 6],
             }
@@ -121,6 +128,7 @@ pub fn valid_control(state: u32, collection: u32) -> ControlMsg {
         layout_id: LAYOUT_ID,
         total_steps: 245_760,
         roster: 0b111,
+        contract: RunContract::default().to_wire(),
     }
 }
 
@@ -196,6 +204,9 @@ pub fn seeds(target: Target) -> Vec<(String, Vec<u8>)> {
             let mut b = h;
             b.msg.run_key ^= 1;
             add("foreign-run", fragment_bytes(&b, &r, 4));
+            let mut b = h;
+            b.contract ^= 1;
+            add("env-mismatch", fragment_bytes(&b, &r, 4));
             let mut b = h;
             b.msg.sender = MAX_ACTOR_ID;
             add("sender-out-of-range", fragment_bytes(&b, &r, 4));

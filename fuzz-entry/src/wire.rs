@@ -8,6 +8,7 @@
 //! elements, as iceoryx2 delivers it. Struct literals and destructuring patterns make a field
 //! added to a message type a compile error here.
 
+use quadgain_protocol::contract::ContractWire;
 use quadgain_protocol::message::{
     ControlMsg, FragmentHeader, MAX_ENVS_PER_ACTOR, MemberMsg, MsgHeader, StepRecord, WeightsHeader,
 };
@@ -128,6 +129,7 @@ pub fn fragment_header(r: &mut Reader<'_>) -> FragmentHeader {
         actor_env_steps: r.u64(),
         collect_ns: r.u64(),
         weights_latency_ns: r.u64(),
+        contract: r.u64(),
         bootstrap_obs: core::array::from_fn::<_, MAX_ENVS_PER_ACTOR, _>(|_| r.f32s()),
     }
 }
@@ -141,6 +143,7 @@ pub fn put_fragment_header(h: &FragmentHeader, out: &mut Vec<u8>) {
         actor_env_steps,
         collect_ns,
         weights_latency_ns,
+        contract,
         bootstrap_obs,
     } = h;
     put_msg_header(msg, out);
@@ -149,6 +152,7 @@ pub fn put_fragment_header(h: &FragmentHeader, out: &mut Vec<u8>) {
     out.extend_from_slice(&actor_env_steps.to_le_bytes());
     out.extend_from_slice(&collect_ns.to_le_bytes());
     out.extend_from_slice(&weights_latency_ns.to_le_bytes());
+    out.extend_from_slice(&contract.to_le_bytes());
     for o in bootstrap_obs {
         put_f32s(o, out);
     }
@@ -248,7 +252,52 @@ pub fn control_msg(r: &mut Reader<'_>) -> ControlMsg {
         layout_id: r.u64(),
         total_steps: r.u64(),
         roster: r.u64(),
+        contract: contract_wire(r),
     }
+}
+
+/// Decodes a [`ContractWire`].
+pub fn contract_wire(r: &mut Reader<'_>) -> ContractWire {
+    ContractWire {
+        plant: r.u8(),
+        task: r.u8(),
+        reward: r.u8(),
+        reserved0: r.u8(),
+        override_mask: r.u32(),
+        overrides: core::array::from_fn(|_| r.u64()),
+        gamma_bits: r.u64(),
+        reward_scale_bits: r.u64(),
+        action_repeat: r.u32(),
+        reserved1: r.u32(),
+        fingerprint: r.u64(),
+    }
+}
+
+/// Encodes a [`ContractWire`].
+pub fn put_contract_wire(c: &ContractWire, out: &mut Vec<u8>) {
+    let ContractWire {
+        plant,
+        task,
+        reward,
+        reserved0,
+        override_mask,
+        overrides,
+        gamma_bits,
+        reward_scale_bits,
+        action_repeat,
+        reserved1,
+        fingerprint,
+    } = c;
+    out.extend_from_slice(&[*plant, *task, *reward, *reserved0]);
+    out.extend_from_slice(&override_mask.to_le_bytes());
+    for o in overrides {
+        out.extend_from_slice(&o.to_le_bytes());
+    }
+    out.extend_from_slice(&gamma_bits.to_le_bytes());
+    out.extend_from_slice(&reward_scale_bits.to_le_bytes());
+    out.extend_from_slice(&action_repeat.to_le_bytes());
+    out.extend_from_slice(&reserved1.to_le_bytes());
+    out.extend_from_slice(&fingerprint.to_le_bytes());
 }
 
 /// Encodes a [`ControlMsg`].
@@ -263,6 +312,7 @@ pub fn put_control_msg(m: &ControlMsg, out: &mut Vec<u8>) {
         layout_id,
         total_steps,
         roster,
+        contract,
     } = m;
     put_msg_header(msg, out);
     out.extend_from_slice(&state.to_le_bytes());
@@ -273,6 +323,7 @@ pub fn put_control_msg(m: &ControlMsg, out: &mut Vec<u8>) {
     out.extend_from_slice(&layout_id.to_le_bytes());
     out.extend_from_slice(&total_steps.to_le_bytes());
     out.extend_from_slice(&roster.to_le_bytes());
+    put_contract_wire(contract, out);
 }
 
 /// Decodes a [`MemberMsg`].

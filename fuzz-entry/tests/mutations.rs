@@ -18,7 +18,8 @@ use quadgain_fuzz_entry::seeds::{
 };
 use quadgain_fuzz_entry::wire::{self, Reader};
 use quadgain_fuzz_entry::{
-    CHECKPOINT_ORIGIN, CONFIG_ORIGIN, ConfigRejection, FUZZ_SESSION, expected_n_steps, fuzz_key,
+    CHECKPOINT_ORIGIN, CONFIG_ORIGIN, ConfigRejection, FUZZ_SESSION, expected_n_steps,
+    fuzz_contract, fuzz_key,
 };
 use quadgain_learner::run_config::{RunConfig, RunConfigError};
 use quadgain_protocol::checkpoint::CheckpointError;
@@ -26,7 +27,7 @@ use quadgain_protocol::layout::{LAYOUT_ID, N_PARAMS};
 use quadgain_protocol::message::{
     ControlMsg, FragmentHeader, LEARNER_SENDER, MAGIC_CONTROL, MAGIC_FRAGMENT, MAGIC_MEMBER,
     MAGIC_WEIGHTS, MAX_ACTOR_ID, MAX_ENVS_PER_ACTOR, MemberMsg, MsgHeader, PROTOCOL_VERSION,
-    RejectCounters, RejectReason, StepRecord, WeightsHeader, member_kind, mode, outcome, run_state,
+    RejectCounters, RejectReason, StepRecord, WeightsHeader, member_kind, mode, run_state,
     weights_crc32,
 };
 
@@ -48,6 +49,7 @@ fn in_range(x: f32) -> bool {
 fn fragment_ok(h: &FragmentHeader, recs: &[StepRecord], n_steps: u32) -> bool {
     let n_envs = h.n_envs as usize;
     header_ok(&h.msg, MAGIC_FRAGMENT)
+        && h.contract == fuzz_contract()
         && h.msg.sender < MAX_ACTOR_ID
         && (1..=MAX_ENVS_PER_ACTOR).contains(&n_envs)
         && h.n_steps == n_steps
@@ -62,9 +64,9 @@ fn fragment_ok(h: &FragmentHeader, recs: &[StepRecord], n_steps: u32) -> bool {
                     .iter()
                     .all(|x| in_range(*x))
                 && match r.done {
-                    0 => r.outcome == outcome::NONE,
-                    1 => [outcome::SUCCESS, outcome::DEVIATION, outcome::TIMEOUT]
-                        .contains(&r.outcome),
+                    // SPEC's wire codes: 0 goes on; 1 success, 2 deviation, 3 time-out.
+                    0 => r.outcome == 0,
+                    1 => [1, 2, 3].contains(&r.outcome),
                     _ => false,
                 }
         })
@@ -86,6 +88,9 @@ fn control_ok(m: &ControlMsg) -> bool {
         && [run_state::RUNNING, run_state::SHUTDOWN].contains(&m.state)
         && [mode::SYNC, mode::ASYNC].contains(&m.mode)
         && (1..=8192).contains(&m.n_steps)
+        // The seeds carry the paper run's contract; a mutated one no longer matches its
+        // fingerprint (FNV-1a over every other byte), so only the unmutated one is valid.
+        && m.contract == quadgain_protocol::contract::RunContract::default().to_wire()
 }
 
 fn member_ok(m: &MemberMsg) -> bool {

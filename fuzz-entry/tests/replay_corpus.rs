@@ -99,6 +99,10 @@ fn fragment_corpus_replays() {
     assert_eq!(seed_verdict(t, "seed-bad-magic"), "rejected: bad_magic");
     assert_eq!(seed_verdict(t, "seed-foreign-run"), "rejected: foreign_run");
     assert_eq!(
+        seed_verdict(t, "seed-env-mismatch"),
+        "rejected: env_mismatch"
+    );
+    assert_eq!(
         seed_verdict(t, "seed-sender-out-of-range"),
         "rejected: bad_field"
     );

@@ -2,7 +2,7 @@
 //! episode statistics. The learner process and the in-process loop share this one path.
 
 use quadgain_protocol::OBS_DIM;
-use quadgain_protocol::message::{StepRecord, outcome};
+use quadgain_protocol::message::StepRecord;
 use quadgain_protocol::mlp::{ForwardScratch, value, with_wide_simd};
 use quadgain_protocol::outcome::Outcome;
 
@@ -33,16 +33,6 @@ pub struct OutcomeCounts {
     pub timeouts: u32,
 }
 
-/// The environment outcome of a wire outcome code.
-pub fn outcome_of(code: u8) -> Outcome {
-    match code {
-        outcome::SUCCESS => Outcome::Success,
-        outcome::DEVIATION => Outcome::Deviation,
-        outcome::TIMEOUT => Outcome::Timeout,
-        _ => Outcome::None,
-    }
-}
-
 /// Fill `buffer` from `fragments` in the order given (buffer env `k` is the `k`-th environment
 /// over all fragments): observations, unclipped actions, behaviour log-probs, rewards and done
 /// flags as recorded; `V(s)` and the bootstrap `V(s_n)` computed with `params` (the policy the
@@ -71,7 +61,7 @@ pub fn assemble<'a>(
                 // V(s) is filled in below, for all samples at once.
                 buffer.store(env, t, &r.obs, &r.action, r.log_prob, 0.0, r.reward, done);
                 if done {
-                    let o = outcome_of(r.outcome);
+                    let o = Outcome::from_code(r.outcome).unwrap_or_default();
                     match o {
                         Outcome::Success => counts.successes += 1,
                         Outcome::Deviation => counts.deviations += 1,

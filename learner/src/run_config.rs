@@ -6,6 +6,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use crate::config::PpoConfig;
+use quadgain_protocol::contract::RunContract;
 use quadgain_protocol::env_config::{EnvConfig, EnvConfigError};
 
 /// How actors and learner take turns (SPEC 3).
@@ -269,6 +270,17 @@ impl RunConfig {
         self.env.validate().map_err(env_err)
     }
 
+    /// The run's contract: the `[env]` table and the PPO settings every actor applies, as the
+    /// control message carries them to the actors.
+    pub fn contract(&self) -> RunContract {
+        RunContract {
+            env: self.env,
+            gamma: self.ppo.gamma,
+            action_repeat: self.ppo.action_repeat,
+            reward_scale: self.ppo.reward_scale,
+        }
+    }
+
     /// The configuration as TOML, as written into the run directory.
     pub fn to_toml(&self) -> String {
         toml::to_string_pretty(self)
@@ -366,6 +378,20 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("ppo.learning_rate"), "{err}");
+    }
+
+    #[test]
+    fn the_contract_carries_the_env_table_and_the_actor_side_ppo_keys() {
+        let cfg = RunConfig::from_toml(
+            "[ppo]\ngamma = 0.95\naction_repeat = 5\nreward_scale = 0.5\n[env]\nplant = \"real\"\n",
+            "f.toml",
+        )
+        .unwrap();
+        let c = cfg.contract();
+        assert_eq!(c.env, EnvConfig::preset(PlantPreset::Real));
+        assert_eq!((c.gamma, c.action_repeat, c.reward_scale), (0.95, 5, 0.5));
+        assert_eq!(c.validate(), Ok(()));
+        assert_eq!(RunConfig::default().contract(), RunContract::default());
     }
 
     #[test]

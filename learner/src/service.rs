@@ -11,6 +11,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use quadgain_protocol::checkpoint::{Checkpoint, CheckpointError};
+use quadgain_protocol::contract::ContractWire;
 use quadgain_protocol::layout::{LAYOUT_ID, N_PARAMS};
 use quadgain_protocol::message::{
     ControlMsg, FragmentExpectation, FragmentHeader, LEARNER_SENDER, MAGIC_CONTROL, MAGIC_WEIGHTS,
@@ -263,6 +264,9 @@ struct Learner {
     sequence_gaps: u64,
     /// The run's session token (this incarnation's), stamped into and expected in every header.
     session: u64,
+    /// The run's contract as every control message carries it; its fingerprint is expected in
+    /// every fragment.
+    contract: ContractWire,
     weights_seq: u64,
     control_seq: u64,
     scratch: ForwardScratch<f32>,
@@ -320,6 +324,7 @@ impl Learner {
                 .roster
                 .keys()
                 .fold(0u64, |bits, &id| bits | (1u64 << id)),
+            contract: self.contract,
         };
         self.roster_published = true;
         self.control_seq += 1;
@@ -454,6 +459,7 @@ impl Learner {
             run_key: self.domain.key(),
             session: self.session,
             n_steps: self.opts.config.ppo.n_steps as u32,
+            contract: self.contract.fingerprint,
         };
         loop {
             let Some(sample) = self
@@ -918,7 +924,17 @@ pub fn run_learner(
         .open(&metrics_path)
         .map_err(io_err(&metrics_path))?;
 
+    // What every actor flies and records with; it reaches them in every control message.
+    let contract = opts.config.contract();
+    tracing::info!(
+        plant = contract.env.plant.name(),
+        task = contract.env.task.name(),
+        reward = contract.env.reward.name(),
+        fingerprint = format!("{:016x}", contract.fingerprint()),
+        "run contract"
+    );
     let mut l = Learner {
+        contract: contract.to_wire(),
         opts,
         domain,
         ports,

@@ -195,6 +195,127 @@ pub struct EnvConfig {
     pub deviation_limit_m: Option<f64>,
 }
 
+/// How many optional settings the `[env]` table has ([`EnvConfig::overrides`]).
+pub const N_OVERRIDES: usize = 15;
+
+impl PlantPreset {
+    /// Wire code of the run contract.
+    pub const fn code(self) -> u8 {
+        match self {
+            PlantPreset::Ideal => 0,
+            PlantPreset::Real => 1,
+        }
+    }
+
+    /// The preset of a wire code, if any.
+    pub const fn from_code(code: u8) -> Option<PlantPreset> {
+        match code {
+            0 => Some(PlantPreset::Ideal),
+            1 => Some(PlantPreset::Real),
+            _ => None,
+        }
+    }
+}
+
+impl TaskFamily {
+    /// `paper` or `mix`, as in a configuration.
+    pub fn name(self) -> &'static str {
+        match self {
+            TaskFamily::Fixed => "paper",
+            TaskFamily::Mix => "mix",
+        }
+    }
+
+    /// Wire code of the run contract.
+    pub const fn code(self) -> u8 {
+        match self {
+            TaskFamily::Fixed => 0,
+            TaskFamily::Mix => 1,
+        }
+    }
+
+    /// The family of a wire code, if any.
+    pub const fn from_code(code: u8) -> Option<TaskFamily> {
+        match code {
+            0 => Some(TaskFamily::Fixed),
+            1 => Some(TaskFamily::Mix),
+            _ => None,
+        }
+    }
+}
+
+impl RewardMode {
+    /// `paper` or `baseline_normalised`, as in a configuration.
+    pub fn name(self) -> &'static str {
+        match self {
+            RewardMode::Paper => "paper",
+            RewardMode::BaselineNormalised => "baseline_normalised",
+        }
+    }
+
+    /// Wire code of the run contract.
+    pub const fn code(self) -> u8 {
+        match self {
+            RewardMode::Paper => 0,
+            RewardMode::BaselineNormalised => 1,
+        }
+    }
+
+    /// The reward mode of a wire code, if any.
+    pub const fn from_code(code: u8) -> Option<RewardMode> {
+        match code {
+            0 => Some(RewardMode::Paper),
+            1 => Some(RewardMode::BaselineNormalised),
+            _ => None,
+        }
+    }
+}
+
+impl EnvConfig {
+    /// Every optional setting as `(key, value)`, in the fixed order of the run contract's wire
+    /// form (`None`: not given, the preset's value holds).
+    pub fn overrides(&self) -> [(&'static str, Option<f64>); N_OVERRIDES] {
+        [
+            ("env.rotor_tau_s", self.rotor_tau_s),
+            ("env.rotor_max", self.rotor_max),
+            ("env.noise_pos_m", self.noise_pos_m),
+            ("env.noise_vel_m_s", self.noise_vel_m_s),
+            ("env.noise_att_rad", self.noise_att_rad),
+            ("env.noise_rate_rad_s", self.noise_rate_rad_s),
+            ("env.mass_factor", self.mass_factor),
+            ("env.inertia_factor", self.inertia_factor),
+            ("env.payload_at_s", self.payload_at_s),
+            ("env.payload_mass_factor", self.payload_mass_factor),
+            ("env.wind_x_m_s", self.wind_x_m_s),
+            ("env.wind_y_m_s", self.wind_y_m_s),
+            ("env.gust_sigma_m_s", self.gust_sigma_m_s),
+            ("env.gust_tau_s", self.gust_tau_s),
+            ("env.deviation_limit_m", self.deviation_limit_m),
+        ]
+    }
+
+    /// The optional settings' slots, in the order of [`EnvConfig::overrides`].
+    pub fn overrides_mut(&mut self) -> [&mut Option<f64>; N_OVERRIDES] {
+        [
+            &mut self.rotor_tau_s,
+            &mut self.rotor_max,
+            &mut self.noise_pos_m,
+            &mut self.noise_vel_m_s,
+            &mut self.noise_att_rad,
+            &mut self.noise_rate_rad_s,
+            &mut self.mass_factor,
+            &mut self.inertia_factor,
+            &mut self.payload_at_s,
+            &mut self.payload_mass_factor,
+            &mut self.wind_x_m_s,
+            &mut self.wind_y_m_s,
+            &mut self.gust_sigma_m_s,
+            &mut self.gust_tau_s,
+            &mut self.deviation_limit_m,
+        ]
+    }
+}
+
 /// One range rule of [`EnvConfig::validate`]: the key, the value given (if any), the test and
 /// the allowed range as the error states it.
 type Rule<'a> = (
@@ -380,6 +501,37 @@ impl EnvConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn overrides_and_their_slots_are_in_one_order() {
+        let mut c = EnvConfig::default();
+        for (i, slot) in c.overrides_mut().into_iter().enumerate() {
+            *slot = Some(i as f64);
+        }
+        let keys: Vec<&str> = c.overrides().iter().map(|(k, _)| *k).collect();
+        assert_eq!(keys[0], "env.rotor_tau_s");
+        assert_eq!(keys[14], "env.deviation_limit_m");
+        for (i, (key, v)) in c.overrides().into_iter().enumerate() {
+            assert_eq!(v, Some(i as f64), "{key}");
+        }
+        assert_eq!((c.mass_factor, c.gust_tau_s), (Some(6.0), Some(13.0)));
+        // Every key appears in the serialised table under its name.
+        let text = toml::to_string(&c).expect("an EnvConfig serialises");
+        for key in keys {
+            let bare = key.trim_start_matches("env.");
+            assert!(text.contains(&format!("{bare} = ")), "{bare}: {text}");
+        }
+        for p in [PlantPreset::Ideal, PlantPreset::Real] {
+            assert_eq!(PlantPreset::from_code(p.code()), Some(p));
+        }
+        for t in [TaskFamily::Fixed, TaskFamily::Mix] {
+            assert_eq!(TaskFamily::from_code(t.code()), Some(t));
+        }
+        for r in [RewardMode::Paper, RewardMode::BaselineNormalised] {
+            assert_eq!(RewardMode::from_code(r.code()), Some(r));
+        }
+        assert_eq!(PlantPreset::from_code(2), None);
+    }
 
     #[test]
     fn bad_values_are_named() {

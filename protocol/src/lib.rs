@@ -10,6 +10,7 @@ pub const ACT_DIM: usize = 6;
 
 pub mod action_map;
 pub mod checkpoint;
+pub mod contract;
 pub mod env_config;
 pub mod layout;
 pub mod message;

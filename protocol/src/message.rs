@@ -13,8 +13,11 @@
 
 use iceoryx2::prelude::ZeroCopySend;
 
+use crate::contract::ContractWire;
+use crate::outcome::Outcome;
+
 /// Protocol version carried by every message; a receiver rejects any other.
-pub const PROTOCOL_VERSION: u32 = 2;
+pub const PROTOCOL_VERSION: u32 = 3;
 /// Largest number of environments one actor may step (bounds the fragment header).
 pub const MAX_ENVS_PER_ACTOR: usize = 32;
 /// Largest number of steps per environment in one fragment.
@@ -36,26 +39,41 @@ pub const MAGIC_MEMBER: u32 = u32::from_le_bytes(*b"QGMB");
 /// Sender id used by the learner in message headers.
 pub const LEARNER_SENDER: u32 = u32::MAX;
 
-/// Episode outcome codes written into [`StepRecord::outcome`].
-pub mod outcome {
-    /// The episode goes on.
-    pub const NONE: u8 = 0;
-    /// Reached the goal at rest (SPEC 1.4).
-    pub const SUCCESS: u8 = 1;
-    /// Strayed more than 10 m from the reference.
-    pub const DEVIATION: u8 = 2;
-    /// Ran past 1.2 × the expected time.
-    pub const TIMEOUT: u8 = 3;
+/// The 64-bit FNV-1a hash, for keys and fingerprints of the protocol (not a secret).
+#[derive(Debug, Clone, Copy)]
+pub struct Fnv1a(u64);
+
+impl Fnv1a {
+    /// The hash of no bytes (the offset basis).
+    pub const fn new() -> Self {
+        Fnv1a(0xcbf2_9ce4_8422_2325)
+    }
+
+    /// Hash in `bytes`.
+    pub fn write(&mut self, bytes: &[u8]) {
+        for b in bytes {
+            self.0 ^= u64::from(*b);
+            self.0 = self.0.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    }
+
+    /// The hash so far.
+    pub const fn finish(&self) -> u64 {
+        self.0
+    }
+}
+
+impl Default for Fnv1a {
+    fn default() -> Self {
+        Self::new()
+    }
 }
 
 /// 64-bit key of a run id string (FNV-1a), carried in every header.
 pub fn run_key(run_id: &str) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in run_id.as_bytes() {
-        h ^= u64::from(*b);
-        h = h.wrapping_mul(0x0000_0100_0000_01b3);
-    }
-    h
+    let mut h = Fnv1a::new();
+    h.write(run_id.as_bytes());
+    h.finish()
 }
 
 /// Common header of every message.
@@ -178,6 +196,10 @@ pub struct FragmentHeader {
     pub collect_ns: u64,
     /// Latency of the weights this fragment was made with: learner send → actor pickup, ns.
     pub weights_latency_ns: u64,
+    /// [`crate::contract::RunContract::fingerprint`] of the contract the actor flew (from the
+    /// learner's control message); another than the run's is rejected as
+    /// [`RejectReason::EnvMismatch`].
+    pub contract: u64,
     /// Observation after the last step of each environment, for the GAE bootstrap.
     pub bootstrap_obs: [[f32; 6]; MAX_ENVS_PER_ACTOR],
 }
@@ -186,6 +208,7 @@ impl Default for FragmentHeader {
     fn default() -> Self {
         Self {
             msg: MsgHeader::default(),
+            contract: 0,
             n_envs: 0,
             n_steps: 0,
             actor_env_steps: 0,
@@ -253,6 +276,8 @@ pub struct ControlMsg {
     /// below [`MAX_ACTOR_ID`]). An actor that finds its bit clear has been dropped (e.g. it
     /// stalled) and joins again.
     pub roster: u64,
+    /// The run's contract: what every actor flies and records with.
+    pub contract: ContractWire,
 }
 
 /// Actor ids are `0..MAX_ACTOR_ID` (they index [`ControlMsg::roster`]).
@@ -321,11 +346,15 @@ pub enum RejectReason {
     /// Weights whose checksum does not match.
     #[error("checksum mismatch")]
     BadChecksum,
+    /// A fragment made under another run contract (another plant, task, reward, γ, action
+    /// repeat or reward scale than the run's): its samples come from another MDP.
+    #[error("made under another run contract (environment or actor-side PPO settings)")]
+    EnvMismatch,
 }
 
 impl RejectReason {
     /// Every reason, in counter order.
-    pub const ALL: [RejectReason; 11] = [
+    pub const ALL: [RejectReason; 12] = [
         RejectReason::BadMagic,
         RejectReason::BadVersion,
         RejectReason::ForeignRun,
@@ -337,6 +366,7 @@ impl RejectReason {
         RejectReason::StalePolicy,
         RejectReason::UnknownSender,
         RejectReason::BadChecksum,
+        RejectReason::EnvMismatch,
     ];
 
     /// Index into a counter array.
@@ -358,6 +388,7 @@ impl RejectReason {
             RejectReason::StalePolicy => "stale_policy",
             RejectReason::UnknownSender => "unknown_sender",
             RejectReason::BadChecksum => "bad_checksum",
+            RejectReason::EnvMismatch => "env_mismatch",
         }
     }
 }
@@ -430,6 +461,8 @@ pub struct FragmentExpectation {
     pub session: u64,
     /// Steps per environment the run uses.
     pub n_steps: u32,
+    /// The run contract's fingerprint ([`FragmentHeader::contract`]).
+    pub contract: u64,
 }
 
 /// Check a received fragment's header and payload: magic, version, run, shape, finiteness and
@@ -441,6 +474,9 @@ pub fn validate_fragment(
     expect: &FragmentExpectation,
 ) -> Result<(), RejectReason> {
     check_common(&header.msg, MAGIC_FRAGMENT, expect.run_key, expect.session)?;
+    if header.contract != expect.contract {
+        return Err(RejectReason::EnvMismatch);
+    }
     let n_envs = header.n_envs as usize;
     if n_envs == 0
         || n_envs > MAX_ENVS_PER_ACTOR
@@ -466,12 +502,9 @@ pub fn validate_fragment(
         {
             return Err(RejectReason::NonFinite);
         }
-        let valid_outcome = match r.done {
-            0 => r.outcome == outcome::NONE,
-            1 => matches!(
-                r.outcome,
-                outcome::SUCCESS | outcome::DEVIATION | outcome::TIMEOUT
-            ),
+        let valid_outcome = match (r.done, Outcome::from_code(r.outcome)) {
+            (0, Some(o)) => !o.ends_episode(),
+            (1, Some(o)) => o.ends_episode(),
             _ => false,
         };
         if !valid_outcome {
@@ -532,6 +565,9 @@ pub fn validate_control(msg: &ControlMsg, run_key: u64, session: u64) -> Result<
     if msg.n_steps == 0 || msg.n_steps as usize > MAX_STEPS_PER_FRAGMENT {
         return Err(RejectReason::BadShape);
     }
+    if crate::contract::RunContract::from_wire(&msg.contract).is_err() {
+        return Err(RejectReason::BadField);
+    }
     Ok(())
 }
 
@@ -553,6 +589,7 @@ pub fn validate_member(msg: &MemberMsg, run_key: u64, session: u64) -> Result<()
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::contract::RunContract;
 
     const KEY: u64 = 0x1234;
     const TOKEN: u64 = 0xfeed_beef;
@@ -562,12 +599,13 @@ mod tests {
             msg: MsgHeader::new(MAGIC_FRAGMENT, KEY, TOKEN, 0, 3, 0),
             n_envs,
             n_steps,
+            contract: RunContract::default().fingerprint(),
             ..FragmentHeader::default()
         };
         h.bootstrap_obs[0] = [0.5; 6];
         let mut recs = vec![StepRecord::default(); (n_envs * n_steps) as usize];
         recs[2].done = 1;
-        recs[2].outcome = outcome::SUCCESS;
+        recs[2].outcome = Outcome::Success.code();
         (h, recs)
     }
 
@@ -576,6 +614,7 @@ mod tests {
             run_key: KEY,
             session: TOKEN,
             n_steps: 4,
+            contract: RunContract::default().fingerprint(),
         }
     }
 
@@ -584,8 +623,9 @@ mod tests {
         // These sizes are part of the wire format: a change must bump PROTOCOL_VERSION.
         assert_eq!(core::mem::size_of::<StepRecord>(), 72);
         assert_eq!(core::mem::size_of::<MsgHeader>(), 56);
-        assert_eq!(core::mem::size_of::<FragmentHeader>(), 56 + 32 + 32 * 24);
-        assert_eq!(core::mem::size_of::<ControlMsg>(), 56 + 48);
+        assert_eq!(core::mem::size_of::<FragmentHeader>(), 56 + 40 + 32 * 24);
+        assert_eq!(core::mem::size_of::<ContractWire>(), 8 + 15 * 8 + 16 + 16);
+        assert_eq!(core::mem::size_of::<ControlMsg>(), 56 + 48 + 160);
     }
 
     #[test]
@@ -598,6 +638,12 @@ mod tests {
     fn each_defect_has_its_reason() {
         let (h, r) = fragment(2, 4);
         let e = expect();
+        let mut b = h;
+        b.contract ^= 1;
+        assert_eq!(
+            validate_fragment(&b, &r, &e),
+            Err(RejectReason::EnvMismatch)
+        );
         let mut b = h;
         b.msg.magic = MAGIC_WEIGHTS;
         assert_eq!(validate_fragment(&b, &r, &e), Err(RejectReason::BadMagic));
@@ -648,10 +694,10 @@ mod tests {
         rr[5].done = 2;
         assert_eq!(validate_fragment(&h, &rr, &e), Err(RejectReason::BadField));
         let mut rr = r.clone();
-        rr[2].outcome = outcome::NONE;
+        rr[2].outcome = Outcome::None.code();
         assert_eq!(validate_fragment(&h, &rr, &e), Err(RejectReason::BadField));
         let mut rr = r;
-        rr[1].outcome = outcome::TIMEOUT;
+        rr[1].outcome = Outcome::Timeout.code();
         assert_eq!(validate_fragment(&h, &rr, &e), Err(RejectReason::BadField));
     }
 
@@ -704,9 +750,16 @@ mod tests {
             state: run_state::RUNNING,
             mode: mode::SYNC,
             n_steps: 4,
+            contract: RunContract::default().to_wire(),
             ..ControlMsg::default()
         };
         assert_eq!(validate_control(&c, KEY, TOKEN), Ok(()));
+        let mut bad = c;
+        bad.contract.fingerprint ^= 1;
+        assert_eq!(
+            validate_control(&bad, KEY, TOKEN),
+            Err(RejectReason::BadField)
+        );
         assert_eq!(
             validate_control(&c, KEY, TOKEN ^ 4),
             Err(RejectReason::BadSession)

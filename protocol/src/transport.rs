@@ -962,6 +962,7 @@ mod tests {
                 run_key: domain.key(),
                 session: 9,
                 n_steps: 4,
+                contract: 0,
             };
             assert_eq!(
                 validate_fragment(got.user_header(), got.payload(), &expect),

@@ -6,10 +6,11 @@ use std::time::Duration;
 
 use clap::Parser;
 use quadgain_actor::service::{ActorConfig, run_actor};
-use quadgain_mdp::{EnvConfig, PlantPreset, QuadParams};
+use quadgain_protocol::env_config::{EnvConfig, PlantPreset};
 
 /// Join a quadgain run as an actor. With only `--run-id` it joins a running learner and takes
-/// every other setting (seed, fragment size, mode) from it.
+/// every other setting from it: seed, fragment size, mode, and the run's contract (plant, task,
+/// reward, γ, action repeat, reward scale).
 #[derive(Debug, Parser)]
 #[command(name = "quadgain-actor", version)]
 struct Args {
@@ -28,10 +29,12 @@ struct Args {
     /// Seconds the learner may be gone before this actor exits non-zero, 1..=60.
     #[arg(long, default_value_t = 5)]
     learner_timeout_s: u64,
-    /// Plant preset: ideal (SPEC 1.1) or real (SPEC 5.2). Default: ideal.
+    /// Check that the run flies this plant preset (ideal or real) and exit non-zero if not.
+    /// The actor always flies the run's contract, which the learner sends; this is a check.
     #[arg(long, value_name = "ideal|real", conflicts_with = "env_config")]
     plant: Option<String>,
-    /// Take the plant from the [env] table of this TOML file (e.g. the run's config.toml).
+    /// Check that the run's contract matches this TOML file (e.g. the run's config.toml): its
+    /// whole [env] table and the [ppo] keys gamma, action_repeat and reward_scale it sets.
     #[arg(long, value_name = "FILE")]
     env_config: Option<std::path::PathBuf>,
 }
@@ -50,28 +53,24 @@ fn config(args: Args) -> Result<ActorConfig, String> {
         ));
     }
     let mut cfg = ActorConfig::new(&args.run_id);
-    let env = match (&args.plant, &args.env_config) {
-        (Some(name), _) => EnvConfig::preset(
+    if let Some(name) = &args.plant {
+        cfg.claims.plant = Some(
             name.parse::<PlantPreset>()
                 .map_err(|e| format!("--plant: {e}"))?,
-        ),
-        (None, Some(path)) => {
-            let text = std::fs::read_to_string(path)
-                .map_err(|e| format!("--env-config {}: {e}", path.display()))?;
-            let keys = ppo_keys(&text);
-            cfg.gamma = keys.gamma.map_or(cfg.gamma, |g| g as f32);
-            if let Some(k) = keys.action_repeat {
-                cfg.shaping.action_repeat = k;
-            }
-            if let Some(x) = keys.reward_scale {
-                cfg.shaping.reward_scale = x as f32;
-            }
-            EnvConfig::from_toml_table(&text, &path.display().to_string())?
-        }
-        (None, None) => EnvConfig::default(),
-    };
-    cfg.params = QuadParams::from_env(&env).map_err(|e| e.to_string())?;
-    cfg.setup = env.setup().map_err(|e| e.to_string())?;
+        );
+    }
+    if let Some(path) = &args.env_config {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| format!("--env-config {}: {e}", path.display()))?;
+        let keys = ppo_keys(&text).map_err(|e| format!("--env-config {}: {e}", path.display()))?;
+        cfg.claims.gamma = keys.gamma;
+        cfg.claims.action_repeat = keys.action_repeat;
+        cfg.claims.reward_scale = keys.reward_scale;
+        cfg.claims.env = Some(EnvConfig::from_toml_table(
+            &text,
+            &format!("--env-config {}", path.display()),
+        )?);
+    }
     cfg.actor_id = args.actor_id;
     cfg.n_envs = args.envs;
     cfg.join_timeout = Duration::from_secs(args.join_timeout_s);
@@ -79,10 +78,9 @@ fn config(args: Args) -> Result<ActorConfig, String> {
     Ok(cfg)
 }
 
-/// The `[ppo]` keys an actor needs, where a run configuration sets them: `gamma` (the discount
-/// of truncation bootstraps), `action_repeat` and `reward_scale` (the records' shaping). The
-/// learner validates the file, so a bad value never gets this far; an action repeat of 0 is
-/// still ignored here rather than trusted.
+/// The `[ppo]` keys of a run configuration that reach an actor through the run's contract:
+/// `gamma` (the discount of truncation bootstraps), `action_repeat` and `reward_scale` (the
+/// records' shaping). Other keys are the learner's and ignored here.
 #[derive(Debug, Default, serde::Deserialize)]
 struct PpoKeys {
     gamma: Option<f64>,
@@ -90,17 +88,14 @@ struct PpoKeys {
     reward_scale: Option<f64>,
 }
 
-fn ppo_keys(text: &str) -> PpoKeys {
+fn ppo_keys(text: &str) -> Result<PpoKeys, String> {
     #[derive(serde::Deserialize)]
     struct Doc {
         ppo: Option<PpoKeys>,
     }
-    let mut keys = toml::from_str::<Doc>(text)
-        .ok()
-        .and_then(|d| d.ppo)
-        .unwrap_or_default();
-    keys.action_repeat = keys.action_repeat.filter(|&k| k >= 1);
-    keys
+    toml::from_str::<Doc>(text)
+        .map(|d| d.ppo.unwrap_or_default())
+        .map_err(|e| e.message().to_owned())
 }
 
 fn main() -> ExitCode {
@@ -144,6 +139,7 @@ fn main() -> ExitCode {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use quadgain_protocol::contract::RunContract;
 
     fn args(extra: &[&str]) -> Args {
         let mut v = vec!["quadgain-actor", "--run-id", "r"];
@@ -152,7 +148,7 @@ mod tests {
     }
 
     #[test]
-    fn the_plant_and_gamma_come_from_the_run_config() {
+    fn the_flags_are_claims_checked_against_the_runs_contract() {
         let dir = std::env::temp_dir().join(format!("qg-actor-cfg-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let file = dir.join("config.toml");
@@ -162,10 +158,18 @@ mod tests {
         )
         .unwrap();
         let cfg = config(args(&["--env-config", file.to_str().unwrap()])).unwrap();
-        assert_eq!(cfg.params, quadgain_mdp::QuadParams::REAL);
-        assert_eq!(cfg.setup.family, quadgain_mdp::TaskFamily::Mix);
-        assert_eq!(cfg.gamma, 0.95);
-        assert_eq!(cfg.shaping, quadgain_actor::rollout::Shaping::default());
+        let env = EnvConfig::from_toml_table("[env]\nplant = \"real\"\ntask = \"mix\"\n", "inline")
+            .unwrap();
+        assert_eq!(cfg.claims.env, Some(env));
+        assert_eq!(cfg.claims.gamma, Some(0.95));
+        let run = RunContract {
+            env,
+            gamma: 0.95,
+            ..RunContract::default()
+        };
+        assert_eq!(cfg.claims.check(&run), Ok(()));
+        let other = RunContract { gamma: 0.99, ..run };
+        assert_eq!(cfg.claims.check(&other).unwrap_err().setting, "ppo.gamma");
         std::fs::write(
             &file,
             "[ppo]\naction_repeat = 5\nreward_scale = 0.5\n[env]\nplant = \"real\"\n",
@@ -174,27 +178,37 @@ mod tests {
         let cfg = config(args(&["--env-config", file.to_str().unwrap()])).unwrap();
         assert_eq!(
             (
-                cfg.gamma,
-                cfg.shaping.action_repeat,
-                cfg.shaping.reward_scale
+                cfg.claims.gamma,
+                cfg.claims.action_repeat,
+                cfg.claims.reward_scale
             ),
-            (0.99, 5, 0.5)
+            (None, Some(5), Some(0.5))
         );
         std::fs::write(&file, "[env]\nplant = \"real\"\nrotor_max = 20.0\n").unwrap();
         let err = config(args(&["--env-config", file.to_str().unwrap()])).unwrap_err();
         assert!(err.contains("env.rotor_max = 20"), "{err}");
         std::fs::remove_dir_all(&dir).unwrap();
+
+        // --plant checks the preset alone.
         let cfg = config(args(&["--plant", "real"])).unwrap();
-        assert_eq!(
-            (cfg.params, cfg.gamma),
-            (quadgain_mdp::QuadParams::REAL, 0.99)
-        );
+        let d = cfg.claims.check(&RunContract::default()).unwrap_err();
+        assert_eq!(d.to_string(), "env.plant is real here but ideal in the run");
+        let real = RunContract {
+            env: EnvConfig {
+                plant: PlantPreset::Real,
+                rotor_tau_s: Some(0.05),
+                ..EnvConfig::default()
+            },
+            ..RunContract::default()
+        };
+        assert_eq!(cfg.claims.check(&real), Ok(()));
         let err = config(args(&["--plant", "moon"])).unwrap_err();
         assert!(
             err.contains("--plant") && err.contains("ideal, real"),
             "{err}"
         );
+        // No flags: no claims, any contract is flown.
         let cfg = config(args(&[])).unwrap();
-        assert_eq!(cfg.params, quadgain_mdp::QuadParams::default());
+        assert_eq!(cfg.claims.check(&real), Ok(()));
     }
 }

@@ -3,6 +3,7 @@
 //! files checked by the eval job. Every child is killed when its test ends, and every wait has
 //! a watchdog: a test fails, it never hangs.
 
+mod contract;
 mod faults;
 mod isolation;
 mod live;

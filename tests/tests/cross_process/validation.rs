@@ -1,5 +1,5 @@
-//! A test publisher's malformed and foreign-run messages reach the real learner and are
-//! rejected and counted per reason; so are those of a forged actor process that has the right
+//! A test publisher's malformed, foreign-run and other-contract messages reach the real learner
+//! and are rejected and counted per reason; so are those of a forged actor process that has the right
 //! run id but another session token. The run completes regardless.
 
 use std::time::Duration;
@@ -42,6 +42,12 @@ fn malformed_and_foreign_messages_are_rejected_and_counted() {
     let publisher = ports.fragment_publisher(2 * 256).unwrap();
     let key = domain.key();
     let token = read_session_token(&domain).expect("the learner wrote its session token");
+    // The run contract's fingerprint (a real actor takes it from the control message, which
+    // reaches a subscriber once the learner has seen it join; this one never joins).
+    let contract = quadgain_learner::run_config::RunConfig::load(&cfg)
+        .expect("the test config loads")
+        .contract()
+        .fingerprint();
     // The learner's buffer holds 4 fragments per sender and a full buffer refuses (send
     // returns 0 rather than dropping silently): pace the sends until each is delivered.
     let send = |edit: &dyn Fn(&mut FragmentHeader, &mut [StepRecord]), n: usize| {
@@ -51,6 +57,7 @@ fn malformed_and_foreign_messages_are_rejected_and_counted() {
                 msg: MsgHeader::new(MAGIC_FRAGMENT, key, token, 63, 0, 0),
                 n_envs: 1,
                 n_steps: 256,
+                contract,
                 ..FragmentHeader::default()
             };
             edit(&mut h, s.payload_mut());
@@ -70,6 +77,8 @@ fn malformed_and_foreign_messages_are_rejected_and_counted() {
     send(&|_, r| r[3].done = 7, 256); // invalid flag
     send(&|_, _| {}, 256); // well-formed, but actor 63 never joined
     send(&|h, _| h.msg.session = token ^ 1, 256); // the right run id, another session
+    send(&|h, _| h.contract ^= 1, 256); // made under another run contract (plant, γ, …)
+    send(&|h, _| h.contract = 0, 256); // an actor that never read the contract
     // A foreign membership message.
     let m = MemberMsg {
         msg: MsgHeader::new(MAGIC_MEMBER, key ^ 2, token, 63, 0, 0),
@@ -116,13 +125,14 @@ fn malformed_and_foreign_messages_are_rejected_and_counted() {
     assert_eq!(r["bad_shape"], 2, "{s}");
     assert_eq!(r["non_finite"], 1, "{s}");
     assert_eq!(r["bad_field"], 1, "{s}");
+    assert_eq!(r["env_mismatch"], 2, "{s}");
     let unknown = 1;
     assert_eq!(r["unknown_sender"], unknown, "{s}");
     // One fragment, one guessed join, and the forged actor's joins.
     let bad_session = r["bad_session"].as_u64().unwrap();
     assert!(bad_session >= 3, "{s}");
-    assert_eq!(s["messages_rejected"], 8 + unknown + bad_session, "{s}");
-    assert_eq!(s["fragments_rejected"], 8 + unknown, "{s}");
+    assert_eq!(s["messages_rejected"], 10 + unknown + bad_session, "{s}");
+    assert_eq!(s["fragments_rejected"], 10 + unknown, "{s}");
     assert_eq!(s["updates"], 3);
     assert_eq!(
         s["fragments_trained"], 3,

@@ -6,6 +6,7 @@ use std::process::{ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 use quadgain_learner::run_config::RunConfig;
+use quadgain_protocol::run_dir::RunDir;
 use tokio::process::{Child, Command};
 use tokio::signal::unix::{SignalKind, signal};
 
@@ -136,7 +137,7 @@ fn describe(status: &ExitStatus) -> String {
 
 /// Wait for the live evaluator to score the final version and exit (it ends on the learner's
 /// shutdown order); killed after 60 s. Its failure is reported, not fatal: training is done.
-async fn wait_follower(child: &mut Child, interrupted: bool, logs: &Path) {
+async fn wait_follower(child: &mut Child, interrupted: bool, log: &Path) {
     if interrupted {
         send_signal(child, libc::SIGINT);
     }
@@ -155,7 +156,7 @@ async fn wait_follower(child: &mut Child, interrupted: bool, logs: &Path) {
             status
                 .map(|s| describe(&s))
                 .unwrap_or_else(|| "lost".into()),
-            logs.join("follower.log").display()
+            log.display()
         );
     }
 }
@@ -172,9 +173,10 @@ pub struct LaunchOutcome {
 /// Run the learner and `config.run.actors` actors until training ends, then the evaluation.
 pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
     let run_dir = &cfg.run_dir;
-    let logs = run_dir.join("logs");
+    let layout = RunDir::new(run_dir);
+    let logs = layout.logs();
     std::fs::create_dir_all(&logs).map_err(io_err(&logs))?;
-    let config_path = run_dir.join("config.toml");
+    let config_path = layout.config();
     if !cfg.resume {
         std::fs::write(&config_path, cfg.config.to_toml()).map_err(io_err(&config_path))?;
     }
@@ -211,7 +213,7 @@ pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
     let mut actors = tokio::task::JoinSet::new();
     let n_actors = cfg.config.run.actors;
     for id in 0..n_actors as u32 {
-        let log_path = logs.join(format!("actor-{id}.log"));
+        let log_path = layout.actor_log(id);
         // Created (emptied) once; a restarted actor appends to it.
         std::fs::File::create(&log_path).map_err(io_err(&log_path))?;
         let make_cmd = {
@@ -291,7 +293,7 @@ pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
     }
 
     let mut follower = if cfg.live_eval {
-        let log_path = logs.join("follower.log");
+        let log_path = layout.follower_log();
         let log = std::fs::File::create(&log_path).map_err(io_err(&log_path))?;
         let mut cmd = Command::new(bin("quadgain-eval"));
         cmd.arg("--follow")
@@ -357,7 +359,7 @@ pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
         }
     }
     if let Some(f) = follower.as_mut() {
-        wait_follower(f, interrupted, &logs).await;
+        wait_follower(f, interrupted, &layout.follower_log()).await;
     }
     // Every process of the run has exited now, so no node can be left alive: remove what
     // iceoryx2 leaves behind. The learner and actors try this too on their way out, but when
@@ -384,16 +386,16 @@ pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
 
     let t_eval = Instant::now();
     if cfg.evaluate {
-        let ckpt = run_dir.join("checkpoints").join("latest.ckpt");
+        let ckpt = layout.latest_checkpoint();
         let status = Command::new(bin("quadgain-eval"))
             .arg("--checkpoint")
             .arg(&ckpt)
             .arg("--env-config")
             .arg(&config_path)
             .arg("--json")
-            .arg(run_dir.join("eval.json"))
+            .arg(layout.eval_json())
             .arg("--plots")
-            .arg(run_dir.join("plots"))
+            .arg(layout.plots())
             .kill_on_drop(true)
             .status()
             .await
@@ -410,7 +412,7 @@ pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
         let status = Command::new(bin("quadgain-eval"))
             .arg("--tune-static")
             .arg("--out")
-            .arg(run_dir.join("static.json"))
+            .arg(layout.static_gains())
             .arg("--env-config")
             .arg(&config_path)
             .kill_on_drop(true)

@@ -30,7 +30,7 @@ use quadgain_mdp::env::MIN_BASELINE_D2_M2;
 use quadgain_mdp::gains::{GAIN_NAMES, GainError, Gains};
 use quadgain_mdp::params::QuadParams;
 use quadgain_mdp::task::Task;
-use quadgain_protocol::action_map::GainRanges;
+use quadgain_protocol::action_map::{GainRanges, action_of_gains};
 use quadgain_protocol::seed::mix64;
 
 /// Steps the training task is flown to score a candidate: 5 s, as long as a safety step.
@@ -183,9 +183,7 @@ pub fn gains_at(u: &[f64; 6]) -> Gains {
 
 /// The normalised point of `gains` (the inverse of [`gains_at`], up to rounding).
 pub fn point_of(gains: &Gains) -> [f64; 6] {
-    let r = GainRanges::SPEC.to_array();
-    let g = gains.to_array();
-    std::array::from_fn(|i| (2.0 * (g[i] - r[i].lo) / (r[i].hi - r[i].lo) - 1.0).clamp(-1.0, 1.0))
+    action_of_gains(&gains.to_array(), &GainRanges::SPEC).map(|a| a.clamp(-1.0, 1.0))
 }
 
 /// The schedule of the normalised point `u ∈ [−1, 1]¹⁴`: `u[0..6]` the near gains and

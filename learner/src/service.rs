@@ -19,6 +19,7 @@ use quadgain_protocol::message::{
     validate_fragment, validate_member, weights_crc32,
 };
 use quadgain_protocol::mlp::ForwardScratch;
+use quadgain_protocol::run_dir::RunDir;
 use quadgain_protocol::transport::{
     LearnerPorts, RunDomain, TransportError, actor_id_of_node, create_session_token, wait_events,
 };
@@ -210,36 +211,6 @@ struct MetricsLine {
     assemble_s: f64,
     update_s: f64,
     io_s: f64,
-}
-
-/// Paths inside a run directory.
-pub mod paths {
-    use std::path::{Path, PathBuf};
-
-    /// Checkpoint directory.
-    pub fn checkpoints(run_dir: &Path) -> PathBuf {
-        run_dir.join("checkpoints")
-    }
-    /// The checkpoint after the newest update.
-    pub fn latest(run_dir: &Path) -> PathBuf {
-        checkpoints(run_dir).join("latest.ckpt")
-    }
-    /// The numbered checkpoint of update `u`.
-    pub fn numbered(run_dir: &Path, u: u64) -> PathBuf {
-        checkpoints(run_dir).join(format!("update-{u:04}.ckpt"))
-    }
-    /// One JSON line per update.
-    pub fn metrics(run_dir: &Path) -> PathBuf {
-        run_dir.join("metrics.jsonl")
-    }
-    /// The resolved configuration.
-    pub fn config(run_dir: &Path) -> PathBuf {
-        run_dir.join("config.toml")
-    }
-    /// The learner's end-of-run summary (counts and the time breakdown).
-    pub fn summary(run_dir: &Path) -> PathBuf {
-        run_dir.join("summary.json")
-    }
 }
 
 struct Learner {
@@ -803,11 +774,11 @@ impl Learner {
     /// training goes on: the file that failed still holds its previous, complete checkpoint.
     fn write_checkpoints(&mut self) -> PathBuf {
         let checkpoint = self.ppo.checkpoint(self.env_steps);
-        let latest = paths::latest(&self.opts.run_dir);
+        let latest = RunDir::new(&self.opts.run_dir).latest_checkpoint();
         let mut files = vec![latest.clone()];
         let u = self.ppo.policy_version();
         if u.is_multiple_of(self.opts.config.run.checkpoint_every) {
-            files.push(paths::numbered(&self.opts.run_dir, u));
+            files.push(RunDir::new(&self.opts.run_dir).numbered_checkpoint(u));
         }
         let failures = self
             .ckpt_writer
@@ -867,13 +838,14 @@ pub fn run_learner(
 ) -> Result<LearnerSummary, LearnerError> {
     let started = opts.started;
     let run_dir = opts.run_dir.clone();
-    fs::create_dir_all(paths::checkpoints(&run_dir)).map_err(io_err(&run_dir))?;
-    let cfg_path = paths::config(&run_dir);
+    let dir = RunDir::new(&run_dir);
+    fs::create_dir_all(dir.checkpoints()).map_err(io_err(&run_dir))?;
+    let cfg_path = dir.config();
     fs::write(&cfg_path, opts.config.to_toml()).map_err(io_err(&cfg_path))?;
 
     let mut updates_lost = 0;
     let (ppo, env_steps) = if opts.resume {
-        let latest = paths::latest(&run_dir);
+        let latest = dir.latest_checkpoint();
         if !latest.exists() {
             return Err(LearnerError::NothingToResume(latest.display().to_string()));
         }
@@ -882,7 +854,7 @@ pub fn run_learner(
         let u = ckpt.header.update_index;
         // metrics.jsonl says how far the previous incarnation got; the updates past the
         // checkpoint are redone, so their lines go (and a line torn by a crash).
-        let last = truncate_metrics(&paths::metrics(&run_dir), u)?;
+        let last = truncate_metrics(&dir.metrics(), u)?;
         updates_lost = last.saturating_sub(u);
         tracing::info!(
             updates = u,
@@ -917,7 +889,7 @@ pub fn run_learner(
         "session token written (owner-only)"
     );
     let ports = LearnerPorts::create(&domain, N_PARAMS)?;
-    let metrics_path = paths::metrics(&run_dir);
+    let metrics_path = dir.metrics();
     let metrics = OpenOptions::new()
         .create(true)
         .append(true)
@@ -998,7 +970,7 @@ pub fn run_learner(
     let mut last_liveness = Instant::now();
     let mut idle_since = Instant::now();
     let mut wait_start = Instant::now();
-    let mut latest_ckpt = paths::latest(&l.opts.run_dir);
+    let mut latest_ckpt = RunDir::new(&l.opts.run_dir).latest_checkpoint();
     let mut interrupted = false;
     while l.env_steps < total {
         if stop.load(Ordering::Relaxed) {
@@ -1205,7 +1177,7 @@ pub fn run_learner(
     if let Some(b) = &summary.breakdown {
         eprint!("{}", b.table());
     }
-    let summary_path = paths::summary(&l.opts.run_dir);
+    let summary_path = RunDir::new(&l.opts.run_dir).summary();
     let json = serde_json::to_string_pretty(&summary).expect("the summary is plain data");
     quadgain_protocol::checkpoint::write_atomically(&summary_path, json.as_bytes())?;
     tracing::info!(

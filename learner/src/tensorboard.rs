@@ -186,7 +186,7 @@ impl TbWriter {
     /// (a resumed run adds a file; TensorBoard reads every file of the directory) and write its
     /// `file_version` record. A failure is logged and counted; the writer then writes nothing.
     pub fn create(run_dir: &Path) -> Self {
-        let dir = run_dir.join("tb");
+        let dir = quadgain_protocol::run_dir::RunDir::new(run_dir).tensorboard();
         let path = dir.join(format!(
             "events.out.tfevents.{}.quadgain.{}",
             now_s() as u64,

@@ -16,5 +16,6 @@ pub mod layout;
 pub mod message;
 pub mod mlp;
 pub mod outcome;
+pub mod run_dir;
 pub mod seed;
 pub mod transport;

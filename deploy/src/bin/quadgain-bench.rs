@@ -13,6 +13,7 @@ use clap::Parser;
 use quadgain_deploy::launch::{ActorNice, LaunchConfig, launch};
 use quadgain_evaluation::{EvalReport, PAPER_REDUCTION_PCT};
 use quadgain_learner::run_config::{Mode, RunConfig};
+use quadgain_protocol::run_dir::RunDir;
 
 /// Run the end-to-end benchmarks and print a Markdown report.
 #[derive(Debug, Parser)]
@@ -257,8 +258,8 @@ async fn run_with(
         .flat_map(|p| p.rss.iter().map(|r| r.1))
         .max()
         .unwrap_or(0);
-    let read = |f: &str| -> Result<serde_json::Value> {
-        let p = run_dir.join(f);
+    let layout = RunDir::new(&run_dir);
+    let read = |p: PathBuf| -> Result<serde_json::Value> {
         let text =
             std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
         Ok(serde_json::from_str(&text)?)
@@ -267,22 +268,22 @@ async fn run_with(
         // What the launcher runs after training (without the plots).
         let status = std::process::Command::new(bin_dir.join("quadgain-eval"))
             .arg("--checkpoint")
-            .arg(run_dir.join("checkpoints").join("latest.ckpt"))
+            .arg(layout.latest_checkpoint())
             .arg("--json")
-            .arg(run_dir.join("eval.json"))
+            .arg(layout.eval_json())
             .stdout(std::process::Stdio::null())
             .status()
             .context("running quadgain-eval")?;
         anyhow::ensure!(status.success(), "quadgain-eval failed: {status}");
         Some(
-            serde_json::from_value::<EvalReport>(read("eval.json")?)
+            serde_json::from_value::<EvalReport>(read(layout.eval_json())?)
                 .context("parsing eval.json")?,
         )
     } else {
         None
     };
-    let summary = read("summary.json")?;
-    let metrics_path = run_dir.join("metrics.jsonl");
+    let summary = read(layout.summary())?;
+    let metrics_path = layout.metrics();
     let metrics = std::fs::read_to_string(&metrics_path)
         .with_context(|| format!("reading {}", metrics_path.display()))?
         .lines()
@@ -718,7 +719,7 @@ async fn live_eval_overhead(pairs: usize, work: &Path, bin_dir: &Path) -> Result
             }
             on.push(o.train_s);
             versions = o.updates + 1;
-            let p = work.join(&name).join("eval_curve.jsonl");
+            let p = RunDir::new(work.join(&name)).eval_curve();
             let text =
                 std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
             let lines: Vec<serde_json::Value> = text

@@ -9,6 +9,7 @@ use clap::Parser;
 use quadgain_deploy::launch::{ActorNice, LaunchConfig, LaunchError, launch};
 use quadgain_deploy::run_id::run_id_for_dir;
 use quadgain_learner::run_config::{Mode, RunConfig};
+use quadgain_protocol::run_dir::RunDir;
 use quadgain_protocol::transport::sweep_stale_domains;
 
 /// Train the paper's PPO gain scheduler with separate actor processes and evaluate it.
@@ -117,7 +118,7 @@ fn resolve(args: Args) -> anyhow::Result<LaunchConfig> {
         config.ppo.n_envs = config.run.actors * config.run.envs_per_actor;
     }
     config.validate("command line")?;
-    if !resume && run_dir.join("checkpoints").join("latest.ckpt").exists() {
+    if !resume && RunDir::new(&run_dir).latest_checkpoint().exists() {
         anyhow::bail!(
             "{} already holds a run; use --resume {} to continue it or pick another --run-dir",
             run_dir.display(),

@@ -1,0 +1,202 @@
+//! The layout of a run directory: the one definition of every file name the learner, the
+//! launcher, the evaluation job, the report and the live follower write or read there.
+//!
+//! ```text
+//! RUN/
+//!   config.toml          the resolved configuration (learner)
+//!   metrics.jsonl        one line per update (learner)
+//!   summary.json         the learner's end-of-run counts and time breakdown
+//!   checkpoints/         latest.ckpt after every update, update-NNNN.ckpt every N updates
+//!   tb/                  TensorBoard event files (learner)
+//!   logs/                learner.log, actor-<id>.log (launcher)
+//!   eval.json  plots/    the evaluation job's table and figures (launcher → quadgain-eval)
+//!   static.json          the tuned static gains the report compares with
+//!   report/              the report's markdown and figures (quadgain-report)
+//!   eval_curve.jsonl     the live follower's score of every policy version
+//! ```
+
+use std::path::{Path, PathBuf};
+
+/// A run directory (a path; nothing is created or checked by making one).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RunDir(PathBuf);
+
+/// The resolved configuration's file name.
+pub const CONFIG: &str = "config.toml";
+/// The per-update metrics' file name.
+pub const METRICS: &str = "metrics.jsonl";
+/// The learner's end-of-run summary's file name.
+pub const SUMMARY: &str = "summary.json";
+/// The checkpoint directory's name.
+pub const CHECKPOINTS: &str = "checkpoints";
+/// The newest checkpoint's file name (inside [`CHECKPOINTS`]).
+pub const LATEST_CHECKPOINT: &str = "latest.ckpt";
+/// The TensorBoard directory's name.
+pub const TENSORBOARD: &str = "tb";
+/// The process logs' directory name.
+pub const LOGS: &str = "logs";
+/// The evaluation job's JSON file name.
+pub const EVAL_JSON: &str = "eval.json";
+/// The evaluation job's figure directory name.
+pub const PLOTS: &str = "plots";
+/// The tuned static gains' file name.
+pub const STATIC_GAINS: &str = "static.json";
+/// The report's directory name.
+pub const REPORT: &str = "report";
+/// The live follower's curve file name.
+pub const EVAL_CURVE: &str = "eval_curve.jsonl";
+
+/// File name of the numbered checkpoint of update `u`: `update-NNNN.ckpt`.
+pub fn numbered_checkpoint_name(u: u64) -> String {
+    format!("update-{u:04}.ckpt")
+}
+
+/// The update of a numbered checkpoint's file name (`update-0012.ckpt` → 12), if it is one.
+pub fn parse_numbered_checkpoint(name: &str) -> Option<u64> {
+    let digits = name.strip_prefix("update-")?.strip_suffix(".ckpt")?;
+    if digits.len() < 4 || !digits.bytes().all(|b| b.is_ascii_digit()) {
+        return None;
+    }
+    digits.parse().ok()
+}
+
+impl RunDir {
+    /// The run directory at `path`.
+    pub fn new(path: impl Into<PathBuf>) -> Self {
+        RunDir(path.into())
+    }
+
+    /// The directory itself.
+    pub fn path(&self) -> &Path {
+        &self.0
+    }
+
+    /// `config.toml`.
+    pub fn config(&self) -> PathBuf {
+        self.0.join(CONFIG)
+    }
+
+    /// `metrics.jsonl`.
+    pub fn metrics(&self) -> PathBuf {
+        self.0.join(METRICS)
+    }
+
+    /// `summary.json`.
+    pub fn summary(&self) -> PathBuf {
+        self.0.join(SUMMARY)
+    }
+
+    /// `checkpoints/`.
+    pub fn checkpoints(&self) -> PathBuf {
+        self.0.join(CHECKPOINTS)
+    }
+
+    /// `checkpoints/latest.ckpt`.
+    pub fn latest_checkpoint(&self) -> PathBuf {
+        self.checkpoints().join(LATEST_CHECKPOINT)
+    }
+
+    /// `checkpoints/update-NNNN.ckpt`.
+    pub fn numbered_checkpoint(&self, u: u64) -> PathBuf {
+        self.checkpoints().join(numbered_checkpoint_name(u))
+    }
+
+    /// `tb/`.
+    pub fn tensorboard(&self) -> PathBuf {
+        self.0.join(TENSORBOARD)
+    }
+
+    /// `logs/`.
+    pub fn logs(&self) -> PathBuf {
+        self.0.join(LOGS)
+    }
+
+    /// `logs/learner.log`.
+    pub fn learner_log(&self) -> PathBuf {
+        self.logs().join("learner.log")
+    }
+
+    /// `logs/follower.log`.
+    pub fn follower_log(&self) -> PathBuf {
+        self.logs().join("follower.log")
+    }
+
+    /// `logs/actor-<id>.log`.
+    pub fn actor_log(&self, id: u32) -> PathBuf {
+        self.logs().join(format!("actor-{id}.log"))
+    }
+
+    /// `eval.json`.
+    pub fn eval_json(&self) -> PathBuf {
+        self.0.join(EVAL_JSON)
+    }
+
+    /// `plots/`.
+    pub fn plots(&self) -> PathBuf {
+        self.0.join(PLOTS)
+    }
+
+    /// `static.json`.
+    pub fn static_gains(&self) -> PathBuf {
+        self.0.join(STATIC_GAINS)
+    }
+
+    /// `report/`.
+    pub fn report(&self) -> PathBuf {
+        self.0.join(REPORT)
+    }
+
+    /// `eval_curve.jsonl`.
+    pub fn eval_curve(&self) -> PathBuf {
+        self.0.join(EVAL_CURVE)
+    }
+}
+
+impl AsRef<Path> for RunDir {
+    fn as_ref(&self) -> &Path {
+        &self.0
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_layout_is_the_documented_one() {
+        let d = RunDir::new("/r");
+        assert_eq!(
+            d.latest_checkpoint(),
+            Path::new("/r/checkpoints/latest.ckpt")
+        );
+        assert_eq!(
+            d.numbered_checkpoint(12),
+            Path::new("/r/checkpoints/update-0012.ckpt")
+        );
+        assert_eq!(
+            d.numbered_checkpoint(12345),
+            Path::new("/r/checkpoints/update-12345.ckpt")
+        );
+        assert_eq!(d.actor_log(3), Path::new("/r/logs/actor-3.log"));
+        assert_eq!(d.config(), Path::new("/r/config.toml"));
+        assert_eq!(d.eval_curve(), Path::new("/r/eval_curve.jsonl"));
+    }
+
+    #[test]
+    fn numbered_names_parse_back() {
+        for u in [0, 4, 12, 9999, 12345] {
+            assert_eq!(
+                parse_numbered_checkpoint(&numbered_checkpoint_name(u)),
+                Some(u)
+            );
+        }
+        for bad in [
+            "latest.ckpt",
+            "update-12.ckpt",
+            "update-00x2.ckpt",
+            "update-0012.ckpt.tmp",
+        ] {
+            assert_eq!(parse_numbered_checkpoint(bad), None, "{bad}");
+        }
+    }
+}

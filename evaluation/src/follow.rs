@@ -70,6 +70,9 @@ pub const SAFETY_EVERY: u64 = 10;
 /// Default of [`FollowConfig::cpu_budget`].
 pub const CPU_BUDGET: f64 = 0.05;
 
+/// The values [`FollowConfig::cpu_budget`] may take (fractions of one core; 1 = no budget).
+pub const CPU_BUDGET_RANGE: core::ops::RangeInclusive<f64> = 0.001..=1.0;
+
 /// Whether a scoring may start now: `spent_s` of scoring so far is within `budget` of the
 /// `elapsed_s` since the follower started. The budget accrues with time, so a follower that
 /// is over it scores again (the newest version) once enough time has passed.
@@ -89,6 +92,27 @@ impl FollowConfig {
             safety_every: SAFETY_EVERY,
             cpu_budget: CPU_BUDGET,
         }
+    }
+
+    /// Check the settings: the run id names a run domain ([`FollowError::RunId`]),
+    /// `safety_every` is at least 1 and `cpu_budget` inside [`CPU_BUDGET_RANGE`]
+    /// ([`FollowError::Setting`]).
+    pub fn validate(&self) -> Result<(), FollowError> {
+        RunDomain::new(&self.run_id).map_err(FollowError::RunId)?;
+        if self.safety_every == 0 {
+            return Err(FollowError::Setting(
+                "safety_every = 0: the envelope is flown every N ≥ 1 versions".into(),
+            ));
+        }
+        if !CPU_BUDGET_RANGE.contains(&self.cpu_budget) {
+            return Err(FollowError::Setting(format!(
+                "cpu_budget = {} is outside {}..={}",
+                self.cpu_budget,
+                CPU_BUDGET_RANGE.start(),
+                CPU_BUDGET_RANGE.end()
+            )));
+        }
+        Ok(())
     }
 }
 
@@ -117,6 +141,15 @@ pub enum FollowError {
     /// A receive on a port failed.
     #[error("iceoryx2: {0}")]
     Port(String),
+    /// The run id of the settings names no run domain ([`RunDomain::new`]).
+    #[error(transparent)]
+    RunId(TransportError),
+    /// A setting is out of its range ([`FollowConfig::validate`]).
+    #[error("invalid follower setting: {0}")]
+    Setting(String),
+    /// The SIGINT/SIGTERM handler could not be installed.
+    #[error("cannot install the signal handler: {0}")]
+    Signal(#[source] std::io::Error),
 }
 
 fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> FollowError + '_ {
@@ -706,133 +739,17 @@ pub fn follow(cfg: &FollowConfig, stop: &AtomicBool) -> Result<FollowSummary, Fo
     Ok(summary)
 }
 
-/// The `--follow` flags of `quadgain-eval` (flattened into its command line).
-#[derive(Debug, Clone, clap::Args)]
-pub struct FollowArgs {
-    /// Follow the training run RUN_ID: score every new policy version as the learner
-    /// broadcasts it (the newest when behind), appending to RUN_DIR/eval_curve.jsonl.
-    #[arg(long, value_name = "RUN_ID")]
-    pub follow: Option<String>,
-    /// With --follow: the run directory of that run [default: the current directory].
-    #[arg(long, value_name = "DIR")]
-    pub run_dir: Option<PathBuf>,
-    /// With --follow: seconds to wait for the learner to appear, 1..=3600.
-    #[arg(long, value_name = "S", default_value_t = 30,
-          value_parser = clap::value_parser!(u64).range(1..=3600))]
-    pub follow_join_timeout_s: u64,
-    /// With --follow: score at normal CPU priority instead of SCHED_IDLE (faster on a busy
-    /// machine, but it then competes with training for the cores).
-    #[arg(long)]
-    pub follow_normal_priority: bool,
-    /// With --follow: while training goes on, fly the safety envelope (80 setpoint steps,
-    /// ~87 % of a version's scoring) only when the last version it was flown for is at least
-    /// N versions older, 1..=1000 (1 = every version); the first and the final version always
-    /// get it.
-    #[arg(long, value_name = "N", default_value_t = SAFETY_EVERY,
-          value_parser = clap::value_parser!(u64).range(1..=1000))]
-    pub follow_safety_every: u64,
-    /// With --follow: while training goes on, score only while the scoring's time stays within
-    /// this fraction of one core since the follower started, 0.001..=1 (1 = no budget); when
-    /// over it, the newest version is scored once the budget allows.
-    #[arg(long, value_name = "F", default_value_t = CPU_BUDGET, value_parser = parse_budget)]
-    pub follow_cpu_budget: f64,
-}
-
-fn parse_budget(s: &str) -> Result<f64, String> {
-    match s.parse::<f64>() {
-        Ok(v) if (0.001..=1.0).contains(&v) => Ok(v),
-        _ => Err(format!(
-            "{s} is out of range: allowed 0.001..=1 (a fraction of one core)"
-        )),
-    }
-}
-
-impl FollowArgs {
-    /// The follower's settings if `--follow` was given, `Ok(None)` if no follow flag was, an
-    /// error naming the flag if one was given without `--follow`.
-    pub fn config(&self) -> Result<Option<FollowConfig>, String> {
-        let Some(run_id) = self.follow.as_deref() else {
-            let stray = [
-                (self.run_dir.is_some(), "--run-dir"),
-                (self.follow_join_timeout_s != 30, "--follow-join-timeout-s"),
-                (self.follow_normal_priority, "--follow-normal-priority"),
-                (
-                    self.follow_safety_every != SAFETY_EVERY,
-                    "--follow-safety-every",
-                ),
-                (self.follow_cpu_budget != CPU_BUDGET, "--follow-cpu-budget"),
-            ];
-            return match stray.iter().find(|(given, _)| *given) {
-                Some((_, flag)) => Err(format!("{flag} is only valid with --follow RUN_ID")),
-                None => Ok(None),
-            };
-        };
-        let dir = self.run_dir.clone().unwrap_or_else(|| PathBuf::from("."));
-        let mut cfg = FollowConfig::new(run_id, &dir);
-        cfg.join_timeout = Duration::from_secs(self.follow_join_timeout_s);
-        cfg.idle_priority = !self.follow_normal_priority;
-        cfg.safety_every = self.follow_safety_every;
-        cfg.cpu_budget = self.follow_cpu_budget;
-        Ok(Some(cfg))
-    }
-
-    /// `Some(exit code)` when the command line asks for the follower (it has then run), or
-    /// is a bad follow command line (exit 2); `None` otherwise.
-    pub fn run_if_asked(&self) -> Option<std::process::ExitCode> {
-        match self.config() {
-            Ok(Some(cfg)) => Some(run_cli(&cfg)),
-            Ok(None) => None,
-            Err(e) => {
-                eprintln!("quadgain-eval: error: {e}");
-                Some(std::process::ExitCode::from(2))
-            }
-        }
-    }
-}
-
-/// `quadgain-eval --follow`: log to stderr, stop on SIGINT/SIGTERM, print the summary as JSON
-/// on stdout. Exit 0 when the run ended (shutdown or learner gone), 130 when interrupted, 1 on
-/// an error.
-pub fn run_cli(cfg: &FollowConfig) -> std::process::ExitCode {
-    use std::process::ExitCode;
+/// Run the follower of `cfg` until the run ends or SIGINT/SIGTERM arrives (the signals set
+/// the stop flag of [`follow`], so the curve is flushed before it returns): checks `cfg`
+/// first ([`FollowError::RunId`], [`FollowError::Setting`]).
+pub fn run(cfg: &FollowConfig) -> Result<FollowSummary, FollowError> {
     use std::sync::Arc;
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .with_writer(std::io::stderr)
-        // Plain text when the log goes to a file (the launcher's logs/follower.log).
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .try_init();
+    cfg.validate()?;
     let stop = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        if let Err(e) = signal_hook::flag::register(sig, Arc::clone(&stop)) {
-            eprintln!("quadgain-eval: error: cannot install the signal handler: {e}");
-            return ExitCode::FAILURE;
-        }
+        signal_hook::flag::register(sig, Arc::clone(&stop)).map_err(FollowError::Signal)?;
     }
-    if let Err(e) = RunDomain::new(&cfg.run_id) {
-        eprintln!("quadgain-eval: error: --follow: {e}");
-        return ExitCode::from(2);
-    }
-    match follow(cfg, &stop) {
-        Ok(s) => {
-            println!(
-                "{}",
-                serde_json::to_string(&s).expect("the summary is plain data")
-            );
-            if s.end == FollowEnd::Interrupted {
-                ExitCode::from(130)
-            } else {
-                ExitCode::SUCCESS
-            }
-        }
-        Err(e) => {
-            eprintln!("quadgain-eval: error: --follow {}: {e}", cfg.run_id);
-            ExitCode::FAILURE
-        }
-    }
+    follow(cfg, &stop)
 }
 
 #[cfg(test)]
@@ -929,12 +846,6 @@ mod tests {
         // The first scoring (nothing spent) is always allowed; 1 is no budget at all.
         assert!(within_budget(0.0, 0.0, 0.05));
         assert!(within_budget(100.0, 1.0, 1.0));
-        // The flag names its range.
-        assert_eq!(parse_budget("0.25"), Ok(0.25));
-        for bad in ["0", "1.5", "nan", "x"] {
-            let e = parse_budget(bad).unwrap_err();
-            assert!(e.contains("0.001..=1"), "{e}");
-        }
     }
 
     #[test]

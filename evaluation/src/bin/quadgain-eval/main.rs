@@ -21,6 +21,8 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 
+mod follow_cli;
+
 /// Evaluate a controller of the planar quadrotor against the baseline gains.
 #[derive(Debug, Parser)]
 #[command(name = "quadgain-eval", version)]
@@ -79,7 +81,7 @@ struct Cli {
     env_config: Option<PathBuf>,
     /// `--follow RUN_ID [--run-dir DIR]`: the live evaluator (`quadgain_evaluation::follow`).
     #[command(flatten)]
-    follow: quadgain_evaluation::follow::FollowArgs,
+    follow: follow_cli::FollowArgs,
 }
 
 /// Options of `--tune-static` (defaults: `TuneSettings::default()`).
@@ -702,8 +704,13 @@ fn main() -> ExitCode {
     if let Err(e) = check_jobs(&cli) {
         e.exit();
     }
-    if let Some(code) = cli.follow.run_if_asked() {
-        return code;
+    match cli.follow.config() {
+        Ok(Some(cfg)) => return follow_cli::run(&cfg),
+        Ok(None) => {}
+        Err(e) => {
+            eprintln!("quadgain-eval: error: {e}");
+            return ExitCode::from(2);
+        }
     }
     match EvalConfig::from_cli(cli).and_then(|c| run(&c)) {
         Ok(()) => ExitCode::SUCCESS,

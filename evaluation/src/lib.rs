@@ -6,12 +6,14 @@
 //! a controller), [`suite`] (trajectories × noise seeds, held-out steps; SPEC 5.4), [`tune`]
 //! (tuned static gains and schedules), [`schedule`] (the error-magnitude gain schedule),
 //! [`select`] (choosing a run's checkpoint), [`report`] (a run's table and figures), [`plots`],
-//! [`follow`] (the live evaluator of a training run) and [`curve`] (its figure). A new metric
+//! [`follow`] (the live evaluator of a training run), [`curve`] (its figure) and [`job`] (the
+//! job of `quadgain-eval`: evaluate, tune or fly the suite, with its output). A new metric
 //! goes into [`eval`] (`TrajectoryScore`) and, if it belongs in the table, [`report`].
 
 pub mod curve;
 pub mod eval;
 pub mod follow;
+pub mod job;
 pub mod plots;
 pub mod policy;
 pub mod report;

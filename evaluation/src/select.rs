@@ -23,6 +23,9 @@ use crate::eval::safety_task_count;
 use crate::policy::PolicyController;
 use crate::tune::{MixObjective, Scorer, TUNE_DIVERGENCE_M};
 use quadgain_mdp::params::QuadParams;
+use quadgain_mdp::{EnvConfig, EnvConfigError};
+use quadgain_protocol::checkpoint::{Checkpoint, CheckpointError, write_atomically};
+use quadgain_protocol::layout::N_PARAMS;
 
 /// Settings of a selection. `Default`: 64 mix episodes, 10 validation seeds from 1 000 000,
 /// a 5 m margin.
@@ -86,6 +89,47 @@ pub enum SelectError {
         /// The first update asked for.
         from: u64,
     },
+    /// The run's `config.toml` could not be read.
+    #[error("reading the run's {}", .path.display())]
+    RunConfig {
+        /// The file.
+        path: PathBuf,
+        /// The I/O error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The run's `config.toml` has an unusable `[env]` table.
+    #[error("{0}")]
+    Env(String),
+    /// The run's `[env]` names an invalid plant.
+    #[error("invalid plant")]
+    Plant(#[source] EnvConfigError),
+    /// A checkpoint could not be loaded or the selected copy written.
+    #[error(transparent)]
+    Checkpoint(#[from] CheckpointError),
+    /// A checkpoint's parameter vector does not fit this build's layout.
+    #[error("{}: holds {params} parameters, this build's layout has {N_PARAMS}", .path.display())]
+    Layout {
+        /// The checkpoint.
+        path: PathBuf,
+        /// How many parameters it holds.
+        params: usize,
+    },
+    /// The thread pool could not be built.
+    #[error("building the thread pool")]
+    ThreadPool(#[source] rayon::ThreadPoolBuildError),
+    /// The chosen checkpoint could not be read back for the copy.
+    #[error("reading {}", .path.display())]
+    ReadChosen {
+        /// The checkpoint.
+        path: PathBuf,
+        /// The I/O error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The selection could not be serialised.
+    #[error("serialising the selection")]
+    Serialise(#[source] serde_json::Error),
 }
 
 impl SelectSettings {
@@ -311,6 +355,104 @@ pub fn table(sel: &Selection) -> String {
     md
 }
 
+/// A selection of a run's checkpoint, as `quadgain-select RUN_DIR` asks for it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SelectJob {
+    /// The run directory (holds `config.toml` and `checkpoints/update-NNNN.ckpt`).
+    pub run_dir: PathBuf,
+    /// First update considered; `None`: half of the last numbered update.
+    pub from_update: Option<u64>,
+    /// The selection's settings (checked by [`select`]).
+    pub settings: SelectSettings,
+    /// Threads (`None`: every core); the result does not depend on it.
+    pub threads: Option<usize>,
+}
+
+/// What [`run_selection`] did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SelectOutcome {
+    /// The scored candidates and the choice.
+    pub selection: Selection,
+    /// Its markdown table ([`table`]), as saved in `RUN_DIR/selection.md`.
+    pub table: String,
+    /// The copy of the chosen checkpoint, `RUN_DIR/checkpoints/selected.ckpt`.
+    pub selected: PathBuf,
+}
+
+/// Choose the checkpoint of `job.run_dir` on the run's plant: score its numbered checkpoints
+/// from `job.from_update` on (and `latest.ckpt`, when it holds a later update), copy the
+/// chosen one to `checkpoints/selected.ckpt` (read back through the verifying loader) and
+/// write `selection.md` and `selection.json` into the run directory.
+pub fn run_selection(job: &SelectJob) -> Result<SelectOutcome, SelectError> {
+    let config = job.run_dir.join("config.toml");
+    let text = std::fs::read_to_string(&config).map_err(|source| SelectError::RunConfig {
+        path: config.clone(),
+        source,
+    })?;
+    let env = EnvConfig::from_toml_table(&text, &config.display().to_string())
+        .map_err(SelectError::Env)?;
+    let plant = QuadParams::from_env(&env).map_err(SelectError::Plant)?;
+    let dir = job.run_dir.join("checkpoints");
+    let all = numbered_checkpoints(&dir, 0)?;
+    let last = all.last().map_or(0, |(u, _)| *u);
+    let from = job.from_update.unwrap_or(last / 2);
+    let files: Vec<(u64, PathBuf)> = all.into_iter().filter(|(u, _)| *u >= from).collect();
+    if files.is_empty() {
+        return Err(SelectError::NoCheckpoint { dir, from });
+    }
+    let policy = |update: u64, path: PathBuf, ckpt: Checkpoint| -> Result<Policy, SelectError> {
+        if ckpt.params.len() != N_PARAMS {
+            return Err(SelectError::Layout {
+                path,
+                params: ckpt.params.len(),
+            });
+        }
+        Ok(Policy {
+            update,
+            path,
+            params: ckpt.params,
+        })
+    };
+    let mut policies = files
+        .into_iter()
+        .map(|(update, path)| policy(update, path.clone(), Checkpoint::load(&path)?))
+        .collect::<Result<Vec<_>, _>>()?;
+    // The final policy is in latest.ckpt only when the run's last update is not a multiple of
+    // `checkpoint_every`: a candidate too, under its own update number.
+    let latest = dir.join("latest.ckpt");
+    if latest.exists() {
+        let ckpt = Checkpoint::load(&latest)?;
+        let update = ckpt.header.update_index;
+        if update > last {
+            policies.push(policy(update, latest, ckpt)?);
+        }
+    }
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(job.threads.unwrap_or(0))
+        .build()
+        .map_err(SelectError::ThreadPool)?;
+    let selection = pool.install(|| select(&plant, &job.settings, &policies))?;
+    let md = table(&selection);
+    let chosen = selection.chosen();
+    let bytes = std::fs::read(&chosen.path).map_err(|source| SelectError::ReadChosen {
+        path: chosen.path.clone(),
+        source,
+    })?;
+    let selected = dir.join("selected.ckpt");
+    write_atomically(&selected, &bytes)?;
+    // Read back through the verifying loader: the copy is a valid checkpoint.
+    Checkpoint::load(&selected)?;
+    let json = serde_json::to_string_pretty(&selection).map_err(SelectError::Serialise)?;
+    for (name, body) in [("selection.md", &md), ("selection.json", &json)] {
+        write_atomically(&job.run_dir.join(name), body.as_bytes())?;
+    }
+    Ok(SelectOutcome {
+        selection,
+        table: md,
+        selected,
+    })
+}
+
 /// `f64` as a JSON number, `+∞` as `null`.
 mod finite_or_null {
     use serde::{Deserialize, Deserializer, Serializer};
@@ -443,5 +585,84 @@ mod tests {
         assert_eq!(hot.diverged, 12, "{hot:?}");
         assert!(hot.over_margin >= 12, "{hot:?}");
         assert_eq!((sel.chosen, sel.safe), (1, true));
+    }
+
+    fn checkpoint(update: u64, params: Vec<f32>) -> Checkpoint {
+        use quadgain_protocol::checkpoint::{AdamState, CheckpointHeader, RngState};
+        Checkpoint {
+            header: CheckpointHeader {
+                run_config: "{}".into(),
+                policy_version: update,
+                env_steps: 0,
+                update_index: update,
+            },
+            adam: AdamState::zeros(params.len()),
+            params,
+            rng: RngState {
+                seed: [0; 32],
+                stream: 0,
+                word_pos: 0,
+            },
+        }
+    }
+
+    #[test]
+    fn a_run_selection_scores_the_later_half_and_latest_and_copies_the_chosen() {
+        let run = std::env::temp_dir().join(format!("qg-select-run-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&run);
+        let dir = run.join("checkpoints");
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(run.join("config.toml"), "[env]\nplant = \"ideal\"\n").unwrap();
+        // Update 2 is before half of the last numbered one (8): not a candidate. Update 8
+        // holds a bias of +5 on the head (every gain at its upper end, unsafe); latest.ckpt
+        // (update 10, later than every numbered one) the zero policy, the baseline.
+        let mut hot = vec![0.0f32; N_PARAMS];
+        hot[LAYOUT.policy.b3.range()].fill(5.0);
+        for (u, params, name) in [
+            (2, vec![0.0; N_PARAMS], "update-0002.ckpt"),
+            (4, vec![0.0; N_PARAMS], "update-0004.ckpt"),
+            (8, hot, "update-0008.ckpt"),
+            (10, vec![0.0; N_PARAMS], "latest.ckpt"),
+        ] {
+            checkpoint(u, params).save(&dir.join(name)).unwrap();
+        }
+        let job = SelectJob {
+            run_dir: run.clone(),
+            from_update: None,
+            settings: SelectSettings {
+                episodes: 2,
+                safety_seeds: 1,
+                ..SelectSettings::default()
+            },
+            threads: Some(1),
+        };
+        let o = run_selection(&job).unwrap();
+        let updates: Vec<u64> = o.selection.candidates.iter().map(|c| c.update).collect();
+        assert_eq!(updates, [4, 8, 10]);
+        // 4 and 10 tie (both the baseline): the later one.
+        assert_eq!((o.selection.chosen().update, o.selection.safe), (10, true));
+        assert_eq!(o.selected, dir.join("selected.ckpt"));
+        assert_eq!(
+            std::fs::read(&o.selected).unwrap(),
+            std::fs::read(dir.join("latest.ckpt")).unwrap()
+        );
+        assert_eq!(
+            std::fs::read_to_string(run.join("selection.md")).unwrap(),
+            o.table
+        );
+        let json: Selection =
+            serde_json::from_str(&std::fs::read_to_string(run.join("selection.json")).unwrap())
+                .unwrap();
+        assert_eq!(json.chosen, o.selection.chosen);
+        // Nothing from update 11 on: a named error.
+        let late = SelectJob {
+            from_update: Some(11),
+            ..job
+        };
+        assert!(matches!(
+            run_selection(&late),
+            Err(SelectError::NoCheckpoint { from: 11, .. })
+        ));
+        std::fs::remove_dir_all(&run).ok();
     }
 }

@@ -521,24 +521,61 @@ fn table(rows: &[(&str, &EvalReport)]) -> String {
 /// `options.early` and `options.late` are the updates whose checkpoints fly the step task;
 /// a missing checkpoint skips that figure with a note in the report. A run without
 /// `static.json` gets one (see [`ReportOptions::tune`]).
+///
+/// The pipeline: the training figures (Fig. 2, 3, 4a), the run's plant, the step task
+/// (Fig. 4b/4c), the live evaluation curve, the evaluated controllers and their figures
+/// (Fig. 5, 6), then `report.md`: the table, the suite section, the figures and the notes.
 pub fn write_report(run_dir: &Path, options: &ReportOptions) -> Result<Vec<PathBuf>, ReportError> {
-    let (early, late) = (options.early, options.late);
     let metrics = read_metrics(run_dir)?;
+    let out = report_dir(run_dir)?;
+    let mut made = Made::default();
+    made.files.push(fig2_outcomes(&metrics, &out)?);
+    made.files.push(fig3_training(&metrics, &out)?);
+    made.files.push(fig4a_reward(&metrics, &out)?);
+    let (env, params) = run_plant(run_dir)?;
+    fig4bc_step_task(run_dir, &out, &params, options, &mut made)?;
+    live_curve(run_dir, &out, &mut made);
+    let evaluated = evaluate_controllers(run_dir, &params, options, &mut made)?;
+    made.files.push(fig5_trajectories(&evaluated.scored, &out)?);
+    made.files.extend(fig6_gains(&evaluated.scored, &out)?);
+    let rows = table_rows(run_dir, &evaluated.scored, &mut made.notes);
+    let mut md = evaluation_section(&params, &rows, &evaluated);
+    if let Some((section, fig)) = suite_section(
+        run_dir,
+        &out,
+        env.as_ref(),
+        params,
+        evaluated.policy_params.as_deref(),
+        options,
+    )? {
+        md += &section;
+        made.files.push(fig);
+    }
+    md += &figures_section(&made.files);
+    md += &notes_section(&made.notes);
+    made.files.push(write_index(&out, &md)?);
+    Ok(made.files)
+}
+
+/// What the report has made so far: the files written and the notes for `report.md`.
+#[derive(Default)]
+struct Made {
+    files: Vec<PathBuf>,
+    notes: Vec<String>,
+}
+
+/// `run_dir/report/`, created if need be.
+fn report_dir(run_dir: &Path) -> Result<PathBuf, ReportError> {
     let out = run_dir.join("report");
     std::fs::create_dir_all(&out).map_err(|source| ReportError::Write {
         path: out.clone(),
         source,
     })?;
-    let mut files = Vec::new();
-    let mut notes = Vec::new();
+    Ok(out)
+}
 
-    // Fig. 2: outcomes per monitoring window (the counts logged when a window closes).
-    let window = |key: &str| -> Vec<(f64, f64)> {
-        metrics
-            .iter()
-            .filter_map(|m| Some((m["env_steps"].as_f64()?, m[key].as_f64()?)))
-            .collect()
-    };
+/// Fig. 2: outcomes per monitoring window (the counts logged when a window closes).
+fn fig2_outcomes(metrics: &[Value], out: &Path) -> Result<PathBuf, ReportError> {
     let f2 = out.join("fig2_outcomes.png");
     draw_panels(
         &f2,
@@ -547,15 +584,17 @@ pub fn write_report(run_dir: &Path, options: &ReportOptions) -> Result<Vec<PathB
             "successes, deviations and time-outs per window",
             "episodes",
             vec![
-                series("success", GREEN, window("window_successes")),
-                series("deviation", RED, window("window_deviations")),
-                series("time-out", ORANGE, window("window_timeouts")),
+                series("success", GREEN, curve(metrics, "window_successes")),
+                series("deviation", RED, curve(metrics, "window_deviations")),
+                series("time-out", ORANGE, curve(metrics, "window_timeouts")),
             ],
         )],
     )?;
-    files.push(f2);
+    Ok(f2)
+}
 
-    // Fig. 3: training curves.
+/// Fig. 3: training curves (entropy loss, explained variance, value loss).
+fn fig3_training(metrics: &[Value], out: &Path) -> Result<PathBuf, ReportError> {
     let f3 = out.join("fig3_training.png");
     draw_panels(
         &f3,
@@ -564,11 +603,7 @@ pub fn write_report(run_dir: &Path, options: &ReportOptions) -> Result<Vec<PathB
             panel(
                 "entropy loss",
                 "entropy loss",
-                vec![series(
-                    "entropy loss",
-                    BLUE,
-                    curve(&metrics, "entropy_loss"),
-                )],
+                vec![series("entropy loss", BLUE, curve(metrics, "entropy_loss"))],
             ),
             panel(
                 "explained variance",
@@ -576,19 +611,21 @@ pub fn write_report(run_dir: &Path, options: &ReportOptions) -> Result<Vec<PathB
                 vec![series(
                     "explained variance",
                     GREEN,
-                    curve(&metrics, "explained_variance"),
+                    curve(metrics, "explained_variance"),
                 )],
             ),
             panel(
                 "value loss",
                 "value loss",
-                vec![series("value loss", RED, curve(&metrics, "value_loss"))],
+                vec![series("value loss", RED, curve(metrics, "value_loss"))],
             ),
         ],
     )?;
-    files.push(f3);
+    Ok(f3)
+}
 
-    // Fig. 4a: mean episode reward.
+/// Fig. 4a: mean episode reward.
+fn fig4a_reward(metrics: &[Value], out: &Path) -> Result<PathBuf, ReportError> {
     let f4a = out.join("fig4a_reward.png");
     draw_panels(
         &f4a,
@@ -599,121 +636,168 @@ pub fn write_report(run_dir: &Path, options: &ReportOptions) -> Result<Vec<PathB
             vec![series(
                 "mean episode reward",
                 BLUE,
-                curve(&metrics, "mean_episode_reward"),
+                curve(metrics, "mean_episode_reward"),
             )],
         )],
     )?;
-    files.push(f4a);
+    Ok(f4a)
+}
 
-    // The run's plant (config.toml's [env]; the ideal one without it): every flight of the
-    // report is flown on it, so the table's rows (and eval.json's policy row, flown by the
-    // launcher on the same plant) compare like with like.
+/// The run's plant (config.toml's [env]; the ideal one without it), with the `[env]` table:
+/// every flight of the report is flown on it, so the table's rows (and eval.json's policy
+/// row, flown by the launcher on the same plant) compare like with like.
+fn run_plant(run_dir: &Path) -> Result<(Option<EnvConfig>, QuadParams), ReportError> {
     let env = run_env(run_dir)?;
     let params = match &env {
         Some(env) => QuadParams::from_env(env)
             .map_err(|e| ReportError::Config(format!("config.toml: {e}")))?,
         None => QuadParams::default(),
     };
+    Ok((env, params))
+}
 
-    // Fig. 4b/4c: the step task flown by an early and a late policy.
-    let ckpt = |u: u64| {
-        run_dir
-            .join("checkpoints")
-            .join(format!("update-{u:04}.ckpt"))
-    };
+/// `checkpoints/update-NNNN.ckpt` of `run_dir`.
+fn update_checkpoint(run_dir: &Path, update: u64) -> PathBuf {
+    run_dir
+        .join("checkpoints")
+        .join(format!("update-{update:04}.ckpt"))
+}
+
+/// Fig. 4b/4c: the step task flown by the early and the late policy (those whose checkpoint
+/// exists; a note for each missing one; no figure when both are).
+fn fig4bc_step_task(
+    run_dir: &Path,
+    out: &Path,
+    params: &QuadParams,
+    options: &ReportOptions,
+    made: &mut Made,
+) -> Result<(), ReportError> {
     let mut flights = Vec::new();
-    for (u, colour) in [(early, ORANGE), (late, BLUE)] {
-        if ckpt(u).exists() {
-            flights.push((u, colour, fly_step(&ckpt(u), &params)?));
+    for (u, colour) in [(options.early, ORANGE), (options.late, BLUE)] {
+        let ckpt = update_checkpoint(run_dir, u);
+        if ckpt.exists() {
+            flights.push((u, colour, fly_step(&ckpt, params)?));
         } else {
-            notes.push(format!(
+            made.notes.push(format!(
                 "no checkpoint of update {u} ({}); its flight is not drawn",
-                ckpt(u).display()
+                ckpt.display()
             ));
         }
     }
-    if !flights.is_empty() {
-        let path_series = |f: &dyn Fn(&Trace) -> Vec<(f64, f64)>| -> Vec<Series> {
-            flights
-                .iter()
-                .map(|(u, c, t)| series(&format!("policy of update {u}"), *c, f(t)))
-                .collect()
-        };
-        let reference = |f: &dyn Fn(&Trace) -> Vec<(f64, f64)>| f(&flights[0].2);
-        let xy = |t: &Trace| t.px.iter().copied().zip(t.py.iter().copied()).collect();
-        let xy_ref = |t: &Trace| {
-            t.x_ref
-                .iter()
-                .copied()
-                .zip(t.y_ref.iter().copied())
-                .collect()
-        };
-        let xt = |t: &Trace| t.t.iter().copied().zip(t.px.iter().copied()).collect();
-        let xt_ref = |t: &Trace| t.t.iter().copied().zip(t.x_ref.iter().copied()).collect();
-        let yt = |t: &Trace| t.t.iter().copied().zip(t.py.iter().copied()).collect();
-        let yt_ref = |t: &Trace| t.t.iter().copied().zip(t.y_ref.iter().copied()).collect();
-        let with_ref = |mut v: Vec<Series>, r: Vec<(f64, f64)>| {
-            v.push(series("reference", RGBColor(0, 0, 0), r));
-            v
-        };
-        let f4b = out.join("fig4bc_step_task.png");
-        draw_panels(
-            &f4b,
-            "Training step task flown by an early and a late policy",
-            &[
-                Panel {
-                    title: "path (x–y); the reference is the goal point".into(),
-                    x_label: "x (m)".into(),
-                    y_label: "y (m)".into(),
-                    series: {
-                        let mut v = path_series(&xy);
-                        let mut goal = reference(&xy_ref);
-                        goal.dedup();
-                        v.push(Series {
-                            markers: true,
-                            ..series("reference (goal)", RGBColor(0, 0, 0), goal)
-                        });
-                        v
-                    },
-                },
-                Panel {
-                    title: "x(t)".into(),
-                    x_label: "t (s)".into(),
-                    y_label: "x (m)".into(),
-                    series: with_ref(path_series(&xt), reference(&xt_ref)),
-                },
-                Panel {
-                    title: "y(t)".into(),
-                    x_label: "t (s)".into(),
-                    y_label: "y (m)".into(),
-                    series: with_ref(path_series(&yt), reference(&yt_ref)),
-                },
-            ],
-        )?;
-        files.push(f4b);
+    if flights.is_empty() {
+        return Ok(());
     }
+    let f4b = out.join("fig4bc_step_task.png");
+    draw_panels(
+        &f4b,
+        "Training step task flown by an early and a late policy",
+        &step_task_panels(&flights),
+    )?;
+    made.files.push(f4b);
+    Ok(())
+}
 
-    // The live evaluator's ISE/ITSE against env steps (eval_curve.jsonl, when the run had one).
-    match crate::curve::write_curve(run_dir, &out) {
-        Ok(Some(p)) => files.push(p),
+/// The three panels of Fig. 4b/4c (path, x(t), y(t)) of `flights` (update, colour, trace;
+/// not empty), each with the reference of the first flight.
+fn step_task_panels(flights: &[(u64, RGBColor, Trace)]) -> [Panel; 3] {
+    let path_series = |f: &dyn Fn(&Trace) -> Vec<(f64, f64)>| -> Vec<Series> {
+        flights
+            .iter()
+            .map(|(u, c, t)| series(&format!("policy of update {u}"), *c, f(t)))
+            .collect()
+    };
+    let reference = |f: &dyn Fn(&Trace) -> Vec<(f64, f64)>| f(&flights[0].2);
+    let xy = |t: &Trace| t.px.iter().copied().zip(t.py.iter().copied()).collect();
+    let xy_ref = |t: &Trace| {
+        t.x_ref
+            .iter()
+            .copied()
+            .zip(t.y_ref.iter().copied())
+            .collect()
+    };
+    let xt = |t: &Trace| t.t.iter().copied().zip(t.px.iter().copied()).collect();
+    let xt_ref = |t: &Trace| t.t.iter().copied().zip(t.x_ref.iter().copied()).collect();
+    let yt = |t: &Trace| t.t.iter().copied().zip(t.py.iter().copied()).collect();
+    let yt_ref = |t: &Trace| t.t.iter().copied().zip(t.y_ref.iter().copied()).collect();
+    let with_ref = |mut v: Vec<Series>, r: Vec<(f64, f64)>| {
+        v.push(series("reference", RGBColor(0, 0, 0), r));
+        v
+    };
+    [
+        Panel {
+            title: "path (x–y); the reference is the goal point".into(),
+            x_label: "x (m)".into(),
+            y_label: "y (m)".into(),
+            series: {
+                let mut v = path_series(&xy);
+                let mut goal = reference(&xy_ref);
+                goal.dedup();
+                v.push(Series {
+                    markers: true,
+                    ..series("reference (goal)", RGBColor(0, 0, 0), goal)
+                });
+                v
+            },
+        },
+        Panel {
+            title: "x(t)".into(),
+            x_label: "t (s)".into(),
+            y_label: "x (m)".into(),
+            series: with_ref(path_series(&xt), reference(&xt_ref)),
+        },
+        Panel {
+            title: "y(t)".into(),
+            x_label: "t (s)".into(),
+            y_label: "y (m)".into(),
+            series: with_ref(path_series(&yt), reference(&yt_ref)),
+        },
+    ]
+}
+
+/// The live evaluator's ISE/ITSE against env steps (eval_curve.jsonl, when the run had one).
+fn live_curve(run_dir: &Path, out: &Path, made: &mut Made) {
+    match crate::curve::write_curve(run_dir, out) {
+        Ok(Some(p)) => made.files.push(p),
         Ok(None) => {}
-        Err(e) => notes.push(format!("the live evaluation curve is not drawn: {e}")),
+        Err(e) => made
+            .notes
+            .push(format!("the live evaluation curve is not drawn: {e}")),
     }
+}
 
-    // The evaluation: baseline, tuned static gains and the final policy on the three
-    // trajectories (Fig. 5, Fig. 6 and the table), on the run's plant.
+/// The controllers of the evaluation, flown with traces on the run's plant: baseline, tuned
+/// static gains and, if the run has a final checkpoint, the policy.
+struct Evaluated {
+    /// Baseline, tuned static and (if any) policy, in that order.
+    scored: Vec<Scored>,
+    /// The tuned static gains.
+    tuned_gains: Gains,
+    /// Where they come from (for the table's text).
+    tuned_from: String,
+    /// The policy's parameters (`checkpoints/latest.ckpt`), if the run has them.
+    policy_params: Option<Vec<f32>>,
+}
+
+/// Fly the evaluation (Fig. 5, Fig. 6 and the table): baseline, tuned static gains and the
+/// final policy on the three trajectories, on the run's plant.
+fn evaluate_controllers(
+    run_dir: &Path,
+    params: &QuadParams,
+    options: &ReportOptions,
+    made: &mut Made,
+) -> Result<Evaluated, ReportError> {
     let mut scored = vec![score(
         "baseline",
         BLUE,
         &mut StaticGains::baseline(),
-        &params,
+        params,
     )];
-    let (tuned_gains, tuned_from) = tuned_static(run_dir, &params, &options.tune)?;
+    let (tuned_gains, tuned_from) = tuned_static(run_dir, params, &options.tune)?;
     scored.push(score(
         "tuned static",
         GREEN,
         &mut StaticGains(tuned_gains),
-        &params,
+        params,
     ));
     let latest = run_dir.join("checkpoints").join("latest.ckpt");
     let mut policy_params = None;
@@ -722,13 +806,23 @@ pub fn write_report(run_dir: &Path, options: &ReportOptions) -> Result<Vec<PathB
         policy_params = Some(c.params.clone());
         let mut ctrl = PolicyController::new(c.params)
             .expect("a verified checkpoint holds a full parameter vector");
-        scored.push(score("policy", RED, &mut ctrl, &params));
+        scored.push(score("policy", RED, &mut ctrl, params));
     } else {
-        notes.push(format!(
+        made.notes.push(format!(
             "no final checkpoint ({}); the policy is not evaluated",
             latest.display()
         ));
     }
+    Ok(Evaluated {
+        scored,
+        tuned_gains,
+        tuned_from,
+        policy_params,
+    })
+}
+
+/// Fig. 5: the evaluation trajectories, reference and every controller's path.
+fn fig5_trajectories(scored: &[Scored], out: &Path) -> Result<PathBuf, ReportError> {
     let n_traj = scored[0].report.trajectories.len();
     let f5 = out.join("fig5_trajectories.png");
     let panels: Vec<PathPanel> = (0..n_traj)
@@ -742,9 +836,14 @@ pub fn write_report(run_dir: &Path, options: &ReportOptions) -> Result<Vec<PathB
         "Evaluation trajectories: reference and flown paths",
         &f5,
     )?;
-    files.push(f5);
-    for i in 0..n_traj {
-        let name = &scored[0].report.trajectories[i].name;
+    Ok(f5)
+}
+
+/// Fig. 6: the six gains over time, one file per trajectory.
+fn fig6_gains(scored: &[Scored], out: &Path) -> Result<Vec<PathBuf>, ReportError> {
+    let mut files = Vec::new();
+    for (i, t) in scored[0].report.trajectories.iter().enumerate() {
+        let name = &t.name;
         let f6 = out.join(format!("fig6_gains_{name}.png"));
         let flights: Vec<Flown> = scored.iter().filter_map(|s| flown(s, i)).collect();
         plot_gains_compare(
@@ -754,8 +853,16 @@ pub fn write_report(run_dir: &Path, options: &ReportOptions) -> Result<Vec<PathB
         )?;
         files.push(f6);
     }
+    Ok(files)
+}
 
-    // The policy's row: eval.json (the evaluation job's record) when it has one.
+/// The table's rows: the scored controllers, the policy's row taken from eval.json (the
+/// evaluation job's record) when it scores the policy; notes say which.
+fn table_rows<'a>(
+    run_dir: &Path,
+    scored: &'a [Scored],
+    notes: &mut Vec<String>,
+) -> Vec<(&'a str, EvalReport)> {
     let eval_path = run_dir.join("eval.json");
     let recorded = match std::fs::read_to_string(&eval_path) {
         Ok(text) => match serde_json::from_str::<EvalReport>(&text) {
@@ -787,7 +894,15 @@ pub fn write_report(run_dir: &Path, options: &ReportOptions) -> Result<Vec<PathB
     } else if rows.iter().any(|(l, _)| *l == "policy") {
         notes.push("the policy's row is computed from checkpoints/latest.ckpt".into());
     }
+    rows
+}
 
+/// The head of `report.md` and its evaluation section: the table and the tuned gains.
+fn evaluation_section(
+    params: &QuadParams,
+    rows: &[(&str, EvalReport)],
+    evaluated: &Evaluated,
+) -> String {
     let mut md = String::from("# Run report\n\n## Evaluation (paper Table 3)\n\n");
     md += &format!(
         "ISE (m²·s) and ITSE (m²·s²) on the three evaluation trajectories (SPEC 1.5), flown on \
@@ -799,42 +914,43 @@ pub fn write_report(run_dir: &Path, options: &ReportOptions) -> Result<Vec<PathB
     let refs: Vec<(&str, &EvalReport)> = rows.iter().map(|(l, r)| (*l, r)).collect();
     md += &table(&refs);
     md += &format!(
-        "\nTuned static gains ({tuned_from}; `quadgain-eval --tune-static`, the best static \
+        "\nTuned static gains ({}; `quadgain-eval --tune-static`, the best static \
          gains on the training step that diverge on none of the 80 steps): {}.\n",
+        evaluated.tuned_from,
         GAIN_NAMES
             .iter()
-            .zip(tuned_gains.to_array())
+            .zip(evaluated.tuned_gains.to_array())
             .map(|(n, g)| format!("{n} {g:.4}"))
             .collect::<Vec<_>>()
             .join(", ")
     );
-    if let Some((section, fig)) = suite_section(
-        run_dir,
-        &out,
-        env.as_ref(),
-        params,
-        policy_params.as_deref(),
-        options,
-    )? {
-        md += &section;
-        files.push(fig);
-    }
-    md += "\n## Figures\n\n";
-    for f in &files {
+    md
+}
+
+/// The figures section of `report.md`: every image written so far.
+fn figures_section(files: &[PathBuf]) -> String {
+    let mut md = String::from("\n## Figures\n\n");
+    for f in files {
         if let Some(name) = f.file_name() {
             md += &format!("![{0}]({0})\n\n", name.to_string_lossy());
         }
     }
-    for n in &notes {
-        md += &format!("Note: {n}.\n\n");
-    }
+    md
+}
+
+/// The notes at the end of `report.md`.
+fn notes_section(notes: &[String]) -> String {
+    notes.iter().map(|n| format!("Note: {n}.\n\n")).collect()
+}
+
+/// Write `md` as `out/report.md`; returns its path.
+fn write_index(out: &Path, md: &str) -> Result<PathBuf, ReportError> {
     let index = out.join("report.md");
     std::fs::write(&index, md).map_err(|source| ReportError::Write {
         path: index.clone(),
         source,
     })?;
-    files.push(index);
-    Ok(files)
+    Ok(index)
 }
 
 #[cfg(test)]

@@ -21,6 +21,7 @@ use crate::plots::{
 };
 use crate::policy::PolicyController;
 use crate::schedule::{GainSchedule, load_schedule, schedule_from_str};
+use crate::select::numbered_checkpoints;
 use crate::suite::{SuiteSpec, record_gains, run_suite};
 use crate::tune::{
     MixObjective, Objective, StaticFileError, TuneError, TuneSettings, load_static,
@@ -517,15 +518,42 @@ fn table(rows: &[(&str, &EvalReport)]) -> String {
     md
 }
 
-/// Write the report of `run_dir` into `run_dir/report/`; returns the files written.
-/// `options.early` and `options.late` are the updates whose checkpoints fly the step task;
-/// a missing checkpoint skips that figure with a note in the report. A run without
-/// `static.json` gets one (see [`ReportOptions::tune`]).
+/// A figure or table row the report left out, and why.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Skipped {
+    /// Which one ("Fig. 4b/4c", "Fig. 4c", …).
+    pub what: String,
+    /// Why, and what to do about it.
+    pub why: String,
+}
+
+impl std::fmt::Display for Skipped {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{} skipped: {}", self.what, self.why)
+    }
+}
+
+/// What [`write_report`] did: the files it wrote and what it left out.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Written {
+    /// The files written, `report.md` last.
+    pub files: Vec<PathBuf>,
+    /// Every figure or table row left out, with the reason; `report.md` lists them too
+    /// (section "Skipped").
+    pub skipped: Vec<Skipped>,
+}
+
+/// Write the report of `run_dir` into `run_dir/report/`; returns the files written and what
+/// was skipped. `options.early` and `options.late` are the updates whose checkpoints fly
+/// the step task; a missing checkpoint skips its figure, and the report says which and why
+/// (as for the policy without `latest.ckpt` and a live curve that cannot be drawn). A run
+/// without `static.json` gets one (see [`ReportOptions::tune`]).
 ///
 /// The pipeline: the training figures (Fig. 2, 3, 4a), the run's plant, the step task
 /// (Fig. 4b/4c), the live evaluation curve, the evaluated controllers and their figures
-/// (Fig. 5, 6), then `report.md`: the table, the suite section, the figures and the notes.
-pub fn write_report(run_dir: &Path, options: &ReportOptions) -> Result<Vec<PathBuf>, ReportError> {
+/// (Fig. 5, 6), then `report.md`: the table, the suite section, the figures, what was
+/// skipped and the notes.
+pub fn write_report(run_dir: &Path, options: &ReportOptions) -> Result<Written, ReportError> {
     let metrics = read_metrics(run_dir)?;
     let out = report_dir(run_dir)?;
     let mut made = Made::default();
@@ -533,7 +561,7 @@ pub fn write_report(run_dir: &Path, options: &ReportOptions) -> Result<Vec<PathB
     made.files.push(fig3_training(&metrics, &out)?);
     made.files.push(fig4a_reward(&metrics, &out)?);
     let (env, params) = run_plant(run_dir)?;
-    fig4bc_step_task(run_dir, &out, &params, options, &mut made)?;
+    fig4bc_step_task(run_dir, &out, &metrics, &params, options, &mut made)?;
     live_curve(run_dir, &out, &mut made);
     let evaluated = evaluate_controllers(run_dir, &params, options, &mut made)?;
     made.files.push(fig5_trajectories(&evaluated.scored, &out)?);
@@ -552,16 +580,22 @@ pub fn write_report(run_dir: &Path, options: &ReportOptions) -> Result<Vec<PathB
         made.files.push(fig);
     }
     md += &figures_section(&made.files);
+    md += &skipped_section(&made.skipped);
     md += &notes_section(&made.notes);
     made.files.push(write_index(&out, &md)?);
-    Ok(made.files)
+    Ok(Written {
+        files: made.files,
+        skipped: made.skipped,
+    })
 }
 
-/// What the report has made so far: the files written and the notes for `report.md`.
+/// What the report has made so far: the files written, the notes for `report.md` and what
+/// it skipped.
 #[derive(Default)]
 struct Made {
     files: Vec<PathBuf>,
     notes: Vec<String>,
+    skipped: Vec<Skipped>,
 }
 
 /// `run_dir/report/`, created if need be.
@@ -663,26 +697,32 @@ fn update_checkpoint(run_dir: &Path, update: u64) -> PathBuf {
         .join(format!("update-{update:04}.ckpt"))
 }
 
-/// Fig. 4b/4c: the step task flown by the early and the late policy (those whose checkpoint
-/// exists; a note for each missing one; no figure when both are).
+/// Fig. 4b/4c: the step task flown by the early (4b) and the late (4c) policy, those whose
+/// checkpoint exists; what is missing is skipped, and [`step_task_skip`] says why.
 fn fig4bc_step_task(
     run_dir: &Path,
     out: &Path,
+    metrics: &[Value],
     params: &QuadParams,
     options: &ReportOptions,
     made: &mut Made,
 ) -> Result<(), ReportError> {
     let mut flights = Vec::new();
-    for (u, colour) in [(options.early, ORANGE), (options.late, BLUE)] {
+    let mut missing = Vec::new();
+    for (u, colour, fig) in [(options.early, ORANGE, "4b"), (options.late, BLUE, "4c")] {
         let ckpt = update_checkpoint(run_dir, u);
         if ckpt.exists() {
             flights.push((u, colour, fly_step(&ckpt, params)?));
         } else {
-            made.notes.push(format!(
-                "no checkpoint of update {u} ({}); its flight is not drawn",
-                ckpt.display()
-            ));
+            missing.push((fig, u));
         }
+    }
+    if !missing.is_empty() {
+        let numbered: Vec<u64> = numbered_checkpoints(&run_dir.join("checkpoints"), 0)
+            .map(|found| found.into_iter().map(|(u, _)| u).collect())
+            .unwrap_or_default();
+        made.skipped
+            .push(step_task_skip(&missing, updates_done(metrics), &numbered));
     }
     if flights.is_empty() {
         return Ok(());
@@ -695,6 +735,57 @@ fn fig4bc_step_task(
     )?;
     made.files.push(f4b);
     Ok(())
+}
+
+/// The updates a run has done: the largest `update` of its metrics (their number without one).
+fn updates_done(metrics: &[Value]) -> u64 {
+    metrics
+        .iter()
+        .filter_map(|m| m["update"].as_u64())
+        .max()
+        .unwrap_or(metrics.len() as u64)
+}
+
+/// What is skipped of Fig. 4b/4c: `missing` (figure, update; not empty) have no checkpoint,
+/// in a run of `updates` updates whose numbered checkpoints are of `numbered`.
+fn step_task_skip(missing: &[(&str, u64)], updates: u64, numbered: &[u64]) -> Skipped {
+    let mut files: Vec<String> = missing
+        .iter()
+        .map(|&(_, u)| format!("checkpoints/update-{u:04}.ckpt"))
+        .collect();
+    files.dedup();
+    let list = |us: &[u64]| -> String {
+        let text = |us: &[u64]| us.iter().map(u64::to_string).collect::<Vec<_>>();
+        if us.len() <= 8 {
+            text(us).join(", ")
+        } else {
+            let (head, tail) = (text(&us[..3]), text(&us[us.len() - 3..]));
+            format!(
+                "{}, …, {} ({} in all)",
+                head.join(", "),
+                tail.join(", "),
+                us.len()
+            )
+        }
+    };
+    let have = match numbered {
+        [] => "no numbered checkpoint".to_owned(),
+        [u] => format!("one numbered checkpoint, of update {u}"),
+        _ => format!("numbered checkpoints of updates {}", list(numbered)),
+    };
+    let plural = if updates == 1 { "" } else { "s" };
+    let (what, choose) = match missing {
+        [(fig, _)] if *fig == "4b" => ("Fig. 4b", "choose another with --early"),
+        [_] => ("Fig. 4c", "choose another with --late"),
+        _ => ("Fig. 4b/4c", "choose others with --early/--late"),
+    };
+    Skipped {
+        what: what.to_owned(),
+        why: format!(
+            "{} not found (the run has {updates} update{plural} and {have}); {choose}",
+            files.join(" and ")
+        ),
+    }
 }
 
 /// The three panels of Fig. 4b/4c (path, x(t), y(t)) of `flights` (update, colour, trace;
@@ -759,9 +850,10 @@ fn live_curve(run_dir: &Path, out: &Path, made: &mut Made) {
     match crate::curve::write_curve(run_dir, out) {
         Ok(Some(p)) => made.files.push(p),
         Ok(None) => {}
-        Err(e) => made
-            .notes
-            .push(format!("the live evaluation curve is not drawn: {e}")),
+        Err(e) => made.skipped.push(Skipped {
+            what: format!("The live evaluation curve ({})", crate::curve::CURVE_PNG),
+            why: e.to_string(),
+        }),
     }
 }
 
@@ -808,10 +900,10 @@ fn evaluate_controllers(
             .expect("a verified checkpoint holds a full parameter vector");
         scored.push(score("policy", RED, &mut ctrl, params));
     } else {
-        made.notes.push(format!(
-            "no final checkpoint ({}); the policy is not evaluated",
-            latest.display()
-        ));
+        made.skipped.push(Skipped {
+            what: "The policy's table rows and its flights in Fig. 5/6".into(),
+            why: "checkpoints/latest.ckpt not found (the run has no final checkpoint)".into(),
+        });
     }
     Ok(Evaluated {
         scored,
@@ -938,6 +1030,18 @@ fn figures_section(files: &[PathBuf]) -> String {
     md
 }
 
+/// The section of `report.md` that lists what was skipped (none when nothing was).
+fn skipped_section(skipped: &[Skipped]) -> String {
+    if skipped.is_empty() {
+        return String::new();
+    }
+    let mut md = String::from("## Skipped\n\n");
+    for s in skipped {
+        md += &format!("- {s}.\n");
+    }
+    md + "\n"
+}
+
 /// The notes at the end of `report.md`.
 fn notes_section(notes: &[String]) -> String {
     notes.iter().map(|n| format!("Note: {n}.\n\n")).collect()
@@ -1030,7 +1134,7 @@ mod tests {
         zero_checkpoint(40)
             .save(&d.join("checkpoints/latest.ckpt"))
             .unwrap();
-        let files = write_report(&d, &small()).unwrap();
+        let files = write_report(&d, &small()).unwrap().files;
         for name in [
             "fig2_outcomes.png",
             "fig3_training.png",
@@ -1045,7 +1149,13 @@ mod tests {
             assert!(files.contains(&p) && is_png(&p), "{name}");
         }
         let md = std::fs::read_to_string(d.join("report/report.md")).unwrap();
-        assert!(md.contains("no checkpoint of update 28"), "{md}");
+        assert!(
+            md.contains(
+                "- Fig. 4c skipped: checkpoints/update-0028.ckpt not found (the run has 4 \
+                 updates and one numbered checkpoint, of update 12); choose another with --late."
+            ),
+            "{md}"
+        );
         assert!(md.contains("no eval.json"), "{md}");
         assert!(
             md.contains("![fig5_trajectories.png](fig5_trajectories.png)"),
@@ -1101,7 +1211,7 @@ mod tests {
             "[ppo]\nn_steps = 2048\n\n[env]\nplant = \"real\"\ntask = \"mix\"\n",
         )
         .unwrap();
-        let files = write_report(&d, &opts).unwrap();
+        let files = write_report(&d, &opts).unwrap().files;
         let fig = d.join("report/fig_gains_vs_error.png");
         assert!(files.contains(&fig) && is_png(&fig));
         let md = std::fs::read_to_string(d.join("report/report.md")).unwrap();
@@ -1212,6 +1322,95 @@ mod tests {
             "{err}"
         );
         std::fs::remove_dir_all(&d).ok();
+    }
+
+    /// A run of 4 updates with checkpoints of updates 2 and 4, latest.ckpt and static.json.
+    fn short_run(tag: &str) -> PathBuf {
+        let d = run_dir(tag);
+        write_metrics(&d);
+        for (u, name) in [
+            (2, "update-0002.ckpt"),
+            (4, "update-0004.ckpt"),
+            (4, "latest.ckpt"),
+        ] {
+            zero_checkpoint(u)
+                .save(&d.join("checkpoints").join(name))
+                .unwrap();
+        }
+        std::fs::write(
+            d.join("static.json"),
+            serde_json::json!({"gains": Gains::baseline()}).to_string(),
+        )
+        .unwrap();
+        d
+    }
+
+    #[test]
+    fn a_short_run_says_which_figures_it_skipped_and_why() {
+        let d = short_run("short");
+        // The paper's updates 12 and 28 are past the run's end: Fig. 4b/4c are skipped.
+        let written = write_report(&d, &small()).unwrap();
+        let note = "Fig. 4b/4c skipped: checkpoints/update-0012.ckpt and \
+                    checkpoints/update-0028.ckpt not found (the run has 4 updates and numbered \
+                    checkpoints of updates 2, 4); choose others with --early/--late";
+        let skipped: Vec<String> = written.skipped.iter().map(|s| s.to_string()).collect();
+        assert_eq!(skipped, [note]);
+        let fig = d.join("report/fig4bc_step_task.png");
+        assert!(!written.files.contains(&fig) && !fig.exists());
+        let md = std::fs::read_to_string(d.join("report/report.md")).unwrap();
+        assert!(md.contains(&format!("\n## Skipped\n\n- {note}.\n")), "{md}");
+        assert!(!md.contains("fig4bc_step_task.png"), "{md}");
+
+        // Without latest.ckpt the policy is skipped too, and says so.
+        std::fs::remove_file(d.join("checkpoints/latest.ckpt")).unwrap();
+        let written = write_report(&d, &small()).unwrap();
+        let policy = "The policy's table rows and its flights in Fig. 5/6 skipped: \
+                      checkpoints/latest.ckpt not found (the run has no final checkpoint)";
+        let skipped: Vec<String> = written.skipped.iter().map(|s| s.to_string()).collect();
+        assert_eq!(skipped, [note, policy]);
+        let md = std::fs::read_to_string(d.join("report/report.md")).unwrap();
+        assert!(md.contains(&format!("- {policy}.\n")), "{md}");
+        assert!(!md.contains("| policy |"), "{md}");
+        std::fs::remove_dir_all(&d).ok();
+    }
+
+    #[test]
+    fn early_and_late_pointing_at_existing_checkpoints_draw_the_step_task() {
+        let d = short_run("early-late");
+        let options = ReportOptions {
+            early: 2,
+            late: 4,
+            ..small()
+        };
+        let written = write_report(&d, &options).unwrap();
+        assert_eq!(written.skipped, []);
+        let fig = d.join("report/fig4bc_step_task.png");
+        assert!(written.files.contains(&fig) && is_png(&fig));
+        let md = std::fs::read_to_string(d.join("report/report.md")).unwrap();
+        assert!(
+            md.contains("![fig4bc_step_task.png](fig4bc_step_task.png)"),
+            "{md}"
+        );
+        assert!(!md.contains("## Skipped"), "{md}");
+        std::fs::remove_dir_all(&d).ok();
+    }
+
+    #[test]
+    fn the_step_task_skip_names_the_missing_figure_and_the_flag() {
+        let s = step_task_skip(&[("4b", 12)], 1, &[]);
+        assert_eq!(
+            s.to_string(),
+            "Fig. 4b skipped: checkpoints/update-0012.ckpt not found (the run has 1 update \
+             and no numbered checkpoint); choose another with --early"
+        );
+        let many: Vec<u64> = (1..=20).map(|u| 5 * u).collect();
+        let s = step_task_skip(&[("4b", 7), ("4c", 7)], 100, &many);
+        assert_eq!(
+            s.why,
+            "checkpoints/update-0007.ckpt not found (the run has 100 updates and numbered \
+             checkpoints of updates 5, 10, 15, …, 90, 95, 100 (20 in all)); choose others with \
+             --early/--late"
+        );
     }
 
     #[test]

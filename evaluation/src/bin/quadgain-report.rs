@@ -11,6 +11,8 @@ use quadgain_evaluation::report::{ReportOptions, write_report};
 /// flown by an early and a late policy, the evaluation trajectories flown and the gains over
 /// time) and its evaluation table (baseline, tuned static gains and policy, with safety).
 /// A run without static.json gets one, searched as `quadgain-eval --tune-static` does.
+/// What it cannot draw (a short run has no checkpoint of update 12 or 28) it lists, with the
+/// reason, in report.md and on stderr.
 /// A run whose config.toml has a non-ideal plant or task = "mix" also gets the evaluation
 /// suite's table and fig_gains_vs_error.png (docs/evaluation.md, "Suite on the realistic plant").
 #[derive(Debug, Parser)]
@@ -35,9 +37,13 @@ fn main() -> ExitCode {
         ..ReportOptions::default()
     };
     match write_report(&args.run_dir, &options) {
-        Ok(files) => {
-            for f in files {
+        Ok(written) => {
+            for f in &written.files {
                 eprintln!("wrote {}", f.display());
+            }
+            // What a short run lacks, and which flag chooses otherwise (also in report.md).
+            for s in &written.skipped {
+                eprintln!("quadgain-report: {s}");
             }
             ExitCode::SUCCESS
         }

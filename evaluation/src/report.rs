@@ -21,6 +21,7 @@ use crate::plots::{
 };
 use crate::policy::PolicyController;
 use crate::schedule::{GainSchedule, load_schedule, schedule_from_str};
+use crate::select::numbered_checkpoints;
 use crate::suite::{SuiteSpec, record_gains, run_suite};
 use crate::tune::{
     MixObjective, Objective, StaticFileError, TuneError, TuneSettings, load_static,
@@ -517,28 +518,98 @@ fn table(rows: &[(&str, &EvalReport)]) -> String {
     md
 }
 
-/// Write the report of `run_dir` into `run_dir/report/`; returns the files written.
-/// `options.early` and `options.late` are the updates whose checkpoints fly the step task;
-/// a missing checkpoint skips that figure with a note in the report. A run without
-/// `static.json` gets one (see [`ReportOptions::tune`]).
-pub fn write_report(run_dir: &Path, options: &ReportOptions) -> Result<Vec<PathBuf>, ReportError> {
-    let (early, late) = (options.early, options.late);
+/// A figure or table row the report left out, and why.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Skipped {
+    /// Which one ("Fig. 4b/4c", "Fig. 4c", …).
+    pub what: String,
+    /// Why, and what to do about it.
+    pub why: String,
+}
+
+impl std::fmt::Display for Skipped {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{} skipped: {}", self.what, self.why)
+    }
+}
+
+/// What [`write_report`] did: the files it wrote and what it left out.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Written {
+    /// The files written, `report.md` last.
+    pub files: Vec<PathBuf>,
+    /// Every figure or table row left out, with the reason; `report.md` lists them too
+    /// (section "Skipped").
+    pub skipped: Vec<Skipped>,
+}
+
+/// Write the report of `run_dir` into `run_dir/report/`; returns the files written and what
+/// was skipped. `options.early` and `options.late` are the updates whose checkpoints fly
+/// the step task; a missing checkpoint skips its figure, and the report says which and why
+/// (as for the policy without `latest.ckpt` and a live curve that cannot be drawn). A run
+/// without `static.json` gets one (see [`ReportOptions::tune`]).
+///
+/// The pipeline: the training figures (Fig. 2, 3, 4a), the run's plant, the step task
+/// (Fig. 4b/4c), the live evaluation curve, the evaluated controllers and their figures
+/// (Fig. 5, 6), then `report.md`: the table, the suite section, the figures, what was
+/// skipped and the notes.
+pub fn write_report(run_dir: &Path, options: &ReportOptions) -> Result<Written, ReportError> {
     let metrics = read_metrics(run_dir)?;
+    let out = report_dir(run_dir)?;
+    let mut made = Made::default();
+    made.files.push(fig2_outcomes(&metrics, &out)?);
+    made.files.push(fig3_training(&metrics, &out)?);
+    made.files.push(fig4a_reward(&metrics, &out)?);
+    let (env, params) = run_plant(run_dir)?;
+    fig4bc_step_task(run_dir, &out, &metrics, &params, options, &mut made)?;
+    live_curve(run_dir, &out, &mut made);
+    let evaluated = evaluate_controllers(run_dir, &params, options, &mut made)?;
+    made.files.push(fig5_trajectories(&evaluated.scored, &out)?);
+    made.files.extend(fig6_gains(&evaluated.scored, &out)?);
+    let rows = table_rows(run_dir, &evaluated.scored, &mut made.notes);
+    let mut md = evaluation_section(&params, &rows, &evaluated);
+    if let Some((section, fig)) = suite_section(
+        run_dir,
+        &out,
+        env.as_ref(),
+        params,
+        evaluated.policy_params.as_deref(),
+        options,
+    )? {
+        md += &section;
+        made.files.push(fig);
+    }
+    md += &figures_section(&made.files);
+    md += &skipped_section(&made.skipped);
+    md += &notes_section(&made.notes);
+    made.files.push(write_index(&out, &md)?);
+    Ok(Written {
+        files: made.files,
+        skipped: made.skipped,
+    })
+}
+
+/// What the report has made so far: the files written, the notes for `report.md` and what
+/// it skipped.
+#[derive(Default)]
+struct Made {
+    files: Vec<PathBuf>,
+    notes: Vec<String>,
+    skipped: Vec<Skipped>,
+}
+
+/// `run_dir/report/`, created if need be.
+fn report_dir(run_dir: &Path) -> Result<PathBuf, ReportError> {
     let out = run_dir.join("report");
     std::fs::create_dir_all(&out).map_err(|source| ReportError::Write {
         path: out.clone(),
         source,
     })?;
-    let mut files = Vec::new();
-    let mut notes = Vec::new();
+    Ok(out)
+}
 
-    // Fig. 2: outcomes per monitoring window (the counts logged when a window closes).
-    let window = |key: &str| -> Vec<(f64, f64)> {
-        metrics
-            .iter()
-            .filter_map(|m| Some((m["env_steps"].as_f64()?, m[key].as_f64()?)))
-            .collect()
-    };
+/// Fig. 2: outcomes per monitoring window (the counts logged when a window closes).
+fn fig2_outcomes(metrics: &[Value], out: &Path) -> Result<PathBuf, ReportError> {
     let f2 = out.join("fig2_outcomes.png");
     draw_panels(
         &f2,
@@ -547,15 +618,17 @@ pub fn write_report(run_dir: &Path, options: &ReportOptions) -> Result<Vec<PathB
             "successes, deviations and time-outs per window",
             "episodes",
             vec![
-                series("success", GREEN, window("window_successes")),
-                series("deviation", RED, window("window_deviations")),
-                series("time-out", ORANGE, window("window_timeouts")),
+                series("success", GREEN, curve(metrics, "window_successes")),
+                series("deviation", RED, curve(metrics, "window_deviations")),
+                series("time-out", ORANGE, curve(metrics, "window_timeouts")),
             ],
         )],
     )?;
-    files.push(f2);
+    Ok(f2)
+}
 
-    // Fig. 3: training curves.
+/// Fig. 3: training curves (entropy loss, explained variance, value loss).
+fn fig3_training(metrics: &[Value], out: &Path) -> Result<PathBuf, ReportError> {
     let f3 = out.join("fig3_training.png");
     draw_panels(
         &f3,
@@ -564,11 +637,7 @@ pub fn write_report(run_dir: &Path, options: &ReportOptions) -> Result<Vec<PathB
             panel(
                 "entropy loss",
                 "entropy loss",
-                vec![series(
-                    "entropy loss",
-                    BLUE,
-                    curve(&metrics, "entropy_loss"),
-                )],
+                vec![series("entropy loss", BLUE, curve(metrics, "entropy_loss"))],
             ),
             panel(
                 "explained variance",
@@ -576,19 +645,21 @@ pub fn write_report(run_dir: &Path, options: &ReportOptions) -> Result<Vec<PathB
                 vec![series(
                     "explained variance",
                     GREEN,
-                    curve(&metrics, "explained_variance"),
+                    curve(metrics, "explained_variance"),
                 )],
             ),
             panel(
                 "value loss",
                 "value loss",
-                vec![series("value loss", RED, curve(&metrics, "value_loss"))],
+                vec![series("value loss", RED, curve(metrics, "value_loss"))],
             ),
         ],
     )?;
-    files.push(f3);
+    Ok(f3)
+}
 
-    // Fig. 4a: mean episode reward.
+/// Fig. 4a: mean episode reward.
+fn fig4a_reward(metrics: &[Value], out: &Path) -> Result<PathBuf, ReportError> {
     let f4a = out.join("fig4a_reward.png");
     draw_panels(
         &f4a,
@@ -599,121 +670,226 @@ pub fn write_report(run_dir: &Path, options: &ReportOptions) -> Result<Vec<PathB
             vec![series(
                 "mean episode reward",
                 BLUE,
-                curve(&metrics, "mean_episode_reward"),
+                curve(metrics, "mean_episode_reward"),
             )],
         )],
     )?;
-    files.push(f4a);
+    Ok(f4a)
+}
 
-    // The run's plant (config.toml's [env]; the ideal one without it): every flight of the
-    // report is flown on it, so the table's rows (and eval.json's policy row, flown by the
-    // launcher on the same plant) compare like with like.
+/// The run's plant (config.toml's [env]; the ideal one without it), with the `[env]` table:
+/// every flight of the report is flown on it, so the table's rows (and eval.json's policy
+/// row, flown by the launcher on the same plant) compare like with like.
+fn run_plant(run_dir: &Path) -> Result<(Option<EnvConfig>, QuadParams), ReportError> {
     let env = run_env(run_dir)?;
     let params = match &env {
         Some(env) => QuadParams::from_env(env)
             .map_err(|e| ReportError::Config(format!("config.toml: {e}")))?,
         None => QuadParams::default(),
     };
+    Ok((env, params))
+}
 
-    // Fig. 4b/4c: the step task flown by an early and a late policy.
-    let ckpt = |u: u64| {
-        run_dir
-            .join("checkpoints")
-            .join(format!("update-{u:04}.ckpt"))
-    };
+/// `checkpoints/update-NNNN.ckpt` of `run_dir`.
+fn update_checkpoint(run_dir: &Path, update: u64) -> PathBuf {
+    run_dir
+        .join("checkpoints")
+        .join(format!("update-{update:04}.ckpt"))
+}
+
+/// Fig. 4b/4c: the step task flown by the early (4b) and the late (4c) policy, those whose
+/// checkpoint exists; what is missing is skipped, and [`step_task_skip`] says why.
+fn fig4bc_step_task(
+    run_dir: &Path,
+    out: &Path,
+    metrics: &[Value],
+    params: &QuadParams,
+    options: &ReportOptions,
+    made: &mut Made,
+) -> Result<(), ReportError> {
     let mut flights = Vec::new();
-    for (u, colour) in [(early, ORANGE), (late, BLUE)] {
-        if ckpt(u).exists() {
-            flights.push((u, colour, fly_step(&ckpt(u), &params)?));
+    let mut missing = Vec::new();
+    for (u, colour, fig) in [(options.early, ORANGE, "4b"), (options.late, BLUE, "4c")] {
+        let ckpt = update_checkpoint(run_dir, u);
+        if ckpt.exists() {
+            flights.push((u, colour, fly_step(&ckpt, params)?));
         } else {
-            notes.push(format!(
-                "no checkpoint of update {u} ({}); its flight is not drawn",
-                ckpt(u).display()
-            ));
+            missing.push((fig, u));
         }
     }
-    if !flights.is_empty() {
-        let path_series = |f: &dyn Fn(&Trace) -> Vec<(f64, f64)>| -> Vec<Series> {
-            flights
-                .iter()
-                .map(|(u, c, t)| series(&format!("policy of update {u}"), *c, f(t)))
-                .collect()
-        };
-        let reference = |f: &dyn Fn(&Trace) -> Vec<(f64, f64)>| f(&flights[0].2);
-        let xy = |t: &Trace| t.px.iter().copied().zip(t.py.iter().copied()).collect();
-        let xy_ref = |t: &Trace| {
-            t.x_ref
-                .iter()
-                .copied()
-                .zip(t.y_ref.iter().copied())
-                .collect()
-        };
-        let xt = |t: &Trace| t.t.iter().copied().zip(t.px.iter().copied()).collect();
-        let xt_ref = |t: &Trace| t.t.iter().copied().zip(t.x_ref.iter().copied()).collect();
-        let yt = |t: &Trace| t.t.iter().copied().zip(t.py.iter().copied()).collect();
-        let yt_ref = |t: &Trace| t.t.iter().copied().zip(t.y_ref.iter().copied()).collect();
-        let with_ref = |mut v: Vec<Series>, r: Vec<(f64, f64)>| {
-            v.push(series("reference", RGBColor(0, 0, 0), r));
-            v
-        };
-        let f4b = out.join("fig4bc_step_task.png");
-        draw_panels(
-            &f4b,
-            "Training step task flown by an early and a late policy",
-            &[
-                Panel {
-                    title: "path (x–y); the reference is the goal point".into(),
-                    x_label: "x (m)".into(),
-                    y_label: "y (m)".into(),
-                    series: {
-                        let mut v = path_series(&xy);
-                        let mut goal = reference(&xy_ref);
-                        goal.dedup();
-                        v.push(Series {
-                            markers: true,
-                            ..series("reference (goal)", RGBColor(0, 0, 0), goal)
-                        });
-                        v
-                    },
-                },
-                Panel {
-                    title: "x(t)".into(),
-                    x_label: "t (s)".into(),
-                    y_label: "x (m)".into(),
-                    series: with_ref(path_series(&xt), reference(&xt_ref)),
-                },
-                Panel {
-                    title: "y(t)".into(),
-                    x_label: "t (s)".into(),
-                    y_label: "y (m)".into(),
-                    series: with_ref(path_series(&yt), reference(&yt_ref)),
-                },
-            ],
-        )?;
-        files.push(f4b);
+    if !missing.is_empty() {
+        let numbered: Vec<u64> = numbered_checkpoints(&run_dir.join("checkpoints"), 0)
+            .map(|found| found.into_iter().map(|(u, _)| u).collect())
+            .unwrap_or_default();
+        made.skipped
+            .push(step_task_skip(&missing, updates_done(metrics), &numbered));
     }
+    if flights.is_empty() {
+        return Ok(());
+    }
+    let f4b = out.join("fig4bc_step_task.png");
+    draw_panels(
+        &f4b,
+        "Training step task flown by an early and a late policy",
+        &step_task_panels(&flights),
+    )?;
+    made.files.push(f4b);
+    Ok(())
+}
 
-    // The live evaluator's ISE/ITSE against env steps (eval_curve.jsonl, when the run had one).
-    match crate::curve::write_curve(run_dir, &out) {
-        Ok(Some(p)) => files.push(p),
+/// The updates a run has done: the largest `update` of its metrics (their number without one).
+fn updates_done(metrics: &[Value]) -> u64 {
+    metrics
+        .iter()
+        .filter_map(|m| m["update"].as_u64())
+        .max()
+        .unwrap_or(metrics.len() as u64)
+}
+
+/// What is skipped of Fig. 4b/4c: `missing` (figure, update; not empty) have no checkpoint,
+/// in a run of `updates` updates whose numbered checkpoints are of `numbered`.
+fn step_task_skip(missing: &[(&str, u64)], updates: u64, numbered: &[u64]) -> Skipped {
+    let mut files: Vec<String> = missing
+        .iter()
+        .map(|&(_, u)| format!("checkpoints/update-{u:04}.ckpt"))
+        .collect();
+    files.dedup();
+    let list = |us: &[u64]| -> String {
+        let text = |us: &[u64]| us.iter().map(u64::to_string).collect::<Vec<_>>();
+        if us.len() <= 8 {
+            text(us).join(", ")
+        } else {
+            let (head, tail) = (text(&us[..3]), text(&us[us.len() - 3..]));
+            format!(
+                "{}, …, {} ({} in all)",
+                head.join(", "),
+                tail.join(", "),
+                us.len()
+            )
+        }
+    };
+    let have = match numbered {
+        [] => "no numbered checkpoint".to_owned(),
+        [u] => format!("one numbered checkpoint, of update {u}"),
+        _ => format!("numbered checkpoints of updates {}", list(numbered)),
+    };
+    let plural = if updates == 1 { "" } else { "s" };
+    let (what, choose) = match missing {
+        [(fig, _)] if *fig == "4b" => ("Fig. 4b", "choose another with --early"),
+        [_] => ("Fig. 4c", "choose another with --late"),
+        _ => ("Fig. 4b/4c", "choose others with --early/--late"),
+    };
+    Skipped {
+        what: what.to_owned(),
+        why: format!(
+            "{} not found (the run has {updates} update{plural} and {have}); {choose}",
+            files.join(" and ")
+        ),
+    }
+}
+
+/// The three panels of Fig. 4b/4c (path, x(t), y(t)) of `flights` (update, colour, trace;
+/// not empty), each with the reference of the first flight.
+fn step_task_panels(flights: &[(u64, RGBColor, Trace)]) -> [Panel; 3] {
+    let path_series = |f: &dyn Fn(&Trace) -> Vec<(f64, f64)>| -> Vec<Series> {
+        flights
+            .iter()
+            .map(|(u, c, t)| series(&format!("policy of update {u}"), *c, f(t)))
+            .collect()
+    };
+    let reference = |f: &dyn Fn(&Trace) -> Vec<(f64, f64)>| f(&flights[0].2);
+    let xy = |t: &Trace| t.px.iter().copied().zip(t.py.iter().copied()).collect();
+    let xy_ref = |t: &Trace| {
+        t.x_ref
+            .iter()
+            .copied()
+            .zip(t.y_ref.iter().copied())
+            .collect()
+    };
+    let xt = |t: &Trace| t.t.iter().copied().zip(t.px.iter().copied()).collect();
+    let xt_ref = |t: &Trace| t.t.iter().copied().zip(t.x_ref.iter().copied()).collect();
+    let yt = |t: &Trace| t.t.iter().copied().zip(t.py.iter().copied()).collect();
+    let yt_ref = |t: &Trace| t.t.iter().copied().zip(t.y_ref.iter().copied()).collect();
+    let with_ref = |mut v: Vec<Series>, r: Vec<(f64, f64)>| {
+        v.push(series("reference", RGBColor(0, 0, 0), r));
+        v
+    };
+    [
+        Panel {
+            title: "path (x–y); the reference is the goal point".into(),
+            x_label: "x (m)".into(),
+            y_label: "y (m)".into(),
+            series: {
+                let mut v = path_series(&xy);
+                let mut goal = reference(&xy_ref);
+                goal.dedup();
+                v.push(Series {
+                    markers: true,
+                    ..series("reference (goal)", RGBColor(0, 0, 0), goal)
+                });
+                v
+            },
+        },
+        Panel {
+            title: "x(t)".into(),
+            x_label: "t (s)".into(),
+            y_label: "x (m)".into(),
+            series: with_ref(path_series(&xt), reference(&xt_ref)),
+        },
+        Panel {
+            title: "y(t)".into(),
+            x_label: "t (s)".into(),
+            y_label: "y (m)".into(),
+            series: with_ref(path_series(&yt), reference(&yt_ref)),
+        },
+    ]
+}
+
+/// The live evaluator's ISE/ITSE against env steps (eval_curve.jsonl, when the run had one).
+fn live_curve(run_dir: &Path, out: &Path, made: &mut Made) {
+    match crate::curve::write_curve(run_dir, out) {
+        Ok(Some(p)) => made.files.push(p),
         Ok(None) => {}
-        Err(e) => notes.push(format!("the live evaluation curve is not drawn: {e}")),
+        Err(e) => made.skipped.push(Skipped {
+            what: format!("The live evaluation curve ({})", crate::curve::CURVE_PNG),
+            why: e.to_string(),
+        }),
     }
+}
 
-    // The evaluation: baseline, tuned static gains and the final policy on the three
-    // trajectories (Fig. 5, Fig. 6 and the table), on the run's plant.
+/// The controllers of the evaluation, flown with traces on the run's plant: baseline, tuned
+/// static gains and, if the run has a final checkpoint, the policy.
+struct Evaluated {
+    /// Baseline, tuned static and (if any) policy, in that order.
+    scored: Vec<Scored>,
+    /// The tuned static gains.
+    tuned_gains: Gains,
+    /// Where they come from (for the table's text).
+    tuned_from: String,
+    /// The policy's parameters (`checkpoints/latest.ckpt`), if the run has them.
+    policy_params: Option<Vec<f32>>,
+}
+
+/// Fly the evaluation (Fig. 5, Fig. 6 and the table): baseline, tuned static gains and the
+/// final policy on the three trajectories, on the run's plant.
+fn evaluate_controllers(
+    run_dir: &Path,
+    params: &QuadParams,
+    options: &ReportOptions,
+    made: &mut Made,
+) -> Result<Evaluated, ReportError> {
     let mut scored = vec![score(
         "baseline",
         BLUE,
         &mut StaticGains::baseline(),
-        &params,
+        params,
     )];
-    let (tuned_gains, tuned_from) = tuned_static(run_dir, &params, &options.tune)?;
+    let (tuned_gains, tuned_from) = tuned_static(run_dir, params, &options.tune)?;
     scored.push(score(
         "tuned static",
         GREEN,
         &mut StaticGains(tuned_gains),
-        &params,
+        params,
     ));
     let latest = run_dir.join("checkpoints").join("latest.ckpt");
     let mut policy_params = None;
@@ -722,13 +898,23 @@ pub fn write_report(run_dir: &Path, options: &ReportOptions) -> Result<Vec<PathB
         policy_params = Some(c.params.clone());
         let mut ctrl = PolicyController::new(c.params)
             .expect("a verified checkpoint holds a full parameter vector");
-        scored.push(score("policy", RED, &mut ctrl, &params));
+        scored.push(score("policy", RED, &mut ctrl, params));
     } else {
-        notes.push(format!(
-            "no final checkpoint ({}); the policy is not evaluated",
-            latest.display()
-        ));
+        made.skipped.push(Skipped {
+            what: "The policy's table rows and its flights in Fig. 5/6".into(),
+            why: "checkpoints/latest.ckpt not found (the run has no final checkpoint)".into(),
+        });
     }
+    Ok(Evaluated {
+        scored,
+        tuned_gains,
+        tuned_from,
+        policy_params,
+    })
+}
+
+/// Fig. 5: the evaluation trajectories, reference and every controller's path.
+fn fig5_trajectories(scored: &[Scored], out: &Path) -> Result<PathBuf, ReportError> {
     let n_traj = scored[0].report.trajectories.len();
     let f5 = out.join("fig5_trajectories.png");
     let panels: Vec<PathPanel> = (0..n_traj)
@@ -742,9 +928,14 @@ pub fn write_report(run_dir: &Path, options: &ReportOptions) -> Result<Vec<PathB
         "Evaluation trajectories: reference and flown paths",
         &f5,
     )?;
-    files.push(f5);
-    for i in 0..n_traj {
-        let name = &scored[0].report.trajectories[i].name;
+    Ok(f5)
+}
+
+/// Fig. 6: the six gains over time, one file per trajectory.
+fn fig6_gains(scored: &[Scored], out: &Path) -> Result<Vec<PathBuf>, ReportError> {
+    let mut files = Vec::new();
+    for (i, t) in scored[0].report.trajectories.iter().enumerate() {
+        let name = &t.name;
         let f6 = out.join(format!("fig6_gains_{name}.png"));
         let flights: Vec<Flown> = scored.iter().filter_map(|s| flown(s, i)).collect();
         plot_gains_compare(
@@ -754,8 +945,16 @@ pub fn write_report(run_dir: &Path, options: &ReportOptions) -> Result<Vec<PathB
         )?;
         files.push(f6);
     }
+    Ok(files)
+}
 
-    // The policy's row: eval.json (the evaluation job's record) when it has one.
+/// The table's rows: the scored controllers, the policy's row taken from eval.json (the
+/// evaluation job's record) when it scores the policy; notes say which.
+fn table_rows<'a>(
+    run_dir: &Path,
+    scored: &'a [Scored],
+    notes: &mut Vec<String>,
+) -> Vec<(&'a str, EvalReport)> {
     let eval_path = run_dir.join("eval.json");
     let recorded = match std::fs::read_to_string(&eval_path) {
         Ok(text) => match serde_json::from_str::<EvalReport>(&text) {
@@ -787,7 +986,15 @@ pub fn write_report(run_dir: &Path, options: &ReportOptions) -> Result<Vec<PathB
     } else if rows.iter().any(|(l, _)| *l == "policy") {
         notes.push("the policy's row is computed from checkpoints/latest.ckpt".into());
     }
+    rows
+}
 
+/// The head of `report.md` and its evaluation section: the table and the tuned gains.
+fn evaluation_section(
+    params: &QuadParams,
+    rows: &[(&str, EvalReport)],
+    evaluated: &Evaluated,
+) -> String {
     let mut md = String::from("# Run report\n\n## Evaluation (paper Table 3)\n\n");
     md += &format!(
         "ISE (m²·s) and ITSE (m²·s²) on the three evaluation trajectories (SPEC 1.5), flown on \
@@ -799,42 +1006,55 @@ pub fn write_report(run_dir: &Path, options: &ReportOptions) -> Result<Vec<PathB
     let refs: Vec<(&str, &EvalReport)> = rows.iter().map(|(l, r)| (*l, r)).collect();
     md += &table(&refs);
     md += &format!(
-        "\nTuned static gains ({tuned_from}; `quadgain-eval --tune-static`, the best static \
+        "\nTuned static gains ({}; `quadgain-eval --tune-static`, the best static \
          gains on the training step that diverge on none of the 80 steps): {}.\n",
+        evaluated.tuned_from,
         GAIN_NAMES
             .iter()
-            .zip(tuned_gains.to_array())
+            .zip(evaluated.tuned_gains.to_array())
             .map(|(n, g)| format!("{n} {g:.4}"))
             .collect::<Vec<_>>()
             .join(", ")
     );
-    if let Some((section, fig)) = suite_section(
-        run_dir,
-        &out,
-        env.as_ref(),
-        params,
-        policy_params.as_deref(),
-        options,
-    )? {
-        md += &section;
-        files.push(fig);
-    }
-    md += "\n## Figures\n\n";
-    for f in &files {
+    md
+}
+
+/// The figures section of `report.md`: every image written so far.
+fn figures_section(files: &[PathBuf]) -> String {
+    let mut md = String::from("\n## Figures\n\n");
+    for f in files {
         if let Some(name) = f.file_name() {
             md += &format!("![{0}]({0})\n\n", name.to_string_lossy());
         }
     }
-    for n in &notes {
-        md += &format!("Note: {n}.\n\n");
+    md
+}
+
+/// The section of `report.md` that lists what was skipped (none when nothing was).
+fn skipped_section(skipped: &[Skipped]) -> String {
+    if skipped.is_empty() {
+        return String::new();
     }
+    let mut md = String::from("## Skipped\n\n");
+    for s in skipped {
+        md += &format!("- {s}.\n");
+    }
+    md + "\n"
+}
+
+/// The notes at the end of `report.md`.
+fn notes_section(notes: &[String]) -> String {
+    notes.iter().map(|n| format!("Note: {n}.\n\n")).collect()
+}
+
+/// Write `md` as `out/report.md`; returns its path.
+fn write_index(out: &Path, md: &str) -> Result<PathBuf, ReportError> {
     let index = out.join("report.md");
     std::fs::write(&index, md).map_err(|source| ReportError::Write {
         path: index.clone(),
         source,
     })?;
-    files.push(index);
-    Ok(files)
+    Ok(index)
 }
 
 #[cfg(test)]
@@ -914,7 +1134,7 @@ mod tests {
         zero_checkpoint(40)
             .save(&d.join("checkpoints/latest.ckpt"))
             .unwrap();
-        let files = write_report(&d, &small()).unwrap();
+        let files = write_report(&d, &small()).unwrap().files;
         for name in [
             "fig2_outcomes.png",
             "fig3_training.png",
@@ -929,7 +1149,13 @@ mod tests {
             assert!(files.contains(&p) && is_png(&p), "{name}");
         }
         let md = std::fs::read_to_string(d.join("report/report.md")).unwrap();
-        assert!(md.contains("no checkpoint of update 28"), "{md}");
+        assert!(
+            md.contains(
+                "- Fig. 4c skipped: checkpoints/update-0028.ckpt not found (the run has 4 \
+                 updates and one numbered checkpoint, of update 12); choose another with --late."
+            ),
+            "{md}"
+        );
         assert!(md.contains("no eval.json"), "{md}");
         assert!(
             md.contains("![fig5_trajectories.png](fig5_trajectories.png)"),
@@ -985,7 +1211,7 @@ mod tests {
             "[ppo]\nn_steps = 2048\n\n[env]\nplant = \"real\"\ntask = \"mix\"\n",
         )
         .unwrap();
-        let files = write_report(&d, &opts).unwrap();
+        let files = write_report(&d, &opts).unwrap().files;
         let fig = d.join("report/fig_gains_vs_error.png");
         assert!(files.contains(&fig) && is_png(&fig));
         let md = std::fs::read_to_string(d.join("report/report.md")).unwrap();
@@ -1096,6 +1322,95 @@ mod tests {
             "{err}"
         );
         std::fs::remove_dir_all(&d).ok();
+    }
+
+    /// A run of 4 updates with checkpoints of updates 2 and 4, latest.ckpt and static.json.
+    fn short_run(tag: &str) -> PathBuf {
+        let d = run_dir(tag);
+        write_metrics(&d);
+        for (u, name) in [
+            (2, "update-0002.ckpt"),
+            (4, "update-0004.ckpt"),
+            (4, "latest.ckpt"),
+        ] {
+            zero_checkpoint(u)
+                .save(&d.join("checkpoints").join(name))
+                .unwrap();
+        }
+        std::fs::write(
+            d.join("static.json"),
+            serde_json::json!({"gains": Gains::baseline()}).to_string(),
+        )
+        .unwrap();
+        d
+    }
+
+    #[test]
+    fn a_short_run_says_which_figures_it_skipped_and_why() {
+        let d = short_run("short");
+        // The paper's updates 12 and 28 are past the run's end: Fig. 4b/4c are skipped.
+        let written = write_report(&d, &small()).unwrap();
+        let note = "Fig. 4b/4c skipped: checkpoints/update-0012.ckpt and \
+                    checkpoints/update-0028.ckpt not found (the run has 4 updates and numbered \
+                    checkpoints of updates 2, 4); choose others with --early/--late";
+        let skipped: Vec<String> = written.skipped.iter().map(|s| s.to_string()).collect();
+        assert_eq!(skipped, [note]);
+        let fig = d.join("report/fig4bc_step_task.png");
+        assert!(!written.files.contains(&fig) && !fig.exists());
+        let md = std::fs::read_to_string(d.join("report/report.md")).unwrap();
+        assert!(md.contains(&format!("\n## Skipped\n\n- {note}.\n")), "{md}");
+        assert!(!md.contains("fig4bc_step_task.png"), "{md}");
+
+        // Without latest.ckpt the policy is skipped too, and says so.
+        std::fs::remove_file(d.join("checkpoints/latest.ckpt")).unwrap();
+        let written = write_report(&d, &small()).unwrap();
+        let policy = "The policy's table rows and its flights in Fig. 5/6 skipped: \
+                      checkpoints/latest.ckpt not found (the run has no final checkpoint)";
+        let skipped: Vec<String> = written.skipped.iter().map(|s| s.to_string()).collect();
+        assert_eq!(skipped, [note, policy]);
+        let md = std::fs::read_to_string(d.join("report/report.md")).unwrap();
+        assert!(md.contains(&format!("- {policy}.\n")), "{md}");
+        assert!(!md.contains("| policy |"), "{md}");
+        std::fs::remove_dir_all(&d).ok();
+    }
+
+    #[test]
+    fn early_and_late_pointing_at_existing_checkpoints_draw_the_step_task() {
+        let d = short_run("early-late");
+        let options = ReportOptions {
+            early: 2,
+            late: 4,
+            ..small()
+        };
+        let written = write_report(&d, &options).unwrap();
+        assert_eq!(written.skipped, []);
+        let fig = d.join("report/fig4bc_step_task.png");
+        assert!(written.files.contains(&fig) && is_png(&fig));
+        let md = std::fs::read_to_string(d.join("report/report.md")).unwrap();
+        assert!(
+            md.contains("![fig4bc_step_task.png](fig4bc_step_task.png)"),
+            "{md}"
+        );
+        assert!(!md.contains("## Skipped"), "{md}");
+        std::fs::remove_dir_all(&d).ok();
+    }
+
+    #[test]
+    fn the_step_task_skip_names_the_missing_figure_and_the_flag() {
+        let s = step_task_skip(&[("4b", 12)], 1, &[]);
+        assert_eq!(
+            s.to_string(),
+            "Fig. 4b skipped: checkpoints/update-0012.ckpt not found (the run has 1 update \
+             and no numbered checkpoint); choose another with --early"
+        );
+        let many: Vec<u64> = (1..=20).map(|u| 5 * u).collect();
+        let s = step_task_skip(&[("4b", 7), ("4c", 7)], 100, &many);
+        assert_eq!(
+            s.why,
+            "checkpoints/update-0007.ckpt not found (the run has 100 updates and numbered \
+             checkpoints of updates 5, 10, 15, …, 90, 95, 100 (20 in all)); choose others with \
+             --early/--late"
+        );
     }
 
     #[test]

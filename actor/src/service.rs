@@ -22,8 +22,8 @@ use quadgain_protocol::message::{
     validate_control, validate_weights,
 };
 use quadgain_protocol::transport::{
-    ActorPorts, FragmentPublisher, LEARNER_NODE, RunDomain, TransportError, actor_id_of_node,
-    actor_node_name, read_session_token, wait_events,
+    ActorPorts, FragmentPublisher, LEARNER_NODE, OpenError, RunDomain, TransportError,
+    actor_id_of_node, actor_node_name, read_session_token, wait_events,
 };
 
 use crate::rollout::{Rollout, SamplerPosition, Shaping};
@@ -130,6 +130,9 @@ pub enum ActorError {
     /// iceoryx2 failed.
     #[error(transparent)]
     Transport(#[from] TransportError),
+    /// The run's services could not be opened: no learner, another build, another user's run.
+    #[error(transparent)]
+    Open(#[from] OpenError),
     /// `n_envs` out of range.
     #[error("--envs {0} is out of range: allowed 1..={MAX_ENVS_PER_ACTOR}")]
     BadEnvCount(usize),
@@ -321,12 +324,12 @@ fn open_with_retry(
     loop {
         match ActorPorts::open(domain, &actor_node_name(id)) {
             Ok(p) => return Ok(p),
-            Err(TransportError::NoLearner(_)) if t0.elapsed() < cfg.join_timeout => {
+            Err(e) if e.is_transient() && t0.elapsed() < cfg.join_timeout => {
                 // The services appear when the learner starts; iceoryx2 has no event for a
                 // service's creation, so wait in coarse 200 ms steps (start-up only).
                 std::thread::sleep(Duration::from_millis(200));
             }
-            Err(TransportError::NoLearner(_)) => {
+            Err(OpenError::NoLearner { .. }) => {
                 return Err(ActorError::JoinTimeout {
                     run_id: cfg.run_id.clone(),
                     secs: cfg.join_timeout.as_secs(),

@@ -5,8 +5,9 @@ use std::path::{Path, PathBuf};
 
 use plotters::prelude::*;
 
-use crate::follow::{CURVE_FILE, CurveLine};
+use crate::follow::CurveLine;
 use crate::plots::{PlotError, draw_err, padded_range, register_font};
+use quadgain_protocol::run_dir::RunDir;
 
 /// File name of the figure in the report directory.
 pub const CURVE_PNG: &str = "fig_live_ise.png";
@@ -39,7 +40,7 @@ pub enum CurveError {
 
 /// Read `RUN_DIR/eval_curve.jsonl`; `None` when the run had no live evaluator.
 pub fn read_curve(run_dir: &Path) -> Result<Option<Vec<CurveLine>>, CurveError> {
-    let path = run_dir.join(CURVE_FILE);
+    let path = RunDir::new(run_dir).eval_curve();
     let text = match std::fs::read_to_string(&path) {
         Ok(t) => t,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
@@ -239,14 +240,14 @@ mod tests {
             line(9, Some(55296), 0.1),
         ]
         .join("\n");
-        std::fs::write(d.join(CURVE_FILE), text).unwrap();
+        std::fs::write(RunDir::new(&d).eval_curve(), text).unwrap();
         assert_eq!(read_curve(&d).unwrap().unwrap().len(), 4);
         let p = write_curve(&d, &d)
             .unwrap()
             .expect("a curve with steps is drawn");
         let png = std::fs::read(&p).unwrap();
         assert!(png.starts_with(b"\x89PNG\r\n\x1a\n") && png.len() > 5000);
-        std::fs::write(d.join(CURVE_FILE), "{\"policy_version\": 1}\n").unwrap();
+        std::fs::write(RunDir::new(&d).eval_curve(), "{\"policy_version\": 1}\n").unwrap();
         let e = write_curve(&d, &d).unwrap_err().to_string();
         assert!(e.contains("line 1"), "{e}");
         std::fs::remove_dir_all(&d).ok();

@@ -26,18 +26,16 @@ use quadgain_protocol::message::{
     ControlMsg, RejectCounters, RejectReason, WeightsHeader, run_state, validate_control,
     validate_weights,
 };
+use quadgain_protocol::run_dir::RunDir;
 use quadgain_protocol::transport::{
-    FOLLOWER_NODE, FollowerPorts, LEARNER_NODE, RunDomain, TransportError, read_session_token,
-    wait_events,
+    FOLLOWER_NODE, FollowerPorts, LEARNER_NODE, OpenError, RunDomain, TransportError,
+    read_session_token, wait_events,
 };
 use serde::{Deserialize, Serialize};
 
 use crate::eval::{TrajectoryScore, evaluate, safety_divergences, safety_task_count};
 use crate::policy::PolicyController;
 use quadgain_mdp::params::QuadParams;
-
-/// File name of the curve inside the run directory.
-pub const CURVE_FILE: &str = "eval_curve.jsonl";
 
 /// Settings of the live evaluator.
 #[derive(Debug, Clone)]
@@ -122,6 +120,9 @@ pub enum FollowError {
     /// iceoryx2 failed.
     #[error(transparent)]
     Transport(#[from] TransportError),
+    /// The run's services could not be opened: no learner, another build, another user's run.
+    #[error(transparent)]
+    Open(#[from] OpenError),
     /// No learner appeared in time.
     #[error("no learner for run {run_id:?} appeared within {secs} s")]
     JoinTimeout {
@@ -268,7 +269,7 @@ struct StepsOf {
 impl StepsIndex {
     fn new(run_dir: &Path) -> Self {
         Self {
-            path: run_dir.join("metrics.jsonl"),
+            path: RunDir::new(run_dir).metrics(),
             offset: 0,
             steps: BTreeMap::new(),
         }
@@ -428,7 +429,7 @@ struct Curve {
 impl Curve {
     fn open(run_dir: &Path) -> Result<Self, FollowError> {
         std::fs::create_dir_all(run_dir).map_err(io_err(run_dir))?;
-        let path = run_dir.join(CURVE_FILE);
+        let path = RunDir::new(run_dir).eval_curve();
         let file = OpenOptions::new()
             .create(true)
             .append(true)
@@ -577,7 +578,7 @@ impl Follower {
 
     /// Score `latest.ckpt` if it holds a version newer than the last one scored.
     fn catch_up_from_checkpoint(&mut self, run_dir: &Path) {
-        let path = run_dir.join("checkpoints").join("latest.ckpt");
+        let path = RunDir::new(run_dir).latest_checkpoint();
         if !path.exists() {
             return;
         }
@@ -614,11 +615,11 @@ fn open_with_retry(
         }
         match FollowerPorts::open(domain, FOLLOWER_NODE) {
             Ok(p) => return Ok(Some(p)),
-            Err(TransportError::NoLearner(_)) if t0.elapsed() < cfg.join_timeout => {
+            Err(e) if e.is_transient() && t0.elapsed() < cfg.join_timeout => {
                 // iceoryx2 has no event for a service's creation: coarse steps, start-up only.
                 std::thread::sleep(Duration::from_millis(200));
             }
-            Err(TransportError::NoLearner(_)) => {
+            Err(OpenError::NoLearner { .. }) => {
                 return Err(FollowError::JoinTimeout {
                     run_id: cfg.run_id.clone(),
                     secs: cfg.join_timeout.as_secs(),
@@ -815,7 +816,7 @@ mod tests {
         .unwrap();
         c.flush(false).unwrap();
         let read = || -> Vec<CurveLine> {
-            std::fs::read_to_string(d.join(CURVE_FILE))
+            std::fs::read_to_string(RunDir::new(&d).eval_curve())
                 .unwrap()
                 .lines()
                 .map(|l| serde_json::from_str(l).unwrap())
@@ -873,7 +874,7 @@ mod tests {
         }
         f.complete_held();
         f.curve.flush(true).unwrap();
-        let lines: Vec<CurveLine> = std::fs::read_to_string(d.join(CURVE_FILE))
+        let lines: Vec<CurveLine> = std::fs::read_to_string(RunDir::new(&d).eval_curve())
             .unwrap()
             .lines()
             .map(|l| serde_json::from_str(l).unwrap())
@@ -978,7 +979,7 @@ mod tests {
         assert_eq!(summary.rejected.get("foreign_run"), Some(&1));
         assert_eq!(summary.rejected.get("bad_session"), Some(&1));
         std::fs::remove_file(domain.session_token_path()).ok();
-        let lines: Vec<CurveLine> = std::fs::read_to_string(d.join(CURVE_FILE))
+        let lines: Vec<CurveLine> = std::fs::read_to_string(RunDir::new(&d).eval_curve())
             .unwrap()
             .lines()
             .map(|l| serde_json::from_str(l).unwrap())

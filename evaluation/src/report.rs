@@ -10,6 +10,7 @@ use std::path::{Path, PathBuf};
 
 use plotters::prelude::*;
 use quadgain_protocol::checkpoint::Checkpoint;
+use quadgain_protocol::run_dir::{CHECKPOINTS, RunDir, numbered_checkpoint_name};
 use serde_json::Value;
 
 use crate::eval::ControllerChoice;
@@ -193,7 +194,7 @@ fn draw_panels(path: &Path, title: &str, panels: &[Panel]) -> Result<(), PlotErr
 
 /// Read `metrics.jsonl` of a run.
 pub fn read_metrics(run_dir: &Path) -> Result<Vec<Value>, ReportError> {
-    let path = run_dir.join("metrics.jsonl");
+    let path = RunDir::new(run_dir).metrics();
     let text = std::fs::read_to_string(&path).map_err(|source| ReportError::Read {
         path: path.clone(),
         source,
@@ -293,7 +294,7 @@ const REAL_SCHEDULE: &str = include_str!("../data/real/schedule.json");
 
 /// The run's plant and episode setup from `config.toml`'s `[env]` table, if the file exists.
 fn run_env(run_dir: &Path) -> Result<Option<EnvConfig>, ReportError> {
-    let path = run_dir.join("config.toml");
+    let path = RunDir::new(run_dir).config();
     let Ok(text) = std::fs::read_to_string(&path) else {
         return Ok(None);
     };
@@ -436,7 +437,7 @@ fn tuned_static(
     params: &QuadParams,
     settings: &TuneSettings,
 ) -> Result<(Gains, String), ReportError> {
-    let path = run_dir.join("static.json");
+    let path = RunDir::new(run_dir).static_gains();
     if path.exists() {
         return Ok((load_static(&path)?, "from static.json".into()));
     }
@@ -600,7 +601,7 @@ struct Made {
 
 /// `run_dir/report/`, created if need be.
 fn report_dir(run_dir: &Path) -> Result<PathBuf, ReportError> {
-    let out = run_dir.join("report");
+    let out = RunDir::new(run_dir).report();
     std::fs::create_dir_all(&out).map_err(|source| ReportError::Write {
         path: out.clone(),
         source,
@@ -692,9 +693,7 @@ fn run_plant(run_dir: &Path) -> Result<(Option<EnvConfig>, QuadParams), ReportEr
 
 /// `checkpoints/update-NNNN.ckpt` of `run_dir`.
 fn update_checkpoint(run_dir: &Path, update: u64) -> PathBuf {
-    run_dir
-        .join("checkpoints")
-        .join(format!("update-{update:04}.ckpt"))
+    RunDir::new(run_dir).numbered_checkpoint(update)
 }
 
 /// Fig. 4b/4c: the step task flown by the early (4b) and the late (4c) policy, those whose
@@ -718,7 +717,7 @@ fn fig4bc_step_task(
         }
     }
     if !missing.is_empty() {
-        let numbered: Vec<u64> = numbered_checkpoints(&run_dir.join("checkpoints"), 0)
+        let numbered: Vec<u64> = numbered_checkpoints(&RunDir::new(run_dir).checkpoints(), 0)
             .map(|found| found.into_iter().map(|(u, _)| u).collect())
             .unwrap_or_default();
         made.skipped
@@ -751,7 +750,7 @@ fn updates_done(metrics: &[Value]) -> u64 {
 fn step_task_skip(missing: &[(&str, u64)], updates: u64, numbered: &[u64]) -> Skipped {
     let mut files: Vec<String> = missing
         .iter()
-        .map(|&(_, u)| format!("checkpoints/update-{u:04}.ckpt"))
+        .map(|&(_, u)| format!("{CHECKPOINTS}/{}", numbered_checkpoint_name(u)))
         .collect();
     files.dedup();
     let list = |us: &[u64]| -> String {
@@ -891,7 +890,7 @@ fn evaluate_controllers(
         &mut StaticGains(tuned_gains),
         params,
     ));
-    let latest = run_dir.join("checkpoints").join("latest.ckpt");
+    let latest = RunDir::new(run_dir).latest_checkpoint();
     let mut policy_params = None;
     if latest.exists() {
         let c = Checkpoint::load(&latest)?;
@@ -955,7 +954,7 @@ fn table_rows<'a>(
     scored: &'a [Scored],
     notes: &mut Vec<String>,
 ) -> Vec<(&'a str, EvalReport)> {
-    let eval_path = run_dir.join("eval.json");
+    let eval_path = RunDir::new(run_dir).eval_json();
     let recorded = match std::fs::read_to_string(&eval_path) {
         Ok(text) => match serde_json::from_str::<EvalReport>(&text) {
             Ok(r) if r.controller == "policy" => Some(r),

@@ -26,6 +26,7 @@ use quadgain_mdp::params::QuadParams;
 use quadgain_mdp::{EnvConfig, EnvConfigError};
 use quadgain_protocol::checkpoint::{Checkpoint, CheckpointError, write_atomically};
 use quadgain_protocol::layout::N_PARAMS;
+use quadgain_protocol::run_dir::{RunDir, parse_numbered_checkpoint};
 
 /// Settings of a selection. `Default`: 64 mix episodes, 10 validation seeds from 1 000 000,
 /// a 5 m margin.
@@ -237,9 +238,7 @@ pub fn numbered_checkpoints(dir: &Path, from: u64) -> Result<Vec<(u64, PathBuf)>
         let update = path
             .file_name()
             .and_then(|n| n.to_str())
-            .and_then(|n| n.strip_prefix("update-"))
-            .and_then(|n| n.strip_suffix(".ckpt"))
-            .and_then(|n| n.parse::<u64>().ok());
+            .and_then(parse_numbered_checkpoint);
         if let Some(u) = update.filter(|&u| u >= from) {
             found.push((u, path));
         }
@@ -384,7 +383,7 @@ pub struct SelectOutcome {
 /// chosen one to `checkpoints/selected.ckpt` (read back through the verifying loader) and
 /// write `selection.md` and `selection.json` into the run directory.
 pub fn run_selection(job: &SelectJob) -> Result<SelectOutcome, SelectError> {
-    let config = job.run_dir.join("config.toml");
+    let config = RunDir::new(&job.run_dir).config();
     let text = std::fs::read_to_string(&config).map_err(|source| SelectError::RunConfig {
         path: config.clone(),
         source,
@@ -392,7 +391,7 @@ pub fn run_selection(job: &SelectJob) -> Result<SelectOutcome, SelectError> {
     let env = EnvConfig::from_toml_table(&text, &config.display().to_string())
         .map_err(SelectError::Env)?;
     let plant = QuadParams::from_env(&env).map_err(SelectError::Plant)?;
-    let dir = job.run_dir.join("checkpoints");
+    let dir = RunDir::new(&job.run_dir).checkpoints();
     let all = numbered_checkpoints(&dir, 0)?;
     let last = all.last().map_or(0, |(u, _)| *u);
     let from = job.from_update.unwrap_or(last / 2);
@@ -419,7 +418,7 @@ pub fn run_selection(job: &SelectJob) -> Result<SelectOutcome, SelectError> {
         .collect::<Result<Vec<_>, _>>()?;
     // The final policy is in latest.ckpt only when the run's last update is not a multiple of
     // `checkpoint_every`: a candidate too, under its own update number.
-    let latest = dir.join("latest.ckpt");
+    let latest = RunDir::new(&job.run_dir).latest_checkpoint();
     if latest.exists() {
         let ckpt = Checkpoint::load(&latest)?;
         let update = ckpt.header.update_index;

@@ -54,7 +54,7 @@ pub fn numbered_checkpoint_name(u: u64) -> String {
 /// The update of a numbered checkpoint's file name (`update-0012.ckpt` → 12), if it is one.
 pub fn parse_numbered_checkpoint(name: &str) -> Option<u64> {
     let digits = name.strip_prefix("update-")?.strip_suffix(".ckpt")?;
-    if digits.len() < 4 || !digits.bytes().all(|b| b.is_ascii_digit()) {
+    if digits.is_empty() || !digits.bytes().all(|b| b.is_ascii_digit()) {
         return None;
     }
     digits.parse().ok()
@@ -184,6 +184,7 @@ mod tests {
 
     #[test]
     fn numbered_names_parse_back() {
+        assert_eq!(parse_numbered_checkpoint("update-12.ckpt"), Some(12));
         for u in [0, 4, 12, 9999, 12345] {
             assert_eq!(
                 parse_numbered_checkpoint(&numbered_checkpoint_name(u)),
@@ -192,7 +193,8 @@ mod tests {
         }
         for bad in [
             "latest.ckpt",
-            "update-12.ckpt",
+            "update-.ckpt",
+            "update-+12.ckpt",
             "update-00x2.ckpt",
             "update-0012.ckpt.tmp",
         ] {

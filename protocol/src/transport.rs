@@ -80,9 +80,6 @@ pub enum TransportError {
         /// iceoryx2's error, formatted.
         detail: String,
     },
-    /// The learner's services do not exist (yet).
-    #[error("no learner serves run {0:?} (its services do not exist); start the learner first")]
-    NoLearner(String),
     /// The session token file could not be made or read, or is not trustworthy.
     #[error("session token {path}: {detail}")]
     Session {
@@ -91,6 +88,172 @@ pub enum TransportError {
         /// What is wrong.
         detail: String,
     },
+}
+
+/// Why the learner's services of a run could not be opened (by an actor or a follower).
+#[derive(Debug, thiserror::Error)]
+pub enum OpenError {
+    /// Making the node or a port failed.
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+    /// The run's services do not exist: no learner serves this run id (yet).
+    #[error(
+        "no learner serves run {run_id:?} (its services do not exist); start the learner first"
+    )]
+    NoLearner {
+        /// The run.
+        run_id: String,
+    },
+    /// A service exists with another message type, layout or pattern: the learner was built
+    /// from another version of the protocol than this process.
+    #[error(
+        "run {run_id:?} is served, but its {service:?} service has another message layout or \
+         type than this build (protocol version {version}; iceoryx2: {detail}): the learner and \
+         this process come from different builds — rebuild both from one checkout",
+        version = crate::message::PROTOCOL_VERSION
+    )]
+    Incompatible {
+        /// The run.
+        run_id: String,
+        /// The service's short name, e.g. `fragments`.
+        service: &'static str,
+        /// iceoryx2's error.
+        detail: String,
+    },
+    /// The service's shared memory is not accessible to this user.
+    #[error(
+        "run {run_id:?} belongs to another user: its {service:?} service is not accessible to \
+         this one (iceoryx2: {detail}); run as the user who started its learner"
+    )]
+    PermissionDenied {
+        /// The run.
+        run_id: String,
+        /// The service's short name.
+        service: &'static str,
+        /// iceoryx2's error.
+        detail: String,
+    },
+    /// The service is being created or removed, or its resources are damaged.
+    #[error(
+        "run {run_id:?}'s {service:?} service is not usable right now (iceoryx2: {detail}); it \
+         may be starting or shutting down — retry, or remove a crashed run's leftovers with \
+         deploy/run-local.sh --clean"
+    )]
+    Unavailable {
+        /// The run.
+        run_id: String,
+        /// The service's short name.
+        service: &'static str,
+        /// iceoryx2's error.
+        detail: String,
+    },
+}
+
+impl OpenError {
+    /// Whether waiting may help: no learner yet, or a service still being made.
+    pub fn is_transient(&self) -> bool {
+        matches!(
+            self,
+            OpenError::NoLearner { .. } | OpenError::Unavailable { .. }
+        )
+    }
+}
+
+/// What an iceoryx2 open failure means to a caller.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum OpenKind {
+    Missing,
+    Incompatible,
+    Permission,
+    Unavailable,
+    Other,
+}
+
+/// The [`OpenKind`] of an iceoryx2 service-open error.
+trait OpenFailure: core::fmt::Debug {
+    fn kind(&self) -> OpenKind;
+}
+
+impl OpenFailure for iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError {
+    fn kind(&self) -> OpenKind {
+        use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError as E;
+        match self {
+            E::DoesNotExist => OpenKind::Missing,
+            E::IncompatibleTypes
+            | E::IncompatibleMessagingPattern
+            | E::IncompatibleAttributes
+            | E::IncompatibleOverflowBehavior
+            | E::VersionMismatch
+            | E::DoesNotSupportRequestedMinBufferSize
+            | E::DoesNotSupportRequestedMinHistorySize
+            | E::DoesNotSupportRequestedMinSubscriberBorrowedSamples
+            | E::DoesNotSupportRequestedAmountOfPublishers
+            | E::DoesNotSupportRequestedAmountOfSubscribers
+            | E::DoesNotSupportRequestedAmountOfNodes => OpenKind::Incompatible,
+            E::InsufficientPermissions => OpenKind::Permission,
+            E::HangsInCreation | E::IsMarkedForDestruction | E::ServiceInCorruptedState => {
+                OpenKind::Unavailable
+            }
+            _ => OpenKind::Other,
+        }
+    }
+}
+
+impl OpenFailure for iceoryx2::service::builder::event::EventOpenError {
+    fn kind(&self) -> OpenKind {
+        use iceoryx2::service::builder::event::EventOpenError as E;
+        match self {
+            E::DoesNotExist => OpenKind::Missing,
+            E::IncompatibleMessagingPattern
+            | E::IncompatibleAttributes
+            | E::IncompatibleDeadline
+            | E::IncompatibleNotifierCreatedEvent
+            | E::IncompatibleNotifierDroppedEvent
+            | E::IncompatibleNotifierDeadEvent
+            | E::DoesNotSupportRequestedAmountOfNotifiers
+            | E::DoesNotSupportRequestedAmountOfListeners
+            | E::DoesNotSupportRequestedMaxEventId
+            | E::DoesNotSupportRequestedAmountOfNodes => OpenKind::Incompatible,
+            E::InsufficientPermissions => OpenKind::Permission,
+            E::HangsInCreation | E::IsMarkedForDestruction | E::ServiceInCorruptedState => {
+                OpenKind::Unavailable
+            }
+            _ => OpenKind::Other,
+        }
+    }
+}
+
+/// Maps an iceoryx2 open failure of the run's service `service` to an [`OpenError`].
+fn open_err<E: OpenFailure>(
+    domain: &RunDomain,
+    service: &'static str,
+) -> impl FnOnce(E) -> OpenError {
+    let run_id = domain.run_id().to_owned();
+    move |e| {
+        let detail = format!("{e:?}");
+        match e.kind() {
+            OpenKind::Missing => OpenError::NoLearner { run_id },
+            OpenKind::Incompatible => OpenError::Incompatible {
+                run_id,
+                service,
+                detail,
+            },
+            OpenKind::Permission => OpenError::PermissionDenied {
+                run_id,
+                service,
+                detail,
+            },
+            OpenKind::Unavailable => OpenError::Unavailable {
+                run_id,
+                service,
+                detail,
+            },
+            OpenKind::Other => OpenError::Transport(TransportError::Ipc {
+                what: service,
+                detail,
+            }),
+        }
+    }
 }
 
 fn ipc_err<E: core::fmt::Debug>(what: &'static str) -> impl FnOnce(E) -> TransportError {
@@ -765,27 +928,27 @@ pub struct ActorPorts {
 }
 
 impl ActorPorts {
-    /// Open the learner's services as node `node_name`. Fails with
-    /// [`TransportError::NoLearner`] when the run's services do not exist.
-    pub fn open(domain: &RunDomain, node_name: &str) -> Result<Self, TransportError> {
+    /// Open the learner's services as node `node_name`. The error tells a missing learner
+    /// ([`OpenError::NoLearner`]) from one of another build ([`OpenError::Incompatible`]) and
+    /// from another user's run ([`OpenError::PermissionDenied`]).
+    pub fn open(domain: &RunDomain, node_name: &str) -> Result<Self, OpenError> {
         let node = domain.node(node_name)?;
-        let no_learner = || TransportError::NoLearner(domain.run_id().to_owned());
         let fragments = node
             .service_builder(&service_name("fragments")?)
             .publish_subscribe::<[StepRecord]>()
             .user_header::<FragmentHeader>()
             .open()
-            .map_err(|_| no_learner())?;
+            .map_err(open_err(domain, "fragments"))?;
         let members = node
             .service_builder(&service_name("members")?)
             .publish_subscribe::<MemberMsg>()
             .open()
-            .map_err(|_| no_learner())?;
+            .map_err(open_err(domain, "members"))?;
         let wake_learner = node
             .service_builder(&service_name("wake_learner")?)
             .event()
             .open()
-            .map_err(|_| no_learner())?;
+            .map_err(open_err(domain, "wake_learner"))?;
         let b = Broadcasts::open(&node, domain, "actor listener")?;
         Ok(Self {
             weights: b.weights,
@@ -840,9 +1003,9 @@ pub struct FollowerPorts {
 }
 
 impl FollowerPorts {
-    /// Open the learner's broadcasts as node `node_name`. Fails with
-    /// [`TransportError::NoLearner`] when the run's services do not exist.
-    pub fn open(domain: &RunDomain, node_name: &str) -> Result<Self, TransportError> {
+    /// Open the learner's broadcasts as node `node_name`; the error says why as
+    /// [`ActorPorts::open`]'s does.
+    pub fn open(domain: &RunDomain, node_name: &str) -> Result<Self, OpenError> {
         let node = domain.node(node_name)?;
         let b = Broadcasts::open(&node, domain, "follower listener")?;
         Ok(Self {
@@ -869,24 +1032,23 @@ impl Broadcasts {
         node: &Node<Ipc>,
         domain: &RunDomain,
         listener: &'static str,
-    ) -> Result<Self, TransportError> {
-        let no_learner = || TransportError::NoLearner(domain.run_id().to_owned());
+    ) -> Result<Self, OpenError> {
         let weights = node
             .service_builder(&service_name("weights")?)
             .publish_subscribe::<[f32]>()
             .user_header::<WeightsHeader>()
             .open()
-            .map_err(|_| no_learner())?;
+            .map_err(open_err(domain, "weights"))?;
         let control = node
             .service_builder(&service_name("control")?)
             .publish_subscribe::<ControlMsg>()
             .open()
-            .map_err(|_| no_learner())?;
+            .map_err(open_err(domain, "control"))?;
         let wake_actors = node
             .service_builder(&service_name("wake_actors")?)
             .event()
             .open()
-            .map_err(|_| no_learner())?;
+            .map_err(open_err(domain, "wake_actors"))?;
         Ok(Self {
             weights: weights
                 .subscriber_builder()
@@ -907,6 +1069,68 @@ impl Broadcasts {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn opening_tells_no_learner_from_another_build_and_from_another_user() {
+        let domain = RunDomain::new(&format!("unit-open-{}", std::process::id())).unwrap();
+        {
+            let e = ActorPorts::open(&domain, &actor_node_name(1))
+                .err()
+                .expect("no learner");
+            assert!(
+                matches!(e, OpenError::NoLearner { .. }) && e.is_transient(),
+                "{e}"
+            );
+            assert!(e.to_string().contains("start the learner first"), "{e}");
+            // A "learner" of another build: its fragment service carries another type.
+            let other = domain.node("other-build").unwrap();
+            let _service = other
+                .service_builder(&service_name("fragments").unwrap())
+                .publish_subscribe::<u64>()
+                .create()
+                .unwrap();
+            let e = ActorPorts::open(&domain, &actor_node_name(1))
+                .err()
+                .expect("incompatible");
+            let text = e.to_string();
+            assert!(
+                matches!(
+                    &e,
+                    OpenError::Incompatible {
+                        service: "fragments",
+                        ..
+                    }
+                ) && !e.is_transient()
+                    && text.contains("different builds")
+                    && text.contains("IncompatibleTypes"),
+                "{text}"
+            );
+        }
+        // Root passes every permission check, so the mapping is shown on the error itself.
+        use iceoryx2::service::builder::event::EventOpenError;
+        use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
+        let e = open_err(&domain, "control")(PublishSubscribeOpenError::InsufficientPermissions);
+        assert!(
+            matches!(
+                &e,
+                OpenError::PermissionDenied {
+                    service: "control",
+                    ..
+                }
+            ) && e.to_string().contains("belongs to another user"),
+            "{e}"
+        );
+        let e = open_err(&domain, "wake_actors")(EventOpenError::InsufficientPermissions);
+        assert!(matches!(e, OpenError::PermissionDenied { .. }), "{e}");
+        let e = open_err(&domain, "weights")(PublishSubscribeOpenError::IsMarkedForDestruction);
+        assert!(
+            matches!(e, OpenError::Unavailable { .. }) && e.is_transient(),
+            "{e}"
+        );
+        let e = open_err(&domain, "weights")(PublishSubscribeOpenError::VersionMismatch);
+        assert!(matches!(e, OpenError::Incompatible { .. }), "{e}");
+        let _ = domain.purge();
+    }
 
     #[test]
     fn run_ids_are_checked() {

@@ -2,8 +2,10 @@
 //! and RK4 dynamics alone.
 
 use criterion::{BenchmarkId, Criterion, Throughput, black_box, criterion_group, criterion_main};
-use quadgain_mdp::dynamics::{DT_S, State, Thrusts, rk4_step};
-use quadgain_mdp::{Gains, QuadEnv, QuadParams, Reference, Task, VecEnv, VecStep, controller};
+use quadgain_mdp::dynamics::{DT_S, Thrusts, rk4_step};
+use quadgain_mdp::{
+    Gains, QuadEnv, QuadParams, Reference, State, Task, VecEnv, VecStep, controller,
+};
 
 /// Actions that vary from step to step, so episodes end (and reset) at varied times.
 fn action(k: u64) -> [f64; 6] {

@@ -1,8 +1,9 @@
 //! The cascaded P controller of SPEC 1.2: rotor thrusts and the observation vector it exposes.
 
-use crate::dynamics::{State, Thrusts};
+use crate::dynamics::Thrusts;
 use crate::gains::Gains;
 use crate::params::QuadParams;
+use crate::state::State;
 use crate::task::Reference;
 
 /// Largest tilt the outer loop may command, rad.

@@ -9,10 +9,11 @@
 //! episode's value should be bootstrapped.
 
 use crate::controller;
-use crate::dynamics::{self, DT_S, State, Thrusts};
+use crate::dynamics::{self, DT_S, Thrusts};
 use crate::gains::Gains;
 use crate::noise::NoiseSource;
 use crate::params::QuadParams;
+use crate::state::State;
 use crate::task::{Reference, Task};
 use crate::wind::Gusts;
 pub use quadgain_protocol::env_config::{DEVIATION_LIMIT_M, EpisodeSetup, RewardMode, TaskFamily};

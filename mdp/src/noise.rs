@@ -1,7 +1,7 @@
 //! Sensor noise (SPEC 5.2): white Gaussian offsets, one draw per step from a seeded RNG, added
 //! to the state the controller and the observation see.
 
-use crate::dynamics::State;
+use crate::state::State;
 use quadgain_protocol::seed::mix64;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;

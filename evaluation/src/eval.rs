@@ -1,37 +1,12 @@
 //! The evaluation job (SPEC 1.5) and the safety envelope (SPEC 5.1), for any gain controller.
 
+use crate::controller::{Controller, StaticGains};
 use quadgain_mdp::env::QuadEnv;
 use quadgain_mdp::gains::Gains;
 use quadgain_mdp::params::QuadParams;
 use quadgain_mdp::task::Task;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
-
-/// Anything that chooses the six gains from the observation, once per control step.
-pub trait Controller {
-    /// Gains for the next step, given the current observation `[e_x, e_vx, e_θ, e_ω, e_y, e_vy]`.
-    fn gains(&mut self, observation: &[f64; 6]) -> Gains;
-
-    /// Called before each evaluated flight (trajectory or safety step); default: nothing.
-    fn reset(&mut self) {}
-}
-
-/// The same gains at every step — the baseline or any other static tuning.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct StaticGains(pub Gains);
-
-impl StaticGains {
-    /// The baseline controller (SPEC 1.3).
-    pub fn baseline() -> Self {
-        StaticGains(Gains::baseline())
-    }
-}
-
-impl Controller for StaticGains {
-    fn gains(&mut self, _observation: &[f64; 6]) -> Gains {
-        self.0
-    }
-}
 
 /// Which controller an evaluation runs.
 #[derive(Debug, Clone, PartialEq)]

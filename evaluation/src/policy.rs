@@ -4,7 +4,7 @@ use quadgain_protocol::layout::LAYOUT;
 use quadgain_protocol::mlp::{ForwardScratch, deterministic_action};
 use quadgain_protocol::{ACT_DIM, OBS_DIM};
 
-use crate::eval::Controller;
+use crate::controller::Controller;
 use quadgain_mdp::gains::Gains;
 
 /// The evaluation controller of SPEC 1.5: the policy's mean action clipped to `[-1, 1]`.

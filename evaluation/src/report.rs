@@ -12,8 +12,9 @@ use plotters::prelude::*;
 use quadgain_protocol::checkpoint::Checkpoint;
 use serde_json::Value;
 
+use crate::controller::{Controller, StaticGains};
 use crate::eval::ControllerChoice;
-use crate::eval::{Controller, EvalReport, StaticGains, Trace, evaluate, fly, safety};
+use crate::eval::{EvalReport, Trace, evaluate, fly, safety};
 use crate::plots::plot_gains_vs_error;
 use crate::plots::{
     Flown, PathPanel, PlotError, canvas, draw_err, padded_range, plot_gains_compare,
@@ -21,10 +22,11 @@ use crate::plots::{
 };
 use crate::policy::PolicyController;
 use crate::schedule::{GainSchedule, load_schedule, schedule_from_str};
+use crate::static_file::{StaticFileError, load_static, static_from_str};
 use crate::suite::{SuiteSpec, record_gains, run_suite};
 use crate::tune::{
-    MixObjective, Objective, StaticFileError, TuneError, TuneSettings, load_static,
-    schedule_settings, static_from_str, tune, tune_schedule, tune_static,
+    MixObjective, Objective, TuneError, TuneSettings, schedule_settings, tune, tune_schedule,
+    tune_static,
 };
 use quadgain_mdp::env::TaskFamily;
 use quadgain_mdp::gains::{GAIN_NAMES, Gains};
@@ -950,7 +952,7 @@ mod tests {
         assert_eq!(md.matches("| 0 of 80 steps |").count(), 3, "{md}");
         // The run had no static.json: the report searched and saved one.
         assert!(md.contains("the run had no static.json"), "{md}");
-        let saved = crate::tune::load_static(&d.join("static.json")).unwrap();
+        let saved = crate::static_file::load_static(&d.join("static.json")).unwrap();
         assert!(md.contains(&format!("kpx {:.4}", saved.kpx)), "{md}");
         std::fs::remove_dir_all(&d).ok();
     }

@@ -21,8 +21,8 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
-use crate::eval::Controller;
-use crate::tune::{StaticFileError, gains_from_json};
+use crate::controller::Controller;
+use crate::static_file::{StaticFileError, gains_from_json};
 use quadgain_mdp::gains::Gains;
 use quadgain_protocol::action_map::GainRanges;
 
@@ -193,7 +193,8 @@ pub fn schedule_from_str(text: &str, path: &Path) -> Result<GainSchedule, Static
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::eval::{StaticGains, evaluate, safety};
+    use crate::controller::StaticGains;
+    use crate::eval::{evaluate, safety};
     use quadgain_mdp::params::QuadParams;
 
     fn far() -> Gains {

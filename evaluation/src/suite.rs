@@ -27,9 +27,10 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
+use crate::controller::Controller;
 use crate::eval::{
-    Controller, SAFETY_DIVERGENCE_M, SAFETY_STEPS, diverges_on_seeded, fly_seeded,
-    safety_task_count, safety_tasks,
+    SAFETY_DIVERGENCE_M, SAFETY_STEPS, diverges_on_seeded, fly_seeded, safety_task_count,
+    safety_tasks,
 };
 use quadgain_mdp::gains::Gains;
 use quadgain_mdp::params::QuadParams;
@@ -466,7 +467,8 @@ pub fn table(rows: &[SuiteReport]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::eval::{StaticGains, evaluate, safety_divergences};
+    use crate::controller::StaticGains;
+    use crate::eval::{evaluate, safety_divergences};
     use crate::tune::MixObjective;
     use quadgain_mdp::task::Profile;
     use quadgain_protocol::seed::sampler_seed;

@@ -1,6 +1,7 @@
 //! Tuned static gains: a seeded search of the gain box on the training task (the baseline, the
 //! 64 corners, random points, then a (1+λ) evolution strategy) that disqualifies every candidate
-//! diverging on the safety envelope of SPEC 5.1; and the `static.json` file that holds the result.
+//! diverging on the safety envelope of SPEC 5.1. Its result is what a `static.json` holds (read
+//! back by [`crate::static_file`]).
 //!
 //! A candidate is a point `u ∈ [−1, 1]⁶` of the normalised box, mapped to gains with the SPEC 1.3
 //! map `lo + (u + 1)/2·(hi − lo)` and clamped to `[lo, hi]` (so a corner is exactly `lo` or `hi`).
@@ -11,23 +12,21 @@
 //! collected in order, and every random draw is made on one thread before the batch, so the
 //! result depends on the seed only, not on the number of threads.
 
-use std::path::{Path, PathBuf};
-
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use serde_json::Value;
 
+use crate::controller::{Controller, StaticGains};
 use crate::eval::{
-    Controller, SAFETY_DIVERGENCE_M, SAFETY_STEPS, Safety, StaticGains, diverges_on_seeded,
-    exceeds_distance, fly, fly_seeded, ise_within, safety_task_count, safety_tasks,
+    SAFETY_DIVERGENCE_M, SAFETY_STEPS, Safety, diverges_on_seeded, exceeds_distance, fly,
+    fly_seeded, ise_within, safety_task_count, safety_tasks,
 };
 use crate::schedule::{GainSchedule, MAX_SCALE_M, MIN_SCALE_M};
 use quadgain_mdp::dynamics::DT_S;
 use quadgain_mdp::env::MIN_BASELINE_D2_M2;
-use quadgain_mdp::gains::{GAIN_NAMES, GainError, Gains};
+use quadgain_mdp::gains::Gains;
 use quadgain_mdp::params::QuadParams;
 use quadgain_mdp::task::Task;
 use quadgain_protocol::action_map::GainRanges;
@@ -769,115 +768,11 @@ pub fn tune_schedule(
     })
 }
 
-/// Why a `static.json` could not be used.
-#[derive(Debug, thiserror::Error)]
-pub enum StaticFileError {
-    /// The file could not be read.
-    #[error("cannot read {path}: {source}")]
-    Read {
-        /// The file.
-        path: PathBuf,
-        /// The I/O error.
-        source: std::io::Error,
-    },
-    /// The file is not JSON.
-    #[error("{path}: not valid JSON: {message}")]
-    Json {
-        /// The file.
-        path: PathBuf,
-        /// serde_json's message.
-        message: String,
-    },
-    /// A field is missing or of the wrong type.
-    #[error("{path}: {field}: {message}")]
-    Field {
-        /// The file.
-        path: PathBuf,
-        /// The field, e.g. `gains.kpw`.
-        field: String,
-        /// What is wrong.
-        message: String,
-    },
-    /// A gain is not finite or outside its SPEC range.
-    #[error("{path}: {field}: {source}")]
-    Gain {
-        /// The file.
-        path: PathBuf,
-        /// The object holding the gains, e.g. `gains` or `schedule.far`.
-        field: String,
-        /// Which gain and its range.
-        source: GainError,
-    },
-}
-
-/// Read the gains of a `static.json` (as [`tune`] writes it): `gains` must hold the six
-/// numbers by name, each inside its SPEC range; the other fields are not needed.
-pub fn load_static(path: &Path) -> Result<Gains, StaticFileError> {
-    let text = std::fs::read_to_string(path).map_err(|source| StaticFileError::Read {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    static_from_str(&text, path)
-}
-
-/// [`load_static`] of the text of a `static.json`; `path` names it in errors.
-pub fn static_from_str(text: &str, path: &Path) -> Result<Gains, StaticFileError> {
-    let doc: Value = serde_json::from_str(text).map_err(|e| StaticFileError::Json {
-        path: path.to_path_buf(),
-        message: e.to_string(),
-    })?;
-    gains_from_json(doc.get("gains"), "gains", path)
-}
-
-/// The six gains by name in `value` (the JSON object at `field` of the file `path`), each
-/// inside its SPEC range; errors name the file and the field.
-pub fn gains_from_json(
-    value: Option<&Value>,
-    field_name: &str,
-    path: &Path,
-) -> Result<Gains, StaticFileError> {
-    let field = |field: &str, message: String| StaticFileError::Field {
-        path: path.to_path_buf(),
-        field: field.to_owned(),
-        message,
-    };
-    let gains = value
-        .ok_or_else(|| {
-            field(
-                field_name,
-                "missing (an object of the six gains by name)".into(),
-            )
-        })?
-        .as_object()
-        .ok_or_else(|| field(field_name, "not an object of the six gains by name".into()))?;
-    if let Some(extra) = gains.keys().find(|k| !GAIN_NAMES.contains(&k.as_str())) {
-        return Err(field(
-            &format!("{field_name}.{extra}"),
-            format!("not a gain (expected {})", GAIN_NAMES.join(", ")),
-        ));
-    }
-    let ranges = GainRanges::SPEC.to_array();
-    let mut values = [0.0; 6];
-    for (i, name) in GAIN_NAMES.iter().enumerate() {
-        let range = format!("allowed range [{}, {}]", ranges[i].lo, ranges[i].hi);
-        let f = format!("{field_name}.{name}");
-        let v = gains
-            .get(*name)
-            .ok_or_else(|| field(&f, format!("missing ({range})")))?;
-        values[i] = v
-            .as_f64()
-            .ok_or_else(|| field(&f, format!("{v} is not a number ({range})")))?;
-    }
-    Gains::try_new(values, &GainRanges::SPEC).map_err(|source| StaticFileError::Gain {
-        path: path.to_path_buf(),
-        field: field_name.to_owned(),
-        source,
-    })
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::static_file::load_static;
+    use serde_json::Value;
 
     fn small(seed: u64) -> TuneSettings {
         TuneSettings {

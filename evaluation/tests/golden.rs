@@ -25,7 +25,8 @@
 mod common;
 
 use common::{close, golden_dir};
-use quadgain_evaluation::eval::{StaticGains, fly};
+use quadgain_evaluation::StaticGains;
+use quadgain_evaluation::eval::fly;
 use quadgain_mdp::{Outcome, QuadEnv, QuadParams, Task};
 use std::fs;
 use std::path::{Path, PathBuf};

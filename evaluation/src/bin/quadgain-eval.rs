@@ -7,10 +7,10 @@ use anyhow::{Context, Result};
 use clap::{ArgGroup, Args, Parser};
 use quadgain_evaluation::eval::{ControllerChoice, EvalReport, safety, safety_task_count};
 use quadgain_evaluation::schedule::{GainSchedule, load_schedule};
+use quadgain_evaluation::static_file::load_static;
 use quadgain_evaluation::suite::{SuiteReport, SuiteSpec, record_gains, run_suite};
 use quadgain_evaluation::tune::{
-    MixObjective, Objective, TuneSettings, load_static, schedule_settings, tune_schedule,
-    tune_static,
+    MixObjective, Objective, TuneSettings, schedule_settings, tune_schedule, tune_static,
 };
 use quadgain_evaluation::{evaluate, plots};
 use quadgain_mdp::{EnvConfig, GainRanges, Gains, PlantPreset, QuadParams};

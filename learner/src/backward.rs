@@ -13,13 +13,19 @@
 //! then back through each MLP (`Y = W·X + b`, `h = tanh z`, `tanh' = 1 − h²`):
 //! `∂W = G·Xᵀ`, `∂b = G·1`, `∂X = Wᵀ·G`. The products use nalgebra `gemm` on transposed
 //! strided views (no copies), which reach matrixmultiply for all layers wider than five rows.
+//!
+//! [`LossWorkspace::loss_and_grad`] and [`LossWorkspace::loss_and_grad_parallel`] (both
+//! networks at once) run `loss`'s forward pass and this one on a minibatch.
 
 use nalgebra::{DMatrix, DMatrixViewMut, Dyn, MatrixView};
 use quadgain_protocol::layout::{Group, HIDDEN, LAYOUT, MlpLayout, N_PARAMS};
 use quadgain_protocol::mlp::{Float, MlpActivations, log_std};
 use quadgain_protocol::{ACT_DIM, OBS_DIM};
 
-use crate::loss::{Fault, LossCoefs, LossWorkspace, Minibatch};
+use crate::loss::{
+    LossCoefs, LossTerms, LossWorkspace, Minibatch, combine_terms, policy_forward, value_forward,
+};
+use crate::two_core::TwoCore;
 
 /// A strided view of the transpose of the `rows × cols` column-major matrix in `data`.
 type TView<'a, T> = MatrixView<'a, T, Dyn, Dyn, Dyn, Dyn>;
@@ -55,15 +61,10 @@ fn bias_grad<T: Float>(g: &[T], out: &mut [T]) {
 }
 
 /// `h ← G ⊙ (1 − h²)` reading the activation `h` and overwriting `G` in place.
-fn through_tanh<T: Float>(g: &mut DMatrix<T>, h: &DMatrix<T>, n: usize, wrong: bool) {
+fn through_tanh<T: Float>(g: &mut DMatrix<T>, h: &DMatrix<T>, n: usize) {
     let len = HIDDEN * n;
     for (gv, &hv) in g.as_mut_slice()[..len].iter_mut().zip(&h.as_slice()[..len]) {
-        let d = if wrong {
-            T::one() - hv
-        } else {
-            T::one() - hv * hv
-        };
-        *gv *= d;
+        *gv *= T::one() - hv * hv;
     }
 }
 
@@ -80,13 +81,12 @@ fn mlp_backward<T: Float>(
     dh2: &mut DMatrix<T>,
     dh1: &mut DMatrix<T>,
     n: usize,
-    fault: Fault,
     grad: &mut [T],
     base: usize,
 ) {
     quadgain_protocol::mlp::with_wide_simd(
         #[inline(always)]
-        || mlp_backward_here(net, params, x, act, d_out, dh2, dh1, n, fault, grad, base),
+        || mlp_backward_here(net, params, x, act, d_out, dh2, dh1, n, grad, base),
     )
 }
 
@@ -101,7 +101,6 @@ fn mlp_backward_here<T: Float>(
     dh2: &mut DMatrix<T>,
     dh1: &mut DMatrix<T>,
     n: usize,
-    fault: Fault,
     grad: &mut [T],
     base: usize,
 ) {
@@ -144,7 +143,7 @@ fn mlp_backward_here<T: Float>(
             }
         }
     }
-    through_tanh(dh2, &act.h2, n, false);
+    through_tanh(dh2, &act.h2, n);
 
     // Second layer.
     let dz2 = dh2.columns(0, n);
@@ -152,7 +151,7 @@ fn mlp_backward_here<T: Float>(
     grad_view(grad, &net.w2, base).gemm(T::one(), &dz2, &transposed(h1, HIDDEN, n), T::zero());
     let w2t = transposed(&params[net.w2.range()], HIDDEN, HIDDEN);
     dh1.columns_mut(0, n).gemm(T::one(), &w2t, &dz2, T::zero());
-    through_tanh(dh1, &act.h1, n, fault == Fault::TanhDerivative);
+    through_tanh(dh1, &act.h1, n);
 
     // First layer (the input gradient is not needed).
     let dz1 = dh1.columns(0, n);
@@ -186,7 +185,6 @@ impl<T: Float> LossWorkspace<T> {
             params,
             mb,
             coefs,
-            self.fault,
             g_policy,
         );
         value_backward(
@@ -197,10 +195,63 @@ impl<T: Float> LossWorkspace<T> {
             params,
             mb,
             coefs,
-            self.fault,
             g_value,
             split,
         );
+    }
+
+    /// [`Self::forward`] then [`Self::backward`]: the loss and its gradient (written to
+    /// `grad`, every element overwritten).
+    pub fn loss_and_grad(
+        &mut self,
+        params: &[T],
+        mb: &Minibatch<T>,
+        coefs: &LossCoefs<T>,
+        grad: &mut [T],
+    ) -> LossTerms<T> {
+        let terms = self.forward(params, mb, coefs);
+        self.backward(params, mb, coefs, grad);
+        terms
+    }
+
+    /// The same loss and gradient, bit for bit, with the policy network (forward and backward)
+    /// on this core and the value network on `two_core`'s helper: the two share nothing but
+    /// the read-only inputs, and write disjoint parts of `grad`.
+    pub fn loss_and_grad_parallel(
+        &mut self,
+        two_core: &mut TwoCore,
+        params: &[T],
+        mb: &Minibatch<T>,
+        coefs: &LossCoefs<T>,
+        grad: &mut [T],
+    ) -> LossTerms<T>
+    where
+        T: Send + Sync,
+    {
+        let n = self.checked_len(mb);
+        let split = LAYOUT.value.w1.offset;
+        let (g_policy, g_value) = grad[..N_PARAMS].split_at_mut(split);
+        let (fwd_p, fwd_v) = (&mut self.fwd.policy, &mut self.fwd.value);
+        let (adv, log_ratio, ratio) = (&mut self.adv, &mut self.log_ratio, &mut self.ratio);
+        let (d_mean, dh2, dh1) = (&mut self.d_mean, &mut self.dh2, &mut self.dh1);
+        let (d_value, dh2_v, dh1_v) = (&mut self.d_value, &mut self.dh2_v, &mut self.dh1_v);
+        let (p, sq) = two_core.join(
+            || {
+                let p = policy_forward(fwd_p, adv, log_ratio, ratio, params, mb, coefs);
+                policy_backward(
+                    fwd_p, adv, ratio, d_mean, dh2, dh1, params, mb, coefs, g_policy,
+                );
+                p
+            },
+            || {
+                let sq = value_forward(fwd_v, params, mb);
+                value_backward(
+                    fwd_v, d_value, dh2_v, dh1_v, params, mb, coefs, g_value, split,
+                );
+                sq
+            },
+        );
+        combine_terms(p, sq, n, params, coefs)
     }
 }
 
@@ -218,7 +269,6 @@ pub(crate) fn policy_backward<T: Float>(
     params: &[T],
     mb: &Minibatch<T>,
     coefs: &LossCoefs<T>,
-    fault: Fault,
     grad: &mut [T],
 ) {
     let n = mb.len();
@@ -237,7 +287,7 @@ pub(crate) fn policy_backward<T: Float>(
         for j in 0..n {
             let (r, adv) = (ratio[j], adv[j]);
             let unclipped_is_min = r * adv <= r.clamp(lo, hi) * adv;
-            let d_logp = if unclipped_is_min || fault == Fault::IgnoreClip {
+            let d_logp = if unclipped_is_min {
                 -(r * adv) / nt
             } else {
                 T::zero()
@@ -250,29 +300,12 @@ pub(crate) fn policy_backward<T: Float>(
             }
         }
     }
-    let ent = if fault == Fault::DropEntropy {
-        T::zero()
-    } else {
-        coefs.ent_coef
-    };
     for (g, &gl) in grad[LAYOUT.log_std.range()].iter_mut().zip(&g_ls) {
         // ∂(ent_coef·L_ent)/∂log σ_i = ent_coef·(−1).
-        *g = gl - ent;
+        *g = gl - coefs.ent_coef;
     }
     let x = &mb.obs[..n * OBS_DIM];
-    mlp_backward(
-        &LAYOUT.policy,
-        params,
-        x,
-        act,
-        d_mean,
-        dh2,
-        dh1,
-        n,
-        fault,
-        grad,
-        0,
-    );
+    mlp_backward(&LAYOUT.policy, params, x, act, d_mean, dh2, dh1, n, grad, 0);
 }
 
 /// Gradient of `vf_coef·L_v` w.r.t. the value network, written to `grad`: the parameters from
@@ -286,18 +319,13 @@ pub(crate) fn value_backward<T: Float>(
     params: &[T],
     mb: &Minibatch<T>,
     coefs: &LossCoefs<T>,
-    fault: Fault,
     grad: &mut [T],
     base: usize,
 ) {
     let n = mb.len();
     let nt = T::of_f64(n as f64);
     // Value head: ∂(vf_coef·L_v)/∂V_j.
-    let two = if fault == Fault::ValueHalf {
-        T::one()
-    } else {
-        T::one() + T::one()
-    };
+    let two = T::one() + T::one();
     for j in 0..n {
         let e = mb.returns[j] - act.out[(0, j)];
         d_value[(0, j)] = -coefs.vf_coef * two * e / nt;
@@ -312,7 +340,6 @@ pub(crate) fn value_backward<T: Float>(
         dh2,
         dh1,
         n,
-        fault,
         grad,
         base,
     );
@@ -379,6 +406,104 @@ mod tests {
         }
     }
 
+    /// Wrong gradients that the check must catch, proving that it can fail. The production
+    /// gradient has no hook for them: [`break_gradient`] makes each one from the outside.
+    #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+    enum Fault {
+        /// The correct gradient.
+        None,
+        /// Pass the surrogate's gradient through clipped samples too.
+        IgnoreClip,
+        /// Forget the entropy term's gradient on log_std.
+        DropEntropy,
+        /// Use `−(R − V)/n` instead of `−2(R − V)/n` for the value loss.
+        ValueHalf,
+        /// Use `1 − h` instead of `1 − h²` as tanh's derivative in the first hidden layer.
+        TanhDerivative,
+    }
+
+    /// Overwrites `grad` (the correct gradient at the last forward pass of `ws`) with the wrong
+    /// one of `fault`. The first three are the backward pass run with coefficients that drop
+    /// one factor of the derivative (nothing is clipped with an infinite clip range; no
+    /// entropy term without `ent_coef`; half of `vf_coef` is `1·(R − V)` for `2·(R − V)`), while
+    /// the forward pass, and so the loss the check differentiates, keeps `c`. The last one
+    /// redoes both networks' first layers from `∂L/∂z2` with `1 − h1` for `tanh'`.
+    fn break_gradient(
+        ws: &mut LossWorkspace<f64>,
+        fault: Fault,
+        p: &[f64],
+        mb: &Minibatch<f64>,
+        c: &LossCoefs<f64>,
+        grad: &mut [f64],
+    ) {
+        let wrong = match fault {
+            Fault::None => return,
+            Fault::IgnoreClip => LossCoefs {
+                clip_range: f64::INFINITY,
+                ..*c
+            },
+            Fault::DropEntropy => LossCoefs {
+                ent_coef: 0.0,
+                ..*c
+            },
+            Fault::ValueHalf => LossCoefs {
+                vf_coef: c.vf_coef / 2.0,
+                ..*c
+            },
+            Fault::TanhDerivative => {
+                let x = &mb.obs[..mb.len() * OBS_DIM];
+                first_layer_with_tanh_prime_1_minus_h(
+                    &LAYOUT.policy,
+                    p,
+                    x,
+                    &ws.fwd.policy,
+                    &ws.dh2,
+                    mb.len(),
+                    grad,
+                );
+                first_layer_with_tanh_prime_1_minus_h(
+                    &LAYOUT.value,
+                    p,
+                    x,
+                    &ws.fwd.value,
+                    &ws.dh2_v,
+                    mb.len(),
+                    grad,
+                );
+                return;
+            }
+        };
+        ws.backward(p, mb, &wrong, grad);
+    }
+
+    /// `∂W1`, `∂b1` of `net` into `grad` (the whole gradient vector) from `dz2 = ∂L/∂z2` (what
+    /// the backward pass leaves in its `dh2` buffer), with `∂z1 = (W2ᵀ·dz2) ⊙ (1 − h1)`.
+    fn first_layer_with_tanh_prime_1_minus_h(
+        net: &MlpLayout,
+        p: &[f64],
+        x: &[f64],
+        act: &MlpActivations<f64>,
+        dz2: &DMatrix<f64>,
+        n: usize,
+        grad: &mut [f64],
+    ) {
+        let w2 = &p[net.w2.range()];
+        let mut dz1 = DMatrix::<f64>::zeros(HIDDEN, n);
+        for j in 0..n {
+            for r in 0..HIDDEN {
+                let back: f64 = (0..HIDDEN).map(|k| w2[k + r * HIDDEN] * dz2[(k, j)]).sum();
+                dz1[(r, j)] = back * (1.0 - act.h1[(r, j)]);
+            }
+        }
+        for r in 0..HIDDEN {
+            grad[net.b1.offset + r] = (0..n).map(|j| dz1[(r, j)]).sum();
+            for col in 0..OBS_DIM {
+                grad[net.w1.offset + r + col * HIDDEN] =
+                    (0..n).map(|j| dz1[(r, j)] * x[j * OBS_DIM + col]).sum();
+            }
+        }
+    }
+
     struct GroupError {
         name: &'static str,
         /// max |analytic − numeric| / max |numeric| over the group.
@@ -392,9 +517,9 @@ mod tests {
         let mb = minibatch(&p, &mut rng);
         let c = coefs();
         let mut ws = LossWorkspace::<f64>::new(N);
-        ws.fault = fault;
         let mut grad = vec![f64::NAN; N_PARAMS];
         let terms = ws.loss_and_grad(&p, &mb, &c, &mut grad);
+        break_gradient(&mut ws, fault, &p, &mb, &c, &mut grad);
         // The branches the check must cover are really present.
         let clipped = (0..N)
             .filter(|&j| {

@@ -1,4 +1,5 @@
-//! The PPO loss of one minibatch (forward part), generic over float; see `backward` for its gradient.
+//! The PPO loss of one minibatch (forward part), generic over float; see `backward` for its
+//! gradient and the forward and backward passes together.
 //!
 //! Exactly Stable-Baselines3's `PPO.train` inner loop:
 //!
@@ -13,11 +14,9 @@
 //! ```
 
 use nalgebra::{DMatrix, DMatrixView};
-use quadgain_protocol::layout::{HIDDEN, LAYOUT, N_PARAMS};
+use quadgain_protocol::layout::{HIDDEN, LAYOUT};
 use quadgain_protocol::mlp::{BatchScratch, Float, HALF_LN_2PI, MlpActivations, entropy, log_std};
 use quadgain_protocol::{ACT_DIM, OBS_DIM};
-
-use crate::two_core::TwoCore;
 
 /// Loss coefficients.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -103,22 +102,6 @@ pub struct LossTerms<T> {
     pub clip_fraction: T,
 }
 
-/// Test-only wrong gradients, proving that the gradient check can fail.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub(crate) enum Fault {
-    /// The correct gradient.
-    #[default]
-    None,
-    /// Pass the surrogate's gradient through clipped samples too.
-    IgnoreClip,
-    /// Forget the entropy term's gradient on log_std.
-    DropEntropy,
-    /// Use `−(R − V)/n` instead of `−2(R − V)/n` for the value loss.
-    ValueHalf,
-    /// Use `1 − h` instead of `1 − h²` as tanh's derivative in the first hidden layer.
-    TanhDerivative,
-}
-
 /// Preallocated buffers for the loss and its gradient on minibatches of up to `capacity`.
 #[derive(Debug, Clone)]
 pub struct LossWorkspace<T: Float> {
@@ -133,7 +116,6 @@ pub struct LossWorkspace<T: Float> {
     /// The value network's backward buffers (its own, so both networks can run at once).
     pub(crate) dh2_v: DMatrix<T>,
     pub(crate) dh1_v: DMatrix<T>,
-    pub(crate) fault: Fault,
 }
 
 impl<T: Float> LossWorkspace<T> {
@@ -150,7 +132,6 @@ impl<T: Float> LossWorkspace<T> {
             dh1: DMatrix::zeros(HIDDEN, capacity),
             dh2_v: DMatrix::zeros(HIDDEN, capacity),
             dh1_v: DMatrix::zeros(HIDDEN, capacity),
-            fault: Fault::None,
         }
     }
 
@@ -194,7 +175,8 @@ impl<T: Float> LossWorkspace<T> {
         combine_terms(p, sq, n, params, coefs)
     }
 
-    fn checked_len(&self, mb: &Minibatch<T>) -> usize {
+    /// `mb.len()`, checked to be in `1..=capacity`.
+    pub(crate) fn checked_len(&self, mb: &Minibatch<T>) -> usize {
         let n = mb.len();
         assert!(
             n >= 1 && n <= self.capacity(),
@@ -202,61 +184,6 @@ impl<T: Float> LossWorkspace<T> {
             self.capacity()
         );
         n
-    }
-
-    /// [`Self::forward`] then [`Self::backward`]: the loss and its gradient (written to
-    /// `grad`, every element overwritten).
-    pub fn loss_and_grad(
-        &mut self,
-        params: &[T],
-        mb: &Minibatch<T>,
-        coefs: &LossCoefs<T>,
-        grad: &mut [T],
-    ) -> LossTerms<T> {
-        let terms = self.forward(params, mb, coefs);
-        self.backward(params, mb, coefs, grad);
-        terms
-    }
-
-    /// The same loss and gradient, bit for bit, with the policy network (forward and backward)
-    /// on this core and the value network on `two_core`'s helper: the two share nothing but
-    /// the read-only inputs, and write disjoint parts of `grad`.
-    pub fn loss_and_grad_parallel(
-        &mut self,
-        two_core: &mut TwoCore,
-        params: &[T],
-        mb: &Minibatch<T>,
-        coefs: &LossCoefs<T>,
-        grad: &mut [T],
-    ) -> LossTerms<T>
-    where
-        T: Send + Sync,
-    {
-        let n = self.checked_len(mb);
-        let split = LAYOUT.value.w1.offset;
-        let (g_policy, g_value) = grad[..N_PARAMS].split_at_mut(split);
-        let fault = self.fault;
-        let (fwd_p, fwd_v) = (&mut self.fwd.policy, &mut self.fwd.value);
-        let (adv, log_ratio, ratio) = (&mut self.adv, &mut self.log_ratio, &mut self.ratio);
-        let (d_mean, dh2, dh1) = (&mut self.d_mean, &mut self.dh2, &mut self.dh1);
-        let (d_value, dh2_v, dh1_v) = (&mut self.d_value, &mut self.dh2_v, &mut self.dh1_v);
-        let (p, sq) = two_core.join(
-            || {
-                let p = policy_forward(fwd_p, adv, log_ratio, ratio, params, mb, coefs);
-                crate::backward::policy_backward(
-                    fwd_p, adv, ratio, d_mean, dh2, dh1, params, mb, coefs, fault, g_policy,
-                );
-                p
-            },
-            || {
-                let sq = value_forward(fwd_v, params, mb);
-                crate::backward::value_backward(
-                    fwd_v, d_value, dh2_v, dh1_v, params, mb, coefs, fault, g_value, split,
-                );
-                sq
-            },
-        );
-        combine_terms(p, sq, n, params, coefs)
     }
 }
 
@@ -352,7 +279,8 @@ pub(crate) fn value_forward<T: Float>(
     sq
 }
 
-fn combine_terms<T: Float>(
+/// The loss terms of a minibatch of `n` from the sums of both networks' forward passes.
+pub(crate) fn combine_terms<T: Float>(
     p: PolicySums<T>,
     sq: T,
     n: usize,

@@ -273,7 +273,7 @@ pub struct ContractWire {
 impl ContractWire {
     /// FNV-1a 64 over every field but the fingerprint, little-endian.
     fn digest(&self) -> u64 {
-        let mut h = crate::message::Fnv1a::new();
+        let mut h = crate::hash::Fnv1a::new();
         h.write(&[self.plant, self.task, self.reward, self.reserved0]);
         h.write(&self.override_mask.to_le_bytes());
         for o in &self.overrides {

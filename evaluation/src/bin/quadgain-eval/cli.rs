@@ -6,10 +6,9 @@ use clap::{ArgGroup, Args, Parser};
 use quadgain_evaluation::eval::ControllerChoice;
 use quadgain_evaluation::job::{EvalConfig, Job, JsonTarget, SuiteJob};
 use quadgain_evaluation::schedule::load_schedule;
+use quadgain_evaluation::static_file::load_static;
 use quadgain_evaluation::suite::SuiteSpec;
-use quadgain_evaluation::tune::{
-    MixObjective, Objective, TuneSettings, load_static, schedule_settings,
-};
+use quadgain_evaluation::tune::{MixObjective, Objective, TuneSettings, schedule_settings};
 use quadgain_mdp::{EnvConfig, GainRanges, Gains, PlantPreset, QuadParams};
 use quadgain_protocol::checkpoint::Checkpoint;
 use quadgain_protocol::layout::N_PARAMS;

@@ -44,8 +44,9 @@ pub struct LearnerOptions {
     pub config: RunConfig,
     /// Continue from `run_dir/checkpoints/latest.ckpt`.
     pub resume: bool,
-    /// Draw a progress bar (when stderr is a terminal).
-    pub progress: bool,
+    /// The live progress line to draw on stderr (the caller's, so its logger can print above
+    /// it), or `None` for none.
+    pub progress: Option<indicatif::ProgressBar>,
     /// When the process started (for the start-up share of the time breakdown).
     pub started: Instant,
 }
@@ -952,12 +953,15 @@ pub fn run_learner(
     );
 
     let total = l.opts.config.ppo.total_timesteps;
-    let bar = if l.opts.progress {
-        // The planned steps: the total rounded up to whole updates of ppo.n_envs × n_steps.
-        let c = &l.opts.config.ppo;
-        indicatif::ProgressBar::new(c.n_updates() * c.rollout_size() as u64)
-    } else {
-        indicatif::ProgressBar::hidden()
+    let bar = match &l.opts.progress {
+        Some(bar) => {
+            // The planned steps: the total rounded up to whole updates of ppo.n_envs × n_steps.
+            let c = &l.opts.config.ppo;
+            bar.set_length(c.n_updates() * c.rollout_size() as u64);
+            bar.set_draw_target(indicatif::ProgressDrawTarget::stderr());
+            bar.clone()
+        }
+        None => indicatif::ProgressBar::hidden(),
     };
     bar.set_style(
         indicatif::ProgressStyle::with_template(
@@ -1091,8 +1095,8 @@ pub fn run_learner(
             "update {update}, EV {:.2}",
             train.explained_variance
         ));
-        // Clear the bar while the log line is written, so the two do not interleave.
-        bar.suspend(|| {
+        // Under a live progress line the line says it all; without one, log every update.
+        if l.opts.progress.is_none() {
             tracing::info!(
                 update,
                 env_steps = l.env_steps,
@@ -1100,8 +1104,10 @@ pub fn run_learner(
                 ev = format!("{:.3}", train.explained_variance),
                 update_s = format!("{update_s:.2}"),
                 "update done"
-            )
-        });
+            );
+        } else {
+            tracing::debug!(update, env_steps = l.env_steps, "update done");
+        }
     }
     bar.finish_and_clear();
     if let Some(w) = l.ckpt_writer.take() {

@@ -616,7 +616,10 @@ fn crates_depend_only_downwards() {
         assert!(bad.is_empty(), "{krate} must not depend on {bad:?}");
     };
     only("quadgain-protocol", &[]);
-    only("quadgain-learner", &["quadgain-protocol"]);
+    // The binaries' shared edge (the logging set-up) is no role: the learner links no MDP,
+    // actor or evaluation code, and quadgain-cli links none of ours.
+    only("quadgain-cli", &[]);
+    only("quadgain-learner", &["quadgain-cli", "quadgain-protocol"]);
     only("quadgain-mdp", &["quadgain-protocol"]);
     never(
         "quadgain-evaluation",

@@ -100,13 +100,7 @@ fn ppo_keys(text: &str) -> Result<PpoKeys, String> {
 
 fn main() -> ExitCode {
     quadgain_protocol::transport::owner_only_files();
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    quadgain_cli::init_logging(None);
     let cfg = match config(Args::parse()) {
         Ok(c) => c,
         Err(msg) => {

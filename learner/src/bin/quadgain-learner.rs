@@ -42,7 +42,11 @@ struct Args {
     no_progress: bool,
 }
 
-fn options(args: Args, started: std::time::Instant) -> anyhow::Result<LearnerOptions> {
+fn options(
+    args: Args,
+    started: std::time::Instant,
+    bar: indicatif::ProgressBar,
+) -> anyhow::Result<LearnerOptions> {
     let mut config = match &args.config {
         Some(p) => RunConfig::load(p)?,
         None => RunConfig::default(),
@@ -62,7 +66,7 @@ fn options(args: Args, started: std::time::Instant) -> anyhow::Result<LearnerOpt
         run_dir: args.run_dir,
         config,
         resume: args.resume,
-        progress: !args.no_progress && std::io::stderr().is_terminal(),
+        progress: (!args.no_progress && std::io::stderr().is_terminal()).then_some(bar),
         started,
     })
 }
@@ -70,14 +74,10 @@ fn options(args: Args, started: std::time::Instant) -> anyhow::Result<LearnerOpt
 fn main() -> ExitCode {
     let started = std::time::Instant::now();
     quadgain_protocol::transport::owner_only_files();
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .with_writer(std::io::stderr)
-        .init();
-    let opts = match options(Args::parse(), started) {
+    // One progress line, drawn by the learner when asked; log lines print above it.
+    let bar = indicatif::ProgressBar::hidden();
+    quadgain_cli::init_logging(Some(bar.clone()));
+    let opts = match options(Args::parse(), started, bar) {
         Ok(o) => o,
         Err(e) => {
             eprintln!("error: {e:#}");

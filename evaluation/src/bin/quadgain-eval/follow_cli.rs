@@ -84,15 +84,7 @@ impl FollowArgs {
 /// print its summary as JSON on stdout. Exit 0 when the run ended (shutdown or learner gone),
 /// 130 when interrupted, 2 for a bad run id, 1 on another error.
 pub fn run(cfg: &FollowConfig) -> ExitCode {
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .with_writer(std::io::stderr)
-        // Plain text when the log goes to a file (the launcher's logs/follower.log).
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .try_init();
+    quadgain_cli::init_logging(None);
     match follow::run(cfg) {
         Ok(s) => {
             println!(

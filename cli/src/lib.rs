@@ -1,0 +1,91 @@
+//! The binaries' shared edge: one logging set-up for every quadgain process.
+//!
+//! Logs go to stderr, filtered by `RUST_LOG` (default `info`), coloured only on a terminal (a
+//! launcher's `logs/*.log` files get plain text). A binary that shows a live progress line
+//! hands it to [`init_logging`]: every log line is then written with the line cleared and
+//! redrawn after it, so lines print above the bar and never through it.
+
+use std::io::{IsTerminal, Write};
+
+use indicatif::ProgressBar;
+use tracing_subscriber::fmt::MakeWriter;
+
+/// Install the process's logger. `progress` is the live progress line log lines must print
+/// above (a hidden bar, or none, for no progress line). A second call does nothing.
+pub fn init_logging(progress: Option<ProgressBar>) {
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_ansi(std::io::stderr().is_terminal())
+        .with_writer(AboveProgress { bar: progress })
+        .try_init();
+}
+
+/// Makes one [`LineWriter`] per log event.
+struct AboveProgress {
+    bar: Option<ProgressBar>,
+}
+
+impl<'a> MakeWriter<'a> for AboveProgress {
+    type Writer = LineWriter;
+
+    fn make_writer(&'a self) -> LineWriter {
+        LineWriter {
+            bar: self.bar.clone(),
+            buf: Vec::new(),
+        }
+    }
+}
+
+/// Collects one event's text and writes it to stderr in one piece when dropped, with the
+/// progress line (if any) suspended meanwhile.
+struct LineWriter {
+    bar: Option<ProgressBar>,
+    buf: Vec<u8>,
+}
+
+impl Write for LineWriter {
+    fn write(&mut self, bytes: &[u8]) -> std::io::Result<usize> {
+        self.buf.extend_from_slice(bytes);
+        Ok(bytes.len())
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+impl Drop for LineWriter {
+    fn drop(&mut self) {
+        if self.buf.is_empty() {
+            return;
+        }
+        let write = || {
+            let _ = std::io::stderr().lock().write_all(&self.buf);
+        };
+        match &self.bar {
+            Some(bar) => bar.suspend(write),
+            None => write(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_event_is_written_whole_when_its_writer_is_dropped() {
+        let make = AboveProgress {
+            bar: Some(ProgressBar::hidden()),
+        };
+        let mut w = make.make_writer();
+        w.write_all(b"first half, ").unwrap();
+        w.write_all(b"second half\n").unwrap();
+        assert_eq!(w.buf, b"first half, second half\n");
+        // Dropping writes it (to stderr) with the hidden bar suspended: no panic, no deadlock.
+        drop(w);
+    }
+}

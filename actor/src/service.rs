@@ -23,7 +23,7 @@ use quadgain_protocol::message::{
 };
 use quadgain_protocol::transport::{
     ActorPorts, FragmentPublisher, LEARNER_NODE, OpenError, RunDomain, TransportError,
-    actor_id_of_node, actor_node_name, read_session_token, wait_events,
+    actor_id_of_node, actor_node_name, open_patiently, read_session_token, wait_events,
 };
 
 use crate::rollout::{Rollout, SamplerPosition, Shaping};
@@ -320,23 +320,17 @@ fn open_with_retry(
     cfg: &ActorConfig,
     id: u32,
 ) -> Result<ActorPorts, ActorError> {
-    let t0 = Instant::now();
-    loop {
-        match ActorPorts::open(domain, &actor_node_name(id)) {
-            Ok(p) => return Ok(p),
-            Err(e) if e.is_transient() && t0.elapsed() < cfg.join_timeout => {
-                // The services appear when the learner starts; iceoryx2 has no event for a
-                // service's creation, so wait in coarse 200 ms steps (start-up only).
-                std::thread::sleep(Duration::from_millis(200));
-            }
-            Err(OpenError::NoLearner { .. }) => {
-                return Err(ActorError::JoinTimeout {
-                    run_id: cfg.run_id.clone(),
-                    secs: cfg.join_timeout.as_secs(),
-                });
-            }
-            Err(e) => return Err(e.into()),
-        }
+    let opened = open_patiently(cfg.join_timeout, &|| false, || {
+        ActorPorts::open(domain, &actor_node_name(id))
+    });
+    match opened {
+        Ok(Some(ports)) => Ok(ports),
+        Ok(None) => unreachable!("the stop condition is constant false"),
+        Err(OpenError::NoLearner { .. }) => Err(ActorError::JoinTimeout {
+            run_id: cfg.run_id.clone(),
+            secs: cfg.join_timeout.as_secs(),
+        }),
+        Err(e) => Err(e.into()),
     }
 }
 

@@ -29,7 +29,7 @@ use quadgain_protocol::message::{
 use quadgain_protocol::run_dir::RunDir;
 use quadgain_protocol::transport::{
     FOLLOWER_NODE, FollowerPorts, LEARNER_NODE, OpenError, RunDomain, TransportError,
-    read_session_token, wait_events,
+    open_patiently, read_session_token, wait_events,
 };
 use serde::{Deserialize, Serialize};
 
@@ -608,26 +608,16 @@ fn open_with_retry(
     cfg: &FollowConfig,
     stop: &AtomicBool,
 ) -> Result<Option<FollowerPorts>, FollowError> {
-    let t0 = Instant::now();
-    loop {
-        if stop.load(Ordering::Relaxed) {
-            return Ok(None);
-        }
-        match FollowerPorts::open(domain, FOLLOWER_NODE) {
-            Ok(p) => return Ok(Some(p)),
-            Err(e) if e.is_transient() && t0.elapsed() < cfg.join_timeout => {
-                // iceoryx2 has no event for a service's creation: coarse steps, start-up only.
-                std::thread::sleep(Duration::from_millis(200));
-            }
-            Err(OpenError::NoLearner { .. }) => {
-                return Err(FollowError::JoinTimeout {
-                    run_id: cfg.run_id.clone(),
-                    secs: cfg.join_timeout.as_secs(),
-                });
-            }
-            Err(e) => return Err(e.into()),
-        }
-    }
+    open_patiently(cfg.join_timeout, &|| stop.load(Ordering::Relaxed), || {
+        FollowerPorts::open(domain, FOLLOWER_NODE)
+    })
+    .map_err(|e| match e {
+        OpenError::NoLearner { .. } => FollowError::JoinTimeout {
+            run_id: cfg.run_id.clone(),
+            secs: cfg.join_timeout.as_secs(),
+        },
+        e => e.into(),
+    })
 }
 
 /// Lower the calling thread to `SCHED_IDLE`: it runs only when a core would otherwise idle.

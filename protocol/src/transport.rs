@@ -159,6 +159,31 @@ impl OpenError {
     }
 }
 
+/// Call `open` (e.g. [`ActorPorts::open`]) until it succeeds or fails for good; while the
+/// failure is transient ([`OpenError::is_transient`]: the learner has not made its services
+/// yet) try again every 200 ms for up to `timeout`, then return the last error. `Ok(None)`
+/// when `stop` says so first.
+pub fn open_patiently<T>(
+    timeout: Duration,
+    stop: &dyn Fn() -> bool,
+    mut open: impl FnMut() -> Result<T, OpenError>,
+) -> Result<Option<T>, OpenError> {
+    let t0 = std::time::Instant::now();
+    loop {
+        if stop() {
+            return Ok(None);
+        }
+        match open() {
+            Ok(p) => return Ok(Some(p)),
+            Err(e) if e.is_transient() && t0.elapsed() < timeout => {
+                // iceoryx2 has no event for a service's creation: coarse steps, start-up only.
+                std::thread::sleep(Duration::from_millis(200));
+            }
+            Err(e) => return Err(e),
+        }
+    }
+}
+
 /// What an iceoryx2 open failure means to a caller.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum OpenKind {

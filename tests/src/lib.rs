@@ -274,6 +274,23 @@ pub fn learner_cmd(run_id: &str, run_dir: &Path, extra: &[&str]) -> Command {
     c
 }
 
+/// Start a learner for run `run_id` in `run_dir` with config file `config` and wait (20 s at
+/// most, else the test fails) until it waits for actors: its services exist then.
+pub fn start_learner(run_id: &str, run_dir: &Path, config: &Path, log_dir: &Path) -> Proc {
+    let config = config.to_str().expect("test paths are UTF-8");
+    let learner = Proc::spawn(
+        "learner",
+        &mut learner_cmd(run_id, run_dir, &["--config", config]),
+        log_dir,
+    );
+    assert!(
+        learner.wait_for_log("waiting for actors", Duration::from_secs(20)),
+        "learner did not come up: {}",
+        learner.log()
+    );
+    learner
+}
+
 /// An actor command for run `run_id` with `extra` arguments.
 pub fn actor_cmd(run_id: &str, extra: &[&str]) -> Command {
     let mut c = Command::new(bin("quadgain-actor"));

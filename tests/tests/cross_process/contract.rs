@@ -19,16 +19,7 @@ fn an_actor_whose_flags_conflict_with_the_runs_contract_exits_naming_the_setting
     let run = dir.join("run");
     let cfg = small_config(&dir, 256, 1, 2, "sync");
     let id = run_id("conflict");
-    let mut learner = Proc::spawn(
-        "learner",
-        &mut learner_cmd(&id, &run, &["--config", cfg.to_str().unwrap()]),
-        &dir,
-    );
-    assert!(
-        learner.wait_for_log("waiting for actors", Duration::from_secs(20)),
-        "learner did not come up: {}",
-        learner.log()
-    );
+    let mut learner = start_learner(&id, &run, &cfg, &dir);
     let mut real = Proc::spawn(
         "actor-real",
         &mut actor_cmd(&id, &["--actor-id", "1", "--plant", "real"]),

@@ -59,16 +59,7 @@ fn an_idle_learner_uses_no_cpu_and_a_late_actor_completes_the_run() {
     let run = dir.join("run");
     let cfg = small_config(&dir, 512, 1, 3, "sync");
     let id = run_id("late");
-    let mut learner = Proc::spawn(
-        "learner",
-        &mut learner_cmd(&id, &run, &["--config", cfg.to_str().unwrap()]),
-        &dir,
-    );
-    assert!(
-        learner.wait_for_log("waiting for actors", Duration::from_secs(20)),
-        "learner did not come up: {}",
-        learner.log()
-    );
+    let mut learner = start_learner(&id, &run, &cfg, &dir);
     let before = learner.cpu_time();
     std::thread::sleep(Duration::from_secs(3));
     let used = learner.cpu_time() - before;

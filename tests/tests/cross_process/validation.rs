@@ -16,18 +16,7 @@ fn malformed_and_foreign_messages_are_rejected_and_counted() {
     let run = dir.join("run");
     let cfg = small_config(&dir, 256, 1, 3, "sync");
     let id = run_id("malformed");
-    let mut learner = Proc::spawn(
-        "learner",
-        &mut learner_cmd(&id, &run, &["--config", cfg.to_str().unwrap()]),
-        &dir,
-    );
-    // The learner's subscribers exist once it logs that it is ready (its services appear a
-    // moment earlier; a real actor only sends after the learner's control message).
-    assert!(
-        learner.wait_for_log("waiting for actors", Duration::from_secs(20)),
-        "learner did not come up: {}",
-        learner.log()
-    );
+    let mut learner = start_learner(&id, &run, &cfg, &dir);
     let domain = RunDomain::new(&id).unwrap();
     let mut ports = None;
     assert!(

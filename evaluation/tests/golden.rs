@@ -34,8 +34,8 @@ use std::path::{Path, PathBuf};
 /// Files of `golden/` that are deliberately not replayed here, with the reason.
 const SKIPPED: &[(&str, &str)] = &[(
     "sb3_update_seed0.json",
-    "Stable-Baselines3's first PPO update, not an MDP episode: the learner's update guard \
-     replays it (issue 19)",
+    "Stable-Baselines3's first PPO update, not an MDP episode: replayed by the learner's \
+     update guard, learner/tests/sb3_update.rs",
 )];
 
 /// The plant of `eval_baseline_lag40ms_tw16.csv`: rotor lag 40 ms, thrust limit 0.8, no noise.

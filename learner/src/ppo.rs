@@ -203,6 +203,39 @@ impl Ppo {
     /// If the buffer's advantages are stale (call
     /// [`RolloutBuffer::compute_returns_and_advantages`] first) or it is empty.
     pub fn update(&mut self, buffer: &RolloutBuffer) -> UpdateStats {
+        self.update_in(buffer, Order::Shuffled)
+    }
+
+    /// [`Ppo::update`] with the minibatch order given instead of drawn: epoch `e` visits the
+    /// samples in the order `permutations[e]` (Stable-Baselines3's `permutations` of
+    /// `golden/sb3_update_seed0.json`, for the differential test against SB3's own update).
+    /// The learner's RNG is not advanced.
+    ///
+    /// # Panics
+    /// As [`Ppo::update`]; and unless there is one permutation of `0..buffer.len()` per epoch.
+    pub fn update_with_permutations(
+        &mut self,
+        buffer: &RolloutBuffer,
+        permutations: &[Vec<usize>],
+    ) -> UpdateStats {
+        assert_eq!(
+            permutations.len(),
+            self.config.n_epochs,
+            "one permutation per epoch"
+        );
+        for p in permutations {
+            let mut seen = vec![false; buffer.len()];
+            assert!(
+                p.len() == buffer.len()
+                    && p.iter()
+                        .all(|&k| k < seen.len() && !std::mem::replace(&mut seen[k], true)),
+                "each permutation must hold every sample index once"
+            );
+        }
+        self.update_in(buffer, Order::Given(permutations))
+    }
+
+    fn update_in(&mut self, buffer: &RolloutBuffer, order: Order<'_>) -> UpdateStats {
         assert!(
             buffer.is_ready(),
             "PPO update on a rollout without advantages"
@@ -222,9 +255,12 @@ impl Ppo {
         let mut count = 0usize;
         let mut last_loss = 0.0;
         let mut approx_kl = 0.0;
-        for _epoch in 0..self.config.n_epochs {
-            // numpy's permutation in SB3; a Fisher–Yates shuffle of 0..n here.
-            self.perm.shuffle(&mut self.rng);
+        for epoch in 0..self.config.n_epochs {
+            match order {
+                // numpy's permutation in SB3; a Fisher–Yates shuffle of 0..n here.
+                Order::Shuffled => self.perm.shuffle(&mut self.rng),
+                Order::Given(perms) => self.perm.copy_from_slice(&perms[epoch]),
+            }
             let (mut kl_sum, mut kl_count) = (0.0, 0usize);
             for chunk in self.perm.chunks(bs) {
                 buffer.gather(chunk, &mut self.mb);
@@ -321,6 +357,15 @@ impl Ppo {
             ckpt.header.update_index,
         ))
     }
+}
+
+/// How an update orders each epoch's samples.
+#[derive(Clone, Copy)]
+enum Order<'a> {
+    /// A fresh shuffle of the previous epoch's order, from the learner's RNG.
+    Shuffled,
+    /// Epoch `e` takes `perms[e]`.
+    Given(&'a [Vec<usize>]),
 }
 
 /// torch's `clip_grad_norm_`: scales `grad` by `min(1, max_norm / (‖grad‖₂ + 1e-6))` and

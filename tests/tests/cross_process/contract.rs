@@ -87,20 +87,27 @@ fn an_actor_started_by_hand_without_flags_flies_the_runs_real_plant() {
     let text = std::fs::read_to_string(&cfg).unwrap() + "\n[env]\nplant = \"real\"\n";
     std::fs::write(&cfg, text).unwrap();
     let id = run_id("adopt");
-    let mut learner = Proc::spawn(
-        "learner",
-        &mut learner_cmd(
-            &id,
-            &run,
-            &["--config", cfg.to_str().unwrap(), "--seed", "5"],
-        ),
+    // The launcher with --actors 0 (what `deploy/run-local.sh --actors 0` runs once built): its
+    // learner waits for actors started by hand.
+    let mut launcher = Proc::spawn(
+        "launcher",
+        std::process::Command::new(bin("quadgain-run"))
+            .args(["--actors", "0", "--seed", "5", "--no-eval", "--run-id", &id])
+            .arg("--config")
+            .arg(&cfg)
+            .arg("--run-dir")
+            .arg(&run),
         &dir,
     );
     let mut actor = Proc::spawn("actor", &mut actor_cmd(&id, &["--actor-id", "0"]), &dir);
-    let (st, out) = learner.expect_exit(Duration::from_secs(60));
-    assert!(st.success(), "learner: {}", learner.log());
-    let s: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    let (st, _) = launcher.expect_exit(Duration::from_secs(90));
+    assert!(st.success(), "launcher: {}", launcher.log());
+    let s: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(run.join("summary.json")).expect("the learner's summary"),
+    )
+    .unwrap();
     assert_eq!(s["fragments_trained"], 3, "{s}");
+    assert_eq!(s["messages_rejected"], 0, "{s}");
     let (st, _) = actor.expect_exit(Duration::from_secs(15));
     assert!(st.success(), "{}", actor.log());
     assert!(

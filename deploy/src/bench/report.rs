@@ -1,0 +1,269 @@
+//! The bench's report: the paper runs, the targets table, the scaling tables and the memory
+//! run, composed as Markdown in the order the sections appear.
+
+use std::time::Duration;
+
+use quadgain_evaluation::EvalReport;
+use quadgain_learner::run_config::{Mode, RunConfig};
+
+use super::learning_seeds::learning_seeds;
+use super::live_eval::live_eval_overhead;
+use super::measure::{Ctx, Outcome, run, scaled, steady_rate};
+use super::table::{breakdown_rows, eval_cell, met, worst_change};
+use super::{BenchConfig, BenchError, BenchReport};
+
+/// Every run the configuration asks for, in order, and the report composed from them.
+pub(crate) async fn report(opts: &BenchConfig, ctx: &Ctx) -> Result<BenchReport, BenchError> {
+    let mut head = format!(
+        "Measured {} on {} ({} cores) by `deploy/bench.sh`.\n\n",
+        humantime::format_rfc3339_seconds(std::time::SystemTime::now()),
+        cpu_model(),
+        std::thread::available_parallelism().map_or(0, |n| n.get())
+    );
+    let mut targets = String::from("| target (issue 5) | measured | |\n|---|---|---|\n");
+    let mut scaling = String::new();
+    let mut md = String::from(
+        "## Paper run\n\n`deploy/run-local.sh` with `deploy/paper.toml` (3 actors, 245 760 steps); CPU is the \
+         learner's and actors' utime + stime over the training wall time (evaluation excluded).\n\n\
+         | paper run | training s | vs SB3 109 s | CPU (all processes) | learner / actors CPU | peak RSS learner / largest process | ΔISE waypoints / circle / figure_eight % |\n\
+         |---|---|---|---|---|---|---|\n",
+    );
+    let mut paper = Vec::new();
+    let mut live_ratio = None;
+    for mode in [Mode::Sync, Mode::Async] {
+        let mut cfg = RunConfig::default();
+        cfg.run.mode = mode;
+        let name = format!("paper-{mode:?}").to_lowercase();
+        let o = run(ctx, &name, cfg, true, Duration::from_millis(100)).await?;
+        md += &format!(
+            "| {mode:?} | {:.2} | {:.1}× | {:.0} % | {:.0} % / {:.0} % | {:.1} / {:.1} MiB | {} |\n",
+            o.train_s,
+            109.0 / o.train_s,
+            o.cpu_pct,
+            o.learner_cpu_pct,
+            o.actors_cpu_pct,
+            o.summary["peak_rss_kib"].as_f64().unwrap_or(f64::NAN) / 1024.0,
+            o.max_rss_kib as f64 / 1024.0,
+            eval_cell(&o.eval)
+        );
+        paper.push(o);
+    }
+    let (sync, asy) = (&paper[0], &paper[1]);
+    md += "\nWhere the sync paper run's learner time goes:\n\n";
+    md += &breakdown_rows(&sync.summary);
+    md += "\nThe async run's:\n\n";
+    md += &breakdown_rows(&asy.summary);
+    if opts.live_eval_pairs > 0 {
+        let (text, ratio) = live_eval_overhead(ctx, opts.live_eval_pairs).await?;
+        md += &text;
+        live_ratio = Some(ratio);
+    }
+    if opts.learning_seeds > 0 {
+        md += &learning_seeds(ctx, opts.learning_seeds).await?;
+    }
+    targets += &format!(
+        "| 1. paper run ≥ 20× SB3 (109 s), aim 40× | sync {:.2} s = {:.1}× | {} |\n",
+        sync.train_s,
+        109.0 / sync.train_s,
+        met(109.0 / sync.train_s >= 20.0)
+    );
+    if let Some(line) = &opts.update_ratio_line {
+        md += &format!(
+            "\n## PPO update\n\n`cargo bench -p quadgain-learner --bench ppo -- --ratio-only` (plain timer, one run):\n\n> {}\n",
+            line.trim()
+        );
+        let ratio = line
+            .split("efficiency ratio ")
+            .nth(1)
+            .and_then(|r| r.split(';').next())
+            .and_then(|r| r.trim().parse::<f64>().ok())
+            .unwrap_or(f64::NAN);
+        targets += &format!(
+            "| 2. update ≥ 0.5 × the 64³ gemm's GFLOP/s, one core | {ratio:.2} | {} |\n",
+            met(ratio >= 0.5)
+        );
+    }
+    let b_wait = |o: &Outcome| {
+        o.summary["breakdown"]["wait_s"]
+            .as_f64()
+            .unwrap_or(f64::NAN)
+    };
+    targets += &format!(
+        "| 4. async ≥ 180 % CPU | {:.0} % (sync {:.0} %) | {} |\n\
+         | 4. async faster than sync | {:.2} s vs {:.2} s (learner waited {:.2} vs {:.2} s) | {} |\n\
+         | 4. async learning result ≥ 40 % on every trajectory (ISE and ITSE) | worst {:.1} % (sync {:.1} %) | {} |\n",
+        asy.cpu_pct,
+        sync.cpu_pct,
+        met(asy.cpu_pct >= 180.0),
+        asy.train_s,
+        sync.train_s,
+        b_wait(asy),
+        b_wait(sync),
+        met(asy.train_s < sync.train_s),
+        -worst_change(&asy.eval),
+        -worst_change(&sync.eval),
+        met(asy
+            .eval
+            .as_ref()
+            .is_some_and(EvalReport::meets_paper_criterion))
+    );
+    let ipc = sync.summary["breakdown"]["ipc_share_pct"]
+        .as_f64()
+        .unwrap_or(f64::NAN);
+    targets += &format!(
+        "| 5. IPC < 1 % of a run | {ipc:.2} % | {} |\n",
+        met(ipc < 1.0)
+    );
+
+    if opts.scaling {
+        scaling += &format!(
+            "\nTraining ({} updates of 2048 steps per env, sync, update on 2 threads): env steps/s \
+             and updates/s over the training wall time (start-up included).\n\n\
+             | actors | envs/actor | env steps/s | updates/s | CPU |\n|---|---|---|---|---|\n",
+            opts.scaling_updates
+        );
+        for k in [1usize, 4] {
+            for n in [1usize, 2, 3, 4, 6, 8] {
+                let cfg = scaled(n, k, opts.scaling_updates);
+                let name = format!("scale-{n}x{k}");
+                let o = run(ctx, &name, cfg, false, Duration::from_millis(200)).await?;
+                scaling += &format!(
+                    "| {n} | {k} | {:.0} | {:.2} | {:.0} % |\n",
+                    o.env_steps as f64 / o.train_s,
+                    o.updates as f64 / o.train_s,
+                    o.cpu_pct
+                );
+            }
+        }
+        scaling += &format!(
+            "\nCollection alone ({} rounds per configuration, async, `run.bench_collect_only = true`: the \
+             real actor processes collect and publish, the learner receives and validates every fragment \
+             and answers with the next policy version at once, without values, update or checkpoints). \
+             env steps/s between the first and the last round:\n\n\
+             | actors | envs/actor | env steps/s | vs 1 actor | vs the best of its column | CPU | stale fragments |\n\
+             |---|---|---|---|---|---|---|\n",
+            opts.collect_updates
+        );
+        for k in [1usize, 4] {
+            let mut rows = Vec::new();
+            for n in [1usize, 2, 3, 4, 6, 8] {
+                let mut cfg = scaled(n, k, opts.collect_updates);
+                cfg.run.mode = Mode::Async;
+                cfg.run.bench_collect_only = true;
+                let name = format!("collect-{n}x{k}");
+                let o = run(ctx, &name, cfg, false, Duration::from_millis(200)).await?;
+                rows.push((
+                    n,
+                    steady_rate(&o),
+                    o.cpu_pct,
+                    o.summary["fragments_stale"].as_u64(),
+                ));
+            }
+            let one = rows[0].1;
+            let peak = rows.iter().map(|r| r.1).fold(0.0, f64::max);
+            for (n, rate, cpu, stale) in &rows {
+                scaling += &format!(
+                    "| {n} | {k} | {rate:.0} | {:.2}× | {:.0} % | {cpu:.0} % | {} |\n",
+                    rate / one,
+                    100.0 * rate / peak,
+                    stale.map_or("—".to_owned(), |s| s.to_string())
+                );
+            }
+            let two = rows[1].1 / one;
+            let eight = rows[5].1 / peak;
+            targets += &format!(
+                "| 3. collection 1 → 2 actors ≥ 1.8×, {k} env(s)/actor | {two:.2}× | {} |\n\
+                 | 3. collection at 8 actors ≥ 90 % of the peak, {k} env(s)/actor | {:.0} % | {} |\n",
+                met(two >= 1.8),
+                100.0 * eight,
+                met(eight >= 0.9)
+            );
+        }
+    }
+
+    if !scaling.is_empty() {
+        md += "\n## Scaling\n";
+        md += &scaling;
+    }
+    if opts.memory_factor > 0 {
+        let mut cfg = RunConfig::default();
+        cfg.ppo.total_timesteps *= opts.memory_factor;
+        let o = run(ctx, "memory", cfg, false, Duration::from_millis(500)).await?;
+        md += &format!(
+            "\n## Memory\n\nA sync paper run of {}× the steps ({} updates, {:.1} s): resident set of every process, \
+             sampled every 0.5 s from `/proc/PID/statm`; \"after warm-up\" is the first sample after a tenth \
+             of the process's life.\n\n\
+             | process | after warm-up MiB | last MiB | peak MiB | growth (largest after warm-up vs at warm-up) |\n|---|---|---|---|---|\n",
+            opts.memory_factor, o.updates, o.train_s
+        );
+        let mut worst: f64 = 0.0;
+        for (pid, p) in &o.procs {
+            let (Some(&(t0, _)), Some(&(t1, last))) = (p.rss.first(), p.rss.last()) else {
+                continue;
+            };
+            let warm = p
+                .rss
+                .iter()
+                .find(|(t, _)| *t >= t0 + 0.1 * (t1 - t0))
+                .map_or(last, |&(_, r)| r);
+            let peak = p.rss.iter().map(|r| r.1).max().unwrap_or(0);
+            // The largest sample after warm-up against the one at warm-up (the last sample can
+            // fall into the shutdown, when memory is being returned).
+            let peak_after = p
+                .rss
+                .iter()
+                .filter(|(t, _)| *t >= t0 + 0.1 * (t1 - t0))
+                .map(|r| r.1)
+                .max()
+                .unwrap_or(last);
+            let growth = 100.0 * (peak_after as f64 - warm as f64) / warm.max(1) as f64;
+            worst = worst.max(growth);
+            md += &format!(
+                "| {} ({pid}) | {:.1} | {:.1} | {:.1} | {growth:+.1} % |\n",
+                p.name,
+                warm as f64 / 1024.0,
+                last as f64 / 1024.0,
+                peak as f64 / 1024.0
+            );
+        }
+        targets += &format!(
+            "| 6. no memory growth over a {}× run (largest RSS after warm-up ≤ +2 % of the RSS at warm-up) | worst {worst:+.1} % | {} |\n",
+            opts.memory_factor,
+            met(worst <= 2.0)
+        );
+    }
+    if let Some(r) = live_ratio {
+        targets += &format!(
+            "| 7. (issue 7) the live evaluator does not slow training: sync paper run with / \
+             without `--live-eval`, ratio of medians ≤ 1.03 | {r:.3} | {} |\n",
+            met(r <= 1.03)
+        );
+    }
+    head += "## Targets\n\n";
+    // Rows in the issue's order (they are measured in another); the header stays first.
+    let mut rows: Vec<&str> = targets.lines().collect();
+    let body = rows.split_off(2);
+    let mut body: Vec<&str> = body;
+    body.sort_by_key(|r| r.get(2..3).unwrap_or("").to_owned());
+    let targets = rows.into_iter().chain(body).collect::<Vec<_>>().join("\n") + "\n";
+    head += &targets;
+    head += "\n";
+    let readme = format!("{head}{scaling}");
+    Ok(BenchReport {
+        markdown: head + &md,
+        readme,
+    })
+}
+
+/// The CPU's model name from /proc/cpuinfo.
+fn cpu_model() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|m| m.trim().to_owned())
+        })
+        .unwrap_or_else(|| "an unknown CPU".into())
+}

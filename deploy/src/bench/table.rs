@@ -1,0 +1,68 @@
+//! Cells and small tables of the bench's report: verdicts, time breakdowns, evaluation
+//! results, medians.
+
+use quadgain_evaluation::EvalReport;
+
+/// A target's verdict cell.
+pub(crate) fn met(ok: bool) -> &'static str {
+    if ok { "met" } else { "**missed**" }
+}
+
+/// The learner's time breakdown of a run (its summary.json) as a Markdown table, and its IPC
+/// latencies.
+pub(crate) fn breakdown_rows(s: &serde_json::Value) -> String {
+    let b = &s["breakdown"];
+    let wall = b["wall_s"].as_f64().unwrap_or(f64::NAN);
+    let mut t = String::from("| phase | s | share |\n|---|---|---|\n");
+    for (name, key) in [
+        ("process start-up", "startup_s"),
+        ("waiting for fragments", "wait_s"),
+        ("— of which rollout (slowest actor)", "rollout_s"),
+        ("values + GAE", "assemble_s"),
+        ("PPO update", "update_s"),
+        ("weight broadcast", "publish_s"),
+        ("checkpoints + metrics I/O", "io_s"),
+        ("other", "other_s"),
+    ] {
+        let v = b[key].as_f64().unwrap_or(f64::NAN);
+        t += &format!("| {name} | {v:.3} | {:.1} % |\n", 100.0 * v / wall);
+    }
+    t += &format!(
+        "\nIPC: fragments p50 {:.0} µs, p99 {:.0} µs; weights p50 {:.0} µs, p99 {:.0} µs; {:.2} % of the run.\n",
+        b["fragment_latency_p50_us"].as_f64().unwrap_or(f64::NAN),
+        b["fragment_latency_p99_us"].as_f64().unwrap_or(f64::NAN),
+        b["weights_latency_p50_us"].as_f64().unwrap_or(f64::NAN),
+        b["weights_latency_p99_us"].as_f64().unwrap_or(f64::NAN),
+        b["ipc_share_pct"].as_f64().unwrap_or(f64::NAN),
+    );
+    t
+}
+
+/// A run's ΔISE per trajectory, `a / b / c` %; `—` if it was not evaluated.
+pub(crate) fn eval_cell(e: &Option<EvalReport>) -> String {
+    let Some(e) = e else {
+        return "—".into();
+    };
+    e.trajectories
+        .iter()
+        .map(|t| format!("{:.1}", t.ise_change_pct))
+        .collect::<Vec<_>>()
+        .join(" / ")
+}
+
+/// Median of `xs` (not empty).
+pub(crate) fn median(mut xs: Vec<f64>) -> f64 {
+    xs.sort_by(f64::total_cmp);
+    let n = xs.len();
+    if n % 2 == 1 {
+        xs[n / 2]
+    } else {
+        (xs[n / 2 - 1] + xs[n / 2]) / 2.0
+    }
+}
+
+/// The least improvement of a run's evaluation ([`EvalReport::worst_change_pct`]); NaN if it
+/// was not evaluated.
+pub(crate) fn worst_change(e: &Option<EvalReport>) -> f64 {
+    e.as_ref().map_or(f64::NAN, EvalReport::worst_change_pct)
+}

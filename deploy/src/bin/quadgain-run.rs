@@ -6,10 +6,9 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use clap::Parser;
-use quadgain_deploy::launch::{ActorNice, LaunchConfig, LaunchError, launch};
-use quadgain_deploy::run_id::run_id_for_dir;
-use quadgain_learner::run_config::{Mode, RunConfig};
-use quadgain_protocol::run_dir::RunDir;
+use quadgain_deploy::launch::{ActorNice, LaunchError, launch};
+use quadgain_deploy::run_request::RunRequest;
+use quadgain_learner::run_config::Mode;
 use quadgain_protocol::transport::sweep_stale_domains;
 
 /// Train the paper's PPO gain scheduler with separate actor processes and evaluate it.
@@ -73,82 +72,27 @@ struct Args {
     bin_dir: Option<PathBuf>,
 }
 
-/// UTC time as `YYYYmmddTHHMMSSZ`, for default run directory names.
-fn timestamp() -> String {
-    humantime::format_rfc3339_seconds(std::time::SystemTime::now())
-        .to_string()
-        .replace(['-', ':'], "")
-}
-
-fn resolve(args: Args) -> anyhow::Result<LaunchConfig> {
-    let (run_dir, mut config, resume) = match &args.resume {
-        Some(dir) => {
-            let cfg = RunConfig::load(&dir.join("config.toml"))?;
-            (dir.clone(), cfg, true)
+impl Args {
+    /// The launch these flags ask for.
+    fn request(self) -> RunRequest {
+        RunRequest {
+            actors: self.actors,
+            envs_per_actor: self.envs_per_actor,
+            mode: self.mode,
+            steps: self.steps,
+            seed: self.seed,
+            run_dir: self.run_dir,
+            run_id: self.run_id,
+            resume: self.resume,
+            config: self.config,
+            evaluate: !self.no_eval,
+            restart_actors: self.restart_actors,
+            live_eval: self.live_eval,
+            // Always some: clap checks the range.
+            actor_nice: self.actor_nice.and_then(ActorNice::new),
+            bin_dir: self.bin_dir,
         }
-        None => {
-            let cfg = match &args.config {
-                Some(p) => RunConfig::load(p)?,
-                None => RunConfig::default(),
-            };
-            let dir = args
-                .run_dir
-                .clone()
-                .unwrap_or_else(|| PathBuf::from("runs").join(timestamp()));
-            (dir, cfg, false)
-        }
-    };
-    if let Some(a) = args.actors {
-        config.run.actors = a;
     }
-    if let Some(k) = args.envs_per_actor {
-        config.run.envs_per_actor = k;
-    }
-    if let Some(m) = args.mode {
-        config.run.mode = m;
-    }
-    if let Some(s) = args.steps {
-        config.ppo.total_timesteps = s;
-    }
-    if let Some(s) = args.seed {
-        config.ppo.seed = s;
-    }
-    if config.run.actors > 0 {
-        // An update trains on what the launched actors step together (the paper: 3 × 1).
-        config.ppo.n_envs = config.run.actors * config.run.envs_per_actor;
-    }
-    config.validate("command line")?;
-    if !resume && RunDir::new(&run_dir).latest_checkpoint().exists() {
-        anyhow::bail!(
-            "{} already holds a run; use --resume {} to continue it or pick another --run-dir",
-            run_dir.display(),
-            run_dir.display()
-        );
-    }
-    let run_id = args.run_id.unwrap_or_else(|| run_id_for_dir(&run_dir));
-    let mode = config.run.mode;
-    quadgain_protocol::transport::RunDomain::new(&run_id)?;
-    let bin_dir = match args.bin_dir {
-        Some(d) => d,
-        None => std::env::current_exe()?
-            .parent()
-            .map(|p| p.to_path_buf())
-            .ok_or_else(|| anyhow::anyhow!("cannot locate the quadgain binaries"))?,
-    };
-    Ok(LaunchConfig {
-        run_dir,
-        run_id,
-        config,
-        resume,
-        bin_dir,
-        evaluate: !args.no_eval,
-        restart_actors: args.restart_actors,
-        live_eval: args.live_eval,
-        actor_nice: args
-            .actor_nice
-            .and_then(ActorNice::new)
-            .unwrap_or(ActorNice::default_for(mode)),
-    })
 }
 
 /// `--clean`: sweep the host's stale run domains and say what was done.
@@ -184,10 +128,10 @@ fn main() -> ExitCode {
             swept.removed, swept.orphan_files
         );
     }
-    let cfg = match resolve(args) {
+    let cfg = match args.request().resolve() {
         Ok(c) => c,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {:#}", anyhow::Error::from(e));
             return ExitCode::from(2);
         }
     };

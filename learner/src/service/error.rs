@@ -1,0 +1,51 @@
+//! Why the learner stopped early.
+
+use std::path::Path;
+
+use quadgain_protocol::checkpoint::CheckpointError;
+use quadgain_protocol::transport::TransportError;
+
+use crate::ppo::PpoError;
+
+/// Why the learner stopped early.
+#[derive(Debug, thiserror::Error)]
+pub enum LearnerError {
+    /// iceoryx2 failed.
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+    /// A checkpoint could not be written or read.
+    #[error(transparent)]
+    Checkpoint(#[from] CheckpointError),
+    /// The PPO state could not be built.
+    #[error(transparent)]
+    Ppo(#[from] PpoError),
+    /// A file of the run directory could not be written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// A port operation failed.
+    #[error("iceoryx2: {0}")]
+    Port(String),
+    /// Nothing to resume from.
+    #[error("--resume: no checkpoint at {0}")]
+    NothingToResume(String),
+    /// Stopped by SIGINT/SIGTERM; the latest checkpoint is resumable.
+    #[error("interrupted after {updates} updates ({env_steps} env steps); resume with --resume")]
+    Interrupted {
+        /// Updates done.
+        updates: u64,
+        /// Environment steps consumed.
+        env_steps: u64,
+    },
+}
+
+pub(super) fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> LearnerError + '_ {
+    move |source| LearnerError::Io {
+        path: path.display().to_string(),
+        source,
+    }
+}

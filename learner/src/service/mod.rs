@@ -1,0 +1,326 @@
+//! The learner process: owns a run's iceoryx2 services, gathers and validates fragments from
+//! the actors alive, runs PPO on them, broadcasts new weights, writes checkpoints and metrics.
+//!
+//! [`run_learner`] is the pipeline: prepare the run directory, start or resume the PPO state,
+//! open the transport, announce the run, train, finish.
+
+mod broadcast;
+mod error;
+mod finish;
+mod members;
+mod metrics;
+mod roster;
+mod summary;
+mod training;
+
+use std::collections::BTreeMap;
+use std::fs::{self, File, OpenOptions};
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+use std::time::Instant;
+
+use quadgain_protocol::checkpoint::Checkpoint;
+use quadgain_protocol::contract::ContractWire;
+use quadgain_protocol::layout::N_PARAMS;
+use quadgain_protocol::message::{RejectCounters, StepRecord, run_state};
+use quadgain_protocol::mlp::ForwardScratch;
+use quadgain_protocol::run_dir::RunDir;
+use quadgain_protocol::transport::{LearnerPorts, RunDomain, create_session_token};
+
+pub use self::error::LearnerError;
+use self::error::io_err;
+use self::metrics::truncate_metrics;
+use self::roster::{Fragment, Member};
+pub use self::summary::LearnerSummary;
+use crate::breakdown::Breakdown;
+use crate::ckpt_writer::CheckpointWriter;
+use crate::ppo::{Ppo, PpoError};
+use crate::rollout_buffer::RolloutBuffer;
+use crate::run_config::RunConfig;
+use crate::stats::EpisodeStats;
+
+/// The target of every log line of the learner's service, whichever submodule writes it (the
+/// module path it had as one file, so log lines and `RUST_LOG` filters stay as they were).
+const LOG_TARGET: &str = module_path!();
+
+/// Everything the learner process needs to run.
+#[derive(Debug, Clone)]
+pub struct LearnerOptions {
+    /// Run id (names the iceoryx2 domain).
+    pub run_id: String,
+    /// Run directory: config, checkpoints, metrics.
+    pub run_dir: PathBuf,
+    /// The resolved configuration.
+    pub config: RunConfig,
+    /// Continue from `run_dir/checkpoints/latest.ckpt`.
+    pub resume: bool,
+    /// The live progress line to draw on stderr (the caller's, so its logger can print above
+    /// it), or `None` for none.
+    pub progress: Option<indicatif::ProgressBar>,
+    /// When the process started (for the start-up share of the time breakdown).
+    pub started: Instant,
+}
+
+struct Learner {
+    opts: LearnerOptions,
+    domain: RunDomain,
+    ports: LearnerPorts,
+    ppo: Ppo,
+    env_steps: u64,
+    stats: EpisodeStats,
+    roster: BTreeMap<u32, Member>,
+    /// Sync mode: the fragment an actor delivered for the current version before it died, by
+    /// actor id; trained on in its round like a member's (see [`Learner::forget`]).
+    orphans: BTreeMap<u32, Fragment>,
+    rejected: RejectCounters,
+    fragments_accepted: u64,
+    fragments_rejected: u64,
+    fragments_trained: u64,
+    fragments_dropped: u64,
+    fragments_after_end: u64,
+    checkpoints_failed: u64,
+    fragments_stale: u64,
+    sequence_gaps: u64,
+    /// The run's session token (this incarnation's), stamped into and expected in every header.
+    session: u64,
+    /// The run's contract as every control message carries it; its fingerprint is expected in
+    /// every fragment.
+    contract: ContractWire,
+    weights_seq: u64,
+    control_seq: u64,
+    scratch: ForwardScratch<f32>,
+    buffer: Option<RolloutBuffer>,
+    metrics: File,
+    start: Instant,
+    pool: Vec<Vec<StepRecord>>,
+    /// Environments an update waits for: `ppo.n_envs` at the start, lowered when an actor
+    /// dies, raised when more join; see [`Learner::ready`].
+    expected_envs: usize,
+    /// When the roster last changed.
+    roster_changed: Instant,
+    /// Whether the control message carries the current roster.
+    roster_published: bool,
+    /// Members dropped for stalling.
+    actors_stalled: u64,
+    /// Where the time goes.
+    times: Breakdown,
+    /// Writes checkpoints off the training thread (taken at the end to flush it).
+    ckpt_writer: Option<CheckpointWriter>,
+    /// TensorBoard events of the same scalars as `metrics.jsonl` (never fails the run).
+    tb: crate::tensorboard::TbWriter,
+    /// With `--resume`: updates the previous incarnation had done past its last checkpoint.
+    updates_lost_at_resume: u64,
+}
+
+/// Run the learner until the run's total steps are consumed (Ok), `stop` is raised
+/// (Err(Interrupted)) or something fails.
+pub fn run_learner(
+    opts: LearnerOptions,
+    stop: Arc<AtomicBool>,
+) -> Result<LearnerSummary, LearnerError> {
+    prepare_run_dir(&opts)?;
+    let start = start_or_resume(&opts)?;
+    let transport = open_transport(&opts)?;
+    let mut l = Learner::new(opts, start, transport)?;
+    l.announce()?;
+    let bar = l.progress_bar();
+    let end = l.train(&stop, &bar)?;
+    bar.finish_and_clear();
+    l.finish(end)
+}
+
+/// Step 1: the run directory with its checkpoint directory, and the resolved configuration in
+/// it.
+fn prepare_run_dir(opts: &LearnerOptions) -> Result<(), LearnerError> {
+    let run_dir = &opts.run_dir;
+    let dir = RunDir::new(run_dir);
+    fs::create_dir_all(dir.checkpoints()).map_err(io_err(run_dir))?;
+    let cfg_path = dir.config();
+    fs::write(&cfg_path, opts.config.to_toml()).map_err(io_err(&cfg_path))?;
+    Ok(())
+}
+
+/// Where training starts: a new PPO state or the latest checkpoint's.
+struct Start {
+    ppo: Ppo,
+    env_steps: u64,
+    /// Updates the previous incarnation had done past its last checkpoint (redone).
+    updates_lost: u64,
+}
+
+/// Step 2: a new PPO state, or with `--resume` the latest checkpoint's (and `metrics.jsonl`
+/// trimmed to it).
+fn start_or_resume(opts: &LearnerOptions) -> Result<Start, LearnerError> {
+    let dir = RunDir::new(&opts.run_dir);
+    let mut updates_lost = 0;
+    let (ppo, env_steps) = if opts.resume {
+        let latest = dir.latest_checkpoint();
+        if !latest.exists() {
+            return Err(LearnerError::NothingToResume(latest.display().to_string()));
+        }
+        let ckpt = Checkpoint::load(&latest)?;
+        let ppo = Ppo::from_checkpoint(&ckpt)?;
+        let u = ckpt.header.update_index;
+        // metrics.jsonl says how far the previous incarnation got; the updates past the
+        // checkpoint are redone, so their lines go (and a line torn by a crash).
+        let last = truncate_metrics(&dir.metrics(), u)?;
+        updates_lost = last.saturating_sub(u);
+        tracing::info!(
+            updates = u,
+            env_steps = ckpt.header.env_steps,
+            lost_updates = updates_lost,
+            "resumed from update {u} at env step {} ({}); lost {updates_lost} update(s) done \
+             after that checkpoint; the update in progress at the stop is collected anew",
+            ckpt.header.env_steps,
+            latest.display()
+        );
+        (ppo, ckpt.header.env_steps)
+    } else {
+        let ppo = Ppo::new(opts.config.ppo.clone()).map_err(PpoError::from)?;
+        (ppo, 0)
+    };
+    let mut ppo = ppo;
+    ppo.set_threads(opts.config.update_threads());
+    Ok(Start {
+        ppo,
+        env_steps,
+        updates_lost,
+    })
+}
+
+/// The run's iceoryx2 side as this incarnation owns it.
+struct Transport {
+    domain: RunDomain,
+    session: u64,
+    ports: LearnerPorts,
+}
+
+/// Step 3: the run's domain cleaned of a crashed run's leftovers, a new session token, and the
+/// services.
+fn open_transport(opts: &LearnerOptions) -> Result<Transport, LearnerError> {
+    let domain = RunDomain::new(&opts.run_id)?;
+    // A crashed earlier run with this id may have left resources: clean dead nodes first.
+    let _ = domain.alive_nodes();
+    if !opts.resume {
+        // A new run's actors start their sampler streams from the seed, whatever an earlier
+        // run with this id left.
+        domain.remove_sampler_files();
+    }
+    // A new token for every incarnation, before the services exist (actors read it once they
+    // open them): processes of an earlier incarnation are rejected from now on.
+    let session = create_session_token(&domain)?;
+    tracing::info!(
+        path = %domain.session_token_path().display(),
+        "session token written (owner-only)"
+    );
+    let ports = LearnerPorts::create(&domain, N_PARAMS)?;
+    Ok(Transport {
+        domain,
+        session,
+        ports,
+    })
+}
+
+impl Learner {
+    /// Step 4: the learner with its metrics file, contract, checkpoint writer and TensorBoard
+    /// writer.
+    fn new(opts: LearnerOptions, start: Start, transport: Transport) -> Result<Self, LearnerError> {
+        let run_dir = opts.run_dir.clone();
+        let metrics_path = RunDir::new(&run_dir).metrics();
+        let metrics = OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&metrics_path)
+            .map_err(io_err(&metrics_path))?;
+
+        // What every actor flies and records with; it reaches them in every control message.
+        let contract = opts.config.contract();
+        tracing::info!(
+            plant = contract.env.plant.name(),
+            task = contract.env.task.name(),
+            reward = contract.env.reward.name(),
+            fingerprint = format!("{:016x}", contract.fingerprint()),
+            "run contract"
+        );
+        let Transport {
+            domain,
+            session,
+            ports,
+        } = transport;
+        Ok(Self {
+            contract: contract.to_wire(),
+            opts,
+            domain,
+            ports,
+            ppo: start.ppo,
+            env_steps: start.env_steps,
+            stats: EpisodeStats::new(),
+            roster: BTreeMap::new(),
+            orphans: BTreeMap::new(),
+            rejected: RejectCounters::default(),
+            fragments_accepted: 0,
+            fragments_rejected: 0,
+            fragments_trained: 0,
+            fragments_dropped: 0,
+            fragments_after_end: 0,
+            checkpoints_failed: 0,
+            fragments_stale: 0,
+            sequence_gaps: 0,
+            session,
+            weights_seq: 0,
+            control_seq: 0,
+            scratch: ForwardScratch::new(),
+            buffer: None,
+            metrics,
+            start: Instant::now(),
+            pool: Vec::new(),
+            expected_envs: 0,
+            roster_changed: Instant::now(),
+            roster_published: false,
+            actors_stalled: 0,
+            times: Breakdown::default(),
+            ckpt_writer: Some(CheckpointWriter::start().map_err(io_err(&run_dir))?),
+            tb: crate::tensorboard::TbWriter::create(&run_dir),
+            updates_lost_at_resume: start.updates_lost,
+        })
+    }
+
+    /// Step 5: the run's control message and initial weights to the actors.
+    fn announce(&mut self) -> Result<(), LearnerError> {
+        self.expected_envs = self.opts.config.ppo.n_envs;
+        self.publish_control(run_state::RUNNING)?;
+        self.publish_weights()?;
+        self.times.startup_s = self.opts.started.elapsed().as_secs_f64();
+        tracing::info!(
+            run_id = %self.opts.run_id,
+            mode = ?self.opts.config.run.mode,
+            total_steps = self.opts.config.ppo.total_timesteps,
+            "learner ready; waiting for actors"
+        );
+        Ok(())
+    }
+
+    /// The live progress line (the caller's, or a hidden one), at the steps done so far.
+    fn progress_bar(&self) -> indicatif::ProgressBar {
+        let bar = match &self.opts.progress {
+            Some(bar) => {
+                // The planned steps: the total rounded up to whole updates of ppo.n_envs ×
+                // n_steps.
+                let c = &self.opts.config.ppo;
+                bar.set_length(c.n_updates() * c.rollout_size() as u64);
+                bar.set_draw_target(indicatif::ProgressDrawTarget::stderr());
+                bar.clone()
+            }
+            None => indicatif::ProgressBar::hidden(),
+        };
+        bar.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{elapsed_precise} [{bar:40}] {pos}/{len} steps ({per_sec}) {msg}",
+            )
+            .expect("the progress template is a valid constant"),
+        );
+        bar.set_position(self.env_steps);
+        bar
+    }
+}

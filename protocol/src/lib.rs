@@ -14,6 +14,7 @@ pub mod contract;
 pub mod env_config;
 pub mod hash;
 pub mod layout;
+pub mod lock;
 pub mod message;
 pub mod mlp;
 pub mod outcome;

@@ -34,10 +34,14 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 
+use crate::lock::{ExclusiveLock, LockError};
 use crate::message::{ControlMsg, FragmentHeader, MemberMsg, StepRecord, WeightsHeader, run_key};
 
 /// The directory that holds every run's root directory (`<DOMAINS_ROOT>/<16 hex of the key>/`).
 pub const DOMAINS_ROOT: &str = "/tmp/quadgain";
+/// File name of the run's learner lock in its root ([`RunDomain::lock_learner`]).
+pub const LEARNER_LOCK: &str = "learner.lock";
+
 /// Largest number of actor processes in one run.
 pub const MAX_ACTORS: usize = 64;
 /// Extra ports for tools beside the actors (a live evaluator, a test publisher).
@@ -356,6 +360,22 @@ impl RunDomain {
         self.root_dir().join("session.token")
     }
 
+    /// Take the run's learner lock (`learner.lock` in the root, made owner-only with the root):
+    /// while one learner holds it no other learner of this run id starts, so a second start
+    /// cannot replace the live run's session token or remove its actors' sampler positions.
+    pub fn lock_learner(&self) -> Result<ExclusiveLock, LockError> {
+        let root = self.root_dir();
+        std::fs::DirBuilder::new()
+            .recursive(true)
+            .mode(0o700)
+            .create(&root)
+            .map_err(|source| LockError::Io {
+                path: root.clone(),
+                source,
+            })?;
+        ExclusiveLock::acquire(&root.join(LEARNER_LOCK))
+    }
+
     /// Remove the actors' stored sampler positions (`actor-<id>.sampler` in the root): a new run
     /// with this id starts its streams from the seed.
     pub fn remove_sampler_files(&self) {
@@ -433,6 +453,8 @@ impl RunDomain {
         if run_finished {
             let _ = std::fs::remove_file(self.session_token_path());
             self.remove_sampler_files();
+            // The finishing learner still holds it; a learner that starts now makes a new one.
+            let _ = std::fs::remove_file(self.root_dir().join(LEARNER_LOCK));
         }
         let mut nodes = 0usize;
         if Node::<Ipc>::list(&self.config, |_| {

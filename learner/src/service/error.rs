@@ -3,6 +3,7 @@
 use std::path::Path;
 
 use quadgain_protocol::checkpoint::CheckpointError;
+use quadgain_protocol::lock::LockError;
 use quadgain_protocol::transport::TransportError;
 
 use crate::ppo::PpoError;
@@ -30,6 +31,21 @@ pub enum LearnerError {
     /// A port operation failed.
     #[error("iceoryx2: {0}")]
     Port(String),
+    /// Another live learner serves this run id: nothing of the live run was touched.
+    #[error(
+        "run {run_id:?} is already served by a live learner{}; this one touched nothing of it \
+         (pick another --run-id, or stop that learner first)",
+        .holder.map_or_else(String::new, |p| format!(" (pid {p})"))
+    )]
+    AlreadyServed {
+        /// The run.
+        run_id: String,
+        /// The live learner's pid, as its lock file says.
+        holder: Option<u32>,
+    },
+    /// The run's learner lock could not be taken.
+    #[error(transparent)]
+    Lock(LockError),
     /// Nothing to resume from.
     #[error("--resume: no checkpoint at {0}")]
     NothingToResume(String),

@@ -23,6 +23,7 @@ use std::time::Instant;
 use quadgain_protocol::checkpoint::Checkpoint;
 use quadgain_protocol::contract::ContractWire;
 use quadgain_protocol::layout::N_PARAMS;
+use quadgain_protocol::lock::{ExclusiveLock, LockError};
 use quadgain_protocol::message::{RejectCounters, StepRecord, run_state};
 use quadgain_protocol::mlp::ForwardScratch;
 use quadgain_protocol::run_dir::RunDir;
@@ -119,6 +120,8 @@ pub fn run_learner(
     opts: LearnerOptions,
     stop: Arc<AtomicBool>,
 ) -> Result<LearnerSummary, LearnerError> {
+    // Held until this function returns: no second learner of this run id starts meanwhile.
+    let _lock = lock_run(&opts)?;
     prepare_run_dir(&opts)?;
     let start = start_or_resume(&opts)?;
     let transport = open_transport(&opts)?;
@@ -132,6 +135,19 @@ pub fn run_learner(
 
 /// Step 1: the run directory with its checkpoint directory, and the resolved configuration in
 /// it.
+/// Step 0: the run id's learner lock, before anything of the run is touched (a second start
+/// of a live run used to replace its session token and remove its sampler positions).
+fn lock_run(opts: &LearnerOptions) -> Result<ExclusiveLock, LearnerError> {
+    let domain = RunDomain::new(&opts.run_id)?;
+    domain.lock_learner().map_err(|e| match e {
+        LockError::Held { holder, .. } => LearnerError::AlreadyServed {
+            run_id: opts.run_id.clone(),
+            holder,
+        },
+        e => LearnerError::Lock(e),
+    })
+}
+
 fn prepare_run_dir(opts: &LearnerOptions) -> Result<(), LearnerError> {
     let run_dir = &opts.run_dir;
     let dir = RunDir::new(run_dir);

@@ -4,6 +4,7 @@
 //! a watchdog: a test fails, it never hangs.
 
 mod contract;
+mod exclusive;
 mod faults;
 mod isolation;
 mod live;

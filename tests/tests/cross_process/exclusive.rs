@@ -1,0 +1,66 @@
+//! One learner per run id: a second learner started for a live run refuses at once and touches
+//! nothing of it (it used to replace the live run's session token and remove its actors'
+//! sampler positions, so the first learner then rejected its own actors).
+
+use std::time::Duration;
+
+use quadgain_protocol::transport::{RunDomain, read_session_token};
+use quadgain_tests::*;
+
+use crate::small_config;
+
+#[test]
+fn a_second_learner_of_a_live_run_refuses_and_touches_nothing() {
+    let dir = temp_dir("exclusive");
+    let run = dir.join("run");
+    let cfg = small_config(&dir, 256, 1, 3, "sync");
+    let id = run_id("exclusive");
+    let mut learner = start_learner(&id, &run, &cfg, &dir);
+    let domain = RunDomain::new(&id).unwrap();
+    let token = read_session_token(&domain).expect("the live learner's token");
+
+    for extra in [&[][..], &["--resume"][..]] {
+        let second_dir = dir.join("second");
+        let mut args = vec!["--config", cfg.to_str().unwrap()];
+        args.extend_from_slice(extra);
+        let target = if extra.is_empty() { &second_dir } else { &run };
+        let mut second = Proc::spawn("second", &mut learner_cmd(&id, target, &args), &dir);
+        let (st, _) = second.expect_exit(Duration::from_secs(20));
+        assert!(!st.success(), "{}", second.log());
+        assert!(
+            second
+                .log()
+                .contains("is already served by a live learner (pid ")
+                && second.log().contains("touched nothing"),
+            "says why: {}",
+            second.log()
+        );
+        assert!(
+            !second_dir.join("config.toml").exists(),
+            "the refused learner wrote nothing"
+        );
+        assert_eq!(
+            read_session_token(&domain).ok(),
+            Some(token),
+            "the live run's session token is untouched"
+        );
+    }
+
+    let mut actor = Proc::spawn("actor", &mut actor_cmd(&id, &["--actor-id", "0"]), &dir);
+    let (st, out) = learner.expect_exit(Duration::from_secs(60));
+    assert!(st.success(), "learner: {}", learner.log());
+    let s: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    assert_eq!(s["updates"], 3, "{s}");
+    assert_eq!(s["fragments_trained"], 3, "{s}");
+    assert_eq!(
+        s["messages_rejected"], 0,
+        "its actor was never rejected: {s}"
+    );
+    assert_eq!(
+        metrics(&run).len(),
+        3,
+        "metrics.jsonl holds every update once"
+    );
+    let (st, _) = actor.expect_exit(Duration::from_secs(15));
+    assert!(st.success(), "{}", actor.log());
+}

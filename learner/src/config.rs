@@ -153,10 +153,10 @@ impl PpoConfig {
     pub fn validate(&self) -> Result<(), ConfigError> {
         let finite_in = |x: f64, lo: f64, hi: f64| x.is_finite() && x >= lo && x <= hi;
         check(
-            self.total_timesteps >= 1,
+            (1..=i64::MAX as u64).contains(&self.total_timesteps),
             "total_timesteps",
             self.total_timesteps,
-            ">= 1",
+            "1..=9223372036854775807 (TOML's integer range: the run's config.toml must hold it)",
         )?;
         check(
             (1..=1024).contains(&self.n_envs),
@@ -346,6 +346,22 @@ mod tests {
         assert!(serde_json::from_str::<PpoConfig>(r#"{"gamma_typo": 1}"#).is_err());
         let partial: PpoConfig = serde_json::from_str(r#"{"seed": 3}"#).expect("defaults fill in");
         assert_eq!(partial.n_steps, 2048);
+    }
+
+    #[test]
+    fn total_timesteps_beyond_tomls_integers_is_refused_by_name() {
+        let too_many = PpoConfig {
+            total_timesteps: 1 << 63,
+            ..PpoConfig::default()
+        };
+        let e = too_many.validate().unwrap_err();
+        assert_eq!(e.field, "total_timesteps");
+        assert!(e.allowed.contains("9223372036854775807"), "{}", e.allowed);
+        let most = PpoConfig {
+            total_timesteps: i64::MAX as u64,
+            ..PpoConfig::default()
+        };
+        assert!(most.validate().is_ok());
     }
 
     #[test]

@@ -121,10 +121,17 @@ pub fn run_learner(
     stop: Arc<AtomicBool>,
 ) -> Result<LearnerSummary, LearnerError> {
     // Held until this function returns: no second learner of this run id starts meanwhile.
-    let _lock = lock_run(&opts)?;
-    prepare_run_dir(&opts)?;
-    let start = start_or_resume(&opts)?;
-    let transport = open_transport(&opts)?;
+    let lock = lock_run(&opts)?;
+    let (start, transport) = match prepare_run_dir(&opts)
+        .and_then(|()| start_or_resume(&opts))
+        .and_then(|start| Ok((start, open_transport(&opts)?)))
+    {
+        Ok(started) => started,
+        Err(e) => {
+            release_unused_lock(&opts, lock);
+            return Err(e);
+        }
+    };
     let mut l = Learner::new(opts, start, transport)?;
     l.announce()?;
     let bar = l.progress_bar();
@@ -146,6 +153,17 @@ fn lock_run(opts: &LearnerOptions) -> Result<ExclusiveLock, LearnerError> {
         },
         e => LearnerError::Lock(e),
     })
+}
+
+/// A learner that fails before its services exist leaves no trace of its lock: the lock file
+/// goes (while still held, so no other learner can be holding it), and the run's root with it
+/// if nothing else is there (a resumable run's token and sampler positions stay).
+fn release_unused_lock(opts: &LearnerOptions, lock: ExclusiveLock) {
+    let _ = fs::remove_file(lock.path());
+    drop(lock);
+    if let Ok(domain) = RunDomain::new(&opts.run_id) {
+        let _ = fs::remove_dir(domain.root_dir());
+    }
 }
 
 fn prepare_run_dir(opts: &LearnerOptions) -> Result<(), LearnerError> {

@@ -64,3 +64,25 @@ fn a_second_learner_of_a_live_run_refuses_and_touches_nothing() {
     let (st, _) = actor.expect_exit(Duration::from_secs(15));
     assert!(st.success(), "{}", actor.log());
 }
+
+#[test]
+fn a_learner_that_fails_before_its_services_leaves_no_lock_behind() {
+    let dir = temp_dir("lockless");
+    let id = run_id("lockless");
+    let empty = dir.join("empty");
+    let mut learner = Proc::spawn(
+        "learner",
+        &mut learner_cmd(&id, &empty, &["--resume"]),
+        &dir,
+    );
+    let (st, _) = learner.expect_exit(Duration::from_secs(20));
+    assert!(!st.success(), "nothing to resume: {}", learner.log());
+    assert!(learner.log().contains("no checkpoint"), "{}", learner.log());
+    let root = RunDomain::new(&id).unwrap().root_dir();
+    assert!(
+        !root.exists(),
+        "{} stays behind: {:?}",
+        root.display(),
+        std::fs::read_dir(&root).map(|d| d.flatten().map(|e| e.file_name()).collect::<Vec<_>>())
+    );
+}

@@ -364,16 +364,22 @@ impl RunDomain {
     /// while one learner holds it no other learner of this run id starts, so a second start
     /// cannot replace the live run's session token or remove its actors' sampler positions.
     pub fn lock_learner(&self) -> Result<ExclusiveLock, LockError> {
+        let root = self.owner_only_root().map_err(|source| LockError::Io {
+            path: self.root_dir(),
+            source,
+        })?;
+        ExclusiveLock::acquire(&root.join(LEARNER_LOCK))
+    }
+
+    /// The run's root directory, made if missing and narrowed to the owner (0700).
+    fn owner_only_root(&self) -> std::io::Result<PathBuf> {
         let root = self.root_dir();
         std::fs::DirBuilder::new()
             .recursive(true)
             .mode(0o700)
-            .create(&root)
-            .map_err(|source| LockError::Io {
-                path: root.clone(),
-                source,
-            })?;
-        ExclusiveLock::acquire(&root.join(LEARNER_LOCK))
+            .create(&root)?;
+        std::fs::set_permissions(&root, std::fs::Permissions::from_mode(0o700))?;
+        Ok(root)
     }
 
     /// Remove the actors' stored sampler positions (`actor-<id>.sampler` in the root): a new run
@@ -705,13 +711,9 @@ fn session_err(path: &std::path::Path, detail: impl core::fmt::Display) -> Trans
 /// Called by the learner at every start, before it creates the run's services.
 pub fn create_session_token(domain: &RunDomain) -> Result<u64, TransportError> {
     let path = domain.session_token_path();
-    let root = domain.root_dir();
-    std::fs::DirBuilder::new()
-        .recursive(true)
-        .mode(0o700)
-        .create(&root)
-        .and_then(|()| std::fs::set_permissions(&root, std::fs::Permissions::from_mode(0o700)))
-        .map_err(|e| session_err(&root, e))?;
+    let root = domain
+        .owner_only_root()
+        .map_err(|e| session_err(&domain.root_dir(), e))?;
     let token = loop {
         let t = getrandom::u64().map_err(|e| session_err(&path, format!("getrandom: {e}")))?;
         if t != 0 {

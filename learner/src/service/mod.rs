@@ -121,14 +121,15 @@ pub fn run_learner(
     stop: Arc<AtomicBool>,
 ) -> Result<LearnerSummary, LearnerError> {
     // Held until this function returns: no second learner of this run id starts meanwhile.
-    let lock = lock_run(&opts)?;
+    let domain = RunDomain::new(&opts.run_id)?;
+    let lock = lock_run(&opts, &domain)?;
     let (start, transport) = match prepare_run_dir(&opts)
         .and_then(|()| start_or_resume(&opts))
-        .and_then(|start| Ok((start, open_transport(&opts)?)))
+        .and_then(|start| Ok((start, open_transport(&opts, domain.clone())?)))
     {
         Ok(started) => started,
         Err(e) => {
-            release_unused_lock(&opts, lock);
+            release_unused_lock(&domain, lock);
             return Err(e);
         }
     };
@@ -144,8 +145,7 @@ pub fn run_learner(
 /// it.
 /// Step 0: the run id's learner lock, before anything of the run is touched (a second start
 /// of a live run used to replace its session token and remove its sampler positions).
-fn lock_run(opts: &LearnerOptions) -> Result<ExclusiveLock, LearnerError> {
-    let domain = RunDomain::new(&opts.run_id)?;
+fn lock_run(opts: &LearnerOptions, domain: &RunDomain) -> Result<ExclusiveLock, LearnerError> {
     domain.lock_learner().map_err(|e| match e {
         LockError::Held { holder, .. } => LearnerError::AlreadyServed {
             run_id: opts.run_id.clone(),
@@ -158,12 +158,10 @@ fn lock_run(opts: &LearnerOptions) -> Result<ExclusiveLock, LearnerError> {
 /// A learner that fails before its services exist leaves no trace of its lock: the lock file
 /// goes (while still held, so no other learner can be holding it), and the run's root with it
 /// if nothing else is there (a resumable run's token and sampler positions stay).
-fn release_unused_lock(opts: &LearnerOptions, lock: ExclusiveLock) {
+fn release_unused_lock(domain: &RunDomain, lock: ExclusiveLock) {
     let _ = fs::remove_file(lock.path());
     drop(lock);
-    if let Ok(domain) = RunDomain::new(&opts.run_id) {
-        let _ = fs::remove_dir(domain.root_dir());
-    }
+    let _ = fs::remove_dir(domain.root_dir());
 }
 
 fn prepare_run_dir(opts: &LearnerOptions) -> Result<(), LearnerError> {
@@ -232,8 +230,7 @@ struct Transport {
 
 /// Step 3: the run's domain cleaned of a crashed run's leftovers, a new session token, and the
 /// services.
-fn open_transport(opts: &LearnerOptions) -> Result<Transport, LearnerError> {
-    let domain = RunDomain::new(&opts.run_id)?;
+fn open_transport(opts: &LearnerOptions, domain: RunDomain) -> Result<Transport, LearnerError> {
     // A crashed earlier run with this id may have left resources: clean dead nodes first.
     let _ = domain.alive_nodes();
     if !opts.resume {

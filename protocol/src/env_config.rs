@@ -316,14 +316,35 @@ impl EnvConfig {
     }
 }
 
-/// One range rule of [`EnvConfig::validate`]: the key, the value given (if any), the test and
-/// the allowed range as the error states it.
-type Rule<'a> = (
-    &'static str,
-    Option<f64>,
-    &'a dyn Fn(f64) -> bool,
-    &'static str,
-);
+/// A range test and the range as an error states it.
+type Range = (fn(f64) -> bool, &'static str);
+
+/// The allowed range of each override, in the order of [`EnvConfig::overrides`]: the test and
+/// the range as an error states it; `None` for `deviation_limit_m`, which [`EnvConfig::setup`]
+/// checks together with the reward it needs.
+const RANGES: [Option<Range>; N_OVERRIDES] = [
+    Some((
+        |v| v == 0.0 || (0.005..=1.0).contains(&v),
+        "0 (off) or 0.005..=1 s",
+    )),
+    Some((
+        |v| v > 0.5 && v <= 10.0,
+        "0.5 < rotor_max <= 10 (× m·g per rotor; hover needs 0.5)",
+    )),
+    Some((|v| (0.0..=1.0).contains(&v), "0..=1 m")),
+    Some((|v| (0.0..=2.0).contains(&v), "0..=2 m/s")),
+    Some((|v| (0.0..=0.5).contains(&v), "0..=0.5 rad")),
+    Some((|v| (0.0..=5.0).contains(&v), "0..=5 rad/s")),
+    Some((|v| (0.25..=4.0).contains(&v), "0.25..=4")),
+    Some((|v| (0.25..=4.0).contains(&v), "0.25..=4")),
+    Some((|v| (0.0..=3600.0).contains(&v), "0..=3600 s")),
+    Some((|v| (0.25..=4.0).contains(&v), "0.25..=4")),
+    Some((|v| (-20.0..=20.0).contains(&v), "-20..=20 m/s")),
+    Some((|v| (-20.0..=20.0).contains(&v), "-20..=20 m/s")),
+    Some((|v| (0.0..=10.0).contains(&v), "0..=10 m/s")),
+    Some((|v| (0.01..=100.0).contains(&v), "0.01..=100 s")),
+    None,
+];
 
 /// Checks `value` against `ok`; the error names `key` and `allowed`.
 fn check(
@@ -386,98 +407,12 @@ impl EnvConfig {
     }
 
     /// Checks every given override against its range, then the episode setup with
-    /// [`EnvConfig::setup`] (the error names the first bad key). This is the one place the ranges live: the MDP applies a checked
-    /// table to its preset (`quadgain_mdp::QuadParams::from_env`).
+    /// [`EnvConfig::setup`] (the error names the first bad key). This is the one place the
+    /// ranges live: the MDP applies a checked table to its preset
+    /// (`quadgain_mdp::QuadParams::from_env`).
     pub fn validate(&self) -> Result<(), EnvConfigError> {
-        let in_range = |lo: f64, hi: f64| move |v: f64| (lo..=hi).contains(&v);
-        let rules: [Rule; 14] = [
-            (
-                "env.rotor_tau_s",
-                self.rotor_tau_s,
-                &|v| v == 0.0 || (0.005..=1.0).contains(&v),
-                "0 (off) or 0.005..=1 s",
-            ),
-            (
-                "env.rotor_max",
-                self.rotor_max,
-                &|v| v > 0.5 && v <= 10.0,
-                "0.5 < rotor_max <= 10 (× m·g per rotor; hover needs 0.5)",
-            ),
-            (
-                "env.noise_pos_m",
-                self.noise_pos_m,
-                &in_range(0.0, 1.0),
-                "0..=1 m",
-            ),
-            (
-                "env.noise_vel_m_s",
-                self.noise_vel_m_s,
-                &in_range(0.0, 2.0),
-                "0..=2 m/s",
-            ),
-            (
-                "env.noise_att_rad",
-                self.noise_att_rad,
-                &in_range(0.0, 0.5),
-                "0..=0.5 rad",
-            ),
-            (
-                "env.noise_rate_rad_s",
-                self.noise_rate_rad_s,
-                &in_range(0.0, 5.0),
-                "0..=5 rad/s",
-            ),
-            (
-                "env.mass_factor",
-                self.mass_factor,
-                &in_range(0.25, 4.0),
-                "0.25..=4",
-            ),
-            (
-                "env.inertia_factor",
-                self.inertia_factor,
-                &in_range(0.25, 4.0),
-                "0.25..=4",
-            ),
-            (
-                "env.payload_mass_factor",
-                self.payload_mass_factor,
-                &in_range(0.25, 4.0),
-                "0.25..=4",
-            ),
-            (
-                "env.payload_at_s",
-                self.payload_at_s,
-                &in_range(0.0, 3600.0),
-                "0..=3600 s",
-            ),
-            (
-                "env.wind_x_m_s",
-                self.wind_x_m_s,
-                &in_range(-20.0, 20.0),
-                "-20..=20 m/s",
-            ),
-            (
-                "env.wind_y_m_s",
-                self.wind_y_m_s,
-                &in_range(-20.0, 20.0),
-                "-20..=20 m/s",
-            ),
-            (
-                "env.gust_sigma_m_s",
-                self.gust_sigma_m_s,
-                &in_range(0.0, 10.0),
-                "0..=10 m/s",
-            ),
-            (
-                "env.gust_tau_s",
-                self.gust_tau_s,
-                &in_range(0.01, 100.0),
-                "0.01..=100 s",
-            ),
-        ];
-        for (key, value, ok, allowed) in rules {
-            if let Some(v) = value {
+        for ((key, value), range) in self.overrides().into_iter().zip(RANGES) {
+            if let (Some(v), Some((ok, allowed))) = (value, range) {
                 check(key, v, ok(v), allowed)?;
             }
         }
@@ -531,6 +466,43 @@ mod tests {
             assert_eq!(RewardMode::from_code(r.code()), Some(r));
         }
         assert_eq!(PlantPreset::from_code(2), None);
+    }
+
+    #[test]
+    fn each_override_has_its_own_range() {
+        // Per override, in the order of `overrides`: a value just inside its range and one just
+        // outside (inside a neighbour's range where possible, so a shifted table is caught).
+        let cases: [(f64, f64); N_OVERRIDES - 1] = [
+            (0.005, 0.004),
+            (0.51, 0.5),
+            (1.0, 1.5),
+            (2.0, 2.5),
+            (0.5, 0.6),
+            (5.0, 5.5),
+            (0.25, 0.2),
+            (4.0, 4.5),
+            (3600.0, 3601.0),
+            (0.25, 0.2),
+            (-20.0, -21.0),
+            (20.0, 21.0),
+            (10.0, 10.5),
+            (0.01, 0.005),
+        ];
+        for (i, (inside, outside)) in cases.into_iter().enumerate() {
+            let with = |v: f64| {
+                let mut c = EnvConfig::default();
+                *c.overrides_mut()[i] = Some(v);
+                c
+            };
+            let key = with(inside).overrides()[i].0;
+            assert_eq!(with(inside).validate(), Ok(()), "{key} = {inside}");
+            match with(outside).validate() {
+                Err(EnvConfigError::Range { key: k, value, .. }) => {
+                    assert_eq!((k, value), (key, outside))
+                }
+                other => panic!("{key} = {outside}: {other:?}"),
+            }
+        }
     }
 
     #[test]

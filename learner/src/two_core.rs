@@ -28,7 +28,7 @@ use std::time::{Duration, Instant};
 /// How long a side spins for the other before it blocks: longer than the serial gaps between
 /// two forks of a minibatch (gradient norm, gather: ~10–20 µs) and the imbalance of the two
 /// halves, far shorter than anything else the learner waits for.
-pub const SPIN: Duration = Duration::from_micros(50);
+pub const SPIN: Duration = Duration::from_micros(50); // polling-ok: bounds the spin before a park (docs/performance.md)
 
 /// No job posted (the forking thread may write the job cells).
 const IDLE: u32 = 0;
@@ -120,7 +120,7 @@ fn wait(done: impl Fn() -> bool, spin: bool) {
             }
             return;
         }
-        std::hint::spin_loop();
+        std::hint::spin_loop(); // polling-ok: at most SPIN (50 µs) before it parks; measured in docs/performance.md
     }
 }
 

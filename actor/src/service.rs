@@ -9,8 +9,6 @@
 //! root (`actor-<id>.sampler`), so a restarted actor continues its noise stream exactly.
 
 use core::time::Duration;
-use std::io::Write;
-use std::os::unix::fs::OpenOptionsExt;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -21,6 +19,7 @@ use quadgain_protocol::message::{
     MsgHeader, RejectCounters, RejectReason, member_kind, mode, monotonic_ns, run_state,
     validate_control, validate_weights,
 };
+use quadgain_protocol::private_fs;
 use quadgain_protocol::transport::{
     ActorPorts, FragmentPublisher, LEARNER_NODE, OpenError, RunDomain, TransportError,
     actor_id_of_node, actor_node_name, open_patiently, read_session_token, wait_events,
@@ -137,12 +136,20 @@ pub enum ActorError {
     #[error("--envs {0} is out of range: allowed 1..={MAX_ENVS_PER_ACTOR}")]
     BadEnvCount(usize),
     /// No learner appeared in time.
-    #[error("no learner for run {run_id:?} appeared within {secs} s")]
+    #[error(
+        "no learner for run {run_id:?} appeared within {secs} s for this user (uid {uid}; runs \
+         are private to the user who starts them, in {runtime}); start the learner first, as \
+         this user"
+    )]
     JoinTimeout {
         /// The run.
         run_id: String,
         /// Seconds waited.
         secs: u64,
+        /// The effective user that looked.
+        uid: u32,
+        /// The runtime directory searched.
+        runtime: String,
     },
     /// The learner died or vanished.
     #[error("the learner of run {run_id:?} is gone (not alive for {secs:.1} s); stopping")]
@@ -266,36 +273,34 @@ fn parse_sampler(text: &str, seed: u64, n_envs: usize) -> Option<SamplerPosition
 /// removed the file, or if the line is not well formed). For tools that follow a run's
 /// progress from outside.
 pub fn stored_env_steps(domain: &RunDomain, id: u32) -> Option<u64> {
-    let text = std::fs::read_to_string(sampler_file(domain, id)).ok()?;
+    let text = read_sampler_text(domain, id)?;
     parse_sampler_line(&text).map(|(_, pos)| pos.env_steps)
 }
 
-/// Store the sampler position ([`sampler_line`]) owner-only and atomically: a crash of this
-/// process leaves the old or the new line. No fsync: it must survive the process, not the
-/// machine.
+/// The stored sampler line of actor `id`, read without following a link and only from an
+/// owner-only file of this user.
+fn read_sampler_text(domain: &RunDomain, id: u32) -> Option<String> {
+    let bytes = private_fs::read_private(&sampler_file(domain, id)).ok()?;
+    String::from_utf8(bytes).ok()
+}
+
+/// Store the sampler position ([`sampler_line`]) owner-only and atomically, through a fresh
+/// exclusive temporary file (never a planted link): a crash of this process leaves the old or
+/// the new line. No fsync: it must survive the process, not the machine.
 fn save_sampler(
     domain: &RunDomain,
     id: u32,
     seed: u64,
     pos: &SamplerPosition,
-) -> std::io::Result<()> {
-    let path = sampler_file(domain, id);
-    let tmp = path.with_extension("sampler.tmp");
-    let mut f = std::fs::OpenOptions::new()
-        .write(true)
-        .create(true)
-        .truncate(true)
-        .mode(0o600)
-        .open(&tmp)?;
-    writeln!(f, "{}", sampler_line(seed, pos))?;
-    drop(f);
-    std::fs::rename(&tmp, &path)
+) -> Result<(), private_fs::PrivateError> {
+    let line = format!("{}\n", sampler_line(seed, pos));
+    private_fs::write_private(&sampler_file(domain, id), line.as_bytes(), false)
 }
 
 /// The sampler position a previous process of actor `id` stored for this seed and number of
 /// environments, if any.
 fn load_sampler(domain: &RunDomain, id: u32, seed: u64, n_envs: usize) -> Option<SamplerPosition> {
-    let text = std::fs::read_to_string(sampler_file(domain, id)).ok()?;
+    let text = read_sampler_text(domain, id)?;
     parse_sampler(&text, seed, n_envs)
 }
 
@@ -326,9 +331,11 @@ fn open_with_retry(
     match opened {
         Ok(Some(ports)) => Ok(ports),
         Ok(None) => unreachable!("the stop condition is constant false"),
-        Err(OpenError::NoLearner { .. }) => Err(ActorError::JoinTimeout {
+        Err(OpenError::NoLearner { uid, runtime, .. }) => Err(ActorError::JoinTimeout {
             run_id: cfg.run_id.clone(),
             secs: cfg.join_timeout.as_secs(),
+            uid,
+            runtime,
         }),
         Err(e) => Err(e.into()),
     }

@@ -18,6 +18,8 @@ pub mod lock;
 pub mod message;
 pub mod mlp;
 pub mod outcome;
+pub mod private_fs;
 pub mod run_dir;
+pub mod runtime_dir;
 pub mod seed;
 pub mod transport;

@@ -26,6 +26,9 @@ pub enum LockError {
         /// The holder's pid, as it wrote it into the file.
         holder: Option<u32>,
     },
+    /// The directory that holds the lock is not trustworthy (owner, mode, a link).
+    #[error(transparent)]
+    Untrusted(#[from] crate::private_fs::PrivateError),
     /// The lock file could not be opened or locked.
     #[error("lock {}: {source}", .path.display())]
     Io {

@@ -17,13 +17,15 @@
 //! no safe-overflow and `DiscardData`, so a full buffer is an error the sender sees, never a
 //! silent loss; the application's flow control keeps at most two fragments per actor in flight.
 //!
-//! The run's root directory (`/tmp/quadgain/<key>/`, mode 0700) also holds the **session token**
-//! the learner makes at start ([`create_session_token`]); every subscriber of the run (actors, a
-//! live evaluator) reads it with [`read_session_token`] and stamps it into every header.
+//! The run's root directory (`<runtime dir>/<key>/`, mode 0700, in the user's own runtime
+//! directory: [`crate::runtime_dir`]) also holds the **session token** the learner makes at
+//! start ([`create_session_token`]); every subscriber of the run (actors, a live evaluator) reads
+//! it with [`read_session_token`] and stamps it into every header. The domain's shared-memory
+//! prefix is derived from the run key under the runtime directory's secret, so another user
+//! can neither predict nor pre-create a run's names in `/dev/shm`.
 
 use core::time::Duration;
-use std::io::Write;
-use std::os::unix::fs::{DirBuilderExt, MetadataExt, OpenOptionsExt, PermissionsExt};
+use std::os::unix::fs::{MetadataExt, PermissionsExt};
 use std::path::PathBuf;
 
 use iceoryx2::node::NodeView;
@@ -36,9 +38,9 @@ use iceoryx2::prelude::*;
 
 use crate::lock::{ExclusiveLock, LockError};
 use crate::message::{ControlMsg, FragmentHeader, MemberMsg, StepRecord, WeightsHeader, run_key};
+use crate::private_fs::{self, PrivateError};
+use crate::runtime_dir::{self, RuntimeDirError};
 
-/// The directory that holds every run's root directory (`<DOMAINS_ROOT>/<16 hex of the key>/`).
-pub const DOMAINS_ROOT: &str = "/tmp/quadgain";
 /// File name of the run's learner lock in its root ([`RunDomain::lock_learner`]).
 pub const LEARNER_LOCK: &str = "learner.lock";
 
@@ -84,6 +86,12 @@ pub enum TransportError {
         /// iceoryx2's error, formatted.
         detail: String,
     },
+    /// The user's runtime directory (that holds the run roots) is missing, unsafe or unusable.
+    #[error(transparent)]
+    RuntimeDir(#[from] RuntimeDirError),
+    /// The run's root directory is not trustworthy or cannot be made.
+    #[error("run root: {0}")]
+    Root(#[from] PrivateError),
     /// The session token file could not be made or read, or is not trustworthy.
     #[error("session token {path}: {detail}")]
     Session {
@@ -100,13 +108,18 @@ pub enum OpenError {
     /// Making the node or a port failed.
     #[error(transparent)]
     Transport(#[from] TransportError),
-    /// The run's services do not exist: no learner serves this run id (yet).
+    /// The run's services do not exist: no learner of this user serves this run id (yet).
     #[error(
-        "no learner serves run {run_id:?} (its services do not exist); start the learner first"
+        "no learner serves run {run_id:?} for this user (uid {uid}; runs are private to the \
+         user who starts them, in {runtime}); start the learner first, as this user"
     )]
     NoLearner {
         /// The run.
         run_id: String,
+        /// The effective user looking for it.
+        uid: u32,
+        /// The runtime directory searched.
+        runtime: String,
     },
     /// A service exists with another message type, layout or pattern: the learner was built
     /// from another version of the protocol than this process.
@@ -261,7 +274,11 @@ fn open_err<E: OpenFailure>(
     move |e| {
         let detail = format!("{e:?}");
         match e.kind() {
-            OpenKind::Missing => OpenError::NoLearner { run_id },
+            OpenKind::Missing => OpenError::NoLearner {
+                run_id,
+                uid: private_fs::effective_uid(),
+                runtime: domain.runtime.display().to_string(),
+            },
             OpenKind::Incompatible => OpenError::Incompatible {
                 run_id,
                 service,
@@ -297,11 +314,16 @@ fn ipc_err<E: core::fmt::Debug>(what: &'static str) -> impl FnOnce(E) -> Transpo
 pub struct RunDomain {
     run_id: String,
     key: u64,
+    /// The user's runtime directory that holds the run's root.
+    runtime: PathBuf,
+    /// The 48 bits of the shared-memory prefix (secret-derived).
+    name_bits: u64,
     config: Config,
 }
 
 impl RunDomain {
-    /// The domain of run `run_id` (1–64 characters from `A-Za-z0-9._-`).
+    /// The domain of run `run_id` (1–64 characters from `A-Za-z0-9._-`) in this user's
+    /// runtime directory (made owner-only, or refused, if it is not: [`crate::runtime_dir`]).
     pub fn new(run_id: &str) -> Result<Self, TransportError> {
         let ok = !run_id.is_empty()
             && run_id.len() <= 64
@@ -311,25 +333,34 @@ impl RunDomain {
         if !ok {
             return Err(TransportError::BadRunId(run_id.to_owned()));
         }
-        let mut domain = Self::of_key(run_key(run_id))?;
+        let runtime = runtime_dir::runtime_dir()?;
+        let secret = runtime_dir::domain_secret(&runtime)?;
+        let mut domain = Self::of_key(&runtime, secret, run_key(run_id))?;
         domain.run_id = run_id.to_owned();
         Ok(domain)
     }
 
-    /// The domain of run key `key`, its run id unknown (the sweep of stale domains finds keys
-    /// in [`DOMAINS_ROOT`], not ids).
-    fn of_key(key: u64) -> Result<Self, TransportError> {
+    /// The domain of run key `key` in `runtime`, its run id unknown (the sweep of stale domains
+    /// finds keys in the runtime directory, not ids).
+    fn of_key(
+        runtime: &std::path::Path,
+        secret: [u64; 2],
+        key: u64,
+    ) -> Result<Self, TransportError> {
         let mut config = Config::default();
-        let prefix = shm_prefix_of(key);
+        let name_bits = runtime_dir::shm_name_bits(secret, key);
+        let prefix = shm_prefix_of(name_bits);
         config.global.prefix = FileName::new(prefix.as_bytes()).map_err(ipc_err("prefix"))?;
         // Short root: Unix socket paths are limited to 108 bytes.
-        let root = format!("{DOMAINS_ROOT}/{key:016x}/");
+        let root = format!("{}/{key:016x}/", runtime.display());
         config
             .global
             .set_root_path(&Path::new(root.as_bytes()).map_err(ipc_err("root path"))?);
         Ok(Self {
             run_id: String::new(),
             key,
+            runtime: runtime.to_path_buf(),
+            name_bits,
             config,
         })
     }
@@ -349,10 +380,15 @@ impl RunDomain {
         &self.config
     }
 
-    /// The run's root directory, `/tmp/quadgain/<16 hex of the key>/` (iceoryx2's node and
-    /// service records, and the session token).
+    /// The run's root directory, `<runtime dir>/<16 hex of the key>/` (iceoryx2's node and
+    /// service records, the session token, the actors' sampler positions).
     pub fn root_dir(&self) -> PathBuf {
-        PathBuf::from(format!("{DOMAINS_ROOT}/{:016x}", self.key))
+        self.runtime.join(format!("{:016x}", self.key))
+    }
+
+    /// The user's runtime directory that holds this run's root.
+    pub fn runtime_dir(&self) -> &std::path::Path {
+        &self.runtime
     }
 
     /// Path of the run's session token file.
@@ -364,21 +400,28 @@ impl RunDomain {
     /// while one learner holds it no other learner of this run id starts, so a second start
     /// cannot replace the live run's session token or remove its actors' sampler positions.
     pub fn lock_learner(&self) -> Result<ExclusiveLock, LockError> {
-        let root = self.owner_only_root().map_err(|source| LockError::Io {
-            path: self.root_dir(),
-            source,
-        })?;
+        let root = self.owner_only_root()?;
         ExclusiveLock::acquire(&root.join(LEARNER_LOCK))
     }
 
-    /// The run's root directory, made if missing and narrowed to the owner (0700).
-    fn owner_only_root(&self) -> std::io::Result<PathBuf> {
+    /// The run's root directory, made 0700 if missing and verified (owner, not a link, mode).
+    /// Only this user's processes can make anything in the verified owner-only runtime
+    /// directory, so a root of this user that iceoryx2 made 0750 (an actor that started before
+    /// its learner) is narrowed to 0700; any other failure is refused, never repaired.
+    pub fn owner_only_root(&self) -> Result<PathBuf, PrivateError> {
         let root = self.root_dir();
-        std::fs::DirBuilder::new()
-            .recursive(true)
-            .mode(0o700)
-            .create(&root)?;
-        std::fs::set_permissions(&root, std::fs::Permissions::from_mode(0o700))?;
+        match private_fs::ensure_private_dir(&root) {
+            Err(PrivateError::TooOpen { .. }) if private_fs::private_dir_exists(&self.runtime)? => {
+                std::fs::set_permissions(&root, std::fs::Permissions::from_mode(0o700)).map_err(
+                    |source| PrivateError::Io {
+                        path: root.clone(),
+                        source,
+                    },
+                )?;
+                private_fs::ensure_private_dir(&root)?;
+            }
+            other => other?,
+        }
         Ok(root)
     }
 
@@ -395,9 +438,10 @@ impl RunDomain {
         }
     }
 
-    /// The prefix of the run's files in `/dev/shm`.
+    /// The prefix of the run's files in `/dev/shm` (derived from the key under the user's
+    /// secret).
     pub fn shm_prefix(&self) -> String {
-        shm_prefix_of(self.key)
+        shm_prefix_of(self.name_bits)
     }
 
     /// The run's files in `/dev/shm` (shared-memory segments, the node counter).
@@ -534,6 +578,8 @@ impl RunDomain {
     /// processes handle SIGINT/SIGTERM themselves.
     pub fn node(&self, name: &str) -> Result<Node<Ipc>, TransportError> {
         let node_name = NodeName::new(name).map_err(ipc_err("node name"))?;
+        // The root first, owner-only and verified: iceoryx2 would make it 0750.
+        self.owner_only_root()?;
         let node = NodeBuilder::new()
             .name(&node_name)
             .config(&self.config)
@@ -600,32 +646,46 @@ pub struct SweepReport {
     pub orphan_files: usize,
 }
 
-/// Clean up after quadgain runs on this host that no process serves any more: for every run
-/// domain under [`DOMAINS_ROOT`], free crashed nodes' shared memory, and [`RunDomain::purge`]
+/// Clean up after this user's quadgain runs on this host that no process serves any more: for
+/// every run domain in the user's runtime directory, free crashed nodes' shared memory, and [`RunDomain::purge`]
 /// the domain when no node is alive, nothing changed in it for `min_idle`, and — unless
 /// `include_resumable` — it holds no resume state. Never touches a domain with a live process.
 pub fn sweep_stale_domains(min_idle: Duration, include_resumable: bool) -> SweepReport {
     sweep_domains_where(min_idle, include_resumable, |_| true)
 }
 
-/// [`sweep_stale_domains`] over the domains whose 48-bit prefix key (`key >> 16`) `pick`
-/// accepts (tests sweep only their own).
+/// [`sweep_stale_domains`] over the domains whose 48 prefix bits `pick` accepts (tests sweep
+/// only their own). A runtime directory that is missing or fails its check is not swept.
 fn sweep_domains_where(
     min_idle: Duration,
     include_resumable: bool,
     pick: impl Fn(u64) -> bool,
 ) -> SweepReport {
     let mut report = SweepReport::default();
-    let Ok(dir) = std::fs::read_dir(DOMAINS_ROOT) else {
+    let Ok(runtime) = runtime_dir::runtime_dir_path() else {
         return report;
     };
+    if !private_fs::private_dir_exists(&runtime).unwrap_or(false) {
+        return report;
+    }
+    let Ok(secret) = runtime_dir::domain_secret(&runtime) else {
+        return report;
+    };
+    let Ok(dir) = std::fs::read_dir(&runtime) else {
+        return report;
+    };
+    let mut claimed = std::collections::HashSet::new();
     for e in dir.flatten() {
-        let Some(key) = root_key(&e.file_name().to_string_lossy()).filter(|k| pick(k >> 16)) else {
+        let Some(key) = root_key(&e.file_name().to_string_lossy()) else {
             continue;
         };
-        let Ok(domain) = RunDomain::of_key(key) else {
+        let Ok(domain) = RunDomain::of_key(&runtime, secret, key) else {
             continue;
         };
+        claimed.insert(domain.shm_prefix());
+        if !pick(domain.name_bits) {
+            continue;
+        }
         match domain.alive_nodes() {
             Ok(alive) if alive.is_empty() => {}
             _ => {
@@ -641,7 +701,7 @@ fn sweep_domains_where(
             report.removed += 1;
         }
     }
-    report.orphan_files = remove_orphan_shm_files(min_idle, &pick);
+    report.orphan_files = remove_orphan_shm_files(min_idle, &claimed, &pick);
     report
 }
 
@@ -650,9 +710,9 @@ fn is_sampler_file(name: &str) -> bool {
     name.starts_with("actor-") && name.ends_with(".sampler")
 }
 
-/// The `/dev/shm` prefix of run key `key`: `qg`, the top 48 bits in hex, `_`.
-fn shm_prefix_of(key: u64) -> String {
-    format!("qg{:012x}_", key >> 16)
+/// The `/dev/shm` prefix of a domain's 48 name bits: `qg`, 12 hex digits, `_`.
+fn shm_prefix_of(name_bits: u64) -> String {
+    format!("qg{name_bits:012x}_")
 }
 
 /// The run key a root directory's name (16 hex digits) stands for.
@@ -662,17 +722,16 @@ fn root_key(name: &str) -> Option<u64> {
         .flatten()
 }
 
-/// Remove `/dev/shm/qg<12 hex>_…` files no run root under [`DOMAINS_ROOT`] claims (a root's
-/// prefix is `qg` and the top 48 bits of its key) and unchanged for `min_idle`; returns how
-/// many went. Without a root no node of that domain can exist, so nothing live uses them.
-fn remove_orphan_shm_files(min_idle: Duration, pick: &impl Fn(u64) -> bool) -> usize {
-    let claimed: std::collections::HashSet<String> = std::fs::read_dir(DOMAINS_ROOT)
-        .into_iter()
-        .flatten()
-        .flatten()
-        .filter_map(|e| root_key(&e.file_name().to_string_lossy()))
-        .map(shm_prefix_of)
-        .collect();
+/// Remove this user's `/dev/shm/qg<12 hex>_…` files that no run root of the runtime directory
+/// claims (`claimed`: their prefixes) and unchanged for `min_idle`; returns how many went.
+/// Without a root no node of that domain can exist, so nothing live uses them. Files of other
+/// users are never touched, even by root.
+fn remove_orphan_shm_files(
+    min_idle: Duration,
+    claimed: &std::collections::HashSet<String>,
+    pick: &impl Fn(u64) -> bool,
+) -> usize {
+    let me = private_fs::effective_uid();
     let Ok(dir) = std::fs::read_dir("/dev/shm") else {
         return 0;
     };
@@ -685,13 +744,21 @@ fn remove_orphan_shm_files(min_idle: Duration, pick: &impl Fn(u64) -> bool) -> u
         let ours = prefix.starts_with("qg")
             && prefix.ends_with('_')
             && u64::from_str_radix(&prefix[2..14], 16).is_ok_and(pick);
-        let idle = e
-            .metadata()
-            .and_then(|m| m.modified())
+        let Ok(meta) = std::fs::symlink_metadata(e.path()) else {
+            continue;
+        };
+        let idle = meta
+            .modified()
             .ok()
             .and_then(|t| t.elapsed().ok())
             .is_some_and(|t| t >= min_idle);
-        if ours && idle && !claimed.contains(prefix) && std::fs::remove_file(e.path()).is_ok() {
+        let mine = meta.uid() == me && meta.file_type().is_file();
+        if ours
+            && mine
+            && idle
+            && !claimed.contains(prefix)
+            && std::fs::remove_file(e.path()).is_ok()
+        {
             removed += 1;
         }
     }
@@ -706,67 +773,31 @@ fn session_err(path: &std::path::Path, detail: impl core::fmt::Display) -> Trans
 }
 
 /// Make a new random session token for the run (from the OS generator; never 0) and store it
-/// owner-only (0600, in the 0700 root directory) at [`RunDomain::session_token_path`],
-/// atomically (temporary file, fsync, rename), replacing any token of an earlier incarnation.
-/// Called by the learner at every start, before it creates the run's services.
+/// owner-only (0600, in the verified 0700 root directory) at [`RunDomain::session_token_path`],
+/// atomically and durably ([`private_fs::write_private`]), replacing any token of an earlier
+/// incarnation — and any link planted in its place, never followed. Called by the learner at
+/// every start, before it creates the run's services.
 pub fn create_session_token(domain: &RunDomain) -> Result<u64, TransportError> {
     let path = domain.session_token_path();
-    let root = domain
-        .owner_only_root()
-        .map_err(|e| session_err(&domain.root_dir(), e))?;
+    domain.owner_only_root()?;
     let token = loop {
         let t = getrandom::u64().map_err(|e| session_err(&path, format!("getrandom: {e}")))?;
         if t != 0 {
             break t;
         }
     };
-    let tmp = root.join(format!(".session.token.tmp-{}", std::process::id()));
-    let _ = std::fs::remove_file(&tmp);
-    let write = || -> std::io::Result<()> {
-        let mut f = std::fs::OpenOptions::new()
-            .write(true)
-            .create_new(true)
-            .mode(0o600)
-            .open(&tmp)?;
-        writeln!(f, "{token:016x}")?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, &path)?;
-        std::fs::File::open(&root)?.sync_all()
-    };
-    if let Err(e) = write() {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(session_err(&path, e));
-    }
+    private_fs::write_private(&path, format!("{token:016x}\n").as_bytes(), true)
+        .map_err(|e| session_err(&path, e))?;
     Ok(token)
 }
 
 /// Read the run's session token (the one function every subscriber of a run uses). Refuses a
-/// token file that is missing, not owned by this user, readable or writable by others, or
-/// malformed — with the reason.
+/// token file that is missing, a link, not owned by this user, readable or writable by others,
+/// or malformed — with the reason.
 pub fn read_session_token(domain: &RunDomain) -> Result<u64, TransportError> {
     let path = domain.session_token_path();
-    let meta = std::fs::symlink_metadata(&path).map_err(|e| session_err(&path, e))?;
-    // SAFETY: geteuid(2) has no preconditions and cannot fail.
-    let me = unsafe { libc::geteuid() };
-    if !meta.file_type().is_file() {
-        return Err(session_err(&path, "not a regular file"));
-    }
-    if meta.uid() != me {
-        return Err(session_err(
-            &path,
-            format!("owned by uid {}, not by this user ({me})", meta.uid()),
-        ));
-    }
-    if meta.mode() & 0o077 != 0 {
-        return Err(session_err(
-            &path,
-            format!(
-                "mode {:o}: other users could read or replace it",
-                meta.mode() & 0o777
-            ),
-        ));
-    }
-    let text = std::fs::read_to_string(&path).map_err(|e| session_err(&path, e))?;
+    let bytes = private_fs::read_private(&path).map_err(|e| session_err(&path, e))?;
+    let text = String::from_utf8_lossy(&bytes);
     let t = text.trim();
     match u64::from_str_radix(t, 16) {
         Ok(v) if v != 0 && t.len() == 16 => Ok(v),
@@ -1419,7 +1450,7 @@ mod tests {
 
         let mine: Vec<u64> = [&idle, &resumable, &live, &recent]
             .iter()
-            .map(|d| d.key() >> 16)
+            .map(|d| d.name_bits)
             .chain([0xabc0_0000 + pid, 0xabd0_0000 + pid])
             .collect();
         let pick = |k: u64| mine.contains(&k);

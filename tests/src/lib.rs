@@ -87,7 +87,7 @@ pub fn temp_dir(tag: &str) -> TestDir {
 
 /// A test's run id: when dropped — after the test's processes, if made before them — every
 /// trace of the run's iceoryx2 domain goes (crashed nodes' shared memory included), so tests
-/// that kill processes leave nothing in `/dev/shm` or `/tmp/quadgain`.
+/// that kill processes leave nothing in `/dev/shm` or the runtime directory.
 pub struct TestRunId(String);
 
 impl std::ops::Deref for TestRunId {
@@ -498,4 +498,89 @@ fn stopped(pid: u32) -> bool {
         s.rsplit_once(')')
             .is_some_and(|(_, rest)| rest.trim_start().starts_with('T'))
     })
+}
+
+/// A second Unix user made for one test (the tests run as root in CI) and removed, with its
+/// runtime directory and shared-memory files, when dropped. `None` when this process is not
+/// root (it cannot make users).
+pub struct OtherUser {
+    /// Login name.
+    pub name: String,
+    /// Its uid.
+    pub uid: u32,
+    /// Its primary gid.
+    pub gid: u32,
+}
+
+impl OtherUser {
+    /// Make a system user `qg<tag><pid>` with no home and no login shell.
+    pub fn create(tag: &str) -> Option<OtherUser> {
+        // SAFETY: geteuid(2) has no preconditions and cannot fail.
+        if unsafe { libc::geteuid() } != 0 {
+            eprintln!("not root: cannot make a second user, this test checks nothing here");
+            return None;
+        }
+        let name = format!("qg{tag}{}", std::process::id());
+        let _ = Command::new("userdel").arg(&name).output();
+        let out = Command::new("useradd")
+            .args([
+                "--system",
+                "--no-create-home",
+                "--shell",
+                "/usr/sbin/nologin",
+            ])
+            .arg(&name)
+            .output()
+            .expect("useradd runs");
+        assert!(out.status.success(), "useradd {name}: {out:?}");
+        let id = |flag: &str| -> u32 {
+            let o = Command::new("id")
+                .arg(flag)
+                .arg(&name)
+                .output()
+                .expect("id runs");
+            String::from_utf8_lossy(&o.stdout)
+                .trim()
+                .parse()
+                .expect("id prints a number")
+        };
+        Some(OtherUser {
+            uid: id("-u"),
+            gid: id("-g"),
+            name,
+        })
+    }
+
+    /// `cmd` set to run as this user, with an environment of PATH only.
+    pub fn command(&self, cmd: &mut Command) {
+        use std::os::unix::process::CommandExt;
+        cmd.env_clear()
+            .env("PATH", "/usr/bin:/bin")
+            .uid(self.uid)
+            .gid(self.gid);
+    }
+
+    /// A directory `dir/name` this user owns (mode 0700).
+    pub fn own_dir(&self, dir: &Path, name: &str) -> PathBuf {
+        let d = dir.join(name);
+        std::fs::create_dir_all(&d).expect("the temp dir is writable");
+        std::os::unix::fs::chown(&d, Some(self.uid), Some(self.gid)).expect("root may chown");
+        d
+    }
+}
+
+impl Drop for OtherUser {
+    fn drop(&mut self) {
+        // Its processes are gone (each test's Proc guards end first); its files go with it.
+        let _ = std::fs::remove_dir_all(format!("/tmp/quadgain-{}", self.uid));
+        if let Ok(dir) = std::fs::read_dir("/dev/shm") {
+            use std::os::unix::fs::MetadataExt;
+            for e in dir.flatten() {
+                if e.metadata().is_ok_and(|m| m.uid() == self.uid) {
+                    let _ = std::fs::remove_file(e.path());
+                }
+            }
+        }
+        let _ = Command::new("userdel").arg(&self.name).output();
+    }
 }

@@ -57,7 +57,7 @@ struct Args {
     /// and the two-thread update share the cores; 0 in sync mode].
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u8).range(0..=19))]
     actor_nice: Option<u8>,
-    /// Remove the iceoryx2 resources (`/dev/shm`, `/tmp/quadgain`) of every quadgain run on
+    /// Remove the iceoryx2 resources (`/dev/shm`, the user's runtime directory) of every quadgain run on
     /// this host that no process serves and that has not changed for a minute, then exit.
     /// Runs that did not finish keep theirs for `--resume` unless `--all`.
     #[arg(long, conflicts_with_all = ["resume", "run_dir", "config"])]

@@ -8,6 +8,7 @@ mod exclusive;
 mod faults;
 mod isolation;
 mod live;
+mod ownership;
 mod paper;
 mod runs;
 mod study;

@@ -43,7 +43,7 @@ fn the_paper_run_lowers_ise_and_itse_by_40_percent_on_every_trajectory() {
     let (st, stdout) = p.expect_exit(Duration::from_secs(600));
     let log = p.log();
     assert!(st.success(), "run-local.sh failed: {log}");
-    // A clean end leaves nothing of the run in /dev/shm or /tmp/quadgain.
+    // A clean end leaves nothing of the run in /dev/shm or the runtime directory.
     assert_eq!(domain.shm_files(), Vec::<std::path::PathBuf>::new());
     assert!(
         !domain.root_dir().exists(),

@@ -66,6 +66,57 @@ pub struct Rollout {
     shaping: Shaping,
     /// Per env: the current record's decision already ended its episode (action repeat).
     finished: Vec<bool>,
+    /// The run seed and actor id the samplers were seeded from (a stored state's identity).
+    seed: u64,
+    actor_id: u32,
+}
+
+/// Version of the [`Rollout::save_state`] encoding.
+pub const ROLLOUT_STATE_FORMAT: u32 = 1;
+/// Largest encoded state [`Rollout::restore_state`] decodes (64 envs are ~100 kB).
+pub const MAX_ROLLOUT_STATE_BYTES: usize = 4 << 20;
+
+/// A rollout's whole state as it is stored: its identity (format, seed, actor id, discount,
+/// shaping) and everything a step changes — the environments mid-episode (plant, controller,
+/// task, noise and wind processes with their generators, episode counters), the current
+/// observations, the samplers' generators and the step count. `R` is the owned or borrowed
+/// form of each part, so saving copies nothing and loading owns.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct StoredRollout<E, S, O, G, F> {
+    format: u32,
+    seed: u64,
+    actor_id: u32,
+    gamma: f32,
+    action_repeat: u32,
+    reward_scale: f32,
+    env_steps: u64,
+    envs: E,
+    step_out: S,
+    obs: O,
+    rngs: G,
+    finished: F,
+}
+
+/// Why a stored rollout state was not restored.
+#[derive(Debug, thiserror::Error)]
+pub enum StateError {
+    /// The bytes do not decode as a rollout state.
+    #[error("the stored actor state does not decode: {0}")]
+    Decode(String),
+    /// The state is of another format, run or actor, or another number of environments.
+    #[error("the stored actor state is for {what} {stored}, this rollout has {here}")]
+    Mismatch {
+        /// What differs.
+        what: &'static str,
+        /// The stored value.
+        stored: String,
+        /// This rollout's value.
+        here: String,
+    },
+}
+
+fn state_config() -> impl bincode::config::Config {
+    bincode::config::standard().with_limit::<MAX_ROLLOUT_STATE_BYTES>()
 }
 
 impl Rollout {
@@ -113,7 +164,103 @@ impl Rollout {
             gamma,
             shaping: Shaping::default(),
             finished: vec![false; n_envs],
+            seed,
+            actor_id,
         }
+    }
+
+    /// Encode this rollout's whole state into `out` (cleared first; its capacity is reused):
+    /// [`Rollout::restore_state`] on a rollout of the same seed, actor id and shape continues
+    /// exactly as this one would (every float is stored bit for bit).
+    pub fn save_state(&self, out: &mut Vec<u8>) -> Result<(), StateError> {
+        out.clear();
+        let stored = StoredRollout {
+            format: ROLLOUT_STATE_FORMAT,
+            seed: self.seed,
+            actor_id: self.actor_id,
+            gamma: self.gamma,
+            action_repeat: self.shaping.action_repeat,
+            reward_scale: self.shaping.reward_scale,
+            env_steps: self.env_steps,
+            envs: &self.envs,
+            step_out: &self.step_out,
+            obs: &self.obs[..],
+            rngs: &self.rngs[..],
+            finished: &self.finished[..],
+        };
+        bincode::serde::encode_into_std_write(&stored, out, state_config())
+            .map(|_| ())
+            .map_err(|e| StateError::Decode(e.to_string()))
+    }
+
+    /// Continue from a state [`Rollout::save_state`] stored, if it is of this format, run
+    /// seed, actor id, discount, shaping and number of environments; otherwise change nothing
+    /// and say what differs.
+    pub fn restore_state(&mut self, bytes: &[u8]) -> Result<(), StateError> {
+        type Owned = StoredRollout<VecEnv, VecStep, Vec<f64>, Vec<ChaCha8Rng>, Vec<bool>>;
+        let (st, used): (Owned, usize) = bincode::serde::decode_from_slice(bytes, state_config())
+            .map_err(|e| StateError::Decode(e.to_string()))?;
+        if used != bytes.len() {
+            return Err(StateError::Decode(format!(
+                "{} trailing bytes",
+                bytes.len() - used
+            )));
+        }
+        let n = self.rngs.len();
+        let checks: [(&'static str, String, String); 7] = [
+            (
+                "format",
+                st.format.to_string(),
+                ROLLOUT_STATE_FORMAT.to_string(),
+            ),
+            ("run seed", st.seed.to_string(), self.seed.to_string()),
+            (
+                "actor id",
+                st.actor_id.to_string(),
+                self.actor_id.to_string(),
+            ),
+            ("gamma", st.gamma.to_string(), self.gamma.to_string()),
+            (
+                "action repeat",
+                st.action_repeat.to_string(),
+                self.shaping.action_repeat.to_string(),
+            ),
+            (
+                "reward scale",
+                st.reward_scale.to_string(),
+                self.shaping.reward_scale.to_string(),
+            ),
+            (
+                "environments",
+                format!(
+                    "{}/{}/{}/{}",
+                    st.rngs.len(),
+                    st.envs.n_envs(),
+                    st.obs.len() / OBS_DIM,
+                    st.finished.len()
+                ),
+                format!("{n}/{n}/{n}/{n}"),
+            ),
+        ];
+        for (what, stored, here) in checks {
+            if stored != here {
+                return Err(StateError::Mismatch { what, stored, here });
+            }
+        }
+        if st.obs.len() != n * OBS_DIM || st.step_out.obs.len() != n * OBS_DIM {
+            return Err(StateError::Mismatch {
+                what: "observation length",
+                stored: format!("{}/{}", st.obs.len(), st.step_out.obs.len()),
+                here: (n * OBS_DIM).to_string(),
+            });
+        }
+        self.envs = st.envs;
+        self.step_out = st.step_out;
+        self.obs = st.obs;
+        self.rngs = st.rngs;
+        self.finished = st.finished;
+        self.env_steps = st.env_steps;
+        Ok(())
     }
 
     /// Sets the action repeat and reward scale ([`Shaping`]); the default is the paper's.
@@ -428,6 +575,100 @@ mod tests {
         // Another environment count is refused.
         let mut other = Rollout::new(2, QuadParams::default(), Task::training(), 11, 4);
         assert!(!other.continue_from(&pos));
+    }
+
+    #[test]
+    fn a_stored_state_continues_bit_for_bit_mid_episode_on_the_realistic_plant() {
+        use quadgain_protocol::env_config::{PlantPreset, RewardMode, TaskFamily};
+        let p = params();
+        let setup = EpisodeSetup {
+            family: TaskFamily::Mix,
+            reward: RewardMode::BaselineNormalised,
+            ..EpisodeSetup::default()
+        };
+        let make = || {
+            let mut r = Rollout::with_setup(
+                2,
+                QuadParams::of_preset(PlantPreset::Real),
+                Task::training(),
+                setup,
+                0.99,
+                21,
+                3,
+            );
+            r.set_shaping(Shaping {
+                action_repeat: 2,
+                reward_scale: 0.5,
+            });
+            r
+        };
+        // 137 steps: fragments end mid-episode, and mid-repeat of no decision.
+        let n = 137;
+        let fragment = |r: &mut Rollout| {
+            let mut recs = vec![StepRecord::default(); 2 * n];
+            let mut boot = [[0.0f32; 6]; 2];
+            r.collect(&p, n, &mut recs, &mut boot);
+            let bits: Vec<u32> = recs
+                .iter()
+                .flat_map(|x| {
+                    x.obs
+                        .iter()
+                        .chain(&x.action)
+                        .chain([&x.reward, &x.log_prob])
+                })
+                .map(|v| v.to_bits())
+                .chain(boot.iter().flatten().map(|v| v.to_bits()))
+                .collect();
+            bits
+        };
+        let mut straight = make();
+        let frags: Vec<_> = (0..3).map(|_| fragment(&mut straight)).collect();
+
+        let mut first = make();
+        assert_eq!(fragment(&mut first), frags[0]);
+        let mut bytes = Vec::new();
+        first.save_state(&mut bytes).unwrap();
+        drop(first); // the whole run is killed here
+        let mut resumed = make();
+        resumed.restore_state(&bytes).unwrap();
+        assert_eq!(
+            resumed.env_steps(),
+            (2 * n * 2) as u64,
+            "2 envs, 2 steps a decision"
+        );
+        assert_eq!(
+            fragment(&mut resumed),
+            frags[1],
+            "fragment 2 continues exactly"
+        );
+        assert_eq!(fragment(&mut resumed), frags[2], "and so does fragment 3");
+        // The sampler position alone (a restart without the state) does not.
+        let mut by_position = make();
+        fragment(&mut by_position);
+        let pos = by_position.sampler_position();
+        let mut restarted = make();
+        assert!(restarted.continue_from(&pos));
+        assert_ne!(fragment(&mut restarted), frags[1]);
+
+        // A state of another actor, seed or shape is refused and changes nothing.
+        let mut other = Rollout::with_setup(
+            2,
+            QuadParams::of_preset(PlantPreset::Real),
+            Task::training(),
+            setup,
+            0.99,
+            21,
+            4,
+        );
+        let e = other.restore_state(&bytes).unwrap_err();
+        assert!(e.to_string().contains("actor id 3"), "{e}");
+        assert_eq!(other.env_steps(), 0);
+        let mut three = Rollout::new(3, QuadParams::default(), Task::training(), 21, 3);
+        assert!(three.restore_state(&bytes).is_err());
+        assert!(matches!(
+            make().restore_state(&bytes[..bytes.len() - 1]),
+            Err(StateError::Decode(_))
+        ));
     }
 
     #[test]

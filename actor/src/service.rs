@@ -15,14 +15,15 @@ use std::time::Instant;
 use quadgain_protocol::OBS_DIM;
 use quadgain_protocol::layout::{LAYOUT_ID, N_PARAMS};
 use quadgain_protocol::message::{
-    ControlMsg, MAGIC_FRAGMENT, MAGIC_MEMBER, MAX_ACTOR_ID, MAX_ENVS_PER_ACTOR, MemberMsg,
-    MsgHeader, RejectCounters, RejectReason, member_kind, mode, monotonic_ns, run_state,
-    validate_control, validate_weights,
+    ControlMsg, MAGIC_FRAGMENT, MAGIC_MEMBER, MAGIC_STATE, MAX_ACTOR_ID, MAX_ENVS_PER_ACTOR,
+    MAX_STATE_BYTES, MemberMsg, MsgHeader, RejectCounters, RejectReason, member_kind, mode,
+    monotonic_ns, run_state, validate_control, validate_weights,
 };
 use quadgain_protocol::private_fs;
 use quadgain_protocol::transport::{
-    ActorPorts, FragmentPublisher, LEARNER_NODE, OpenError, RunDomain, TransportError,
-    actor_id_of_node, actor_node_name, open_patiently, read_session_token, wait_events,
+    ActorPorts, FragmentPublisher, LEARNER_NODE, OpenError, RunDomain, StatePublisher,
+    TransportError, actor_id_of_node, actor_node_name, open_patiently, read_session_token,
+    wait_events,
 };
 
 use crate::rollout::{Rollout, SamplerPosition, Shaping};
@@ -360,6 +361,10 @@ struct Actor {
     weights_latency_ns: u64,
     control: Option<ControlMsg>,
     rollout: Option<Rollout>,
+    /// Sends this actor's whole state before every fragment (made at the first).
+    state_publisher: Option<StatePublisher>,
+    /// The encoded state, reused from fragment to fragment.
+    state_buf: Vec<u8>,
     /// Fragments sent and not yet known to be consumed: +1 per send, −k when the weights
     /// advance by k versions (each update consumes one fragment of every member).
     outstanding: u32,
@@ -569,10 +574,15 @@ impl Actor {
             fingerprint,
         } = contract;
         let domain = &self.domain;
+        let session = self.session;
         let rollout = self.rollout.get_or_insert_with(|| {
             let mut r =
                 Rollout::with_setup(n_envs, plant, Task::training(), setup, gamma, ctrl.seed, id);
             r.set_shaping(shaping);
+            // A resumed run: continue exactly from the state the checkpoint holds.
+            if resume_exactly(&mut r, domain, id, session, version, ctrl.mode) {
+                return r;
+            }
             // A process of this actor id ran before in this run (crashed and restarted):
             // continue its sampler streams rather than replaying them from the start.
             if let Some(pos) = load_sampler(domain, id, ctrl.seed, n_envs) {
@@ -599,6 +609,22 @@ impl Actor {
         let t0 = monotonic_ns();
         rollout.collect(&self.params, n_steps, sample.payload_mut(), &mut bootstrap);
         let collect_ns = monotonic_ns().saturating_sub(t0);
+        // The state after this fragment goes first: the learner has it whenever it has the
+        // fragment, and keeps it with the checkpoint of the update that trains on it.
+        send_state(
+            &self.ports,
+            &mut self.state_publisher,
+            &mut self.state_buf,
+            rollout,
+            MsgHeader::new(
+                MAGIC_STATE,
+                self.domain.key(),
+                self.session,
+                self.id,
+                version,
+                self.fragment_seq,
+            ),
+        )?;
         let h = sample.user_header_mut();
         h.n_envs = n_envs as u32;
         h.n_steps = n_steps as u32;
@@ -651,6 +677,95 @@ impl Actor {
     }
 }
 
+/// Continue `rollout` from the state the resumed learner of `session` left for actor `id`, if
+/// there is one that fits: in sync mode only the state after the fragment of the version just
+/// before `version` (the checkpoint's update boundary), in async mode the latest one it holds.
+/// Returns whether it did; a state that does not fit is logged and left.
+fn resume_exactly(
+    rollout: &mut Rollout,
+    domain: &RunDomain,
+    id: u32,
+    session: u64,
+    version: u64,
+    run_mode: u32,
+) -> bool {
+    let snapshot = match domain.read_resume_file(id, session) {
+        Ok(Some(s)) => s,
+        Ok(None) => return false,
+        Err(e) => {
+            tracing::warn!("not resuming this actor's state: {e}");
+            return false;
+        }
+    };
+    if run_mode != mode::ASYNC && snapshot.policy_version + 1 != version {
+        tracing::info!(
+            stored = snapshot.policy_version,
+            version,
+            "the stored state is not of this update boundary; starting from the sampler position"
+        );
+        return false;
+    }
+    match rollout.restore_state(&snapshot.bytes) {
+        Ok(()) => {
+            tracing::info!(
+                env_steps = rollout.env_steps(),
+                "continuing exactly from the checkpoint's state of this actor (env step {})",
+                rollout.env_steps()
+            );
+            true
+        }
+        Err(e) => {
+            tracing::warn!("not resuming this actor's state: {e}");
+            false
+        }
+    }
+}
+
+/// Encode `rollout`'s state into `buf` and send it with header `msg` (the following
+/// fragment's version and sequence number). The publisher is made at the first state; a
+/// state the learner's buffer refuses is only logged (the fragment still goes; that update's
+/// checkpoint then lacks this actor's state).
+fn send_state(
+    ports: &ActorPorts,
+    publisher: &mut Option<StatePublisher>,
+    buf: &mut Vec<u8>,
+    rollout: &Rollout,
+    msg: MsgHeader,
+) -> Result<(), ActorError> {
+    if let Err(e) = rollout.save_state(buf) {
+        tracing::warn!("cannot encode this actor's state: {e}");
+        return Ok(());
+    }
+    if buf.len() > MAX_STATE_BYTES {
+        tracing::warn!(bytes = buf.len(), "this actor's state is too large to send");
+        return Ok(());
+    }
+    let publisher = match publisher {
+        Some(p) => p,
+        // Twice the first size: the encoding varies a little with the tasks in flight.
+        None => publisher.insert(ports.state_publisher(2 * buf.len())?),
+    };
+    let mut sample = publisher
+        .loan_slice_uninit(buf.len())
+        .map_err(|e| ActorError::Port(format!("loan state: {e:?}")))?;
+    *sample.user_header_mut() = quadgain_protocol::message::StateHeader {
+        msg,
+        n_envs: rollout.n_envs() as u32,
+        format: crate::rollout::ROLLOUT_STATE_FORMAT,
+        len: buf.len() as u64,
+        crc32: crc32fast::hash(buf),
+        reserved: 0,
+    };
+    let sample = sample.write_from_slice(buf);
+    let reached = sample
+        .send()
+        .map_err(|e| ActorError::Port(format!("send state: {e:?}")))?;
+    if reached == 0 {
+        tracing::warn!(seq = msg.seq, "this actor's state reached no learner");
+    }
+    Ok(())
+}
+
 /// Join run `cfg.run_id` and collect until the learner orders shutdown (Ok) or disappears (Err).
 pub fn run_actor(cfg: &ActorConfig) -> Result<ActorSummary, ActorError> {
     if cfg.n_envs == 0 || cfg.n_envs > MAX_ENVS_PER_ACTOR {
@@ -675,6 +790,8 @@ pub fn run_actor(cfg: &ActorConfig) -> Result<ActorSummary, ActorError> {
         weights_latency_ns: 0,
         control: None,
         rollout: None,
+        state_publisher: None,
+        state_buf: Vec::new(),
         outstanding: 0,
         was_member: false,
         joined_at_ns: 0,

@@ -1090,6 +1090,7 @@ mod tests {
                 stream: 0,
                 word_pos: 0,
             },
+            resume: Default::default(),
         }
     }
 

@@ -258,6 +258,7 @@ fn checkpoint_with(params: Vec<f32>) -> quadgain_protocol::checkpoint::Checkpoin
             stream: 0,
             word_pos: 0,
         },
+        resume: Default::default(),
     }
 }
 

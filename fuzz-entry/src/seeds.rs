@@ -178,6 +178,7 @@ pub fn valid_checkpoint() -> Checkpoint {
             stream: 3,
             word_pos: 1 << 70,
         },
+        resume: Default::default(),
     }
 }
 

@@ -150,6 +150,7 @@ mod tests {
                 stream: 0,
                 word_pos: 0,
             },
+            resume: Default::default(),
         }
     }
 

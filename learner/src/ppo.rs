@@ -337,6 +337,8 @@ impl Ppo {
                 stream: self.rng.get_stream(),
                 word_pos: self.rng.get_word_pos(),
             },
+            // The service adds the run's (episode statistics, actor states).
+            resume: Default::default(),
         }
     }
 

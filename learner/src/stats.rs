@@ -6,7 +6,7 @@ use quadgain_protocol::outcome::Outcome;
 use serde::Serialize;
 
 /// Episodes finished within one monitoring window (SPEC 2: 2 updates = 12 288 steps).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, serde::Deserialize)]
 pub struct WindowCounts {
     /// Episodes that ended at the goal.
     pub successes: u32,
@@ -43,7 +43,8 @@ impl WindowCounts {
 
 /// Episode statistics: the open monitoring window, the totals, and the last 100 episodes
 /// (SB3's `rollout/ep_rew_mean` and `ep_len_mean`).
-#[derive(Debug, Clone)]
+/// Saved with every checkpoint (a resumed run's windows and means continue exactly).
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
 pub struct EpisodeStats {
     window: WindowCounts,
     total: WindowCounts,

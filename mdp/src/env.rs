@@ -58,7 +58,7 @@ pub struct StepResult {
 ///
 /// After a terminating step the caller resets; stepping on simply continues the flight
 /// (evaluation uses this to run a fixed horizon).
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct QuadEnv {
     params: QuadParams,
     /// The true body: the nominal plant with the mass/inertia factors (and, once it happened,

@@ -84,7 +84,7 @@ pub fn stream_rng(seed: u64, stream: Stream) -> ChaCha8Rng {
 /// Draws the per-step sensor offsets: 6 standard normals per draw, in [`State`] order, scaled
 /// by the σ of each channel (a channel with σ = 0 still consumes its draw, so the draws of the
 /// others do not depend on it).
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct NoiseSource {
     sigmas: [f64; 6],
     rng: ChaCha8Rng,

@@ -209,10 +209,59 @@ fn phase(t_s: f64, period_s: f64) -> (f64, f64) {
     (2.0 * PI * s, 2.0 * PI * ds / period_s)
 }
 
+/// Every task name a [`Task`] can carry (a stored task's name must be one of them).
+pub const TASK_NAMES: [&str; 7] = [
+    "step",
+    "waypoints",
+    "circle",
+    "figure_eight",
+    "mix_step",
+    "mix_waypoints",
+    "mix_lissajous",
+];
+
+/// A stored [`Task`] as it is read: its name owned, made static by `TryFrom` (one of
+/// [`TASK_NAMES`], else an error).
+#[derive(Deserialize)]
+struct StoredTask {
+    name: String,
+    start: (f64, f64),
+    profile: Profile,
+    duration_s: f64,
+    expected_time_s: f64,
+    time_limit_s: Option<f64>,
+}
+
+impl<'de> Deserialize<'de> for Task {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Task, D::Error> {
+        Task::try_from(StoredTask::deserialize(d)?).map_err(serde::de::Error::custom)
+    }
+}
+
+impl TryFrom<StoredTask> for Task {
+    type Error = String;
+    fn try_from(t: StoredTask) -> Result<Task, String> {
+        let name = TASK_NAMES
+            .iter()
+            .find(|n| **n == t.name)
+            .copied()
+            .ok_or_else(|| format!("unknown task name {:?}", t.name))?;
+        Ok(Task {
+            name,
+            start: t.start,
+            profile: t.profile,
+            duration_s: t.duration_s,
+            expected_time_s: t.expected_time_s,
+            time_limit_s: t.time_limit_s,
+        })
+    }
+}
+
 /// An episode's task: start point, reference, and the timing the termination checks use.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Task {
-    /// Short name: `step`, `waypoints`, `circle` or `figure_eight`.
+    /// Short name: one of [`TASK_NAMES`] (`step`, `waypoints`, `circle`, `figure_eight`, or
+    /// a mix draw's `mix_step`, `mix_waypoints`, `mix_lissajous`).
     pub name: &'static str,
     /// Hover point at reset, m.
     pub start: (f64, f64),

@@ -7,7 +7,7 @@ use quadgain_protocol::{ACT_DIM, OBS_DIM};
 
 /// Per-step outputs of a [`VecEnv`], preallocated by [`VecStep::new`] and overwritten in
 /// place by [`VecEnv::step`]. Per-env slices of `obs`/`terminal_obs` are `OBS_DIM` long.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct VecStep {
     /// Observation to act on next, `n_envs·6`: for an env whose episode just ended, the first
     /// observation of its new episode (auto-reset).
@@ -56,7 +56,7 @@ impl VecStep {
 ///
 /// Seeds: [`VecEnv::reset`] with `seed` gives env `i` seed `seed + i`; its `k`-th auto-reset
 /// after that uses `seed + i + k·n_envs` (wrapping), so no two episodes share a seed.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct VecEnv {
     envs: Vec<QuadEnv>,
     episode_return: Vec<f64>,

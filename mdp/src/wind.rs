@@ -54,7 +54,7 @@ impl Default for Wind {
 }
 
 /// The gust process of one episode (exact OU sampling at steps of `dt_s`).
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Gusts {
     wind: Wind,
     decay: f64,

@@ -1,4 +1,6 @@
-//! Learner checkpoints: weights, Adam state and RNG state in a checksummed, atomically written file.
+//! Learner checkpoints: weights, Adam state, RNG state and the run's resume state (the
+//! learner's statistics and every actor's state at the same update boundary) in a checksummed,
+//! atomically written file.
 //!
 //! File format (all integers little-endian):
 //!
@@ -10,6 +12,9 @@
 //! | 20..28 | payload length `u64` (at most [`MAX_PAYLOAD_BYTES`]) |
 //! | 28..32 | CRC32 (IEEE) of the payload `u32` |
 //! | 32.. | payload: bincode 2 (standard config, serde) of [`Checkpoint`] |
+//!
+//! Format 2 added [`Checkpoint::resume`]; a format-1 file still loads, with an empty one (its
+//! run resumes, but not bit for bit).
 //!
 //! The file ends exactly where the payload ends. Loading checks, in this order: the fixed
 //! preamble is complete, magic, version, layout id, the payload length against the limit and the
@@ -33,7 +38,9 @@ use crate::layout::{LAYOUT_ID, N_PARAMS};
 /// First eight bytes of every checkpoint file.
 pub const MAGIC: [u8; 8] = *b"QGAINCKP";
 /// The format version this build writes and reads.
-pub const FORMAT_VERSION: u32 = 1;
+pub const FORMAT_VERSION: u32 = 2;
+/// The oldest format version this build still reads.
+pub const OLDEST_FORMAT_VERSION: u32 = 1;
 /// Size of the fixed preamble before the payload.
 pub const PREAMBLE_LEN: usize = 32;
 /// Upper bound on the payload, and bincode's allocation limit while decoding it (64 MiB; a
@@ -87,6 +94,33 @@ pub struct RngState {
     pub word_pos: u128,
 }
 
+/// One actor's whole state as it sent it just before its fragment of `policy_version`: the
+/// actor's own encoding, opaque to the learner. (No sequence number: that numbers one
+/// process's messages, and a resumed run's checkpoints must equal the uninterrupted run's.)
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ActorSnapshot {
+    /// The actor id.
+    pub actor_id: u32,
+    /// Policy version of the fragment the state followed.
+    pub policy_version: u64,
+    /// The actor's environments.
+    pub n_envs: u32,
+    /// The actor's state encoding version.
+    pub format: u32,
+    /// The encoded state.
+    pub bytes: Vec<u8>,
+}
+
+/// What a resumed run needs beyond the policy and the optimiser.
+#[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct ResumeState {
+    /// The learner's running statistics (its own encoding, opaque here); empty when unknown.
+    pub learner: Vec<u8>,
+    /// Every actor's state after its fragment trained on by the update this checkpoint
+    /// follows, by actor id; an actor missing here restarts its episodes on resume.
+    pub actors: Vec<ActorSnapshot>,
+}
+
 /// Everything needed to resume training or to evaluate the policy.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Checkpoint {
@@ -98,6 +132,17 @@ pub struct Checkpoint {
     pub adam: AdamState,
     /// The learner's RNG.
     pub rng: RngState,
+    /// The run's resume state (format 2; empty when read from a format-1 file).
+    pub resume: ResumeState,
+}
+
+/// A format-1 checkpoint as it was stored (no resume state).
+#[derive(Deserialize)]
+struct CheckpointV1 {
+    header: CheckpointHeader,
+    params: Vec<f32>,
+    adam: AdamState,
+    rng: RngState,
 }
 
 /// Why a checkpoint could not be written or read; every variant names the file.
@@ -302,7 +347,7 @@ impl Checkpoint {
             });
         }
         let version = u32::from_le_bytes(le_array(&bytes[8..12]));
-        if version != FORMAT_VERSION {
+        if !(OLDEST_FORMAT_VERSION..=FORMAT_VERSION).contains(&version) {
             return Err(CheckpointError::UnsupportedVersion {
                 path: path(),
                 found: version,
@@ -349,13 +394,24 @@ impl Checkpoint {
                 computed,
             });
         }
-        let (ckpt, read): (Checkpoint, usize) =
-            bincode::serde::decode_from_slice(payload, bincode_config()).map_err(|e| {
-                CheckpointError::Decode {
-                    path: path(),
-                    reason: e.to_string(),
-                }
-            })?;
+        let decode_err = |e: bincode::error::DecodeError| CheckpointError::Decode {
+            path: path(),
+            reason: e.to_string(),
+        };
+        let (ckpt, read): (Checkpoint, usize) = if version == 1 {
+            let (v1, read): (CheckpointV1, usize) =
+                bincode::serde::decode_from_slice(payload, bincode_config()).map_err(decode_err)?;
+            let ckpt = Checkpoint {
+                header: v1.header,
+                params: v1.params,
+                adam: v1.adam,
+                rng: v1.rng,
+                resume: ResumeState::default(),
+            };
+            (ckpt, read)
+        } else {
+            bincode::serde::decode_from_slice(payload, bincode_config()).map_err(decode_err)?
+        };
         if read != payload.len() {
             return Err(CheckpointError::Decode {
                 path: path(),
@@ -490,7 +546,49 @@ mod tests {
                 stream: 3,
                 word_pos: (1u128 << 70) + 5,
             },
+            resume: ResumeState {
+                learner: vec![1, 2, 3],
+                actors: vec![ActorSnapshot {
+                    actor_id: 2,
+                    policy_version: 11,
+                    n_envs: 3,
+                    format: 1,
+                    bytes: vec![9; 40],
+                }],
+            },
         }
+    }
+
+    #[test]
+    fn a_format_1_checkpoint_still_loads_with_an_empty_resume_state() {
+        #[derive(Serialize)]
+        struct V1<'a> {
+            header: &'a CheckpointHeader,
+            params: &'a [f32],
+            adam: &'a AdamState,
+            rng: &'a RngState,
+        }
+        let c = sample();
+        let payload = bincode::serde::encode_to_vec(
+            V1 {
+                header: &c.header,
+                params: &c.params,
+                adam: &c.adam,
+                rng: &c.rng,
+            },
+            bincode_config(),
+        )
+        .unwrap();
+        let mut bytes = Vec::new();
+        bytes.extend_from_slice(&MAGIC);
+        bytes.extend_from_slice(&1u32.to_le_bytes());
+        bytes.extend_from_slice(&LAYOUT_ID.to_le_bytes());
+        bytes.extend_from_slice(&(payload.len() as u64).to_le_bytes());
+        bytes.extend_from_slice(&crc32fast::hash(&payload).to_le_bytes());
+        bytes.extend_from_slice(&payload);
+        let old = Checkpoint::from_bytes(&bytes, Path::new("v1.ckpt")).unwrap();
+        assert_eq!(old.resume, ResumeState::default());
+        assert_eq!((old.params, old.adam, old.rng), (c.params, c.adam, c.rng));
     }
 
     fn saved(dir: &TempDir) -> (PathBuf, Vec<u8>) {
@@ -581,15 +679,15 @@ mod tests {
         let dir = TempDir::new("version");
         let (path, bytes) = saved(&dir);
         let mut v = bytes.clone();
-        v[8..12].copy_from_slice(&2u32.to_le_bytes());
+        v[8..12].copy_from_slice(&3u32.to_le_bytes());
         fs::write(&path, &v).expect("write");
         let e = Checkpoint::load(&path).expect_err("version must fail");
         assert!(
             matches!(
                 e,
                 CheckpointError::UnsupportedVersion {
-                    found: 2,
-                    expected: 1,
+                    found: 3,
+                    expected: 2,
                     ..
                 }
             ),

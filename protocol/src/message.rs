@@ -18,7 +18,7 @@ use crate::hash::Fnv1a;
 use crate::outcome::Outcome;
 
 /// Protocol version carried by every message; a receiver rejects any other.
-pub const PROTOCOL_VERSION: u32 = 3;
+pub const PROTOCOL_VERSION: u32 = 4;
 /// Largest number of environments one actor may step (bounds the fragment header).
 pub const MAX_ENVS_PER_ACTOR: usize = 32;
 /// Largest number of steps per environment in one fragment.
@@ -34,6 +34,10 @@ pub const MAGIC_FRAGMENT: u32 = u32::from_le_bytes(*b"QGFR");
 pub const MAGIC_WEIGHTS: u32 = u32::from_le_bytes(*b"QGWT");
 /// Magic of a control message (`QGCT`).
 pub const MAGIC_CONTROL: u32 = u32::from_le_bytes(*b"QGCT");
+/// Magic of an actor's state message (`QGST`).
+pub const MAGIC_STATE: u32 = u32::from_le_bytes(*b"QGST");
+/// Largest encoded actor state (an actor of [`MAX_ENVS_PER_ACTOR`] environments is ~50 kB).
+pub const MAX_STATE_BYTES: usize = 1 << 20;
 /// Magic of a membership message (`QGMB`).
 pub const MAGIC_MEMBER: u32 = u32::from_le_bytes(*b"QGMB");
 
@@ -188,6 +192,56 @@ impl Default for FragmentHeader {
             bootstrap_obs: [[0.0; 6]; MAX_ENVS_PER_ACTOR],
         }
     }
+}
+
+/// User header of an actor's state: the bytes of its whole rollout state (environments
+/// mid-episode, noise and wind processes, samplers; the actor's own encoding, opaque to the
+/// learner) as it stood right after it collected the fragment it precedes. Sent just before
+/// that fragment, with the fragment's `policy_version` and `seq`; the learner keeps it with its
+/// checkpoint so a resumed run continues each actor exactly.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("quadgain::StateHeader")]
+#[repr(C)]
+pub struct StateHeader {
+    /// Common header (magic [`MAGIC_STATE`]); `policy_version` and `seq` are the following
+    /// fragment's.
+    pub msg: MsgHeader,
+    /// Environments of the actor.
+    pub n_envs: u32,
+    /// The actor's state encoding version.
+    pub format: u32,
+    /// Length of the payload, bytes (at most [`MAX_STATE_BYTES`]).
+    pub len: u64,
+    /// CRC32 (IEEE) of the payload.
+    pub crc32: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+}
+
+/// Check a received actor state: magic, version, run, session, sender, length and checksum.
+pub fn validate_state(
+    header: &StateHeader,
+    bytes: &[u8],
+    run_key: u64,
+    session: u64,
+) -> Result<(), RejectReason> {
+    check_common(&header.msg, MAGIC_STATE, run_key, session)?;
+    if header.msg.sender == LEARNER_SENDER || header.msg.sender >= MAX_ACTOR_ID {
+        return Err(RejectReason::BadField);
+    }
+    let n_envs = header.n_envs as usize;
+    if header.len != bytes.len() as u64
+        || bytes.is_empty()
+        || bytes.len() > MAX_STATE_BYTES
+        || n_envs == 0
+        || n_envs > MAX_ENVS_PER_ACTOR
+    {
+        return Err(RejectReason::BadShape);
+    }
+    if crc32fast::hash(bytes) != header.crc32 {
+        return Err(RejectReason::BadChecksum);
+    }
+    Ok(())
 }
 
 /// User header of a weight broadcast; the payload is the flat `[f32]` parameter vector.
@@ -578,6 +632,41 @@ mod tests {
         recs[2].done = 1;
         recs[2].outcome = Outcome::Success.code();
         (h, recs)
+    }
+
+    #[test]
+    fn actor_states_are_checked_for_run_sender_shape_and_checksum() {
+        let bytes = vec![7u8; 100];
+        let good = StateHeader {
+            msg: MsgHeader::new(MAGIC_STATE, KEY, TOKEN, 2, 5, 9),
+            n_envs: 3,
+            format: 1,
+            len: 100,
+            crc32: crc32fast::hash(&bytes),
+            reserved: 0,
+        };
+        assert_eq!(validate_state(&good, &bytes, KEY, TOKEN), Ok(()));
+        let bad = |f: &dyn Fn(&mut StateHeader), b: &[u8]| {
+            let mut h = good;
+            f(&mut h);
+            validate_state(&h, b, KEY, TOKEN)
+        };
+        use RejectReason as R;
+        assert_eq!(
+            bad(&|h| h.msg.magic = MAGIC_FRAGMENT, &bytes),
+            Err(R::BadMagic)
+        );
+        assert_eq!(bad(&|h| h.msg.session = 1, &bytes), Err(R::BadSession));
+        assert_eq!(
+            bad(&|h| h.msg.sender = LEARNER_SENDER, &bytes),
+            Err(R::BadField)
+        );
+        assert_eq!(bad(&|h| h.len = 99, &bytes), Err(R::BadShape));
+        assert_eq!(bad(&|h| h.n_envs = 0, &bytes), Err(R::BadShape));
+        assert_eq!(bad(&|_| {}, &bytes[..99]), Err(R::BadShape));
+        let mut flipped = bytes.clone();
+        flipped[50] ^= 1;
+        assert_eq!(bad(&|_| {}, &flipped), Err(R::BadChecksum));
     }
 
     fn expect() -> FragmentExpectation {

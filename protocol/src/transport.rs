@@ -8,6 +8,7 @@
 //! |---|---|---|---|
 //! | `fragments` | pub/sub `[StepRecord]` + [`FragmentHeader`] | actors → learner | trajectory fragments |
 //! | `members` | pub/sub [`MemberMsg`] | actors → learner | join / leave |
+//! | `states` | pub/sub `[u8]` + [`StateHeader`] | actors → learner | an actor's whole state before each fragment (kept with the checkpoint) |
 //! | `weights` | pub/sub `[f32]` + [`WeightsHeader`], history 1 | learner → actors | newest policy |
 //! | `control` | pub/sub [`ControlMsg`], history 1 | learner → actors | run settings, shutdown |
 //! | `wake_learner` | event | actors → learner | "a fragment or member message is waiting" |
@@ -37,7 +38,9 @@ use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 
 use crate::lock::{ExclusiveLock, LockError};
-use crate::message::{ControlMsg, FragmentHeader, MemberMsg, StepRecord, WeightsHeader, run_key};
+use crate::message::{
+    ControlMsg, FragmentHeader, MemberMsg, StateHeader, StepRecord, WeightsHeader, run_key,
+};
 use crate::private_fs::{self, PrivateError};
 use crate::runtime_dir::{self, RuntimeDirError};
 
@@ -57,6 +60,10 @@ pub type Ipc = ipc::Service;
 pub type FragmentPublisher = Publisher<Ipc, [StepRecord], FragmentHeader>;
 /// Subscriber of trajectory fragments.
 pub type FragmentSubscriber = Subscriber<Ipc, [StepRecord], FragmentHeader>;
+/// Publisher of actor states.
+pub type StatePublisher = Publisher<Ipc, [u8], StateHeader>;
+/// Subscriber of actor states.
+pub type StateSubscriber = Subscriber<Ipc, [u8], StateHeader>;
 /// Publisher of weights.
 pub type WeightsPublisher = Publisher<Ipc, [f32], WeightsHeader>;
 /// Subscriber of weights.
@@ -705,9 +712,112 @@ fn sweep_domains_where(
     report
 }
 
-/// Whether `name` is an actor's stored sampler position in a run root (`actor-<id>.sampler`).
+/// Whether `name` is an actor's file in a run root: its stored sampler position
+/// (`actor-<id>.sampler`) or the state a resumed learner left for it (`actor-<id>.resume`).
 fn is_sampler_file(name: &str) -> bool {
-    name.starts_with("actor-") && name.ends_with(".sampler")
+    name.starts_with("actor-") && (name.ends_with(".sampler") || name.ends_with(RESUME_SUFFIX))
+}
+
+/// Suffix of the file a resumed learner leaves for actor `<id>` in the run root
+/// (`actor-<id>.resume`): the actor's state from the checkpoint.
+pub const RESUME_SUFFIX: &str = ".resume";
+
+/// Why a resume file was not used.
+#[derive(Debug, thiserror::Error)]
+pub enum ResumeFileError {
+    /// It could not be read safely (a link, another owner, too open) or written.
+    #[error(transparent)]
+    Private(#[from] PrivateError),
+    /// Its bytes are not a resume file of this build.
+    #[error("{}: not a resume file of this build: {reason}", .path.display())]
+    Malformed {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
+}
+
+/// A resume file's content: the learner session that wrote it, then the actor's snapshot.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct StoredResume {
+    session: u64,
+    snapshot: crate::checkpoint::ActorSnapshot,
+}
+
+impl RunDomain {
+    /// Path of the resume file of actor `id` in the run root.
+    pub fn resume_file(&self, id: u32) -> PathBuf {
+        self.root_dir().join(format!("actor-{id}{RESUME_SUFFIX}"))
+    }
+
+    /// Leave each actor's state from the checkpoint in the run root for the actors of this
+    /// learner incarnation (`session`): owner-only, atomic, after any earlier resume file.
+    pub fn write_resume_files(
+        &self,
+        session: u64,
+        actors: &[crate::checkpoint::ActorSnapshot],
+    ) -> Result<(), ResumeFileError> {
+        for a in actors {
+            let path = self.resume_file(a.actor_id);
+            let stored = StoredResume {
+                session,
+                snapshot: a.clone(),
+            };
+            let mut bytes = bincode::serde::encode_to_vec(&stored, bincode::config::standard())
+                .map_err(|e| ResumeFileError::Malformed {
+                    path: path.clone(),
+                    reason: e.to_string(),
+                })?;
+            let crc = crc32fast::hash(&bytes);
+            bytes.extend_from_slice(&crc.to_le_bytes());
+            private_fs::write_private(&path, &bytes, false)?;
+        }
+        Ok(())
+    }
+
+    /// The state the learner of session `session` left for actor `id`, if there is one for
+    /// this session (a file of an earlier incarnation is ignored: `Ok(None)`).
+    pub fn read_resume_file(
+        &self,
+        id: u32,
+        session: u64,
+    ) -> Result<Option<crate::checkpoint::ActorSnapshot>, ResumeFileError> {
+        let path = self.resume_file(id);
+        let bytes = match private_fs::read_private(&path) {
+            Ok(b) => b,
+            Err(PrivateError::Io { source, .. })
+                if source.kind() == std::io::ErrorKind::NotFound =>
+            {
+                return Ok(None);
+            }
+            Err(e) => return Err(e.into()),
+        };
+        let malformed = |reason: String| ResumeFileError::Malformed {
+            path: path.clone(),
+            reason,
+        };
+        let Some((body, crc)) = bytes.split_last_chunk::<4>() else {
+            return Err(malformed("shorter than its checksum".into()));
+        };
+        if crc32fast::hash(body) != u32::from_le_bytes(*crc) {
+            return Err(malformed("checksum mismatch".into()));
+        }
+        let config =
+            bincode::config::standard().with_limit::<{ 2 * crate::message::MAX_STATE_BYTES }>();
+        let (stored, used): (StoredResume, usize) = bincode::serde::decode_from_slice(body, config)
+            .map_err(|e| malformed(e.to_string()))?;
+        if used != body.len() {
+            return Err(malformed(format!("{} trailing bytes", body.len() - used)));
+        }
+        if stored.snapshot.actor_id != id {
+            return Err(malformed(format!(
+                "holds actor {}'s state",
+                stored.snapshot.actor_id
+            )));
+        }
+        Ok((stored.session == session).then_some(stored.snapshot))
+    }
 }
 
 /// The `/dev/shm` prefix of a domain's 48 name bits: `qg`, 12 hex digits, `_`.
@@ -857,6 +967,8 @@ pub struct LearnerPorts {
     pub fragments: FragmentSubscriber,
     /// Receives join/leave.
     pub members: MemberSubscriber,
+    /// Receives the actors' states.
+    pub states: StateSubscriber,
     /// Broadcasts weights (history 1).
     pub weights: WeightsPublisher,
     /// Broadcasts run settings and shutdown (history 1).
@@ -897,6 +1009,19 @@ impl LearnerPorts {
             .enable_safe_overflow(false)
             .open_or_create()
             .map_err(ipc_err("members service"))?;
+        let states = node
+            .service_builder(&service_name("states")?)
+            .publish_subscribe::<[u8]>()
+            .user_header::<StateHeader>()
+            .max_publishers(MAX_ACTORS + EXTRA_PORTS)
+            .max_subscribers(2)
+            .max_nodes(max_nodes)
+            .subscriber_max_buffer_size(FRAGMENT_BUFFER)
+            .subscriber_max_borrowed_samples(2)
+            .history_size(0)
+            .enable_safe_overflow(false)
+            .open_or_create()
+            .map_err(ipc_err("states service"))?;
         let weights = node
             .service_builder(&service_name("weights")?)
             .publish_subscribe::<[f32]>()
@@ -946,6 +1071,11 @@ impl LearnerPorts {
                 .subscriber_builder()
                 .create()
                 .map_err(ipc_err("member subscriber"))?,
+            states: states
+                .subscriber_builder()
+                .buffer_size(FRAGMENT_BUFFER)
+                .create()
+                .map_err(ipc_err("state subscriber"))?,
             weights: weights
                 .publisher_builder()
                 .initial_max_slice_len(n_params)
@@ -988,13 +1118,20 @@ pub type FragmentService = iceoryx2::service::port_factory::publish_subscribe::P
     FragmentHeader,
 >;
 
+/// The state service as an actor opened it.
+pub type StateService =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, [u8], StateHeader>;
+
 /// The ports of an actor (or of a test publisher posing as one). The fragment publisher is made
-/// by [`ActorPorts::fragment_publisher`] once the run's fragment size is known.
+/// by [`ActorPorts::fragment_publisher`] once the run's fragment size is known, the state
+/// publisher by [`ActorPorts::state_publisher`] once the state's size is.
 pub struct ActorPorts {
     /// The actor's node.
     pub node: Node<Ipc>,
     /// The fragment service, to make the fragment publisher from.
     pub fragment_service: FragmentService,
+    /// The state service, to make the state publisher from.
+    pub state_service: StateService,
     /// Sends join/leave.
     pub members: MemberPublisher,
     /// Receives the newest weights.
@@ -1024,6 +1161,12 @@ impl ActorPorts {
             .publish_subscribe::<MemberMsg>()
             .open()
             .map_err(open_err(domain, "members"))?;
+        let states = node
+            .service_builder(&service_name("states")?)
+            .publish_subscribe::<[u8]>()
+            .user_header::<StateHeader>()
+            .open()
+            .map_err(open_err(domain, "states"))?;
         let wake_learner = node
             .service_builder(&service_name("wake_learner")?)
             .event()
@@ -1034,6 +1177,7 @@ impl ActorPorts {
             weights: b.weights,
             control: b.control,
             fragment_service: fragments,
+            state_service: states,
             members: members
                 .publisher_builder()
                 .backpressure_strategy(BackpressureStrategy::DiscardData)
@@ -1061,6 +1205,19 @@ impl ActorPorts {
             .backpressure_strategy(BackpressureStrategy::DiscardData)
             .create()
             .map_err(ipc_err("fragment publisher"))
+    }
+
+    /// A state publisher whose first samples hold `bytes` bytes; a larger state gets a larger
+    /// segment (the encoded size varies a little with the tasks in flight).
+    pub fn state_publisher(&self, bytes: usize) -> Result<StatePublisher, TransportError> {
+        self.state_service
+            .publisher_builder()
+            .initial_max_slice_len(bytes.max(1))
+            .allocation_strategy(AllocationStrategy::PowerOfTwo)
+            .max_loaned_samples(1)
+            .backpressure_strategy(BackpressureStrategy::DiscardData)
+            .create()
+            .map_err(ipc_err("state publisher"))
     }
 }
 
@@ -1357,6 +1514,44 @@ mod tests {
         );
         assert!(domain.remove_if_unused(true));
         assert!(!domain.root_dir().exists());
+    }
+
+    #[test]
+    fn resume_files_round_trip_for_their_session_only() {
+        use crate::checkpoint::ActorSnapshot;
+        let domain = RunDomain::new(&format!("resume-{}", std::process::id())).unwrap();
+        domain.owner_only_root().unwrap();
+        let snap = ActorSnapshot {
+            actor_id: 2,
+            policy_version: 7,
+            n_envs: 1,
+            format: 1,
+            bytes: vec![5; 33],
+        };
+        domain.write_resume_files(41, &[snap.clone()]).unwrap();
+        assert_eq!(domain.read_resume_file(2, 41).unwrap(), Some(snap));
+        assert_eq!(
+            domain.read_resume_file(2, 42).unwrap(),
+            None,
+            "another session's"
+        );
+        assert_eq!(domain.read_resume_file(3, 41).unwrap(), None, "no file");
+        let path = domain.resume_file(2);
+        let mut bytes = std::fs::read(&path).unwrap();
+        bytes[3] ^= 1;
+        std::fs::write(&path, &bytes).unwrap();
+        let e = domain.read_resume_file(2, 41).unwrap_err();
+        assert!(e.to_string().contains("checksum"), "{e}");
+        std::fs::remove_file(&path).unwrap();
+        std::os::unix::fs::symlink("/etc/hostname", &path).unwrap();
+        let e = domain.read_resume_file(2, 41).unwrap_err();
+        assert!(e.to_string().contains("symbolic link"), "{e}");
+        domain.remove_sampler_files();
+        assert!(
+            std::fs::symlink_metadata(&path).is_err(),
+            "run-end cleanup takes it"
+        );
+        assert!(domain.purge().unwrap());
     }
 
     #[test]

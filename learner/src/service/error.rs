@@ -46,6 +46,14 @@ pub enum LearnerError {
     /// The run's learner lock could not be taken.
     #[error(transparent)]
     Lock(LockError),
+    /// The checkpoint's learner resume state does not decode.
+    #[error("--resume: {path}: the learner's resume state does not decode: {reason}")]
+    BadResumeState {
+        /// The checkpoint.
+        path: String,
+        /// The decoder's complaint.
+        reason: String,
+    },
     /// Nothing to resume from.
     #[error("--resume: no checkpoint at {0}")]
     NothingToResume(String),

@@ -275,6 +275,8 @@ impl Learner {
     /// is dropped and counted.
     fn forget(&mut self, id: u32, mut m: Member, why: Departure) {
         self.roster_changed = Instant::now();
+        // A later process under this id numbers its fragments from 0 again.
+        self.actor_states.forget(id);
         self.roster_published = false;
         let keep = self.opts.config.run.mode == Mode::Sync && why == Departure::Died;
         if keep {

@@ -10,6 +10,7 @@ mod finish;
 mod members;
 mod metrics;
 mod roster;
+mod states;
 mod summary;
 mod training;
 
@@ -33,6 +34,7 @@ pub use self::error::LearnerError;
 use self::error::io_err;
 use self::metrics::truncate_metrics;
 use self::roster::{Fragment, Member};
+use self::states::decode_stats;
 pub use self::summary::LearnerSummary;
 use crate::breakdown::Breakdown;
 use crate::ckpt_writer::CheckpointWriter;
@@ -112,6 +114,11 @@ struct Learner {
     tb: crate::tensorboard::TbWriter,
     /// With `--resume`: updates the previous incarnation had done past its last checkpoint.
     updates_lost_at_resume: u64,
+    /// The actors' newest states (each sent before its fragment).
+    actor_states: states::ActorStates,
+    /// `(actor id, seq)` of the fragments the last update trained on: their states go into
+    /// its checkpoint.
+    last_round: Vec<(u32, u64)>,
 }
 
 /// Run the learner until the run's total steps are consumed (Ok), `stop` is raised
@@ -125,8 +132,10 @@ pub fn run_learner(
     let lock = lock_run(&opts, &domain)?;
     let (start, transport) = match prepare_run_dir(&opts)
         .and_then(|()| start_or_resume(&opts))
-        .and_then(|start| Ok((start, open_transport(&opts, domain.clone())?)))
-    {
+        .and_then(|start| {
+            let transport = open_transport(&opts, domain.clone(), &start.actors)?;
+            Ok((start, transport))
+        }) {
         Ok(started) => started,
         Err(e) => {
             release_unused_lock(&domain, lock);
@@ -177,6 +186,10 @@ fn prepare_run_dir(opts: &LearnerOptions) -> Result<(), LearnerError> {
 struct Start {
     ppo: Ppo,
     env_steps: u64,
+    /// The episode statistics as they stood at the checkpoint (new ones for a new run).
+    stats: EpisodeStats,
+    /// The actors' states at the checkpoint, for them to continue from.
+    actors: Vec<quadgain_protocol::checkpoint::ActorSnapshot>,
     /// Updates the previous incarnation had done past its last checkpoint (redone).
     updates_lost: u64,
 }
@@ -186,6 +199,8 @@ struct Start {
 fn start_or_resume(opts: &LearnerOptions) -> Result<Start, LearnerError> {
     let dir = RunDir::new(&opts.run_dir);
     let mut updates_lost = 0;
+    let mut stats = EpisodeStats::new();
+    let mut actors = Vec::new();
     let (ppo, env_steps) = if opts.resume {
         let latest = dir.latest_checkpoint();
         if !latest.exists() {
@@ -194,6 +209,10 @@ fn start_or_resume(opts: &LearnerOptions) -> Result<Start, LearnerError> {
         let ckpt = Checkpoint::load(&latest)?;
         let ppo = Ppo::from_checkpoint(&ckpt)?;
         let u = ckpt.header.update_index;
+        if !ckpt.resume.learner.is_empty() {
+            stats = decode_stats(&ckpt.resume.learner, &latest)?;
+        }
+        actors = ckpt.resume.actors;
         // metrics.jsonl says how far the previous incarnation got; the updates past the
         // checkpoint are redone, so their lines go (and a line torn by a crash).
         let last = truncate_metrics(&dir.metrics(), u)?;
@@ -214,9 +233,17 @@ fn start_or_resume(opts: &LearnerOptions) -> Result<Start, LearnerError> {
     };
     let mut ppo = ppo;
     ppo.set_threads(opts.config.update_threads());
+    if opts.resume && actors.is_empty() {
+        tracing::warn!(
+            "the checkpoint holds no actor states (written by an older build, or no actor's \
+             state arrived): the actors start new episodes, so this resume is not bit-exact"
+        );
+    }
     Ok(Start {
         ppo,
         env_steps,
+        stats,
+        actors,
         updates_lost,
     })
 }
@@ -230,7 +257,11 @@ struct Transport {
 
 /// Step 3: the run's domain cleaned of a crashed run's leftovers, a new session token, and the
 /// services.
-fn open_transport(opts: &LearnerOptions, domain: RunDomain) -> Result<Transport, LearnerError> {
+fn open_transport(
+    opts: &LearnerOptions,
+    domain: RunDomain,
+    actors: &[quadgain_protocol::checkpoint::ActorSnapshot],
+) -> Result<Transport, LearnerError> {
     // A crashed earlier run with this id may have left resources: clean dead nodes first.
     let _ = domain.alive_nodes();
     if !opts.resume {
@@ -245,6 +276,10 @@ fn open_transport(opts: &LearnerOptions, domain: RunDomain) -> Result<Transport,
         path = %domain.session_token_path().display(),
         "session token written (owner-only)"
     );
+    // The checkpoint's actor states, for this incarnation's actors to continue from exactly.
+    domain
+        .write_resume_files(session, actors)
+        .map_err(|e| LearnerError::Port(format!("resume files: {e}")))?;
     let ports = LearnerPorts::create(&domain, N_PARAMS)?;
     Ok(Transport {
         domain,
@@ -286,7 +321,7 @@ impl Learner {
             ports,
             ppo: start.ppo,
             env_steps: start.env_steps,
-            stats: EpisodeStats::new(),
+            stats: start.stats,
             roster: BTreeMap::new(),
             orphans: BTreeMap::new(),
             rejected: RejectCounters::default(),
@@ -314,6 +349,8 @@ impl Learner {
             ckpt_writer: Some(CheckpointWriter::start().map_err(io_err(&run_dir))?),
             tb: crate::tensorboard::TbWriter::create(&run_dir),
             updates_lost_at_resume: start.updates_lost,
+            actor_states: states::ActorStates::default(),
+            last_round: Vec::new(),
         })
     }
 

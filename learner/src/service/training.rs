@@ -89,15 +89,23 @@ impl Learner {
             let wait_s = clocks.wait_start.elapsed().as_secs_f64();
             self.times.wait_s += wait_s;
             let round = self.take_round();
+            self.last_round.clear();
+            self.last_round.extend(
+                round
+                    .iter()
+                    .map(|f| (f.header.msg.sender, f.header.msg.seq)),
+            );
             let times = self.account_round(&round);
             let trained = self.train_on(round);
             self.env_steps += trained.samples as u64;
             clocks.wait_start = self.broadcast()?;
             let t_io = Instant::now();
-            if !self.opts.config.run.bench_collect_only {
-                latest_ckpt = self.write_checkpoints();
-            }
+            // Metrics first: the checkpoint then holds the episode statistics as this update
+            // left them (its monitoring window taken), so a resume continues them exactly.
             let update = self.write_metrics(&trained, &times, wait_s, t_io)?;
+            if !self.opts.config.run.bench_collect_only {
+                latest_ckpt = self.write_checkpoints()?;
+            }
             self.show_progress(bar, update, &trained);
         }
         Ok(LoopEnd {
@@ -110,6 +118,8 @@ impl Learner {
     fn collect(&mut self) -> Result<(), LearnerError> {
         wait_events(&self.ports.wake, Duration::from_millis(250))?;
         self.drain_members()?;
+        // States before fragments: each is sent before its fragment, so it is here by now.
+        self.drain_states()?;
         self.drain_fragments()
     }
 
@@ -120,6 +130,7 @@ impl Learner {
             clocks.last_liveness = Instant::now();
             // A fragment an actor sent just before it died is taken in first, so that it
             // counts as delivered (see `forget`) however the death and the listing interleave.
+            self.drain_states()?;
             self.drain_fragments()?;
             self.check_liveness()?;
             self.check_stalls();
@@ -256,10 +267,17 @@ impl Learner {
     }
 
     /// Hand this update's checkpoint to the writer thread (latest, and numbered every
-    /// `run.checkpoint_every`). An earlier write that failed is logged and counted, and
-    /// training goes on: the file that failed still holds its previous, complete checkpoint.
-    fn write_checkpoints(&mut self) -> PathBuf {
-        let checkpoint = self.ppo.checkpoint(self.env_steps);
+    /// `run.checkpoint_every`), with the run's resume state: the episode statistics and the
+    /// state each actor sent with its fragment of this update. An earlier write that failed is
+    /// logged and counted, and training goes on: the file that failed still holds its
+    /// previous, complete checkpoint.
+    fn write_checkpoints(&mut self) -> Result<PathBuf, LearnerError> {
+        let mut checkpoint = self.ppo.checkpoint(self.env_steps);
+        self.drain_states()?;
+        checkpoint.resume = quadgain_protocol::checkpoint::ResumeState {
+            learner: super::states::encode_stats(&self.stats),
+            actors: self.actor_states.of_round(&self.last_round),
+        };
         let latest = RunDir::new(&self.opts.run_dir).latest_checkpoint();
         let mut files = vec![latest.clone()];
         let u = self.ppo.policy_version();
@@ -277,7 +295,7 @@ impl Learner {
         for e in failures {
             self.checkpoint_failed(&e);
         }
-        latest
+        Ok(latest)
     }
 
     pub(super) fn checkpoint_failed(&mut self, e: &CheckpointError) {

@@ -1528,7 +1528,7 @@ mod tests {
             format: 1,
             bytes: vec![5; 33],
         };
-        domain.write_resume_files(41, &[snap.clone()]).unwrap();
+        domain.write_resume_files(41, std::slice::from_ref(&snap)).unwrap();
         assert_eq!(domain.read_resume_file(2, 41).unwrap(), Some(snap));
         assert_eq!(
             domain.read_resume_file(2, 42).unwrap(),

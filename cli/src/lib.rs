@@ -1,9 +1,15 @@
-//! The binaries' shared edge: one logging set-up for every quadgain process.
+//! The binaries' shared edge: one logging set-up for every quadgain process, and one mapping
+//! of failures to exit codes ([`exit`]: 0 ok, 1 runtime failure, 2 bad flag or config value,
+//! 130 interrupted).
 //!
 //! Logs go to stderr, filtered by `RUST_LOG` (default `info`), coloured only on a terminal (a
 //! launcher's `logs/*.log` files get plain text). A binary that shows a live progress line
 //! hands it to [`init_logging`]: every log line is then written with the line cleared and
 //! redrawn after it, so lines print above the bar and never through it.
+
+pub mod exit;
+
+pub use exit::{Failure, UsageContext, finish};
 
 use std::io::{IsTerminal, Write};
 

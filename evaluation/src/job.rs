@@ -12,6 +12,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use crate::eval::{ControllerChoice, EvalReport, evaluate, safety, safety_task_count};
+use crate::output::{self, OutputError};
 use crate::plots;
 use crate::plots::PlotError;
 use crate::schedule::GainSchedule;
@@ -91,6 +92,49 @@ pub struct EvalConfig {
     pub json: Option<JsonTarget>,
     /// The directory the plots are written to, if any.
     pub plots_dir: Option<PathBuf>,
+}
+
+impl EvalConfig {
+    /// Every setting of the job in its range (a search's settings and objective, the suite's
+    /// counts): checked before the job starts, as the job itself checks them again.
+    pub fn validate(&self) -> Result<(), JobError> {
+        match &self.job {
+            Job::Tune {
+                settings,
+                objective,
+                ..
+            }
+            | Job::TuneSchedule {
+                settings,
+                objective,
+                ..
+            } => {
+                settings.validate()?;
+                if let Objective::Mix(m) = objective {
+                    m.validate()?;
+                }
+            }
+            Job::Suite(suite) => suite.spec.validate()?,
+            Job::Evaluate(_) => {}
+        }
+        Ok(())
+    }
+
+    /// Every output of the job can be written (`--json FILE`, `--plots DIR`, the `--out` of a
+    /// search): checked before the job starts, so a bad path fails at once instead of after
+    /// the evaluation or search. Missing directories are created.
+    pub fn check_outputs(&self) -> Result<(), OutputError> {
+        if let Some(JsonTarget::File(path)) = &self.json {
+            output::check_file("--json", path)?;
+        }
+        if let Some(dir) = &self.plots_dir {
+            output::check_dir("--plots", dir)?;
+        }
+        if let Job::Tune { out, .. } | Job::TuneSchedule { out, .. } = &self.job {
+            output::check_file("--out", out)?;
+        }
+        Ok(())
+    }
 }
 
 /// Why the evaluation job failed.

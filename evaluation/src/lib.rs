@@ -9,7 +9,8 @@
 //! error-magnitude gain schedule),
 //! [`select`] (choosing a run's checkpoint), [`report`] (a run's table and figures), [`plots`],
 //! [`follow`] (the live evaluator of a training run), [`curve`] (its figure) and [`job`] (the
-//! job of `quadgain-eval`: evaluate, tune or fly the suite, with its output). A new metric
+//! job of `quadgain-eval`: evaluate, tune or fly the suite, with its output; [`output`] checks
+//! that its outputs can be written before it starts). A new metric
 //! goes into [`eval`] (`TrajectoryScore`) and, if it belongs in the table, [`report`].
 
 pub mod controller;
@@ -17,6 +18,7 @@ pub mod curve;
 pub mod eval;
 pub mod follow;
 pub mod job;
+pub mod output;
 pub mod plots;
 pub mod policy;
 pub mod report;

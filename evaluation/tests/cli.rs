@@ -163,7 +163,7 @@ fn bad_gains_are_rejected_with_name_value_and_range() {
     for (gains, needles) in cases {
         let out = run(&["--gains", gains]);
         let err = stderr(&out);
-        assert_eq!(out.status.code(), Some(1), "--gains {gains}: {err}");
+        assert_eq!(out.status.code(), Some(2), "--gains {gains}: {err}");
         assert!(!err.contains("panicked"), "--gains {gains} panicked: {err}");
         for n in *needles {
             assert!(
@@ -195,15 +195,117 @@ fn controller_choice_is_required_and_exclusive() {
     }
 }
 
+/// An output that cannot be written fails at once, exit 2, naming the flag and the path, with
+/// nothing evaluated or searched: no table on stdout, no progress line, no file written.
 #[test]
-fn unwritable_json_path_fails_cleanly() {
-    let out = run(&["--baseline", "--json", "/nonexistent-dir/x.json"]);
-    assert_eq!(out.status.code(), Some(1));
+fn unwritable_outputs_fail_before_any_work() {
+    let dir = tmp("unwritable");
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("a-file");
+    std::fs::write(&file, "not a directory").unwrap();
+    let under = |name: &str| file.join(name).to_str().unwrap().to_owned();
+    let plots = dir.join("plots");
+    let cases: Vec<(Vec<String>, &str, String)> = vec![
+        (
+            vec![
+                "--baseline".into(),
+                "--json".into(),
+                "/proc/nonexistent/x.json".into(),
+            ],
+            "--json",
+            "/proc/nonexistent/x.json".into(),
+        ),
+        (
+            vec!["--baseline".into(), "--json".into(), under("x.json")],
+            "--json",
+            under("x.json"),
+        ),
+        (
+            vec![
+                "--baseline".into(),
+                "--json".into(),
+                dir.to_str().unwrap().into(),
+            ],
+            "--json",
+            dir.to_str().unwrap().into(),
+        ),
+        (
+            vec![
+                "--baseline".into(),
+                "--json".into(),
+                dir.join("ok.json").to_str().unwrap().into(),
+                "--plots".into(),
+                under("plots"),
+            ],
+            "--plots",
+            under("plots"),
+        ),
+        (
+            vec!["--tune-static".into(), "--out".into(), under("static.json")],
+            "--out",
+            under("static.json"),
+        ),
+        (
+            vec![
+                "--suite".into(),
+                "--plant".into(),
+                "real".into(),
+                "--plots".into(),
+                plots.to_str().unwrap().into(),
+                "--json".into(),
+                "/proc/nonexistent/suite.json".into(),
+            ],
+            "--json",
+            "/proc/nonexistent/suite.json".into(),
+        ),
+    ];
+    for (args, flag, path) in &cases {
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let t = std::time::Instant::now();
+        let out = run(&args);
+        let secs = t.elapsed().as_secs_f64();
+        let err = stderr(&out);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(
+            err.starts_with(&format!(
+                "quadgain-eval: error: {flag} {path}: cannot be written"
+            )),
+            "{args:?}: names the flag and the path: {err}"
+        );
+        assert_eq!(err.lines().count(), 1, "{args:?}: no progress line: {err}");
+        assert!(
+            out.stdout.is_empty(),
+            "{args:?}: no table: {:?}",
+            out.stdout
+        );
+        assert!(secs < 2.0, "{args:?}: took {secs:.2} s");
+    }
+    // Nothing was written: the good --json of the --plots case, the --suite's --plots.
+    assert!(!dir.join("ok.json").exists());
+    assert!(!file.join("static.json").exists());
     assert!(
-        stderr(&out).contains("/nonexistent-dir/x.json"),
-        "{}",
-        stderr(&out)
+        std::fs::read_dir(&plots).map_or(true, |mut d| d.next().is_none()),
+        "no plot drawn"
     );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// A `--json FILE` whose directory does not exist yet gets it made (checked and created
+/// before the evaluation, which then writes the file).
+#[test]
+fn a_json_file_in_a_new_directory_is_written() {
+    let dir = tmp("json-new-dir");
+    let file = dir.join("a/b/eval.json");
+    let out = run(&["--baseline", "--json", file.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&file).unwrap()).unwrap();
+    assert_eq!(doc["controller"], "baseline");
+    let names: Vec<_> = std::fs::read_dir(file.parent().unwrap())
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert_eq!(names, ["eval.json"], "no probe file left behind");
+    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
@@ -334,7 +436,7 @@ fn bad_checkpoints_are_named_errors() {
     ] {
         let out = run(&["--checkpoint", path.to_str().unwrap()]);
         let err = stderr(&out);
-        assert_eq!(out.status.code(), Some(1), "{what}: {err}");
+        assert_eq!(out.status.code(), Some(2), "{what}: {err}");
         assert!(
             err.contains(path.to_str().unwrap()),
             "{what}: names the file: {err}"
@@ -458,7 +560,7 @@ fn bad_static_files_are_named_errors() {
         }
         let out = run(&["--static", path.to_str().unwrap()]);
         let err = stderr(&out);
-        assert_eq!(out.status.code(), Some(1), "{name}: {err}");
+        assert_eq!(out.status.code(), Some(2), "{name}: {err}");
         assert!(!err.contains("panicked"), "{name}: {err}");
         assert!(
             err.contains(path.to_str().unwrap()),
@@ -474,7 +576,7 @@ fn bad_static_files_are_named_errors() {
 #[test]
 fn tuning_options_need_tune_static_and_their_ranges() {
     let out = run(&["--baseline", "--random", "5"]);
-    assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
     assert!(
         stderr(&out).contains("--random is an option of --tune-static"),
         "{}",
@@ -643,12 +745,12 @@ fn suite_and_schedule_options_are_checked() {
     for (args, code, needle) in [
         (
             &["--baseline", "--noise-seeds", "3"][..],
-            1,
+            2,
             "--noise-seeds is an option of --suite",
         ),
         (
             &["--baseline", "--from", "x.json"][..],
-            1,
+            2,
             "--from is an option of --tune-schedule",
         ),
         (&["--suite", "--baseline"][..], 2, "cannot be used together"),
@@ -665,17 +767,17 @@ fn suite_and_schedule_options_are_checked() {
         (&["--suite", "--noise-seeds", "0"][..], 2, "--noise-seeds"),
         (
             &["--schedule", "/nonexistent/s.json"][..],
-            1,
+            2,
             "/nonexistent/s.json",
         ),
         (
             &["--tune-static", "--objective", "step", "--episodes", "3"][..],
-            1,
+            2,
             "--episodes and --margin are options of --objective mix",
         ),
         (
             &["--tune-static", "--objective", "mix", "--margin", "11"][..],
-            1,
+            2,
             "divergence_m = 11 is outside the allowed range [1, 10] m",
         ),
     ] {
@@ -685,4 +787,60 @@ fn suite_and_schedule_options_are_checked() {
         assert!(err.contains(needle), "{args:?}: lacks {needle:?}: {err}");
         assert!(!err.contains("panicked"), "{args:?}: {err}");
     }
+}
+
+/// A bad config file or value of `--env-config` (missing, malformed, out of range) and a
+/// bad number are usage errors: exit 2, naming the file or flag and the allowed range.
+#[test]
+fn bad_config_values_and_numbers_exit_2() {
+    let dir = tmp("bad-config");
+    std::fs::create_dir_all(&dir).unwrap();
+    let range = dir.join("range.toml");
+    std::fs::write(&range, "[env]\nplant = \"real\"\nrotor_max = 20.0\n").unwrap();
+    let malformed = dir.join("malformed.toml");
+    std::fs::write(&malformed, "[env\nplant = ").unwrap();
+    let missing = dir.join("missing.toml");
+    let path = |p: &Path| p.to_str().unwrap().to_owned();
+    for (args, needles) in [
+        (
+            vec!["--baseline".into(), "--env-config".into(), path(&range)],
+            vec![path(&range), "env.rotor_max = 20".into()],
+        ),
+        (
+            vec!["--baseline".into(), "--env-config".into(), path(&malformed)],
+            vec![path(&malformed)],
+        ),
+        (
+            vec!["--baseline".into(), "--env-config".into(), path(&missing)],
+            vec!["--env-config".into(), path(&missing)],
+        ),
+        (
+            vec!["--baseline".into(), "--plant".into(), "moon".into()],
+            vec!["--plant".into(), "ideal, real".into()],
+        ),
+        (
+            vec![
+                "--tune-static".into(),
+                "--objective".into(),
+                "mix".into(),
+                "--margin".into(),
+                "0.5".into(),
+            ],
+            vec!["divergence_m = 0.5".into(), "[1, 10]".into()],
+        ),
+        (
+            vec!["--suite".into(), "--heldout".into(), "1001".into()],
+            vec!["--heldout".into(), "1..=1000".into()],
+        ),
+    ] {
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let out = run(&args);
+        let err = stderr(&out);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        for n in &needles {
+            assert!(err.contains(n.as_str()), "{args:?}: lacks {n:?}: {err}");
+        }
+        assert!(out.stdout.is_empty(), "{args:?}: nothing evaluated");
+    }
+    std::fs::remove_dir_all(&dir).ok();
 }

@@ -18,7 +18,7 @@ use crate::follow_cli::FollowArgs;
 
 /// Evaluate a controller of the planar quadrotor against the baseline gains.
 #[derive(Debug, Parser)]
-#[command(name = "quadgain-eval", version)]
+#[command(name = "quadgain-eval", version, after_help = quadgain_cli::exit::EXIT_CODES)]
 #[command(group(ArgGroup::new("controller").required(true).multiple(true)
     .args(["baseline", "gains", "checkpoint", "static_file", "schedule_file", "tune_static",
            "tune_schedule", "suite", "follow"])))]

@@ -2,6 +2,8 @@
 
 use std::path::PathBuf;
 use std::process::ExitCode;
+
+use quadgain_cli::exit;
 use std::time::Duration;
 
 use quadgain_evaluation::follow::{
@@ -92,14 +94,14 @@ pub fn run(cfg: &FollowConfig) -> ExitCode {
                 serde_json::to_string(&s).expect("the summary is plain data")
             );
             if s.end == FollowEnd::Interrupted {
-                ExitCode::from(130)
+                ExitCode::from(exit::INTERRUPTED)
             } else {
                 ExitCode::SUCCESS
             }
         }
         Err(e @ (FollowError::RunId(_) | FollowError::Setting(_))) => {
             eprintln!("quadgain-eval: error: --follow: {e}");
-            ExitCode::from(2)
+            ExitCode::from(exit::USAGE)
         }
         Err(e @ FollowError::Signal(_)) => {
             eprintln!("quadgain-eval: error: {e}");

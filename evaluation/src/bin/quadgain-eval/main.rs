@@ -11,8 +11,12 @@ mod cli;
 mod follow_cli;
 
 use clap::Parser;
+use quadgain_cli::{Failure, UsageContext, finish};
 use quadgain_evaluation::job;
 use std::process::ExitCode;
+
+/// The name errors are printed with.
+const PROG: &str = "quadgain-eval";
 
 fn main() -> ExitCode {
     quadgain_protocol::transport::owner_only_files();
@@ -21,21 +25,18 @@ fn main() -> ExitCode {
         e.exit();
     }
     match cli.follow.config() {
-        Ok(Some(cfg)) => return follow_cli::run(&cfg),
-        Ok(None) => {}
-        Err(e) => {
-            eprintln!("quadgain-eval: error: {e}");
-            return ExitCode::from(2);
-        }
+        Ok(Some(cfg)) => follow_cli::run(&cfg),
+        Ok(None) => finish(PROG, evaluate(cli)),
+        Err(e) => finish(PROG, Err(Failure::usage(anyhow::Error::msg(e)))),
     }
-    let done = cli::eval_config(cli).and_then(|config| {
-        job::run(&config, &mut std::io::stdout(), &mut std::io::stderr()).map_err(Into::into)
-    });
-    match done {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("quadgain-eval: error: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+}
+
+/// The job of `cli`: its flags, files and settings checked and its outputs probed (exit 2,
+/// before any work), then run (exit 1 if it fails).
+fn evaluate(cli: cli::Cli) -> Result<(), Failure> {
+    let config = cli::eval_config(cli).usage()?;
+    config.validate().usage()?;
+    config.check_outputs().usage()?;
+    job::run(&config, &mut std::io::stdout(), &mut std::io::stderr())?;
+    Ok(())
 }

@@ -10,24 +10,22 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 /// An output of a flag that cannot be written.
 #[derive(Debug, thiserror::Error)]
-#[error("{flag} {}: cannot be written: {what}: {cause}", .path.display())]
+#[error("{flag} {}: {reason}", .path.display())]
 pub struct OutputError {
     /// The flag (or argument) naming the output, e.g. `--json`.
     pub flag: &'static str,
     /// The path given.
     pub path: PathBuf,
-    /// What failed, e.g. "creating directory /proc/x".
-    pub what: String,
-    /// The I/O error.
-    pub cause: io::Error,
+    /// Why, e.g. "cannot be written: creating directory /proc/x: No such file or directory".
+    pub reason: String,
 }
 
+/// `flag`'s `path` cannot be written: `what` failed with `cause`.
 fn error(flag: &'static str, path: &Path, what: String, cause: io::Error) -> OutputError {
     OutputError {
         flag,
         path: path.to_path_buf(),
-        what,
-        cause,
+        reason: format!("cannot be written: {what}: {cause}"),
     }
 }
 
@@ -36,12 +34,11 @@ fn error(flag: &'static str, path: &Path, what: String, cause: io::Error) -> Out
 /// (it is not changed).
 pub fn check_file(flag: &'static str, path: &Path) -> Result<(), OutputError> {
     if path.is_dir() {
-        return Err(error(
+        return Err(OutputError {
             flag,
-            path,
-            "it is a directory".into(),
-            io::Error::from(io::ErrorKind::IsADirectory),
-        ));
+            path: path.to_path_buf(),
+            reason: "cannot be written: it is a directory".into(),
+        });
     }
     let parent = match path.parent() {
         Some(p) if !p.as_os_str().is_empty() => p,
@@ -78,12 +75,16 @@ pub fn check_dir(flag: &'static str, dir: &Path) -> Result<(), OutputError> {
 /// created.
 pub fn check_existing_dir(flag: &'static str, dir: &Path) -> Result<(), OutputError> {
     if !dir.is_dir() {
-        let cause = if dir.exists() {
-            io::Error::from(io::ErrorKind::NotADirectory)
+        let reason = if dir.exists() {
+            "is not a directory"
         } else {
-            io::Error::from(io::ErrorKind::NotFound)
+            "no such directory"
         };
-        return Err(error(flag, dir, "no such directory".into(), cause));
+        return Err(OutputError {
+            flag,
+            path: dir.to_path_buf(),
+            reason: reason.into(),
+        });
     }
     probe(flag, dir)
 }

@@ -16,6 +16,7 @@ use serde_json::Value;
 use crate::controller::{Controller, StaticGains};
 use crate::eval::ControllerChoice;
 use crate::eval::{EvalReport, Trace, evaluate, fly, safety};
+use crate::output::{self, OutputError};
 use crate::plots::plot_gains_vs_error;
 use crate::plots::{
     Flown, PathPanel, PlotError, canvas, draw_err, padded_range, plot_gains_compare,
@@ -86,6 +87,21 @@ pub enum ReportError {
         /// The I/O error.
         source: std::io::Error,
     },
+}
+
+impl ReportError {
+    /// Whether the run's configuration is at fault (its `config.toml` unusable), not the
+    /// making of the report: a usage error of `quadgain-report`.
+    pub fn is_config(&self) -> bool {
+        matches!(self, Self::Config(_))
+    }
+}
+
+/// The run directory `run_dir` exists and the report's directory in it (`report/`, created
+/// if missing) can be written: checked before any figure is drawn or search run.
+pub fn check_outputs(run_dir: &Path) -> Result<(), OutputError> {
+    output::check_existing_dir("RUN_DIR", run_dir)?;
+    output::check_dir("RUN_DIR", &RunDir::new(run_dir).report())
 }
 
 /// One line of a panel: label, colour and points.

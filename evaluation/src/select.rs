@@ -20,6 +20,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::eval::safety_task_count;
+use crate::output::{self, OutputError};
 use crate::policy::PolicyController;
 use crate::tune::{MixObjective, Scorer, TUNE_DIVERGENCE_M};
 use quadgain_mdp::params::QuadParams;
@@ -131,6 +132,33 @@ pub enum SelectError {
     /// The selection could not be serialised.
     #[error("serialising the selection")]
     Serialise(#[source] serde_json::Error),
+}
+
+impl SelectError {
+    /// Whether a setting, the run directory or its configuration is at fault (nothing was
+    /// scored): a usage error of `quadgain-select`.
+    pub fn is_usage(&self) -> bool {
+        matches!(
+            self,
+            Self::Setting { .. }
+                | Self::NoCheckpoint { .. }
+                | Self::RunConfig { .. }
+                | Self::Env(_)
+                | Self::Plant(_)
+        )
+    }
+}
+
+/// The run directory `run_dir` exists and takes the selection's files (`selection.md`,
+/// `selection.json`, and `checkpoints/selected.ckpt` when `checkpoints/` exists): checked
+/// before any checkpoint is scored.
+pub fn check_outputs(run_dir: &Path) -> Result<(), OutputError> {
+    output::check_existing_dir("RUN_DIR", run_dir)?;
+    let checkpoints = RunDir::new(run_dir).checkpoints();
+    if checkpoints.exists() {
+        output::check_existing_dir("RUN_DIR", &checkpoints)?;
+    }
+    Ok(())
 }
 
 impl SelectSettings {

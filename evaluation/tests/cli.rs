@@ -844,3 +844,85 @@ fn bad_config_values_and_numbers_exit_2() {
     }
     std::fs::remove_dir_all(&dir).ok();
 }
+
+fn run_bin(exe: &str, args: &[&str]) -> Output {
+    Command::new(exe)
+        .args(args)
+        .output()
+        .expect("a binary built by cargo for this test must be runnable")
+}
+
+/// `quadgain-report` and `quadgain-select`: a bad flag, a missing run directory or one whose
+/// outputs cannot be written exits 2, naming it, before anything is drawn or scored.
+#[test]
+fn report_and_select_refuse_bad_flags_and_unwritable_run_dirs_with_exit_2() {
+    let report = env!("CARGO_BIN_EXE_quadgain-report");
+    let select = env!("CARGO_BIN_EXE_quadgain-select");
+    let dir = tmp("report-select");
+    std::fs::create_dir_all(&dir).unwrap();
+    let missing = dir.join("missing");
+    // A run directory whose report/ is a regular file.
+    let blocked = dir.join("blocked");
+    std::fs::create_dir_all(&blocked).unwrap();
+    std::fs::write(blocked.join("report"), "in the way").unwrap();
+    std::fs::write(blocked.join("metrics.jsonl"), "").unwrap();
+    let (m, b) = (missing.to_str().unwrap(), blocked.to_str().unwrap());
+    for (exe, args, needles) in [
+        (
+            report,
+            vec![m],
+            vec![format!(
+                "quadgain-report: error: RUN_DIR {m}: no such directory"
+            )],
+        ),
+        (
+            report,
+            vec![b],
+            vec![format!(
+                "RUN_DIR {b}/report: cannot be written: creating directory"
+            )],
+        ),
+        (report, vec![b, "--early", "x"], vec!["--early".to_owned()]),
+        (
+            select,
+            vec![m],
+            vec![format!(
+                "quadgain-select: error: RUN_DIR {m}: no such directory"
+            )],
+        ),
+        (
+            select,
+            vec![b, "--episodes", "0"],
+            vec!["episodes = 0".to_owned(), "[1, 10000]".to_owned()],
+        ),
+        (
+            select,
+            vec![b, "--margin", "11"],
+            vec!["margin".to_owned(), "11".to_owned()],
+        ),
+        (
+            select,
+            vec![b],
+            vec![format!("reading the run's {b}/config.toml")],
+        ),
+    ] {
+        let out = run_bin(exe, &args);
+        let err = stderr(&out);
+        assert_eq!(out.status.code(), Some(2), "{exe} {args:?}: {err}");
+        for n in &needles {
+            assert!(
+                err.contains(n.as_str()),
+                "{exe} {args:?}: lacks {n:?}: {err}"
+            );
+        }
+        assert!(out.stdout.is_empty(), "{exe} {args:?}: nothing made");
+    }
+    assert!(!missing.exists(), "a missing run directory is not created");
+    let mut left: Vec<_> = std::fs::read_dir(&blocked)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .collect();
+    left.sort();
+    assert_eq!(left, ["metrics.jsonl", "report"], "nothing written");
+    std::fs::remove_dir_all(&dir).ok();
+}

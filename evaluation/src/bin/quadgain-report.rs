@@ -5,7 +5,8 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
-use quadgain_evaluation::report::{ReportOptions, write_report};
+use quadgain_cli::{Failure, UsageContext, finish};
+use quadgain_evaluation::report::{self, ReportOptions, write_report};
 
 /// Draw a run's figures (outcomes per window, training curves, mean reward, the step task
 /// flown by an early and a late policy, the evaluation trajectories flown and the gains over
@@ -16,7 +17,7 @@ use quadgain_evaluation::report::{ReportOptions, write_report};
 /// A run whose config.toml has a non-ideal plant or task = "mix" also gets the evaluation
 /// suite's table and fig_gains_vs_error.png (docs/evaluation.md, "Suite on the realistic plant").
 #[derive(Debug, Parser)]
-#[command(name = "quadgain-report", version)]
+#[command(name = "quadgain-report", version, after_help = quadgain_cli::exit::EXIT_CODES)]
 struct Args {
     /// The run directory (holds metrics.jsonl, checkpoints/, eval.json and static.json).
     run_dir: PathBuf,
@@ -30,26 +31,31 @@ struct Args {
 
 fn main() -> ExitCode {
     quadgain_protocol::transport::owner_only_files();
-    let args = Args::parse();
+    finish("quadgain-report", make(&Args::parse()))
+}
+
+/// The report of `args.run_dir`: a missing run directory, an unwritable `report/` or an
+/// unusable `config.toml` is a usage error (exit 2), a failure while drawing a runtime one.
+fn make(args: &Args) -> Result<(), Failure> {
+    report::check_outputs(&args.run_dir).usage()?;
     let options = ReportOptions {
         early: args.early,
         late: args.late,
         ..ReportOptions::default()
     };
-    match write_report(&args.run_dir, &options) {
-        Ok(written) => {
-            for f in &written.files {
-                eprintln!("wrote {}", f.display());
-            }
-            // What a short run lacks, and which flag chooses otherwise (also in report.md).
-            for s in &written.skipped {
-                eprintln!("quadgain-report: {s}");
-            }
-            ExitCode::SUCCESS
+    let written = write_report(&args.run_dir, &options).map_err(|e| {
+        if e.is_config() {
+            Failure::usage(e)
+        } else {
+            Failure::from(e)
         }
-        Err(e) => {
-            eprintln!("quadgain-report: error: {e}");
-            ExitCode::FAILURE
-        }
+    })?;
+    for f in &written.files {
+        eprintln!("wrote {}", f.display());
     }
+    // What a short run lacks, and which flag chooses otherwise (also in report.md).
+    for s in &written.skipped {
+        eprintln!("quadgain-report: {s}");
+    }
+    Ok(())
 }

@@ -8,7 +8,8 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use quadgain_evaluation::select::{SelectJob, SelectSettings, run_selection};
+use quadgain_cli::{Failure, UsageContext, finish};
+use quadgain_evaluation::select::{self, SelectJob, SelectSettings, run_selection};
 
 /// Score a run's numbered checkpoints on the mix objective the tuned controllers were
 /// searched with (64 seeded mix episodes, ISE/ISE_baseline) and on the 80-step safety
@@ -16,7 +17,7 @@ use quadgain_evaluation::select::{SelectJob, SelectSettings, run_selection};
 /// best one that diverges on none (docs/sweep.md, "Checkpoint selection"). Writes
 /// RUN_DIR/selection.md, RUN_DIR/selection.json and RUN_DIR/checkpoints/selected.ckpt.
 #[derive(Debug, Parser)]
-#[command(name = "quadgain-select", version)]
+#[command(name = "quadgain-select", version, after_help = quadgain_cli::exit::EXIT_CODES)]
 struct Cli {
     /// The run directory (holds config.toml and checkpoints/update-NNNN.ckpt).
     run_dir: PathBuf,
@@ -61,16 +62,23 @@ fn config(cli: &Cli) -> Result<SelectJob> {
 
 fn main() -> ExitCode {
     quadgain_protocol::transport::owner_only_files();
-    let done = config(&Cli::parse()).and_then(|job| run_selection(&job).map_err(Into::into));
-    match done {
-        Ok(outcome) => {
-            print!("{}", outcome.table);
-            eprintln!("wrote {}", outcome.selected.display());
-            ExitCode::SUCCESS
+    finish("quadgain-select", choose(&Cli::parse()))
+}
+
+/// The selection of `cli`: a bad setting, a missing or unwritable run directory, an unusable
+/// `config.toml` or no checkpoint to choose from is a usage error (exit 2), a failure while
+/// scoring a runtime one.
+fn choose(cli: &Cli) -> Result<(), Failure> {
+    let job = config(cli).usage()?;
+    select::check_outputs(&job.run_dir).usage()?;
+    let outcome = run_selection(&job).map_err(|e| {
+        if e.is_usage() {
+            Failure::usage(e)
+        } else {
+            Failure::from(e)
         }
-        Err(e) => {
-            eprintln!("quadgain-select: error: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    })?;
+    print!("{}", outcome.table);
+    eprintln!("wrote {}", outcome.selected.display());
+    Ok(())
 }

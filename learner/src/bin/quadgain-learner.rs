@@ -8,13 +8,15 @@ use std::sync::atomic::AtomicBool;
 
 use anyhow::Context;
 use clap::Parser;
+use quadgain_cli::{Failure, UsageContext, finish};
 use quadgain_learner::run_config::{Mode, RunConfig};
 use quadgain_learner::service::{LearnerError, LearnerOptions, run_learner};
+use quadgain_protocol::transport::{RunDomain, TransportError};
 
 /// Run the learner of a quadgain training run. Settings come from `--config` (a TOML file,
 /// `deploy/paper.toml` by default in run-local.sh); the flags below override it.
 #[derive(Debug, Parser)]
-#[command(name = "quadgain-learner", version)]
+#[command(name = "quadgain-learner", version, after_help = quadgain_cli::exit::EXIT_CODES)]
 struct Args {
     /// Run id: actors join with the same id (1–64 of A-Z a-z 0-9 . _ -).
     #[arg(long)]
@@ -47,6 +49,7 @@ fn options(
     started: std::time::Instant,
     bar: indicatif::ProgressBar,
 ) -> anyhow::Result<LearnerOptions> {
+    RunDomain::new(&args.run_id).context("--run-id")?;
     let mut config = match &args.config {
         Some(p) => RunConfig::load(p)?,
         None => RunConfig::default(),
@@ -72,44 +75,36 @@ fn options(
 }
 
 fn main() -> ExitCode {
+    finish("quadgain-learner", learn())
+}
+
+/// The learner of the command line: a bad flag, run id or config value (nothing started) is
+/// a usage error (exit 2), a stop by SIGINT/SIGTERM exit 130, any other failure exit 1.
+fn learn() -> Result<(), Failure> {
     let started = std::time::Instant::now();
     quadgain_protocol::transport::owner_only_files();
     // One progress line, drawn by the learner when asked; log lines print above it.
     let bar = indicatif::ProgressBar::hidden();
     quadgain_cli::init_logging(Some(bar.clone()));
-    let opts = match options(Args::parse(), started, bar) {
-        Ok(o) => o,
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            return ExitCode::from(2);
-        }
-    };
+    let opts = options(Args::parse(), started, bar).usage()?;
     let stop = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        if let Err(e) = signal_hook::flag::register(sig, Arc::clone(&stop)) {
-            eprintln!("error: cannot install the signal handler: {e}");
-            return ExitCode::FAILURE;
-        }
+        signal_hook::flag::register(sig, Arc::clone(&stop))
+            .context("cannot install the signal handler")?;
     }
     let run_dir = opts.run_dir.clone();
-    match run_learner(opts, stop).with_context(|| format!("learner of {}", run_dir.display())) {
-        Ok(summary) => {
-            println!(
-                "{}",
-                serde_json::to_string(&summary).expect("the summary is plain data")
-            );
-            ExitCode::SUCCESS
-        }
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            if matches!(
-                e.downcast_ref::<LearnerError>(),
-                Some(LearnerError::Interrupted { .. })
-            ) {
-                ExitCode::from(130)
-            } else {
-                ExitCode::FAILURE
-            }
-        }
-    }
+    let summary = run_learner(opts, stop).map_err(|e| {
+        let class = match &e {
+            LearnerError::Interrupted { .. } => Failure::interrupted,
+            LearnerError::Transport(TransportError::BadRunId(_))
+            | LearnerError::NothingToResume(_) => Failure::usage,
+            _ => Failure::Runtime,
+        };
+        class(anyhow::Error::new(e).context(format!("learner of {}", run_dir.display())))
+    })?;
+    println!(
+        "{}",
+        serde_json::to_string(&summary).expect("the summary is plain data")
+    );
+    Ok(())
 }

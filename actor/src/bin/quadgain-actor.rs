@@ -5,14 +5,17 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use clap::Parser;
-use quadgain_actor::service::{ActorConfig, run_actor};
+use quadgain_actor::service::{ActorConfig, ActorError, run_actor};
+use quadgain_cli::{Failure, finish};
 use quadgain_protocol::env_config::{EnvConfig, PlantPreset};
+use quadgain_protocol::message::{MAX_ACTOR_ID, MAX_ENVS_PER_ACTOR};
+use quadgain_protocol::transport::{RunDomain, TransportError};
 
 /// Join a quadgain run as an actor. With only `--run-id` it joins a running learner and takes
 /// every other setting from it: seed, fragment size, mode, and the run's contract (plant, task,
 /// reward, γ, action repeat, reward scale).
 #[derive(Debug, Parser)]
-#[command(name = "quadgain-actor", version)]
+#[command(name = "quadgain-actor", version, after_help = quadgain_cli::exit::EXIT_CODES)]
 struct Args {
     /// Run to join (the learner's --run-id).
     #[arg(long)]
@@ -40,6 +43,19 @@ struct Args {
 }
 
 fn config(args: Args) -> Result<ActorConfig, String> {
+    RunDomain::new(&args.run_id).map_err(|e| format!("--run-id: {e}"))?;
+    if !(1..=MAX_ENVS_PER_ACTOR).contains(&args.envs) {
+        return Err(format!(
+            "--envs {} is out of range: allowed 1..={MAX_ENVS_PER_ACTOR}",
+            args.envs
+        ));
+    }
+    if let Some(id) = args.actor_id.filter(|&id| id >= MAX_ACTOR_ID) {
+        return Err(format!(
+            "--actor-id {id} is out of range: allowed 0..={}",
+            MAX_ACTOR_ID - 1
+        ));
+    }
     if !(1..=3600).contains(&args.join_timeout_s) {
         return Err(format!(
             "--join-timeout-s {} is out of range: allowed 1..=3600",
@@ -99,35 +115,40 @@ fn ppo_keys(text: &str) -> Result<PpoKeys, String> {
 }
 
 fn main() -> ExitCode {
+    finish("quadgain-actor", act())
+}
+
+/// The actor of the command line: a bad flag, run id or `--env-config` file is a usage error
+/// (exit 2, nothing joined); any failure of the actor, a conflict with the run's contract
+/// included, exit 1.
+fn act() -> Result<(), Failure> {
     quadgain_protocol::transport::owner_only_files();
     quadgain_cli::init_logging(None);
-    let cfg = match config(Args::parse()) {
-        Ok(c) => c,
-        Err(msg) => {
-            eprintln!("error: {msg}");
-            return ExitCode::from(2);
+    let cfg = config(Args::parse()).map_err(|msg| Failure::usage(anyhow::Error::msg(msg)))?;
+    let summary = run_actor(&cfg).map_err(|e| {
+        let usage = matches!(
+            e,
+            ActorError::BadEnvCount(_) | ActorError::Transport(TransportError::BadRunId(_))
+        );
+        let e = anyhow::Error::new(e).context("actor");
+        if usage {
+            Failure::usage(e)
+        } else {
+            Failure::Runtime(e)
         }
-    };
-    match run_actor(&cfg) {
-        Ok(summary) => {
-            tracing::info!(
-                actor_id = summary.actor_id,
-                fragments = summary.fragments_sent,
-                env_steps = summary.env_steps,
-                rejected = summary.rejected.total(),
-                peak_rss_mib = format!(
-                    "{:.1}",
-                    quadgain_protocol::message::peak_rss_kib() as f64 / 1024.0
-                ),
-                "actor done"
-            );
-            ExitCode::SUCCESS
-        }
-        Err(e) => {
-            eprintln!("error: actor: {e}");
-            ExitCode::FAILURE
-        }
-    }
+    })?;
+    tracing::info!(
+        actor_id = summary.actor_id,
+        fragments = summary.fragments_sent,
+        env_steps = summary.env_steps,
+        rejected = summary.rejected.total(),
+        peak_rss_mib = format!(
+            "{:.1}",
+            quadgain_protocol::message::peak_rss_kib() as f64 / 1024.0
+        ),
+        "actor done"
+    );
+    Ok(())
 }
 
 #[cfg(test)]

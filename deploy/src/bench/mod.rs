@@ -15,6 +15,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitStatus;
 
 use crate::launch::{ActorNice, LaunchError};
+use quadgain_evaluation::output::{self, OutputError};
 
 /// Allowed updates per configuration of the scaling table.
 pub const SCALING_UPDATES: RangeInclusive<u64> = 1..=100;
@@ -128,6 +129,17 @@ pub enum BenchError {
     /// The README's markers are the wrong way round.
     #[error("{} comes before {}", readme::END, readme::BEGIN)]
     MarkersOutOfOrder,
+    /// An output of the benchmark cannot be written.
+    #[error(transparent)]
+    Output(#[from] OutputError),
+    /// `--readme FILE` cannot take the report (unreadable, or without the bench markers).
+    #[error("--readme {}", .path.display())]
+    Readme {
+        /// The README.
+        path: PathBuf,
+        /// Why.
+        source: Box<BenchError>,
+    },
 }
 
 impl BenchError {
@@ -145,6 +157,33 @@ impl BenchError {
             source,
         }
     }
+}
+
+/// The benchmark's outputs can be written, checked before its runs (which take hours):
+/// `--out FILE` and `--work-dir DIR` (created if missing), and `--readme FILE`, which must be
+/// readable, writable and hold the bench block's markers.
+pub fn check_outputs(
+    work_dir: &Path,
+    out: Option<&Path>,
+    readme: Option<&Path>,
+) -> Result<(), BenchError> {
+    if let Some(out) = out {
+        output::check_file("--out", out)?;
+    }
+    if let Some(path) = readme {
+        let bad = |source| BenchError::Readme {
+            path: path.to_path_buf(),
+            source: Box::new(source),
+        };
+        let text = std::fs::read_to_string(path)
+            .map_err(BenchError::io("reading", path))
+            .map_err(bad)?;
+        readme::splice(&text, "").map_err(bad)?;
+        output::check_file("--readme", path)?;
+    }
+    // Last: nothing is left behind when an output above is refused.
+    output::check_dir("--work-dir", work_dir)?;
+    Ok(())
 }
 
 /// Runs every measurement `config` asks for and returns the report; removes the work directory

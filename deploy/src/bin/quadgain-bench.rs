@@ -7,14 +7,17 @@ use std::fmt::Debug;
 use std::ops::RangeInclusive;
 use std::path::{Path, PathBuf};
 
+use std::process::ExitCode;
+
 use anyhow::{Context, Result};
 use clap::Parser;
+use quadgain_cli::{Failure, UsageContext, finish};
 use quadgain_deploy::bench::{self, BenchConfig};
 use quadgain_deploy::launch::ActorNice;
 
 /// Run the end-to-end benchmarks and print a Markdown report.
 #[derive(Debug, Parser)]
-#[command(name = "quadgain-bench", version)]
+#[command(name = "quadgain-bench", version, after_help = quadgain_cli::exit::EXIT_CODES)]
 struct Args {
     /// Also write the report to FILE.
     #[arg(long)]
@@ -121,8 +124,15 @@ fn config(args: Args) -> Result<(BenchConfig, Option<PathBuf>, Option<PathBuf>)>
     Ok((config, args.out, args.readme))
 }
 
-fn main() -> Result<()> {
-    let (config, out, readme) = config(Args::parse())?;
+fn main() -> ExitCode {
+    finish("quadgain-bench", bench_main(Args::parse()))
+}
+
+/// The benchmark of `args`: a bad flag or an output that cannot be written is a usage error
+/// (exit 2, before any run), a failed run exit 1.
+fn bench_main(args: Args) -> Result<(), Failure> {
+    let (config, out, readme) = config(args).usage()?;
+    bench::check_outputs(&config.work_dir, out.as_deref(), readme.as_deref()).usage()?;
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()?;

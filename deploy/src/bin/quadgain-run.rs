@@ -5,15 +5,17 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
+use anyhow::Context;
 use clap::Parser;
+use quadgain_cli::{Failure, finish};
 use quadgain_deploy::launch::{ActorNice, LaunchError, launch};
-use quadgain_deploy::run_request::RunRequest;
+use quadgain_deploy::run_request::{RunRequest, RunRequestError};
 use quadgain_learner::run_config::Mode;
 use quadgain_protocol::transport::sweep_stale_domains;
 
 /// Train the paper's PPO gain scheduler with separate actor processes and evaluate it.
 #[derive(Debug, Parser)]
-#[command(name = "run-local.sh", version)]
+#[command(name = "run-local.sh", version, after_help = quadgain_cli::exit::EXIT_CODES)]
 struct Args {
     /// Actor processes, 0..=64 (0: the learner waits for actors started by hand).
     #[arg(long)]
@@ -96,7 +98,7 @@ impl Args {
 }
 
 /// `--clean`: sweep the host's stale run domains and say what was done.
-fn clean(all: bool) -> ExitCode {
+fn clean(all: bool) {
     let r = sweep_stale_domains(Duration::from_secs(60), all);
     eprintln!(
         "quadgain: removed {} stale run domain(s) and {} orphaned shared-memory file(s); kept {} \
@@ -104,20 +106,26 @@ fn clean(all: bool) -> ExitCode {
          --all removes them)",
         r.removed, r.orphan_files, r.alive, r.recent, r.resumable
     );
-    ExitCode::SUCCESS
 }
 
 fn main() -> ExitCode {
     quadgain_protocol::transport::owner_only_files();
-    let args = Args::parse();
+    finish("quadgain-run", run(Args::parse()))
+}
+
+/// The run of `args`: a bad flag or config value (nothing started) is a usage error (exit
+/// 2), an interrupted run exit 130 (resumable), any other failure exit 1.
+fn run(args: Args) -> Result<(), Failure> {
     if args.clean {
-        return clean(args.all);
+        clean(args.all);
+        return Ok(());
     }
     if args.all {
         // Checked here, not with clap's `requires`: with `--config` given (run-local.sh adds
         // one), clap 4 let `--all` through alone and a training run started.
-        eprintln!("error: --all is an option of --clean (deploy/run-local.sh --clean --all)");
-        return ExitCode::from(2);
+        return Err(Failure::usage(anyhow::anyhow!(
+            "--all is an option of --clean (deploy/run-local.sh --clean --all)"
+        )));
     }
     // What crashed runs left (shared memory, empty node records) goes before a new run adds
     // its own; only domains idle for 10 minutes with nothing to resume.
@@ -128,38 +136,21 @@ fn main() -> ExitCode {
             swept.removed, swept.orphan_files
         );
     }
-    let cfg = match args.request().resolve() {
-        Ok(c) => c,
-        Err(e) => {
-            eprintln!("error: {:#}", anyhow::Error::from(e));
-            return ExitCode::from(2);
-        }
-    };
-    let rt = match tokio::runtime::Builder::new_current_thread()
+    let cfg = args.request().resolve().map_err(|e| match e {
+        RunRequestError::CurrentExe(_) | RunRequestError::NoBinDir => Failure::from(e),
+        _ => Failure::usage(e),
+    })?;
+    let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
-    {
-        Ok(rt) => rt,
-        Err(e) => {
-            eprintln!("error: cannot start the supervisor runtime: {e}");
-            return ExitCode::FAILURE;
-        }
-    };
-    match rt.block_on(launch(cfg)) {
-        Ok(out) => {
-            eprintln!(
-                "quadgain: training {:.1} s, evaluation {:.1} s",
-                out.train_s, out.eval_s
-            );
-            ExitCode::SUCCESS
-        }
-        Err(e @ LaunchError::Interrupted(_)) => {
-            eprintln!("quadgain: {e}");
-            ExitCode::from(130)
-        }
-        Err(e) => {
-            eprintln!("error: {e}");
-            ExitCode::FAILURE
-        }
-    }
+        .context("cannot start the supervisor runtime")?;
+    let out = rt.block_on(launch(cfg)).map_err(|e| match e {
+        LaunchError::Interrupted(_) => Failure::interrupted(e),
+        _ => Failure::from(e),
+    })?;
+    eprintln!(
+        "quadgain: training {:.1} s, evaluation {:.1} s",
+        out.train_s, out.eval_s
+    );
+    Ok(())
 }

@@ -3,6 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
+use quadgain_evaluation::output::OutputError;
 use quadgain_learner::PpoConfig;
 use quadgain_learner::config::ConfigError;
 use quadgain_learner::run_config::{RunConfig, RunConfigError};
@@ -45,6 +46,14 @@ pub struct StudyConfig {
     pub base: PpoConfig,
     /// Seeds trained at once.
     pub jobs: usize,
+}
+
+impl StudyConfig {
+    /// The output directory (`--out-dir`, created if missing) takes files: checked before any
+    /// seed trains, so a bad path fails at once instead of after the first seed's training.
+    pub fn check_outputs(&self) -> Result<(), OutputError> {
+        quadgain_evaluation::output::check_dir("--out-dir", &self.out_dir)
+    }
 }
 
 /// Why a study cannot be made or failed.

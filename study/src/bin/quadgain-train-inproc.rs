@@ -4,15 +4,19 @@
 //! ([`quadgain_study::study_job`]).
 
 use std::path::PathBuf;
+use std::process::ExitCode;
 
-use anyhow::Result;
 use clap::Parser;
+use quadgain_cli::{Failure, UsageContext, finish};
 use quadgain_study::inproc::UpdateLog;
 use quadgain_study::seed_study::SeedResult;
 use quadgain_study::study_job::{SeedDone, StudyEvent, StudyRequest, results_table, run_study};
 
 #[derive(Debug, Parser)]
-#[command(about = "In-process PPO training on the SPEC task, evaluation table and checkpoints")]
+#[command(
+    about = "In-process PPO training on the SPEC task, evaluation table and checkpoints",
+    after_help = quadgain_cli::exit::EXIT_CODES
+)]
 struct Args {
     /// Seeds to train, comma-separated.
     #[arg(long, value_delimiter = ',', default_value = "0,1,2")]
@@ -54,10 +58,16 @@ impl Args {
     }
 }
 
-fn main() -> Result<()> {
-    let args = Args::parse();
+fn main() -> ExitCode {
+    finish("quadgain-train-inproc", study(&Args::parse()))
+}
+
+/// The study of `args`: a bad flag, config file or value, or an unwritable `--out-dir` is a
+/// usage error (exit 2, nothing trained), a failure while training exit 1.
+fn study(args: &Args) -> Result<(), Failure> {
     // Every flag is checked before anything is written or trained.
-    let config = args.request().resolve()?;
+    let config = args.request().resolve().usage()?;
+    config.check_outputs().usage()?;
     let quiet = args.quiet;
     let outcome = run_study(&config, &|event| match event {
         StudyEvent::Update { seed, log } if !quiet => println!("{}", update_line(seed, log)),

@@ -85,3 +85,18 @@ fn bad_flags_and_config_values_exit_2_at_once_naming_them() {
     );
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// A failure once the flags are good keeps exit 1: no learner within the join timeout is the
+/// run's state, not a bad flag.
+#[test]
+fn no_learner_within_the_join_timeout_is_a_runtime_failure_exit_1() {
+    let run_id = format!("qg-actor-cli-none-{}", std::process::id());
+    let out = run(&["--run-id", &run_id, "--join-timeout-s", "1"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("quadgain-actor: error: actor: no learner for run")
+            && err.contains("within 1 s"),
+        "{err}"
+    );
+}

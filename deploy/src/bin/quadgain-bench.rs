@@ -6,7 +6,6 @@
 use std::fmt::Debug;
 use std::ops::RangeInclusive;
 use std::path::{Path, PathBuf};
-
 use std::process::ExitCode;
 
 use anyhow::{Context, Result};

@@ -139,7 +139,8 @@ struct SuiteArgs {
 }
 
 /// The job of the command line `cli` (any but `--follow`), validated: the files it names
-/// are read and checked, the plant resolved. A misused flag is an error naming it.
+/// are read and checked, the plant resolved, the settings in range. A misused flag is an
+/// error naming it.
 pub fn eval_config(cli: Cli) -> Result<EvalConfig> {
     // (clap's `requires` cannot see a flag that defaults to false, so checked here.)
     let t = &cli.tune;
@@ -308,12 +309,14 @@ pub fn eval_config(cli: Cli) -> Result<EvalConfig> {
             JsonTarget::File(p)
         }
     });
-    Ok(EvalConfig {
+    let config = EvalConfig {
         job,
         params,
         json,
         plots_dir: cli.plots,
-    })
+    };
+    config.validate()?;
+    Ok(config)
 }
 
 /// The job flags given must be exactly one of them, or `--suite` with any of its inputs

@@ -2,10 +2,9 @@
 
 use std::path::PathBuf;
 use std::process::ExitCode;
-
-use quadgain_cli::exit;
 use std::time::Duration;
 
+use quadgain_cli::exit;
 use quadgain_evaluation::follow::{
     self, CPU_BUDGET, CPU_BUDGET_RANGE, FollowConfig, FollowEnd, FollowError, SAFETY_EVERY,
 };

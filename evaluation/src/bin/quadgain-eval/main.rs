@@ -35,7 +35,6 @@ fn main() -> ExitCode {
 /// before any work), then run (exit 1 if it fails).
 fn evaluate(cli: cli::Cli) -> Result<(), Failure> {
     let config = cli::eval_config(cli).usage()?;
-    config.validate().usage()?;
     config.check_outputs().usage()?;
     job::run(&config, &mut std::io::stdout(), &mut std::io::stderr())?;
     Ok(())

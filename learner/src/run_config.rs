@@ -108,12 +108,13 @@ pub struct RunConfig {
 #[derive(Debug, thiserror::Error)]
 pub enum RunConfigError {
     /// The file could not be read.
-    #[error("cannot read config {path}: {source}")]
+    #[error("cannot read config {path}: {cause}")]
     Read {
         /// The file.
         path: String,
-        /// The I/O error.
-        source: std::io::Error,
+        /// The I/O error (in the message, so not a `source`: a chain printed with `{:#}` would
+        /// say it twice).
+        cause: std::io::Error,
     },
     /// Not TOML, an unknown key or a value of the wrong type (the message names the key).
     #[error("config {path}: {message}")]
@@ -180,9 +181,9 @@ impl RunConfig {
 
     /// Read and validate a TOML file.
     pub fn load(path: &Path) -> Result<Self, RunConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| RunConfigError::Read {
+        let text = std::fs::read_to_string(path).map_err(|cause| RunConfigError::Read {
             path: path.display().to_string(),
-            source,
+            cause,
         })?;
         Self::from_toml(&text, &path.display().to_string())
     }

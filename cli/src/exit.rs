@@ -16,7 +16,8 @@ use std::process::ExitCode;
 
 /// The exit codes, as each binary's `--help` ends (`#[command(after_help = EXIT_CODES)]`).
 pub const EXIT_CODES: &str = "Exit codes: 0 done; 1 failed while running; 2 a bad flag or config \
-value, or an output that cannot be written (nothing was done); 130 interrupted (SIGINT/SIGTERM).";
+value, or an output that cannot be written (nothing was done); 130 interrupted by SIGINT/SIGTERM \
+(quadgain-run, quadgain-learner, quadgain-eval --follow).";
 
 /// Exit code of a successful run.
 pub const OK: u8 = 0;

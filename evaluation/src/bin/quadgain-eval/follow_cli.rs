@@ -4,6 +4,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
+use quadgain_cli::exit;
 use quadgain_evaluation::follow::{
     self, CPU_BUDGET, CPU_BUDGET_RANGE, FollowConfig, FollowEnd, FollowError, SAFETY_EVERY,
 };
@@ -92,14 +93,14 @@ pub fn run(cfg: &FollowConfig) -> ExitCode {
                 serde_json::to_string(&s).expect("the summary is plain data")
             );
             if s.end == FollowEnd::Interrupted {
-                ExitCode::from(130)
+                ExitCode::from(exit::INTERRUPTED)
             } else {
                 ExitCode::SUCCESS
             }
         }
         Err(e @ (FollowError::RunId(_) | FollowError::Setting(_))) => {
             eprintln!("quadgain-eval: error: --follow: {e}");
-            ExitCode::from(2)
+            ExitCode::from(exit::USAGE)
         }
         Err(e @ FollowError::Signal(_)) => {
             eprintln!("quadgain-eval: error: {e}");

@@ -3,7 +3,9 @@
 //!
 //! ```text
 //! RUN/
-//!   config.toml          the resolved configuration (learner)
+//!   run.lock             held (flock) by the live run's processes; names their pids
+//!   config.toml          the resolved configuration (launcher, learner)
+//!   launches.jsonl       one line per start or resume by quadgain-run: its settings
 //!   metrics.jsonl        one line per update (learner)
 //!   summary.json         the learner's end-of-run counts and time breakdown
 //!   checkpoints/         latest.ckpt after every update, update-NNNN.ckpt every N updates
@@ -23,6 +25,11 @@ pub struct RunDir(PathBuf);
 
 /// The resolved configuration's file name.
 pub const CONFIG: &str = "config.toml";
+/// The run directory's lock file name: held for the run's life by its launcher and learner
+/// ([`crate::lock::ExclusiveLock`]), so one live run at a time uses the directory.
+pub const RUN_LOCK: &str = "run.lock";
+/// The launcher's record of every start and resume of the run (one JSON line each).
+pub const LAUNCHES: &str = "launches.jsonl";
 /// The per-update metrics' file name.
 pub const METRICS: &str = "metrics.jsonl";
 /// The learner's end-of-run summary's file name.
@@ -74,6 +81,30 @@ impl RunDir {
     /// `config.toml`.
     pub fn config(&self) -> PathBuf {
         self.0.join(CONFIG)
+    }
+
+    /// `run.lock`.
+    pub fn run_lock(&self) -> PathBuf {
+        self.0.join(RUN_LOCK)
+    }
+
+    /// `launches.jsonl`.
+    pub fn launches(&self) -> PathBuf {
+        self.0.join(LAUNCHES)
+    }
+
+    /// The first file found that shows the directory already holds a run (started, whether
+    /// or not it reached its first checkpoint): `config.toml`, `metrics.jsonl`, `summary.json`
+    /// or `checkpoints/latest.ckpt`; `None` for a directory a new run may use.
+    pub fn existing_run_file(&self) -> Option<PathBuf> {
+        [
+            self.config(),
+            self.metrics(),
+            self.summary(),
+            self.latest_checkpoint(),
+        ]
+        .into_iter()
+        .find(|p| p.symlink_metadata().is_ok())
     }
 
     /// `metrics.jsonl`.
@@ -180,6 +211,22 @@ mod tests {
         assert_eq!(d.actor_log(3), Path::new("/r/logs/actor-3.log"));
         assert_eq!(d.config(), Path::new("/r/config.toml"));
         assert_eq!(d.eval_curve(), Path::new("/r/eval_curve.jsonl"));
+        assert_eq!(d.run_lock(), Path::new("/r/run.lock"));
+        assert_eq!(d.launches(), Path::new("/r/launches.jsonl"));
+    }
+
+    #[test]
+    fn a_run_without_a_checkpoint_is_a_run() {
+        let dir = std::env::temp_dir().join(format!("qg-rundir-{}", std::process::id()));
+        let d = RunDir::new(&dir);
+        std::fs::create_dir_all(d.logs()).unwrap();
+        std::fs::write(d.run_lock(), "1\n").unwrap();
+        assert_eq!(d.existing_run_file(), None, "a lock and logs are no run");
+        std::fs::write(d.metrics(), "").unwrap();
+        assert_eq!(d.existing_run_file(), Some(d.metrics()));
+        std::fs::write(d.config(), "").unwrap();
+        assert_eq!(d.existing_run_file(), Some(d.config()));
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

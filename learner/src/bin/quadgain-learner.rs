@@ -40,6 +40,11 @@ struct Args {
     /// Never draw the progress bar.
     #[arg(long)]
     no_progress: bool,
+    /// Descriptor of RUN_DIR/run.lock, locked by the launcher that starts this learner and
+    /// inherited from it (checked to be that file and held); without it the learner takes the
+    /// run directory's lock itself.
+    #[arg(long, value_name = "FD", hide = true)]
+    run_dir_lock_fd: Option<i32>,
 }
 
 fn options(
@@ -66,6 +71,7 @@ fn options(
         run_dir: args.run_dir,
         config,
         resume: args.resume,
+        run_dir_lock_fd: args.run_dir_lock_fd,
         progress: (!args.no_progress && std::io::stderr().is_terminal()).then_some(bar),
         started,
     })
@@ -98,6 +104,16 @@ fn main() -> ExitCode {
                 "{}",
                 serde_json::to_string(&summary).expect("the summary is plain data")
             );
+            ExitCode::SUCCESS
+        }
+        Err(e)
+            if matches!(
+                e.downcast_ref::<LearnerError>(),
+                Some(LearnerError::RunComplete { .. })
+            ) =>
+        {
+            // Asked to continue a run that is done: it is in the state asked for.
+            eprintln!("quadgain-learner: {e:#}");
             ExitCode::SUCCESS
         }
         Err(e) => {

@@ -43,6 +43,32 @@ pub enum LearnerError {
         /// The live learner's pid, as its lock file says.
         holder: Option<u32>,
     },
+    /// Another live run (its launcher or learner) uses this run directory: nothing in it was
+    /// touched.
+    #[error(
+        "run directory {run_dir} is in use by a live run{}; this learner touched nothing in it \
+         (wait for that run or stop it, or pick another --run-dir)",
+        .holder.map_or_else(String::new, |p| format!(" (pid {p})"))
+    )]
+    RunDirInUse {
+        /// The run directory.
+        run_dir: String,
+        /// A live holder's pid, as the lock file names it.
+        holder: Option<u32>,
+    },
+    /// `--resume` of a run that already reached its total: nothing to do, nothing changed.
+    #[error(
+        "{run_dir}: the run is already complete ({updates} updates, {env_steps} env steps); \
+         nothing to resume, nothing changed"
+    )]
+    RunComplete {
+        /// The run directory.
+        run_dir: String,
+        /// Updates its latest checkpoint holds.
+        updates: u64,
+        /// Environment steps its latest checkpoint holds.
+        env_steps: u64,
+    },
     /// The run's learner lock could not be taken.
     #[error(transparent)]
     Lock(LockError),

@@ -56,6 +56,9 @@ pub struct LearnerOptions {
     pub config: RunConfig,
     /// Continue from `run_dir/checkpoints/latest.ckpt`.
     pub resume: bool,
+    /// The run directory's lock as the launcher took it and handed it down (an inherited
+    /// descriptor of `run_dir/run.lock`); `None`: the learner takes the lock itself.
+    pub run_dir_lock_fd: Option<i32>,
     /// The live progress line to draw on stderr (the caller's, so its logger can print above
     /// it), or `None` for none.
     pub progress: Option<indicatif::ProgressBar>,
@@ -123,6 +126,15 @@ pub fn run_learner(
     // Held until this function returns: no second learner of this run id starts meanwhile.
     let domain = RunDomain::new(&opts.run_id)?;
     let lock = lock_run(&opts, &domain)?;
+    // Held until this function returns too (and, handed down by the launcher, by it as well):
+    // no other run writes into this run directory meanwhile.
+    let _run_dir_lock = match lock_run_dir(&opts) {
+        Ok(l) => l,
+        Err(e) => {
+            release_unused_lock(&domain, lock);
+            return Err(e);
+        }
+    };
     let (start, transport) = match prepare_run_dir(&opts)
         .and_then(|()| start_or_resume(&opts))
         .and_then(|start| Ok((start, open_transport(&opts, domain.clone())?)))
@@ -141,8 +153,6 @@ pub fn run_learner(
     l.finish(end)
 }
 
-/// Step 1: the run directory with its checkpoint directory, and the resolved configuration in
-/// it.
 /// Step 0: the run id's learner lock, before anything of the run is touched (a second start
 /// of a live run used to replace its session token and remove its sampler positions).
 fn lock_run(opts: &LearnerOptions, domain: &RunDomain) -> Result<ExclusiveLock, LearnerError> {
@@ -164,12 +174,56 @@ fn release_unused_lock(domain: &RunDomain, lock: ExclusiveLock) {
     let _ = fs::remove_dir(domain.root_dir());
 }
 
+/// Step 0b: the run directory's lock (`run.lock`), before anything in the directory is
+/// written: the one the launcher handed down, checked to be that file and held, or taken here
+/// (a learner started on its own). A directory another live run uses is refused, naming its
+/// pid; `--resume` of a directory that does not exist creates nothing.
+fn lock_run_dir(opts: &LearnerOptions) -> Result<ExclusiveLock, LearnerError> {
+    let dir = RunDir::new(&opts.run_dir);
+    let path = dir.run_lock();
+    let in_use = |e| match e {
+        LockError::Held { holder, .. } => LearnerError::RunDirInUse {
+            run_dir: opts.run_dir.display().to_string(),
+            holder,
+        },
+        e => LearnerError::Lock(e),
+    };
+    if let Some(fd) = opts.run_dir_lock_fd {
+        return ExclusiveLock::inherit(fd, &path).map_err(in_use);
+    }
+    if opts.resume && !opts.run_dir.is_dir() {
+        return Err(LearnerError::NothingToResume(
+            dir.latest_checkpoint().display().to_string(),
+        ));
+    }
+    fs::create_dir_all(&opts.run_dir).map_err(io_err(&opts.run_dir))?;
+    let mut lock = ExclusiveLock::try_lock(&path).map_err(in_use)?;
+    lock.record_holder().map_err(LearnerError::Lock)?;
+    Ok(lock)
+}
+
+/// Step 1: the run directory with its checkpoint directory, and the resolved configuration in
+/// it (left untouched when it already says the same: the launcher wrote it). `--resume` of a
+/// run that is complete is refused before anything is written.
 fn prepare_run_dir(opts: &LearnerOptions) -> Result<(), LearnerError> {
     let run_dir = &opts.run_dir;
     let dir = RunDir::new(run_dir);
+    if opts.resume && dir.latest_checkpoint().exists() {
+        let header = Checkpoint::load(&dir.latest_checkpoint())?.header;
+        if header.env_steps >= opts.config.ppo.total_timesteps {
+            return Err(LearnerError::RunComplete {
+                run_dir: run_dir.display().to_string(),
+                updates: header.update_index,
+                env_steps: header.env_steps,
+            });
+        }
+    }
     fs::create_dir_all(dir.checkpoints()).map_err(io_err(run_dir))?;
     let cfg_path = dir.config();
-    fs::write(&cfg_path, opts.config.to_toml()).map_err(io_err(&cfg_path))?;
+    let text = opts.config.to_toml();
+    if fs::read(&cfg_path).ok().as_deref() != Some(text.as_bytes()) {
+        fs::write(&cfg_path, text).map_err(io_err(&cfg_path))?;
+    }
     Ok(())
 }
 

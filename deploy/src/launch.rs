@@ -1,11 +1,14 @@
 //! Starting, supervising and stopping the processes of one run (tokio: child processes,
 //! signals and timers; no numeric work happens here).
 
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::{ExitStatus, Stdio};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use quadgain_learner::run_config::RunConfig;
+use quadgain_protocol::lock::{ExclusiveLock, LockError};
 use quadgain_protocol::run_dir::RunDir;
 use tokio::process::{Child, Command};
 use tokio::signal::unix::{SignalKind, signal};
@@ -34,6 +37,34 @@ pub struct LaunchConfig {
     /// Niceness added to every actor process, 0..=19 ([`ActorNice::default_for`]: 19 in
     /// async mode, 0 in sync mode).
     pub actor_nice: ActorNice,
+    /// The run directory's lock (`run.lock`), taken before anything in it was written; `None`:
+    /// [`launch`] takes it. It is handed to the learner, so it is held while either lives.
+    pub run_lock: Option<Arc<ExclusiveLock>>,
+    /// With `resume`: where the run resumes and which settings the resume changed (recorded
+    /// in `launches.jsonl`).
+    pub resume_record: Option<ResumeRecord>,
+}
+
+/// A setting a resume changed (applied to `config.toml` and recorded in `launches.jsonl`).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SettingChange {
+    /// Dotted key, e.g. `run.actors`.
+    pub key: String,
+    /// The value the run had.
+    pub from: String,
+    /// The value from now on.
+    pub to: String,
+}
+
+/// Where a resume continues, and what it changed.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ResumeRecord {
+    /// The latest checkpoint's update.
+    pub update: u64,
+    /// The latest checkpoint's environment steps.
+    pub env_steps: u64,
+    /// The settings changed by this resume's flags.
+    pub changed: Vec<SettingChange>,
 }
 
 /// Niceness added to the actor processes (`nice(2)` in each child before it runs): 0..=19.
@@ -86,6 +117,9 @@ pub enum LaunchError {
         /// The I/O error.
         source: std::io::Error,
     },
+    /// Another live run uses the run directory.
+    #[error("{0} is in use by a live run{1}; nothing in it was touched")]
+    InUse(String, String),
     /// The learner failed.
     #[error("the learner failed ({0}); see its log above")]
     Learner(String),
@@ -170,15 +204,106 @@ pub struct LaunchOutcome {
     pub eval_s: f64,
 }
 
+/// The run directory's lock taken here (for a [`LaunchConfig`] built without one).
+fn take_run_lock(run_dir: &Path) -> Result<Arc<ExclusiveLock>, LaunchError> {
+    std::fs::create_dir_all(run_dir).map_err(io_err(run_dir))?;
+    let path = RunDir::new(run_dir).run_lock();
+    match ExclusiveLock::acquire(&path) {
+        Ok(l) => Ok(Arc::new(l)),
+        Err(LockError::Held { holder, .. }) => Err(LaunchError::InUse(
+            run_dir.display().to_string(),
+            holder.map_or_else(String::new, |p| format!(" (pid {p})")),
+        )),
+        Err(e) => Err(LaunchError::Io {
+            path: path.display().to_string(),
+            source: std::io::Error::other(e.to_string()),
+        }),
+    }
+}
+
+/// One line of `launches.jsonl`: this launch's settings, and for a resume where it continues
+/// and what its flags changed.
+fn launch_record(cfg: &LaunchConfig) -> String {
+    let c = &cfg.config;
+    let changed: serde_json::Map<String, serde_json::Value> = cfg
+        .resume_record
+        .iter()
+        .flat_map(|r| &r.changed)
+        .map(|ch| {
+            (
+                ch.key.clone(),
+                serde_json::json!({"from": ch.from, "to": ch.to}),
+            )
+        })
+        .collect();
+    let line = serde_json::json!({
+        "launch": if cfg.resume { "resume" } else { "start" },
+        "time": humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string(),
+        "launcher_pid": std::process::id(),
+        "run_id": cfg.run_id,
+        "from_update": cfg.resume_record.as_ref().map(|r| r.update),
+        "from_env_steps": cfg.resume_record.as_ref().map(|r| r.env_steps),
+        "mode": c.run.mode,
+        "actors": c.run.actors,
+        "envs_per_actor": c.run.envs_per_actor,
+        "n_envs": c.ppo.n_envs,
+        "total_timesteps": c.ppo.total_timesteps,
+        "seed": c.ppo.seed,
+        "actor_nice": cfg.actor_nice.get(),
+        "evaluate": cfg.evaluate,
+        "live_eval": cfg.live_eval,
+        "restart_actors": cfg.restart_actors,
+        "changed": changed,
+    });
+    format!("{line}\n")
+}
+
+/// Open a log of the run: emptied for a new run, appended to by a resume (the earlier
+/// incarnation's lines stay).
+fn open_log(path: &Path, resume: bool) -> Result<std::fs::File, LaunchError> {
+    std::fs::OpenOptions::new()
+        .create(true)
+        .write(true)
+        .append(resume)
+        .truncate(!resume)
+        .open(path)
+        .map_err(io_err(path))
+}
+
 /// Run the learner and `config.run.actors` actors until training ends, then the evaluation.
+/// Nothing in the run directory is written before its lock is held; the learner inherits the
+/// lock, so it stays held while the launcher or the learner lives.
 pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
     let run_dir = &cfg.run_dir;
+    let run_lock = match &cfg.run_lock {
+        Some(l) => Arc::clone(l),
+        None => take_run_lock(run_dir)?,
+    };
     let layout = RunDir::new(run_dir);
     let logs = layout.logs();
     std::fs::create_dir_all(&logs).map_err(io_err(&logs))?;
     let config_path = layout.config();
-    if !cfg.resume {
-        std::fs::write(&config_path, cfg.config.to_toml()).map_err(io_err(&config_path))?;
+    // What the learner loads and what is printed below: the resolved configuration, with a
+    // resume's changed settings applied (a resume that changes nothing leaves the file as is).
+    let text = cfg.config.to_toml();
+    if std::fs::read(&config_path).ok().as_deref() != Some(text.as_bytes()) {
+        std::fs::write(&config_path, text).map_err(io_err(&config_path))?;
+    }
+    let launches = layout.launches();
+    std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&launches)
+        .and_then(|mut f| f.write_all(launch_record(&cfg).as_bytes()))
+        .map_err(io_err(&launches))?;
+    for ch in cfg.resume_record.iter().flat_map(|r| &r.changed) {
+        eprintln!(
+            "quadgain: resume changes {} from {} to {} (recorded in {})",
+            ch.key,
+            ch.from,
+            ch.to,
+            launches.display()
+        );
     }
     let bin = |name: &str| cfg.bin_dir.join(name);
 
@@ -194,6 +319,23 @@ pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
         .stdout(Stdio::null());
     if cfg.resume {
         learner_cmd.arg("--resume");
+    }
+    // The learner shares the run directory's lock: the locked open file is inherited under
+    // its own descriptor number (close-on-exec cleared in the child only, so no other child
+    // gets it) and the learner checks it is run.lock and held.
+    let lock_fd = run_lock.raw_fd();
+    learner_cmd
+        .arg("--run-dir-lock-fd")
+        .arg(lock_fd.to_string());
+    // SAFETY: fcntl(2) is async-signal-safe; it runs in the forked child before exec and only
+    // changes that child's descriptor flags.
+    unsafe {
+        learner_cmd.pre_exec(move || {
+            if libc::fcntl(lock_fd, libc::F_SETFD, 0) == -1 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
     }
     let mut learner = spawn("learner", &mut learner_cmd)?;
     eprintln!(
@@ -214,8 +356,8 @@ pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
     let n_actors = cfg.config.run.actors;
     for id in 0..n_actors as u32 {
         let log_path = layout.actor_log(id);
-        // Created (emptied) once; a restarted actor appends to it.
-        std::fs::File::create(&log_path).map_err(io_err(&log_path))?;
+        // Opened once (emptied for a new run, kept by a resume); a restarted actor appends.
+        open_log(&log_path, cfg.resume)?;
         let make_cmd = {
             let (exe, run_id) = (bin("quadgain-actor"), cfg.run_id.clone());
             // The actors fly the plant of the run's [env] table.
@@ -294,7 +436,7 @@ pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
 
     let mut follower = if cfg.live_eval {
         let log_path = layout.follower_log();
-        let log = std::fs::File::create(&log_path).map_err(io_err(&log_path))?;
+        let log = open_log(&log_path, cfg.resume)?;
         let mut cmd = Command::new(bin("quadgain-eval"));
         cmd.arg("--follow")
             .arg(&cfg.run_id)

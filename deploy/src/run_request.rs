@@ -1,13 +1,23 @@
 //! A launch as asked for on `quadgain-run`'s command line, resolved into a checked
-//! [`LaunchConfig`]: the configuration file or the resumed run's, the overrides, the run id.
+//! [`LaunchConfig`]: the configuration file or the resumed run's, the overrides, the run id,
+//! and the run directory's lock.
+//!
+//! With `--resume`, the resumed run's `config.toml` is the configuration: a flag that would
+//! change what the run is (`--seed`, `--steps`, `--mode`, `--envs-per-actor`, `--config`,
+//! `--run-dir`, or `--actors` with another batch shape) is refused by name unless it gives the
+//! saved value ([`resume_config`]); `--actors` that keeps `ppo.n_envs` is applied and recorded.
 
-use std::path::PathBuf;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use quadgain_learner::run_config::{Mode, RunConfig, RunConfigError};
+use quadgain_protocol::checkpoint::{Checkpoint, CheckpointError};
+use quadgain_protocol::lock::{ExclusiveLock, LockError};
 use quadgain_protocol::run_dir::RunDir;
 use quadgain_protocol::transport::{RunDomain, TransportError};
 
-use crate::launch::{ActorNice, LaunchConfig};
+use crate::launch::{ActorNice, LaunchConfig, ResumeRecord, SettingChange};
 use crate::run_id::run_id_for_dir;
 
 /// What `quadgain-run` was asked to launch; `None` takes the configuration's value or the
@@ -28,8 +38,8 @@ pub struct RunRequest {
     pub run_dir: Option<PathBuf>,
     /// Run id [default: derived from the run directory].
     pub run_id: Option<String>,
-    /// Continue the run in this directory with its saved configuration (excludes `run_dir`
-    /// and `config`).
+    /// Continue the run in this directory with its saved configuration (`run_dir` and
+    /// `config`, if given, must name the same directory and configuration).
     pub resume: Option<PathBuf>,
     /// TOML configuration [default: the paper's]; the fields above override it.
     pub config: Option<PathBuf>,
@@ -51,13 +61,65 @@ pub enum RunRequestError {
     /// The configuration cannot be read or is out of range after the overrides.
     #[error(transparent)]
     Config(#[from] RunConfigError),
-    /// A new run would overwrite an existing one.
+    /// A new run would overwrite an existing one (one that has started, checkpoint or not).
     #[error(
-        "{} already holds a run; use --resume {} to continue it or pick another --run-dir",
+        "{} already holds a run ({} exists); use --resume {} to continue it or pick another \
+         --run-dir",
         .0.display(),
+        .1.display(),
         .0.display()
     )]
-    RunExists(PathBuf),
+    RunExists(PathBuf, PathBuf),
+    /// Another live run uses the directory; nothing in it was touched.
+    #[error(
+        "{} is in use by a live run{}; nothing in it was touched (wait for that run or stop \
+         it, or pick another --run-dir)",
+        .dir.display(),
+        .holder.map_or_else(String::new, |p| format!(" (pid {p})"))
+    )]
+    InUse {
+        /// The run directory.
+        dir: PathBuf,
+        /// A live holder's pid, as `run.lock` names it.
+        holder: Option<u32>,
+    },
+    /// The run directory's lock could not be taken.
+    #[error(transparent)]
+    Lock(LockError),
+    /// The run directory could not be created.
+    #[error("{}: {source}", .path.display())]
+    Io {
+        /// The directory.
+        path: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// A flag given with `--resume` contradicts the resumed run.
+    #[error(transparent)]
+    Conflict(#[from] ResumeConflict),
+    /// `--resume` of a run without a checkpoint.
+    #[error("--resume {}: no checkpoint at {}", .0.display(), RunDir::new(.0).latest_checkpoint().display())]
+    NothingToResume(PathBuf),
+    /// The resumed run's checkpoint cannot be read.
+    #[error(transparent)]
+    Checkpoint(#[from] CheckpointError),
+    /// `--resume` of a run that reached its total: not an error of the caller's, but nothing
+    /// is launched and nothing changed (`quadgain-run` exits 0).
+    #[error(
+        "{} is already complete ({updates} updates, {env_steps} of {total} env steps); nothing \
+         to resume, nothing changed",
+        .dir.display()
+    )]
+    Complete {
+        /// The run directory.
+        dir: PathBuf,
+        /// Updates of its latest checkpoint.
+        updates: u64,
+        /// Environment steps of its latest checkpoint.
+        env_steps: u64,
+        /// The run's `ppo.total_timesteps`.
+        total: u64,
+    },
     /// The run id cannot name the run's shared-memory resources.
     #[error(transparent)]
     RunId(#[from] TransportError),
@@ -76,18 +138,193 @@ fn timestamp() -> String {
         .replace(['-', ':'], "")
 }
 
+/// A flag given with `--resume` that would change what the resumed run is.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{flag} {value} conflicts with the resumed run's {key} = {saved}{why}")]
+pub struct ResumeConflict {
+    /// The flag, e.g. `--seed`.
+    pub flag: &'static str,
+    /// The value given.
+    pub value: String,
+    /// What it contradicts, e.g. `ppo.seed`.
+    pub key: String,
+    /// The resumed run's value.
+    pub saved: String,
+    /// Why, when it is not plain inequality.
+    pub why: String,
+}
+
+fn conflict(
+    flag: &'static str,
+    value: impl ToString,
+    key: &str,
+    saved: impl ToString,
+) -> ResumeConflict {
+    ResumeConflict {
+        flag,
+        value: value.to_string(),
+        key: key.to_owned(),
+        saved: saved.to_string(),
+        why: String::new(),
+    }
+}
+
+fn mode_name(m: Mode) -> &'static str {
+    match m {
+        Mode::Sync => "sync",
+        Mode::Async => "async",
+    }
+}
+
+/// Every leaf of a TOML table as `dotted.key → value`.
+fn flatten(v: &toml::Value, prefix: &str, out: &mut BTreeMap<String, String>) {
+    match v {
+        toml::Value::Table(t) => {
+            for (k, v) in t {
+                let key = if prefix.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{prefix}.{k}")
+                };
+                flatten(v, &key, out);
+            }
+        }
+        leaf => {
+            out.insert(prefix.to_owned(), leaf.to_string());
+        }
+    }
+}
+
+/// The first key (in dotted order) whose value differs between two configurations, with the
+/// values in `a` and `b`.
+fn first_difference(a: &RunConfig, b: &RunConfig) -> Option<(String, String, String)> {
+    let flat = |c: &RunConfig| {
+        let mut out = BTreeMap::new();
+        if let Ok(v) = toml::Value::try_from(c) {
+            flatten(&v, "", &mut out);
+        }
+        out
+    };
+    let (fa, fb) = (flat(a), flat(b));
+    let none = || "(none)".to_owned();
+    fa.keys()
+        .chain(fb.keys())
+        .find(|k| fa.get(*k) != fb.get(*k))
+        .map(|k| {
+            (
+                k.clone(),
+                fa.get(k).cloned().unwrap_or_else(none),
+                fb.get(k).cloned().unwrap_or_else(none),
+            )
+        })
+}
+
+/// The configuration a resume runs with: the saved one, with the flags that may change on a
+/// resume applied (`--actors`, when `actors × run.envs_per_actor` is still `ppo.n_envs`, or 0:
+/// actors started by hand) and the changes listed; a flag that would change the run itself
+/// (seed, total, mode, batch shape, another configuration file or directory) is refused by
+/// name unless it gives the saved value. `given` is the `--config` file's configuration, if
+/// one was given.
+pub fn resume_config(
+    req: &RunRequest,
+    resume_dir: &Path,
+    saved: &RunConfig,
+    given: Option<&RunConfig>,
+) -> Result<(RunConfig, Vec<SettingChange>), ResumeConflict> {
+    if let Some(d) = &req.run_dir {
+        let same = match (d.canonicalize(), resume_dir.canonicalize()) {
+            (Ok(a), Ok(b)) => a == b,
+            _ => d == resume_dir,
+        };
+        if !same {
+            return Err(conflict(
+                "--run-dir",
+                d.display(),
+                "directory",
+                resume_dir.display(),
+            ));
+        }
+    }
+    if let (Some(given), Some(path)) = (given, &req.config)
+        && let Some((key, there, here)) = first_difference(saved, given)
+    {
+        return Err(ResumeConflict {
+            why: format!(" ({} says {key} = {here})", path.display()),
+            ..conflict("--config", path.display(), &key, there)
+        });
+    }
+    let c = saved;
+    if let Some(s) = req.seed.filter(|&s| s != c.ppo.seed) {
+        return Err(conflict("--seed", s, "ppo.seed", c.ppo.seed));
+    }
+    if let Some(s) = req.steps.filter(|&s| s != c.ppo.total_timesteps) {
+        return Err(conflict(
+            "--steps",
+            s,
+            "ppo.total_timesteps",
+            c.ppo.total_timesteps,
+        ));
+    }
+    if let Some(m) = req.mode.filter(|&m| m != c.run.mode) {
+        return Err(conflict(
+            "--mode",
+            mode_name(m),
+            "run.mode",
+            mode_name(c.run.mode),
+        ));
+    }
+    if let Some(k) = req.envs_per_actor.filter(|&k| k != c.run.envs_per_actor) {
+        return Err(conflict(
+            "--envs-per-actor",
+            k,
+            "run.envs_per_actor",
+            c.run.envs_per_actor,
+        ));
+    }
+    let mut config = c.clone();
+    let mut changes = Vec::new();
+    if let Some(a) = req.actors.filter(|&a| a != c.run.actors) {
+        let envs = a.saturating_mul(c.run.envs_per_actor);
+        if a != 0 && envs != c.ppo.n_envs {
+            return Err(ResumeConflict {
+                why: format!(
+                    " ({a} actor(s) × {} env(s) would step {envs} environments; an update of \
+                     the resumed run trains on {})",
+                    c.run.envs_per_actor, c.ppo.n_envs
+                ),
+                ..conflict("--actors", a, "ppo.n_envs", c.ppo.n_envs)
+            });
+        }
+        changes.push(SettingChange {
+            key: "run.actors".to_owned(),
+            from: c.run.actors.to_string(),
+            to: a.to_string(),
+        });
+        config.run.actors = a;
+    }
+    Ok((config, changes))
+}
+
 impl RunRequest {
-    /// The launch this asks for: the resumed run's or the given configuration with the
-    /// overrides applied and `ppo.n_envs` set to what the actors step together, checked, in a
-    /// run directory that holds no other run.
+    /// The launch this asks for: the resumed run's configuration (conflicting flags refused,
+    /// [`resume_config`]) or the given one with the overrides applied and `ppo.n_envs` set to
+    /// what the actors step together, checked; then the run directory locked (`run.lock`,
+    /// before anything in it is written) and found to hold no other run — or, resumed, a run
+    /// that is not complete. Nothing is written before the lock is held, and nothing but the
+    /// lock's pid after, so a refused request leaves the directory as it was.
     pub fn resolve(self) -> Result<LaunchConfig, RunRequestError> {
-        let (run_dir, mut config, resume) = match &self.resume {
+        let (run_dir, config, changes) = match &self.resume {
             Some(dir) => {
-                let cfg = RunConfig::load(&dir.join("config.toml"))?;
-                (dir.clone(), cfg, true)
+                let saved = RunConfig::load(&RunDir::new(dir).config())?;
+                let given = match &self.config {
+                    Some(p) => Some(RunConfig::load(p)?),
+                    None => None,
+                };
+                let (cfg, changes) = resume_config(&self, dir, &saved, given.as_ref())?;
+                (dir.clone(), cfg, Some(changes))
             }
             None => {
-                let cfg = match &self.config {
+                let mut config = match &self.config {
                     Some(p) => RunConfig::load(p)?,
                     None => RunConfig::default(),
                 };
@@ -95,32 +332,30 @@ impl RunRequest {
                     .run_dir
                     .clone()
                     .unwrap_or_else(|| PathBuf::from("runs").join(timestamp()));
-                (dir, cfg, false)
+                if let Some(a) = self.actors {
+                    config.run.actors = a;
+                }
+                if let Some(k) = self.envs_per_actor {
+                    config.run.envs_per_actor = k;
+                }
+                if let Some(m) = self.mode {
+                    config.run.mode = m;
+                }
+                if let Some(s) = self.steps {
+                    config.ppo.total_timesteps = s;
+                }
+                if let Some(s) = self.seed {
+                    config.ppo.seed = s;
+                }
+                if config.run.actors > 0 {
+                    // An update trains on what the launched actors step together (the paper:
+                    // 3 × 1).
+                    config.ppo.n_envs = config.run.actors * config.run.envs_per_actor;
+                }
+                (dir, config, None)
             }
         };
-        if let Some(a) = self.actors {
-            config.run.actors = a;
-        }
-        if let Some(k) = self.envs_per_actor {
-            config.run.envs_per_actor = k;
-        }
-        if let Some(m) = self.mode {
-            config.run.mode = m;
-        }
-        if let Some(s) = self.steps {
-            config.ppo.total_timesteps = s;
-        }
-        if let Some(s) = self.seed {
-            config.ppo.seed = s;
-        }
-        if config.run.actors > 0 {
-            // An update trains on what the launched actors step together (the paper: 3 × 1).
-            config.ppo.n_envs = config.run.actors * config.run.envs_per_actor;
-        }
         config.validate("command line")?;
-        if !resume && RunDir::new(&run_dir).latest_checkpoint().exists() {
-            return Err(RunRequestError::RunExists(run_dir));
-        }
         let run_id = self.run_id.unwrap_or_else(|| run_id_for_dir(&run_dir));
         let mode = config.run.mode;
         RunDomain::new(&run_id)?;
@@ -132,18 +367,71 @@ impl RunRequest {
                 .map(|p| p.to_path_buf())
                 .ok_or(RunRequestError::NoBinDir)?,
         };
+        let (mut lock, resume_record) = lock_and_check(&run_dir, &config, changes)?;
+        lock.record_holder().map_err(RunRequestError::Lock)?;
         Ok(LaunchConfig {
             run_dir,
             run_id,
             config,
-            resume,
+            resume: resume_record.is_some(),
             bin_dir,
             evaluate: self.evaluate,
             restart_actors: self.restart_actors,
             live_eval: self.live_eval,
             actor_nice: self.actor_nice.unwrap_or(ActorNice::default_for(mode)),
+            run_lock: Some(Arc::new(lock)),
+            resume_record,
         })
     }
+}
+
+/// The run directory's lock (created with the directory if missing; its content untouched),
+/// and under it the check that the directory may take this launch: no run at all for a new
+/// one (`changes` is `None`), an incomplete run with a checkpoint for a resume.
+fn lock_and_check(
+    run_dir: &Path,
+    config: &RunConfig,
+    changes: Option<Vec<SettingChange>>,
+) -> Result<(ExclusiveLock, Option<ResumeRecord>), RunRequestError> {
+    let layout = RunDir::new(run_dir);
+    std::fs::create_dir_all(run_dir).map_err(|source| RunRequestError::Io {
+        path: run_dir.to_path_buf(),
+        source,
+    })?;
+    let lock = ExclusiveLock::try_lock(&layout.run_lock()).map_err(|e| match e {
+        LockError::Held { holder, .. } => RunRequestError::InUse {
+            dir: run_dir.to_path_buf(),
+            holder,
+        },
+        e => RunRequestError::Lock(e),
+    })?;
+    let Some(changed) = changes else {
+        if let Some(found) = layout.existing_run_file() {
+            return Err(RunRequestError::RunExists(run_dir.to_path_buf(), found));
+        }
+        return Ok((lock, None));
+    };
+    let latest = layout.latest_checkpoint();
+    if !latest.exists() {
+        return Err(RunRequestError::NothingToResume(run_dir.to_path_buf()));
+    }
+    let header = Checkpoint::load(&latest)?.header;
+    if header.env_steps >= config.ppo.total_timesteps {
+        return Err(RunRequestError::Complete {
+            dir: run_dir.to_path_buf(),
+            updates: header.update_index,
+            env_steps: header.env_steps,
+            total: config.ppo.total_timesteps,
+        });
+    }
+    Ok((
+        lock,
+        Some(ResumeRecord {
+            update: header.update_index,
+            env_steps: header.env_steps,
+            changed,
+        }),
+    ))
 }
 
 #[cfg(test)]
@@ -169,6 +457,158 @@ mod tests {
         assert_eq!(cfg.actor_nice, ActorNice::default_for(Mode::Async));
         assert_eq!(cfg.run_id, run_id_for_dir(&dir));
         assert!(!cfg.resume && !cfg.evaluate);
+        // The directory is locked for the launch: a second request for it is refused, naming
+        // this process, and finds nothing written.
+        let e = RunRequest {
+            run_dir: Some(dir.clone()),
+            bin_dir: Some(PathBuf::from("/nowhere")),
+            ..RunRequest::default()
+        }
+        .resolve()
+        .unwrap_err();
+        assert!(
+            matches!(e, RunRequestError::InUse { holder: Some(p), .. } if p == std::process::id()),
+            "{e}"
+        );
+        drop(cfg);
+        std::fs::write(RunDir::new(&dir).metrics(), "").unwrap();
+        let e = RunRequest {
+            run_dir: Some(dir.clone()),
+            bin_dir: Some(PathBuf::from("/nowhere")),
+            ..RunRequest::default()
+        }
+        .resolve()
+        .unwrap_err();
+        assert!(matches!(e, RunRequestError::RunExists(..)), "{e}");
+        assert!(e.to_string().contains("already holds a run"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    fn saved() -> RunConfig {
+        let mut c = RunConfig::default();
+        c.run.actors = 3;
+        c.run.envs_per_actor = 1;
+        c.ppo.n_envs = 3;
+        c.ppo.seed = 0;
+        c
+    }
+
+    fn resumed(req: RunRequest) -> Result<(RunConfig, Vec<SettingChange>), ResumeConflict> {
+        resume_config(&req, Path::new("/runs/a"), &saved(), None)
+    }
+
+    #[test]
+    fn resume_flags_that_change_the_run_are_refused_by_name_equal_ones_pass() {
+        let e = resumed(RunRequest {
+            seed: Some(5),
+            ..RunRequest::default()
+        })
+        .unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "--seed 5 conflicts with the resumed run's ppo.seed = 0"
+        );
+        let e = resumed(RunRequest {
+            mode: Some(Mode::Async),
+            ..RunRequest::default()
+        })
+        .unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "--mode async conflicts with the resumed run's run.mode = sync"
+        );
+        let e = resumed(RunRequest {
+            steps: Some(1),
+            ..RunRequest::default()
+        })
+        .unwrap_err();
+        assert!(e.to_string().starts_with("--steps 1 conflicts"), "{e}");
+        let e = resumed(RunRequest {
+            envs_per_actor: Some(2),
+            ..RunRequest::default()
+        })
+        .unwrap_err();
+        assert!(e.to_string().contains("run.envs_per_actor = 1"), "{e}");
+        let e = resumed(RunRequest {
+            actors: Some(1),
+            ..RunRequest::default()
+        })
+        .unwrap_err();
+        assert!(
+            e.to_string()
+                .starts_with("--actors 1 conflicts with the resumed run's ppo.n_envs = 3"),
+            "{e}"
+        );
+        let e = resumed(RunRequest {
+            run_dir: Some(PathBuf::from("/runs/b")),
+            ..RunRequest::default()
+        })
+        .unwrap_err();
+        assert_eq!(e.flag, "--run-dir");
+        let mut other = saved();
+        other.ppo.learning_rate *= 2.0;
+        let e = resume_config(
+            &RunRequest {
+                config: Some(PathBuf::from("o.toml")),
+                ..RunRequest::default()
+            },
+            Path::new("/runs/a"),
+            &saved(),
+            Some(&other),
+        )
+        .unwrap_err();
+        assert_eq!((e.flag, e.key.as_str()), ("--config", "ppo.learning_rate"));
+        // Equal values are no conflict, and change nothing.
+        let s = saved();
+        let (cfg, changes) = resume_config(
+            &RunRequest {
+                seed: Some(0),
+                steps: Some(s.ppo.total_timesteps),
+                mode: Some(Mode::Sync),
+                envs_per_actor: Some(1),
+                actors: Some(3),
+                run_dir: Some(PathBuf::from("/runs/a")),
+                config: Some(PathBuf::from("same.toml")),
+                ..RunRequest::default()
+            },
+            Path::new("/runs/a"),
+            &s,
+            Some(&s),
+        )
+        .unwrap();
+        assert_eq!(cfg, s);
+        assert!(changes.is_empty());
+    }
+
+    #[test]
+    fn resume_applies_and_lists_an_actor_count_that_keeps_the_batch_shape() {
+        let (cfg, changes) = resumed(RunRequest {
+            actors: Some(0),
+            ..RunRequest::default()
+        })
+        .unwrap();
+        assert_eq!((cfg.run.actors, cfg.ppo.n_envs), (0, 3));
+        assert_eq!(
+            changes,
+            vec![SettingChange {
+                key: "run.actors".into(),
+                from: "3".into(),
+                to: "0".into()
+            }]
+        );
+        let mut by_hand = saved();
+        by_hand.run.actors = 0;
+        let (cfg, changes) = resume_config(
+            &RunRequest {
+                actors: Some(3),
+                ..RunRequest::default()
+            },
+            Path::new("/runs/a"),
+            &by_hand,
+            None,
+        )
+        .unwrap();
+        assert_eq!((cfg.run.actors, cfg.ppo.n_envs, changes.len()), (3, 3, 1));
     }
 
     #[test]

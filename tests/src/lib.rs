@@ -499,3 +499,50 @@ fn stopped(pid: u32) -> bool {
             .is_some_and(|(_, rest)| rest.trim_start().starts_with('T'))
     })
 }
+
+/// A `quadgain-run` command (the launcher behind `deploy/run-local.sh`) with `args`.
+pub fn launcher_cmd(args: &[&str]) -> Command {
+    let mut c = Command::new(bin("quadgain-run"));
+    c.args(args);
+    c
+}
+
+/// Every file under `dir` (recursively) with its bytes and modification time, to show that a
+/// command changed nothing.
+pub fn snapshot(
+    dir: &Path,
+) -> std::collections::BTreeMap<PathBuf, (Vec<u8>, std::time::SystemTime)> {
+    let mut out = std::collections::BTreeMap::new();
+    let mut todo = vec![dir.to_path_buf()];
+    while let Some(d) = todo.pop() {
+        for e in std::fs::read_dir(&d)
+            .expect("the run dir is readable")
+            .flatten()
+        {
+            let p = e.path();
+            let meta = std::fs::symlink_metadata(&p).expect("a listed file has metadata");
+            if meta.is_dir() {
+                todo.push(p);
+            } else {
+                let bytes = std::fs::read(&p).unwrap_or_default();
+                out.insert(p, (bytes, meta.modified().expect("mtime is supported")));
+            }
+        }
+    }
+    out
+}
+
+/// SIGSTOP (`stop`) or SIGCONT every process whose command line contains all of `needles`.
+pub fn stop_or_continue(needles: &[&str], stop: bool) -> usize {
+    let pids = find_pids(needles);
+    for &p in &pids {
+        // SAFETY: kill(2) with a valid signal on a pid of this test's own run.
+        unsafe {
+            libc::kill(
+                p as libc::pid_t,
+                if stop { libc::SIGSTOP } else { libc::SIGCONT },
+            );
+        }
+    }
+    pids.len()
+}

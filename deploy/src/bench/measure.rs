@@ -79,6 +79,8 @@ pub(crate) async fn run_with(
             (Mode::Async, Some(n)) => n,
             _ => ActorNice::default_for(mode),
         },
+        run_lock: None,
+        resume_record: None,
     })
     .await
     .map_err(|source| BenchError::Launch {

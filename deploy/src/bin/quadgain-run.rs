@@ -7,7 +7,7 @@ use std::time::Duration;
 
 use clap::Parser;
 use quadgain_deploy::launch::{ActorNice, LaunchError, launch};
-use quadgain_deploy::run_request::RunRequest;
+use quadgain_deploy::run_request::{RunRequest, RunRequestError};
 use quadgain_learner::run_config::Mode;
 use quadgain_protocol::transport::sweep_stale_domains;
 
@@ -36,8 +36,11 @@ struct Args {
     /// Run id [default: derived from the run directory].
     #[arg(long)]
     run_id: Option<String>,
-    /// Continue the run in DIR from its latest checkpoint, with its saved configuration.
-    #[arg(long, value_name = "DIR", conflicts_with_all = ["run_dir", "config"])]
+    /// Continue the run in DIR from its latest checkpoint, with its saved configuration: flags
+    /// that would change the run (--seed, --steps, --mode, --envs-per-actor, --config,
+    /// --run-dir, --actors with another batch shape) are refused unless they give its values.
+    /// A run that is complete is left as it is (exit 0).
+    #[arg(long, value_name = "DIR")]
     resume: Option<PathBuf>,
     /// TOML configuration [default: deploy/paper.toml]; the flags above override it.
     #[arg(long)]
@@ -130,6 +133,11 @@ fn main() -> ExitCode {
     }
     let cfg = match args.request().resolve() {
         Ok(c) => c,
+        Err(e @ RunRequestError::Complete { .. }) => {
+            // Asked to continue a run that is done: it is in the state asked for.
+            eprintln!("quadgain: {e}");
+            return ExitCode::SUCCESS;
+        }
         Err(e) => {
             eprintln!("error: {:#}", anyhow::Error::from(e));
             return ExitCode::from(2);

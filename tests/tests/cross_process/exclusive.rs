@@ -2,6 +2,7 @@
 //! nothing of it (it used to replace the live run's session token and remove its actors'
 //! sampler positions, so the first learner then rejected its own actors).
 
+use std::process::Command;
 use std::time::Duration;
 
 use quadgain_protocol::transport::{RunDomain, read_session_token};
@@ -85,4 +86,136 @@ fn a_learner_that_fails_before_its_services_leaves_no_lock_behind() {
         root.display(),
         std::fs::read_dir(&root).map(|d| d.flatten().map(|e| e.file_name()).collect::<Vec<_>>())
     );
+}
+
+/// Issue 17 (a): a second `quadgain-run` (new run or `--resume`) or a learner on its own, into a
+/// run directory a live run uses, is refused naming the live launcher's pid and changes no
+/// byte there (config.toml, the actor log, run.lock); the first run then completes.
+#[test]
+fn a_second_run_into_a_live_run_dir_is_refused_naming_the_pid_and_touches_nothing() {
+    let dir = temp_dir("rundir-live");
+    let run = dir.join("run");
+    let run_s = run.to_str().unwrap();
+    let cfg = small_config(&dir, 512, 1, 60, "sync");
+    let cfg_s = cfg.to_str().unwrap();
+    let id = run_id("rundir-live");
+    let mut first = Proc::spawn(
+        "first",
+        &mut launcher_cmd(&[
+            "--config",
+            cfg_s,
+            "--run-dir",
+            run_s,
+            "--run-id",
+            &id,
+            "--actors",
+            "1",
+            "--no-eval",
+        ]),
+        &dir,
+    );
+    // Hold the run mid-way: its actor stopped, so nothing in the directory moves meanwhile.
+    let actor = ["quadgain-actor", &format!("--run-id {} ", &*id)];
+    assert!(
+        wait_until(Duration::from_secs(30), || !find_pids(&actor).is_empty()),
+        "no actor: {}",
+        first.log()
+    );
+    assert_eq!(stop_or_continue(&actor, true), 1);
+    std::thread::sleep(Duration::from_millis(300));
+    assert!(
+        first.wait_timeout(Duration::ZERO).is_none(),
+        "{}",
+        first.log()
+    );
+    let before = snapshot(&run);
+    assert!(
+        before.contains_key(&run.join("logs/actor-0.log")),
+        "{before:?}"
+    );
+    let pid = format!("(pid {})", first.pid());
+
+    let other_id = run_id("rundir-other");
+    let attempts: [(&str, Command); 3] = [
+        (
+            "second-start",
+            launcher_cmd(&[
+                "--config",
+                cfg_s,
+                "--run-dir",
+                run_s,
+                "--seed",
+                "5",
+                "--no-eval",
+            ]),
+        ),
+        (
+            "second-resume",
+            launcher_cmd(&["--resume", run_s, "--run-id", &id, "--no-eval"]),
+        ),
+        (
+            "second-learner",
+            learner_cmd(&other_id, &run, &["--config", cfg_s]),
+        ),
+    ];
+    for (name, mut cmd) in attempts {
+        let (st, _, log) = run_with_timeout(name, &mut cmd, &dir, Duration::from_secs(20));
+        assert!(!st.success(), "{name}: {log}");
+        if name != "second-learner" {
+            assert_eq!(st.code(), Some(2), "{name}: {log}");
+        }
+        assert!(
+            log.contains("is in use by a live run") && log.contains(&pid),
+            "{name} names the live run's pid {pid}: {log}"
+        );
+        assert!(log.contains("touched"), "{name}: {log}");
+        assert!(
+            snapshot(&run) == before,
+            "{name} changed the live run's directory"
+        );
+    }
+
+    assert_eq!(stop_or_continue(&actor, false), 1);
+    let (st, _) = first.expect_exit(Duration::from_secs(120));
+    assert!(st.success(), "the first run completes: {}", first.log());
+    let m = metrics(&run);
+    assert_eq!(m.len(), 60, "every update of the first run, once");
+    assert_eq!(
+        std::fs::read(run.join("config.toml")).unwrap(),
+        before[&run.join("config.toml")].0,
+        "config.toml is the first run's"
+    );
+}
+
+/// Issue 17 (a): a run directory that holds a run without a checkpoint yet (here only its
+/// config.toml) is "already a run": a new start is refused and writes nothing there.
+#[test]
+fn a_run_dir_with_a_config_but_no_checkpoint_already_holds_a_run() {
+    let dir = temp_dir("rundir-nockpt");
+    let run = dir.join("run");
+    std::fs::create_dir_all(&run).unwrap();
+    std::fs::write(run.join("config.toml"), "[ppo]\nseed = 1\n").unwrap();
+    let cfg = small_config(&dir, 256, 1, 2, "sync");
+    let (st, _, log) = run_with_timeout(
+        "start",
+        &mut launcher_cmd(&[
+            "--config",
+            cfg.to_str().unwrap(),
+            "--run-dir",
+            run.to_str().unwrap(),
+            "--no-eval",
+        ]),
+        &dir,
+        Duration::from_secs(20),
+    );
+    assert_eq!(st.code(), Some(2), "{log}");
+    assert!(
+        log.contains("already holds a run") && log.contains("config.toml exists"),
+        "{log}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(run.join("config.toml")).unwrap(),
+        "[ppo]\nseed = 1\n"
+    );
+    assert!(!run.join("logs").exists() && !run.join("metrics.jsonl").exists());
 }

@@ -351,3 +351,196 @@ fn bad_flags_and_config_values_name_the_key_and_the_allowed_range() {
         "nothing is started on a bad config"
     );
 }
+
+/// Issue 17 (a, b): a run killed with SIGKILL (launcher, learner and actor at once) leaves no
+/// lock behind, so `--resume` continues it; flags that would change the resumed run are refused
+/// by name (exit 2) and change no file; `--actors 0` (same batch shape, actors by hand) is
+/// applied and recorded in config.toml and launches.jsonl; and `--resume` of the finished run
+/// says so, exits 0 and changes no file (bytes and mtimes).
+#[test]
+fn a_killed_run_resumes_conflicting_flags_are_refused_and_a_finished_run_is_left_alone() {
+    let dir = temp_dir("resume-flags");
+    let run = dir.join("run");
+    let run_s = run.to_str().unwrap();
+    let cfg = small_config(&dir, 512, 1, 150, "sync");
+    let id = run_id("resume-flags");
+    let mut first = Proc::spawn(
+        "first",
+        &mut launcher_cmd(&[
+            "--config",
+            cfg.to_str().unwrap(),
+            "--run-dir",
+            run_s,
+            "--run-id",
+            &id,
+            "--actors",
+            "1",
+            "--no-eval",
+        ]),
+        &dir,
+    );
+    let actor = ["quadgain-actor", &format!("--run-id {} ", &*id)];
+    assert!(
+        wait_until(Duration::from_secs(60), || metrics(&run).len() >= 2),
+        "no updates: {}",
+        first.log()
+    );
+    stop_or_continue(&actor, true);
+    first.kill();
+    assert!(
+        wait_until(Duration::from_secs(10), || find_pids(&[&*id]).is_empty()),
+        "every process of the run is gone"
+    );
+    let done =
+        quadgain_protocol::checkpoint::Checkpoint::load(&run.join("checkpoints/latest.ckpt"))
+            .expect("a checkpoint before the kill")
+            .header
+            .update_index;
+    assert!(done < 150, "killed mid-run, after {done} updates");
+
+    let refused: [(&[&str], &str); 3] = [
+        (
+            &["--seed", "5"],
+            "--seed 5 conflicts with the resumed run's ppo.seed = 0",
+        ),
+        (
+            &["--actors", "1", "--mode", "async"],
+            "--mode async conflicts with the resumed run's run.mode = sync",
+        ),
+        (
+            &["--actors", "2"],
+            "--actors 2 conflicts with the resumed run's ppo.n_envs = 1",
+        ),
+    ];
+    for (flags, says) in refused {
+        let before = snapshot(&run);
+        let mut args = vec!["--resume", run_s, "--run-id", &id, "--no-eval"];
+        args.extend_from_slice(flags);
+        let (st, _, log) = run_with_timeout(
+            "refused",
+            &mut launcher_cmd(&args),
+            &dir,
+            Duration::from_secs(20),
+        );
+        assert_eq!(st.code(), Some(2), "{flags:?}: {log}");
+        assert!(log.contains(says), "{flags:?}: {log}");
+        assert!(snapshot(&run) == before, "{flags:?} changed the run dir");
+    }
+
+    // Resumed with its actor started by hand (--actors 0 keeps ppo.n_envs = 1).
+    let mut second = Proc::spawn(
+        "second",
+        &mut launcher_cmd(&[
+            "--resume",
+            run_s,
+            "--run-id",
+            &id,
+            "--actors",
+            "0",
+            "--seed",
+            "0",
+            "--no-eval",
+        ]),
+        &dir,
+    );
+    assert!(
+        second.wait_for_log("waiting for actors", Duration::from_secs(20)),
+        "{}",
+        second.log()
+    );
+    let mut hand = Proc::spawn(
+        "hand-actor",
+        &mut actor_cmd(&id, &["--actor-id", "0"]),
+        &dir,
+    );
+    let (st, _) = second.expect_exit(Duration::from_secs(120));
+    assert!(st.success(), "the killed run resumes: {}", second.log());
+    let (st, _) = hand.expect_exit(Duration::from_secs(15));
+    assert!(st.success(), "{}", hand.log());
+    let m = metrics(&run);
+    assert_eq!(m.last().unwrap()["update"], 150, "{}", second.log());
+    let saved = quadgain_learner::run_config::RunConfig::load(&run.join("config.toml")).unwrap();
+    assert_eq!((saved.run.actors, saved.ppo.n_envs), (0, 1), "applied");
+    let launches: Vec<serde_json::Value> = std::fs::read_to_string(run.join("launches.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(launches.len(), 2, "{launches:?}");
+    assert_eq!(launches[0]["launch"], "start");
+    assert_eq!(launches[1]["launch"], "resume");
+    assert_eq!(launches[1]["from_update"], done);
+    assert_eq!(
+        launches[1]["changed"]["run.actors"],
+        serde_json::json!({"from": "1", "to": "0"})
+    );
+    assert!(
+        !std::fs::read_to_string(run.join("logs/actor-0.log"))
+            .unwrap()
+            .is_empty(),
+        "the first incarnation's actor log is kept"
+    );
+
+    // Finished: --resume says so and changes nothing (an equal --seed is no conflict).
+    let before = snapshot(&run);
+    std::thread::sleep(Duration::from_millis(20));
+    for extra in [&[][..], &["--seed", "0"][..]] {
+        let mut args = vec!["--resume", run_s, "--run-id", &id];
+        args.extend_from_slice(extra);
+        let (st, _, log) = run_with_timeout(
+            "finished",
+            &mut launcher_cmd(&args),
+            &dir,
+            Duration::from_secs(20),
+        );
+        assert_eq!(st.code(), Some(0), "{log}");
+        assert!(
+            log.contains("is already complete") && log.contains("nothing changed"),
+            "{log}"
+        );
+        assert!(
+            snapshot(&run) == before,
+            "--resume of a finished run changed files"
+        );
+    }
+}
+
+/// Issue 17 (b): `--actors 1 --mode async` runs what it prints: one actor, async, one env per
+/// update — in the launcher's line, in config.toml and in the learner.
+#[test]
+fn one_async_actor_runs_what_is_printed_and_recorded() {
+    let dir = temp_dir("async-one");
+    let run = dir.join("run");
+    let cfg = small_config(&dir, 256, 3, 4, "sync");
+    let id = run_id("async-one");
+    let (st, _, log) = run_with_timeout(
+        "launch",
+        &mut launcher_cmd(&[
+            "--config",
+            cfg.to_str().unwrap(),
+            "--run-dir",
+            run.to_str().unwrap(),
+            "--run-id",
+            &id,
+            "--actors",
+            "1",
+            "--mode",
+            "async",
+            "--no-eval",
+        ]),
+        &dir,
+        Duration::from_secs(120),
+    );
+    assert!(st.success(), "{log}");
+    assert!(log.contains("1 actor(s) × 1 env(s), Async mode"), "{log}");
+    assert!(log.contains("mode=Async"), "the learner runs async: {log}");
+    let saved = quadgain_learner::run_config::RunConfig::load(&run.join("config.toml")).unwrap();
+    assert_eq!(saved.run.mode, quadgain_learner::run_config::Mode::Async);
+    assert_eq!((saved.run.actors, saved.ppo.n_envs), (1, 1));
+    let m = metrics(&run);
+    assert!(!m.is_empty());
+    assert!(
+        m.iter().all(|l| l["samples"] == 256),
+        "one env per update: {m:?}"
+    );
+}

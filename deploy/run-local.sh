@@ -26,4 +26,4 @@ done
 if [ "$has_config" = 0 ]; then
   args+=(--config "$here/paper.toml")
 fi
-exec "$root/target/release/quadgain-run" "${args[@]}"
+exec "${CARGO_TARGET_DIR:-$root/target}/release/quadgain-run" "${args[@]}"

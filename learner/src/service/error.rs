@@ -56,6 +56,17 @@ pub enum LearnerError {
         /// A live holder's pid, as the lock file names it.
         holder: Option<u32>,
     },
+    /// A new run into a directory that already holds one (started, checkpoint or not).
+    #[error(
+        "{run_dir} already holds a run ({found} exists); resume it with --resume or pick \
+         another --run-dir"
+    )]
+    RunExists {
+        /// The run directory.
+        run_dir: String,
+        /// The file that shows it.
+        found: String,
+    },
     /// `--resume` of a run that already reached its total: nothing to do, nothing changed.
     #[error(
         "{run_dir}: the run is already complete ({updates} updates, {env_steps} env steps); \

@@ -203,11 +203,23 @@ fn lock_run_dir(opts: &LearnerOptions) -> Result<ExclusiveLock, LearnerError> {
 }
 
 /// Step 1: the run directory with its checkpoint directory, and the resolved configuration in
-/// it (left untouched when it already says the same: the launcher wrote it). `--resume` of a
-/// run that is complete is refused before anything is written.
+/// it (left untouched when it already says the same: the launcher wrote it). A new run into a
+/// directory that holds one, and `--resume` of a run that is complete, are refused before
+/// anything is written.
 fn prepare_run_dir(opts: &LearnerOptions) -> Result<(), LearnerError> {
     let run_dir = &opts.run_dir;
     let dir = RunDir::new(run_dir);
+    // A new run started on its own must not overwrite another (the launcher checked this
+    // under the lock it handed down, and has written config.toml itself).
+    if !opts.resume
+        && opts.run_dir_lock_fd.is_none()
+        && let Some(found) = dir.existing_run_file()
+    {
+        return Err(LearnerError::RunExists {
+            run_dir: run_dir.display().to_string(),
+            found: found.display().to_string(),
+        });
+    }
     if opts.resume && dir.latest_checkpoint().exists() {
         let header = Checkpoint::load(&dir.latest_checkpoint())?.header;
         if header.env_steps >= opts.config.ppo.total_timesteps {

@@ -218,4 +218,18 @@ fn a_run_dir_with_a_config_but_no_checkpoint_already_holds_a_run() {
         "[ppo]\nseed = 1\n"
     );
     assert!(!run.join("logs").exists() && !run.join("metrics.jsonl").exists());
+    // A learner started on its own is refused the same way.
+    let id = run_id("rundir-nockpt");
+    let (st, _, log) = run_with_timeout(
+        "learner",
+        &mut learner_cmd(&id, &run, &["--config", cfg.to_str().unwrap()]),
+        &dir,
+        Duration::from_secs(20),
+    );
+    assert!(!st.success(), "{log}");
+    assert!(log.contains("already holds a run"), "{log}");
+    assert_eq!(
+        std::fs::read_to_string(run.join("config.toml")).unwrap(),
+        "[ppo]\nseed = 1\n"
+    );
 }

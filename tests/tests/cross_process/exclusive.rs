@@ -233,3 +233,54 @@ fn a_run_dir_with_a_config_but_no_checkpoint_already_holds_a_run() {
         "[ppo]\nseed = 1\n"
     );
 }
+
+/// Issue 17 (a): the run directory's lock lives as long as either the launcher or its learner:
+/// with the launcher SIGKILLed alone, the learner it handed the lock to still holds it, and a
+/// second start is refused naming the learner's pid.
+#[test]
+fn the_run_dir_lock_outlives_a_launcher_killed_alone() {
+    let dir = temp_dir("rundir-orphan");
+    let run = dir.join("run");
+    let run_s = run.to_str().unwrap();
+    let cfg = small_config(&dir, 512, 1, 60, "sync");
+    let cfg_s = cfg.to_str().unwrap();
+    let id = run_id("rundir-orphan");
+    let mut first = Proc::spawn(
+        "first",
+        &mut launcher_cmd(&[
+            "--config",
+            cfg_s,
+            "--run-dir",
+            run_s,
+            "--run-id",
+            &id,
+            "--actors",
+            "1",
+            "--no-eval",
+        ]),
+        &dir,
+    );
+    let actor = ["quadgain-actor", &format!("--run-id {} ", &*id)];
+    assert!(
+        wait_until(Duration::from_secs(30), || !find_pids(&actor).is_empty()),
+        "no actor: {}",
+        first.log()
+    );
+    assert_eq!(stop_or_continue(&actor, true), 1);
+    let learner = find_pids(&["quadgain-learner", &format!("--run-id {} ", &*id)]);
+    assert_eq!(learner.len(), 1, "{}", first.log());
+    first.signal(libc::SIGKILL);
+    assert!(first.wait_timeout(Duration::from_secs(10)).is_some());
+    let (st, _, log) = run_with_timeout(
+        "second",
+        &mut launcher_cmd(&["--config", cfg_s, "--run-dir", run_s, "--no-eval"]),
+        &dir,
+        Duration::from_secs(20),
+    );
+    assert_eq!(st.code(), Some(2), "{log}");
+    assert!(
+        log.contains(&format!("is in use by a live run (pid {})", learner[0])),
+        "names the learner that still holds the lock: {log}"
+    );
+    // The rest of the run (same process group) goes with `first` when it drops.
+}

@@ -38,8 +38,11 @@ struct Args {
     /// Run id [default: derived from the run directory].
     #[arg(long)]
     run_id: Option<String>,
-    /// Continue the run in DIR from its latest checkpoint, with its saved configuration.
-    #[arg(long, value_name = "DIR", conflicts_with_all = ["run_dir", "config"])]
+    /// Continue the run in DIR from its latest checkpoint, with its saved configuration: flags
+    /// that would change the run (--seed, --steps, --mode, --envs-per-actor, --config,
+    /// --run-dir, --actors with another batch shape) are refused unless they give its values.
+    /// A run that is complete is left as it is (exit 0).
+    #[arg(long, value_name = "DIR")]
     resume: Option<PathBuf>,
     /// TOML configuration [default: deploy/paper.toml]; the flags above override it.
     #[arg(long)]
@@ -136,10 +139,18 @@ fn run(args: Args) -> Result<(), Failure> {
             swept.removed, swept.orphan_files
         );
     }
-    let cfg = args.request().resolve().map_err(|e| match e {
-        RunRequestError::CurrentExe(_) | RunRequestError::NoBinDir => Failure::from(e),
-        _ => Failure::usage(e),
-    })?;
+    let cfg = match args.request().resolve() {
+        Ok(c) => c,
+        Err(e @ RunRequestError::Complete { .. }) => {
+            // Asked to continue a run that is done: it is in the state asked for.
+            eprintln!("quadgain: {e}");
+            return Ok(());
+        }
+        Err(e @ (RunRequestError::CurrentExe(_) | RunRequestError::NoBinDir)) => {
+            return Err(Failure::from(e));
+        }
+        Err(e) => return Err(Failure::usage(e)),
+    };
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()

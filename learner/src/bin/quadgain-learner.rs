@@ -42,6 +42,11 @@ struct Args {
     /// Never draw the progress bar.
     #[arg(long)]
     no_progress: bool,
+    /// Descriptor of RUN_DIR/run.lock, locked by the launcher that starts this learner and
+    /// inherited from it (checked to be that file and held); without it the learner takes the
+    /// run directory's lock itself.
+    #[arg(long, value_name = "FD", hide = true)]
+    run_dir_lock_fd: Option<i32>,
 }
 
 fn options(
@@ -69,6 +74,7 @@ fn options(
         run_dir: args.run_dir,
         config,
         resume: args.resume,
+        run_dir_lock_fd: args.run_dir_lock_fd,
         progress: (!args.no_progress && std::io::stderr().is_terminal()).then_some(bar),
         started,
     })
@@ -93,15 +99,25 @@ fn learn() -> Result<(), Failure> {
             .context("cannot install the signal handler")?;
     }
     let run_dir = opts.run_dir.clone();
-    let summary = run_learner(opts, stop).map_err(|e| {
-        let class = match &e {
-            LearnerError::Interrupted { .. } => Failure::interrupted,
-            LearnerError::Transport(TransportError::BadRunId(_))
-            | LearnerError::NothingToResume(_) => Failure::usage,
-            _ => Failure::Runtime,
-        };
-        class(anyhow::Error::new(e).context(format!("learner of {}", run_dir.display())))
-    })?;
+    let summary = match run_learner(opts, stop) {
+        Ok(summary) => summary,
+        Err(e @ LearnerError::RunComplete { .. }) => {
+            // Asked to continue a run that is done: it is in the state asked for.
+            eprintln!("quadgain-learner: learner of {}: {e}", run_dir.display());
+            return Ok(());
+        }
+        Err(e) => {
+            let class = match &e {
+                LearnerError::Interrupted { .. } => Failure::interrupted,
+                LearnerError::Transport(TransportError::BadRunId(_))
+                | LearnerError::NothingToResume(_) => Failure::usage,
+                _ => Failure::Runtime,
+            };
+            return Err(class(
+                anyhow::Error::new(e).context(format!("learner of {}", run_dir.display())),
+            ));
+        }
+    };
     println!(
         "{}",
         serde_json::to_string(&summary).expect("the summary is plain data")

@@ -58,6 +58,9 @@ pub struct RunRequest {
 /// Why a request cannot be launched.
 #[derive(Debug, thiserror::Error)]
 pub enum RunRequestError {
+    /// `--resume` of a directory that holds no run.
+    #[error("--resume {}: no run to resume there ({} does not exist)", .0.display(), .1.display())]
+    NoRun(PathBuf, PathBuf),
     /// The configuration cannot be read or is out of range after the overrides.
     #[error(transparent)]
     Config(#[from] RunConfigError),
@@ -315,7 +318,11 @@ impl RunRequest {
     pub fn resolve(self) -> Result<LaunchConfig, RunRequestError> {
         let (run_dir, config, changes) = match &self.resume {
             Some(dir) => {
-                let saved = RunConfig::load(&RunDir::new(dir).config())?;
+                let saved_path = RunDir::new(dir).config();
+                if !saved_path.exists() {
+                    return Err(RunRequestError::NoRun(dir.clone(), saved_path));
+                }
+                let saved = RunConfig::load(&saved_path)?;
                 let given = match &self.config {
                     Some(p) => Some(RunConfig::load(p)?),
                     None => None,

@@ -94,7 +94,7 @@ fn quadgain_run_refuses_bad_flags_and_config_values_with_exit_2() {
         (with_dir(&["--all"]), v(&["--all is an option of --clean"])),
         (
             with_dir(&["--resume", &s(&dir.join("nothing"))]),
-            v(&["--resume", "cannot be used with"]),
+            v(&["--resume", "no run to resume there"]),
         ),
         (
             v(&["--resume", &s(&dir.join("nothing"))]),

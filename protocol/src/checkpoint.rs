@@ -459,6 +459,25 @@ fn le_array<const N: usize>(s: &[u8]) -> [u8; N] {
 
 static TEMP_COUNTER: AtomicU64 = AtomicU64::new(0);
 
+/// Whether `name` is a temporary file [`write_atomically`] makes (`.<name>.tmp-<pid>-<n>`).
+fn is_temp_name(name: &str) -> bool {
+    name.starts_with('.') && name.contains(".tmp-")
+}
+
+/// Remove the temporary files of [`write_atomically`] that a killed writer left in `dir`
+/// (a kill -9 between create and rename leaves one); returns how many went. Only for a
+/// directory no other process writes meanwhile (the caller holds the run directory's lock).
+pub fn remove_temp_files(dir: &Path) -> usize {
+    let Ok(entries) = fs::read_dir(dir) else {
+        return 0;
+    };
+    entries
+        .flatten()
+        .filter(|e| is_temp_name(&e.file_name().to_string_lossy()))
+        .filter(|e| e.file_type().is_ok_and(|t| t.is_file()) && fs::remove_file(e.path()).is_ok())
+        .count()
+}
+
 /// Writes `bytes` to `path` so that readers see either the old file or the complete new one.
 pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
     let io_err = |op, source| CheckpointError::Io {

@@ -319,6 +319,34 @@ pub fn metrics(run_dir: &Path) -> Vec<serde_json::Value> {
         .collect()
 }
 
+/// The fields of a `metrics.jsonl` line that are timings (they differ between equal runs).
+pub const TIMING_FIELDS: [&str; 8] = [
+    "wall_s",
+    "env_steps_per_s",
+    "ipc_latency_us_max",
+    "wait_s",
+    "rollout_s",
+    "assemble_s",
+    "update_s",
+    "io_s",
+];
+
+/// The run's `metrics.jsonl` lines without their [`TIMING_FIELDS`]: what two bit-identical
+/// runs agree on.
+pub fn metrics_without_timings(run_dir: &Path) -> Vec<serde_json::Value> {
+    metrics(run_dir)
+        .into_iter()
+        .map(|mut l| {
+            if let Some(o) = l.as_object_mut() {
+                for k in TIMING_FIELDS {
+                    o.remove(k);
+                }
+            }
+            l
+        })
+        .collect()
+}
+
 /// Wait (up to `timeout`) until `f` holds, checking every 50 ms.
 pub fn wait_until(timeout: Duration, mut f: impl FnMut() -> bool) -> bool {
     let t0 = Instant::now();

@@ -240,6 +240,12 @@ fn prepare_run_dir(opts: &LearnerOptions) -> Result<(), LearnerError> {
         }
     }
     fs::create_dir_all(dir.checkpoints()).map_err(io_err(run_dir))?;
+    // Under the run directory's lock no other writer is there: what a killed one left goes.
+    let stale = quadgain_protocol::checkpoint::remove_temp_files(&dir.checkpoints())
+        + quadgain_protocol::checkpoint::remove_temp_files(run_dir);
+    if stale > 0 {
+        tracing::info!(files = stale, "removed temporary files a killed run left");
+    }
     let cfg_path = dir.config();
     let text = opts.config.to_toml();
     if fs::read(&cfg_path).ok().as_deref() != Some(text.as_bytes()) {

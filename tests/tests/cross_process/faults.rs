@@ -343,10 +343,10 @@ fn kill_9_of_the_whole_run_then_resume_reaches_the_total_losing_at_most_one_upda
     let updates: Vec<u64> = m.iter().map(|l| l["update"].as_u64().unwrap()).collect();
     assert_eq!(updates, (1..=40).collect::<Vec<_>>());
     assert_eq!(m.last().unwrap()["env_steps"], 40 * 3 * 512);
-    // The restarted actors continued their sampler streams.
+    // The restarted actors continued exactly from the checkpoint's states of them.
     let a0 = std::fs::read_to_string(run.join("logs/actor-0.log")).unwrap();
     assert!(
-        a0.contains("continuing this actor id's sampler stream"),
+        a0.contains("continuing exactly from the checkpoint's state"),
         "{a0}"
     );
 }

@@ -10,6 +10,7 @@ mod isolation;
 mod live;
 mod ownership;
 mod paper;
+mod resume;
 mod runs;
 mod study;
 mod validation;

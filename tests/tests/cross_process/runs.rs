@@ -132,29 +132,9 @@ fn the_same_sync_run_twice_is_bit_identical() {
         ca == cb,
         "checkpoints differ between two runs with the same seed"
     );
-    let timing = [
-        "wall_s",
-        "env_steps_per_s",
-        "ipc_latency_us_max",
-        "wait_s",
-        "rollout_s",
-        "assemble_s",
-        "update_s",
-        "io_s",
-    ];
-    let strip = |m: Vec<serde_json::Value>| -> Vec<serde_json::Value> {
-        m.into_iter()
-            .map(|mut l| {
-                for k in timing {
-                    l.as_object_mut().unwrap().remove(k);
-                }
-                l
-            })
-            .collect()
-    };
     assert_eq!(
-        strip(metrics(&a)),
-        strip(metrics(&b)),
+        metrics_without_timings(&a),
+        metrics_without_timings(&b),
         "metrics differ (timings aside)"
     );
 }

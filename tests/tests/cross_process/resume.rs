@@ -1,0 +1,153 @@
+//! Resume is exact (issue 17, item 3): a sync run interrupted at an arbitrary update — by
+//! Ctrl-C of the launcher or kill -9 of every process — and resumed ends with the
+//! uninterrupted run's bytes: every checkpoint, the metrics (timings aside) and `eval.json`.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use quadgain_tests::*;
+
+use crate::small_config;
+
+/// Updates of each run; fragments of 256 steps × 3 actors.
+const UPDATES: usize = 16;
+
+/// Every file of `dir/checkpoints` by name, with its bytes.
+fn checkpoints(run: &Path) -> BTreeMap<String, Vec<u8>> {
+    std::fs::read_dir(run.join("checkpoints"))
+        .expect("the run has a checkpoint directory")
+        .flatten()
+        .map(|e| {
+            let name = e.file_name().to_string_lossy().into_owned();
+            (
+                name,
+                std::fs::read(e.path()).expect("a checkpoint is readable"),
+            )
+        })
+        .collect()
+}
+
+/// The launcher for a run of `cfg` in `run` with three actors (evaluating at the end).
+fn launch(run: &Path, cfg: &Path, seed: u64) -> std::process::Command {
+    launcher_cmd(&[
+        "--config",
+        cfg.to_str().expect("test paths are UTF-8"),
+        "--run-dir",
+        run.to_str().expect("test paths are UTF-8"),
+        "--actors",
+        "3",
+        "--seed",
+        &seed.to_string(),
+    ])
+}
+
+/// Run to the end and return the run directory.
+fn uninterrupted(dir: &Path, cfg: &Path, seed: u64) -> PathBuf {
+    let run = dir.join(format!("straight-{seed}"));
+    let mut p = Proc::spawn(
+        &format!("straight-{seed}"),
+        &mut launch(&run, cfg, seed),
+        dir,
+    );
+    let (st, _) = p.expect_exit(Duration::from_secs(120));
+    assert!(st.success(), "{}", p.log());
+    run
+}
+
+/// How a run is interrupted.
+#[derive(Debug, Clone, Copy)]
+enum Interrupt {
+    /// SIGINT to the launcher (Ctrl-C): the run winds down and says how to resume.
+    CtrlC,
+    /// SIGKILL to the launcher's whole process group: nothing winds down.
+    Kill9,
+}
+
+/// Start the run, interrupt it once `after` updates are in its metrics, resume it to the end.
+fn interrupted(dir: &Path, cfg: &Path, seed: u64, after: usize, how: Interrupt) -> PathBuf {
+    let run = dir.join(format!("interrupted-{seed}"));
+    let name = format!("interrupted-{seed}");
+    let mut p = Proc::spawn(&name, &mut launch(&run, cfg, seed), dir);
+    assert!(
+        wait_until(Duration::from_secs(60), || metrics(&run).len() >= after),
+        "no {after} updates: {}",
+        p.log()
+    );
+    match how {
+        Interrupt::CtrlC => {
+            p.signal(libc::SIGINT);
+            let (st, _) = p.expect_exit(Duration::from_secs(30));
+            // A stop that lands after the last update is a finished run (exit 0).
+            assert!(
+                st.code() == Some(130) || st.success(),
+                "{how:?}: {}",
+                p.log()
+            );
+        }
+        Interrupt::Kill9 => p.kill(),
+    }
+    let run_s = run.to_str().expect("test paths are UTF-8");
+    let mut resumed = Proc::spawn(
+        &format!("{name}-resumed"),
+        &mut launcher_cmd(&["--resume", run_s]),
+        dir,
+    );
+    let (st, _) = resumed.expect_exit(Duration::from_secs(120));
+    assert!(st.success(), "resume after {how:?}: {}", resumed.log());
+    run
+}
+
+#[test]
+fn a_sync_run_interrupted_at_a_random_update_and_resumed_ends_bit_identical() {
+    let dir = temp_dir("exact-resume");
+    let cfg = small_config(&dir, 256, 3, UPDATES, "sync");
+    // The interrupt points come from a fixed generator, not from looking at results.
+    let mut draw = 0x9e37_79b9_7f4a_7c15u64;
+    let cases = [
+        (1u64, Interrupt::Kill9),
+        (2, Interrupt::CtrlC),
+        (3, Interrupt::Kill9),
+    ];
+    for (seed, how) in cases {
+        draw = quadgain_protocol::seed::mix64(draw ^ seed);
+        let after = 1 + (draw % (UPDATES as u64 - 3)) as usize;
+        let a = uninterrupted(&dir, &cfg, seed);
+        let b = interrupted(&dir, &cfg, seed, after, how);
+        let (ca, cb) = (checkpoints(&a), checkpoints(&b));
+        assert_eq!(
+            ca.keys().collect::<Vec<_>>(),
+            cb.keys().collect::<Vec<_>>(),
+            "seed {seed}, {how:?} after {after}: the same checkpoint files"
+        );
+        for (name, bytes) in &ca {
+            assert!(
+                *bytes == cb[name],
+                "seed {seed}, {how:?} after update {after}: {name} differs"
+            );
+        }
+        assert_eq!(
+            metrics_without_timings(&a),
+            metrics_without_timings(&b),
+            "seed {seed}, {how:?} after update {after}: metrics differ (timings aside)"
+        );
+        assert_eq!(metrics(&b).len(), UPDATES, "every update once");
+        let eval = |r: &Path| std::fs::read(r.join("eval.json")).expect("the run evaluated");
+        assert!(
+            eval(&a) == eval(&b),
+            "seed {seed}, {how:?} after update {after}: eval.json differs"
+        );
+        // The actors did continue from the checkpoint's states (the log says so).
+        let logs: String = (0..3)
+            .map(|i| {
+                std::fs::read_to_string(b.join(format!("logs/actor-{i}.log"))).unwrap_or_default()
+            })
+            .collect();
+        assert_eq!(
+            logs.matches("continuing exactly from the checkpoint's state")
+                .count(),
+            3,
+            "seed {seed}: {logs}"
+        );
+    }
+}

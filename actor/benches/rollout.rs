@@ -1,5 +1,6 @@
 //! The actor's collection step against its floor: one recorded step (env step, policy
-//! inference, sampling, writing the record) beside the policy's forward pass alone.
+//! inference, sampling, writing the record) beside the policy's forward pass alone; and the
+//! state an actor encodes before every fragment beside the fragment it follows.
 
 use criterion::{Criterion, Throughput, black_box, criterion_group, criterion_main};
 use quadgain_actor::rollout::Rollout;
@@ -38,5 +39,41 @@ fn rollout_step(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, rollout_step);
+/// The cost exact resume adds per fragment — encoding the actor's whole state — against the
+/// fragment's collection (the paper's fragment: 2048 steps of 1 env; and 512 steps × 8 envs
+/// on the realistic plant, whose state carries noise and wind generators).
+fn state_per_fragment(c: &mut Criterion) {
+    use quadgain_protocol::env_config::PlantPreset;
+    use quadgain_protocol::layout::{LAYOUT, N_PARAMS};
+    use quadgain_protocol::message::StepRecord;
+    let mut params: Vec<f32> = (0..N_PARAMS)
+        .map(|i| ((i % 17) as f32 - 8.0) * 0.01)
+        .collect();
+    params[LAYOUT.log_std.range()].fill(0.0);
+    let mut g = c.benchmark_group("state");
+    for (name, plant, k, n) in [
+        ("paper_1env", QuadParams::default(), 1usize, 2048usize),
+        (
+            "real_8envs",
+            QuadParams::of_preset(PlantPreset::Real),
+            8,
+            512,
+        ),
+    ] {
+        let mut rollout = Rollout::new(k, plant, Task::training(), 0, 0);
+        let mut records = vec![StepRecord::default(); k * n];
+        let mut boot = [[0.0f32; 6]; 8];
+        rollout.collect(&params, n, &mut records, &mut boot);
+        g.bench_function(format!("collect_fragment_{name}"), |b| {
+            b.iter(|| rollout.collect(black_box(&params), n, &mut records, &mut boot))
+        });
+        let mut buf = Vec::new();
+        g.bench_function(format!("save_state_{name}"), |b| {
+            b.iter(|| rollout.save_state(black_box(&mut buf)))
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, rollout_step, state_per_fragment);
 criterion_main!(benches);

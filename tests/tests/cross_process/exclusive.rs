@@ -88,40 +88,64 @@ fn a_learner_that_fails_before_its_services_leaves_no_lock_behind() {
     );
 }
 
+/// A launched run (1 actor, sync, 60 updates) held mid-way: its actor is SIGSTOPped, so nothing
+/// in its directory moves while a test tries to start into it. Dropping it kills the run.
+struct HeldRun {
+    dir: TestDir,
+    run: std::path::PathBuf,
+    cfg: std::path::PathBuf,
+    id: TestRunId,
+    first: Proc,
+}
+
+impl HeldRun {
+    fn start(tag: &str) -> HeldRun {
+        let dir = temp_dir(tag);
+        let run = dir.join("run");
+        let cfg = small_config(&dir, 512, 1, 60, "sync");
+        let id = run_id(tag);
+        let first = Proc::spawn(
+            "first",
+            &mut launcher_cmd(&[
+                "--config",
+                cfg.to_str().unwrap(),
+                "--run-dir",
+                run.to_str().unwrap(),
+                "--run-id",
+                &id,
+                "--actors",
+                "1",
+                "--no-eval",
+            ]),
+            &dir,
+        );
+        let actor = ["quadgain-actor", &format!("--run-id {} ", &*id)];
+        assert!(
+            wait_until(Duration::from_secs(30), || !find_pids(&actor).is_empty()),
+            "no actor: {}",
+            first.log()
+        );
+        assert_eq!(stop_or_continue(&actor, true), 1);
+        HeldRun {
+            dir,
+            run,
+            cfg,
+            id,
+            first,
+        }
+    }
+}
+
 /// Issue 17 (a): a second `quadgain-run` (new run or `--resume`) or a learner on its own, into a
 /// run directory a live run uses, is refused naming the live launcher's pid and changes no
 /// byte there (config.toml, the actor log, run.lock); the first run then completes.
 #[test]
 fn a_second_run_into_a_live_run_dir_is_refused_naming_the_pid_and_touches_nothing() {
-    let dir = temp_dir("rundir-live");
-    let run = dir.join("run");
-    let run_s = run.to_str().unwrap();
-    let cfg = small_config(&dir, 512, 1, 60, "sync");
-    let cfg_s = cfg.to_str().unwrap();
-    let id = run_id("rundir-live");
-    let mut first = Proc::spawn(
-        "first",
-        &mut launcher_cmd(&[
-            "--config",
-            cfg_s,
-            "--run-dir",
-            run_s,
-            "--run-id",
-            &id,
-            "--actors",
-            "1",
-            "--no-eval",
-        ]),
-        &dir,
-    );
-    // Hold the run mid-way: its actor stopped, so nothing in the directory moves meanwhile.
-    let actor = ["quadgain-actor", &format!("--run-id {} ", &*id)];
-    assert!(
-        wait_until(Duration::from_secs(30), || !find_pids(&actor).is_empty()),
-        "no actor: {}",
-        first.log()
-    );
-    assert_eq!(stop_or_continue(&actor, true), 1);
+    let held = HeldRun::start("rundir-live");
+    let (dir, run, id, cfg) = (&held.dir, &held.run, &held.id, &held.cfg);
+    let (run_s, cfg_s) = (run.to_str().unwrap(), cfg.to_str().unwrap());
+    let mut first = held.first;
+    let actor = ["quadgain-actor", &format!("--run-id {} ", &**id)];
     std::thread::sleep(Duration::from_millis(300));
     assert!(
         first.wait_timeout(Duration::ZERO).is_none(),
@@ -239,34 +263,10 @@ fn a_run_dir_with_a_config_but_no_checkpoint_already_holds_a_run() {
 /// second start is refused naming the learner's pid.
 #[test]
 fn the_run_dir_lock_outlives_a_launcher_killed_alone() {
-    let dir = temp_dir("rundir-orphan");
-    let run = dir.join("run");
-    let run_s = run.to_str().unwrap();
-    let cfg = small_config(&dir, 512, 1, 60, "sync");
-    let cfg_s = cfg.to_str().unwrap();
-    let id = run_id("rundir-orphan");
-    let mut first = Proc::spawn(
-        "first",
-        &mut launcher_cmd(&[
-            "--config",
-            cfg_s,
-            "--run-dir",
-            run_s,
-            "--run-id",
-            &id,
-            "--actors",
-            "1",
-            "--no-eval",
-        ]),
-        &dir,
-    );
-    let actor = ["quadgain-actor", &format!("--run-id {} ", &*id)];
-    assert!(
-        wait_until(Duration::from_secs(30), || !find_pids(&actor).is_empty()),
-        "no actor: {}",
-        first.log()
-    );
-    assert_eq!(stop_or_continue(&actor, true), 1);
+    let held = HeldRun::start("rundir-orphan");
+    let (dir, run, id, cfg) = (&held.dir, &held.run, &held.id, &held.cfg);
+    let (run_s, cfg_s) = (run.to_str().unwrap(), cfg.to_str().unwrap());
+    let mut first = held.first;
     let learner = find_pids(&["quadgain-learner", &format!("--run-id {} ", &*id)]);
     assert_eq!(learner.len(), 1, "{}", first.log());
     first.signal(libc::SIGKILL);

@@ -39,11 +39,11 @@ pub struct CheckpointWriter {
 
 fn run(rx: Receiver<Job>, outcomes: Arc<Mutex<Outcomes>>) {
     for job in rx {
+        // Every file is tried: one that cannot be written does not keep the others stale.
         let mut failed = None;
         for path in &job.paths {
             if let Err(e) = job.checkpoint.save(path) {
-                failed = Some(e);
-                break;
+                failed.get_or_insert(e);
             }
         }
         let mut o = outcomes.lock().unwrap_or_else(|p| p.into_inner());

@@ -281,6 +281,12 @@ fn start_or_resume(opts: &LearnerOptions) -> Result<Start, LearnerError> {
         let ckpt = Checkpoint::load(&latest)?;
         let ppo = Ppo::from_checkpoint(&ckpt)?;
         let u = ckpt.header.update_index;
+        // A run killed between its two writes (by an older build, which wrote `latest` first)
+        // lacks the numbered copy of its latest update: made now, byte for byte.
+        let numbered = dir.numbered_checkpoint(u);
+        if u > 0 && u.is_multiple_of(opts.config.run.checkpoint_every) && !numbered.exists() {
+            ckpt.save(&numbered)?;
+        }
         if !ckpt.resume.learner.is_empty() {
             stats = decode_stats(&ckpt.resume.learner, &latest)?;
         }

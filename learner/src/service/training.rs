@@ -100,12 +100,15 @@ impl Learner {
             self.env_steps += trained.samples as u64;
             clocks.wait_start = self.broadcast()?;
             let t_io = Instant::now();
-            // Metrics first: the checkpoint then holds the episode statistics as this update
-            // left them (its monitoring window taken), so a resume continues them exactly.
-            let update = self.write_metrics(&trained, &times, wait_s, t_io)?;
+            // The monitoring window is taken before the checkpoint, so the checkpoint holds the
+            // episode statistics as this update's metrics line leaves them (a resume continues
+            // them exactly); the checkpoint is handed over before the line is written, so a
+            // kill loses at most the one update whose checkpoint is in flight.
+            let window = self.take_window_if_due();
             if !self.opts.config.run.bench_collect_only {
                 latest_ckpt = self.write_checkpoints()?;
             }
+            let update = self.write_metrics(&trained, &times, wait_s, t_io, window)?;
             self.show_progress(bar, update, &trained);
         }
         Ok(LoopEnd {
@@ -279,11 +282,15 @@ impl Learner {
             actors: self.actor_states.of_round(&self.last_round),
         };
         let latest = RunDir::new(&self.opts.run_dir).latest_checkpoint();
-        let mut files = vec![latest.clone()];
+        // The numbered file first: a kill between the two leaves `latest` one update behind
+        // (that update is redone and its numbered file rewritten alike), never a `latest` whose
+        // numbered copy is missing for good.
+        let mut files = Vec::with_capacity(2);
         let u = self.ppo.policy_version();
         if u.is_multiple_of(self.opts.config.run.checkpoint_every) {
             files.push(RunDir::new(&self.opts.run_dir).numbered_checkpoint(u));
         }
+        files.push(latest.clone());
         let failures = self
             .ckpt_writer
             .as_ref()
@@ -307,21 +314,29 @@ impl Learner {
         );
     }
 
-    /// Phase metrics: this update's line of `metrics.jsonl` and its TensorBoard scalars (the
-    /// I/O time counted from `t_io`, which the checkpoint hand-over began). Returns the update.
+    /// The episode outcomes of the monitoring window that ends with this update, if one does
+    /// (every `ppo.monitor_window_updates` updates); the window restarts.
+    fn take_window_if_due(&mut self) -> Option<crate::stats::WindowCounts> {
+        self.ppo
+            .policy_version()
+            .is_multiple_of(self.opts.config.ppo.monitor_window_updates as u64)
+            .then(|| self.stats.take_window())
+    }
+
+    /// Phase metrics: this update's line of `metrics.jsonl` (with the monitoring `window` that
+    /// ended with it, if any) and its TensorBoard scalars (the I/O time counted from `t_io`,
+    /// which the checkpoint hand-over began). Returns the update.
     fn write_metrics(
         &mut self,
         trained: &Trained,
         times: &RoundTimes,
         wait_s: f64,
         t_io: Instant,
+        window: Option<crate::stats::WindowCounts>,
     ) -> Result<u64, LearnerError> {
         let train = &trained.stats;
         let counts = &trained.counts;
         let update = self.ppo.policy_version();
-        let window = update
-            .is_multiple_of(self.opts.config.ppo.monitor_window_updates as u64)
-            .then(|| self.stats.take_window());
         let wall_s = self.start.elapsed().as_secs_f64();
         let line = MetricsLine {
             update,

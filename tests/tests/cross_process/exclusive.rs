@@ -152,7 +152,7 @@ fn a_second_run_into_a_live_run_dir_is_refused_naming_the_pid_and_touches_nothin
         "{}",
         first.log()
     );
-    let before = snapshot(&run);
+    let before = snapshot(run);
     assert!(
         before.contains_key(&run.join("logs/actor-0.log")),
         "{before:?}"
@@ -175,15 +175,15 @@ fn a_second_run_into_a_live_run_dir_is_refused_naming_the_pid_and_touches_nothin
         ),
         (
             "second-resume",
-            launcher_cmd(&["--resume", run_s, "--run-id", &id, "--no-eval"]),
+            launcher_cmd(&["--resume", run_s, "--run-id", id, "--no-eval"]),
         ),
         (
             "second-learner",
-            learner_cmd(&other_id, &run, &["--config", cfg_s]),
+            learner_cmd(&other_id, run, &["--config", cfg_s]),
         ),
     ];
     for (name, mut cmd) in attempts {
-        let (st, _, log) = run_with_timeout(name, &mut cmd, &dir, Duration::from_secs(20));
+        let (st, _, log) = run_with_timeout(name, &mut cmd, dir, Duration::from_secs(20));
         assert!(!st.success(), "{name}: {log}");
         if name != "second-learner" {
             assert_eq!(st.code(), Some(2), "{name}: {log}");
@@ -194,7 +194,7 @@ fn a_second_run_into_a_live_run_dir_is_refused_naming_the_pid_and_touches_nothin
         );
         assert!(log.contains("touched"), "{name}: {log}");
         assert!(
-            snapshot(&run) == before,
+            snapshot(run) == before,
             "{name} changed the live run's directory"
         );
     }
@@ -202,7 +202,7 @@ fn a_second_run_into_a_live_run_dir_is_refused_naming_the_pid_and_touches_nothin
     assert_eq!(stop_or_continue(&actor, false), 1);
     let (st, _) = first.expect_exit(Duration::from_secs(120));
     assert!(st.success(), "the first run completes: {}", first.log());
-    let m = metrics(&run);
+    let m = metrics(run);
     assert_eq!(m.len(), 60, "every update of the first run, once");
     assert_eq!(
         std::fs::read(run.join("config.toml")).unwrap(),
@@ -267,14 +267,14 @@ fn the_run_dir_lock_outlives_a_launcher_killed_alone() {
     let (dir, run, id, cfg) = (&held.dir, &held.run, &held.id, &held.cfg);
     let (run_s, cfg_s) = (run.to_str().unwrap(), cfg.to_str().unwrap());
     let mut first = held.first;
-    let learner = find_pids(&["quadgain-learner", &format!("--run-id {} ", &*id)]);
+    let learner = find_pids(&["quadgain-learner", &format!("--run-id {} ", id)]);
     assert_eq!(learner.len(), 1, "{}", first.log());
     first.signal(libc::SIGKILL);
     assert!(first.wait_timeout(Duration::from_secs(10)).is_some());
     let (st, _, log) = run_with_timeout(
         "second",
         &mut launcher_cmd(&["--config", cfg_s, "--run-dir", run_s, "--no-eval"]),
-        &dir,
+        dir,
         Duration::from_secs(20),
     );
     assert_eq!(st.code(), Some(2), "{log}");

@@ -661,3 +661,39 @@ pub fn stop_or_continue(needles: &[&str], stop: bool) -> usize {
     }
     pids.len()
 }
+
+/// Check the fragment ledger of a learner summary: every row and the total balance
+/// (`produced = trained + stale + rejected + unused + after_end + lost`), the total is the
+/// sum of the rows, and `lost` is `lost` in all. Returns the total row.
+pub fn assert_ledger_balanced(summary: &serde_json::Value, lost: u64) -> serde_json::Value {
+    const COLUMNS: [&str; 6] = [
+        "trained",
+        "stale",
+        "rejected",
+        "unused",
+        "after_end",
+        "lost",
+    ];
+    let get = |r: &serde_json::Value, k: &str| -> u64 {
+        r[k].as_u64()
+            .unwrap_or_else(|| panic!("ledger row lacks {k}: {r}"))
+    };
+    let rows = summary["ledger"]
+        .as_array()
+        .unwrap_or_else(|| panic!("the summary has a ledger: {summary}"));
+    let total = &summary["ledger_total"];
+    for r in rows.iter().chain([total]) {
+        let counted: u64 = COLUMNS.iter().map(|k| get(r, k)).sum();
+        assert_eq!(get(r, "produced"), counted, "unbalanced ledger row: {r}");
+    }
+    for k in COLUMNS.iter().chain(&["produced"]) {
+        let sum: u64 = rows.iter().map(|r| get(r, k)).sum();
+        assert_eq!(
+            get(total, k),
+            sum,
+            "the total's {k} is the rows' sum: {summary}"
+        );
+    }
+    assert_eq!(get(total, "lost"), lost, "lost fragments: {total}");
+    total.clone()
+}

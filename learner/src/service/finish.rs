@@ -9,6 +9,7 @@ use quadgain_protocol::run_dir::RunDir;
 use quadgain_protocol::transport::wait_events;
 
 use super::error::{LearnerError, io_err};
+use super::ledger::{Fate, Ledger};
 use super::summary::LearnerSummary;
 use super::training::LoopEnd;
 use super::{LOG_TARGET, Learner};
@@ -22,6 +23,7 @@ impl Learner {
         self.metrics.sync_all().map_err(io_err(&metrics_path))?;
         self.tb.finish();
         self.shut_down_actors()?;
+        self.book_unused();
         let summary = self.summarize(&end);
         self.write_summary(&summary)?;
         self.log_summary(&summary, end.interrupted);
@@ -70,7 +72,20 @@ impl Learner {
         self.drain_late_fragments()
     }
 
+    /// Book the fragments still waiting (members' and orphans') as unused in the ledger.
+    fn book_unused(&mut self) {
+        let waiting = self
+            .roster
+            .iter()
+            .flat_map(|(&id, m)| m.pending.iter().map(move |f| (id, f.pid)))
+            .chain(self.orphans.iter().map(|(&id, f)| (id, f.pid)));
+        for (id, pid) in waiting.collect::<Vec<_>>() {
+            self.ledger.fate(id, pid, Fate::Unused);
+        }
+    }
+
     fn summarize(&self, end: &LoopEnd) -> LearnerSummary {
+        let ledger = self.ledger.rows();
         let fragments_unused: u64 = self
             .roster
             .values()
@@ -105,6 +120,9 @@ impl Learner {
                 self.ppo.policy_version(),
             )),
             peak_rss_kib: quadgain_protocol::message::peak_rss_kib(),
+            ledger_total: Ledger::total(&ledger),
+            ledger,
+            fragments_foreign: self.ledger.foreign_count(),
         }
     }
 
@@ -141,6 +159,30 @@ impl Learner {
             after_end = summary.fragments_after_end,
             "fragment ledger"
         );
+        let rows = summary
+            .ledger
+            .iter()
+            .map(|r| (format!("actor {} (pid {})", r.actor_id, r.pid), r));
+        for (who, r) in rows.chain([("total".to_owned(), &summary.ledger_total)]) {
+            tracing::info!(target: LOG_TARGET,
+                produced = r.produced,
+                trained = r.trained,
+                stale = r.stale,
+                rejected = r.rejected,
+                unused = r.unused,
+                after_end = r.after_end,
+                lost = r.lost,
+                "ledger {who}: produced {} = trained {} + stale {} + rejected {} + unused {} + \
+                 after the end {} + lost {}",
+                r.produced, r.trained, r.stale, r.rejected, r.unused, r.after_end, r.lost
+            );
+        }
+        if summary.fragments_foreign > 0 {
+            tracing::info!(target: LOG_TARGET,
+                foreign = summary.fragments_foreign,
+                "fragments of no actor of this run (another run or session), in no row"
+            );
+        }
     }
 
     /// The run is over: drop this process's ports and node, then remove what iceoryx2 leaves

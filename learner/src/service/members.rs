@@ -5,12 +5,13 @@ use core::time::Duration;
 use std::time::Instant;
 
 use quadgain_protocol::message::{
-    FragmentExpectation, FragmentHeader, RejectReason, StepRecord, member_kind, monotonic_ns,
-    validate_fragment, validate_member,
+    FragmentExpectation, FragmentHeader, MsgHeader, RejectReason, StepRecord, member_kind,
+    monotonic_ns, validate_fragment, validate_member,
 };
 use quadgain_protocol::transport::actor_id_of_node;
 
 use super::error::LearnerError;
+use super::ledger::Fate;
 use super::roster::{Departure, Fragment, Member};
 use super::{LOG_TARGET, Learner};
 use crate::run_config::Mode;
@@ -75,6 +76,7 @@ impl Learner {
                             "actor joined"
                         );
                         self.roster_published = false;
+                        self.ledger.joined(id, m.pid);
                         self.roster.insert(
                             id,
                             Member {
@@ -133,6 +135,7 @@ impl Learner {
                 drop(sample);
                 self.fragments_rejected += 1;
                 self.reject(RejectReason::BadShape, "fragment", header.msg.sender);
+                self.book(&header.msg, Fate::Rejected);
                 continue;
             }
             let mut records = self.pool.pop().unwrap_or_default();
@@ -143,11 +146,15 @@ impl Learner {
             let sender = header.msg.sender;
             if let Err(r) = self.accept_fragment(&header, &records, &expect) {
                 self.pool.push(records);
-                if r == RejectReason::StalePolicy {
+                let fate = if r == RejectReason::StalePolicy {
                     self.fragments_stale += 1;
-                }
+                    Fate::Stale
+                } else {
+                    Fate::Rejected
+                };
                 self.fragments_rejected += 1;
                 self.reject(r, "fragment", sender);
+                self.book(&header.msg, fate);
                 continue;
             }
             self.fragments_accepted += 1;
@@ -155,11 +162,14 @@ impl Learner {
                 .roster
                 .get_mut(&sender)
                 .expect("accept_fragment checked that the sender is a member");
+            let pid = m.pid;
             m.pending.push(Fragment {
                 header,
                 records,
                 received_ns,
+                pid,
             });
+            self.ledger.saw(sender, pid, header.msg.seq);
         }
     }
 
@@ -172,10 +182,28 @@ impl Learner {
             .receive()
             .map_err(|e| LearnerError::Port(format!("receive fragment: {e:?}")))?
         {
+            let msg = sample.user_header().msg;
             drop(sample);
             self.fragments_after_end += 1;
+            self.book(&msg, Fate::AfterEnd);
         }
         Ok(())
+    }
+
+    /// Book a fragment that was not accepted into the ledger row of the incarnation its
+    /// header names — when it is of this run and session; otherwise it belongs to no actor of
+    /// the run and is counted as foreign.
+    fn book(&mut self, msg: &MsgHeader, fate: Fate) {
+        let ours = msg.run_key == self.domain.key()
+            && msg.session == self.session
+            && msg.sender < quadgain_protocol::message::MAX_ACTOR_ID;
+        if !ours {
+            self.ledger.foreign();
+            return;
+        }
+        let pid = self.ledger.pid_of(msg.sender);
+        self.ledger.saw(msg.sender, pid, msg.seq);
+        self.ledger.fate(msg.sender, pid, fate);
     }
 
     fn accept_fragment(
@@ -300,6 +328,7 @@ impl Learner {
         for f in m.pending {
             self.fragments_stale += 1;
             self.fragments_dropped += 1;
+            self.ledger.fate(id, f.pid, Fate::Stale);
             self.pool.push(f.records);
         }
     }
@@ -314,11 +343,13 @@ impl Learner {
         };
         // Keeps a fragment that is fresh enough; hands a stale one's records back to the pool.
         let pool = &mut self.pool;
+        let ledger = &mut self.ledger;
         let mut dropped = 0u64;
         let mut sift = |f: &mut Fragment| {
             let keep = f.header.msg.policy_version + max_lag >= current;
             if !keep {
                 pool.push(std::mem::take(&mut f.records));
+                ledger.fate(f.header.msg.sender, f.pid, Fate::Stale);
                 dropped += 1;
             }
             keep
@@ -387,6 +418,9 @@ impl Learner {
         round.extend(std::mem::take(&mut self.orphans));
         round.sort_by_key(|(id, _)| *id);
         self.fragments_trained += round.len() as u64;
+        for (id, f) in &round {
+            self.ledger.fate(*id, f.pid, Fate::Trained);
+        }
         round
             .into_iter()
             .map(|(_, f)| {

@@ -7,6 +7,7 @@
 mod broadcast;
 mod error;
 mod finish;
+mod ledger;
 mod members;
 mod metrics;
 mod roster;
@@ -32,6 +33,7 @@ use quadgain_protocol::transport::{LearnerPorts, RunDomain, create_session_token
 
 pub use self::error::LearnerError;
 use self::error::io_err;
+pub use self::ledger::LedgerRow;
 use self::metrics::truncate_metrics;
 use self::roster::{Fragment, Member};
 use self::states::decode_stats;
@@ -119,6 +121,8 @@ struct Learner {
     updates_lost_at_resume: u64,
     /// The actors' newest states (each sent before its fragment).
     actor_states: states::ActorStates,
+    /// What became of every fragment, per actor incarnation.
+    ledger: ledger::Ledger,
     /// `(actor id, seq)` of the fragments the last update trained on: their states go into
     /// its checkpoint.
     last_round: Vec<(u32, u64)>,
@@ -428,6 +432,7 @@ impl Learner {
             tb: crate::tensorboard::TbWriter::create(&run_dir),
             updates_lost_at_resume: start.updates_lost,
             actor_states: states::ActorStates::default(),
+            ledger: ledger::Ledger::default(),
             last_round: Vec::new(),
         })
     }

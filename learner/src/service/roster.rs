@@ -11,6 +11,8 @@ pub(super) struct Fragment {
     pub(super) header: FragmentHeader,
     pub(super) records: Vec<StepRecord>,
     pub(super) received_ns: u64,
+    /// The pid of the incarnation that sent it (its row of the ledger).
+    pub(super) pid: u32,
 }
 
 /// Why a member leaves the roster.

@@ -54,4 +54,11 @@ pub struct LearnerSummary {
     pub breakdown: Option<BreakdownSummary>,
     /// Peak resident set size of the learner process, KiB.
     pub peak_rss_kib: u64,
+    /// The fragment ledger, one row per actor incarnation: `produced = trained + stale +
+    /// rejected + unused + after_end + lost`.
+    pub ledger: Vec<super::LedgerRow>,
+    /// The sum of the ledger's rows.
+    pub ledger_total: super::LedgerRow,
+    /// Fragments of no actor of this run (foreign run, wrong session): in no row.
+    pub fragments_foreign: u64,
 }

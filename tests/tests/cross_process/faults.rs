@@ -51,6 +51,8 @@ fn an_actor_killed_mid_run_does_not_stop_the_run() {
         "dead nodes were cleaned up"
     );
     assert!(domain.alive_nodes().unwrap().is_empty());
+    // Whatever the killed actor had handed over is accounted for: nothing lost.
+    assert_ledger_balanced(&summary, 0);
 }
 
 #[test]

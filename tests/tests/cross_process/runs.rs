@@ -36,6 +36,12 @@ fn short_run(tag: &str) -> (TestDir, std::path::PathBuf, serde_json::Value) {
 #[test]
 fn a_short_run_with_three_actors_completes_and_its_policy_version_rises() {
     let (_dir, run, summary) = short_run("short");
+    let ledger = assert_ledger_balanced(&summary, 0);
+    assert_eq!(
+        ledger["trained"],
+        5 * 3,
+        "every update trained on all three actors"
+    );
     assert_eq!(summary["updates"], 5);
     assert_eq!(summary["env_steps"], 5 * 3 * 512);
     assert_eq!(summary["messages_rejected"], 0);

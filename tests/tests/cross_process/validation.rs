@@ -122,6 +122,13 @@ fn malformed_and_foreign_messages_are_rejected_and_counted() {
     assert!(bad_session >= 3, "{s}");
     assert_eq!(s["messages_rejected"], 10 + unknown + bad_session, "{s}");
     assert_eq!(s["fragments_rejected"], 10 + unknown, "{s}");
+    // The real actor's row balances with nothing lost; the forgeries of the right session are
+    // counted as rejected in rows of their own; the others are foreign, in no row.
+    assert_ledger_balanced(&s, 0);
+    assert!(
+        s["fragments_foreign"].as_u64().unwrap() >= 2,
+        "the two of another run: {s}"
+    );
     assert_eq!(s["updates"], 3);
     assert_eq!(
         s["fragments_trained"], 3,

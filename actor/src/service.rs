@@ -534,7 +534,7 @@ impl Actor {
     fn is_member(&self) -> bool {
         self.control.is_some_and(|c| {
             self.id < MAX_ACTOR_ID
-                && c.roster & (1u64 << self.id) != 0
+                && c.roster.contains(self.id)
                 && c.msg.sent_at_ns >= self.joined_at_ns
         })
     }

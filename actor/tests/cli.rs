@@ -32,8 +32,8 @@ fn bad_flags_and_config_values_exit_2_at_once_naming_them() {
         ),
         (vec!["--envs".into(), "many".into()], vec!["--envs".into()]),
         (
-            vec!["--actor-id".into(), "64".into()],
-            vec!["--actor-id 64 is out of range: allowed 0..=63".into()],
+            vec!["--actor-id".into(), "1024".into()],
+            vec!["--actor-id 1024 is out of range: allowed 0..=1023".into()],
         ),
         (
             vec!["--join-timeout-s".into(), "0".into()],

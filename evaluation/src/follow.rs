@@ -940,7 +940,7 @@ mod tests {
                 n_params: N_PARAMS as u32,
                 layout_id: LAYOUT_ID,
                 total_steps: 200,
-                roster: 0,
+                roster: Default::default(),
                 contract: quadgain_protocol::contract::RunContract::default().to_wire(),
             };
             learner.control.send_copy(msg).unwrap();

@@ -127,7 +127,7 @@ pub fn valid_control(state: u32, collection: u32) -> ControlMsg {
         n_params: N_PARAMS as u32,
         layout_id: LAYOUT_ID,
         total_steps: 245_760,
-        roster: 0b111,
+        roster: quadgain_protocol::message::Roster::of([0, 1, 2]),
         contract: RunContract::default().to_wire(),
     }
 }
@@ -270,11 +270,11 @@ pub fn seeds(target: Target) -> Vec<(String, Vec<u8>)> {
             );
             add(
                 "member-leave",
-                member_bytes(&valid_member(63, member_kind::LEAVE, 32)),
+                member_bytes(&valid_member(MAX_ACTOR_ID - 1, member_kind::LEAVE, 32)),
             );
             add(
                 "member-bad-id",
-                member_bytes(&valid_member(64, member_kind::JOIN, 1)),
+                member_bytes(&valid_member(MAX_ACTOR_ID, member_kind::JOIN, 1)),
             );
             add(
                 "member-zero-envs",

@@ -251,7 +251,9 @@ pub fn control_msg(r: &mut Reader<'_>) -> ControlMsg {
         n_params: r.u32(),
         layout_id: r.u64(),
         total_steps: r.u64(),
-        roster: r.u64(),
+        roster: quadgain_protocol::message::Roster {
+            words: core::array::from_fn(|_| r.u64()),
+        },
         contract: contract_wire(r),
     }
 }
@@ -322,7 +324,9 @@ pub fn put_control_msg(m: &ControlMsg, out: &mut Vec<u8>) {
     out.extend_from_slice(&n_params.to_le_bytes());
     out.extend_from_slice(&layout_id.to_le_bytes());
     out.extend_from_slice(&total_steps.to_le_bytes());
-    out.extend_from_slice(&roster.to_le_bytes());
+    for w in &roster.words {
+        out.extend_from_slice(&w.to_le_bytes());
+    }
     put_contract_wire(contract, out);
 }
 

@@ -297,16 +297,60 @@ pub struct ControlMsg {
     pub layout_id: u64,
     /// Total environment steps of the run.
     pub total_steps: u64,
-    /// The members the learner currently trains with: bit `i` set for actor id `i` (ids are
-    /// below [`MAX_ACTOR_ID`]). An actor that finds its bit clear has been dropped (e.g. it
-    /// stalled) and joins again.
-    pub roster: u64,
+    /// The members the learner currently trains with (ids below [`MAX_ACTOR_ID`]). An actor
+    /// that is not in it has been dropped (e.g. it stalled) and joins again.
+    pub roster: Roster,
     /// The run's contract: what every actor flies and records with.
     pub contract: ContractWire,
 }
 
-/// Actor ids are `0..MAX_ACTOR_ID` (they index [`ControlMsg::roster`]).
-pub const MAX_ACTOR_ID: u32 = 64;
+/// Actor ids are `0..MAX_ACTOR_ID` across every host of a run (they index
+/// [`ControlMsg::roster`]); one host runs at most [`crate::transport::MAX_ACTORS`] of them.
+pub const MAX_ACTOR_ID: u32 = 1024;
+/// 64-bit words of a [`Roster`].
+pub const ROSTER_WORDS: usize = MAX_ACTOR_ID as usize / 64;
+
+/// A set of actor ids (`0..MAX_ACTOR_ID`) as a bitmap: bit `i % 64` of word `i / 64` for id `i`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("quadgain::Roster")]
+#[repr(C)]
+pub struct Roster {
+    /// The bitmap.
+    pub words: [u64; ROSTER_WORDS],
+}
+
+impl Roster {
+    /// The set of `ids`; ids at or above [`MAX_ACTOR_ID`] are left out.
+    pub fn of(ids: impl IntoIterator<Item = u32>) -> Roster {
+        let mut r = Roster::default();
+        for id in ids {
+            r.insert(id);
+        }
+        r
+    }
+
+    /// Add `id` (no effect at or above [`MAX_ACTOR_ID`]).
+    pub fn insert(&mut self, id: u32) {
+        if id < MAX_ACTOR_ID {
+            self.words[id as usize / 64] |= 1u64 << (id % 64);
+        }
+    }
+
+    /// Whether `id` is in the set.
+    pub fn contains(&self, id: u32) -> bool {
+        id < MAX_ACTOR_ID && self.words[id as usize / 64] & (1u64 << (id % 64)) != 0
+    }
+
+    /// How many ids are in the set.
+    pub fn len(&self) -> usize {
+        self.words.iter().map(|w| w.count_ones() as usize).sum()
+    }
+
+    /// Whether the set is empty.
+    pub fn is_empty(&self) -> bool {
+        self.words.iter().all(|&w| w == 0)
+    }
+}
 
 /// Membership kinds.
 pub mod member_kind {
@@ -632,6 +676,19 @@ mod tests {
         recs[2].done = 1;
         recs[2].outcome = Outcome::Success.code();
         (h, recs)
+    }
+
+    #[test]
+    fn a_roster_holds_every_id_below_the_limit_and_nothing_above() {
+        let r = Roster::of([0, 63, 64, 700, MAX_ACTOR_ID - 1, MAX_ACTOR_ID, u32::MAX]);
+        assert_eq!(r.len(), 5);
+        for id in [0, 63, 64, 700, MAX_ACTOR_ID - 1] {
+            assert!(r.contains(id), "{id}");
+        }
+        for id in [1, 65, 699, MAX_ACTOR_ID, u32::MAX] {
+            assert!(!r.contains(id), "{id}");
+        }
+        assert!(Roster::default().is_empty() && !r.is_empty());
     }
 
     #[test]

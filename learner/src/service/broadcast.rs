@@ -3,7 +3,7 @@
 
 use quadgain_protocol::layout::{LAYOUT_ID, N_PARAMS};
 use quadgain_protocol::message::{
-    ControlMsg, LEARNER_SENDER, MAGIC_CONTROL, MAGIC_WEIGHTS, MsgHeader, weights_crc32,
+    ControlMsg, LEARNER_SENDER, MAGIC_CONTROL, MAGIC_WEIGHTS, MsgHeader, Roster, weights_crc32,
 };
 
 use super::Learner;
@@ -28,10 +28,7 @@ impl Learner {
             n_params: N_PARAMS as u32,
             layout_id: LAYOUT_ID,
             total_steps: c.ppo.total_timesteps,
-            roster: self
-                .roster
-                .keys()
-                .fold(0u64, |bits, &id| bits | (1u64 << id)),
+            roster: Roster::of(self.roster.keys().copied()),
             contract: self.contract,
         };
         self.roster_published = true;

@@ -18,6 +18,7 @@ pub mod lock;
 pub mod message;
 pub mod mlp;
 pub mod outcome;
+mod pod;
 pub mod private_fs;
 pub mod run_dir;
 pub mod runtime_dir;

@@ -1,0 +1,75 @@
+//! The bridge process: parses its flags into a checked [`BridgeConfig`] (a bad value exits 2
+//! naming the flag) and runs [`quadgain_bridge::serve`].
+//!
+//! **For now** `serve` only opens the zenoh link and logs what arrives; the iceoryx2 side
+//! (serving the run's services on an actor host, joining the learner's on the learner host)
+//! comes next. It runs until killed (SIGINT/SIGTERM end it at once; it holds no state that
+//! needs saving yet).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::AtomicBool;
+
+use clap::Parser;
+use quadgain_bridge::{BridgeConfig, Flags};
+use quadgain_cli::exit::EXIT_CODES;
+use quadgain_cli::{Failure, UsageContext, finish};
+
+/// Carry one quadgain run between hosts over zenoh (TCP, TLS with mutual authentication).
+#[derive(Parser, Debug)]
+#[command(name = "quadgain-bridge", after_help = EXIT_CODES)]
+struct Args {
+    /// The run to serve.
+    #[arg(long)]
+    run_id: String,
+    /// actor-host (serve the run's services to local actors) or learner-host (join the
+    /// learner's services for remote actors).
+    #[arg(long)]
+    role: String,
+    /// Endpoint to listen on, tcp/ADDR:PORT (repeatable).
+    #[arg(long)]
+    listen: Vec<String>,
+    /// Endpoint to connect to, tcp/HOST:PORT (repeatable; retried until it answers).
+    #[arg(long)]
+    connect: Vec<String>,
+    /// This host's certificate (PEM), signed by the deployment's CA.
+    #[arg(long)]
+    tls_cert: Option<PathBuf>,
+    /// This host's private key (PEM).
+    #[arg(long)]
+    tls_key: Option<PathBuf>,
+    /// The deployment's CA certificate (PEM); peers must show a certificate it signed.
+    #[arg(long)]
+    tls_ca: Option<PathBuf>,
+    /// Plain TCP without authentication: anyone reaching the port is a peer. Only on a
+    /// closed test network.
+    #[arg(long)]
+    insecure_plain_tcp: bool,
+    /// Unacknowledged fragments and states an actor host holds before its actors wait.
+    #[arg(long, default_value_t = 64)]
+    window: usize,
+}
+
+fn main() -> ExitCode {
+    quadgain_cli::init_logging(None);
+    finish("quadgain-bridge", run(Args::parse()))
+}
+
+fn run(a: Args) -> Result<(), Failure> {
+    let config = BridgeConfig::from_flags(&Flags {
+        run_id: a.run_id,
+        role: a.role,
+        listen: a.listen,
+        connect: a.connect,
+        tls_cert: a.tls_cert,
+        tls_key: a.tls_key,
+        tls_ca: a.tls_ca,
+        insecure_plain_tcp: a.insecure_plain_tcp,
+        window: a.window,
+    })
+    .usage()?;
+    // Never set yet: the process ends by signal (see the module docs).
+    static STOP: AtomicBool = AtomicBool::new(false);
+    quadgain_bridge::serve(&config, &STOP)?;
+    Ok(())
+}

@@ -1,0 +1,260 @@
+//! Two zenoh sessions in one process over loopback: messages cross in both directions in
+//! order, and with TLS a peer without a certificate of the deployment's CA gets nothing and
+//! injects nothing.
+
+use std::net::TcpListener;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use quadgain_bridge::ledger::StreamId;
+use quadgain_bridge::link::{Endpoint, Link, LinkConfig, Received, Security, TlsFiles};
+use quadgain_bridge::wire::{Bytes, HostRole, LinkMsg};
+
+const RUN_KEY: u64 = 0x5151;
+const WAIT: Duration = Duration::from_secs(10);
+
+fn free_port() -> u16 {
+    TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .expect("the test can bind a loopback port")
+        .port()
+}
+
+fn endpoint(port: u16) -> Endpoint {
+    format!("tcp/127.0.0.1:{port}")
+        .parse()
+        .expect("a loopback endpoint parses")
+}
+
+fn config(role: HostRole, port: u16, security: Security) -> LinkConfig {
+    let (listen, connect) = match role {
+        HostRole::LearnerHost => (vec![endpoint(port)], vec![]),
+        HostRole::ActorHost => (vec![], vec![endpoint(port)]),
+    };
+    LinkConfig {
+        role,
+        run_key: RUN_KEY,
+        listen,
+        connect,
+        security,
+        inbox: 256,
+    }
+}
+
+fn fragment(host: u64, seq: u64) -> LinkMsg {
+    LinkMsg::Fragment {
+        host,
+        stream: StreamId {
+            actor: 1,
+            incarnation: 9,
+        },
+        seq,
+        header: Bytes(vec![seq as u8; 864]),
+        records: Bytes(vec![7; 72 * 100]),
+    }
+}
+
+/// Every message arriving at `link` within `within` (stops early after `want`).
+fn drain(link: &Link, want: usize, within: Duration) -> Vec<LinkMsg> {
+    let deadline = Instant::now() + within;
+    let mut got = Vec::new();
+    while got.len() < want {
+        let left = deadline.saturating_duration_since(Instant::now());
+        if left.is_zero() {
+            break;
+        }
+        match link.recv_timeout(left).expect("the link stays open") {
+            Received::Msg(m) => got.push(m),
+            Received::Malformed(e) => panic!("a malformed message on a clean link: {e}"),
+            Received::Timeout => break,
+        }
+    }
+    got
+}
+
+/// The learner host and an actor host see each other, then exchange `n` fragments one way
+/// and an ack the other way, in order.
+fn exchange(learner: &Link, actor: &Link, host: u64, n: u64) {
+    assert!(
+        actor.wait_for_peer(WAIT).expect("open"),
+        "the learner host never subscribed"
+    );
+    assert!(
+        learner.wait_for_peer(WAIT).expect("open"),
+        "the actor host never subscribed"
+    );
+    for seq in 0..n {
+        actor.send(&fragment(host, seq)).expect("send");
+    }
+    let got = drain(learner, n as usize, WAIT);
+    let want: Vec<LinkMsg> = (0..n).map(|s| fragment(host, s)).collect();
+    assert_eq!(got, want, "fragments lost, altered or reordered");
+    let ack = LinkMsg::Ack {
+        host,
+        stream: StreamId {
+            actor: 1,
+            incarnation: 9,
+        },
+        upto: n,
+    };
+    learner.send(&ack).expect("send");
+    assert_eq!(drain(actor, 1, WAIT), [ack]);
+}
+
+#[test]
+fn two_sessions_exchange_messages_over_tcp() {
+    let port = free_port();
+    let learner = Link::open(&config(
+        HostRole::LearnerHost,
+        port,
+        Security::InsecurePlainTcp,
+    ))
+    .expect("open");
+    let actor = Link::open(&config(
+        HostRole::ActorHost,
+        port,
+        Security::InsecurePlainTcp,
+    ))
+    .expect("open");
+    exchange(&learner, &actor, 42, 200);
+    // A session of another run shares the port but not the keys: it hears nothing.
+    let other = Link::open(&LinkConfig {
+        run_key: RUN_KEY + 1,
+        ..config(HostRole::ActorHost, port, Security::InsecurePlainTcp)
+    })
+    .expect("open");
+    assert!(!other.wait_for_peer(Duration::from_secs(2)).expect("open"));
+    learner
+        .send(&LinkMsg::Alive {
+            host: 0,
+            actors: vec![],
+        })
+        .expect("send");
+    assert_eq!(drain(&other, 1, Duration::from_secs(2)), []);
+    assert_eq!(drain(&actor, 1, WAIT).len(), 1);
+    other.close().expect("close");
+    actor.close().expect("close");
+    learner.close().expect("close");
+}
+
+/// A CA, and certificates it signs for 127.0.0.1, written as PEM files in `dir`.
+struct Ca {
+    key: rcgen::KeyPair,
+    cert: rcgen::Certificate,
+    dir: PathBuf,
+}
+
+impl Ca {
+    fn new(dir: &Path, name: &str) -> Self {
+        let key = rcgen::KeyPair::generate().expect("a key pair");
+        let mut p = rcgen::CertificateParams::new(Vec::<String>::new()).expect("CA params");
+        p.is_ca = rcgen::IsCa::Ca(rcgen::BasicConstraints::Unconstrained);
+        p.distinguished_name
+            .push(rcgen::DnType::CommonName, format!("{name} CA"));
+        p.key_usages = vec![
+            rcgen::KeyUsagePurpose::KeyCertSign,
+            rcgen::KeyUsagePurpose::CrlSign,
+        ];
+        let cert = p.self_signed(&key).expect("a self-signed CA");
+        let dir = dir.join(name);
+        std::fs::create_dir_all(&dir).expect("a test directory");
+        std::fs::write(dir.join("ca.pem"), cert.pem()).expect("write");
+        Self { key, cert, dir }
+    }
+
+    /// Files for a host: its certificate (signed by this CA), key, and `trust`'s CA file.
+    fn host(&self, name: &str, trust: &Ca) -> TlsFiles {
+        let key = rcgen::KeyPair::generate().expect("a key pair");
+        let mut p =
+            rcgen::CertificateParams::new(vec!["127.0.0.1".to_string()]).expect("host params");
+        p.distinguished_name.push(rcgen::DnType::CommonName, name);
+        p.extended_key_usages = vec![
+            rcgen::ExtendedKeyUsagePurpose::ServerAuth,
+            rcgen::ExtendedKeyUsagePurpose::ClientAuth,
+        ];
+        let cert = p.signed_by(&key, &self.cert, &self.key).expect("signed");
+        let (c, k) = (
+            self.dir.join(format!("{name}.pem")),
+            self.dir.join(format!("{name}.key")),
+        );
+        std::fs::write(&c, cert.pem()).expect("write");
+        std::fs::write(&k, key.serialize_pem()).expect("write");
+        TlsFiles {
+            cert: c,
+            key: k,
+            ca: trust.dir.join("ca.pem"),
+        }
+    }
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("quadgain-bridge-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("a temporary directory");
+    d
+}
+
+#[test]
+fn with_tls_only_holders_of_a_deployment_certificate_exchange_messages() {
+    let dir = temp_dir("tls");
+    let deploy = Ca::new(&dir, "deploy");
+    let rogue = Ca::new(&dir, "rogue");
+    let port = free_port();
+    let tls = |f: TlsFiles| Security::Tls(f);
+    let learner = Link::open(&config(
+        HostRole::LearnerHost,
+        port,
+        tls(deploy.host("learner", &deploy)),
+    ))
+    .expect("open");
+    // Outsiders first, so that they have had every chance by the time the insider is in.
+    // One with its own CA throughout; one that trusts the deployment's CA (so it accepts
+    // the learner host) but shows a certificate of another CA (so mTLS refuses it).
+    let outsider = Link::open(&config(
+        HostRole::ActorHost,
+        port,
+        tls(rogue.host("outsider", &rogue)),
+    ))
+    .expect("open");
+    let impostor = Link::open(&config(
+        HostRole::ActorHost,
+        port,
+        tls(rogue.host("impostor", &deploy)),
+    ))
+    .expect("open");
+    let actor = Link::open(&config(
+        HostRole::ActorHost,
+        port,
+        tls(deploy.host("actor", &deploy)),
+    ))
+    .expect("open");
+    // The insider works (this is what shows the test can tell).
+    exchange(&learner, &actor, 7, 20);
+    for (name, l) in [("outsider", &outsider), ("impostor", &impostor)] {
+        assert!(
+            !l.wait_for_peer(Duration::from_secs(2)).expect("open"),
+            "the {name} sees the learner host's subscriber"
+        );
+        l.send(&fragment(666, 0))
+            .expect("a put without a peer is no error");
+    }
+    learner
+        .send(&LinkMsg::Alive {
+            host: 1,
+            actors: vec![],
+        })
+        .expect("send");
+    // The insider gets the learner host's message; the others nothing.
+    assert_eq!(drain(&actor, 1, WAIT).len(), 1);
+    for (name, l) in [("outsider", &outsider), ("impostor", &impostor)] {
+        let got = drain(l, 1, Duration::from_secs(1));
+        assert!(got.is_empty(), "the {name} received {got:?}");
+    }
+    // And nothing of theirs reached the learner host.
+    let got = drain(&learner, 1, Duration::from_secs(2));
+    assert!(got.is_empty(), "the learner host received {got:?}");
+    for l in [actor, impostor, outsider, learner] {
+        l.close().expect("close");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -535,9 +535,17 @@ fn manifest(path: &Path) -> toml::Table {
         .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
-/// The `quadgain-*` crates among the normal dependencies of a manifest (`[dependencies]` and
-/// `[target.'..'.dependencies]`; a renamed dependency counts by its `package`).
+/// The `quadgain-*` crates among the normal dependencies of a manifest.
 fn quadgain_deps(m: &toml::Table) -> BTreeSet<String> {
+    normal_deps(m)
+        .into_iter()
+        .filter(|name| name.starts_with("quadgain-"))
+        .collect()
+}
+
+/// The normal dependencies of a manifest (`[dependencies]` and
+/// `[target.'..'.dependencies]`; a renamed dependency counts by its `package`).
+fn normal_deps(m: &toml::Table) -> BTreeSet<String> {
     let mut tables: Vec<&toml::Table> = m
         .get("dependencies")
         .and_then(|d| d.as_table())
@@ -559,8 +567,23 @@ fn quadgain_deps(m: &toml::Table) -> BTreeSet<String> {
                 .unwrap_or(key)
                 .to_string()
         })
-        .filter(|name| name.starts_with("quadgain-"))
         .collect()
+}
+
+#[test]
+fn only_the_bridge_links_zenoh() {
+    // zenoh costs minutes of build and a network stack: the actor and the learner stay free
+    // of it, one process per host (quadgain-bridge) carries a run between hosts.
+    let linking: Vec<String> = workspace_crates()
+        .into_iter()
+        .filter(|(_, dir)| {
+            normal_deps(&manifest(&dir.join("Cargo.toml")))
+                .iter()
+                .any(|d| d.starts_with("zenoh"))
+        })
+        .map(|(name, _)| name)
+        .collect();
+    assert_eq!(linking, ["quadgain-bridge"], "crates linking zenoh");
 }
 
 #[test]
@@ -621,6 +644,9 @@ fn crates_depend_only_downwards() {
     only("quadgain-cli", &[]);
     only("quadgain-learner", &["quadgain-cli", "quadgain-protocol"]);
     only("quadgain-mdp", &["quadgain-protocol"]);
+    // The bridge carries the protocol's messages between hosts; like the learner it shares
+    // the binaries' edge (logging, exit codes) and links no role's code.
+    only("quadgain-bridge", &["quadgain-cli", "quadgain-protocol"]);
     never(
         "quadgain-evaluation",
         &["quadgain-learner", "quadgain-actor", "quadgain-study"],

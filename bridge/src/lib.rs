@@ -71,7 +71,12 @@ pub fn serve(config: &BridgeConfig, stop: &AtomicBool) -> Result<ServeReport, Br
         streams: Vec::new(),
     });
     let mut report = ServeReport::default();
-    let mut had_peer = false;
+    // A peer that subscribed before the matching listener existed sends no change.
+    let mut had_peer = link.has_peer()?;
+    if had_peer {
+        report.peers_seen += 1;
+        link.send(&hello)?;
+    }
     while !stop.load(Ordering::Relaxed) {
         // Peer changes are queued by zenoh; take those already there without waiting.
         while let Some(now) = link.peer_change(Duration::ZERO)? {

@@ -258,3 +258,50 @@ fn with_tls_only_holders_of_a_deployment_certificate_exchange_messages() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn serve_greets_each_peer_with_a_hello() {
+    use quadgain_bridge::{BridgeConfig, Flags};
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let port = free_port();
+    let flags = |role: &str| Flags {
+        run_id: "serve-test".into(),
+        role: role.into(),
+        listen: if role == "learner-host" {
+            vec![format!("tcp/127.0.0.1:{port}")]
+        } else {
+            vec![]
+        },
+        connect: if role == "actor-host" {
+            vec![format!("tcp/127.0.0.1:{port}")]
+        } else {
+            vec![]
+        },
+        insecure_plain_tcp: true,
+        window: 4,
+        ..Flags::default()
+    };
+    let learner = BridgeConfig::from_flags(&flags("learner-host")).expect("good flags");
+    let actor = BridgeConfig::from_flags(&flags("actor-host")).expect("good flags");
+    assert_ne!(learner.host, actor.host, "host ids repeat");
+    let stop = AtomicBool::new(false);
+    let (l, a) = std::thread::scope(|s| {
+        let l = s.spawn(|| quadgain_bridge::serve(&learner, &stop));
+        let a = s.spawn(|| quadgain_bridge::serve(&actor, &stop));
+        std::thread::sleep(Duration::from_secs(4));
+        stop.store(true, Ordering::Relaxed);
+        (
+            l.join().expect("the learner-host bridge does not panic"),
+            a.join().expect("the actor-host bridge does not panic"),
+        )
+    });
+    let (l, a) = (
+        l.expect("serve ends cleanly"),
+        a.expect("serve ends cleanly"),
+    );
+    for (name, r) in [("learner host", l), ("actor host", a)] {
+        assert_eq!(r.peers_seen, 1, "{name}: {r:?}");
+        assert_eq!(r.received, 1, "{name} got no hello: {r:?}");
+        assert_eq!(r.malformed, 0, "{name}: {r:?}");
+    }
+}

@@ -305,3 +305,56 @@ fn serve_greets_each_peer_with_a_hello() {
         assert_eq!(r.malformed, 0, "{name}: {r:?}");
     }
 }
+
+#[test]
+fn bytes_that_are_no_message_arrive_as_malformed_and_the_link_goes_on() {
+    use zenoh::Wait;
+    let port = free_port();
+    let learner = Link::open(&config(
+        HostRole::LearnerHost,
+        port,
+        Security::InsecurePlainTcp,
+    ))
+    .expect("open");
+    // A raw zenoh peer on the same (insecure) link puts garbage, then a real message.
+    let mut c = zenoh::Config::default();
+    for (k, v) in [
+        ("mode", "\"peer\"".to_string()),
+        ("scouting/multicast/enabled", "false".to_string()),
+        ("connect/endpoints", format!("[\"tcp/127.0.0.1:{port}\"]")),
+    ] {
+        c.insert_json5(k, &v).expect("a valid zenoh setting");
+    }
+    let raw = zenoh::open(c).wait().expect("open");
+    let key = quadgain_bridge::link::key(RUN_KEY, HostRole::LearnerHost);
+    let publisher = raw
+        .declare_publisher(key)
+        .congestion_control(zenoh::qos::CongestionControl::Block)
+        .wait()
+        .expect("declare");
+    let listener = publisher.matching_listener().wait().expect("declare");
+    if !publisher
+        .matching_status()
+        .wait()
+        .expect("status")
+        .matching()
+    {
+        let s = listener.recv_timeout(WAIT).expect("open");
+        assert!(
+            s.is_some_and(|s| s.matching()),
+            "the learner host never subscribed"
+        );
+    }
+    publisher.put(vec![200u8, 1, 2, 3]).wait().expect("put");
+    publisher
+        .put(fragment(5, 0).encode().expect("encodes"))
+        .wait()
+        .expect("put");
+    let first = learner.recv_timeout(WAIT).expect("open");
+    assert!(matches!(first, Received::Malformed(_)), "{first:?}");
+    assert_eq!(drain(&learner, 1, WAIT), [fragment(5, 0)]);
+    drop(listener);
+    drop(publisher);
+    raw.close().wait().expect("close");
+    learner.close().expect("close");
+}

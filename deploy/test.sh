@@ -11,7 +11,9 @@ if [ ! -d ../shared/golden ] && [ -z "${QUADGAIN_GOLDEN_DIR:-}" ]; then
   exit 2
 fi
 
-cargo build --release --workspace --bins
+# --all-targets: the bins are built with the features the tests unify (dev-dependencies included), so
+# the test build after it reuses every crate instead of building the dependencies a second time.
+cargo build --release --workspace --all-targets
 cargo test --release --workspace -- --test-threads=2
 cargo fmt --all --check
 cargo clippy --release --workspace --all-targets -- -D warnings

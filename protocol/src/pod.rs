@@ -11,8 +11,8 @@
 use crate::contract::ContractWire;
 use crate::env_config::N_OVERRIDES;
 use crate::message::{
-    ControlMsg, FragmentHeader, MAX_ENVS_PER_ACTOR, MemberMsg, MsgHeader, StateHeader, StepRecord,
-    WeightsHeader,
+    ControlMsg, FragmentHeader, MAX_ENVS_PER_ACTOR, MemberMsg, MsgHeader, ROSTER_WORDS, Roster,
+    StateHeader, StepRecord, WeightsHeader,
 };
 
 /// `unsafe impl Pod` for `$t`, after compile-time proof that `$t` has exactly the fields
@@ -114,8 +114,12 @@ plain_old_data!(ControlMsg {
     n_params: u32,
     layout_id: u64,
     total_steps: u64,
-    roster: u64,
+    roster: Roster,
     contract: ContractWire,
+});
+
+plain_old_data!(Roster {
+    words: [u64; ROSTER_WORDS],
 });
 
 plain_old_data!(MemberMsg {

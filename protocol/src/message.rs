@@ -742,7 +742,11 @@ mod tests {
         assert_eq!(core::mem::size_of::<MsgHeader>(), 56);
         assert_eq!(core::mem::size_of::<FragmentHeader>(), 56 + 40 + 32 * 24);
         assert_eq!(core::mem::size_of::<ContractWire>(), 8 + 15 * 8 + 16 + 16);
-        assert_eq!(core::mem::size_of::<ControlMsg>(), 56 + 48 + 160);
+        assert_eq!(
+            core::mem::size_of::<ControlMsg>(),
+            56 + 40 + ROSTER_WORDS * 8 + 160
+        );
+        assert_eq!(core::mem::size_of::<StateHeader>(), 56 + 24);
     }
 
     #[test]

@@ -901,6 +901,20 @@ pub fn create_session_token(domain: &RunDomain) -> Result<u64, TransportError> {
     Ok(token)
 }
 
+/// Store `token`, a session token learned from elsewhere (an actor host's bridge learns the
+/// learner's from the learner host), as the run's token: owner-only (0600, in the verified 0700
+/// root directory), atomically and durably, exactly as [`create_session_token`] stores a new
+/// one, so the local actors read it with [`read_session_token`]. A token of 0 is refused.
+pub fn install_session_token(domain: &RunDomain, token: u64) -> Result<(), TransportError> {
+    let path = domain.session_token_path();
+    if token == 0 {
+        return Err(session_err(&path, "a session token is never 0"));
+    }
+    domain.owner_only_root()?;
+    private_fs::write_private(&path, format!("{token:016x}\n").as_bytes(), true)
+        .map_err(|e| session_err(&path, e))
+}
+
 /// Read the run's session token (the one function every subscriber of a run uses). Refuses a
 /// token file that is missing, a link, not owned by this user, readable or writable by others,
 /// or malformed — with the reason.
@@ -1507,6 +1521,12 @@ mod tests {
         std::fs::write(&path, "zz\n").unwrap();
         let err = read_session_token(&domain).unwrap_err().to_string();
         assert!(err.contains("hex"), "{err}");
+        // A token learned from elsewhere (an actor host's bridge) is stored the same way.
+        install_session_token(&domain, 0x1234_5678_9abc_def0).unwrap();
+        assert_eq!(read_session_token(&domain).unwrap(), 0x1234_5678_9abc_def0);
+        let mode = std::fs::metadata(&path).unwrap().permissions().mode();
+        assert_eq!(mode & 0o777, 0o600, "an installed token is owner-only");
+        assert!(install_session_token(&domain, 0).is_err(), "0 is no token");
         std::fs::remove_file(&path).unwrap();
         assert!(
             read_session_token(&domain).is_err(),

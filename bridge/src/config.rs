@@ -31,7 +31,14 @@ pub struct Flags {
     pub insecure_plain_tcp: bool,
     /// `--window`: unacknowledged fragments and states held on an actor host.
     pub window: usize,
+    /// `--host-lease-s`: seconds an actor host may be silent before the learner host closes
+    /// its actors' nodes (default [`DEFAULT_HOST_LEASE_S`]).
+    pub host_lease_s: Option<f64>,
 }
+
+/// Default of `--host-lease-s`: a link lost for longer closes the remote actors' nodes, so the
+/// learner sees them gone (its own stall timeout drops a silent member earlier anyway).
+pub const DEFAULT_HOST_LEASE_S: f64 = 10.0;
 
 /// A bad flag value.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -61,6 +68,8 @@ pub struct BridgeConfig {
     pub link: LinkConfig,
     /// Capacity of the actor host's send window.
     pub window: NonZeroUsize,
+    /// How long an actor host may be silent before the learner host closes its actors.
+    pub host_lease: std::time::Duration,
 }
 
 impl BridgeConfig {
@@ -139,6 +148,13 @@ impl BridgeConfig {
         };
         let window =
             NonZeroUsize::new(flags.window).ok_or_else(|| bad("--window", "must be at least 1"))?;
+        let lease = flags.host_lease_s.unwrap_or(DEFAULT_HOST_LEASE_S);
+        if !(lease.is_finite() && (0.1..=3600.0).contains(&lease)) {
+            return Err(bad(
+                "--host-lease-s",
+                format!("{lease}: allowed 0.1..=3600"),
+            ));
+        }
         let link = LinkConfig {
             role,
             run_key: run_key(id),
@@ -162,6 +178,7 @@ impl BridgeConfig {
             host: fresh_host_id(),
             link,
             window,
+            host_lease: std::time::Duration::from_secs_f64(lease),
         })
     }
 }
@@ -285,6 +302,13 @@ mod tests {
                 ..ok_flags()
             }),
             "--window"
+        );
+        assert_eq!(
+            flag_of(Flags {
+                host_lease_s: Some(0.0),
+                ..ok_flags()
+            }),
+            "--host-lease-s"
         );
     }
 }

@@ -8,21 +8,28 @@
 //! messages on it) and [`ledger`] (sequence numbers, cumulative acknowledgements and a
 //! bounded resend window: every fragment trained on at most once, none lost silently).
 //!
-//! **Not done yet:** the iceoryx2 glue. [`serve`] only opens the link, greets peers and logs
-//! what arrives. See `docs/bridge.md`.
+//! [`serve`] runs the glue of its role: [`actor_host`] (serve the run's services locally,
+//! forward the actors' output) or [`learner_host`] (one `actor-<id>` node per remote actor).
+//! See `docs/bridge.md`.
 
+pub mod actor_host;
 pub mod config;
+pub mod ipc;
+pub mod learner_host;
 pub mod ledger;
 pub mod link;
 pub mod wire;
 
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
 pub use config::{BridgeConfig, FlagError, Flags};
 
-use crate::link::{Link, LinkError, Received};
-use crate::wire::{Hello, LinkMsg, WIRE_VERSION};
+use quadgain_protocol::transport::{OpenError, TransportError};
+
+use crate::link::{Link, LinkError};
+use crate::wire::{HostRole, LinkMsg, WireError};
 
 /// Why [`serve`] stopped.
 #[derive(Debug, thiserror::Error)]
@@ -30,6 +37,18 @@ pub enum BridgeError {
     /// The link failed.
     #[error(transparent)]
     Link(#[from] LinkError),
+    /// The run's local iceoryx2 services failed.
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+    /// The learner's services could not be opened (learner host).
+    #[error(transparent)]
+    Open(#[from] OpenError),
+    /// A message's contents could not be decoded into the run's layouts.
+    #[error(transparent)]
+    Wire(#[from] WireError),
+    /// A loan or send on a local port failed.
+    #[error("iceoryx2: {0}")]
+    Port(String),
 }
 
 /// What [`serve`] saw, for its last log line and for tests.
@@ -46,12 +65,9 @@ pub struct ServeReport {
 /// How long [`serve`] waits for a message before it looks at `stop` again.
 const STOP_CHECK: Duration = Duration::from_millis(500);
 
-/// Run the bridge until `stop` is set. **For now** it only opens the link, sends a
-/// [`Hello`] whenever a peer appears, and logs each message received (its kind) and each
-/// malformed one; the iceoryx2 side (serving or joining the run's services, the ledger's
-/// acknowledgements and resends) is the next step.
+/// Run the bridge of `config`'s role until `stop` is set (or a failure).
 pub fn serve(config: &BridgeConfig, stop: &AtomicBool) -> Result<ServeReport, BridgeError> {
-    let link = Link::open(&config.link)?;
+    let link = Arc::new(Link::open(&config.link)?);
     tracing::info!(
         run_id = %config.run_id,
         role = ?config.link.role,
@@ -60,53 +76,20 @@ pub fn serve(config: &BridgeConfig, stop: &AtomicBool) -> Result<ServeReport, Br
         listen = ?config.link.listen.iter().map(ToString::to_string).collect::<Vec<_>>(),
         connect = ?config.link.connect.iter().map(ToString::to_string).collect::<Vec<_>>(),
         tls = matches!(config.link.security, link::Security::Tls(_)),
-        "bridge link open (iceoryx2 side not implemented yet: logging only)"
+        "bridge link open"
     );
-    let hello = LinkMsg::Hello(Hello {
-        wire_version: WIRE_VERSION,
-        host: config.host,
-        role: config.link.role,
-        run_key: config.link.run_key,
-        session: 0,
-        streams: Vec::new(),
-    });
-    let mut report = ServeReport::default();
-    // A peer that subscribed before the matching listener existed sends no change.
-    let mut had_peer = link.has_peer()?;
-    if had_peer {
-        report.peers_seen += 1;
-        link.send(&hello)?;
-    }
-    while !stop.load(Ordering::Relaxed) {
-        // Peer changes are queued by zenoh; take those already there without waiting.
-        while let Some(now) = link.peer_change(Duration::ZERO)? {
-            if now && !had_peer {
-                report.peers_seen += 1;
-                tracing::info!("peer subscribed: sending hello");
-                link.send(&hello)?;
-            } else if !now && had_peer {
-                tracing::warn!("no peer subscribes any more");
-            }
-            had_peer = now;
-        }
-        match link.recv_timeout(STOP_CHECK)? {
-            Received::Msg(m) => {
-                report.received += 1;
-                tracing::info!(kind = kind(&m), "received");
-            }
-            Received::Malformed(e) => {
-                report.malformed += 1;
-                tracing::warn!(error = %e, "malformed message dropped");
-            }
-            Received::Timeout => {}
-        }
-    }
+    let report = match config.link.role {
+        HostRole::ActorHost => actor_host::serve(config, Arc::clone(&link), stop),
+        HostRole::LearnerHost => learner_host::serve(config, Arc::clone(&link), stop),
+    }?;
     tracing::info!(
         received = report.received,
         malformed = report.malformed,
         "bridge stopping"
     );
-    link.close()?;
+    if let Ok(link) = Arc::try_unwrap(link) {
+        link.close()?;
+    }
     Ok(report)
 }
 

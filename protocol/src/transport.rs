@@ -1125,6 +1125,25 @@ impl LearnerPorts {
     }
 }
 
+/// A notifier of the run's `wake_learner` event from a node of its own named `node_name` (not
+/// an actor name): for a process that wakes whoever serves the run's services — an actor
+/// host's bridge wakes its own main thread with it when a message arrives from the link.
+pub fn wake_learner_notifier(
+    domain: &RunDomain,
+    node_name: &str,
+) -> Result<(Node<Ipc>, Notifier<Ipc>), OpenError> {
+    let node = domain.node(node_name)?;
+    let notifier = node
+        .service_builder(&service_name("wake_learner")?)
+        .event()
+        .open()
+        .map_err(open_err(domain, "wake_learner"))?
+        .notifier_builder()
+        .create()
+        .map_err(ipc_err("learner notifier"))?;
+    Ok((node, notifier))
+}
+
 /// The fragment service as an actor opened it.
 pub type FragmentService = iceoryx2::service::port_factory::publish_subscribe::PortFactory<
     Ipc,

@@ -1,10 +1,8 @@
 //! The bridge process: parses its flags into a checked [`BridgeConfig`] (a bad value exits 2
 //! naming the flag) and runs [`quadgain_bridge::serve`].
 //!
-//! **For now** `serve` only opens the zenoh link and logs what arrives; the iceoryx2 side
-//! (serving the run's services on an actor host, joining the learner's on the learner host)
-//! comes next. It runs until killed (SIGINT/SIGTERM end it at once; it holds no state that
-//! needs saving yet).
+//! It runs until killed (SIGINT/SIGTERM end it at once; it holds no state that needs saving
+//! yet: the learner host's ledger file is not written yet).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -48,9 +46,14 @@ struct Args {
     /// Unacknowledged fragments and states an actor host holds before its actors wait.
     #[arg(long, default_value_t = 64)]
     window: usize,
+    /// Seconds an actor host may be silent before the learner host closes its actors' nodes
+    /// (the learner then sees them gone).
+    #[arg(long, default_value_t = quadgain_bridge::config::DEFAULT_HOST_LEASE_S)]
+    host_lease_s: f64,
 }
 
 fn main() -> ExitCode {
+    quadgain_protocol::transport::owner_only_files();
     quadgain_cli::init_logging(None);
     finish("quadgain-bridge", run(Args::parse()))
 }
@@ -66,6 +69,7 @@ fn run(a: Args) -> Result<(), Failure> {
         tls_ca: a.tls_ca,
         insecure_plain_tcp: a.insecure_plain_tcp,
         window: a.window,
+        host_lease_s: Some(a.host_lease_s),
     })
     .usage()?;
     // Never set yet: the process ends by signal (see the module docs).

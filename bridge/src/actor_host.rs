@@ -1,0 +1,452 @@
+//! The actor host's glue: serve the run's iceoryx2 services locally as the learner does, and
+//! carry them over the link.
+//!
+//! Two threads. The **link reader** blocks on the link (`recv_timeout`) and on peer changes,
+//! passes what arrives to the main thread through a channel and wakes it through the run's
+//! `wake_learner` event (the one the local actors notify, so the main thread waits on a single
+//! listener). The **main thread** owns every iceoryx2 port: on the learner host's first
+//! `Hello` it installs the learner's session token in the local run root and creates the run's
+//! services (`LearnerPorts::create`); it republishes the newest weights and control, forwards
+//! the local actors' membership, states and fragments (these through the [`SendWindow`]:
+//! while the window is full it takes no fragment, and the local actors wait as they do for a
+//! slow learner), resends every unacknowledged item after each learner `Hello`, and reports
+//! the local actors' liveness every [`ALIVE_EVERY`].
+
+use std::collections::{BTreeMap, VecDeque};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, mpsc};
+use std::time::{Duration, Instant};
+
+use quadgain_protocol::layout::N_PARAMS;
+use quadgain_protocol::message::{ControlMsg, WeightsHeader, member_kind};
+use quadgain_protocol::transport::{
+    LearnerPorts, RunDomain, actor_id_of_node, install_session_token, wait_events,
+};
+
+use crate::ledger::{Newest, SendWindow, StreamId, WindowFull};
+use crate::link::{Link, Received};
+use crate::wire::{
+    Bytes, Hello, HostRole, LinkMsg, WIRE_VERSION, header_bytes, header_from_bytes,
+    params_from_bytes, slice_bytes,
+};
+use crate::{BridgeConfig, BridgeError, STOP_CHECK, ServeReport, ipc, kind};
+
+/// How often the local actors' liveness is reported (and the broadcasts' connections updated).
+pub const ALIVE_EVERY: Duration = Duration::from_secs(1);
+/// How often a `Hello` is repeated while no learner `Hello` has come back.
+const HELLO_RETRY: Duration = Duration::from_secs(2);
+
+/// What the link reader hands to the main thread.
+enum Inbound {
+    Msg(LinkMsg),
+    /// A peer appeared (true) or none is left (false).
+    Peer(bool),
+}
+
+/// An item of the send window: a state or a fragment, without its sequence number.
+enum Item {
+    State { header: Bytes, bytes: Bytes },
+    Fragment { header: Bytes, records: Bytes },
+}
+
+impl Item {
+    fn to_msg(&self, host: u64, stream: StreamId, seq: u64) -> LinkMsg {
+        match self {
+            Item::State { header, bytes } => LinkMsg::State {
+                host,
+                stream,
+                seq,
+                header: header.clone(),
+                bytes: bytes.clone(),
+            },
+            Item::Fragment { header, records } => LinkMsg::Fragment {
+                host,
+                stream,
+                seq,
+                header: header.clone(),
+                records: records.clone(),
+            },
+        }
+    }
+}
+
+/// The link reader: blocks on the link, forwards to `tx`, wakes the main thread once the run's
+/// services exist (`ready`).
+fn read_link(
+    link: &Link,
+    domain: &RunDomain,
+    tx: &mpsc::Sender<Inbound>,
+    ready: &AtomicBool,
+    stop: &AtomicBool,
+    report: &mut ServeReport,
+) -> Result<(), BridgeError> {
+    // Its own node: iceoryx2 ports stay in the thread that made them.
+    let mut waker = None;
+    let mut had_peer = link.has_peer()?;
+    if had_peer {
+        let _ = tx.send(Inbound::Peer(true));
+    }
+    while !stop.load(Ordering::Relaxed) {
+        let mut got = false;
+        while let Some(now) = link.peer_change(Duration::ZERO)? {
+            if now != had_peer {
+                got |= tx.send(Inbound::Peer(now)).is_ok();
+            }
+            had_peer = now;
+        }
+        match link.recv_timeout(STOP_CHECK)? {
+            Received::Msg(m) => {
+                report.received += 1;
+                if tx.send(Inbound::Msg(m)).is_err() {
+                    return Ok(());
+                }
+                got = true;
+            }
+            Received::Malformed(e) => {
+                report.malformed += 1;
+                tracing::warn!(error = %e, "malformed message dropped");
+            }
+            Received::Timeout => {}
+        }
+        if got && ready.load(Ordering::Acquire) {
+            if waker.is_none() {
+                match ipc::wake_learner_notifier(domain) {
+                    Ok(w) => waker = Some(w),
+                    Err(e) => tracing::warn!("cannot open the local wake-up event yet: {e}"),
+                }
+            }
+            if let Some((_node, n)) = &waker {
+                let _ = n.notify();
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The main thread's state.
+struct ActorHost<'a> {
+    config: &'a BridgeConfig,
+    link: &'a Link,
+    domain: RunDomain,
+    ports: Option<LearnerPorts>,
+    session: Option<u64>,
+    weights: Newest,
+    control: Newest,
+    window: SendWindow<Item>,
+    /// Items taken from the local services that the full window has not taken yet (at most
+    /// one round: the states drained with one fragment, and that fragment).
+    held: VecDeque<(StreamId, Item)>,
+    /// The incarnation (pid of its last JOIN) of each local actor id.
+    incarnation: BTreeMap<u32, u64>,
+}
+
+impl ActorHost<'_> {
+    fn stream_of(&self, actor: u32) -> StreamId {
+        StreamId {
+            actor,
+            incarnation: self.incarnation.get(&actor).copied().unwrap_or(0),
+        }
+    }
+
+    fn hello(&self) -> LinkMsg {
+        LinkMsg::Hello(Hello {
+            wire_version: WIRE_VERSION,
+            host: self.config.host,
+            role: HostRole::ActorHost,
+            run_key: self.config.link.run_key,
+            session: 0,
+            streams: self.window.resend_from(),
+        })
+    }
+
+    fn handle(&mut self, msg: LinkMsg) -> Result<(), BridgeError> {
+        match msg {
+            LinkMsg::Hello(h) if h.role == HostRole::LearnerHost => {
+                if h.run_key != self.config.link.run_key {
+                    tracing::warn!("hello of another run ignored");
+                    return Ok(());
+                }
+                if self.session != Some(h.session) {
+                    if let Some(old) = self.session {
+                        tracing::warn!(
+                            old = format_args!("{old:016x}"),
+                            new = format_args!("{:016x}", h.session),
+                            "the learner started a new session"
+                        );
+                    }
+                    install_session_token(&self.domain, h.session)?;
+                    self.session = Some(h.session);
+                    self.weights.new_session(h.session);
+                    self.control.new_session(h.session);
+                    tracing::info!(
+                        session = format_args!("{:016x}", h.session),
+                        "learner's session token installed"
+                    );
+                }
+                if self.ports.is_none() {
+                    self.ports = Some(LearnerPorts::create(&self.domain, N_PARAMS)?);
+                    tracing::info!("the run's services are served on this host");
+                }
+                for p in &h.streams {
+                    // Another host's streams are unknown here: nothing to release.
+                    let _ = self.window.ack(p.stream, p.seq);
+                }
+                let mut resent = 0usize;
+                for (stream, seq, item) in self.window.unacked() {
+                    self.link
+                        .send(&item.to_msg(self.config.host, stream, seq))?;
+                    resent += 1;
+                }
+                if resent > 0 {
+                    tracing::info!(resent, "resent the unacknowledged items");
+                }
+            }
+            LinkMsg::Hello(_) => {}
+            LinkMsg::Ack { host, stream, upto } if host == self.config.host => {
+                if let Err(e) = self.window.ack(stream, upto) {
+                    tracing::warn!(error = %e, "bad acknowledgement ignored");
+                }
+            }
+            LinkMsg::Weights {
+                version,
+                header,
+                params,
+            } => {
+                let (Some(ports), Some(session)) = (&self.ports, self.session) else {
+                    return Ok(());
+                };
+                if !self.weights.offer(session, version) {
+                    return Ok(());
+                }
+                let h: WeightsHeader = header_from_bytes("weights header", &header.0)?;
+                let params = params_from_bytes(&params.0)?;
+                ipc::publish_weights(ports, &h, &params)?;
+            }
+            LinkMsg::Control { version, msg } => {
+                let (Some(ports), Some(session)) = (&self.ports, self.session) else {
+                    return Ok(());
+                };
+                if !self.control.offer(session, version) {
+                    return Ok(());
+                }
+                let c: ControlMsg = header_from_bytes("control message", &msg.0)?;
+                ipc::publish_control(ports, &c)?;
+            }
+            other => tracing::debug!(kind = kind(&other), "not for an actor host: ignored"),
+        }
+        Ok(())
+    }
+
+    /// Push held items into the window and send them; false if the window is full.
+    fn flush_held(&mut self) -> Result<bool, BridgeError> {
+        while let Some((stream, item)) = self.held.pop_front() {
+            match self.window.push(stream, item) {
+                Ok(seq) => {
+                    let (_, _, item) = self
+                        .window
+                        .unacked()
+                        .find(|(s, q, _)| *s == stream && *q == seq)
+                        .expect("an item just pushed is unacknowledged");
+                    self.link
+                        .send(&item.to_msg(self.config.host, stream, seq))?;
+                }
+                Err(WindowFull(item)) => {
+                    self.held.push_front((stream, item));
+                    return Ok(false);
+                }
+            }
+        }
+        Ok(true)
+    }
+
+    /// Take what the local actors sent: membership at once, states and fragments while the
+    /// window has room.
+    fn take_local(&mut self) -> Result<(), BridgeError> {
+        let Some(ports) = &self.ports else {
+            return Ok(());
+        };
+        let mut joined = false;
+        let mut members = Vec::new();
+        while let Some(s) = ports
+            .members
+            .receive()
+            .map_err(ipc::port("receive member"))?
+        {
+            members.push(*s.payload());
+        }
+        for m in members {
+            if m.kind == member_kind::JOIN {
+                joined = true;
+                self.incarnation.insert(m.msg.sender, u64::from(m.pid));
+            }
+            let stream = self.stream_of(m.msg.sender);
+            self.link.send(&LinkMsg::Member {
+                host: self.config.host,
+                stream,
+                msg: header_bytes(&m),
+            })?;
+        }
+        if joined {
+            // A new local subscriber gets the history (newest weights and control) only when
+            // the publisher updates its connections, as the learner does at every join.
+            let ports = self.ports.as_ref().expect("checked above");
+            ports.update_broadcast_connections()?;
+            let _ = ports.wake_actors.notify();
+        }
+        loop {
+            if !self.flush_held()? || self.window.is_full() {
+                return Ok(());
+            }
+            let ports = self.ports.as_ref().expect("checked above");
+            // The fragment first, then every state waiting: a fragment's state was sent before
+            // it, so it is among them and goes first in the stream.
+            let fragment = ports
+                .fragments
+                .receive()
+                .map_err(ipc::port("receive fragment"))?
+                .map(|s| {
+                    let h = *s.user_header();
+                    (
+                        h.msg.sender,
+                        Item::Fragment {
+                            header: header_bytes(&h),
+                            records: slice_bytes(s.payload()),
+                        },
+                    )
+                });
+            let mut states = Vec::new();
+            while let Some(s) = ports.states.receive().map_err(ipc::port("receive state"))? {
+                let h = *s.user_header();
+                states.push((
+                    h.msg.sender,
+                    Item::State {
+                        header: header_bytes(&h),
+                        bytes: Bytes(s.payload().to_vec()),
+                    },
+                ));
+            }
+            if fragment.is_none() && states.is_empty() {
+                return Ok(());
+            }
+            for (actor, item) in states.into_iter().chain(fragment) {
+                let stream = self.stream_of(actor);
+                self.held.push_back((stream, item));
+            }
+        }
+    }
+
+    /// Report the local actors alive now; update the broadcasts' connections.
+    fn tick(&mut self) -> Result<(), BridgeError> {
+        let Some(ports) = &self.ports else {
+            return Ok(());
+        };
+        ports.update_broadcast_connections()?;
+        let actors: Vec<StreamId> = self
+            .domain
+            .alive_nodes()?
+            .iter()
+            .filter_map(|n| actor_id_of_node(n))
+            .map(|id| self.stream_of(id))
+            .collect();
+        self.link.send(&LinkMsg::Alive {
+            host: self.config.host,
+            actors,
+        })?;
+        Ok(())
+    }
+}
+
+/// Run the actor host until `stop`.
+pub(crate) fn serve(
+    config: &BridgeConfig,
+    link: Arc<Link>,
+    stop: &AtomicBool,
+) -> Result<ServeReport, BridgeError> {
+    let domain = RunDomain::new(&config.run_id)?;
+    let (tx, rx) = mpsc::channel();
+    let ready = Arc::new(AtomicBool::new(false));
+    std::thread::scope(|scope| {
+        let reader = {
+            let (link, domain, ready) = (&link, domain.clone(), &ready);
+            scope.spawn(move || {
+                let mut report = ServeReport::default();
+                let r = read_link(link, &domain, &tx, ready, stop, &mut report);
+                (r, report)
+            })
+        };
+        let mut host = ActorHost {
+            config,
+            link: &link,
+            domain,
+            ports: None,
+            session: None,
+            weights: Newest::new(0),
+            control: Newest::new(0),
+            window: SendWindow::new(config.window),
+            held: VecDeque::new(),
+            incarnation: BTreeMap::new(),
+        };
+        let result = main_loop(&mut host, &rx, &ready, stop);
+        if result.is_err() {
+            // The reader stops too.
+            stop.store(true, Ordering::Relaxed);
+        }
+        drop(rx);
+        let (r, mut report) = reader.join().expect("the link reader does not panic");
+        report.peers_seen = 0;
+        result.and(r).map(|()| report)
+    })
+}
+
+fn main_loop(
+    host: &mut ActorHost<'_>,
+    rx: &mpsc::Receiver<Inbound>,
+    ready: &AtomicBool,
+    stop: &AtomicBool,
+) -> Result<(), BridgeError> {
+    let mut last_tick = Instant::now();
+    let mut last_hello: Option<Instant> = None;
+    while !stop.load(Ordering::Relaxed) {
+        // Block: on the channel until the services exist, then on the local wake-up event
+        // (local actors and the link reader both notify it).
+        let first = match &host.ports {
+            None => rx.recv_timeout(STOP_CHECK).ok(),
+            Some(p) => {
+                let wait = ALIVE_EVERY.saturating_sub(last_tick.elapsed());
+                wait_events(&p.wake, wait.min(STOP_CHECK))?;
+                None
+            }
+        };
+        for inbound in first.into_iter().chain(rx.try_iter()) {
+            match inbound {
+                Inbound::Msg(m) => {
+                    let had_ports = host.ports.is_some();
+                    host.handle(m)?;
+                    if !had_ports && host.ports.is_some() {
+                        ready.store(true, Ordering::Release);
+                    }
+                }
+                Inbound::Peer(true) => {
+                    tracing::info!("learner host subscribed: sending hello");
+                    host.link.send(&host.hello())?;
+                    last_hello = Some(Instant::now());
+                }
+                Inbound::Peer(false) => tracing::warn!("the learner host is gone"),
+            }
+        }
+        // No learner hello yet: say hello again (puts before discovery can vanish).
+        if host.session.is_none()
+            && last_hello.is_some_and(|t| t.elapsed() >= HELLO_RETRY)
+            && host.link.has_peer()?
+        {
+            host.link.send(&host.hello())?;
+            last_hello = Some(Instant::now());
+        }
+        host.take_local()?;
+        if last_tick.elapsed() >= ALIVE_EVERY {
+            last_tick = Instant::now();
+            host.tick()?;
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,431 @@
+//! The learner host's glue: join the learner's services on behalf of the remote actors.
+//!
+//! Two threads. The **broadcast thread** opens the learner's weights and control like a live
+//! evaluator ([`FollowerPorts`], node [`BROADCAST_NODE`]), reads the session token, blocks on
+//! the learner's `wake_actors` event and sends the newest weights and control over the link
+//! (and keeps them, for the `Hello`s to come). The **main thread** blocks on the link: per
+//! remote actor id it opens [`ActorPorts`] as node `actor-<id>` and publishes the actor's
+//! membership, states and fragments on them unchanged (the learner validates them); after each
+//! hand-over a subscriber took it acknowledges cumulatively; an item the learner's buffer
+//! refused waits and is offered again ([`RETRY`]). An actor's node goes when its host's `Alive`
+//! no longer lists it, or when nothing came from its host for the lease (`--host-lease-s`).
+
+use std::collections::{BTreeMap, VecDeque};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex, mpsc};
+use std::time::{Duration, Instant};
+
+use quadgain_protocol::message::{FragmentHeader, MemberMsg, StateHeader};
+use quadgain_protocol::transport::{
+    ActorPorts, FollowerPorts, RunDomain, actor_node_name, open_patiently, read_session_token,
+    wait_events,
+};
+
+use crate::ipc::Remote;
+use crate::ledger::{Accept, Newest, ReceiveLedger, StreamId};
+use crate::link::{Link, Received};
+use crate::wire::{
+    Hello, HostId, HostRole, LinkMsg, WIRE_VERSION, header_bytes, header_from_bytes,
+    records_from_bytes, slice_bytes,
+};
+use crate::{BridgeConfig, BridgeError, STOP_CHECK, ServeReport, kind};
+
+/// Node name of the learner host's subscriber of the broadcasts.
+pub const BROADCAST_NODE: &str = "bridge-broadcasts";
+/// How soon an item the learner's buffer refused is offered again.
+const RETRY: Duration = Duration::from_millis(20);
+/// How long the bridge waits for the learner's services at start.
+const OPEN_TIMEOUT: Duration = Duration::from_secs(120);
+
+/// The newest weights and control sent, for the next `Hello`.
+#[derive(Default)]
+struct Latest {
+    weights: Option<LinkMsg>,
+    control: Option<LinkMsg>,
+}
+
+/// The broadcast thread: forwards the learner's newest weights and control.
+fn broadcasts(
+    domain: &RunDomain,
+    link: &Link,
+    latest: &Mutex<Latest>,
+    token: mpsc::Sender<u64>,
+    stop: &AtomicBool,
+) -> Result<(), BridgeError> {
+    let Some(ports) = open_patiently(OPEN_TIMEOUT, &|| stop.load(Ordering::Relaxed), || {
+        FollowerPorts::open(domain, BROADCAST_NODE)
+    })?
+    else {
+        return Ok(());
+    };
+    let session = read_session_token(domain)?;
+    tracing::info!(
+        session = format_args!("{session:016x}"),
+        "joined the learner's services"
+    );
+    let _ = token.send(session);
+    let mut weights = Newest::new(session);
+    let mut control = Newest::new(session);
+    while !stop.load(Ordering::Relaxed) {
+        wait_events(&ports.wake, STOP_CHECK)?;
+        let mut newest_c = None;
+        while let Some(s) = ports
+            .control
+            .receive()
+            .map_err(crate::ipc::port("receive control"))?
+        {
+            newest_c = Some(*s.payload());
+        }
+        if let Some(c) = newest_c
+            && c.msg.session == session
+            && control.offer(session, c.msg.seq)
+        {
+            let m = LinkMsg::Control {
+                version: c.msg.seq,
+                msg: header_bytes(&c),
+            };
+            link.send(&m)?;
+            latest
+                .lock()
+                .expect("never poisoned: no panics under it")
+                .control = Some(m);
+        }
+        let mut newest_w = None;
+        while let Some(s) = ports
+            .weights
+            .receive()
+            .map_err(crate::ipc::port("receive weights"))?
+        {
+            let h = *s.user_header();
+            newest_w = Some(LinkMsg::Weights {
+                version: h.msg.policy_version,
+                header: header_bytes(&h),
+                params: slice_bytes(s.payload()),
+            });
+        }
+        if let Some(m @ LinkMsg::Weights { version, .. }) = newest_w
+            && weights.offer(session, version)
+        {
+            link.send(&m)?;
+            latest
+                .lock()
+                .expect("never poisoned: no panics under it")
+                .weights = Some(m);
+        }
+    }
+    Ok(())
+}
+
+/// An item waiting to be handed to the learner.
+struct Pending {
+    seq: u64,
+    msg: LinkMsg,
+}
+
+/// The main thread's state.
+struct LearnerHost<'a> {
+    config: &'a BridgeConfig,
+    link: &'a Link,
+    domain: RunDomain,
+    session: u64,
+    latest: &'a Mutex<Latest>,
+    ledger: ReceiveLedger,
+    /// Per stream, items in order not yet taken by the learner.
+    pending: BTreeMap<StreamId, VecDeque<Pending>>,
+    /// The remote actors, by id.
+    remotes: BTreeMap<u32, Remote>,
+    /// When each actor host was last heard from.
+    hosts: BTreeMap<HostId, Instant>,
+}
+
+impl LearnerHost<'_> {
+    fn hello(&self) -> LinkMsg {
+        LinkMsg::Hello(Hello {
+            wire_version: WIRE_VERSION,
+            host: self.config.host,
+            role: HostRole::LearnerHost,
+            run_key: self.config.link.run_key,
+            session: self.session,
+            streams: self.ledger.positions(),
+        })
+    }
+
+    /// Hello, then the newest weights and control.
+    fn greet(&self) -> Result<(), BridgeError> {
+        self.link.send(&self.hello())?;
+        let (w, c) = {
+            let l = self
+                .latest
+                .lock()
+                .expect("never poisoned: no panics under it");
+            (l.weights.clone(), l.control.clone())
+        };
+        for m in [c, w].into_iter().flatten() {
+            self.link.send(&m)?;
+        }
+        Ok(())
+    }
+
+    fn remote(&mut self, host: HostId, actor: u32) -> Result<&mut Remote, BridgeError> {
+        if self.remotes.get(&actor).is_some_and(|r| r.host != host) {
+            tracing::warn!(actor, "actor id moved to another host");
+            self.remotes.remove(&actor);
+        }
+        if !self.remotes.contains_key(&actor) {
+            let ports = ActorPorts::open(&self.domain, &actor_node_name(actor))?;
+            tracing::info!(
+                actor,
+                host = format_args!("{host:016x}"),
+                "remote actor node open"
+            );
+            self.remotes.insert(actor, Remote::new(host, ports));
+        }
+        Ok(self.remotes.get_mut(&actor).expect("inserted above"))
+    }
+
+    fn drop_actor(&mut self, actor: u32, why: &str) {
+        if self.remotes.remove(&actor).is_some() {
+            tracing::info!(actor, why, "remote actor node closed");
+        }
+        self.pending.retain(|s, _| s.actor != actor);
+    }
+
+    fn handle(&mut self, msg: LinkMsg) -> Result<(), BridgeError> {
+        match msg {
+            LinkMsg::Hello(h) if h.role == HostRole::ActorHost => {
+                if h.run_key != self.config.link.run_key {
+                    return Ok(());
+                }
+                self.hosts.insert(h.host, Instant::now());
+                tracing::info!(
+                    host = format_args!("{:016x}", h.host),
+                    "actor host says hello"
+                );
+                self.greet()?;
+            }
+            LinkMsg::Member { host, stream, msg } => {
+                self.hosts.insert(host, Instant::now());
+                let m: MemberMsg = header_from_bytes("member", &msg.0)?;
+                self.remote(host, stream.actor)?.member(&m)?;
+            }
+            LinkMsg::State {
+                host, stream, seq, ..
+            }
+            | LinkMsg::Fragment {
+                host, stream, seq, ..
+            } => {
+                self.hosts.insert(host, Instant::now());
+                let next = self.ledger.ack_upto(stream).unwrap_or(0);
+                let queued = self.pending.get(&stream).map_or(0, |q| q.len() as u64);
+                if seq < next {
+                    // Delivered before: acknowledge again (the ack may have been lost).
+                    let _ = self.ledger.accept(stream, seq);
+                    self.link.send(&LinkMsg::Ack {
+                        host,
+                        stream,
+                        upto: next,
+                    })?;
+                } else if seq < next + queued {
+                    // Already waiting here.
+                } else if seq == next + queued {
+                    self.pending
+                        .entry(stream)
+                        .or_default()
+                        .push_back(Pending { seq, msg });
+                    self.deliver(stream)?;
+                } else {
+                    tracing::debug!(
+                        seq,
+                        expected = next + queued,
+                        "gap: dropped, it comes again"
+                    );
+                }
+            }
+            LinkMsg::Alive { host, actors } => {
+                self.hosts.insert(host, Instant::now());
+                let gone: Vec<u32> = self
+                    .remotes
+                    .iter()
+                    .filter(|(id, r)| r.host == host && !actors.iter().any(|s| s.actor == **id))
+                    .map(|(id, _)| *id)
+                    .collect();
+                for id in gone {
+                    self.drop_actor(id, "its host no longer lists it alive");
+                }
+            }
+            other => tracing::debug!(kind = kind(&other), "not for the learner host: ignored"),
+        }
+        Ok(())
+    }
+
+    /// Hand `stream`'s waiting items to the learner in order until one is refused.
+    fn deliver(&mut self, stream: StreamId) -> Result<(), BridgeError> {
+        loop {
+            let Some(front) = self.pending.get(&stream).and_then(|q| q.front()) else {
+                return Ok(());
+            };
+            let (seq, host) = (front.seq, msg_host(&front.msg));
+            let taken = match &front.msg {
+                LinkMsg::State { header, bytes, .. } => {
+                    let h: StateHeader = header_from_bytes("state header", &header.0)?;
+                    let bytes = bytes.0.clone();
+                    self.remote(host, stream.actor)?.state(&h, &bytes)?
+                }
+                LinkMsg::Fragment {
+                    header, records, ..
+                } => {
+                    let h: FragmentHeader = header_from_bytes("fragment header", &header.0)?;
+                    let records = records_from_bytes(&records.0)?;
+                    self.remote(host, stream.actor)?.fragment(&h, &records)?
+                }
+                _ => unreachable!("only states and fragments wait"),
+            };
+            if !taken {
+                return Ok(());
+            }
+            let accepted = self.ledger.accept(stream, seq);
+            debug_assert_eq!(accepted, Accept::Deliver);
+            self.pending
+                .get_mut(&stream)
+                .expect("front exists")
+                .pop_front();
+            self.link.send(&LinkMsg::Ack {
+                host,
+                stream,
+                upto: seq + 1,
+            })?;
+        }
+    }
+
+    fn any_pending(&self) -> bool {
+        self.pending.values().any(|q| !q.is_empty())
+    }
+
+    /// Retry refused items; close the actors of hosts silent past the lease.
+    fn tick(&mut self) -> Result<(), BridgeError> {
+        let streams: Vec<StreamId> = self.pending.keys().copied().collect();
+        for s in streams {
+            self.deliver(s)?;
+        }
+        let lease = self.config.host_lease;
+        let lost: Vec<HostId> = self
+            .hosts
+            .iter()
+            .filter(|(_, t)| t.elapsed() > lease)
+            .map(|(h, _)| *h)
+            .collect();
+        for h in lost {
+            self.hosts.remove(&h);
+            let ids: Vec<u32> = self
+                .remotes
+                .iter()
+                .filter(|(_, r)| r.host == h)
+                .map(|(id, _)| *id)
+                .collect();
+            for id in ids {
+                self.drop_actor(id, "its host was silent past the lease");
+            }
+        }
+        Ok(())
+    }
+}
+
+fn msg_host(m: &LinkMsg) -> HostId {
+    match m {
+        LinkMsg::State { host, .. } | LinkMsg::Fragment { host, .. } => *host,
+        _ => 0,
+    }
+}
+
+/// Run the learner host until `stop`.
+pub(crate) fn serve(
+    config: &BridgeConfig,
+    link: Arc<Link>,
+    stop: &AtomicBool,
+) -> Result<ServeReport, BridgeError> {
+    let domain = RunDomain::new(&config.run_id)?;
+    let latest = Mutex::new(Latest::default());
+    let (tx, rx) = mpsc::channel();
+    std::thread::scope(|scope| {
+        let b = {
+            let (domain, link, latest) = (domain.clone(), &link, &latest);
+            scope.spawn(move || {
+                let r = broadcasts(&domain, link, latest, tx, stop);
+                if r.is_err() {
+                    stop.store(true, Ordering::Relaxed);
+                }
+                r
+            })
+        };
+        let result = (|| {
+            let session = loop {
+                if stop.load(Ordering::Relaxed) {
+                    return Ok(ServeReport::default());
+                }
+                match rx.recv_timeout(STOP_CHECK) {
+                    Ok(s) => break s,
+                    Err(mpsc::RecvTimeoutError::Timeout) => {}
+                    // The broadcast thread ended: its error is reported by join.
+                    Err(mpsc::RecvTimeoutError::Disconnected) => return Ok(ServeReport::default()),
+                }
+            };
+            let mut host = LearnerHost {
+                config,
+                link: &link,
+                domain,
+                session,
+                latest: &latest,
+                ledger: ReceiveLedger::new(),
+                pending: BTreeMap::new(),
+                remotes: BTreeMap::new(),
+                hosts: BTreeMap::new(),
+            };
+            main_loop(&mut host, stop)
+        })();
+        stop.store(true, Ordering::Relaxed);
+        let b = b.join().expect("the broadcast thread does not panic");
+        let report = result?;
+        b.map(|()| report)
+    })
+}
+
+fn main_loop(host: &mut LearnerHost<'_>, stop: &AtomicBool) -> Result<ServeReport, BridgeError> {
+    let mut report = ServeReport::default();
+    let mut had_peer = host.link.has_peer()?;
+    if had_peer {
+        report.peers_seen += 1;
+        host.greet()?;
+    }
+    let mut last_tick = Instant::now();
+    while !stop.load(Ordering::Relaxed) {
+        while let Some(now) = host.link.peer_change(Duration::ZERO)? {
+            if now && !had_peer {
+                report.peers_seen += 1;
+                tracing::info!("an actor host subscribed: sending hello");
+                host.greet()?;
+            }
+            had_peer = now;
+        }
+        let wait = if host.any_pending() {
+            RETRY
+        } else {
+            STOP_CHECK
+        };
+        match host.link.recv_timeout(wait)? {
+            Received::Msg(m) => {
+                report.received += 1;
+                host.handle(m)?;
+            }
+            Received::Malformed(e) => {
+                report.malformed += 1;
+                tracing::warn!(error = %e, "malformed message dropped");
+            }
+            Received::Timeout => {}
+        }
+        if host.any_pending() || last_tick.elapsed() >= STOP_CHECK {
+            last_tick = Instant::now();
+            host.tick()?;
+        }
+    }
+    Ok(report)
+}

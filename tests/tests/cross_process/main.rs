@@ -6,6 +6,7 @@
 mod contract;
 mod exclusive;
 mod faults;
+mod hosts_run;
 mod isolation;
 mod live;
 mod ownership;

@@ -259,51 +259,85 @@ fn with_tls_only_holders_of_a_deployment_certificate_exchange_messages() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// The next message of `link` that `pick` accepts, within `timeout`.
+fn recv_where(link: &Link, timeout: Duration, pick: impl Fn(&LinkMsg) -> bool) -> Option<LinkMsg> {
+    let t0 = Instant::now();
+    while t0.elapsed() < timeout {
+        if let Received::Msg(m) = link.recv_timeout(Duration::from_millis(200)).expect("open") {
+            if pick(&m) {
+                return Some(m);
+            }
+        }
+    }
+    None
+}
+
 #[test]
-fn serve_greets_each_peer_with_a_hello() {
+fn an_actor_host_says_hello_installs_the_learners_token_and_reports_liveness() {
+    use quadgain_bridge::wire::{Hello, WIRE_VERSION};
     use quadgain_bridge::{BridgeConfig, Flags};
+    use quadgain_protocol::transport::{RunDomain, read_session_token};
     use std::sync::atomic::{AtomicBool, Ordering};
     let port = free_port();
-    let flags = |role: &str| Flags {
-        run_id: "serve-test".into(),
-        role: role.into(),
-        listen: if role == "learner-host" {
-            vec![format!("tcp/127.0.0.1:{port}")]
-        } else {
-            vec![]
-        },
-        connect: if role == "actor-host" {
-            vec![format!("tcp/127.0.0.1:{port}")]
-        } else {
-            vec![]
-        },
+    let run_id = format!("serve-test-{}", std::process::id());
+    let actor = BridgeConfig::from_flags(&Flags {
+        run_id: run_id.clone(),
+        role: "actor-host".into(),
+        connect: vec![format!("tcp/127.0.0.1:{port}")],
         insecure_plain_tcp: true,
         window: 4,
         ..Flags::default()
-    };
-    let learner = BridgeConfig::from_flags(&flags("learner-host")).expect("good flags");
-    let actor = BridgeConfig::from_flags(&flags("actor-host")).expect("good flags");
-    assert_ne!(learner.host, actor.host, "host ids repeat");
+    })
+    .expect("good flags");
+    // The learner host's side: a bare link of the run.
+    let learner = Link::open(&LinkConfig {
+        run_key: actor.link.run_key,
+        ..config(HostRole::LearnerHost, port, Security::InsecurePlainTcp)
+    })
+    .expect("open");
+    let domain = RunDomain::new(&run_id).expect("a valid run id");
     let stop = AtomicBool::new(false);
-    let (l, a) = std::thread::scope(|s| {
-        let l = s.spawn(|| quadgain_bridge::serve(&learner, &stop));
+    const TOKEN: u64 = 0x0123_4567_89ab_cdef;
+    let report = std::thread::scope(|s| {
         let a = s.spawn(|| quadgain_bridge::serve(&actor, &stop));
-        std::thread::sleep(Duration::from_secs(4));
+        let hello = recv_where(&learner, Duration::from_secs(10), |m| {
+            matches!(m, LinkMsg::Hello(_))
+        });
+        let Some(LinkMsg::Hello(h)) = hello else {
+            panic!("no hello from the actor host");
+        };
+        assert_eq!(
+            (h.role, h.session, h.run_key),
+            (HostRole::ActorHost, 0, actor.link.run_key)
+        );
+        assert!(h.streams.is_empty(), "nothing was sent yet: {h:?}");
+        learner
+            .send(&LinkMsg::Hello(Hello {
+                wire_version: WIRE_VERSION,
+                host: 99,
+                role: HostRole::LearnerHost,
+                run_key: actor.link.run_key,
+                session: TOKEN,
+                streams: Vec::new(),
+            }))
+            .expect("send");
+        // Once the services exist the actor host reports its (no) actors every second.
+        let alive = recv_where(&learner, Duration::from_secs(10), |m| {
+            matches!(m, LinkMsg::Alive { .. })
+        });
+        assert!(
+            matches!(&alive, Some(LinkMsg::Alive { host, actors }) if *host == actor.host && actors.is_empty()),
+            "{alive:?}"
+        );
+        assert_eq!(read_session_token(&domain).expect("installed"), TOKEN);
         stop.store(true, Ordering::Relaxed);
-        (
-            l.join().expect("the learner-host bridge does not panic"),
-            a.join().expect("the actor-host bridge does not panic"),
-        )
+        a.join().expect("the actor-host bridge does not panic")
     });
-    let (l, a) = (
-        l.expect("serve ends cleanly"),
-        a.expect("serve ends cleanly"),
-    );
-    for (name, r) in [("learner host", l), ("actor host", a)] {
-        assert_eq!(r.peers_seen, 1, "{name}: {r:?}");
-        assert_eq!(r.received, 1, "{name} got no hello: {r:?}");
-        assert_eq!(r.malformed, 0, "{name}: {r:?}");
-    }
+    let report = report.expect("serve ends cleanly");
+    assert!(report.received >= 1, "{report:?}");
+    assert_eq!(report.malformed, 0, "{report:?}");
+    learner.close().expect("close");
+    domain.remove_if_unused(true);
 }
 
 #[test]

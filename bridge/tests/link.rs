@@ -263,10 +263,10 @@ fn with_tls_only_holders_of_a_deployment_certificate_exchange_messages() {
 fn recv_where(link: &Link, timeout: Duration, pick: impl Fn(&LinkMsg) -> bool) -> Option<LinkMsg> {
     let t0 = Instant::now();
     while t0.elapsed() < timeout {
-        if let Received::Msg(m) = link.recv_timeout(Duration::from_millis(200)).expect("open") {
-            if pick(&m) {
-                return Some(m);
-            }
+        if let Received::Msg(m) = link.recv_timeout(Duration::from_millis(200)).expect("open")
+            && pick(&m)
+        {
+            return Some(m);
         }
     }
     None

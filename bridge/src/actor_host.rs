@@ -84,12 +84,14 @@ fn read_link(
     let mut waker = None;
     let mut had_peer = link.has_peer()?;
     if had_peer {
+        report.peers_seen += 1;
         let _ = tx.send(Inbound::Peer(true));
     }
     while !stop.load(Ordering::Relaxed) {
         let mut got = false;
         while let Some(now) = link.peer_change(Duration::ZERO)? {
             if now != had_peer {
+                report.peers_seen += u64::from(now);
                 got |= tx.send(Inbound::Peer(now)).is_ok();
             }
             had_peer = now;
@@ -392,8 +394,7 @@ pub(crate) fn serve(
             stop.store(true, Ordering::Relaxed);
         }
         drop(rx);
-        let (r, mut report) = reader.join().expect("the link reader does not panic");
-        report.peers_seen = 0;
+        let (r, report) = reader.join().expect("the link reader does not panic");
         result.and(r).map(|()| report)
     })
 }

@@ -11,9 +11,9 @@ if [ ! -d ../shared/golden ] && [ -z "${QUADGAIN_GOLDEN_DIR:-}" ]; then
   exit 2
 fi
 
-# --all-targets: the bins are built with the features the tests unify (dev-dependencies included), so
-# the test build after it reuses every crate instead of building the dependencies a second time.
-cargo build --release --workspace --all-targets
+# The bins exactly as deploy/run-local.sh builds them (no dev-dependency features), so the
+# cross-process tests that start run-local.sh find them fresh instead of rebuilding zenoh.
+cargo build --release --workspace --bins
 cargo test --release --workspace -- --test-threads=2
 cargo fmt --all --check
 cargo clippy --release --workspace --all-targets -- -D warnings

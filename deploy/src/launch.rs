@@ -528,68 +528,80 @@ pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
 
     let t_eval = Instant::now();
     if cfg.evaluate {
-        let ckpt = layout.latest_checkpoint();
-        let status = Command::new(bin("quadgain-eval"))
-            .arg("--checkpoint")
-            .arg(&ckpt)
-            .arg("--env-config")
-            .arg(&config_path)
-            .arg("--json")
-            .arg(layout.eval_json())
-            .arg("--plots")
-            .arg(layout.plots())
-            .kill_on_drop(true)
-            .status()
-            .await
-            .map_err(|source| LaunchError::Spawn {
-                what: "evaluation".to_owned(),
-                path: bin("quadgain-eval").display().to_string(),
-                source,
-            })?;
-        if !status.success() {
-            return Err(LaunchError::Eval(describe(&status)));
-        }
-        // The tuned static gains the report compares the policy with, into run_dir/static.json
-        // (the search's default seed: the same comparator for every run on this plant).
-        let status = Command::new(bin("quadgain-eval"))
-            .arg("--tune-static")
-            .arg("--out")
-            .arg(layout.static_gains())
-            .arg("--env-config")
-            .arg(&config_path)
-            .kill_on_drop(true)
-            .status()
-            .await
-            .map_err(|source| LaunchError::Spawn {
-                what: "static-gain search".to_owned(),
-                path: bin("quadgain-eval").display().to_string(),
-                source,
-            })?;
-        if !status.success() {
-            return Err(LaunchError::Eval(format!(
-                "--tune-static: {}",
-                describe(&status)
-            )));
-        }
-        // The paper's figures and table of the run, into run_dir/report/.
-        let status = Command::new(bin("quadgain-report"))
-            .arg(run_dir)
-            .kill_on_drop(true)
-            .status()
-            .await
-            .map_err(|source| LaunchError::Spawn {
-                what: "report".to_owned(),
-                path: bin("quadgain-report").display().to_string(),
-                source,
-            })?;
-        if !status.success() {
-            return Err(LaunchError::Eval(format!("report: {}", describe(&status))));
-        }
+        evaluate_run(&cfg.bin_dir, run_dir).await?;
     }
     Ok(LaunchOutcome {
         train_s,
         eval_s: t_eval.elapsed().as_secs_f64(),
     })
+}
+
+/// The evaluation of a trained run in `run_dir` with the binaries of `bin_dir`: the paper's
+/// table and figures of its latest checkpoint (`eval.json`, `plots/`), the tuned static gains
+/// it is compared with (`static.json`) and the report (`report/`). Run after training, and by
+/// `--resume` of a run whose training finished but whose evaluation did not.
+pub async fn evaluate_run(bin_dir: &Path, run_dir: &Path) -> Result<(), LaunchError> {
+    let layout = RunDir::new(run_dir);
+    let config_path = layout.config();
+    let bin = |name: &str| bin_dir.join(name);
+    let ckpt = layout.latest_checkpoint();
+    let status = Command::new(bin("quadgain-eval"))
+        .arg("--checkpoint")
+        .arg(&ckpt)
+        .arg("--env-config")
+        .arg(&config_path)
+        .arg("--json")
+        .arg(layout.eval_json())
+        .arg("--plots")
+        .arg(layout.plots())
+        .kill_on_drop(true)
+        .status()
+        .await
+        .map_err(|source| LaunchError::Spawn {
+            what: "evaluation".to_owned(),
+            path: bin("quadgain-eval").display().to_string(),
+            source,
+        })?;
+    if !status.success() {
+        return Err(LaunchError::Eval(describe(&status)));
+    }
+    // The tuned static gains the report compares the policy with, into run_dir/static.json
+    // (the search's default seed: the same comparator for every run on this plant).
+    let status = Command::new(bin("quadgain-eval"))
+        .arg("--tune-static")
+        .arg("--out")
+        .arg(layout.static_gains())
+        .arg("--env-config")
+        .arg(&config_path)
+        .kill_on_drop(true)
+        .status()
+        .await
+        .map_err(|source| LaunchError::Spawn {
+            what: "static-gain search".to_owned(),
+            path: bin("quadgain-eval").display().to_string(),
+            source,
+        })?;
+    if !status.success() {
+        return Err(LaunchError::Eval(format!(
+            "--tune-static: {}",
+            describe(&status)
+        )));
+    }
+    // The paper's figures and table of the run, into run_dir/report/.
+    let status = Command::new(bin("quadgain-report"))
+        .arg(run_dir)
+        .kill_on_drop(true)
+        .status()
+        .await
+        .map_err(|source| LaunchError::Spawn {
+            what: "report".to_owned(),
+            path: bin("quadgain-report").display().to_string(),
+            source,
+        })?;
+    if !status.success() {
+        return Err(LaunchError::Eval(format!("report: {}", describe(&status))));
+    }
+    Ok(())
 }
 
 #[cfg(test)]

@@ -420,7 +420,16 @@ fn lock_and_check(
     };
     let latest = layout.latest_checkpoint();
     if !latest.exists() {
-        return Err(RunRequestError::NothingToResume(run_dir.to_path_buf()));
+        // Stopped before its first checkpoint: the learner starts it again from update 0
+        // with its saved configuration (config.toml was read above).
+        return Ok((
+            lock,
+            Some(ResumeRecord {
+                update: 0,
+                env_steps: 0,
+                changed,
+            }),
+        ));
     }
     let header = Checkpoint::load(&latest)?.header;
     if header.env_steps >= config.ppo.total_timesteps {

@@ -8,9 +8,10 @@ use std::time::Duration;
 use anyhow::Context;
 use clap::Parser;
 use quadgain_cli::{Failure, finish};
-use quadgain_deploy::launch::{ActorNice, LaunchError, launch};
+use quadgain_deploy::launch::{ActorNice, LaunchError, evaluate_run, launch};
 use quadgain_deploy::run_request::{RunRequest, RunRequestError};
 use quadgain_learner::run_config::Mode;
+use quadgain_protocol::run_dir::RunDir;
 use quadgain_protocol::transport::sweep_stale_domains;
 
 /// Train the paper's PPO gain scheduler with separate actor processes and evaluate it.
@@ -139,8 +140,31 @@ fn run(args: Args) -> Result<(), Failure> {
             swept.removed, swept.orphan_files
         );
     }
-    let cfg = match args.request().resolve() {
+    let request = args.request();
+    let (evaluate, bin_dir) = (request.evaluate, request.bin_dir.clone());
+    let cfg = match request.resolve() {
         Ok(c) => c,
+        Err(RunRequestError::Complete { dir, .. }) if evaluate && evaluation_unfinished(&dir) => {
+            // Training finished but its evaluation did not (stopped meanwhile): do that now.
+            eprintln!(
+                "quadgain: {} finished training; its evaluation did not finish: evaluating it",
+                dir.display()
+            );
+            let bin_dir = match bin_dir {
+                Some(d) => d,
+                None => std::env::current_exe()
+                    .context("cannot locate the quadgain binaries")?
+                    .parent()
+                    .context("cannot locate the quadgain binaries")?
+                    .to_path_buf(),
+            };
+            let rt = tokio::runtime::Builder::new_current_thread()
+                .enable_all()
+                .build()
+                .context("cannot start the supervisor runtime")?;
+            rt.block_on(evaluate_run(&bin_dir, &dir))?;
+            return Ok(());
+        }
         Err(e @ RunRequestError::Complete { .. }) => {
             // Asked to continue a run that is done: it is in the state asked for.
             eprintln!("quadgain: {e}");
@@ -164,4 +188,17 @@ fn run(args: Args) -> Result<(), Failure> {
         out.train_s, out.eval_s
     );
     Ok(())
+}
+
+/// Whether the run in `dir` was launched to be evaluated (its last launch in
+/// `launches.jsonl` says so) and its `eval.json` is not there: stopped after training, during
+/// its evaluation.
+fn evaluation_unfinished(dir: &std::path::Path) -> bool {
+    let layout = RunDir::new(dir);
+    let last_launch = std::fs::read_to_string(layout.launches())
+        .ok()
+        .and_then(|t| t.lines().last().map(str::to_owned))
+        .and_then(|l| serde_json::from_str::<serde_json::Value>(&l).ok());
+    let wanted = last_launch.is_some_and(|l| l["evaluate"] == serde_json::Value::Bool(true));
+    wanted && !layout.eval_json().exists()
 }

@@ -149,7 +149,7 @@ pub fn run_learner(
     let (start, transport) = match prepare_run_dir(&opts)
         .and_then(|()| start_or_resume(&opts))
         .and_then(|start| {
-            let transport = open_transport(&opts, domain.clone(), &start.actors)?;
+            let transport = open_transport(domain.clone(), &start)?;
             Ok((start, transport))
         }) {
         Ok(started) => started,
@@ -266,6 +266,8 @@ struct Start {
     stats: EpisodeStats,
     /// The actors' states at the checkpoint, for them to continue from.
     actors: Vec<quadgain_protocol::checkpoint::ActorSnapshot>,
+    /// Training starts at update 0 (a new run, or one stopped before its first checkpoint).
+    fresh: bool,
     /// Updates the previous incarnation had done past its last checkpoint (redone).
     updates_lost: u64,
 }
@@ -277,8 +279,18 @@ fn start_or_resume(opts: &LearnerOptions) -> Result<Start, LearnerError> {
     let mut updates_lost = 0;
     let mut stats = EpisodeStats::new();
     let mut actors = Vec::new();
-    let (ppo, env_steps) = if opts.resume {
-        let latest = dir.latest_checkpoint();
+    let latest = dir.latest_checkpoint();
+    // A run stopped before its first checkpoint (its config.toml written, no update saved)
+    // resumes from update 0: exactly a new run with its saved configuration.
+    let fresh = opts.resume && !latest.exists() && dir.config().exists();
+    if fresh {
+        truncate_metrics(&dir.metrics(), 0)?;
+        tracing::info!(
+            "no checkpoint yet ({}): the run starts again from update 0 with its configuration",
+            latest.display()
+        );
+    }
+    let (ppo, env_steps) = if opts.resume && !fresh {
         if !latest.exists() {
             return Err(LearnerError::NothingToResume(latest.display().to_string()));
         }
@@ -327,6 +339,7 @@ fn start_or_resume(opts: &LearnerOptions) -> Result<Start, LearnerError> {
         stats,
         actors,
         updates_lost,
+        fresh: !opts.resume || fresh,
     })
 }
 
@@ -339,16 +352,13 @@ struct Transport {
 
 /// Step 3: the run's domain cleaned of a crashed run's leftovers, a new session token, and the
 /// services.
-fn open_transport(
-    opts: &LearnerOptions,
-    domain: RunDomain,
-    actors: &[quadgain_protocol::checkpoint::ActorSnapshot],
-) -> Result<Transport, LearnerError> {
+fn open_transport(domain: RunDomain, start: &Start) -> Result<Transport, LearnerError> {
+    let actors = &start.actors;
     // A crashed earlier run with this id may have left resources: clean dead nodes first.
     let _ = domain.alive_nodes();
-    if !opts.resume {
-        // A new run's actors start their sampler streams from the seed, whatever an earlier
-        // run with this id left.
+    if start.fresh {
+        // A run that starts at update 0 has its actors start their sampler streams from the
+        // seed, whatever an earlier run (or incarnation) with this id left.
         domain.remove_sampler_files();
     }
     // A new token for every incarnation, before the services exist (actors read it once they

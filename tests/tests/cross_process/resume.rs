@@ -65,12 +65,17 @@ enum Interrupt {
 }
 
 /// Start the run, interrupt it once `after` updates are in its metrics, resume it to the end.
-fn interrupted(dir: &Path, cfg: &Path, seed: u64, after: usize, how: Interrupt) -> PathBuf {
+/// Returns the run directory and whether the stop landed before the run's end (a stop can
+/// come after its last update: the resume then finds it complete).
+fn interrupted(dir: &Path, cfg: &Path, seed: u64, after: usize, how: Interrupt) -> (PathBuf, bool) {
     let run = dir.join(format!("interrupted-{seed}"));
     let name = format!("interrupted-{seed}");
     let mut p = Proc::spawn(&name, &mut launch(&run, cfg, seed), dir);
+    // The run's config.toml is there once the launcher holds the directory: from then on it is
+    // a run to resume, whether or not an update was checkpointed.
     assert!(
-        wait_until(Duration::from_secs(60), || metrics(&run).len() >= after),
+        wait_until(Duration::from_secs(60), || run.join("config.toml").exists()
+            && metrics(&run).len() >= after),
         "no {after} updates: {}",
         p.log()
     );
@@ -95,7 +100,12 @@ fn interrupted(dir: &Path, cfg: &Path, seed: u64, after: usize, how: Interrupt) 
     );
     let (st, _) = resumed.expect_exit(Duration::from_secs(120));
     assert!(st.success(), "resume after {how:?}: {}", resumed.log());
-    run
+    // A stop after the last update finds the run complete (or, stopped during its
+    // evaluation, only evaluates it).
+    let log = resumed.log();
+    let stopped_mid_run = !(log.contains("already complete")
+        || log.contains("finished training; its evaluation did not finish"));
+    (run, stopped_mid_run)
 }
 
 #[test]
@@ -104,16 +114,22 @@ fn a_sync_run_interrupted_at_a_random_update_and_resumed_ends_bit_identical() {
     let cfg = small_config(&dir, 256, 3, UPDATES, "sync");
     // The interrupt points come from a fixed generator, not from looking at results.
     let mut draw = 0x9e37_79b9_7f4a_7c15u64;
+    // Seed 4 is stopped as soon as its directory holds the run: mostly before any checkpoint.
     let cases = [
         (1u64, Interrupt::Kill9),
         (2, Interrupt::CtrlC),
         (3, Interrupt::Kill9),
+        (4, Interrupt::Kill9),
     ];
     for (seed, how) in cases {
         draw = quadgain_protocol::seed::mix64(draw ^ seed);
-        let after = 1 + (draw % (UPDATES as u64 - 3)) as usize;
+        let after = if seed == 4 {
+            0
+        } else {
+            1 + (draw % (UPDATES as u64 - 3)) as usize
+        };
         let a = uninterrupted(&dir, &cfg, seed);
-        let b = interrupted(&dir, &cfg, seed, after, how);
+        let (b, stopped_mid_run) = interrupted(&dir, &cfg, seed, after, how);
         let (ca, cb) = (checkpoints(&a), checkpoints(&b));
         assert_eq!(
             ca.keys().collect::<Vec<_>>(),
@@ -137,6 +153,9 @@ fn a_sync_run_interrupted_at_a_random_update_and_resumed_ends_bit_identical() {
             eval(&a) == eval(&b),
             "seed {seed}, {how:?} after update {after}: eval.json differs"
         );
+        if after == 0 || !stopped_mid_run {
+            continue;
+        }
         // The actors did continue from the checkpoint's states (the log says so).
         let logs: String = (0..3)
             .map(|i| {

@@ -311,7 +311,7 @@ mod tests {
                         && !started.load(Ordering::Acquire)
                         && t0.elapsed() < Duration::from_secs(5)
                     {
-                        std::hint::spin_loop();
+                        std::hint::spin_loop(); // polling-ok: bounded start-up handshake of the second core (5 s cap), measured in docs/performance.md
                     }
                 },
                 || {

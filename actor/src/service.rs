@@ -370,23 +370,35 @@ struct Actor {
     outstanding: u32,
     /// Whether this actor has been in the roster since its last join.
     was_member: bool,
-    /// `CLOCK_MONOTONIC` time of this process's first `JOIN`, ns: the roster of a control
-    /// message sent before it (history, e.g. still listing a crashed predecessor under this
-    /// id) says nothing about this process.
-    joined_at_ns: u64,
+    /// This process's incarnation ([`MsgHeader::incarnation`]), on every message it sends: the
+    /// roster lists it once the learner has taken in this process's `JOIN` (a roster still
+    /// listing a crashed predecessor under this id lists another).
+    incarnation: u32,
     fragment_seq: u64,
     member_seq: u64,
     summary: ActorSummary,
 }
 
 impl Actor {
-    fn send_member(&mut self, kind: u32) -> Result<(), ActorError> {
-        let msg = MemberMsg {
-            msg: MsgHeader::new(
-                MAGIC_MEMBER,
+    /// The header of a message of kind `magic` this process sends.
+    fn header(&self, magic: u32, policy_version: u64, seq: u64) -> MsgHeader {
+        MsgHeader {
+            incarnation: self.incarnation,
+            ..MsgHeader::new(
+                magic,
                 self.domain.key(),
                 self.session,
                 self.id,
+                policy_version,
+                seq,
+            )
+        }
+    }
+
+    fn send_member(&mut self, kind: u32) -> Result<(), ActorError> {
+        let msg = MemberMsg {
+            msg: self.header(
+                MAGIC_MEMBER,
                 self.weights_version.unwrap_or(0),
                 self.member_seq,
             ),
@@ -527,16 +539,14 @@ impl Actor {
         Ok(shutdown)
     }
 
-    /// Whether the latest control message lists this actor in the learner's roster, and was
-    /// sent after this process joined — so the learner has taken in this process's `JOIN`, and
-    /// a restarted actor does not collect with the history weights while the learner is still
+    /// Whether the latest control message lists this process (its incarnation) under its id
+    /// in the learner's roster — so the learner has taken in this process's `JOIN`, and a
+    /// restarted actor does not collect with the history weights while the learner is still
     /// training the update its predecessor delivered for (a fragment that would then be stale).
+    /// No clock is compared: the learner may run on another host.
     fn is_member(&self) -> bool {
-        self.control.is_some_and(|c| {
-            self.id < MAX_ACTOR_ID
-                && c.roster.contains(self.id)
-                && c.msg.sent_at_ns >= self.joined_at_ns
-        })
+        self.control
+            .is_some_and(|c| c.roster.incarnation_of(self.id) == Some(self.incarnation))
     }
 
     /// Whether the flow control lets this actor make one more fragment now: in sync mode one
@@ -616,14 +626,17 @@ impl Actor {
             &mut self.state_publisher,
             &mut self.state_buf,
             rollout,
-            MsgHeader::new(
-                MAGIC_STATE,
-                self.domain.key(),
-                self.session,
-                self.id,
-                version,
-                self.fragment_seq,
-            ),
+            MsgHeader {
+                incarnation: self.incarnation,
+                ..MsgHeader::new(
+                    MAGIC_STATE,
+                    self.domain.key(),
+                    self.session,
+                    self.id,
+                    version,
+                    self.fragment_seq,
+                )
+            },
         )?;
         let h = sample.user_header_mut();
         h.n_envs = n_envs as u32;
@@ -633,14 +646,17 @@ impl Actor {
         h.weights_latency_ns = self.weights_latency_ns;
         h.contract = fingerprint;
         h.bootstrap_obs = bootstrap;
-        h.msg = MsgHeader::new(
-            MAGIC_FRAGMENT,
-            self.domain.key(),
-            self.session,
-            self.id,
-            version,
-            self.fragment_seq,
-        );
+        h.msg = MsgHeader {
+            incarnation: self.incarnation,
+            ..MsgHeader::new(
+                MAGIC_FRAGMENT,
+                self.domain.key(),
+                self.session,
+                self.id,
+                version,
+                self.fragment_seq,
+            )
+        };
         let reached = sample
             .send()
             .map_err(|e| ActorError::Port(format!("send fragment: {e:?}")))?;
@@ -794,7 +810,7 @@ pub fn run_actor(cfg: &ActorConfig) -> Result<ActorSummary, ActorError> {
         state_buf: Vec::new(),
         outstanding: 0,
         was_member: false,
-        joined_at_ns: 0,
+        incarnation: quadgain_protocol::message::new_incarnation(),
         fragment_seq: 0,
         member_seq: 0,
         summary: ActorSummary {
@@ -806,9 +822,9 @@ pub fn run_actor(cfg: &ActorConfig) -> Result<ActorSummary, ActorError> {
         actor_id = id,
         n_envs = cfg.n_envs,
         run_id = %cfg.run_id,
+        incarnation = actor.incarnation,
         "joining"
     );
-    actor.joined_at_ns = monotonic_ns();
     actor.send_member(member_kind::JOIN)?;
     let mut last_join = Instant::now();
     let mut learner_seen = Instant::now();

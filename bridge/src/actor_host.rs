@@ -10,7 +10,10 @@
 //! the local actors' membership, states and fragments (these through the [`SendWindow`]:
 //! while the window is full it takes no fragment, and the local actors wait as they do for a
 //! slow learner), resends every unacknowledged item after each learner `Hello`, and reports
-//! the local actors' liveness every [`ALIVE_EVERY`].
+//! the local actors' liveness every [`ALIVE_EVERY`]. A stream is one actor incarnation (the
+//! `incarnation` its messages carry); a stream of a gone incarnation is retired once all its
+//! items are acknowledged. After the learner's shutdown order it ends once the local actors
+//! have left and the window is empty (at most [`END_GRACE`] later).
 
 use std::collections::{BTreeMap, VecDeque};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -18,7 +21,7 @@ use std::sync::{Arc, mpsc};
 use std::time::{Duration, Instant};
 
 use quadgain_protocol::layout::N_PARAMS;
-use quadgain_protocol::message::{ControlMsg, WeightsHeader, member_kind};
+use quadgain_protocol::message::{ControlMsg, MsgHeader, WeightsHeader, member_kind, run_state};
 use quadgain_protocol::transport::{
     LearnerPorts, RunDomain, actor_id_of_node, install_session_token, wait_events,
 };
@@ -29,10 +32,18 @@ use crate::wire::{
     Bytes, Hello, HostRole, LinkMsg, WIRE_VERSION, header_bytes, header_from_bytes,
     params_from_bytes, slice_bytes,
 };
-use crate::{BridgeConfig, BridgeError, STOP_CHECK, ServeReport, ipc, kind};
+use crate::{BridgeConfig, BridgeError, End, STOP_CHECK, ServeReport, ipc, kind};
 
 /// How often the local actors' liveness is reported (and the broadcasts' connections updated).
 pub const ALIVE_EVERY: Duration = Duration::from_secs(1);
+/// After the learner's shutdown order: how long the bridge waits at most for the local actors
+/// to leave and its window to empty.
+pub const END_GRACE: Duration = Duration::from_secs(20);
+/// Once the local actors have left after the shutdown order: how long the bridge waits at most
+/// for its window to empty.
+const DRAIN_GRACE: Duration = Duration::from_secs(3);
+/// Shortest time between two writes of the status file.
+const STATUS_EVERY: Duration = Duration::from_millis(100);
 /// How often a `Hello` is repeated while no learner `Hello` has come back.
 const HELLO_RETRY: Duration = Duration::from_secs(2);
 
@@ -50,6 +61,10 @@ enum Item {
 }
 
 impl Item {
+    fn is_fragment(&self) -> bool {
+        matches!(self, Item::Fragment { .. })
+    }
+
     fn to_msg(&self, host: u64, stream: StreamId, seq: u64) -> LinkMsg {
         match self {
             Item::State { header, bytes } => LinkMsg::State {
@@ -138,16 +153,92 @@ struct ActorHost<'a> {
     /// Items taken from the local services that the full window has not taken yet (at most
     /// one round: the states drained with one fragment, and that fragment).
     held: VecDeque<(StreamId, Item)>,
-    /// The incarnation (pid of its last JOIN) of each local actor id.
+    /// The newest incarnation seen of each local actor id.
     incarnation: BTreeMap<u32, u64>,
+    /// When the learner's shutdown order was passed on.
+    shutdown_at: Option<Instant>,
+    /// Since when no local actor is alive (after the shutdown order).
+    actors_gone_at: Option<Instant>,
+    /// The status last written, and when.
+    status: Option<(Status, Instant)>,
+    report: ServeReport,
+}
+
+/// The actor host's window as its status file shows it (`--status-file`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub struct Status {
+    /// Fragments taken from the local actors and not yet acknowledged by the learner host:
+    /// what a kill of this bridge loses.
+    pub unacked_fragments: u64,
+    /// States, likewise.
+    pub unacked_states: u64,
+    /// Fragments taken so far.
+    pub fragments: u64,
+    /// Whether a learner host's `Hello` came (the run's services are served here).
+    pub serving: bool,
+}
+
+/// The stream of a message from a local actor: its id and incarnation.
+fn stream_of(msg: &MsgHeader) -> StreamId {
+    StreamId {
+        actor: msg.sender,
+        incarnation: u64::from(msg.incarnation),
+    }
 }
 
 impl ActorHost<'_> {
-    fn stream_of(&self, actor: u32) -> StreamId {
+    /// The stream of the newest incarnation seen of `actor` (incarnation 0 if none yet).
+    fn current_stream(&self, actor: u32) -> StreamId {
         StreamId {
             actor,
             incarnation: self.incarnation.get(&actor).copied().unwrap_or(0),
         }
+    }
+
+    /// Note the incarnation of a message from a local actor; its stream.
+    fn saw(&mut self, msg: &MsgHeader) -> StreamId {
+        let s = stream_of(msg);
+        self.incarnation.insert(s.actor, s.incarnation);
+        s
+    }
+
+    fn status_now(&self) -> Status {
+        let (mut f, mut s) = (0, 0);
+        for (_, _, item) in self.window.unacked() {
+            if item.is_fragment() {
+                f += 1;
+            } else {
+                s += 1;
+            }
+        }
+        Status {
+            unacked_fragments: f,
+            unacked_states: s,
+            fragments: self.report.fragments,
+            serving: self.ports.is_some(),
+        }
+    }
+
+    /// Rewrite the status file if the status changed, at most every [`STATUS_EVERY`].
+    fn write_status(&mut self) -> Result<(), BridgeError> {
+        let Some(path) = &self.config.status_file else {
+            return Ok(());
+        };
+        let st = self.status_now();
+        if let Some((last, at)) = &self.status
+            && (*last == st || at.elapsed() < STATUS_EVERY)
+        {
+            return Ok(());
+        }
+        let text = serde_json::to_string(&st).expect("the status is plain numbers");
+        quadgain_protocol::private_fs::write_private(path, text.as_bytes(), false).map_err(
+            |source| BridgeError::Status {
+                path: path.display().to_string(),
+                source,
+            },
+        )?;
+        self.status = Some((st, Instant::now()));
+        Ok(())
     }
 
     fn hello(&self) -> LinkMsg {
@@ -193,12 +284,13 @@ impl ActorHost<'_> {
                     // Another host's streams are unknown here: nothing to release.
                     let _ = self.window.ack(p.stream, p.seq);
                 }
-                let mut resent = 0usize;
+                let mut resent = 0u64;
                 for (stream, seq, item) in self.window.unacked() {
                     self.link
                         .send(&item.to_msg(self.config.host, stream, seq))?;
                     resent += 1;
                 }
+                self.report.resent += resent;
                 if resent > 0 {
                     tracing::info!(resent, "resent the unacknowledged items");
                 }
@@ -233,6 +325,10 @@ impl ActorHost<'_> {
                 }
                 let c: ControlMsg = header_from_bytes("control message", &msg.0)?;
                 ipc::publish_control(ports, &c)?;
+                if c.state == run_state::SHUTDOWN && self.shutdown_at.is_none() {
+                    tracing::info!("the learner ordered the run's end: passed on");
+                    self.shutdown_at = Some(Instant::now());
+                }
             }
             other => tracing::debug!(kind = kind(&other), "not for an actor host: ignored"),
         }
@@ -242,8 +338,16 @@ impl ActorHost<'_> {
     /// Push held items into the window and send them; false if the window is full.
     fn flush_held(&mut self) -> Result<bool, BridgeError> {
         while let Some((stream, item)) = self.held.pop_front() {
+            let fragment = item.is_fragment();
             match self.window.push(stream, item) {
                 Ok(seq) => {
+                    if fragment {
+                        self.report.fragments += 1;
+                    } else {
+                        self.report.states += 1;
+                    }
+                    let len = self.window.len() as u64;
+                    self.report.window_peak = self.report.window_peak.max(len);
                     let (_, _, item) = self
                         .window
                         .unacked()
@@ -277,11 +381,8 @@ impl ActorHost<'_> {
             members.push(*s.payload());
         }
         for m in members {
-            if m.kind == member_kind::JOIN {
-                joined = true;
-                self.incarnation.insert(m.msg.sender, u64::from(m.pid));
-            }
-            let stream = self.stream_of(m.msg.sender);
+            joined |= m.kind == member_kind::JOIN;
+            let stream = self.saw(&m.msg);
             self.link.send(&LinkMsg::Member {
                 host: self.config.host,
                 stream,
@@ -309,7 +410,7 @@ impl ActorHost<'_> {
                 .map(|s| {
                     let h = *s.user_header();
                     (
-                        h.msg.sender,
+                        h.msg,
                         Item::Fragment {
                             header: header_bytes(&h),
                             records: slice_bytes(s.payload()),
@@ -320,7 +421,7 @@ impl ActorHost<'_> {
             while let Some(s) = ports.states.receive().map_err(ipc::port("receive state"))? {
                 let h = *s.user_header();
                 states.push((
-                    h.msg.sender,
+                    h.msg,
                     Item::State {
                         header: header_bytes(&h),
                         bytes: Bytes(s.payload().to_vec()),
@@ -330,17 +431,20 @@ impl ActorHost<'_> {
             if fragment.is_none() && states.is_empty() {
                 return Ok(());
             }
-            for (actor, item) in states.into_iter().chain(fragment) {
-                let stream = self.stream_of(actor);
+            for (msg, item) in states.into_iter().chain(fragment) {
+                let stream = self.saw(&msg);
                 self.held.push_back((stream, item));
             }
         }
     }
 
-    /// Report the local actors alive now; update the broadcasts' connections.
-    fn tick(&mut self) -> Result<(), BridgeError> {
+    /// Report the local actors alive now; update the broadcasts' connections; retire the
+    /// acknowledged streams of gone incarnations. Returns whether the run is over here: the
+    /// shutdown order was passed on, the local actors have left and the window is empty (or
+    /// the graces passed).
+    fn tick(&mut self) -> Result<bool, BridgeError> {
         let Some(ports) = &self.ports else {
-            return Ok(());
+            return Ok(false);
         };
         ports.update_broadcast_connections()?;
         let actors: Vec<StreamId> = self
@@ -348,17 +452,41 @@ impl ActorHost<'_> {
             .alive_nodes()?
             .iter()
             .filter_map(|n| actor_id_of_node(n))
-            .map(|id| self.stream_of(id))
+            .map(|id| self.current_stream(id))
             .collect();
+        // A stream goes once a newer incarnation of its actor appeared (the old process never
+        // sends again) and nothing of it is unacknowledged. A live actor's stream stays, even
+        // while its node is briefly unlisted: a stream made anew would number from 0 again.
+        let replaced: Vec<StreamId> = self
+            .window
+            .streams()
+            .filter(|s| *s != self.current_stream(s.actor))
+            .collect();
+        for s in replaced {
+            self.window.retire(s);
+        }
+        let alive = !actors.is_empty();
         self.link.send(&LinkMsg::Alive {
             host: self.config.host,
             actors,
         })?;
-        Ok(())
+        let Some(t) = self.shutdown_at else {
+            return Ok(false);
+        };
+        if alive {
+            self.actors_gone_at = None;
+        } else if self.actors_gone_at.is_none() {
+            self.actors_gone_at = Some(Instant::now());
+        }
+        let drained = self.window.is_empty() && self.held.is_empty();
+        let settled = self
+            .actors_gone_at
+            .is_some_and(|g| drained || g.elapsed() >= DRAIN_GRACE);
+        Ok(settled || t.elapsed() >= END_GRACE)
     }
 }
 
-/// Run the actor host until `stop`.
+/// Run the actor host until the run ends here or `stop`.
 pub(crate) fn serve(
     config: &BridgeConfig,
     link: Arc<Link>,
@@ -367,12 +495,14 @@ pub(crate) fn serve(
     let domain = RunDomain::new(&config.run_id)?;
     let (tx, rx) = mpsc::channel();
     let ready = Arc::new(AtomicBool::new(false));
+    // The reader stops when the main thread does, whatever ended it.
+    let reader_stop = AtomicBool::new(false);
     std::thread::scope(|scope| {
         let reader = {
-            let (link, domain, ready) = (&link, domain.clone(), &ready);
+            let (link, domain, ready, reader_stop) = (&link, domain.clone(), &ready, &reader_stop);
             scope.spawn(move || {
                 let mut report = ServeReport::default();
-                let r = read_link(link, &domain, &tx, ready, stop, &mut report);
+                let r = read_link(link, &domain, &tx, ready, reader_stop, &mut report);
                 (r, report)
             })
         };
@@ -387,15 +517,32 @@ pub(crate) fn serve(
             window: SendWindow::new(config.window),
             held: VecDeque::new(),
             incarnation: BTreeMap::new(),
+            shutdown_at: None,
+            actors_gone_at: None,
+            status: None,
+            report: ServeReport::default(),
         };
         let result = main_loop(&mut host, &rx, &ready, stop);
-        if result.is_err() {
-            // The reader stops too.
-            stop.store(true, Ordering::Relaxed);
-        }
+        reader_stop.store(true, Ordering::Relaxed);
         drop(rx);
-        let (r, report) = reader.join().expect("the link reader does not panic");
-        result.and(r).map(|()| report)
+        let (r, reader_report) = reader.join().expect("the link reader does not panic");
+        let status = host.status_now();
+        if let Err(e) = host.write_status() {
+            tracing::warn!("{e}");
+        }
+        let mut report = host.report;
+        report.absorb(&reader_report);
+        report.unacked_fragments = status.unacked_fragments;
+        report.unacked_states = status.unacked_states;
+        if report.unacked_fragments > 0 {
+            tracing::warn!(
+                fragments = status.unacked_fragments,
+                states = status.unacked_states,
+                "ending with unacknowledged items: they are lost with this process"
+            );
+        }
+        let end = result?;
+        r.map(|()| ServeReport { end, ..report })
     })
 }
 
@@ -404,7 +551,7 @@ fn main_loop(
     rx: &mpsc::Receiver<Inbound>,
     ready: &AtomicBool,
     stop: &AtomicBool,
-) -> Result<(), BridgeError> {
+) -> Result<End, BridgeError> {
     let mut last_tick = Instant::now();
     let mut last_hello: Option<Instant> = None;
     while !stop.load(Ordering::Relaxed) {
@@ -414,7 +561,13 @@ fn main_loop(
             None => rx.recv_timeout(STOP_CHECK).ok(),
             Some(p) => {
                 let wait = ALIVE_EVERY.saturating_sub(last_tick.elapsed());
-                wait_events(&p.wake, wait.min(STOP_CHECK))?;
+                let wait = if host.status.is_some_and(|(st, _)| st != host.status_now()) {
+                    // A status change waits for its write.
+                    STATUS_EVERY
+                } else {
+                    wait.min(STOP_CHECK)
+                };
+                wait_events(&p.wake, wait)?;
                 None
             }
         };
@@ -444,10 +597,14 @@ fn main_loop(
             last_hello = Some(Instant::now());
         }
         host.take_local()?;
+        host.write_status()?;
         if last_tick.elapsed() >= ALIVE_EVERY {
             last_tick = Instant::now();
-            host.tick()?;
+            if host.tick()? {
+                tracing::info!("the run ended and the local actors left: stopping");
+                return Ok(End::RunEnded);
+            }
         }
     }
-    Ok(())
+    Ok(End::Stopped)
 }

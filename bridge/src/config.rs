@@ -34,6 +34,8 @@ pub struct Flags {
     /// `--host-lease-s`: seconds an actor host may be silent before the learner host closes
     /// its actors' nodes (default [`DEFAULT_HOST_LEASE_S`]).
     pub host_lease_s: Option<f64>,
+    /// `--status-file`: where an actor host keeps its window's state (JSON).
+    pub status_file: Option<PathBuf>,
 }
 
 /// Default of `--host-lease-s`: a link lost for longer closes the remote actors' nodes, so the
@@ -70,6 +72,8 @@ pub struct BridgeConfig {
     pub window: NonZeroUsize,
     /// How long an actor host may be silent before the learner host closes its actors.
     pub host_lease: std::time::Duration,
+    /// The actor host's status file ([`crate::actor_host::Status`]), if any.
+    pub status_file: Option<PathBuf>,
 }
 
 impl BridgeConfig {
@@ -179,6 +183,21 @@ impl BridgeConfig {
             link,
             window,
             host_lease: std::time::Duration::from_secs_f64(lease),
+            status_file: match &flags.status_file {
+                Some(p) if role == HostRole::LearnerHost => {
+                    return Err(bad(
+                        "--status-file",
+                        format!("{}: only an actor host keeps one", p.display()),
+                    ));
+                }
+                Some(p) if p.file_name().is_none() || p.is_dir() => {
+                    return Err(bad(
+                        "--status-file",
+                        format!("{}: not a file path", p.display()),
+                    ));
+                }
+                p => p.clone(),
+            },
         })
     }
 }

@@ -9,16 +9,23 @@
 //! hand-over a subscriber took it acknowledges cumulatively; an item the learner's buffer
 //! refused waits and is offered again ([`RETRY`]). An actor's node goes when its host's `Alive`
 //! no longer lists it, or when nothing came from its host for the lease (`--host-lease-s`).
+//!
+//! A fresh bridge (a restart) knows no stream: it takes each actor host's `Hello` positions
+//! (first unacknowledged) as where its streams go on; what the killed bridge handed over but
+//! could not acknowledge comes again and the learner drops it as a second copy (by actor,
+//! incarnation and sequence number). The bridge ends when the learner's node is gone: after the
+//! learner's shutdown order that is the run's end; before it, a failure
+//! ([`BridgeError::LearnerGone`]).
 
 use std::collections::{BTreeMap, VecDeque};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, mpsc};
 use std::time::{Duration, Instant};
 
-use quadgain_protocol::message::{FragmentHeader, MemberMsg, StateHeader};
+use quadgain_protocol::message::{FragmentHeader, MemberMsg, StateHeader, run_state};
 use quadgain_protocol::transport::{
-    ActorPorts, FollowerPorts, RunDomain, actor_node_name, open_patiently, read_session_token,
-    wait_events,
+    ActorPorts, FollowerPorts, LEARNER_NODE, RunDomain, actor_node_name, open_patiently,
+    read_session_token, wait_events,
 };
 
 use crate::ipc::Remote;
@@ -28,7 +35,7 @@ use crate::wire::{
     Hello, HostId, HostRole, LinkMsg, WIRE_VERSION, header_bytes, header_from_bytes,
     records_from_bytes, slice_bytes,
 };
-use crate::{BridgeConfig, BridgeError, STOP_CHECK, ServeReport, kind};
+use crate::{BridgeConfig, BridgeError, End, STOP_CHECK, ServeReport, kind};
 
 /// Node name of the learner host's subscriber of the broadcasts.
 pub const BROADCAST_NODE: &str = "bridge-broadcasts";
@@ -36,6 +43,8 @@ pub const BROADCAST_NODE: &str = "bridge-broadcasts";
 const RETRY: Duration = Duration::from_millis(20);
 /// How long the bridge waits for the learner's services at start.
 const OPEN_TIMEOUT: Duration = Duration::from_secs(120);
+/// How long the learner's node may be unlisted before the learner counts as gone.
+const LEARNER_GONE_AFTER: Duration = Duration::from_secs(2);
 
 /// The newest weights and control sent, for the next `Hello`.
 #[derive(Default)]
@@ -50,6 +59,7 @@ fn broadcasts(
     link: &Link,
     latest: &Mutex<Latest>,
     token: mpsc::Sender<u64>,
+    shutdown: &AtomicBool,
     stop: &AtomicBool,
 ) -> Result<(), BridgeError> {
     let Some(ports) = open_patiently(OPEN_TIMEOUT, &|| stop.load(Ordering::Relaxed), || {
@@ -80,6 +90,9 @@ fn broadcasts(
             && c.msg.session == session
             && control.offer(session, c.msg.seq)
         {
+            if c.state == run_state::SHUTDOWN {
+                shutdown.store(true, Ordering::Release);
+            }
             let m = LinkMsg::Control {
                 version: c.msg.seq,
                 msg: header_bytes(&c),
@@ -136,6 +149,11 @@ struct LearnerHost<'a> {
     remotes: BTreeMap<u32, Remote>,
     /// When each actor host was last heard from.
     hosts: BTreeMap<HostId, Instant>,
+    /// Whether the learner ordered the run's end (the broadcast thread saw it).
+    shutdown: &'a AtomicBool,
+    /// When the learner's node was last listed alive.
+    learner_seen: Instant,
+    report: ServeReport,
 }
 
 impl LearnerHost<'_> {
@@ -197,8 +215,13 @@ impl LearnerHost<'_> {
                     return Ok(());
                 }
                 self.hosts.insert(h.host, Instant::now());
+                // Streams this bridge has not seen (it restarted, or they are new) go on from
+                // where the actor host still holds items; the others are known here, and a
+                // resend of what was delivered is acknowledged again.
+                let adopted = h.streams.iter().filter(|p| self.ledger.adopt(**p)).count();
                 tracing::info!(
                     host = format_args!("{:016x}", h.host),
+                    adopted,
                     "actor host says hello"
                 );
                 self.greet()?;
@@ -220,6 +243,7 @@ impl LearnerHost<'_> {
                 if seq < next {
                     // Delivered before: acknowledge again (the ack may have been lost).
                     let _ = self.ledger.accept(stream, seq);
+                    self.report.duplicates += 1;
                     self.link.send(&LinkMsg::Ack {
                         host,
                         stream,
@@ -234,6 +258,7 @@ impl LearnerHost<'_> {
                         .push_back(Pending { seq, msg });
                     self.deliver(stream)?;
                 } else {
+                    self.report.gaps += 1;
                     tracing::debug!(
                         seq,
                         expected = next + queued,
@@ -265,6 +290,7 @@ impl LearnerHost<'_> {
                 return Ok(());
             };
             let (seq, host) = (front.seq, msg_host(&front.msg));
+            let fragment = matches!(front.msg, LinkMsg::Fragment { .. });
             let taken = match &front.msg {
                 LinkMsg::State { header, bytes, .. } => {
                     let h: StateHeader = header_from_bytes("state header", &header.0)?;
@@ -285,6 +311,11 @@ impl LearnerHost<'_> {
             }
             let accepted = self.ledger.accept(stream, seq);
             debug_assert_eq!(accepted, Accept::Deliver);
+            if fragment {
+                self.report.fragments += 1;
+            } else {
+                self.report.states += 1;
+            }
             self.pending
                 .get_mut(&stream)
                 .expect("front exists")
@@ -299,6 +330,24 @@ impl LearnerHost<'_> {
 
     fn any_pending(&self) -> bool {
         self.pending.values().any(|q| !q.is_empty())
+    }
+
+    /// Whether the learner is still there; `Some(end)` once it is gone: the run's end after
+    /// its shutdown order, else a failure.
+    fn learner_end(&mut self) -> Result<Option<End>, BridgeError> {
+        if self.domain.alive_nodes()?.iter().any(|n| n == LEARNER_NODE) {
+            self.learner_seen = Instant::now();
+            return Ok(None);
+        }
+        if self.shutdown.load(Ordering::Acquire) {
+            return Ok(Some(End::RunEnded));
+        }
+        if self.learner_seen.elapsed() >= LEARNER_GONE_AFTER {
+            return Err(BridgeError::LearnerGone {
+                run_id: self.config.run_id.clone(),
+            });
+        }
+        Ok(None)
     }
 
     /// Retry refused items; close the actors of hosts silent past the lease.
@@ -337,7 +386,7 @@ fn msg_host(m: &LinkMsg) -> HostId {
     }
 }
 
-/// Run the learner host until `stop`.
+/// Run the learner host until the learner is gone or `stop`.
 pub(crate) fn serve(
     config: &BridgeConfig,
     link: Arc<Link>,
@@ -345,21 +394,25 @@ pub(crate) fn serve(
 ) -> Result<ServeReport, BridgeError> {
     let domain = RunDomain::new(&config.run_id)?;
     let latest = Mutex::new(Latest::default());
+    let shutdown = AtomicBool::new(false);
+    // The broadcast thread stops when the main thread does, whatever ended it.
+    let thread_stop = AtomicBool::new(false);
     let (tx, rx) = mpsc::channel();
     std::thread::scope(|scope| {
         let b = {
             let (domain, link, latest) = (domain.clone(), &link, &latest);
+            let (shutdown, thread_stop) = (&shutdown, &thread_stop);
             scope.spawn(move || {
-                let r = broadcasts(&domain, link, latest, tx, stop);
+                let r = broadcasts(&domain, link, latest, tx, shutdown, thread_stop);
                 if r.is_err() {
-                    stop.store(true, Ordering::Relaxed);
+                    thread_stop.store(true, Ordering::Relaxed);
                 }
                 r
             })
         };
-        let result = (|| {
+        let result = (|| -> Result<ServeReport, BridgeError> {
             let session = loop {
-                if stop.load(Ordering::Relaxed) {
+                if stop.load(Ordering::Relaxed) || thread_stop.load(Ordering::Relaxed) {
                     return Ok(ServeReport::default());
                 }
                 match rx.recv_timeout(STOP_CHECK) {
@@ -379,28 +432,35 @@ pub(crate) fn serve(
                 pending: BTreeMap::new(),
                 remotes: BTreeMap::new(),
                 hosts: BTreeMap::new(),
+                shutdown: &shutdown,
+                learner_seen: Instant::now(),
+                report: ServeReport::default(),
             };
-            main_loop(&mut host, stop)
+            let end = main_loop(&mut host, stop, &thread_stop)?;
+            Ok(ServeReport { end, ..host.report })
         })();
-        stop.store(true, Ordering::Relaxed);
+        thread_stop.store(true, Ordering::Relaxed);
         let b = b.join().expect("the broadcast thread does not panic");
         let report = result?;
         b.map(|()| report)
     })
 }
 
-fn main_loop(host: &mut LearnerHost<'_>, stop: &AtomicBool) -> Result<ServeReport, BridgeError> {
-    let mut report = ServeReport::default();
+fn main_loop(
+    host: &mut LearnerHost<'_>,
+    stop: &AtomicBool,
+    thread_stop: &AtomicBool,
+) -> Result<End, BridgeError> {
     let mut had_peer = host.link.has_peer()?;
     if had_peer {
-        report.peers_seen += 1;
+        host.report.peers_seen += 1;
         host.greet()?;
     }
     let mut last_tick = Instant::now();
-    while !stop.load(Ordering::Relaxed) {
+    while !stop.load(Ordering::Relaxed) && !thread_stop.load(Ordering::Relaxed) {
         while let Some(now) = host.link.peer_change(Duration::ZERO)? {
             if now && !had_peer {
-                report.peers_seen += 1;
+                host.report.peers_seen += 1;
                 tracing::info!("an actor host subscribed: sending hello");
                 host.greet()?;
             }
@@ -413,19 +473,24 @@ fn main_loop(host: &mut LearnerHost<'_>, stop: &AtomicBool) -> Result<ServeRepor
         };
         match host.link.recv_timeout(wait)? {
             Received::Msg(m) => {
-                report.received += 1;
+                host.report.received += 1;
                 host.handle(m)?;
             }
             Received::Malformed(e) => {
-                report.malformed += 1;
+                host.report.malformed += 1;
                 tracing::warn!(error = %e, "malformed message dropped");
             }
             Received::Timeout => {}
         }
         if host.any_pending() || last_tick.elapsed() >= STOP_CHECK {
+            let check = last_tick.elapsed() >= STOP_CHECK;
             last_tick = Instant::now();
             host.tick()?;
+            if check && let Some(end) = host.learner_end()? {
+                tracing::info!("the learner ended the run and exited: stopping");
+                return Ok(end);
+            }
         }
     }
-    Ok(report)
+    Ok(End::Stopped)
 }

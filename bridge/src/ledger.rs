@@ -181,6 +181,11 @@ impl<T> SendWindow<T> {
             .collect()
     }
 
+    /// The streams this window numbers.
+    pub fn streams(&self) -> impl Iterator<Item = StreamId> + '_ {
+        self.streams.keys().copied()
+    }
+
     /// Forget a stream whose items are all acknowledged (its actor has left). Returns false,
     /// and keeps it, if it still holds unacknowledged items.
     pub fn retire(&mut self, stream: StreamId) -> bool {

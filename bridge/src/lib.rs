@@ -25,6 +25,7 @@ use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
 pub use config::{BridgeConfig, FlagError, Flags};
+pub use link::Traffic;
 
 use quadgain_protocol::transport::{OpenError, TransportError};
 
@@ -49,17 +50,72 @@ pub enum BridgeError {
     /// A loan or send on a local port failed.
     #[error("iceoryx2: {0}")]
     Port(String),
+    /// The learner's node went away without ordering the run's end (learner host).
+    #[error("the learner of run {run_id:?} is gone (it ended without a shutdown order)")]
+    LearnerGone {
+        /// The run.
+        run_id: String,
+    },
+    /// The status file could not be written.
+    #[error("status file {path}: {source}")]
+    Status {
+        /// The file.
+        path: String,
+        /// Why.
+        source: quadgain_protocol::private_fs::PrivateError,
+    },
 }
 
-/// What [`serve`] saw, for its last log line and for tests.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+/// Why [`serve`] returned without a failure.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum End {
+    /// `stop` was set (SIGINT/SIGTERM).
+    #[default]
+    Stopped,
+    /// The learner ordered the run's end, and the bridge passed it on: the actor host's
+    /// actors left (or the grace passed), or the learner host's learner exited.
+    RunEnded,
+}
+
+/// What [`serve`] saw: the bridge's summary (printed as JSON when it ends) and the tests'.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
 pub struct ServeReport {
+    /// Why it ended.
+    pub end: End,
     /// Messages received and decoded.
     pub received: u64,
     /// Received bytes that were no message.
     pub malformed: u64,
     /// Times a peer appeared (a Hello was sent each time).
     pub peers_seen: u64,
+    /// Fragments taken from local actors (actor host) or handed to the learner (learner host).
+    pub fragments: u64,
+    /// Actor states, likewise.
+    pub states: u64,
+    /// Items sent again after a reconnect (actor host).
+    pub resent: u64,
+    /// Second copies received and acknowledged again, not delivered (learner host).
+    pub duplicates: u64,
+    /// Items received ahead of a missing one, dropped until they come again (learner host).
+    pub gaps: u64,
+    /// Fragments still unacknowledged at the end (actor host): lost with this process.
+    pub unacked_fragments: u64,
+    /// States still unacknowledged at the end (actor host).
+    pub unacked_states: u64,
+    /// The most items the actor host's window held at once.
+    pub window_peak: u64,
+    /// What crossed the link.
+    pub traffic: link::Traffic,
+}
+
+impl ServeReport {
+    /// Add the link reader's counts.
+    fn absorb(&mut self, o: &ServeReport) {
+        self.received += o.received;
+        self.malformed += o.malformed;
+        self.peers_seen += o.peers_seen;
+    }
 }
 
 /// How long [`serve`] waits for a message before it looks at `stop` again.
@@ -82,9 +138,16 @@ pub fn serve(config: &BridgeConfig, stop: &AtomicBool) -> Result<ServeReport, Br
         HostRole::ActorHost => actor_host::serve(config, Arc::clone(&link), stop),
         HostRole::LearnerHost => learner_host::serve(config, Arc::clone(&link), stop),
     }?;
+    let report = ServeReport {
+        traffic: link.traffic(),
+        ..report
+    };
     tracing::info!(
+        end = ?report.end,
         received = report.received,
         malformed = report.malformed,
+        fragments = report.fragments,
+        unacked_fragments = report.unacked_fragments,
         "bridge stopping"
     );
     if let Ok(link) = Arc::try_unwrap(link) {

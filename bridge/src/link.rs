@@ -21,6 +21,7 @@
 use std::fmt;
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use zenoh::Wait;
@@ -296,6 +297,29 @@ pub struct Link {
     publisher: Publisher<'static>,
     subscriber: Subscriber<FifoChannelHandler<Sample>>,
     matching: MatchingListener<FifoChannelHandler<MatchingStatus>>,
+    traffic: Counters,
+}
+
+/// What crossed a link, in messages and payload bytes (zenoh's, TCP's and TLS's framing not
+/// included).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct Traffic {
+    /// Messages put.
+    pub sent: u64,
+    /// Their encoded bytes.
+    pub sent_bytes: u64,
+    /// Samples received (messages and malformed ones).
+    pub received: u64,
+    /// Their bytes.
+    pub received_bytes: u64,
+}
+
+#[derive(Default)]
+struct Counters {
+    sent: AtomicU64,
+    sent_bytes: AtomicU64,
+    received: AtomicU64,
+    received_bytes: AtomicU64,
 }
 
 /// The key a role publishes on.
@@ -339,26 +363,49 @@ impl Link {
             publisher,
             subscriber,
             matching,
+            traffic: Counters::default(),
         })
+    }
+
+    /// What crossed this link so far.
+    pub fn traffic(&self) -> Traffic {
+        let t = &self.traffic;
+        Traffic {
+            sent: t.sent.load(Ordering::Relaxed),
+            sent_bytes: t.sent_bytes.load(Ordering::Relaxed),
+            received: t.received.load(Ordering::Relaxed),
+            received_bytes: t.received_bytes.load(Ordering::Relaxed),
+        }
     }
 
     /// Send `msg` to the other side. Blocks while zenoh's queue is full. A message sent
     /// while no peer subscribes is lost (the ledger resends what matters).
     pub fn send(&self, msg: &LinkMsg) -> Result<(), LinkError> {
         let bytes = msg.encode()?;
+        let n = bytes.len() as u64;
         self.publisher
             .put(bytes)
             .wait()
-            .map_err(zenoh_err("put a message"))
+            .map_err(zenoh_err("put a message"))?;
+        self.traffic.sent.fetch_add(1, Ordering::Relaxed);
+        self.traffic.sent_bytes.fetch_add(n, Ordering::Relaxed);
+        Ok(())
     }
 
     /// The next message from the other side, waiting at most `timeout`.
     pub fn recv_timeout(&self, timeout: Duration) -> Result<Received, LinkError> {
         match self.subscriber.recv_timeout(timeout) {
-            Ok(Some(sample)) => Ok(match LinkMsg::decode(&sample.payload().to_bytes()) {
-                Ok(m) => Received::Msg(m),
-                Err(e) => Received::Malformed(e),
-            }),
+            Ok(Some(sample)) => {
+                let bytes = sample.payload().to_bytes();
+                self.traffic.received.fetch_add(1, Ordering::Relaxed);
+                self.traffic
+                    .received_bytes
+                    .fetch_add(bytes.len() as u64, Ordering::Relaxed);
+                Ok(match LinkMsg::decode(&bytes) {
+                    Ok(m) => Received::Msg(m),
+                    Err(e) => Received::Malformed(e),
+                })
+            }
             Ok(None) => Ok(Received::Timeout),
             Err(_) => Err(LinkError::Closed),
         }

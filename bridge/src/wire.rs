@@ -358,7 +358,7 @@ mod tests {
         let ch = ControlMsg {
             msg: MsgHeader::new(MAGIC_CONTROL, 0x11, 0x22, u32::MAX, 6, 2),
             state: 1,
-            roster: quadgain_protocol::message::Roster::of([0, 1, 3]),
+            roster: quadgain_protocol::message::Roster::of([(0, 7), (1, 8), (3, 9)]),
             seed: 17,
             ..ControlMsg::default()
         };

@@ -23,7 +23,7 @@ pub fn msg_header(magic: u32, sender: u32, policy_version: u64, seq: u64) -> Msg
         run_key: fuzz_key(),
         session: FUZZ_SESSION,
         sender,
-        reserved: 0,
+        incarnation: 0x5eed_0001,
         policy_version,
         seq,
         sent_at_ns: 1_000_000_007,
@@ -127,7 +127,11 @@ pub fn valid_control(state: u32, collection: u32) -> ControlMsg {
         n_params: N_PARAMS as u32,
         layout_id: LAYOUT_ID,
         total_steps: 245_760,
-        roster: quadgain_protocol::message::Roster::of([0, 1, 2]),
+        roster: quadgain_protocol::message::Roster::of([
+            (0, 0x5eed_0001),
+            (1, 0x5eed_0001),
+            (2, 0x5eed_0001),
+        ]),
         contract: RunContract::default().to_wire(),
     }
 }

@@ -83,7 +83,7 @@ pub fn msg_header(r: &mut Reader<'_>) -> MsgHeader {
         run_key: r.u64(),
         session: r.u64(),
         sender: r.u32(),
-        reserved: r.u32(),
+        incarnation: r.u32(),
         policy_version: r.u64(),
         seq: r.u64(),
         sent_at_ns: r.u64(),
@@ -98,7 +98,7 @@ pub fn put_msg_header(h: &MsgHeader, out: &mut Vec<u8>) {
         run_key,
         session,
         sender,
-        reserved,
+        incarnation,
         policy_version,
         seq,
         sent_at_ns,
@@ -108,7 +108,7 @@ pub fn put_msg_header(h: &MsgHeader, out: &mut Vec<u8>) {
     out.extend_from_slice(&run_key.to_le_bytes());
     out.extend_from_slice(&session.to_le_bytes());
     out.extend_from_slice(&sender.to_le_bytes());
-    out.extend_from_slice(&reserved.to_le_bytes());
+    out.extend_from_slice(&incarnation.to_le_bytes());
     out.extend_from_slice(&policy_version.to_le_bytes());
     out.extend_from_slice(&seq.to_le_bytes());
     out.extend_from_slice(&sent_at_ns.to_le_bytes());
@@ -252,7 +252,7 @@ pub fn control_msg(r: &mut Reader<'_>) -> ControlMsg {
         layout_id: r.u64(),
         total_steps: r.u64(),
         roster: quadgain_protocol::message::Roster {
-            words: core::array::from_fn(|_| r.u64()),
+            incarnations: core::array::from_fn(|_| r.u32()),
         },
         contract: contract_wire(r),
     }
@@ -324,8 +324,8 @@ pub fn put_control_msg(m: &ControlMsg, out: &mut Vec<u8>) {
     out.extend_from_slice(&n_params.to_le_bytes());
     out.extend_from_slice(&layout_id.to_le_bytes());
     out.extend_from_slice(&total_steps.to_le_bytes());
-    for w in &roster.words {
-        out.extend_from_slice(&w.to_le_bytes());
+    for i in &roster.incarnations {
+        out.extend_from_slice(&i.to_le_bytes());
     }
     put_contract_wire(contract, out);
 }

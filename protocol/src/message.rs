@@ -18,7 +18,7 @@ use crate::hash::Fnv1a;
 use crate::outcome::Outcome;
 
 /// Protocol version carried by every message; a receiver rejects any other.
-pub const PROTOCOL_VERSION: u32 = 4;
+pub const PROTOCOL_VERSION: u32 = 5;
 /// Largest number of environments one actor may step (bounds the fragment header).
 pub const MAX_ENVS_PER_ACTOR: usize = 32;
 /// Largest number of steps per environment in one fragment.
@@ -66,8 +66,10 @@ pub struct MsgHeader {
     pub session: u64,
     /// Actor id of the sender, or [`LEARNER_SENDER`].
     pub sender: u32,
-    /// Reserved, zero.
-    pub reserved: u32,
+    /// The sending process's incarnation: a random nonzero number an actor draws when it
+    /// starts ([`new_incarnation`]), so a restarted actor under the same id — on any host — is
+    /// told from its predecessor without comparing clocks or pids; 0 from the learner.
+    pub incarnation: u32,
     /// Policy version the message was made with (fragments) or carries (weights).
     pub policy_version: u64,
     /// Per-sender sequence number, starting at 0 and rising by one per message of a kind.
@@ -92,12 +94,23 @@ impl MsgHeader {
             run_key,
             session,
             sender,
-            reserved: 0,
+            incarnation: 0,
             policy_version,
             seq,
             sent_at_ns: monotonic_ns(),
         }
     }
+}
+
+/// A fresh actor incarnation (see [`MsgHeader::incarnation`]): from the OS generator, never 0
+/// (two processes of one actor id draw the same one with probability 2^-32). Should the
+/// generator fail, the pid and the clock make it (distinct for processes of one host).
+pub fn new_incarnation() -> u32 {
+    let v = getrandom::u32().unwrap_or_else(|_| {
+        let t = monotonic_ns();
+        std::process::id() ^ (t as u32) ^ ((t >> 32) as u32)
+    });
+    if v == 0 { 1 } else { v }
 }
 
 /// Peak resident set size of this process in KiB (getrusage; 0 if unavailable), for the
@@ -307,48 +320,66 @@ pub struct ControlMsg {
 /// Actor ids are `0..MAX_ACTOR_ID` across every host of a run (they index
 /// [`ControlMsg::roster`]); one host runs at most [`crate::transport::MAX_ACTORS`] of them.
 pub const MAX_ACTOR_ID: u32 = 1024;
-/// 64-bit words of a [`Roster`].
-pub const ROSTER_WORDS: usize = MAX_ACTOR_ID as usize / 64;
 
-/// A set of actor ids (`0..MAX_ACTOR_ID`) as a bitmap: bit `i % 64` of word `i / 64` for id `i`.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+/// The members a learner trains with: for each actor id `0..MAX_ACTOR_ID`, the
+/// [`MsgHeader::incarnation`] of the process it took in, or 0 (not a member). An actor is a
+/// member when its own incarnation is listed under its id: then the learner has processed this
+/// process's `JOIN`, whatever the clocks of the two hosts say.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
 #[type_name("quadgain::Roster")]
 #[repr(C)]
 pub struct Roster {
-    /// The bitmap.
-    pub words: [u64; ROSTER_WORDS],
+    /// Incarnation per actor id; 0: no member.
+    pub incarnations: [u32; MAX_ACTOR_ID as usize],
+}
+
+impl Default for Roster {
+    fn default() -> Self {
+        Roster {
+            incarnations: [0; MAX_ACTOR_ID as usize],
+        }
+    }
 }
 
 impl Roster {
-    /// The set of `ids`; ids at or above [`MAX_ACTOR_ID`] are left out.
-    pub fn of(ids: impl IntoIterator<Item = u32>) -> Roster {
+    /// The roster of `(id, incarnation)` members; ids at or above [`MAX_ACTOR_ID`] and
+    /// incarnation 0 are left out.
+    pub fn of(members: impl IntoIterator<Item = (u32, u32)>) -> Roster {
         let mut r = Roster::default();
-        for id in ids {
-            r.insert(id);
+        for (id, incarnation) in members {
+            r.insert(id, incarnation);
         }
         r
     }
 
-    /// Add `id` (no effect at or above [`MAX_ACTOR_ID`]).
-    pub fn insert(&mut self, id: u32) {
+    /// Make `incarnation` the member under `id` (no effect at or above [`MAX_ACTOR_ID`]; 0
+    /// removes the member).
+    pub fn insert(&mut self, id: u32, incarnation: u32) {
         if id < MAX_ACTOR_ID {
-            self.words[id as usize / 64] |= 1u64 << (id % 64);
+            self.incarnations[id as usize] = incarnation;
         }
     }
 
-    /// Whether `id` is in the set.
+    /// The incarnation of the member under `id`, if any.
+    pub fn incarnation_of(&self, id: u32) -> Option<u32> {
+        (id < MAX_ACTOR_ID)
+            .then(|| self.incarnations[id as usize])
+            .filter(|&i| i != 0)
+    }
+
+    /// Whether some process is the member under `id`.
     pub fn contains(&self, id: u32) -> bool {
-        id < MAX_ACTOR_ID && self.words[id as usize / 64] & (1u64 << (id % 64)) != 0
+        self.incarnation_of(id).is_some()
     }
 
-    /// How many ids are in the set.
+    /// How many members.
     pub fn len(&self) -> usize {
-        self.words.iter().map(|w| w.count_ones() as usize).sum()
+        self.incarnations.iter().filter(|&&i| i != 0).count()
     }
 
-    /// Whether the set is empty.
+    /// Whether there is no member.
     pub fn is_empty(&self) -> bool {
-        self.words.iter().all(|&w| w == 0)
+        self.incarnations.iter().all(|&i| i == 0)
     }
 }
 
@@ -680,15 +711,20 @@ mod tests {
 
     #[test]
     fn a_roster_holds_every_id_below_the_limit_and_nothing_above() {
-        let r = Roster::of([0, 63, 64, 700, MAX_ACTOR_ID - 1, MAX_ACTOR_ID, u32::MAX]);
+        let ids = [0, 63, 64, 700, MAX_ACTOR_ID - 1, MAX_ACTOR_ID, u32::MAX];
+        let mut r = Roster::of(ids.iter().map(|&id| (id, id ^ 0x5a5a)).chain([(5, 0)]));
         assert_eq!(r.len(), 5);
         for id in [0, 63, 64, 700, MAX_ACTOR_ID - 1] {
             assert!(r.contains(id), "{id}");
+            assert_eq!(r.incarnation_of(id), Some(id ^ 0x5a5a));
         }
-        for id in [1, 65, 699, MAX_ACTOR_ID, u32::MAX] {
+        for id in [1, 5, 65, 699, MAX_ACTOR_ID, u32::MAX] {
             assert!(!r.contains(id), "{id}");
+            assert_eq!(r.incarnation_of(id), None);
         }
         assert!(Roster::default().is_empty() && !r.is_empty());
+        r.insert(63, 0);
+        assert!(!r.contains(63) && r.len() == 4);
     }
 
     #[test]
@@ -736,6 +772,15 @@ mod tests {
     }
 
     #[test]
+    fn an_incarnation_is_never_zero_and_differs_between_draws() {
+        let a: Vec<u32> = (0..64).map(|_| new_incarnation()).collect();
+        assert!(a.iter().all(|&i| i != 0));
+        let distinct: std::collections::BTreeSet<u32> = a.iter().copied().collect();
+        // 64 draws of 32 random bits: a repeat has probability < 1e-6.
+        assert!(distinct.len() >= 63, "{a:?}");
+    }
+
+    #[test]
     fn sizes_are_stable() {
         // These sizes are part of the wire format: a change must bump PROTOCOL_VERSION.
         assert_eq!(core::mem::size_of::<StepRecord>(), 72);
@@ -744,7 +789,7 @@ mod tests {
         assert_eq!(core::mem::size_of::<ContractWire>(), 8 + 15 * 8 + 16 + 16);
         assert_eq!(
             core::mem::size_of::<ControlMsg>(),
-            56 + 40 + ROSTER_WORDS * 8 + 160
+            56 + 40 + MAX_ACTOR_ID as usize * 4 + 160
         );
         assert_eq!(core::mem::size_of::<StateHeader>(), 56 + 24);
     }

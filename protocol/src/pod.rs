@@ -11,7 +11,7 @@
 use crate::contract::ContractWire;
 use crate::env_config::N_OVERRIDES;
 use crate::message::{
-    ControlMsg, FragmentHeader, MAX_ENVS_PER_ACTOR, MemberMsg, MsgHeader, ROSTER_WORDS, Roster,
+    ControlMsg, FragmentHeader, MAX_ACTOR_ID, MAX_ENVS_PER_ACTOR, MemberMsg, MsgHeader, Roster,
     StateHeader, StepRecord, WeightsHeader,
 };
 
@@ -46,7 +46,7 @@ plain_old_data!(MsgHeader {
     run_key: u64,
     session: u64,
     sender: u32,
-    reserved: u32,
+    incarnation: u32,
     policy_version: u64,
     seq: u64,
     sent_at_ns: u64,
@@ -119,7 +119,7 @@ plain_old_data!(ControlMsg {
 });
 
 plain_old_data!(Roster {
-    words: [u64; ROSTER_WORDS],
+    incarnations: [u32; MAX_ACTOR_ID as usize],
 });
 
 plain_old_data!(MemberMsg {

@@ -513,15 +513,30 @@ impl RunDomain {
             // The finishing learner still holds it; a learner that starts now makes a new one.
             let _ = std::fs::remove_file(self.root_dir().join(LEARNER_LOCK));
         }
-        let mut nodes = 0usize;
-        if Node::<Ipc>::list(&self.config, |_| {
-            nodes += 1;
-            CallbackProgression::Continue
-        })
-        .is_err()
-            || nodes > 0
-        {
-            return false;
+        // Processes that end together each see the others' nodes while those are being
+        // removed (listed, but no longer alive): wait a moment for them to go, so the last one
+        // out still cleans up. A live node ends the wait at once.
+        let mut tries = 0;
+        loop {
+            let (mut nodes, mut alive) = (0usize, 0usize);
+            if Node::<Ipc>::list(&self.config, |state| {
+                nodes += 1;
+                alive += usize::from(matches!(state, NodeState::Alive(_)));
+                CallbackProgression::Continue
+            })
+            .is_err()
+                || alive > 0
+            {
+                return false;
+            }
+            if nodes == 0 {
+                break;
+            }
+            tries += 1;
+            if tries >= 10 {
+                return false;
+            }
+            std::thread::sleep(Duration::from_millis(20)); // polling-ok: at most 10 × 20 ms at exit, for nodes being removed by their own processes
         }
         for f in self.shm_files() {
             if f.to_string_lossy().ends_with(".global_mgmt") {

@@ -1,11 +1,12 @@
 //! The bridge process: parses its flags into a checked [`BridgeConfig`] (a bad value exits 2
 //! naming the flag) and runs [`quadgain_bridge::serve`].
 //!
-//! It runs until killed (SIGINT/SIGTERM end it at once; it holds no state that needs saving
-//! yet: the learner host's ledger file is not written yet).
+//! It ends by itself after the run's end (exit 0), or at SIGINT/SIGTERM (exit 130); either
+//! way it prints its summary as one JSON line on stdout.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
 use clap::Parser;
@@ -50,6 +51,10 @@ struct Args {
     /// (the learner then sees them gone).
     #[arg(long, default_value_t = quadgain_bridge::config::DEFAULT_HOST_LEASE_S)]
     host_lease_s: f64,
+    /// Actor host: keep the window's state (unacknowledged fragments and states) in this
+    /// JSON file, rewritten at most every 100 ms while it changes.
+    #[arg(long)]
+    status_file: Option<PathBuf>,
 }
 
 fn main() -> ExitCode {
@@ -70,10 +75,24 @@ fn run(a: Args) -> Result<(), Failure> {
         insecure_plain_tcp: a.insecure_plain_tcp,
         window: a.window,
         host_lease_s: Some(a.host_lease_s),
+        status_file: a.status_file,
     })
     .usage()?;
-    // Never set yet: the process ends by signal (see the module docs).
-    static STOP: AtomicBool = AtomicBool::new(false);
-    quadgain_bridge::serve(&config, &STOP)?;
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, Arc::clone(&stop))
+            .map_err(|e| anyhow::anyhow!("cannot install the signal handler: {e}"))?;
+    }
+    let report = quadgain_bridge::serve(&config, &stop)?;
+    println!(
+        "{}",
+        serde_json::to_string(&report).expect("the report is plain numbers and always encodes")
+    );
+    if report.end == quadgain_bridge::End::Stopped {
+        return Err(Failure::interrupted(anyhow::anyhow!(
+            "stopped by a signal; unacknowledged fragments dropped: {}",
+            report.unacked_fragments
+        )));
+    }
     Ok(())
 }

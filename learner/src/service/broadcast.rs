@@ -28,7 +28,7 @@ impl Learner {
             n_params: N_PARAMS as u32,
             layout_id: LAYOUT_ID,
             total_steps: c.ppo.total_timesteps,
-            roster: Roster::of(self.roster.keys().copied()),
+            roster: Roster::of(self.roster.iter().map(|(&id, m)| (id, m.incarnation))),
             contract: self.contract,
         };
         self.roster_published = true;

@@ -77,10 +77,10 @@ impl Learner {
         let waiting = self
             .roster
             .iter()
-            .flat_map(|(&id, m)| m.pending.iter().map(move |f| (id, f.pid)))
-            .chain(self.orphans.iter().map(|(&id, f)| (id, f.pid)));
-        for (id, pid) in waiting.collect::<Vec<_>>() {
-            self.ledger.fate(id, pid, Fate::Unused);
+            .flat_map(|(&id, m)| m.pending.iter().map(move |f| (id, f.incarnation)))
+            .chain(self.orphans.iter().map(|(&id, f)| (id, f.incarnation)));
+        for (id, incarnation) in waiting.collect::<Vec<_>>() {
+            self.ledger.fate(id, incarnation, Fate::Unused);
         }
     }
 
@@ -103,6 +103,7 @@ impl Learner {
             fragments_dropped: self.fragments_dropped,
             fragments_unused,
             fragments_after_end: self.fragments_after_end,
+            fragments_duplicate: self.fragments_duplicate,
             checkpoints_failed: self.checkpoints_failed,
             updates_lost_at_resume: self.updates_lost_at_resume,
             messages_rejected: self.rejected.total(),

@@ -44,8 +44,9 @@ impl Learner {
             let id = m.msg.sender;
             match m.kind {
                 member_kind::JOIN => {
-                    let known = self.roster.get(&id).map(|x| x.pid);
-                    if known.is_some_and(|pid| pid != m.pid) {
+                    let incarnation = m.msg.incarnation;
+                    let known = self.roster.get(&id).map(|x| x.incarnation);
+                    if known.is_some_and(|i| i != incarnation) {
                         // A restarted process under the same id: the old one died (its node
                         // may not be listed as dead yet).
                         if let Some(old) = self.roster.remove(&id) {
@@ -68,20 +69,22 @@ impl Learner {
                         );
                         continue;
                     }
-                    if known != Some(m.pid) {
+                    if known != Some(incarnation) {
                         tracing::info!(target: LOG_TARGET,
                             actor_id = id,
                             n_envs = m.n_envs,
                             pid = m.pid,
+                            incarnation,
                             "actor joined"
                         );
                         self.roster_published = false;
-                        self.ledger.joined(id, m.pid);
+                        self.ledger.joined(id, incarnation, m.pid);
                         self.roster.insert(
                             id,
                             Member {
                                 n_envs: m.n_envs,
                                 pid: m.pid,
+                                incarnation,
                                 last_seq: None,
                                 pending: Vec::new(),
                                 waiting_since: Instant::now(),
@@ -91,7 +94,12 @@ impl Learner {
                     joined = true;
                 }
                 _ => {
-                    if let Some(m) = self.roster.remove(&id) {
+                    // Only the member itself leaves: a predecessor's late LEAVE is no news.
+                    let own = self
+                        .roster
+                        .get(&id)
+                        .is_some_and(|x| x.incarnation == m.msg.incarnation);
+                    if let Some(m) = own.then(|| self.roster.remove(&id)).flatten() {
                         tracing::info!(target: LOG_TARGET, actor_id = id, "actor left");
                         self.forget(id, m, Departure::Left);
                     }
@@ -144,6 +152,14 @@ impl Learner {
             drop(sample);
             let received_ns = monotonic_ns();
             let sender = header.msg.sender;
+            // A well-formed second copy of a fragment already counted is dropped (a bridge
+            // resent it); a malformed message is rejected with its reason whatever its number.
+            if validate_fragment(&header, &records, &expect).is_ok()
+                && self.second_copy(&header.msg)
+            {
+                self.pool.push(records);
+                continue;
+            }
             if let Err(r) = self.accept_fragment(&header, &records, &expect) {
                 self.pool.push(records);
                 let fate = if r == RejectReason::StalePolicy {
@@ -162,14 +178,14 @@ impl Learner {
                 .roster
                 .get_mut(&sender)
                 .expect("accept_fragment checked that the sender is a member");
-            let pid = m.pid;
             m.pending.push(Fragment {
                 header,
                 records,
                 received_ns,
-                pid,
+                incarnation: header.msg.incarnation,
             });
-            self.ledger.saw(sender, pid, header.msg.seq);
+            self.ledger
+                .saw(sender, header.msg.incarnation, header.msg.seq);
         }
     }
 
@@ -184,10 +200,33 @@ impl Learner {
         {
             let msg = sample.user_header().msg;
             drop(sample);
+            if self.second_copy(&msg) {
+                continue;
+            }
             self.fragments_after_end += 1;
             self.book(&msg, Fate::AfterEnd);
         }
         Ok(())
+    }
+
+    /// Whether a fragment is a second copy of one already counted (by run, session, sender,
+    /// incarnation and sequence number: a bridge resent it after a restart whose
+    /// acknowledgement was lost); then it is counted as a duplicate and must be dropped.
+    fn second_copy(&mut self, msg: &MsgHeader) -> bool {
+        let ours = msg.run_key == self.domain.key()
+            && msg.session == self.session
+            && msg.sender < quadgain_protocol::message::MAX_ACTOR_ID;
+        if ours && self.ledger.duplicate(msg.sender, msg.incarnation, msg.seq) {
+            tracing::debug!(target: LOG_TARGET,
+                sender = msg.sender,
+                incarnation = msg.incarnation,
+                seq = msg.seq,
+                "dropped a second copy of a fragment"
+            );
+            self.fragments_duplicate += 1;
+            return true;
+        }
+        false
     }
 
     /// Book a fragment that was not accepted into the ledger row of the incarnation its
@@ -201,9 +240,8 @@ impl Learner {
             self.ledger.foreign();
             return;
         }
-        let pid = self.ledger.pid_of(msg.sender);
-        self.ledger.saw(msg.sender, pid, msg.seq);
-        self.ledger.fate(msg.sender, pid, fate);
+        self.ledger.saw(msg.sender, msg.incarnation, msg.seq);
+        self.ledger.fate(msg.sender, msg.incarnation, fate);
     }
 
     fn accept_fragment(
@@ -215,7 +253,12 @@ impl Learner {
         validate_fragment(header, records, expect)?;
         let current = self.ppo.policy_version();
         let mode = self.opts.config.run.mode;
-        let Some(m) = self.roster.get_mut(&header.msg.sender) else {
+        let Some(m) = self
+            .roster
+            .get_mut(&header.msg.sender)
+            .filter(|m| m.incarnation == header.msg.incarnation)
+        else {
+            // No member, or a predecessor's fragment arriving after its successor joined.
             return Err(RejectReason::UnknownSender);
         };
         if header.n_envs != m.n_envs {
@@ -328,7 +371,7 @@ impl Learner {
         for f in m.pending {
             self.fragments_stale += 1;
             self.fragments_dropped += 1;
-            self.ledger.fate(id, f.pid, Fate::Stale);
+            self.ledger.fate(id, f.incarnation, Fate::Stale);
             self.pool.push(f.records);
         }
     }
@@ -349,7 +392,7 @@ impl Learner {
             let keep = f.header.msg.policy_version + max_lag >= current;
             if !keep {
                 pool.push(std::mem::take(&mut f.records));
-                ledger.fate(f.header.msg.sender, f.pid, Fate::Stale);
+                ledger.fate(f.header.msg.sender, f.incarnation, Fate::Stale);
                 dropped += 1;
             }
             keep
@@ -419,7 +462,7 @@ impl Learner {
         round.sort_by_key(|(id, _)| *id);
         self.fragments_trained += round.len() as u64;
         for (id, f) in &round {
-            self.ledger.fate(*id, f.pid, Fate::Trained);
+            self.ledger.fate(*id, f.incarnation, Fate::Trained);
         }
         round
             .into_iter()

@@ -11,8 +11,8 @@ pub(super) struct Fragment {
     pub(super) header: FragmentHeader,
     pub(super) records: Vec<StepRecord>,
     pub(super) received_ns: u64,
-    /// The pid of the incarnation that sent it (its row of the ledger).
-    pub(super) pid: u32,
+    /// The incarnation that sent it (with the sender, its row of the ledger).
+    pub(super) incarnation: u32,
 }
 
 /// Why a member leaves the roster.
@@ -29,7 +29,10 @@ pub(super) enum Departure {
 #[derive(Debug)]
 pub(super) struct Member {
     pub(super) n_envs: u32,
+    /// The OS process id it joined with (on its own host; for logs and the ledger).
     pub(super) pid: u32,
+    /// The incarnation it joined with: its messages carry it, the roster lists it.
+    pub(super) incarnation: u32,
     pub(super) last_seq: Option<u64>,
     pub(super) pending: Vec<Fragment>,
     /// Since when the learner has been waiting for this member's next fragment.

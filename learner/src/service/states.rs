@@ -36,6 +36,10 @@ impl ActorStates {
         bytes: &[u8],
     ) {
         let kept = self.by_actor.entry(id).or_default();
+        if kept.back().is_some_and(|&(newest, _)| seq <= newest) {
+            // A second copy (a resend across hosts) or out of order: the kept one stands.
+            return;
+        }
         let (_, mut slot) = if kept.len() >= KEPT_PER_ACTOR {
             kept.pop_front()
                 .expect("the queue holds KEPT_PER_ACTOR > 0 states")
@@ -120,7 +124,12 @@ impl Learner {
             let header = *sample.user_header();
             let sender = header.msg.sender;
             match validate_state(&header, sample.payload(), self.domain.key(), self.session) {
-                Ok(()) if self.roster.contains_key(&sender) => {
+                Ok(())
+                    if self
+                        .roster
+                        .get(&sender)
+                        .is_some_and(|m| m.incarnation == header.msg.incarnation) =>
+                {
                     self.actor_states.keep(
                         sender,
                         header.msg.policy_version,

@@ -32,6 +32,9 @@ pub struct LearnerSummary {
     /// order); neither accepted nor rejected. Ledger: every fragment an actor delivered is
     /// accepted + rejected + after_end.
     pub fragments_after_end: u64,
+    /// Second copies of fragments already counted (resent by a bridge across hosts), dropped
+    /// before any check; outside the ledger's balance.
+    pub fragments_duplicate: u64,
     /// Checkpoint writes that failed (disk full, unwritable); training went on.
     pub checkpoints_failed: u64,
     /// With `--resume`: updates the previous incarnation had done past its last checkpoint,

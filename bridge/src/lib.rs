@@ -13,6 +13,7 @@
 //! See `docs/bridge.md`.
 
 pub mod actor_host;
+pub mod certs;
 pub mod config;
 pub mod ipc;
 pub mod learner_host;

@@ -8,6 +8,8 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use quadgain_learner::run_config::RunConfig;
+
+use crate::bridge::BridgeListen;
 use quadgain_protocol::lock::{ExclusiveLock, LockError};
 use quadgain_protocol::run_dir::RunDir;
 use tokio::process::{Child, Command};
@@ -43,7 +45,17 @@ pub struct LaunchConfig {
     /// With `resume`: where the run resumes and which settings the resume changed (recorded
     /// in `launches.jsonl`).
     pub resume_record: Option<ResumeRecord>,
+    /// Actors started here, ids `0..local_actors` (at most `config.run.actors`, the learner's
+    /// total; the others are remote and join through `bridge`).
+    pub local_actors: usize,
+    /// A learner-host bridge started beside the learner and supervised with it (its log:
+    /// `logs/bridge.log`); it is stopped [`BRIDGE_GRACE`] after the learner exits.
+    pub bridge: Option<BridgeListen>,
 }
+
+/// How long the learner-host bridge outlives the learner: time to carry the learner's
+/// shutdown order to the actor hosts (their actors then exit on their own).
+pub const BRIDGE_GRACE: Duration = Duration::from_secs(5);
 
 /// A setting a resume changed (applied to `config.toml` and recorded in `launches.jsonl`).
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -132,6 +144,13 @@ pub enum LaunchError {
     /// The evaluation job failed.
     #[error("the evaluation failed ({0})")]
     Eval(String),
+    /// The learner-host bridge exited while training went on; the learner was stopped
+    /// (resumable).
+    #[error(
+        "the bridge exited during training ({0}; log: {1}/logs/bridge.log); the learner was \
+         stopped: resume with deploy/run-local.sh --resume {1} and the same bridge flags"
+    )]
+    Bridge(String, String),
 }
 
 fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> LaunchError + '_ {
@@ -195,6 +214,26 @@ async fn wait_follower(child: &mut Child, interrupted: bool, log: &Path) {
     }
 }
 
+/// Stop the learner-host bridge: [`BRIDGE_GRACE`] after `learner_exit` (it carries the
+/// learner's shutdown order to the actor hosts meanwhile), SIGTERM, then SIGKILL after 5 s
+/// more. It ends by signal (it saves nothing yet), so its exit status is not judged.
+async fn stop_bridge(child: &mut Child, learner_exit: Instant) {
+    let at = tokio::time::Instant::from_std(learner_exit + BRIDGE_GRACE);
+    tokio::select! {
+        _ = child.wait() => return,
+        _ = tokio::time::sleep_until(at) => {}
+    }
+    send_signal(child, libc::SIGTERM);
+    if tokio::time::timeout(Duration::from_secs(5), child.wait())
+        .await
+        .is_err()
+    {
+        eprintln!("quadgain: the bridge did not stop within 5 s of SIGTERM; killing it");
+        let _ = child.start_kill();
+        let _ = child.wait().await;
+    }
+}
+
 /// What a finished launch did.
 #[derive(Debug, Clone)]
 pub struct LaunchOutcome {
@@ -253,6 +292,8 @@ fn launch_record(cfg: &LaunchConfig) -> String {
         "evaluate": cfg.evaluate,
         "live_eval": cfg.live_eval,
         "restart_actors": cfg.restart_actors,
+        "local_actors": cfg.local_actors,
+        "bridge_listen": cfg.bridge.as_ref().map(|b| b.endpoint.clone()),
         "changed": changed,
     });
     format!("{line}\n")
@@ -347,13 +388,43 @@ pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
         cfg.config.run.envs_per_actor,
         cfg.config.run.mode
     );
+    let mut bridge = match &cfg.bridge {
+        Some(b) => {
+            let log_path = logs.join("bridge.log");
+            let log = open_log(&log_path, cfg.resume)?;
+            let mut cmd = Command::new(bin("quadgain-bridge"));
+            cmd.args(b.args(&cfg.run_id))
+                .stdout(Stdio::null())
+                .stderr(log);
+            let child = spawn("bridge", &mut cmd)?;
+            let remote = cfg.config.run.actors.saturating_sub(cfg.local_actors);
+            eprintln!(
+                "quadgain: learner-host bridge pid {} listening on {} ({}); {} local actor(s) \
+                 (ids 0..{}), {} remote actor(s) expected (ids {}..{}) — log {}",
+                child.id().unwrap_or(0),
+                b.endpoint,
+                match b.security {
+                    crate::bridge::BridgeSecurity::Tls { .. } => "TLS, mutual authentication",
+                    crate::bridge::BridgeSecurity::InsecurePlainTcp => "PLAIN TCP, unauthenticated",
+                },
+                cfg.local_actors,
+                cfg.local_actors,
+                remote,
+                cfg.local_actors,
+                cfg.config.run.actors,
+                log_path.display()
+            );
+            Some(child)
+        }
+        None => None,
+    };
 
     // Each actor is awaited by its own task; `kill` tells the tasks to end their child,
     // `training_over` stops restarts once the learner has exited.
     let (kill_tx, kill_rx) = tokio::sync::watch::channel(false);
     let (over_tx, over_rx) = tokio::sync::watch::channel(false);
     let mut actors = tokio::task::JoinSet::new();
-    let n_actors = cfg.config.run.actors;
+    let n_actors = cfg.local_actors.min(cfg.config.run.actors);
     for id in 0..n_actors as u32 {
         let log_path = layout.actor_log(id);
         // Opened once (emptied for a new run, kept by a resume); a restarted actor appends.
@@ -467,9 +538,29 @@ pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
             }
         }
     };
+    let mut bridge_failed: Option<String> = None;
     let learner_status = loop {
         tokio::select! {
             status = learner.wait() => break status.map_err(io_err(run_dir))?,
+            st = async {
+                match bridge.as_mut() {
+                    Some(b) => b.wait().await,
+                    None => std::future::pending().await,
+                }
+            }, if bridge.is_some() => {
+                use std::os::unix::process::ExitStatusExt;
+                bridge = None;
+                // A Ctrl-C at the terminal reaches the bridge too: an interruption, not a
+                // failure of the bridge.
+                if st.as_ref().is_ok_and(|s| s.signal() == Some(libc::SIGINT)) {
+                    interrupted = true;
+                } else {
+                    let how = st.map(|s| describe(&s)).unwrap_or_else(|e| e.to_string());
+                    eprintln!("quadgain: the bridge exited ({how}); stopping the learner");
+                    bridge_failed = Some(how);
+                }
+                send_signal(&learner, libc::SIGINT);
+            }
             _ = sigint.recv() => {
                 interrupted = true;
                 send_signal(&learner, libc::SIGINT);
@@ -503,12 +594,18 @@ pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
     if let Some(f) = follower.as_mut() {
         wait_follower(f, interrupted, &layout.follower_log()).await;
     }
+    if let Some(b) = bridge.as_mut() {
+        stop_bridge(b, t_train + Duration::from_secs_f64(train_s)).await;
+    }
     // Every process of the run has exited now, so no node can be left alive: remove what
     // iceoryx2 leaves behind. The learner and actors try this too on their way out, but when
     // they exit together (or a follower outlives them) each still sees another's node.
     // An interrupted run keeps its session token and sampler positions for --resume.
     if let Ok(domain) = quadgain_protocol::transport::RunDomain::new(&cfg.run_id) {
         domain.remove_if_unused(!interrupted && learner_status.success());
+    }
+    if let Some(how) = bridge_failed {
+        return Err(LaunchError::Bridge(how, run_dir.display().to_string()));
     }
     if interrupted || learner_status.code() == Some(130) {
         return Err(LaunchError::Interrupted(run_dir.display().to_string()));

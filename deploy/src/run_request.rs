@@ -17,6 +17,7 @@ use quadgain_protocol::lock::{ExclusiveLock, LockError};
 use quadgain_protocol::run_dir::RunDir;
 use quadgain_protocol::transport::{RunDomain, TransportError};
 
+use crate::bridge::{BridgeFlagError, BridgeFlags, BridgeListen, check_remote_actors};
 use crate::launch::{ActorNice, LaunchConfig, ResumeRecord, SettingChange};
 use crate::run_id::run_id_for_dir;
 
@@ -53,6 +54,12 @@ pub struct RunRequest {
     pub actor_nice: Option<ActorNice>,
     /// Directory of the quadgain binaries [default: the running binary's directory].
     pub bin_dir: Option<PathBuf>,
+    /// A learner-host bridge to start with the run (`--bridge-listen` and its TLS flags).
+    pub bridge: BridgeFlags,
+    /// Actors on other hosts that join through the bridge: the learner expects `actors +
+    /// remote_actors` (`run.actors` of the run's configuration is that total); the remote ones
+    /// take the ids after the local ones.
+    pub remote_actors: Option<usize>,
 }
 
 /// Why a request cannot be launched.
@@ -132,6 +139,9 @@ pub enum RunRequestError {
     /// The running binary has no directory.
     #[error("cannot locate the quadgain binaries")]
     NoBinDir,
+    /// A bridge flag (`--bridge-listen`, its TLS flags, `--remote-actors`) cannot be used.
+    #[error(transparent)]
+    Bridge(#[from] BridgeFlagError),
 }
 
 /// UTC time as `YYYYmmddTHHMMSSZ`, for default run directory names.
@@ -315,7 +325,30 @@ impl RunRequest {
     /// before anything in it is written) and found to hold no other run — or, resumed, a run
     /// that is not complete. Nothing is written before the lock is held, and nothing but the
     /// lock's pid after, so a refused request leaves the directory as it was.
-    pub fn resolve(self) -> Result<LaunchConfig, RunRequestError> {
+    ///
+    /// With `remote_actors` M (and a bridge), `run.actors` becomes local + M and `ppo.n_envs`
+    /// follows it; on a resume the local count must be given (`--actors`): the saved
+    /// `run.actors` is the total.
+    pub fn resolve(mut self) -> Result<LaunchConfig, RunRequestError> {
+        let bridge = BridgeListen::from_flags(&self.bridge)?;
+        if self.remote_actors.is_some() && self.resume.is_some() && self.actors.is_none() {
+            return Err(BridgeFlagError {
+                flag: "--remote-actors",
+                why: "with --resume, give --actors too (the actors started on this host): the \
+                      resumed run's run.actors counts local and remote ones together"
+                    .to_owned(),
+            }
+            .into());
+        }
+        // Checked against the local count before it is known for a new run without --actors
+        // (the configuration's), again below.
+        check_remote_actors(self.remote_actors, self.actors.unwrap_or(0), bridge.as_ref())?;
+        let remote = self.remote_actors.unwrap_or(0);
+        let local_given = self.actors;
+        if self.resume.is_some() {
+            // resume_config sees the learner's total.
+            self.actors = local_given.map(|a| a + remote);
+        }
         let (run_dir, config, changes) = match &self.resume {
             Some(dir) => {
                 let saved_path = RunDir::new(dir).config();
@@ -354,6 +387,8 @@ impl RunRequest {
                 if let Some(s) = self.seed {
                     config.ppo.seed = s;
                 }
+                check_remote_actors(self.remote_actors, config.run.actors, bridge.as_ref())?;
+                config.run.actors += remote;
                 if config.run.actors > 0 {
                     // An update trains on what the launched actors step together (the paper:
                     // 3 × 1).
@@ -361,6 +396,11 @@ impl RunRequest {
                 }
                 (dir, config, None)
             }
+        };
+        let local_actors = match (&self.resume, local_given) {
+            (Some(_), Some(a)) => a,
+            (Some(_), None) => config.run.actors,
+            (None, _) => config.run.actors - remote,
         };
         config.validate("command line")?;
         let run_id = self.run_id.unwrap_or_else(|| run_id_for_dir(&run_dir));
@@ -388,6 +428,8 @@ impl RunRequest {
             actor_nice: self.actor_nice.unwrap_or(ActorNice::default_for(mode)),
             run_lock: Some(Arc::new(lock)),
             resume_record,
+            local_actors,
+            bridge,
         })
     }
 }

@@ -66,6 +66,7 @@ pub(crate) async fn run_with(
     let sampler = Sampler::start(interval);
     let mode = config.run.mode;
     // Training only: the evaluation runs below, after the CPU time is taken.
+    let local_actors = config.run.actors;
     let out = launch(LaunchConfig {
         run_id: crate::run_id::run_id_for_dir(&run_dir),
         run_dir: run_dir.clone(),
@@ -81,6 +82,8 @@ pub(crate) async fn run_with(
         },
         run_lock: None,
         resume_record: None,
+        local_actors,
+        bridge: None,
     })
     .await
     .map_err(|source| BenchError::Launch {

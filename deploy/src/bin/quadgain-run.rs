@@ -8,7 +8,9 @@ use std::time::Duration;
 use anyhow::Context;
 use clap::Parser;
 use quadgain_cli::{Failure, finish};
+use quadgain_deploy::bridge::BridgeFlags;
 use quadgain_deploy::launch::{ActorNice, LaunchError, evaluate_run, launch};
+use quadgain_deploy::ledger_table::ledger_table;
 use quadgain_deploy::run_request::{RunRequest, RunRequestError};
 use quadgain_learner::run_config::Mode;
 use quadgain_protocol::run_dir::RunDir;
@@ -73,6 +75,28 @@ struct Args {
     /// sampler streams restarted from the seed).
     #[arg(long)]
     all: bool,
+    /// Also start a learner-host bridge listening on tcp/ADDR:PORT (e.g. tcp/0.0.0.0:7447) for
+    /// actors on other hosts (deploy/run-actors.sh there); needs --tls-cert, --tls-key and
+    /// --tls-ca, or --insecure-plain-tcp. Open that TCP port in the firewall.
+    #[arg(long, value_name = "tcp/ADDR:PORT")]
+    bridge_listen: Option<String>,
+    /// Actors on other hosts, joining through the bridge: the learner expects --actors (local)
+    /// + --remote-actors; the remote ones take the ids after the local ones. 0..=64 minus the
+    /// local actors.
+    #[arg(long, value_name = "M")]
+    remote_actors: Option<usize>,
+    /// The bridge's certificate (PEM; quadgain-certs makes one per host).
+    #[arg(long, value_name = "FILE")]
+    tls_cert: Option<PathBuf>,
+    /// The bridge's private key (PEM).
+    #[arg(long, value_name = "FILE")]
+    tls_key: Option<PathBuf>,
+    /// The deployment's CA certificate (PEM); actor hosts must show a certificate it signed.
+    #[arg(long, value_name = "FILE")]
+    tls_ca: Option<PathBuf>,
+    /// The bridge speaks plain TCP, unauthenticated: only on a closed test network.
+    #[arg(long)]
+    insecure_plain_tcp: bool,
     /// Directory of the quadgain binaries [default: this binary's directory].
     #[arg(long, hide = true)]
     bin_dir: Option<PathBuf>,
@@ -97,6 +121,14 @@ impl Args {
             // Always some: clap checks the range.
             actor_nice: self.actor_nice.and_then(ActorNice::new),
             bin_dir: self.bin_dir,
+            bridge: BridgeFlags {
+                listen: self.bridge_listen,
+                tls_cert: self.tls_cert,
+                tls_key: self.tls_key,
+                tls_ca: self.tls_ca,
+                insecure_plain_tcp: self.insecure_plain_tcp,
+            },
+            remote_actors: self.remote_actors,
         }
     }
 }
@@ -179,15 +211,32 @@ fn run(args: Args) -> Result<(), Failure> {
         .enable_all()
         .build()
         .context("cannot start the supervisor runtime")?;
+    let summary_path = RunDir::new(&cfg.run_dir).summary();
     let out = rt.block_on(launch(cfg)).map_err(|e| match e {
         LaunchError::Interrupted(_) => Failure::interrupted(e),
         _ => Failure::from(e),
     })?;
+    print_ledger(&summary_path);
     eprintln!(
         "quadgain: training {:.1} s, evaluation {:.1} s",
         out.train_s, out.eval_s
     );
     Ok(())
+}
+
+/// The learner's fragment ledger of `summary.json` on stderr, as a table (or why not).
+fn print_ledger(summary_path: &std::path::Path) {
+    let summary = std::fs::read_to_string(summary_path)
+        .map_err(|e| e.to_string())
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).map_err(|e| e.to_string()))
+        .and_then(|v| ledger_table(&v).map_err(|e| e.to_string()));
+    match summary {
+        Ok(table) => eprint!("quadgain: the learner's fragment ledger\n{table}"),
+        Err(e) => eprintln!(
+            "quadgain: no ledger to show ({}: {e})",
+            summary_path.display()
+        ),
+    }
 }
 
 /// Whether the run in `dir` was launched to be evaluated (its last launch in

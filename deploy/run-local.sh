@@ -8,15 +8,24 @@
 #   deploy/run-local.sh [--actors N] [--envs-per-actor K] [--mode sync|async] [--steps N]
 #                       [--seed S] [--run-dir DIR] [--run-id ID] [--resume DIR] [--config FILE]
 #                       [--restart-actors] [--live-eval] [--no-eval]
+#                       [--bridge-listen tcp/ADDR:PORT [--remote-actors M]
+#                        (--tls-cert F --tls-key F --tls-ca F | --insecure-plain-tcp)]
 #   deploy/run-local.sh --clean [--all]   (remove the leftovers of runs no process serves)
 #
-# Builds the release binaries first if they are missing or stale. Ctrl-C stops every process
-# and leaves a resumable checkpoint (continue with --resume DIR).
+# --bridge-listen also starts the learner-host bridge for actors on other machines
+# (deploy/run-actors.sh there; docs/deploy.md): --actors are the actors started here (ids
+# 0..N-1), --remote-actors M the ones that join through the bridge (ids N..N+M-1).
+#
+# Builds the release binaries first if they are missing or stale (not with QUADGAIN_NO_BUILD=1:
+# the tests set it, their bins are built already). Ctrl-C stops every process and leaves a
+# resumable checkpoint (continue with --resume DIR).
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 root="$(dirname "$here")"
 
-cargo build --release --quiet --manifest-path "$root/Cargo.toml" --bins >&2
+if [ "${QUADGAIN_NO_BUILD:-0}" != 1 ]; then
+  cargo build --release --quiet --manifest-path "$root/Cargo.toml" --bins >&2
+fi
 
 args=("$@")
 has_config=0

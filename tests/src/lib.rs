@@ -616,9 +616,19 @@ impl Drop for OtherUser {
 }
 
 /// A `quadgain-run` command (the launcher behind `deploy/run-local.sh`) with `args`.
+/// `QUADGAIN_NO_BUILD=1` for the scripts it might start (the tests' bins are built already).
 pub fn launcher_cmd(args: &[&str]) -> Command {
     let mut c = Command::new(bin("quadgain-run"));
-    c.args(args);
+    c.args(args).env("QUADGAIN_NO_BUILD", "1");
+    c
+}
+
+/// A `deploy/<script>` command (e.g. `run-local.sh`) with `QUADGAIN_NO_BUILD=1`: the script
+/// uses the bins as built, since `cargo test` relinks them with dev-dependency features and a
+/// rebuild inside a test takes minutes.
+pub fn deploy_script(script: &str) -> Command {
+    let mut c = Command::new(repo_root().join("deploy").join(script));
+    c.env("QUADGAIN_NO_BUILD", "1");
     c
 }
 

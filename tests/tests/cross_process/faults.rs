@@ -213,7 +213,7 @@ fn with_restart_actors_a_killed_actor_comes_back_and_the_run_completes() {
     let id = run_id("restart");
     let mut launcher = Proc::spawn(
         "run-local",
-        Command::new(repo_root().join("deploy/run-local.sh"))
+        deploy_script("run-local.sh")
             .arg("--config")
             .arg(&cfg)
             .arg("--run-dir")
@@ -289,7 +289,7 @@ fn kill_9_of_the_whole_run_then_resume_reaches_the_total_losing_at_most_one_upda
     let run = dir.join("run");
     let cfg = fault_config(&dir, 40, "");
     let launch = |args: &[&str]| {
-        let mut c = Command::new(repo_root().join("deploy/run-local.sh"));
+        let mut c = deploy_script("run-local.sh");
         c.args(args).arg("--no-eval");
         c
     };

@@ -10,7 +10,7 @@ use quadgain_tests::*;
 /// `deploy/run-local.sh` for the seed-0 sync paper run with 3 actors as run `id` in `run`,
 /// plus `extra` flags.
 fn paper_run(id: &str, run: &std::path::Path, extra: &[&str]) -> Command {
-    let mut cmd = Command::new(repo_root().join("deploy/run-local.sh"));
+    let mut cmd = deploy_script("run-local.sh");
     cmd.args(["--seed", "0", "--mode", "sync", "--actors", "3"])
         .args(extra)
         .args(["--run-id", id, "--run-dir"])
@@ -196,7 +196,7 @@ fn kills_at_the_same_training_points_give_bit_identical_sync_runs() {
         )
         .unwrap();
         let id = run_id(tag);
-        let mut cmd = Command::new(repo_root().join("deploy/run-local.sh"));
+        let mut cmd = deploy_script("run-local.sh");
         cmd.arg("--config")
             .arg(&cfg)
             .args([

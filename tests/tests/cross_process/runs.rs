@@ -230,7 +230,7 @@ fn ctrl_c_leaves_a_resumable_checkpoint_and_resume_reaches_the_same_total() {
     let cfg = small_config(&dir, 512, 3, 400, "sync");
     let mut first = Proc::spawn(
         "run-local",
-        Command::new(repo_root().join("deploy/run-local.sh"))
+        deploy_script("run-local.sh")
             .arg("--config")
             .arg(&cfg)
             .arg("--run-dir")
@@ -267,7 +267,7 @@ fn ctrl_c_leaves_a_resumable_checkpoint_and_resume_reaches_the_same_total() {
 
     let mut second = Proc::spawn(
         "run-local-resume",
-        Command::new(repo_root().join("deploy/run-local.sh"))
+        deploy_script("run-local.sh")
             .arg("--resume")
             .arg(&run)
             .arg("--no-eval"),
@@ -309,7 +309,7 @@ fn bad_flags_and_config_values_name_the_key_and_the_allowed_range() {
         (&["--all"], "--all is an option", "--clean"),
     ];
     for (args, key, range) in cases {
-        let out = Command::new(repo_root().join("deploy/run-local.sh"))
+        let out = deploy_script("run-local.sh")
             .args(args)
             .arg("--run-dir")
             .arg(dir.join("never"))
@@ -321,7 +321,7 @@ fn bad_flags_and_config_values_name_the_key_and_the_allowed_range() {
     }
     let bad = dir.join("bad.toml");
     std::fs::write(&bad, "[ppo]\nlearnin_rate = 0.1\n").unwrap();
-    let out = Command::new(repo_root().join("deploy/run-local.sh"))
+    let out = deploy_script("run-local.sh")
         .arg("--config")
         .arg(&bad)
         .output()

@@ -397,21 +397,22 @@ pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
                 .stdout(Stdio::null())
                 .stderr(log);
             let child = spawn("bridge", &mut cmd)?;
-            let remote = cfg.config.run.actors.saturating_sub(cfg.local_actors);
+            let ids = |from: usize, to: usize| match to.checked_sub(1) {
+                Some(last) if last >= from => format!("ids {from}..={last}"),
+                _ => "none".to_owned(),
+            };
+            let (local, total) = (cfg.local_actors, cfg.config.run.actors);
             eprintln!(
-                "quadgain: learner-host bridge pid {} listening on {} ({}); {} local actor(s) \
-                 (ids 0..{}), {} remote actor(s) expected (ids {}..{}) — log {}",
+                "quadgain: learner-host bridge pid {} listening on {} ({}); local actors: {}, \
+                 remote actors expected: {} — log {}",
                 child.id().unwrap_or(0),
                 b.endpoint,
                 match b.security {
                     crate::bridge::BridgeSecurity::Tls { .. } => "TLS, mutual authentication",
                     crate::bridge::BridgeSecurity::InsecurePlainTcp => "PLAIN TCP, unauthenticated",
                 },
-                cfg.local_actors,
-                cfg.local_actors,
-                remote,
-                cfg.local_actors,
-                cfg.config.run.actors,
+                ids(0, local),
+                ids(local, total),
                 log_path.display()
             );
             Some(child)

@@ -200,7 +200,6 @@ fn a_stopped_actor_is_dropped_within_3_s_and_rejoins_when_continued() {
 
 #[test]
 fn with_restart_actors_a_killed_actor_comes_back_and_the_run_completes() {
-    use std::process::Command;
     let dir = temp_dir("restart");
     let run = dir.join("run");
     let cfg = dir.join("restart.toml");
@@ -284,7 +283,6 @@ fn fault_config(dir: &std::path::Path, updates: u64, extra_run: &str) -> std::pa
 
 #[test]
 fn kill_9_of_the_whole_run_then_resume_reaches_the_total_losing_at_most_one_update() {
-    use std::process::Command;
     let dir = temp_dir("kill9-resume");
     let run = dir.join("run");
     let cfg = fault_config(&dir, 40, "");

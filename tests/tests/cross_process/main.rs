@@ -4,6 +4,7 @@
 //! a watchdog: a test fails, it never hangs.
 
 mod contract;
+mod deploy_hosts;
 mod exclusive;
 mod faults;
 mod hosts_run;

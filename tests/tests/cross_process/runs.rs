@@ -224,7 +224,6 @@ fn an_async_run_trains_on_samples_at_most_one_version_old() {
 
 #[test]
 fn ctrl_c_leaves_a_resumable_checkpoint_and_resume_reaches_the_same_total() {
-    use std::process::Command;
     let dir = temp_dir("resume");
     let run = dir.join("run");
     let cfg = small_config(&dir, 512, 3, 400, "sync");
@@ -296,7 +295,6 @@ fn ctrl_c_leaves_a_resumable_checkpoint_and_resume_reaches_the_same_total() {
 
 #[test]
 fn bad_flags_and_config_values_name_the_key_and_the_allowed_range() {
-    use std::process::Command;
     let dir = temp_dir("badcfg");
     let cases: [(&[&str], &str, &str); 4] = [
         (

@@ -309,7 +309,13 @@ mod tests {
             .collect();
         assert_eq!(
             names,
-            ["ca.pem", "127.0.0.1.pem", "127.0.0.1.key", "actor-a.pem", "actor-a.key"]
+            [
+                "ca.pem",
+                "127.0.0.1.pem",
+                "127.0.0.1.key",
+                "actor-a.pem",
+                "actor-a.key"
+            ]
         );
         let mode = |p: &Path| {
             std::fs::metadata(p)

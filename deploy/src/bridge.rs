@@ -98,7 +98,10 @@ impl BridgeListen {
         ];
         let Some(endpoint) = &flags.listen else {
             if let Some((f, _)) = tls.iter().find(|(_, v)| v.is_some()) {
-                return Err(flag_err(f, "is a setting of --bridge-listen, which is not given"));
+                return Err(flag_err(
+                    f,
+                    "is a setting of --bridge-listen, which is not given",
+                ));
             }
             if flags.insecure_plain_tcp {
                 return Err(flag_err(
@@ -143,10 +146,7 @@ impl BridgeListen {
                 }
             }
             _ => {
-                let (f, _) = tls
-                    .iter()
-                    .find(|(_, v)| v.is_none())
-                    .unwrap_or(&tls[0]);
+                let (f, _) = tls.iter().find(|(_, v)| v.is_none()).unwrap_or(&tls[0]);
                 return Err(flag_err(
                     f,
                     "is missing (--tls-cert, --tls-key and --tls-ca go together)",
@@ -232,7 +232,13 @@ mod tests {
             .expect("valid")
             .expect("a bridge");
         assert_eq!(b.security, BridgeSecurity::InsecurePlainTcp);
-        for bad in ["0.0.0.0:7447", "tcp/0.0.0.0", "tcp/:7447", "tcp/x:0", "tcp/x:70000"] {
+        for bad in [
+            "0.0.0.0:7447",
+            "tcp/0.0.0.0",
+            "tcp/:7447",
+            "tcp/x:0",
+            "tcp/x:70000",
+        ] {
             let f = BridgeFlags {
                 listen: Some(bad.into()),
                 ..plain.clone()
@@ -244,7 +250,10 @@ mod tests {
             tls_cert: Some("/nonexistent.pem".into()),
             ..flags(Some("tcp/0.0.0.0:7447"))
         };
-        assert_eq!(BridgeListen::from_flags(&half).unwrap_err().flag, "--tls-key");
+        assert_eq!(
+            BridgeListen::from_flags(&half).unwrap_err().flag,
+            "--tls-key"
+        );
         let missing = BridgeFlags {
             tls_key: Some("/nonexistent.key".into()),
             tls_ca: Some("/nonexistent-ca.pem".into()),
@@ -266,7 +275,10 @@ mod tests {
             tls_ca: Some("ca.pem".into()),
             ..flags(None)
         };
-        assert_eq!(BridgeListen::from_flags(&stray).unwrap_err().flag, "--tls-ca");
+        assert_eq!(
+            BridgeListen::from_flags(&stray).unwrap_err().flag,
+            "--tls-ca"
+        );
     }
 
     #[test]

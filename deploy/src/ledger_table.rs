@@ -58,7 +58,10 @@ pub fn ledger_table(summary: &serde_json::Value) -> Result<String, LedgerTableEr
         let (actor, pid) = if is_total {
             ("total".to_owned(), "-".to_owned())
         } else {
-            (count(r, "actor_id")?.to_string(), count(r, "pid")?.to_string())
+            (
+                count(r, "actor_id")?.to_string(),
+                count(r, "pid")?.to_string(),
+            )
         };
         let cells: Vec<String> = cells.iter().map(u64::to_string).collect();
         line(&mut out, &actor, &pid, &cells);
@@ -97,16 +100,33 @@ mod tests {
         let lines: Vec<&str> = t.lines().collect();
         assert_eq!(lines.len(), 5, "{t}");
         assert!(lines[0].split_whitespace().eq([
-            "ledger:", "actor", "pid", "trained", "stale", "rejected", "unused", "after_end",
-            "lost", "produced"
+            "ledger:",
+            "actor",
+            "pid",
+            "trained",
+            "stale",
+            "rejected",
+            "unused",
+            "after_end",
+            "lost",
+            "produced"
         ]));
-        assert!(lines[3].split_whitespace().eq([
-            "ledger:", "total", "-", "12", "0", "0", "0", "1", "0", "13"
-        ]));
-        assert!(lines[4].contains("balanced") && lines[4].ends_with("lost 0"), "{t}");
+        assert!(
+            lines[3]
+                .split_whitespace()
+                .eq(["ledger:", "total", "-", "12", "0", "0", "0", "1", "0", "13"])
+        );
+        assert!(
+            lines[4].contains("balanced") && lines[4].ends_with("lost 0"),
+            "{t}"
+        );
         let mut bad = s.clone();
         bad["ledger"][1]["produced"] = 9.into();
-        assert!(ledger_table(&bad).expect("a ledger").contains("NOT BALANCED"));
+        assert!(
+            ledger_table(&bad)
+                .expect("a ledger")
+                .contains("NOT BALANCED")
+        );
         assert!(ledger_table(&serde_json::json!({})).is_err());
     }
 }

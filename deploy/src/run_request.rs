@@ -342,7 +342,11 @@ impl RunRequest {
         }
         // Checked against the local count before it is known for a new run without --actors
         // (the configuration's), again below.
-        check_remote_actors(self.remote_actors, self.actors.unwrap_or(0), bridge.as_ref())?;
+        check_remote_actors(
+            self.remote_actors,
+            self.actors.unwrap_or(0),
+            bridge.as_ref(),
+        )?;
         let remote = self.remote_actors.unwrap_or(0);
         let local_given = self.actors;
         if self.resume.is_some() {

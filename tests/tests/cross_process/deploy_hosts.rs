@@ -98,8 +98,11 @@ fn run_hosts_sh_runs_three_hosts_with_a_balanced_ledger_and_leaves_no_namespace(
     // finds the learner's a moment later.
     let cfg = small_config(&dir, N_STEPS, N_ACTORS, UPDATES, "sync");
     let text = std::fs::read_to_string(&cfg).expect("small_config wrote it");
-    std::fs::write(&cfg, text.replace("join_grace_s = 1.0", "join_grace_s = 20.0"))
-        .expect("the test dir is writable");
+    std::fs::write(
+        &cfg,
+        text.replace("join_grace_s = 1.0", "join_grace_s = 20.0"),
+    )
+    .expect("the test dir is writable");
     let run = dir.join("run");
     let logs = temp_dir("deploy-hosts");
 
@@ -124,7 +127,11 @@ fn run_hosts_sh_runs_three_hosts_with_a_balanced_ledger_and_leaves_no_namespace(
     assert_eq!(total.len(), 1, "one total row: {log}");
     assert_eq!(actors.len(), N_ACTORS, "a row per remote actor: {log}");
     for (a, c) in &rows {
-        assert_eq!(c[..6].iter().sum::<u64>(), c[6], "row {a} unbalanced: {log}");
+        assert_eq!(
+            c[..6].iter().sum::<u64>(),
+            c[6],
+            "row {a} unbalanced: {log}"
+        );
     }
     for k in 0..7 {
         let sum: u64 = actors.iter().map(|(_, c)| c[k]).sum();
@@ -139,7 +146,11 @@ fn run_hosts_sh_runs_three_hosts_with_a_balanced_ledger_and_leaves_no_namespace(
     .expect("summary.json is JSON");
     let updates = summary["updates"].as_u64().expect("updates in the summary");
     assert_eq!(updates, UPDATES as u64, "{summary}");
-    assert_eq!(t[0], updates * N_ACTORS as u64, "trained = updates × actors: {log}");
+    assert_eq!(
+        t[0],
+        updates * N_ACTORS as u64,
+        "trained = updates × actors: {log}"
+    );
     assert_eq!(assert_ledger_balanced(&summary, 0)["trained"], t[0]);
 
     assert!(

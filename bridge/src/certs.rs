@@ -273,7 +273,15 @@ mod tests {
             webpki::KeyUsage::server_auth(),
             webpki::KeyUsage::client_auth(),
         ] {
-            ee.verify_for_usage(algs, &[anchor.clone()], &[], now, usage, None, None)?;
+            ee.verify_for_usage(
+                algs,
+                std::slice::from_ref(&anchor),
+                &[],
+                now,
+                usage,
+                None,
+                None,
+            )?;
         }
         let name = ServerName::try_from(name.to_owned()).map_err(|_| webpki::Error::BadDer)?;
         ee.verify_is_valid_for_subject_name(&name)

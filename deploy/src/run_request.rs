@@ -674,6 +674,53 @@ mod tests {
     }
 
     #[test]
+    fn remote_actors_join_the_learners_total_and_need_a_bridge() {
+        let dir = std::env::temp_dir().join(format!("quadgain-run-remote-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let plain = BridgeFlags {
+            listen: Some("tcp/0.0.0.0:7447".into()),
+            insecure_plain_tcp: true,
+            ..BridgeFlags::default()
+        };
+        let cfg = RunRequest {
+            actors: Some(1),
+            remote_actors: Some(2),
+            bridge: plain.clone(),
+            run_dir: Some(dir.clone()),
+            bin_dir: Some(PathBuf::from("/nowhere")),
+            ..RunRequest::default()
+        }
+        .resolve()
+        .expect("a valid bridged request");
+        assert_eq!((cfg.local_actors, cfg.config.run.actors), (1, 3));
+        assert_eq!(cfg.config.ppo.n_envs, 3);
+        assert!(cfg.bridge.is_some());
+        drop(cfg);
+        let _ = std::fs::remove_dir_all(&dir);
+        let e = RunRequest {
+            remote_actors: Some(2),
+            run_dir: Some(dir.clone()),
+            bin_dir: Some(PathBuf::from("/nowhere")),
+            ..RunRequest::default()
+        }
+        .resolve()
+        .unwrap_err();
+        assert!(e.to_string().starts_with("--remote-actors"), "{e}");
+        let e = RunRequest {
+            actors: Some(3),
+            remote_actors: Some(62),
+            bridge: plain,
+            run_dir: Some(dir.clone()),
+            bin_dir: Some(PathBuf::from("/nowhere")),
+            ..RunRequest::default()
+        }
+        .resolve()
+        .unwrap_err();
+        assert!(e.to_string().contains("0..=61"), "{e}");
+        assert!(!dir.exists(), "a refused request writes nothing");
+    }
+
+    #[test]
     fn a_bad_run_id_is_refused() {
         let e = RunRequest {
             run_dir: Some(PathBuf::from("/tmp/x")),

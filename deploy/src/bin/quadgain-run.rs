@@ -80,9 +80,9 @@ struct Args {
     /// --tls-ca, or --insecure-plain-tcp. Open that TCP port in the firewall.
     #[arg(long, value_name = "tcp/ADDR:PORT")]
     bridge_listen: Option<String>,
-    /// Actors on other hosts, joining through the bridge: the learner expects --actors (local)
-    /// + --remote-actors; the remote ones take the ids after the local ones. 0..=64 minus the
-    /// local actors.
+    /// Actors on other hosts, joining through the bridge: the learner expects the sum of
+    /// --actors (local) and --remote-actors; the remote ones take the ids after the local
+    /// ones. 0..=64 minus the local actors.
     #[arg(long, value_name = "M")]
     remote_actors: Option<usize>,
     /// The bridge's certificate (PEM; quadgain-certs makes one per host).

@@ -224,13 +224,12 @@ fn an_async_run_trains_on_samples_at_most_one_version_old() {
 
 #[test]
 fn ctrl_c_leaves_a_resumable_checkpoint_and_resume_reaches_the_same_total() {
-    use std::process::Command;
     let dir = temp_dir("resume");
     let run = dir.join("run");
     let cfg = small_config(&dir, 512, 3, 400, "sync");
     let mut first = Proc::spawn(
         "run-local",
-        Command::new(repo_root().join("deploy/run-local.sh"))
+        deploy_script("run-local.sh")
             .arg("--config")
             .arg(&cfg)
             .arg("--run-dir")
@@ -267,7 +266,7 @@ fn ctrl_c_leaves_a_resumable_checkpoint_and_resume_reaches_the_same_total() {
 
     let mut second = Proc::spawn(
         "run-local-resume",
-        Command::new(repo_root().join("deploy/run-local.sh"))
+        deploy_script("run-local.sh")
             .arg("--resume")
             .arg(&run)
             .arg("--no-eval"),
@@ -296,7 +295,6 @@ fn ctrl_c_leaves_a_resumable_checkpoint_and_resume_reaches_the_same_total() {
 
 #[test]
 fn bad_flags_and_config_values_name_the_key_and_the_allowed_range() {
-    use std::process::Command;
     let dir = temp_dir("badcfg");
     let cases: [(&[&str], &str, &str); 4] = [
         (
@@ -309,7 +307,7 @@ fn bad_flags_and_config_values_name_the_key_and_the_allowed_range() {
         (&["--all"], "--all is an option", "--clean"),
     ];
     for (args, key, range) in cases {
-        let out = Command::new(repo_root().join("deploy/run-local.sh"))
+        let out = deploy_script("run-local.sh")
             .args(args)
             .arg("--run-dir")
             .arg(dir.join("never"))
@@ -321,7 +319,7 @@ fn bad_flags_and_config_values_name_the_key_and_the_allowed_range() {
     }
     let bad = dir.join("bad.toml");
     std::fs::write(&bad, "[ppo]\nlearnin_rate = 0.1\n").unwrap();
-    let out = Command::new(repo_root().join("deploy/run-local.sh"))
+    let out = deploy_script("run-local.sh")
         .arg("--config")
         .arg(&bad)
         .output()

@@ -58,6 +58,11 @@ pub fn figures(f: &Figures) -> Vec<Figure> {
             ),
         ),
         fig(
+            "learner_wait_s",
+            "learner waiting for fragments, s (start-up incl.)",
+            Some(f.num(&["breakdown", "wait_s"])),
+        ),
+        fig(
             "learner_wall_ms_per_update",
             "learner wall per update (start-up incl.), ms",
             Some(1e3 * f.num(&["wall_s"]) / updates),
@@ -131,9 +136,27 @@ pub struct Row {
 }
 
 impl Row {
-    /// bridged / local, NaN when either is missing.
+    /// bridged / local of the medians, NaN when either is missing.
     pub fn ratio(&self) -> f64 {
         self.bridged / self.local
+    }
+
+    /// Median over the repetitions of bridged / local within one repetition (two adjacent
+    /// runs, so a slow spell of the shared machine mostly hits both); NaN when not measured
+    /// for both kinds.
+    pub fn paired_ratio(&self) -> f64 {
+        let of = |kind: Kind, rep: usize| {
+            self.each
+                .iter()
+                .find(|e| e.0 == kind && e.1 == rep)
+                .and_then(|e| e.2)
+        };
+        let reps = self.each.iter().map(|e| e.1).max().map_or(0, |m| m + 1);
+        median(
+            (0..reps)
+                .filter_map(|r| Some(of(Kind::Bridged, r)? / of(Kind::Local, r)?))
+                .collect(),
+        )
     }
 }
 
@@ -185,7 +208,7 @@ fn cell(x: f64) -> String {
 /// The Markdown table: figure, local median, bridged median, ratio, and each run's value.
 pub fn table(rows: &[Row]) -> String {
     let mut out = String::from(
-        "| figure | local (median) | bridged (median) | bridged / local | each run (L = local, B = bridged) |\n|---|---|---|---|---|\n",
+        "| figure | local (median) | bridged (median) | bridged / local (medians) | bridged / local (paired, median) | each run (L = local, B = bridged, by repetition) |\n|---|---|---|---|---|---|\n",
     );
     for r in rows {
         let each: Vec<String> = r
@@ -197,11 +220,12 @@ pub fn table(rows: &[Row]) -> String {
             })
             .collect();
         out += &format!(
-            "| {} | {} | {} | {} | {} |\n",
+            "| {} | {} | {} | {} | {} | {} |\n",
             r.label,
             cell(r.local),
             cell(r.bridged),
             cell(r.ratio()),
+            cell(r.paired_ratio()),
             each.join(", ")
         );
     }
@@ -223,6 +247,7 @@ pub fn json(context: serde_json::Value, rows: &[Row], runs: &[Figures]) -> serde
                 "local_median": num(r.local),
                 "bridged_median": num(r.bridged),
                 "bridged_over_local": num(r.ratio()),
+                "bridged_over_local_paired": num(r.paired_ratio()),
             });
             (r.key.to_owned(), v)
         })

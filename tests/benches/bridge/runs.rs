@@ -223,7 +223,7 @@ pub fn measure(
     let link = match bytes0 {
         Some((tx0, rx0)) => {
             let (tx1, rx1) = link_bytes(hosts, 1)?;
-            Some((tx1 - tx0, rx1 - rx0))
+            Some((tx1.saturating_sub(tx0), rx1.saturating_sub(rx0)))
         }
         None => None,
     };

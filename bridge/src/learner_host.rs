@@ -142,9 +142,11 @@ struct LearnerHost<'a> {
     domain: RunDomain,
     session: u64,
     latest: &'a Mutex<Latest>,
-    ledger: ReceiveLedger,
+    /// One ledger per actor-host bridge (by its host id, fresh at each start of that bridge:
+    /// a restarted bridge numbers its streams from 0 again).
+    ledgers: BTreeMap<HostId, ReceiveLedger>,
     /// Per stream, items in order not yet taken by the learner.
-    pending: BTreeMap<StreamId, VecDeque<Pending>>,
+    pending: BTreeMap<(HostId, StreamId), VecDeque<Pending>>,
     /// The remote actors, by id.
     remotes: BTreeMap<u32, Remote>,
     /// When each actor host was last heard from.
@@ -164,12 +166,23 @@ impl LearnerHost<'_> {
             role: HostRole::LearnerHost,
             run_key: self.config.link.run_key,
             session: self.session,
-            streams: self.ledger.positions(),
+            // Positions go as host-addressed `Ack`s before it (see `greet`): one key reaches
+            // every actor host, and two bridges of one host may number one stream differently.
+            streams: Vec::new(),
         })
     }
 
-    /// Hello, then the newest weights and control.
+    /// Every position as an `Ack` to its host, then Hello, then the newest weights and control.
     fn greet(&self) -> Result<(), BridgeError> {
+        for (&host, ledger) in &self.ledgers {
+            for p in ledger.positions() {
+                self.link.send(&LinkMsg::Ack {
+                    host,
+                    stream: p.stream,
+                    upto: p.seq,
+                })?;
+            }
+        }
         self.link.send(&self.hello())?;
         let (w, c) = {
             let l = self
@@ -205,7 +218,7 @@ impl LearnerHost<'_> {
         if self.remotes.remove(&actor).is_some() {
             tracing::info!(actor, why, "remote actor node closed");
         }
-        self.pending.retain(|s, _| s.actor != actor);
+        self.pending.retain(|(_, s), _| s.actor != actor);
     }
 
     fn handle(&mut self, msg: LinkMsg) -> Result<(), BridgeError> {
@@ -218,7 +231,8 @@ impl LearnerHost<'_> {
                 // Streams this bridge has not seen (it restarted, or they are new) go on from
                 // where the actor host still holds items; the others are known here, and a
                 // resend of what was delivered is acknowledged again.
-                let adopted = h.streams.iter().filter(|p| self.ledger.adopt(**p)).count();
+                let ledger = self.ledgers.entry(h.host).or_default();
+                let adopted = h.streams.iter().filter(|p| ledger.adopt(**p)).count();
                 tracing::info!(
                     host = format_args!("{:016x}", h.host),
                     adopted,
@@ -238,11 +252,13 @@ impl LearnerHost<'_> {
                 host, stream, seq, ..
             } => {
                 self.hosts.insert(host, Instant::now());
-                let next = self.ledger.ack_upto(stream).unwrap_or(0);
-                let queued = self.pending.get(&stream).map_or(0, |q| q.len() as u64);
+                let ledger = self.ledgers.entry(host).or_default();
+                let next = ledger.ack_upto(stream).unwrap_or(0);
+                let key = (host, stream);
+                let queued = self.pending.get(&key).map_or(0, |q| q.len() as u64);
                 if seq < next {
                     // Delivered before: acknowledge again (the ack may have been lost).
-                    let _ = self.ledger.accept(stream, seq);
+                    let _ = ledger.accept(stream, seq);
                     self.report.duplicates += 1;
                     self.link.send(&LinkMsg::Ack {
                         host,
@@ -253,10 +269,10 @@ impl LearnerHost<'_> {
                     // Already waiting here.
                 } else if seq == next + queued {
                     self.pending
-                        .entry(stream)
+                        .entry(key)
                         .or_default()
                         .push_back(Pending { seq, msg });
-                    self.deliver(stream)?;
+                    self.deliver(key)?;
                 } else {
                     self.report.gaps += 1;
                     tracing::debug!(
@@ -283,13 +299,14 @@ impl LearnerHost<'_> {
         Ok(())
     }
 
-    /// Hand `stream`'s waiting items to the learner in order until one is refused.
-    fn deliver(&mut self, stream: StreamId) -> Result<(), BridgeError> {
+    /// Hand the waiting items of `(host, stream)` to the learner in order until one is refused.
+    fn deliver(&mut self, key: (HostId, StreamId)) -> Result<(), BridgeError> {
+        let (host, stream) = key;
         loop {
-            let Some(front) = self.pending.get(&stream).and_then(|q| q.front()) else {
+            let Some(front) = self.pending.get(&key).and_then(|q| q.front()) else {
                 return Ok(());
             };
-            let (seq, host) = (front.seq, msg_host(&front.msg));
+            let seq = front.seq;
             let fragment = matches!(front.msg, LinkMsg::Fragment { .. });
             let taken = match &front.msg {
                 LinkMsg::State { header, bytes, .. } => {
@@ -309,7 +326,7 @@ impl LearnerHost<'_> {
             if !taken {
                 return Ok(());
             }
-            let accepted = self.ledger.accept(stream, seq);
+            let accepted = self.ledgers.entry(host).or_default().accept(stream, seq);
             debug_assert_eq!(accepted, Accept::Deliver);
             if fragment {
                 self.report.fragments += 1;
@@ -317,7 +334,7 @@ impl LearnerHost<'_> {
                 self.report.states += 1;
             }
             self.pending
-                .get_mut(&stream)
+                .get_mut(&key)
                 .expect("front exists")
                 .pop_front();
             self.link.send(&LinkMsg::Ack {
@@ -352,7 +369,7 @@ impl LearnerHost<'_> {
 
     /// Retry refused items; close the actors of hosts silent past the lease.
     fn tick(&mut self) -> Result<(), BridgeError> {
-        let streams: Vec<StreamId> = self.pending.keys().copied().collect();
+        let streams: Vec<(HostId, StreamId)> = self.pending.keys().copied().collect();
         for s in streams {
             self.deliver(s)?;
         }
@@ -376,13 +393,6 @@ impl LearnerHost<'_> {
             }
         }
         Ok(())
-    }
-}
-
-fn msg_host(m: &LinkMsg) -> HostId {
-    match m {
-        LinkMsg::State { host, .. } | LinkMsg::Fragment { host, .. } => *host,
-        _ => 0,
     }
 }
 
@@ -428,7 +438,7 @@ pub(crate) fn serve(
                 domain,
                 session,
                 latest: &latest,
-                ledger: ReceiveLedger::new(),
+                ledgers: BTreeMap::new(),
                 pending: BTreeMap::new(),
                 remotes: BTreeMap::new(),
                 hosts: BTreeMap::new(),

@@ -216,7 +216,8 @@ async fn wait_follower(child: &mut Child, interrupted: bool, log: &Path) {
 
 /// Stop the learner-host bridge: [`BRIDGE_GRACE`] after `learner_exit` (it carries the
 /// learner's shutdown order to the actor hosts meanwhile), SIGTERM, then SIGKILL after 5 s
-/// more. It ends by signal (it saves nothing yet), so its exit status is not judged.
+/// more. It normally ends by itself first (exit 0, once the learner is gone after its shutdown
+/// order); a bridge stopped here holds nothing to save, so its exit status is not judged.
 async fn stop_bridge(child: &mut Child, learner_exit: Instant) {
     let at = tokio::time::Instant::from_std(learner_exit + BRIDGE_GRACE);
     tokio::select! {
@@ -553,7 +554,11 @@ pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
                 bridge = None;
                 // A Ctrl-C at the terminal reaches the bridge too: an interruption, not a
                 // failure of the bridge.
-                if st.as_ref().is_ok_and(|s| s.signal() == Some(libc::SIGINT)) {
+                let by_sigint = |s: &std::process::ExitStatus| {
+                    s.signal() == Some(libc::SIGINT)
+                        || s.code() == Some(i32::from(quadgain_cli::exit::INTERRUPTED))
+                };
+                if st.as_ref().is_ok_and(by_sigint) {
                     interrupted = true;
                 } else {
                     let how = st.map(|s| describe(&s)).unwrap_or_else(|e| e.to_string());

@@ -278,6 +278,19 @@ impl Hosts {
         Ok(())
     }
 
+    /// Limit only what host `i` (`i ≥ 1`) sends over its link to host 0 to `rate` (a tbf qdisc
+    /// on host `i`'s end, as [`Hosts::rate_limit`]); undo with [`Hosts::unlimit`].
+    pub fn rate_limit_out(&self, i: usize, rate: &str) -> Result<(), String> {
+        self.addr_of(i);
+        self.tc(
+            i,
+            &[
+                "qdisc", "replace", "dev", "h0", "root", "tbf", "rate", rate, "burst", "16kb",
+                "latency", "2s",
+            ],
+        )
+    }
+
     /// Remove the limit of [`Hosts::rate_limit`] from host `i`'s link (if any).
     pub fn unlimit(&self, i: usize) -> Result<(), String> {
         let h0 = format!("h{i}");

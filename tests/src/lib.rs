@@ -1,6 +1,7 @@
 //! Helpers for cross-process tests: locating the release binaries, child processes that are
 //! killed when a test ends or fails, watchdog waits, CPU time from /proc, temporary run dirs.
 
+pub mod across;
 pub mod hosts;
 
 use std::path::{Path, PathBuf};

@@ -137,6 +137,10 @@ impl Learner {
             self.drain_fragments()?;
             self.check_liveness()?;
             self.check_stalls();
+            // A subscriber that came without joining (a restarted bridge's, a live evaluator)
+            // gets the newest weights and control within half a second, not at the next
+            // join: an idle learner may publish nothing else.
+            self.ports.update_broadcast_connections()?;
             if !self.roster.is_empty() {
                 clocks.idle_since = Instant::now();
             } else if clocks.idle_since.elapsed()

@@ -7,6 +7,7 @@ mod contract;
 mod deploy_hosts;
 mod exclusive;
 mod faults;
+mod hosts_faults;
 mod hosts_run;
 mod isolation;
 mod live;

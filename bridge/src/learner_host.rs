@@ -45,6 +45,10 @@ const RETRY: Duration = Duration::from_millis(20);
 const OPEN_TIMEOUT: Duration = Duration::from_secs(120);
 /// How long the learner's node may be unlisted before the learner counts as gone.
 const LEARNER_GONE_AFTER: Duration = Duration::from_secs(2);
+/// After the learner ended the run and exited: how long the bridge stays at most, so that the
+/// shutdown order (queued behind weights on a slow link) reaches the actor hosts and their
+/// actors leave; it goes as soon as no remote actor is left.
+pub const END_LINGER: Duration = Duration::from_secs(10);
 
 /// The newest weights and control sent, for the next `Hello`.
 #[derive(Default)]
@@ -467,7 +471,17 @@ fn main_loop(
         host.greet()?;
     }
     let mut last_tick = Instant::now();
+    let mut ended: Option<Instant> = None;
     while !stop.load(Ordering::Relaxed) && !thread_stop.load(Ordering::Relaxed) {
+        if let Some(t) = ended
+            && (host.remotes.is_empty() || t.elapsed() >= END_LINGER)
+        {
+            tracing::info!(
+                remote_actors = host.remotes.len(),
+                "the learner ended the run and exited: stopping"
+            );
+            return Ok(End::RunEnded);
+        }
         while let Some(now) = host.link.peer_change(Duration::ZERO)? {
             if now && !had_peer {
                 host.report.peers_seen += 1;
@@ -496,9 +510,9 @@ fn main_loop(
             let check = last_tick.elapsed() >= STOP_CHECK;
             last_tick = Instant::now();
             host.tick()?;
-            if check && let Some(end) = host.learner_end()? {
-                tracing::info!("the learner ended the run and exited: stopping");
-                return Ok(end);
+            if check && ended.is_none() && host.learner_end()?.is_some() {
+                // The remote actors have the shutdown order, or it is on its way.
+                ended = Some(Instant::now());
             }
         }
     }

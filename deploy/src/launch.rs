@@ -55,7 +55,7 @@ pub struct LaunchConfig {
 
 /// How long the learner-host bridge outlives the learner: time to carry the learner's
 /// shutdown order to the actor hosts (their actors then exit on their own).
-pub const BRIDGE_GRACE: Duration = Duration::from_secs(5);
+pub const BRIDGE_GRACE: Duration = Duration::from_secs(15);
 
 /// A setting a resume changed (applied to `config.toml` and recorded in `launches.jsonl`).
 #[derive(Debug, Clone, PartialEq, Eq)]

@@ -59,8 +59,8 @@ port="${connect##*:}"
 { is_uint "$actors" && [ "$actors" -ge 1 ] && [ "$actors" -le 64 ]; } ||
   die "--actors $actors: 1..=64"
 [ -n "$first" ] || die "--first-actor-id K is required (ids K..K+N-1; distinct across hosts)"
-{ is_uint "$first" && [ $((first + actors)) -le 64 ]; } ||
-  die "--first-actor-id $first: 0..=$((64 - actors)) with --actors $actors (ids below 64)"
+{ is_uint "$first" && [ $((first + actors)) -le 1024 ]; } ||
+  die "--first-actor-id $first: 0..=$((1024 - actors)) with --actors $actors (ids below 1024)"
 if [ -n "$envs" ]; then
   { is_uint "$envs" && [ "$envs" -ge 1 ] && [ "$envs" -le 32 ]; } || die "--envs-per-actor $envs: 1..=32"
 fi

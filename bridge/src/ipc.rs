@@ -6,7 +6,7 @@ use quadgain_protocol::message::{
     ControlMsg, FragmentHeader, StateHeader, StepRecord, WeightsHeader,
 };
 use quadgain_protocol::transport::{
-    ActorPorts, FragmentPublisher, Ipc, LearnerPorts, OpenError, RunDomain, StatePublisher,
+    FragmentPublisher, Ipc, LearnerPorts, OpenError, RunDomain, SenderPorts, StatePublisher,
 };
 
 use crate::BridgeError;
@@ -56,14 +56,14 @@ pub struct Remote {
     /// The actor host it runs on.
     pub host: u64,
     /// Its node `actor-<id>` and ports.
-    pub ports: ActorPorts,
+    pub ports: SenderPorts,
     fragments: Option<(FragmentPublisher, usize)>,
     states: Option<StatePublisher>,
 }
 
 impl Remote {
     /// A remote actor on `host` with `ports`.
-    pub fn new(host: u64, ports: ActorPorts) -> Self {
+    pub fn new(host: u64, ports: SenderPorts) -> Self {
         Self {
             host,
             ports,

@@ -4,7 +4,7 @@
 //! evaluator ([`FollowerPorts`], node [`BROADCAST_NODE`]), reads the session token, blocks on
 //! the learner's `wake_actors` event and sends the newest weights and control over the link
 //! (and keeps them, for the `Hello`s to come). The **main thread** blocks on the link: per
-//! remote actor id it opens [`ActorPorts`] as node `actor-<id>` and publishes the actor's
+//! remote actor id it opens [`SenderPorts`] as node `actor-<id>` and publishes the actor's
 //! membership, states and fragments on them unchanged (the learner validates them); after each
 //! hand-over a subscriber took it acknowledges cumulatively; an item the learner's buffer
 //! refused waits and is offered again ([`RETRY`]). An actor's node goes when its host's `Alive`
@@ -24,7 +24,7 @@ use std::time::{Duration, Instant};
 
 use quadgain_protocol::message::{FragmentHeader, MemberMsg, StateHeader, run_state};
 use quadgain_protocol::transport::{
-    ActorPorts, FollowerPorts, LEARNER_NODE, RunDomain, actor_node_name, open_patiently,
+    FollowerPorts, LEARNER_NODE, RunDomain, SenderPorts, actor_node_name, open_patiently,
     read_session_token, wait_events,
 };
 
@@ -207,7 +207,7 @@ impl LearnerHost<'_> {
             self.remotes.remove(&actor);
         }
         if !self.remotes.contains_key(&actor) {
-            let ports = ActorPorts::open(&self.domain, &actor_node_name(actor))?;
+            let ports = SenderPorts::open(&self.domain, &actor_node_name(actor))?;
             tracing::info!(
                 actor,
                 host = format_args!("{host:016x}"),

@@ -4,8 +4,8 @@
 use std::ffi::OsString;
 use std::path::PathBuf;
 
-/// Most actors in one run, local and remote together (the learner's roster).
-pub const MAX_ACTORS: usize = quadgain_protocol::transport::MAX_ACTORS;
+/// Most actors of one run across all hosts (their ids are `0..MAX_RUN_ACTORS`).
+pub const MAX_RUN_ACTORS: usize = quadgain_protocol::message::MAX_ACTOR_ID as usize;
 
 /// How the bridge's link is secured.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -181,7 +181,7 @@ impl BridgeListen {
 }
 
 /// Check `--remote-actors M` with `local` actors started here: it needs a bridge and the
-/// total stays within [`MAX_ACTORS`]. Returns M (0 when not given).
+/// total stays within [`MAX_RUN_ACTORS`]. Returns M (0 when not given).
 pub fn check_remote_actors(
     remote: Option<usize>,
     local: usize,
@@ -194,13 +194,13 @@ pub fn check_remote_actors(
             "needs --bridge-listen (remote actors reach the learner through that bridge)",
         ));
     }
-    let max = MAX_ACTORS.saturating_sub(local);
+    let max = MAX_RUN_ACTORS.saturating_sub(local);
     if m > max {
         return Err(flag_err(
             "--remote-actors",
             format!(
                 "{m} is out of range: 0..={max} with {local} local actor(s) (--actors; at most \
-                 {MAX_ACTORS} actors in a run)"
+                 {MAX_RUN_ACTORS} actors in a run across hosts)"
             ),
         ));
     }
@@ -292,8 +292,9 @@ mod tests {
             check_remote_actors(Some(2), 3, None).unwrap_err().flag,
             "--remote-actors"
         );
-        assert_eq!(check_remote_actors(Some(61), 3, Some(&b)), Ok(61));
-        let e = check_remote_actors(Some(62), 3, Some(&b)).unwrap_err();
-        assert!(e.why.contains("0..=61"), "{e}");
+        // 1024 actors across hosts: 3 local leave 1021 remote.
+        assert_eq!(check_remote_actors(Some(1021), 3, Some(&b)), Ok(1021));
+        let e = check_remote_actors(Some(1022), 3, Some(&b)).unwrap_err();
+        assert!(e.why.contains("0..=1021"), "{e}");
     }
 }

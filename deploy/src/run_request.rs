@@ -407,6 +407,20 @@ impl RunRequest {
             (None, _) => config.run.actors - remote,
         };
         config.validate("command line")?;
+        // A run has up to 1024 actors across hosts; one host starts at most MAX_ACTORS.
+        if local_actors > quadgain_protocol::transport::MAX_ACTORS {
+            return Err(RunConfigError::Range {
+                path: "command line".to_owned(),
+                key: "run.actors".to_owned(),
+                value: local_actors.to_string(),
+                allowed: format!(
+                    "0..={} actors started on this host (more join from other hosts: \
+                     --bridge-listen, --remote-actors)",
+                    quadgain_protocol::transport::MAX_ACTORS
+                ),
+            }
+            .into());
+        }
         let run_id = self.run_id.unwrap_or_else(|| run_id_for_dir(&run_dir));
         let mode = config.run.mode;
         RunDomain::new(&run_id)?;
@@ -708,7 +722,7 @@ mod tests {
         assert!(e.to_string().starts_with("--remote-actors"), "{e}");
         let e = RunRequest {
             actors: Some(3),
-            remote_actors: Some(62),
+            remote_actors: Some(1022),
             bridge: plain,
             run_dir: Some(dir.clone()),
             bin_dir: Some(PathBuf::from("/nowhere")),
@@ -716,7 +730,7 @@ mod tests {
         }
         .resolve()
         .unwrap_err();
-        assert!(e.to_string().contains("0..=61"), "{e}");
+        assert!(e.to_string().contains("0..=1021"), "{e}");
         assert!(!dir.exists(), "a refused request writes nothing");
     }
 

@@ -197,8 +197,10 @@ impl RunConfig {
             allowed: allowed.to_owned(),
         };
         let r = &self.run;
-        if r.actors > quadgain_protocol::transport::MAX_ACTORS {
-            return Err(range("run.actors", r.actors.to_string(), "0..=64"));
+        // Across hosts: every actor of the run, local or remote (one host starts at most
+        // transport::MAX_ACTORS of them).
+        if r.actors > quadgain_protocol::message::MAX_ACTOR_ID as usize {
+            return Err(range("run.actors", r.actors.to_string(), "0..=1024"));
         }
         if !(1..=quadgain_protocol::message::MAX_ENVS_PER_ACTOR).contains(&r.envs_per_actor) {
             return Err(range(

@@ -47,10 +47,16 @@ use crate::runtime_dir::{self, RuntimeDirError};
 /// File name of the run's learner lock in its root ([`RunDomain::lock_learner`]).
 pub const LEARNER_LOCK: &str = "learner.lock";
 
-/// Largest number of actor processes in one run.
+/// Largest number of actor processes on one host (each subscribes to the weights, whose
+/// publisher sizes its memory by its subscribers). A run across hosts has up to
+/// [`crate::message::MAX_ACTOR_ID`] actors: [`SENDERS`].
 pub const MAX_ACTORS: usize = 64;
 /// Extra ports for tools beside the actors (a live evaluator, a test publisher).
 const EXTRA_PORTS: usize = 4;
+/// Senders of fragments, states and membership a run's services take: every actor of the run,
+/// on any host (the learner host's bridge sends for each remote actor through a node of its
+/// own, [`SenderPorts`]), plus tools. A sender costs the learner nothing until it exists.
+pub const SENDERS: usize = crate::message::MAX_ACTOR_ID as usize + EXTRA_PORTS;
 /// Fragments that may wait per actor connection (flow control keeps it at 2).
 const FRAGMENT_BUFFER: usize = 4;
 
@@ -1013,12 +1019,13 @@ impl LearnerPorts {
     /// weight samples (fragment samples are sized by each actor's publisher).
     pub fn create(domain: &RunDomain, n_params: usize) -> Result<Self, TransportError> {
         let node = domain.node(LEARNER_NODE)?;
-        let max_nodes = MAX_ACTORS + EXTRA_PORTS + 1;
+        // Every sender's node, the local actors' (among them) and the learner's.
+        let max_nodes = SENDERS + MAX_ACTORS + 1;
         let fragments = node
             .service_builder(&service_name("fragments")?)
             .publish_subscribe::<[StepRecord]>()
             .user_header::<FragmentHeader>()
-            .max_publishers(MAX_ACTORS + EXTRA_PORTS)
+            .max_publishers(SENDERS)
             .max_subscribers(2)
             .max_nodes(max_nodes)
             .subscriber_max_buffer_size(FRAGMENT_BUFFER)
@@ -1030,7 +1037,7 @@ impl LearnerPorts {
         let members = node
             .service_builder(&service_name("members")?)
             .publish_subscribe::<MemberMsg>()
-            .max_publishers(MAX_ACTORS + EXTRA_PORTS)
+            .max_publishers(SENDERS)
             .max_subscribers(2)
             .max_nodes(max_nodes)
             .subscriber_max_buffer_size(16)
@@ -1042,7 +1049,7 @@ impl LearnerPorts {
             .service_builder(&service_name("states")?)
             .publish_subscribe::<[u8]>()
             .user_header::<StateHeader>()
-            .max_publishers(MAX_ACTORS + EXTRA_PORTS)
+            .max_publishers(SENDERS)
             .max_subscribers(2)
             .max_nodes(max_nodes)
             .subscriber_max_buffer_size(FRAGMENT_BUFFER)
@@ -1077,7 +1084,7 @@ impl LearnerPorts {
         let wake_learner = node
             .service_builder(&service_name("wake_learner")?)
             .event()
-            .max_notifiers(MAX_ACTORS + EXTRA_PORTS)
+            .max_notifiers(SENDERS)
             .max_listeners(2)
             .max_nodes(max_nodes)
             .open_or_create()
@@ -1170,32 +1177,26 @@ pub type FragmentService = iceoryx2::service::port_factory::publish_subscribe::P
 pub type StateService =
     iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, [u8], StateHeader>;
 
-/// The ports of an actor (or of a test publisher posing as one). The fragment publisher is made
-/// by [`ActorPorts::fragment_publisher`] once the run's fragment size is known, the state
-/// publisher by [`ActorPorts::state_publisher`] once the state's size is.
-pub struct ActorPorts {
-    /// The actor's node.
-    pub node: Node<Ipc>,
+/// What a sender of fragments, states and membership holds on the learner's services: the
+/// half of an actor's ports that sends. The learner host's bridge opens one per remote actor
+/// (node `actor-<id>`, so the learner's liveness check sees it), without the actor's
+/// subscriptions to the weights and control: those stay bounded by the local actors.
+pub struct SenderPorts {
     /// The fragment service, to make the fragment publisher from.
     pub fragment_service: FragmentService,
     /// The state service, to make the state publisher from.
     pub state_service: StateService,
     /// Sends join/leave.
     pub members: MemberPublisher,
-    /// Receives the newest weights.
-    pub weights: WeightsSubscriber,
-    /// Receives run settings and shutdown.
-    pub control: ControlSubscriber,
-    /// Woken by the learner.
-    pub wake: Listener<Ipc>,
     /// Wakes the learner.
     pub wake_learner: Notifier<Ipc>,
+    /// The sender's node (dropped last).
+    pub node: Node<Ipc>,
 }
 
-impl ActorPorts {
-    /// Open the learner's services as node `node_name`. The error tells a missing learner
-    /// ([`OpenError::NoLearner`]) from one of another build ([`OpenError::Incompatible`]) and
-    /// from another user's run ([`OpenError::PermissionDenied`]).
+impl SenderPorts {
+    /// Open the learner's services as node `node_name`, for sending. Errors as
+    /// [`ActorPorts::open`].
     pub fn open(domain: &RunDomain, node_name: &str) -> Result<Self, OpenError> {
         let node = domain.node(node_name)?;
         let fragments = node
@@ -1220,10 +1221,7 @@ impl ActorPorts {
             .event()
             .open()
             .map_err(open_err(domain, "wake_learner"))?;
-        let b = Broadcasts::open(&node, domain, "actor listener")?;
         Ok(Self {
-            weights: b.weights,
-            control: b.control,
             fragment_service: fragments,
             state_service: states,
             members: members
@@ -1231,7 +1229,6 @@ impl ActorPorts {
                 .backpressure_strategy(BackpressureStrategy::DiscardData)
                 .create()
                 .map_err(ipc_err("member publisher"))?,
-            wake: b.wake,
             wake_learner: wake_learner
                 .notifier_builder()
                 .create()
@@ -1266,6 +1263,43 @@ impl ActorPorts {
             .backpressure_strategy(BackpressureStrategy::DiscardData)
             .create()
             .map_err(ipc_err("state publisher"))
+    }
+}
+
+/// An actor's ports: its [`SenderPorts`] (reached through `Deref`: `ports.members`,
+/// `ports.fragment_publisher(..)`) and its subscriptions to the learner's broadcasts.
+pub struct ActorPorts {
+    /// Receives the newest weights.
+    pub weights: WeightsSubscriber,
+    /// Receives run settings and shutdown.
+    pub control: ControlSubscriber,
+    /// Woken by the learner.
+    pub wake: Listener<Ipc>,
+    /// What it sends with (its node among them, dropped last).
+    pub sender: SenderPorts,
+}
+
+impl core::ops::Deref for ActorPorts {
+    type Target = SenderPorts;
+
+    fn deref(&self) -> &SenderPorts {
+        &self.sender
+    }
+}
+
+impl ActorPorts {
+    /// Open the learner's services as node `node_name`. The error tells a missing learner
+    /// ([`OpenError::NoLearner`]) from one of another build ([`OpenError::Incompatible`]) and
+    /// from another user's run ([`OpenError::PermissionDenied`]).
+    pub fn open(domain: &RunDomain, node_name: &str) -> Result<Self, OpenError> {
+        let sender = SenderPorts::open(domain, node_name)?;
+        let b = Broadcasts::open(&sender.node, domain, "actor listener")?;
+        Ok(Self {
+            weights: b.weights,
+            control: b.control,
+            wake: b.wake,
+            sender,
+        })
     }
 }
 

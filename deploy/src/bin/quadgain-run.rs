@@ -82,7 +82,7 @@ struct Args {
     bridge_listen: Option<String>,
     /// Actors on other hosts, joining through the bridge: the learner expects the sum of
     /// --actors (local) and --remote-actors; the remote ones take the ids after the local
-    /// ones. 0..=64 minus the local actors.
+    /// ones. 0..=1024 minus the local actors (a run has at most 1024 actors across hosts).
     #[arg(long, value_name = "M")]
     remote_actors: Option<usize>,
     /// The bridge's certificate (PEM; quadgain-certs makes one per host).

@@ -9,6 +9,7 @@ mod exclusive;
 mod faults;
 mod hosts_faults;
 mod hosts_run;
+mod hosts_scale;
 mod isolation;
 mod live;
 mod ownership;

@@ -854,11 +854,15 @@ pub fn run_actor(cfg: &ActorConfig) -> Result<ActorSummary, ActorError> {
             let Actor {
                 ports,
                 publisher,
+                state_publisher,
                 domain,
                 summary,
                 ..
             } = actor;
+            // Every port goes before the check below: a publisher left alive keeps this
+            // process's node listed, and then the last process out would not clean up.
             drop(publisher);
+            drop(state_publisher);
             drop(ports);
             // The last process out removes what iceoryx2 leaves behind (the learner removes
             // the token and sampler positions when the run is complete, not when interrupted).

@@ -199,6 +199,14 @@ fn temp_beside(path: &Path) -> PathBuf {
     path.with_file_name(format!(".{name}.tmp-{}-{salt:08x}", std::process::id()))
 }
 
+/// The name of the file a temporary file of [`write_private`] (or [`create_private`]) was
+/// for — `X` for `.X.tmp-<pid>-<random>` — or `None` for any other name: a writer killed
+/// before its rename leaves one, and whoever removes `X` removes it too.
+pub fn temp_file_target(name: &str) -> Option<&str> {
+    let (target, _) = name.strip_prefix('.')?.rsplit_once(".tmp-")?;
+    (!target.is_empty()).then_some(target)
+}
+
 /// Write `bytes` to a new owner-only temporary file beside `path` (created exclusively, so
 /// never through a planted symlink), optionally fsync it, and let `install` move it into place.
 fn write_temp(
@@ -338,6 +346,12 @@ mod tests {
             .map(|e| e.file_name().to_string_lossy().into_owned())
             .collect();
         assert!(names.iter().all(|n| !n.contains(".tmp-")), "{names:?}");
+        let tmp = temp_beside(Path::new("/r/actor-3.sampler"));
+        let tmp_name = tmp.file_name().unwrap().to_string_lossy().into_owned();
+        assert_eq!(temp_file_target(&tmp_name), Some("actor-3.sampler"));
+        for other in ["actor-3.sampler", ".tmp-1-2", "x.tmp-1", ".hidden"] {
+            assert_eq!(temp_file_target(other), None, "{other}");
+        }
         std::fs::remove_dir_all(&d).unwrap();
     }
 }

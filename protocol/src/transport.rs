@@ -444,7 +444,8 @@ impl RunDomain {
         if let Ok(dir) = std::fs::read_dir(self.root_dir()) {
             for e in dir.flatten() {
                 let name = e.file_name().to_string_lossy().into_owned();
-                if is_sampler_file(name.strip_suffix(".tmp").unwrap_or(&name)) {
+                // A writer killed before its rename left `.actor-<id>.sampler.tmp-…`.
+                if is_sampler_file(private_fs::temp_file_target(&name).unwrap_or(&name)) {
                     let _ = std::fs::remove_file(e.path());
                 }
             }

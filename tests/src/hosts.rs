@@ -86,6 +86,16 @@ impl Hosts {
         unsafe { libc::geteuid() == 0 }
     }
 
+    /// True (after saying so on stderr) when hosts cannot be made here: a test then checks
+    /// nothing and returns.
+    pub fn skip() -> bool {
+        let skip = !Hosts::available();
+        if skip {
+            eprintln!("not root: cannot make network namespaces, this test checks nothing here");
+        }
+        skip
+    }
+
     /// Make `n` hosts (indices `0..n`, `1 ≤ n ≤ 255`) named after `tag` (lowercase ASCII
     /// letters, unique among the tests of one test binary) and this process. Panics (after
     /// removing what it made) when a step fails, naming the step.

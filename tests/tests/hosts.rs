@@ -21,10 +21,7 @@ const SHORT: Duration = Duration::from_secs(10);
 
 /// Whether the tests can run here; says why not.
 fn root() -> bool {
-    if !Hosts::available() {
-        eprintln!("not root: cannot make network namespaces, this test checks nothing here");
-    }
-    Hosts::available()
+    !Hosts::skip()
 }
 
 /// Run `program args` on host `i` to its end (watchdog [`SHORT`]): status, stdout, stderr.

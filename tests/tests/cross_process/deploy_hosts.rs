@@ -78,8 +78,7 @@ fn ledger_rows(log: &str) -> Vec<(String, Vec<u64>)> {
 
 #[test]
 fn run_hosts_sh_runs_three_hosts_with_a_balanced_ledger_and_leaves_no_namespace() {
-    if !Hosts::available() {
-        eprintln!("not root: run-hosts.sh cannot make namespaces, this test checks nothing here");
+    if Hosts::skip() {
         return;
     }
     // Outside /tmp: every host has its own /tmp, but sees the rest of the file system.

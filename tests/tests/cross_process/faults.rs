@@ -417,10 +417,24 @@ fn leftovers_of_a_crashed_run_with_the_same_run_id_do_not_hinder_a_new_run() {
     assert!(
         wait_until(Duration::from_secs(5), || domain.shm_files().is_empty()
             && !domain.root_dir().exists()),
-        "left behind: {:?}, root exists: {}",
+        "left behind: {:?}, root exists: {}, holding {:?}",
         domain.shm_files(),
-        domain.root_dir().exists()
+        domain.root_dir().exists(),
+        walk(&domain.root_dir())
     );
+}
+
+/// Every path under `dir` (for failure messages).
+fn walk(dir: &std::path::Path) -> Vec<std::path::PathBuf> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {
+        let p = e.path();
+        if p.is_dir() {
+            out.extend(walk(&p));
+        }
+        out.push(p);
+    }
+    out
 }
 
 #[test]

@@ -142,8 +142,7 @@ fn sum(rows: &[serde_json::Value], k: &str) -> u64 {
 
 #[test]
 fn a_30_s_cut_of_an_actor_hosts_link_mid_run_completes_with_nothing_lost() {
-    if !Hosts::available() {
-        eprintln!("not root: cannot make network namespaces, this test checks nothing here");
+    if Hosts::skip() {
         return;
     }
     const UPDATES: usize = 45;
@@ -179,8 +178,7 @@ fn a_30_s_cut_of_an_actor_hosts_link_mid_run_completes_with_nothing_lost() {
 
 #[test]
 fn kill_9_and_restart_of_the_learner_hosts_bridge_lose_nothing() {
-    if !Hosts::available() {
-        eprintln!("not root: cannot make network namespaces, this test checks nothing here");
+    if Hosts::skip() {
         return;
     }
     const UPDATES: usize = 16;
@@ -202,8 +200,7 @@ fn kill_9_and_restart_of_the_learner_hosts_bridge_lose_nothing() {
 
 #[test]
 fn kill_9_of_an_actor_hosts_bridge_loses_exactly_what_it_held_unacknowledged() {
-    if !Hosts::available() {
-        eprintln!("not root: cannot make network namespaces, this test checks nothing here");
+    if Hosts::skip() {
         return;
     }
     const UPDATES: usize = 40;
@@ -267,8 +264,7 @@ fn kill_9_of_an_actor_hosts_bridge_loses_exactly_what_it_held_unacknowledged() {
 
 #[test]
 fn one_percent_loss_and_a_100_mbit_limit_in_async_mode_lose_nothing() {
-    if !Hosts::available() {
-        eprintln!("not root: cannot make network namespaces, this test checks nothing here");
+    if Hosts::skip() {
         return;
     }
     const UPDATES: usize = 30;
@@ -283,8 +279,7 @@ fn one_percent_loss_and_a_100_mbit_limit_in_async_mode_lose_nothing() {
 
 #[test]
 fn with_tls_a_rogue_peer_without_the_credentials_gets_nothing_and_injects_nothing() {
-    if !Hosts::available() {
-        eprintln!("not root: cannot make network namespaces, this test checks nothing here");
+    if Hosts::skip() {
         return;
     }
     const UPDATES: usize = 8;

@@ -48,8 +48,7 @@ fn one_host_checkpoint() -> Vec<u8> {
 
 #[test]
 fn a_run_across_three_hosts_equals_the_same_run_on_one_host() {
-    if !Hosts::available() {
-        eprintln!("not root: cannot make network namespaces, this test checks nothing here");
+    if Hosts::skip() {
         return;
     }
     let reference = one_host_checkpoint();

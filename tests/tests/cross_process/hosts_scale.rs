@@ -33,8 +33,7 @@ fn shm_kib(hosts: &Hosts, i: usize) -> u64 {
 
 #[test]
 fn a_run_of_128_actors_over_4_hosts_trains_every_actor_and_loses_nothing() {
-    if !Hosts::available() {
-        eprintln!("not root: cannot make network namespaces, this test checks nothing here");
+    if Hosts::skip() {
         return;
     }
     let log = temp_dir("scale");

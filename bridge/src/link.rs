@@ -175,8 +175,13 @@ impl LinkConfig {
     }
 
     fn locators(&self, endpoints: &[Endpoint]) -> String {
+        // With credentials the link is QUIC (UDP, TLS 1.3 with mutual authentication), not
+        // zenoh's TLS-over-TCP link: that one reads and writes one rustls stream from two
+        // threads at once (zenoh-link-tls 1.10.2 `LinkUnicastTls`, an `UnsafeCell`; upstream
+        // eclipse-zenoh/zenoh#2557, open), which here aborted a bridge in 2 of 5 paper runs
+        // with "memory allocation of 140… bytes failed".
         let proto = match self.security {
-            Security::Tls(_) => "tls",
+            Security::Tls(_) => "quic",
             Security::InsecurePlainTcp => "tcp",
         };
         let list: Vec<String> = endpoints
@@ -208,7 +213,7 @@ impl LinkConfig {
         )?;
         match &self.security {
             Security::Tls(f) => {
-                set("transport/link/protocols", "[\"tls\"]")?;
+                set("transport/link/protocols", "[\"quic\"]")?;
                 let ca = json_string("--tls-ca", &f.ca)?;
                 let cert = json_string("--tls-cert", &f.cert)?;
                 let key = json_string("--tls-key", &f.key)?;

@@ -18,16 +18,12 @@ here="$(cd "$(dirname "$0")" && pwd)"
 root="$(dirname "$here")"
 prog="run-actors.sh"
 
-die() {
-  echo "$prog: $*" >&2
-  exit 2
-}
+# shellcheck source=deploy/args.sh
+. "$here/args.sh"
 usage() {
   sed -n '2,15p' "$0" | sed 's/^# \{0,1\}//' >&2
   exit 2
 }
-need_value() { [ $# -ge 2 ] || die "$1 needs a value"; }
-is_uint() { [[ "$1" =~ ^[0-9]+$ ]] && [ "${#1}" -le 6 ]; }
 
 run_id="" connect="" actors="" first="" envs="" join_timeout=120 log_dir=""
 tls_cert="" tls_key="" tls_ca="" plain=0

@@ -23,12 +23,8 @@ here="$(cd "$(dirname "$0")" && pwd)"
 root="$(dirname "$here")"
 prog="run-hosts.sh"
 
-die() {
-  echo "$prog: $*" >&2
-  exit 2
-}
-need_value() { [ $# -ge 2 ] || die "$1 needs a value"; }
-is_uint() { [[ "$1" =~ ^[0-9]+$ ]] && [ "${#1}" -le 6 ]; }
+# shellcheck source=deploy/args.sh
+. "$here/args.sh"
 
 [ "$(id -u)" = 0 ] || die "needs root (it makes network and mount namespaces): sudo $0 $*"
 for t in ip unshare nsenter; do

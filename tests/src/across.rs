@@ -81,8 +81,8 @@ pub fn make_credentials(hosts: &Hosts, log: &Path, skip: Option<usize>) {
     }
 }
 
-/// The authentication flags of a bridge.
-fn auth_args(auth: Auth) -> Vec<String> {
+/// The authentication flags of a bridge (TLS: the files [`make_credentials`] put on its host).
+pub fn auth_args(auth: Auth) -> Vec<String> {
     match auth {
         Auth::Plain => vec!["--insecure-plain-tcp".into()],
         Auth::Tls => ["cert", "key", "ca"]

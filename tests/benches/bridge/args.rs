@@ -13,12 +13,16 @@ pub struct Args {
     pub run_timeout_s: u64,
     /// Where the JSON goes.
     pub json: PathBuf,
+    /// `--quic`: bridge over QUIC with mutual TLS (credentials made for the bench), as a real
+    /// deployment does; default plain TCP.
+    pub quic: bool,
 }
 
 /// Usage text.
 pub const USAGE: &str = "usage: cargo bench -p quadgain-tests --bench bridge -- \
 [--reps N (1..=10, default 3)] [--updates N (1..=1000, default: the paper's)] \
-[--run-timeout-s S (10..=3600, default 600)] [--json PATH (default <target>/bridge-bench.json)]";
+[--run-timeout-s S (10..=3600, default 600)] [--json PATH (default <target>/bridge-bench.json)] \
+[--quic (the link as deployed: QUIC, mutual TLS; default plain TCP)]";
 
 impl Args {
     /// Parse `args` (without the program name); `cargo bench` adds `--bench`, which is ignored.
@@ -31,6 +35,7 @@ impl Args {
             updates: None,
             run_timeout_s: 600,
             json: default_json,
+            quic: false,
         };
         let mut it = args.into_iter();
         while let Some(flag) = it.next() {
@@ -41,6 +46,7 @@ impl Args {
                 "--updates" => a.updates = Some(number(&flag, &value()?, 1, 1000)?),
                 "--run-timeout-s" => a.run_timeout_s = number(&flag, &value()?, 10, 3600)?,
                 "--json" => a.json = PathBuf::from(value()?),
+                "--quic" => a.quic = true,
                 "-h" | "--help" => return Err(USAGE.into()),
                 other => return Err(format!("unknown flag {other}\n{USAGE}")),
             }

@@ -11,6 +11,7 @@ mod runs;
 
 use std::time::Duration;
 
+use quadgain_tests::across::Auth;
 use quadgain_tests::hosts::Hosts;
 use quadgain_tests::{bin, bin_dir, temp_dir};
 
@@ -49,11 +50,16 @@ fn run() -> Result<(), String> {
     Hosts::remove_leftovers("bench");
     let log = temp_dir("bridge-bench");
     let hosts = Hosts::create("bench", 2);
+    let auth = if args.quic { Auth::Tls } else { Auth::Plain };
+    if auth == Auth::Tls {
+        quadgain_tests::across::make_credentials(&hosts, &log, None);
+    }
     let setup = Setup {
         hosts: &hosts,
         log: &log,
         config: config.clone(),
         timeout: Duration::from_secs(args.run_timeout_s),
+        auth,
     };
     let mut figures = Vec::new();
     for rep in 0..args.reps {

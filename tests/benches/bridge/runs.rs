@@ -5,6 +5,7 @@
 use std::path::Path;
 use std::time::{Duration, Instant};
 
+use quadgain_tests::across::{self, Auth};
 use quadgain_tests::hosts::Hosts;
 use quadgain_tests::{Proc, bin};
 
@@ -97,6 +98,8 @@ pub struct Setup<'a> {
     pub config: String,
     /// Watchdog of one run.
     pub timeout: Duration,
+    /// How the bridges authenticate (TLS: over QUIC, credentials on each host).
+    pub auth: Auth,
 }
 
 /// Run `kind` once as run `name` (unique in this bench); a bridged run's learner-host bridge
@@ -153,7 +156,9 @@ pub fn measure(
     let actor_host = match kind {
         Kind::Local => 0,
         Kind::Bridged => {
-            let common = ["--run-id", &id, "--insecure-plain-tcp"];
+            let auth = across::auth_args(s.auth);
+            let auth: Vec<&str> = auth.iter().map(String::as_str).collect();
+            let common = [&["--run-id", &id][..], &auth].concat();
             let listen = format!("tcp/0.0.0.0:{port}");
             let connect = format!("tcp/{}:{port}", hosts.learner_addr(1));
             let b0 = [

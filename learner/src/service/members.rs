@@ -5,8 +5,8 @@ use core::time::Duration;
 use std::time::Instant;
 
 use quadgain_protocol::message::{
-    FragmentExpectation, FragmentHeader, MsgHeader, RejectReason, StepRecord, member_kind,
-    monotonic_ns, validate_fragment, validate_member,
+    FragmentExpectation, FragmentHeader, MsgHeader, RejectReason, member_kind, monotonic_ns,
+    validate_fragment, validate_member,
 };
 use quadgain_protocol::transport::actor_id_of_node;
 
@@ -152,15 +152,15 @@ impl Learner {
             drop(sample);
             let received_ns = monotonic_ns();
             let sender = header.msg.sender;
-            // A well-formed second copy of a fragment already counted is dropped (a bridge
-            // resent it); a malformed message is rejected with its reason whatever its number.
-            if validate_fragment(&header, &records, &expect).is_ok()
-                && self.second_copy(&header.msg)
-            {
+            // Checked once. A well-formed second copy of a fragment already counted is dropped
+            // (a bridge resent it); a malformed message is rejected with its reason whatever
+            // its number.
+            let valid = validate_fragment(&header, &records, &expect);
+            if valid.is_ok() && self.second_copy(&header.msg) {
                 self.pool.push(records);
                 continue;
             }
-            if let Err(r) = self.accept_fragment(&header, &records, &expect) {
+            if let Err(r) = valid.and_then(|()| self.accept_fragment(&header)) {
                 self.pool.push(records);
                 let fate = if r == RejectReason::StalePolicy {
                     self.fragments_stale += 1;
@@ -213,10 +213,7 @@ impl Learner {
     /// incarnation and sequence number: a bridge resent it after a restart whose
     /// acknowledgement was lost); then it is counted as a duplicate and must be dropped.
     fn second_copy(&mut self, msg: &MsgHeader) -> bool {
-        let ours = msg.run_key == self.domain.key()
-            && msg.session == self.session
-            && msg.sender < quadgain_protocol::message::MAX_ACTOR_ID;
-        if ours && self.ledger.duplicate(msg.sender, msg.incarnation, msg.seq) {
+        if self.is_ours(msg) && self.ledger.duplicate(msg.sender, msg.incarnation, msg.seq) {
             tracing::debug!(target: LOG_TARGET,
                 sender = msg.sender,
                 incarnation = msg.incarnation,
@@ -233,10 +230,7 @@ impl Learner {
     /// header names — when it is of this run and session; otherwise it belongs to no actor of
     /// the run and is counted as foreign.
     fn book(&mut self, msg: &MsgHeader, fate: Fate) {
-        let ours = msg.run_key == self.domain.key()
-            && msg.session == self.session
-            && msg.sender < quadgain_protocol::message::MAX_ACTOR_ID;
-        if !ours {
+        if !self.is_ours(msg) {
             self.ledger.foreign();
             return;
         }
@@ -244,13 +238,16 @@ impl Learner {
         self.ledger.fate(msg.sender, msg.incarnation, fate);
     }
 
-    fn accept_fragment(
-        &mut self,
-        header: &FragmentHeader,
-        records: &[StepRecord],
-        expect: &FragmentExpectation,
-    ) -> Result<(), RejectReason> {
-        validate_fragment(header, records, expect)?;
+    /// Whether a message names an actor of this run and session (its ledger row), rather than
+    /// no actor of the run (foreign).
+    fn is_ours(&self, msg: &MsgHeader) -> bool {
+        msg.run_key == self.domain.key()
+            && msg.session == self.session
+            && msg.sender < quadgain_protocol::message::MAX_ACTOR_ID
+    }
+
+    /// Take in a validated fragment from a member: its shape, sequence and policy version.
+    fn accept_fragment(&mut self, header: &FragmentHeader) -> Result<(), RejectReason> {
         let current = self.ppo.policy_version();
         let mode = self.opts.config.run.mode;
         let Some(m) = self

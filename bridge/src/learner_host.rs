@@ -353,22 +353,22 @@ impl LearnerHost<'_> {
         self.pending.values().any(|q| !q.is_empty())
     }
 
-    /// Whether the learner is still there; `Some(end)` once it is gone: the run's end after
-    /// its shutdown order, else a failure.
-    fn learner_end(&mut self) -> Result<Option<End>, BridgeError> {
+    /// Whether the learner has ended the run and exited; gone without its shutdown order is a
+    /// failure.
+    fn learner_ended_run(&mut self) -> Result<bool, BridgeError> {
         if self.domain.alive_nodes()?.iter().any(|n| n == LEARNER_NODE) {
             self.learner_seen = Instant::now();
-            return Ok(None);
+            return Ok(false);
         }
         if self.shutdown.load(Ordering::Acquire) {
-            return Ok(Some(End::RunEnded));
+            return Ok(true);
         }
         if self.learner_seen.elapsed() >= LEARNER_GONE_AFTER {
             return Err(BridgeError::LearnerGone {
                 run_id: self.config.run_id.clone(),
             });
         }
-        Ok(None)
+        Ok(false)
     }
 
     /// Retry refused items; close the actors of hosts silent past the lease.
@@ -510,7 +510,7 @@ fn main_loop(
             let check = last_tick.elapsed() >= STOP_CHECK;
             last_tick = Instant::now();
             host.tick()?;
-            if check && ended.is_none() && host.learner_end()?.is_some() {
+            if check && ended.is_none() && host.learner_ended_run()? {
                 // The remote actors have the shutdown order, or it is on its way.
                 ended = Some(Instant::now());
             }

@@ -89,16 +89,11 @@ stop_all() {
   local p
   for p in "${actor_pids[@]}"; do kill -INT "$p" 2>/dev/null || true; done
   # The actors leave first (a LEAVE crosses the bridge), then the bridge goes.
-  for _ in $(seq 50); do
-    local alive=0
-    for p in "${actor_pids[@]}"; do kill -0 "$p" 2>/dev/null && alive=1; done
-    [ "$alive" = 0 ] && break
-    sleep 0.1
-  done
+  wait_gone 50 0.1 "${actor_pids[@]}"
   for p in "${actor_pids[@]}"; do kill -KILL "$p" 2>/dev/null || true; done
   if [ -n "$bridge_pid" ]; then
     kill -TERM "$bridge_pid" 2>/dev/null || true
-    for _ in $(seq 30); do kill -0 "$bridge_pid" 2>/dev/null || break; sleep 0.1; done
+    wait_gone 30 0.1 "$bridge_pid"
     kill -KILL "$bridge_pid" 2>/dev/null || true
   fi
   wait 2>/dev/null || true

@@ -102,12 +102,7 @@ cleanup() {
   local i p
   # Ask first (the learner leaves a resumable checkpoint), then make sure.
   for p in "${host_pids[@]}"; do kill -TERM "$p" 2>/dev/null || true; done
-  for _ in $(seq 100); do
-    local alive=0
-    for p in "${host_pids[@]}"; do kill -0 "$p" 2>/dev/null && alive=1; done
-    [ "$alive" = 0 ] && break
-    sleep 0.2
-  done
+  wait_gone 100 0.2 "${host_pids[@]}"
   for ((i = 0; i < hosts; i++)); do
     [ -e "/run/netns/$(ns "$i")" ] || continue
     for p in $(ip netns pids "$(ns "$i")" 2>/dev/null); do kill -KILL "$p" 2>/dev/null || true; done
@@ -207,11 +202,11 @@ set +e
 wait "$learner_pid"
 status=$?
 set -e
-# The actors end on the learner's shutdown order (the bridge carries it for 5 s more).
+# The actors end on the learner's shutdown order (their host's bridge passes it on).
 failed_hosts=0
 for ((i = 1; i < hosts; i++)); do
   p="${host_pids[$i]}"
-  for _ in $(seq 150); do kill -0 "$p" 2>/dev/null || break; sleep 0.2; done
+  wait_gone 150 0.2 "$p"
   set +e
   kill -0 "$p" 2>/dev/null && { echo "$prog: host $i's actors did not exit within 30 s of the learner" >&2; kill -TERM "$p"; }
   wait "$p"

@@ -6,13 +6,12 @@
 
 use std::time::Duration;
 
+use quadgain_tests::across::{self, Auth};
 use quadgain_tests::hosts::Hosts;
 use quadgain_tests::*;
 
 use crate::small_config;
 
-/// Port of the learner host's bridge.
-const PORT: u16 = 7447;
 const N_STEPS: usize = 256;
 const N_ACTORS: usize = 3;
 const UPDATES: usize = 6;
@@ -55,69 +54,25 @@ fn a_run_across_three_hosts_equals_the_same_run_on_one_host() {
 
     let log = temp_dir("hosts-run");
     let hosts = Hosts::create("br", 3);
-    // Host 0's /tmp is its own: the config goes there through the holder's root.
-    let dir0 = hosts.path_on(0, "/tmp/qg-br");
-    std::fs::create_dir_all(&dir0).expect("host 0's /tmp is writable");
-    std::fs::write(dir0.join("test.toml"), config_text(&log)).expect("host 0's /tmp is writable");
     let id = run_id("br");
-    let id: &str = &id;
-
-    let mut learner_cmd = hosts.command(0, bin("quadgain-learner"));
-    learner_cmd
-        .args([
-            "--run-id",
-            id,
-            "--run-dir",
-            "/tmp/qg-br/run",
-            "--no-progress",
-        ])
-        .args(["--config", "/tmp/qg-br/test.toml"]);
-    let mut learner = Proc::spawn("learner", &mut learner_cmd, &log);
-    assert!(
-        learner.wait_for_log("waiting for actors", Duration::from_secs(30)),
-        "learner on host 0: {}",
-        learner.log()
-    );
-    let bridge = |i: usize, args: &[String]| {
-        let mut c = hosts.command(i, bin("quadgain-bridge"));
-        c.args(["--run-id", id, "--insecure-plain-tcp"]).args(args);
-        Proc::spawn(&format!("bridge-{i}"), &mut c, &log)
-    };
-    let _b0 = bridge(
-        0,
-        &[
-            "--role".into(),
-            "learner-host".into(),
-            "--listen".into(),
-            format!("tcp/0.0.0.0:{PORT}"),
-        ],
-    );
-    let _b1 = bridge(
-        1,
-        &[
-            "--role".into(),
-            "actor-host".into(),
-            "--connect".into(),
-            format!("tcp/{}:{PORT}", hosts.learner_addr(1)),
-        ],
-    );
-    let _b2 = bridge(
-        2,
-        &[
-            "--role".into(),
-            "actor-host".into(),
-            "--connect".into(),
-            format!("tcp/{}:{PORT}", hosts.learner_addr(2)),
-        ],
-    );
+    let mut learner = across::start_learner(&hosts, &id, &config_text(&log), &log);
+    let _bridges: Vec<Proc> = (0..3)
+        .map(|i| {
+            across::start_bridge(
+                &hosts,
+                i,
+                &id,
+                Auth::Plain,
+                &[],
+                &format!("bridge-{i}"),
+                &log,
+            )
+        })
+        .collect();
     // Actors 0 and 1 on host 1, actor 2 on host 2; each waits for its host's services.
     let mut actors: Vec<Proc> = [(1usize, 0u32), (1, 1), (2, 2)]
         .iter()
-        .map(|&(h, a)| {
-            let mut c = hosts.command(h, bin("quadgain-actor"));
-            c.args(["--run-id", id, "--actor-id", &a.to_string()]);
-            Proc::spawn(&format!("actor-{a}"), &mut c, &log)
-        })
+        .map(|&(h, a)| across::start_actor(&hosts, h, &id, a, &log))
         .collect();
 
     let (st, out) = learner.expect_exit(Duration::from_secs(180));
@@ -133,8 +88,9 @@ fn a_run_across_three_hosts_equals_the_same_run_on_one_host() {
     assert_eq!(summary["updates"], UPDATES as u64);
     assert_eq!(summary["messages_rejected"], 0, "{summary}");
     expect_actors_exit_cleanly(&mut actors, Duration::from_secs(30));
-    let across = std::fs::read(hosts.path_on(0, "/tmp/qg-br/run/checkpoints/latest.ckpt"))
-        .expect("the run across hosts checkpointed");
+    let across =
+        std::fs::read(hosts.path_on(0, format!("{}/checkpoints/latest.ckpt", across::RUN_DIR)))
+            .expect("the run across hosts checkpointed");
     assert!(
         across == reference,
         "the final checkpoint across hosts differs from the same run on one host"

@@ -90,7 +90,19 @@ fn interrupted(dir: &Path, cfg: &Path, seed: u64, after: usize, how: Interrupt) 
                 p.log()
             );
         }
-        Interrupt::Kill9 => p.kill(),
+        Interrupt::Kill9 => {
+            p.kill();
+            // The launcher is reaped; its learner and actors (same process group, killed too)
+            // finish dying a moment later, and their exits release the run's lock. Resume once
+            // they have, as a user would after a crash (a loaded machine takes a while).
+            let lock = run.join(quadgain_protocol::run_dir::RUN_LOCK);
+            assert!(
+                wait_until(Duration::from_secs(20), || !lock.exists()
+                    || quadgain_protocol::lock::ExclusiveLock::try_lock(&lock).is_ok()),
+                "the killed run's processes still hold {}",
+                lock.display()
+            );
+        }
     }
     let run_s = run.to_str().expect("test paths are UTF-8");
     let mut resumed = Proc::spawn(

@@ -14,6 +14,11 @@ use crate::small_config;
 const UPDATES: usize = 16;
 
 /// Every file of `dir/checkpoints` by name, with its bytes.
+fn learner_log(run: &Path) -> String {
+    std::fs::read_to_string(quadgain_protocol::run_dir::RunDir::new(run).learner_log())
+        .unwrap_or_default()
+}
+
 fn checkpoints(run: &Path) -> BTreeMap<String, Vec<u8>> {
     std::fs::read_dir(run.join("checkpoints"))
         .expect("the run has a checkpoint directory")
@@ -151,7 +156,10 @@ fn a_sync_run_interrupted_at_a_random_update_and_resumed_ends_bit_identical() {
         for (name, bytes) in &ca {
             assert!(
                 *bytes == cb[name],
-                "seed {seed}, {how:?} after update {after}: {name} differs"
+                "seed {seed}, {how:?} after update {after}: {name} differs; the learner's logs \
+                 of the straight run:\n{}\nand of the interrupted one:\n{}",
+                learner_log(&a),
+                learner_log(&b),
             );
         }
         assert_eq!(

@@ -11,13 +11,15 @@
 //! ```
 //!
 //! then back through each MLP (`Y = W·X + b`, `h = tanh z`, `tanh' = 1 − h²`):
-//! `∂W = G·Xᵀ`, `∂b = G·1`, `∂X = Wᵀ·G`. The products use nalgebra `gemm` on transposed
-//! strided views (no copies), which reach matrixmultiply for all layers wider than five rows.
+//! `∂W = G·Xᵀ`, `∂b = G·1`, `∂X = Wᵀ·G`. The products go through `quadgain_protocol::gemm`
+//! on transposed strided views (no copies of the activations): matrixmultiply's bits without
+//! its packing, for all layers wider than five rows.
 //!
 //! [`LossWorkspace::loss_and_grad`] and [`LossWorkspace::loss_and_grad_parallel`] (both
 //! networks at once) run `loss`'s forward pass and this one on a minibatch.
 
 use nalgebra::{DMatrix, DMatrixViewMut, Dyn, MatrixView};
+use quadgain_protocol::gemm::gemm;
 use quadgain_protocol::layout::{Group, HIDDEN, LAYOUT, MlpLayout, N_PARAMS};
 use quadgain_protocol::mlp::{Float, MlpActivations, log_std};
 use quadgain_protocol::{ACT_DIM, OBS_DIM};
@@ -112,15 +114,14 @@ fn mlp_backward_here<T: Float>(
     // Output layer: ∂W3 = G·h2ᵀ, ∂b3 = G·1, ∂h2 = W3ᵀ·G.
     bias_grad(&d_out.as_slice()[..out * n], at(grad, &net.b3, base));
     if out > 5 {
-        grad_view(grad, &net.w3, base).gemm(
-            T::one(),
+        gemm(
+            &mut grad_view(grad, &net.w3, base),
             &d_out_n,
             &transposed(h2, HIDDEN, n),
             T::zero(),
         );
         let w3t = transposed(&params[net.w3.range()], out, HIDDEN);
-        dh2.columns_mut(0, n)
-            .gemm(T::one(), &w3t, &d_out_n, T::zero());
+        gemm(&mut dh2.columns_mut(0, n), &w3t, &d_out_n, T::zero());
     } else {
         // One-row head: a dot product per weight and an outer product (nalgebra would take
         // its slow per-column path for these shapes anyway).
@@ -148,15 +149,25 @@ fn mlp_backward_here<T: Float>(
     // Second layer.
     let dz2 = dh2.columns(0, n);
     bias_grad(&dh2.as_slice()[..HIDDEN * n], at(grad, &net.b2, base));
-    grad_view(grad, &net.w2, base).gemm(T::one(), &dz2, &transposed(h1, HIDDEN, n), T::zero());
+    gemm(
+        &mut grad_view(grad, &net.w2, base),
+        &dz2,
+        &transposed(h1, HIDDEN, n),
+        T::zero(),
+    );
     let w2t = transposed(&params[net.w2.range()], HIDDEN, HIDDEN);
-    dh1.columns_mut(0, n).gemm(T::one(), &w2t, &dz2, T::zero());
+    gemm(&mut dh1.columns_mut(0, n), &w2t, &dz2, T::zero());
     through_tanh(dh1, &act.h1, n);
 
     // First layer (the input gradient is not needed).
     let dz1 = dh1.columns(0, n);
     bias_grad(&dh1.as_slice()[..HIDDEN * n], at(grad, &net.b1, base));
-    grad_view(grad, &net.w1, base).gemm(T::one(), &dz1, &transposed(x, OBS_DIM, n), T::zero());
+    gemm(
+        &mut grad_view(grad, &net.w1, base),
+        &dz1,
+        &transposed(x, OBS_DIM, n),
+        T::zero(),
+    );
 }
 
 impl<T: Float> LossWorkspace<T> {

@@ -371,13 +371,9 @@ enum Order<'a> {
 }
 
 /// torch's `clip_grad_norm_`: scales `grad` by `min(1, max_norm / (‖grad‖₂ + 1e-6))` and
-/// returns the norm before clipping.
+/// returns the norm before clipping. The norm is taken in `f64` by [`sum_squares`].
 pub fn clip_grad_norm(grad: &mut [f32], max_norm: f64) -> f64 {
-    let norm = grad
-        .iter()
-        .map(|&g| f64::from(g) * f64::from(g))
-        .sum::<f64>()
-        .sqrt();
+    let norm = sum_squares(grad).sqrt();
     let coef = max_norm / (norm + 1e-6);
     if coef < 1.0 {
         let c = coef as f32;
@@ -386,6 +382,27 @@ pub fn clip_grad_norm(grad: &mut [f32], max_norm: f64) -> f64 {
         }
     }
     norm
+}
+
+/// `Σ g²` in `f64`, in eight interleaved partial sums (element `i` into sum `i mod 8`) added
+/// pairwise at the end: a fixed order, so the same bits on every CPU and thread count, and
+/// vectorised (a single running sum is a chain of dependent additions: 18 720 of them per
+/// minibatch, 3 cycles each).
+pub fn sum_squares(grad: &[f32]) -> f64 {
+    let mut acc = [0.0f64; 8];
+    let chunks = grad.chunks_exact(8);
+    let rest = chunks.remainder();
+    for c in chunks {
+        for (a, &g) in acc.iter_mut().zip(c) {
+            let g = f64::from(g);
+            *a += g * g;
+        }
+    }
+    for (a, &g) in acc.iter_mut().zip(rest) {
+        let g = f64::from(g);
+        *a += g * g;
+    }
+    ((acc[0] + acc[1]) + (acc[2] + acc[3])) + ((acc[4] + acc[5]) + (acc[6] + acc[7]))
 }
 
 #[cfg(test)]
@@ -402,6 +419,23 @@ mod tests {
         let mut g = [0.03f32, 0.04];
         clip_grad_norm(&mut g, 0.5);
         assert_eq!(g, [0.03, 0.04]);
+    }
+
+    #[test]
+    fn sum_squares_is_exact_on_integers_and_close_to_a_long_sum() {
+        // 1² + 2² + … + 20 001² = n(n+1)(2n+1)/6, exact in f64 (below 2⁵³), over a length
+        // that leaves a remainder of 1 after the chunks of 8.
+        let n = 20_001u64;
+        let g: Vec<f32> = (1..=n).map(|i| i as f32).collect();
+        assert_eq!(sum_squares(&g), (n * (n + 1) * (2 * n + 1) / 6) as f64);
+        // Random values: within a few ulps of the exactly rounded sum (f64 of exact squares).
+        use rand::Rng;
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let g: Vec<f32> = (0..18_723)
+            .map(|_| rng.random_range(-1.0f32..1.0))
+            .collect();
+        let serial: f64 = g.iter().map(|&x| f64::from(x) * f64::from(x)).sum();
+        assert!((sum_squares(&g) - serial).abs() <= 1e-12 * serial);
     }
 
     /// A synthetic rollout: actions from the current policy, a reward that prefers actions

@@ -12,6 +12,7 @@ pub mod action_map;
 pub mod checkpoint;
 pub mod contract;
 pub mod env_config;
+pub mod gemm;
 pub mod hash;
 pub mod layout;
 pub mod lock;

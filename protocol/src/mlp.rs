@@ -371,9 +371,9 @@ fn run_avx2<R>(f: impl FnOnce() -> R) -> R {
 
 /// `Y = W·X + b·1ᵀ` into a preallocated `Y`.
 ///
-/// Outputs with more than five rows use nalgebra's `gemm`, which hands dynamically sized
-/// operands above that size to matrixmultiply; narrower outputs (the value head) use dot
-/// products, which is what nalgebra's fallback would do less directly.
+/// Outputs with more than five rows use [`crate::gemm::gemm`] (nalgebra's `gemm` bits, which
+/// come from matrixmultiply above that size, without its packing); narrower outputs (the
+/// value head) use dot products, which is what nalgebra's fallback would do less directly.
 #[inline]
 pub fn dense_batch<T: Float>(
     w: &DMatrixView<'_, T>,
@@ -392,7 +392,7 @@ pub fn dense_batch<T: Float>(
         col.copy_from_slice(b);
     }
     if w.nrows() > 5 {
-        y.gemm(T::one(), w, x, T::one());
+        crate::gemm::gemm(y, w, x, T::one());
     } else {
         for (mut ycol, xcol) in y.column_iter_mut().zip(x.column_iter()) {
             for (r, yr) in ycol.iter_mut().enumerate() {

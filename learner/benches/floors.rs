@@ -1,0 +1,329 @@
+//! The PPO update beside its arithmetic floor: the matrix products one minibatch step makes (the
+//! update's own shapes), timed alone on one core and on two (one network per core, as the
+//! update runs them), with quadgain's kernel and with matrixmultiply, in this one run; then the
+//! update itself with either kernel. Prints one `floors:` line per figure for `deploy/bench.sh`.
+//!
+//! `cargo bench -p quadgain-learner --bench floors [-- --batch 512]` (default: the paper's 64).
+
+use std::hint::black_box;
+use std::time::{Duration, Instant};
+
+use nalgebra::{DMatrix, Dyn, MatrixView};
+use quadgain_learner::{Ppo, PpoConfig};
+use quadgain_protocol::gemm::{gemm, set_own_kernel};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+mod common;
+
+const H: usize = 64;
+const IN: usize = 6;
+
+/// One network's operands for a minibatch of `n`: weights, activations and gradients with the
+/// shapes and orientations the update uses (column-major; `ᵀ` views are strided, as there).
+struct Net {
+    out: usize,
+    w1: Vec<f32>,
+    w2: Vec<f32>,
+    w3: Vec<f32>,
+    x: Vec<f32>,
+    h1: DMatrix<f32>,
+    h2: DMatrix<f32>,
+    y: DMatrix<f32>,
+    g3: DMatrix<f32>,
+    dh2: DMatrix<f32>,
+    dh1: DMatrix<f32>,
+    gw1: DMatrix<f32>,
+    gw2: DMatrix<f32>,
+    gw3: DMatrix<f32>,
+}
+
+type View<'a> = MatrixView<'a, f32, Dyn, Dyn, Dyn, Dyn>;
+
+/// `rows × cols` column-major data, or its transpose when `t`.
+fn view(data: &[f32], rows: usize, cols: usize, t: bool) -> View<'_> {
+    if t {
+        MatrixView::from_slice_with_strides_generic(data, Dyn(rows), Dyn(cols), Dyn(cols), Dyn(1))
+    } else {
+        MatrixView::from_slice_with_strides_generic(data, Dyn(rows), Dyn(cols), Dyn(1), Dyn(rows))
+    }
+}
+
+impl Net {
+    fn new(out: usize, n: usize, rng: &mut ChaCha8Rng) -> Self {
+        let mut v =
+            |len: usize| -> Vec<f32> { (0..len).map(|_| rng.random_range(-1.0..1.0)).collect() };
+        let (w1, w2, w3, x) = (v(H * IN), v(H * H), v(out * H), v(IN * n));
+        let m = |r: usize, c: usize| DMatrix::<f32>::from_element(r, c, 0.5);
+        Net {
+            out,
+            w1,
+            w2,
+            w3,
+            x,
+            h1: m(H, n),
+            h2: m(H, n),
+            y: m(out, n),
+            g3: m(out, n),
+            dh2: m(H, n),
+            dh1: m(H, n),
+            gw1: m(H, IN),
+            gw2: m(H, H),
+            gw3: m(out, H),
+        }
+    }
+
+    /// The products of one forward and backward pass through `gemm` (the value head's one-row
+    /// products are loops in the update and are left out here and in [`Net::flops`]).
+    fn step(&mut self) {
+        let n = self.x.len() / IN;
+        gemm(
+            &mut self.h1,
+            &view(&self.w1, H, IN, false),
+            &view(&self.x, IN, n, false),
+            1.0,
+        );
+        gemm(
+            &mut self.h2,
+            &view(&self.w2, H, H, false),
+            &self.h1.columns(0, n),
+            1.0,
+        );
+        if self.out > 1 {
+            gemm(
+                &mut self.y,
+                &view(&self.w3, self.out, H, false),
+                &self.h2.columns(0, n),
+                1.0,
+            );
+            gemm(
+                &mut self.gw3,
+                &self.g3.columns(0, n),
+                &view(self.h2.as_slice(), n, H, true),
+                0.0,
+            );
+            gemm(
+                &mut self.dh2,
+                &view(&self.w3, H, self.out, true),
+                &self.g3.columns(0, n),
+                0.0,
+            );
+        }
+        gemm(
+            &mut self.gw2,
+            &self.dh2.columns(0, n),
+            &view(self.h1.as_slice(), n, H, true),
+            0.0,
+        );
+        gemm(
+            &mut self.dh1,
+            &view(&self.w2, H, H, true),
+            &self.dh2.columns(0, n),
+            0.0,
+        );
+        gemm(
+            &mut self.gw1,
+            &self.dh1.columns(0, n),
+            &view(&self.x, n, IN, true),
+            0.0,
+        );
+    }
+
+    /// Multiply-add FLOPs of [`Net::step`].
+    fn flops(&self) -> f64 {
+        let n = (self.x.len() / IN) as f64;
+        let (h, i, o) = (H as f64, IN as f64, self.out as f64);
+        let mut f = h * i + h * h + h * h + h * h + h * i;
+        if self.out > 1 {
+            f += 3.0 * o * h;
+        }
+        2.0 * n * f
+    }
+}
+
+/// Rounds of each measurement; the kernels alternate round by round, so that both see the same
+/// machine (a shared VM's speed drifts by tens of per cent), and the best round counts.
+const ROUNDS: usize = 5;
+
+/// Seconds per call of `f` over at least `min` (after one call to warm up).
+fn time_of(mut f: impl FnMut() -> u32, min: Duration) -> f64 {
+    f();
+    (0..1)
+        .map(|_| {
+            let t0 = Instant::now();
+            let mut calls = 0u32;
+            while t0.elapsed() < min {
+                calls += f();
+            }
+            t0.elapsed().as_secs_f64() / f64::from(calls)
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// GFLOP/s of the products alone: both networks on one core, and one network per core.
+fn product_rates(n: usize) -> (f64, f64) {
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let (mut pi, mut v) = (Net::new(IN, n, &mut rng), Net::new(1, n, &mut rng));
+    let flops = pi.flops() + v.flops();
+    let reps = (64 * 200 / n).max(20) as u32;
+    let one = time_of(
+        || {
+            for _ in 0..reps {
+                pi.step();
+                v.step();
+            }
+            reps
+        },
+        Duration::from_millis(300),
+    );
+    let two = time_of(
+        || {
+            std::thread::scope(|s| {
+                s.spawn(|| {
+                    for _ in 0..reps {
+                        pi.step();
+                    }
+                });
+                for _ in 0..reps {
+                    v.step();
+                }
+            });
+            reps
+        },
+        Duration::from_millis(300),
+    );
+    black_box((&pi.y, &v.gw1));
+    (flops / one / 1e9, flops / two / 1e9)
+}
+
+/// One product of the update, `C(m×n) ← A(m×k)·B(k×n) + β·C`, with A or B read transposed.
+struct Product {
+    what: &'static str,
+    m: usize,
+    k: usize,
+    n: usize,
+    a_t: bool,
+    b_t: bool,
+    beta: f32,
+}
+
+/// The policy network's products for a minibatch of `n` (the value network's are the same
+/// without the three 6-row ones).
+fn products(n: usize) -> [Product; 8] {
+    let p = |what, m, k, nn, a_t, b_t, beta| Product {
+        what,
+        m,
+        k,
+        n: nn,
+        a_t,
+        b_t,
+        beta,
+    };
+    [
+        p("layer 1: W1·X + b1", H, IN, n, false, false, 1.0),
+        p("layer 2: W2·H1 + b2", H, H, n, false, false, 1.0),
+        p("head: W3·H2 + b3", IN, H, n, false, false, 1.0),
+        p("∂W3 = G3·H2ᵀ", IN, n, H, false, true, 0.0),
+        p("∂H2 = W3ᵀ·G3", H, IN, n, true, false, 0.0),
+        p("∂W2 = G2·H1ᵀ", H, n, H, false, true, 0.0),
+        p("∂H1 = W2ᵀ·G2", H, H, n, true, false, 0.0),
+        p("∂W1 = G1·Xᵀ", H, n, IN, false, true, 0.0),
+    ]
+}
+
+/// GFLOP/s of one product alone on one core.
+fn product_rate(p: &Product) -> f64 {
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    let mut v =
+        |len: usize| -> Vec<f32> { (0..len).map(|_| rng.random_range(-1.0..1.0)).collect() };
+    let (a, b) = (v(p.m * p.k), v(p.k * p.n));
+    let mut c = DMatrix::<f32>::from_element(p.m, p.n, 0.5);
+    let (av, bv) = (view(&a, p.m, p.k, p.a_t), view(&b, p.k, p.n, p.b_t));
+    let reps = (1 << 22) / (p.m * p.k * p.n).max(1) + 1;
+    let t = time_of(
+        || {
+            for _ in 0..reps {
+                gemm(&mut c, black_box(&av), black_box(&bv), p.beta);
+            }
+            reps as u32
+        },
+        Duration::from_millis(100),
+    );
+    black_box(&c);
+    (2 * p.m * p.k * p.n) as f64 / t / 1e9
+}
+
+fn main() {
+    let batch: usize = std::env::args()
+        .skip_while(|a| a != "--batch")
+        .nth(1)
+        .map(|a| {
+            a.parse()
+                .expect("--batch takes a minibatch size (2..=6144)")
+        })
+        .unwrap_or(64);
+    for p in products(batch) {
+        let mut r = [0.0f64; 2];
+        for _ in 0..ROUNDS {
+            for (i, own) in [true, false].into_iter().enumerate() {
+                set_own_kernel(own);
+                r[i] = r[i].max(product_rate(&p));
+            }
+        }
+        println!(
+            "floors: {} ({}×{}·{}×{}): {:.1} GFLOP/s quadgain kernel, {:.1} matrixmultiply, one core",
+            p.what, p.m, p.k, p.k, p.n, r[0], r[1]
+        );
+    }
+    let mut rates = [(0.0f64, 0.0f64); 2];
+    for _ in 0..ROUNDS {
+        for (i, own) in [true, false].into_iter().enumerate() {
+            set_own_kernel(own);
+            let (one, two) = product_rates(batch);
+            rates[i] = (rates[i].0.max(one), rates[i].1.max(two));
+        }
+    }
+    set_own_kernel(true);
+    let kernel = |own: bool| if own { "quadgain" } else { "matrixmultiply" };
+    for (own, (one, two)) in [true, false].into_iter().zip(&rates) {
+        println!(
+            "floors: products of a minibatch step (batch {batch}), {} kernel: {one:.1} GFLOP/s on one core, {two:.1} on two ({:.2}×)",
+            kernel(own),
+            two / one
+        );
+    }
+    // The update itself, the two kernels alternated so that both see the same machine.
+    let config = PpoConfig {
+        batch_size: batch,
+        ..PpoConfig::default()
+    };
+    let flops = config.rollout_size() as f64 * config.n_epochs as f64 * {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        (Net::new(IN, 1, &mut rng).flops() + Net::new(1, 1, &mut rng).flops())
+            + 2.0 * 3.0 * H as f64
+    };
+    let mut ppo = Ppo::new(config).expect("SPEC defaults with a valid batch size");
+    let buffer = common::synthetic_rollout(&ppo);
+    for threads in [1usize, 2] {
+        ppo.set_threads(threads);
+        let mut t = [f64::INFINITY; 2];
+        for _ in 0..ROUNDS {
+            for (i, own) in [true, false].into_iter().enumerate() {
+                set_own_kernel(own);
+                let t0 = Instant::now();
+                black_box(ppo.update(&buffer));
+                t[i] = t[i].min(t0.elapsed().as_secs_f64());
+            }
+        }
+        set_own_kernel(true);
+        let floor = if threads == 1 { rates[0].0 } else { rates[0].1 };
+        println!(
+            "floors: update (batch {batch}, {threads} thread(s)): {:.1} ms quadgain kernel, {:.1} ms matrixmultiply ({:.2}× faster); {:.1} GFLOP/s = {:.2} of the products' {floor:.1} GFLOP/s on {threads} core(s)",
+            t[0] * 1e3,
+            t[1] * 1e3,
+            t[1] / t[0],
+            flops / t[0] / 1e9,
+            flops / t[0] / 1e9 / floor
+        );
+    }
+}

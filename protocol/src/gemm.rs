@@ -1,0 +1,383 @@
+//! `C ← A·B + β·C` for the MLP's small fixed shapes, without packing, bit-identical to nalgebra's
+//! `gemm` (matrixmultiply) on every CPU.
+//!
+//! matrixmultiply computes each element of `A·B` as one chain of fused multiply-adds over `k`
+//! from zero, in blocks of [`KC`] along `k` (the first block applies `β`, later ones add), and
+//! adds `C` with one rounding at the end of each block, whichever of its kernels (AVX-512,
+//! AVX2+FMA) the CPU picks. For the update's shapes (64×6, 64×64, 6×64 operands, 64 to 512
+//! columns) most of its time is packing the operands into panels on every call. [`gemm`] runs
+//! the same chains from the operands where they lie, register-tiled (16 rows × 6 columns of
+//! accumulators), so its results are the same bits. Where the same bits are not guaranteed
+//! (a CPU without FMA, where matrixmultiply's AVX kernel multiplies and adds separately; `f64`;
+//! a shape nalgebra would not hand to matrixmultiply) it calls nalgebra's `gemm` itself.
+
+use std::any::TypeId;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use nalgebra::{Dyn, Matrix, Storage, StorageMut};
+
+use crate::mlp::Float;
+
+/// matrixmultiply's `k` block for `f32` (`S_KC`): a chain restarts from zero every `KC` terms.
+pub const KC: usize = 256;
+
+/// The largest `A` ([`gemm`] copies an `A` whose columns are not contiguous to the stack).
+const A_COPY: usize = 64 * 64;
+
+/// nalgebra hands a product to matrixmultiply only when all four dimensions exceed this.
+const SMALL_DIM: usize = 5;
+
+/// `C ← A·B + β·C` with `β` zero or one, as `c.gemm(1, a, b, beta)` computes it, bit for bit.
+///
+/// # Panics
+/// If the shapes do not match, as nalgebra's `gemm` does.
+#[inline]
+pub fn gemm<T, SA, SB, SC>(
+    c: &mut Matrix<T, Dyn, Dyn, SC>,
+    a: &Matrix<T, Dyn, Dyn, SA>,
+    b: &Matrix<T, Dyn, Dyn, SB>,
+    beta: T,
+) where
+    T: Float,
+    SA: Storage<T, Dyn, Dyn>,
+    SB: Storage<T, Dyn, Dyn>,
+    SC: StorageMut<T, Dyn, Dyn>,
+{
+    let (m, k) = a.shape();
+    let (kb, n) = b.shape();
+    assert_eq!(k, kb, "gemm: A columns vs B rows");
+    assert_eq!(c.shape(), (m, n), "gemm: output shape");
+    #[cfg(target_arch = "x86_64")]
+    {
+        let (c_rs, c_cs) = c.strides();
+        let (a_rs, a_cs) = a.strides();
+        let (b_rs, b_cs) = b.strides();
+        let fits = TypeId::of::<T>() == TypeId::of::<f32>()
+            && (beta == T::zero() || beta == T::one())
+            && m > SMALL_DIM
+            && n > SMALL_DIM
+            && k > SMALL_DIM
+            && c_rs == 1
+            && (a_rs == 1 || m * k <= A_COPY)
+            && OWN_KERNEL.load(Ordering::Relaxed)
+            && fma_kernel_available();
+        if fits {
+            // SAFETY: T is f32 (checked by TypeId above), so the pointer casts are identities;
+            // the views' shapes and strides describe memory they own or borrow for these
+            // borrows' lifetimes (nalgebra's invariant), `c` uniquely; the CPU has AVX2 and
+            // FMA (checked), the only requirement of the target-feature function.
+            unsafe {
+                let a_ptr = a.data.ptr() as *const f32;
+                let b_ptr = b.data.ptr() as *const f32;
+                let c_ptr = c.data.ptr_mut() as *mut f32;
+                let mut copy = std::mem::MaybeUninit::<[f32; A_COPY]>::uninit();
+                let (a_ptr, lda) = if a_rs == 1 {
+                    (a_ptr, a_cs)
+                } else {
+                    // Only the m·k elements written here are read.
+                    let dst = copy.as_mut_ptr() as *mut f32;
+                    for kk in 0..k {
+                        for i in 0..m {
+                            dst.add(kk * m + i).write(*a_ptr.add(i * a_rs + kk * a_cs));
+                        }
+                    }
+                    (dst as *const f32, m)
+                };
+                let accumulate = beta == T::one();
+                x86::gemm_f32(
+                    m, n, k, a_ptr, lda, b_ptr, b_rs, b_cs, c_ptr, c_cs, accumulate,
+                );
+            }
+            return;
+        }
+    }
+    c.gemm(T::one(), a, b, beta);
+}
+
+static OWN_KERNEL: AtomicBool = AtomicBool::new(true);
+
+/// Whether [`gemm`] may use its own kernel (default `true`; process-wide). Benchmarks turn it
+/// off to time matrixmultiply on the same work in the same run; the bits are the same.
+pub fn set_own_kernel(enabled: bool) {
+    OWN_KERNEL.store(enabled, Ordering::Relaxed);
+}
+
+/// Whether this CPU runs [`gemm`]'s own kernel (AVX2 and FMA, as matrixmultiply's FMA kernels
+/// need); otherwise [`gemm`] is nalgebra's.
+pub fn fma_kernel_available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    //! The AVX2 + FMA kernel: tiles of up to two 8-row vectors × six columns (12 accumulators,
+    //! two A vectors and a broadcast: 15 of the 16 registers).
+    use std::arch::x86_64::*;
+
+    use super::KC;
+
+    /// Rows of C per tile (two vectors).
+    const MR: usize = 16;
+    /// Columns of C per tile.
+    const NR: usize = 6;
+
+    /// `C ← A·B (+ C if accumulate)`: `A` is `m × k` with column `kk` at `a + kk·lda`
+    /// (contiguous rows), `B(kk, j)` at `b + kk·rsb + j·csb`, `C` column `j` at `c + j·ldc`.
+    ///
+    /// # Safety
+    /// The CPU has AVX2 and FMA; the pointers address matrices of those shapes and strides.
+    #[target_feature(enable = "avx2,fma")]
+    #[allow(clippy::too_many_arguments)]
+    pub(super) unsafe fn gemm_f32(
+        m: usize,
+        n: usize,
+        k: usize,
+        a: *const f32,
+        lda: usize,
+        b: *const f32,
+        rsb: usize,
+        csb: usize,
+        c: *mut f32,
+        ldc: usize,
+        accumulate: bool,
+    ) {
+        let mut k0 = 0;
+        let mut add = accumulate;
+        while k0 < k {
+            let kc = KC.min(k - k0);
+            // SAFETY (all calls below): the tiles stay inside the m × n output and the k
+            // block stays inside 0..k, so every address is within the caller's matrices.
+            unsafe {
+                let ab = a.add(k0 * lda);
+                let bb = b.add(k0 * rsb);
+                let mut i0 = 0;
+                while i0 < m {
+                    let rows = MR.min(m - i0);
+                    let mut j0 = 0;
+                    while j0 < n {
+                        let cols = NR.min(n - j0);
+                        let t = Tile {
+                            rows,
+                            kc,
+                            a: ab.add(i0),
+                            lda,
+                            b: bb.add(j0 * csb),
+                            rsb,
+                            csb,
+                            c: c.add(i0 + j0 * ldc),
+                            ldc,
+                            add,
+                        };
+                        macro_rules! by_cols {
+                            ($mv:literal, $masked:literal) => {
+                                match cols {
+                                    6 => tile::<$mv, 6, $masked>(&t),
+                                    5 => tile::<$mv, 5, $masked>(&t),
+                                    4 => tile::<$mv, 4, $masked>(&t),
+                                    3 => tile::<$mv, 3, $masked>(&t),
+                                    2 => tile::<$mv, 2, $masked>(&t),
+                                    _ => tile::<$mv, 1, $masked>(&t),
+                                }
+                            };
+                        }
+                        match rows {
+                            16 => by_cols!(2, false),
+                            9..=15 => by_cols!(2, true),
+                            8 => by_cols!(1, false),
+                            _ => by_cols!(1, true),
+                        }
+                        j0 += cols;
+                    }
+                    i0 += rows;
+                }
+            }
+            k0 += kc;
+            add = true;
+        }
+    }
+
+    /// One tile's operands (see [`gemm_f32`]); `rows` of C from `c`, `kc` terms.
+    struct Tile {
+        rows: usize,
+        kc: usize,
+        a: *const f32,
+        lda: usize,
+        b: *const f32,
+        rsb: usize,
+        csb: usize,
+        c: *mut f32,
+        ldc: usize,
+        add: bool,
+    }
+
+    /// A mask of the first `rows` (0..=8) lanes.
+    #[inline(always)]
+    fn lanes(rows: usize) -> __m256i {
+        const IDX: [i32; 8] = [0, 1, 2, 3, 4, 5, 6, 7];
+        // SAFETY: IDX is 8 i32s; AVX2 is enabled in every caller.
+        unsafe {
+            let idx = _mm256_loadu_si256(IDX.as_ptr() as *const __m256i);
+            _mm256_cmpgt_epi32(_mm256_set1_epi32(rows as i32), idx)
+        }
+    }
+
+    /// One `MV`-vector × `NC`-column tile over `kc` terms: `acc = fma(a, b, acc)` from zero in
+    /// order of `k`, then stored or added to C. With `MASKED`, the last vector holds
+    /// `rows − 8·(MV−1)` rows, read and written through a mask.
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    unsafe fn tile<const MV: usize, const NC: usize, const MASKED: bool>(t: &Tile) {
+        let mask = lanes(t.rows - 8 * (MV - 1));
+        let mut acc = [[_mm256_setzero_ps(); MV]; NC];
+        // SAFETY: as gemm_f32's; rows past `t.rows` are read and written through the mask only.
+        unsafe {
+            let load = |p: *const f32, v: usize| {
+                if MASKED && v + 1 == MV {
+                    _mm256_maskload_ps(p, mask)
+                } else {
+                    _mm256_loadu_ps(p)
+                }
+            };
+            for kk in 0..t.kc {
+                let ak = t.a.add(kk * t.lda);
+                let mut av = [_mm256_setzero_ps(); MV];
+                for (v, x) in av.iter_mut().enumerate() {
+                    *x = load(ak.add(8 * v), v);
+                }
+                let bk = t.b.add(kk * t.rsb);
+                for (j, accj) in acc.iter_mut().enumerate() {
+                    let bv = _mm256_broadcast_ss(&*bk.add(j * t.csb));
+                    for (x, &ai) in accj.iter_mut().zip(&av) {
+                        *x = _mm256_fmadd_ps(ai, bv, *x);
+                    }
+                }
+            }
+            for (j, accj) in acc.iter().enumerate() {
+                let cj = t.c.add(j * t.ldc);
+                for (v, &x) in accj.iter().enumerate() {
+                    let p = cj.add(8 * v);
+                    let y = if t.add {
+                        _mm256_add_ps(load(p, v), x)
+                    } else {
+                        x
+                    };
+                    if MASKED && v + 1 == MV {
+                        _mm256_maskstore_ps(p, mask, y);
+                    } else {
+                        _mm256_storeu_ps(p, y);
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use nalgebra::{DMatrix, DMatrixView, DMatrixViewMut, MatrixView};
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    use super::*;
+
+    fn random(rng: &mut ChaCha8Rng, len: usize) -> Vec<f32> {
+        (0..len).map(|_| rng.random_range(-1.0f32..1.0)).collect()
+    }
+
+    /// Every shape and orientation the MLP uses, and the K blocks past 256: the same bits as
+    /// nalgebra's gemm (matrixmultiply), for β = 0 and 1.
+    #[test]
+    fn gives_nalgebras_bits_for_the_mlps_shapes() {
+        assert!(
+            fma_kernel_available(),
+            "this test machine has AVX2 + FMA, so the kernel itself is under test"
+        );
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        // (m, k, n, A transposed, B transposed)
+        let cases = [
+            (64, 6, 64, false, false),
+            (64, 64, 64, false, false),
+            (6, 64, 64, false, false),
+            (64, 6, 512, false, false),
+            (6, 64, 700, false, false),
+            (6, 64, 64, false, true),
+            (64, 64, 64, false, true),
+            (64, 6, 64, false, true),
+            (64, 512, 6, false, true),
+            (64, 300, 64, false, true),
+            (64, 6, 64, true, false),
+            (64, 64, 512, true, false),
+            (13, 9, 7, false, false),
+            (37, 600, 11, true, true),
+        ];
+        for (m, k, n, ta, tb) in cases {
+            let a = random(&mut rng, m * k);
+            let b = random(&mut rng, k * n);
+            let a_view: MatrixView<'_, f32, Dyn, Dyn, Dyn, Dyn> = if ta {
+                MatrixView::from_slice_with_strides_generic(&a, Dyn(m), Dyn(k), Dyn(k), Dyn(1))
+            } else {
+                MatrixView::from_slice_with_strides_generic(&a, Dyn(m), Dyn(k), Dyn(1), Dyn(m))
+            };
+            let b_view: MatrixView<'_, f32, Dyn, Dyn, Dyn, Dyn> = if tb {
+                MatrixView::from_slice_with_strides_generic(&b, Dyn(k), Dyn(n), Dyn(n), Dyn(1))
+            } else {
+                MatrixView::from_slice_with_strides_generic(&b, Dyn(k), Dyn(n), Dyn(1), Dyn(k))
+            };
+            for beta in [0.0f32, 1.0] {
+                let c0 = random(&mut rng, m * n);
+                let mut want = DMatrix::from_column_slice(m, n, &c0);
+                want.gemm(1.0, &a_view, &b_view, beta);
+                let mut got = c0.clone();
+                gemm(
+                    &mut DMatrixViewMut::from_slice(&mut got, m, n),
+                    &a_view,
+                    &b_view,
+                    beta,
+                );
+                let diff = got
+                    .iter()
+                    .zip(want.as_slice())
+                    .filter(|(x, y)| x.to_bits() != y.to_bits())
+                    .count();
+                assert_eq!(diff, 0, "{m}×{k}·{k}×{n} (ta {ta}, tb {tb}, β {beta})");
+            }
+        }
+    }
+
+    #[test]
+    fn f64_and_other_betas_are_nalgebras() {
+        let mut rng = ChaCha8Rng::seed_from_u64(8);
+        let a: Vec<f64> = (0..64 * 64).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let b: Vec<f64> = (0..64 * 64).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let (av, bv) = (
+            DMatrixView::from_slice(&a, 64, 64),
+            DMatrixView::from_slice(&b, 64, 64),
+        );
+        let mut want = DMatrix::<f64>::zeros(64, 64);
+        want.gemm(1.0, &av, &bv, 0.0);
+        let mut got = DMatrix::<f64>::zeros(64, 64);
+        gemm(&mut got, &av, &bv, 0.0);
+        assert_eq!(got, want);
+        // β = 0.5 is not a β the kernel takes: nalgebra's result.
+        let (a32, b32): (Vec<f32>, Vec<f32>) = (
+            a.iter().map(|&x| x as f32).collect(),
+            b.iter().map(|&x| x as f32).collect(),
+        );
+        let (av, bv) = (
+            DMatrixView::from_slice(&a32, 64, 64),
+            DMatrixView::from_slice(&b32, 64, 64),
+        );
+        let mut want = DMatrix::<f32>::from_element(64, 64, 0.25);
+        want.gemm(1.0, &av, &bv, 0.5);
+        let mut got = DMatrix::<f32>::from_element(64, 64, 0.25);
+        gemm(&mut got, &av, &bv, 0.5);
+        assert_eq!(got, want);
+    }
+}

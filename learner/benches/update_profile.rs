@@ -3,7 +3,9 @@
 //!
 //! `valgrind --tool=callgrind --toggle-collect='*Ppo::update*' target/release/deps/update_profile-*`
 //! counts the instructions of the update alone (repeatable, unlike wall time on a shared
-//! machine). Arguments: `[updates] [threads]` (defaults 1 and 1).
+//! machine). Arguments: `[updates] [threads]` (defaults 1 and 1), and `--matrixmultiply` to
+//! run the products through nalgebra/matrixmultiply and the element-wise passes apart instead
+//! of `quadgain_protocol::gemm` (the CRC must not change).
 
 use quadgain_learner::{Ppo, PpoConfig};
 
@@ -13,6 +15,9 @@ fn main() {
     let mut args = std::env::args().skip(1).filter(|a| !a.starts_with("--"));
     let updates: u32 = args.next().and_then(|a| a.parse().ok()).unwrap_or(1);
     let threads: usize = args.next().and_then(|a| a.parse().ok()).unwrap_or(1);
+    if std::env::args().any(|a| a == "--matrixmultiply") {
+        quadgain_protocol::gemm::set_own_kernel(false);
+    }
     let mut ppo = Ppo::new(PpoConfig::default()).expect("SPEC defaults are valid");
     ppo.set_threads(threads);
     let buffer = common::synthetic_rollout(&ppo);

@@ -19,7 +19,9 @@
 //! networks at once) run `loss`'s forward pass and this one on a minibatch.
 
 use nalgebra::{DMatrix, DMatrixViewMut, Dyn, MatrixView};
-use quadgain_protocol::gemm::gemm;
+use std::any::TypeId;
+
+use quadgain_protocol::gemm::{Fused, gemm, gemm_fused};
 use quadgain_protocol::layout::{Group, HIDDEN, LAYOUT, MlpLayout, N_PARAMS};
 use quadgain_protocol::mlp::{Float, MlpActivations, log_std};
 use quadgain_protocol::{ACT_DIM, OBS_DIM};
@@ -68,6 +70,44 @@ fn through_tanh<T: Float>(g: &mut DMatrix<T>, h: &DMatrix<T>, n: usize) {
     for (gv, &hv) in g.as_mut_slice()[..len].iter_mut().zip(&h.as_slice()[..len]) {
         *gv *= T::one() - hv * hv;
     }
+}
+
+/// `dh ← (Wᵀ·G) ⊙ (1 − h²)` (the gradient through a `tanh` layer whose output was `h`) and
+/// its bias gradient `∂b = Σ_j dh[:, j]`: in one pass where `gemm_fused` applies (`f32` on an
+/// AVX2 + FMA CPU), else the product, [`through_tanh`] and [`bias_grad`]; the same bits.
+fn through_tanh_product<T: Float>(
+    dh: &mut DMatrix<T>,
+    wt: &TView<'_, T>,
+    g: &MatrixView<'_, T, Dyn, Dyn, nalgebra::U1, Dyn>,
+    h: &DMatrix<T>,
+    b_grad: &mut [T],
+    n: usize,
+) {
+    if TypeId::of::<T>() == TypeId::of::<f32>() {
+        // SAFETY: T is f32 (checked just above), so each cast is to the very same type.
+        let (dh32, wt32, g32, h32, b32) =
+            unsafe {
+                (
+                    &mut *(dh as *mut DMatrix<T>).cast::<DMatrix<f32>>(),
+                    &*(wt as *const TView<'_, T>).cast::<TView<'_, f32>>(),
+                    &*(g as *const MatrixView<'_, T, Dyn, Dyn, nalgebra::U1, Dyn>)
+                        .cast::<MatrixView<'_, f32, Dyn, Dyn, nalgebra::U1, Dyn>>(),
+                    &*(h as *const DMatrix<T>).cast::<DMatrix<f32>>(),
+                    &mut *(b_grad as *mut [T] as *mut [f32]),
+                )
+            };
+        let fused = Fused {
+            tanh_grad_of: Some(h32.as_slice()),
+            column_sums: Some(b32),
+            ..Fused::default()
+        };
+        if gemm_fused(&mut dh32.columns_mut(0, n), wt32, g32, fused) {
+            return;
+        }
+    }
+    gemm(&mut dh.columns_mut(0, n), wt, g, T::zero());
+    through_tanh(dh, h, n);
+    bias_grad(&dh.as_slice()[..HIDDEN * n], b_grad);
 }
 
 /// Back-propagates `d_out` (`out × n`, ∂L/∂output) through one MLP, writing the gradients of
@@ -121,7 +161,7 @@ fn mlp_backward_here<T: Float>(
             T::zero(),
         );
         let w3t = transposed(&params[net.w3.range()], out, HIDDEN);
-        gemm(&mut dh2.columns_mut(0, n), &w3t, &d_out_n, T::zero());
+        through_tanh_product(dh2, &w3t, &d_out_n, &act.h2, at(grad, &net.b2, base), n);
     } else {
         // One-row head: a dot product per weight and an outer product (nalgebra would take
         // its slow per-column path for these shapes anyway).
@@ -143,12 +183,12 @@ fn mlp_backward_here<T: Float>(
                 *d = w * gj;
             }
         }
+        through_tanh(dh2, &act.h2, n);
+        bias_grad(&dh2.as_slice()[..HIDDEN * n], at(grad, &net.b2, base));
     }
-    through_tanh(dh2, &act.h2, n);
 
-    // Second layer.
+    // Second layer (∂b2 is done).
     let dz2 = dh2.columns(0, n);
-    bias_grad(&dh2.as_slice()[..HIDDEN * n], at(grad, &net.b2, base));
     gemm(
         &mut grad_view(grad, &net.w2, base),
         &dz2,
@@ -156,12 +196,10 @@ fn mlp_backward_here<T: Float>(
         T::zero(),
     );
     let w2t = transposed(&params[net.w2.range()], HIDDEN, HIDDEN);
-    gemm(&mut dh1.columns_mut(0, n), &w2t, &dz2, T::zero());
-    through_tanh(dh1, &act.h1, n);
+    through_tanh_product(dh1, &w2t, &dz2, &act.h1, at(grad, &net.b1, base), n);
 
-    // First layer (the input gradient is not needed).
+    // First layer (∂b1 is done; the input gradient is not needed).
     let dz1 = dh1.columns(0, n);
-    bias_grad(&dh1.as_slice()[..HIDDEN * n], at(grad, &net.b1, base));
     gemm(
         &mut grad_view(grad, &net.w1, base),
         &dz1,

@@ -459,6 +459,35 @@ mod tests {
     }
 
     #[test]
+    fn quadgains_kernels_give_matrixmultiplys_update_bits() {
+        // protocol::gemm's kernel and fused stores vs nalgebra/matrixmultiply and the separate
+        // passes, over whole updates (minibatches of 64 and 512, one and two threads).
+        let run = |own: bool, batch_size: usize, threads: usize| {
+            quadgain_protocol::gemm::set_own_kernel(own);
+            let mut ppo = Ppo::new(PpoConfig {
+                batch_size,
+                ..small()
+            })
+            .expect("valid config");
+            ppo.set_threads(threads);
+            let mut rng = ChaCha8Rng::seed_from_u64(11);
+            for _ in 0..2 {
+                let buf = rollout(&ppo, &mut rng);
+                ppo.update(&buf);
+            }
+            quadgain_protocol::gemm::set_own_kernel(true);
+            let s = ppo.adam().state();
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            (bits(ppo.params()), bits(&s.m), bits(&s.v))
+        };
+        for (batch, threads) in [(64, 1), (512, 2)] {
+            let ours = run(true, batch, threads);
+            let theirs = run(false, batch, threads);
+            assert!(ours == theirs, "batch {batch}, {threads} thread(s)");
+        }
+    }
+
+    #[test]
     fn wide_simd_gives_bit_identical_updates() {
         // The forward, backward and Adam loops compiled for AVX2 (where the CPU has it) vs
         // the baseline SSE2 build of the same loops: every bit of the state must agree.

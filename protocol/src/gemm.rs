@@ -14,9 +14,7 @@
 use std::any::TypeId;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use nalgebra::{Dyn, Matrix, Storage, StorageMut};
-
-use crate::mlp::Float;
+use nalgebra::{Dyn, Matrix, RealField, Storage, StorageMut};
 
 /// matrixmultiply's `k` block for `f32` (`S_KC`): a chain restarts from zero every `KC` terms.
 pub const KC: usize = 256;
@@ -38,7 +36,7 @@ pub fn gemm<T, SA, SB, SC>(
     b: &Matrix<T, Dyn, Dyn, SB>,
     beta: T,
 ) where
-    T: Float,
+    T: RealField + Copy,
     SA: Storage<T, Dyn, Dyn>,
     SB: Storage<T, Dyn, Dyn>,
     SC: StorageMut<T, Dyn, Dyn>,
@@ -71,21 +69,21 @@ pub fn gemm<T, SA, SB, SC>(
                 let b_ptr = b.data.ptr() as *const f32;
                 let c_ptr = c.data.ptr_mut() as *mut f32;
                 let mut copy = std::mem::MaybeUninit::<[f32; A_COPY]>::uninit();
-                let (a_ptr, lda) = if a_rs == 1 {
-                    (a_ptr, a_cs)
-                } else {
-                    // Only the m·k elements written here are read.
-                    let dst = copy.as_mut_ptr() as *mut f32;
-                    for kk in 0..k {
-                        for i in 0..m {
-                            dst.add(kk * m + i).write(*a_ptr.add(i * a_rs + kk * a_cs));
-                        }
-                    }
-                    (dst as *const f32, m)
-                };
+                let (a_ptr, lda) = a_contiguous(a_ptr, m, k, a_rs, a_cs, &mut copy);
                 let accumulate = beta == T::one();
                 x86::gemm_f32(
-                    m, n, k, a_ptr, lda, b_ptr, b_rs, b_cs, c_ptr, c_cs, accumulate,
+                    m,
+                    n,
+                    k,
+                    a_ptr,
+                    lda,
+                    b_ptr,
+                    b_rs,
+                    b_cs,
+                    c_ptr,
+                    c_cs,
+                    accumulate,
+                    &x86::Epilogue::NONE,
                 );
             }
             return;
@@ -100,6 +98,133 @@ static OWN_KERNEL: AtomicBool = AtomicBool::new(true);
 /// off to time matrixmultiply on the same work in the same run; the bits are the same.
 pub fn set_own_kernel(enabled: bool) {
     OWN_KERNEL.store(enabled, Ordering::Relaxed);
+}
+
+/// Element-wise steps of the MLP done in [`gemm_fused`]'s store, in this order, on each
+/// element `y` of `A·B`: the same operations as the separate passes over the stored product,
+/// so the same bits.
+#[derive(Debug, Default)]
+pub struct Fused<'a> {
+    /// `y ← b_i + y`: the layer's bias (`m` long), as a product into a C that holds the bias.
+    pub bias: Option<&'a [f32]>,
+    /// Then `y ← tanh(y)` ([`crate::activation::tanh_f32`]).
+    pub tanh: bool,
+    /// Then `y ← y·(1 − h²)`, `h` an `m × n` column-major matrix with C's column stride: the
+    /// gradient through a `tanh` whose output was `h`.
+    pub tanh_grad_of: Option<&'a [f32]>,
+    /// Then `sums_i ← Σ_j y_ij`, summed from zero in order of `j` (overwritten; `m` long):
+    /// the bias gradient.
+    pub column_sums: Option<&'a mut [f32]>,
+}
+
+/// `C ← A·B` followed by the [`Fused`] steps, in one pass: `true` if done, `false` (nothing
+/// touched) where the kernel does not apply — not an AVX2 + FMA CPU, a shape [`gemm`] would
+/// not take, `k` over [`KC`], or operands of the wrong size — and the caller runs the steps
+/// apart.
+pub fn gemm_fused<SA, SB, SC>(
+    c: &mut Matrix<f32, Dyn, Dyn, SC>,
+    a: &Matrix<f32, Dyn, Dyn, SA>,
+    b: &Matrix<f32, Dyn, Dyn, SB>,
+    fused: Fused<'_>,
+) -> bool
+where
+    SA: Storage<f32, Dyn, Dyn>,
+    SB: Storage<f32, Dyn, Dyn>,
+    SC: StorageMut<f32, Dyn, Dyn>,
+{
+    let (m, k) = a.shape();
+    let (kb, n) = b.shape();
+    assert_eq!(k, kb, "gemm_fused: A columns vs B rows");
+    assert_eq!(c.shape(), (m, n), "gemm_fused: output shape");
+    #[cfg(target_arch = "x86_64")]
+    {
+        let (c_rs, c_cs) = c.strides();
+        let (a_rs, a_cs) = a.strides();
+        let (b_rs, b_cs) = b.strides();
+        let sized = fused.bias.is_none_or(|x| x.len() == m)
+            && fused
+                .tanh_grad_of
+                .is_none_or(|h| n == 0 || h.len() >= (n - 1) * c_cs + m)
+            && fused.column_sums.as_ref().is_none_or(|s| s.len() == m);
+        let fits = sized
+            && m > SMALL_DIM
+            && n > SMALL_DIM
+            && k > SMALL_DIM
+            && k <= KC
+            && c_rs == 1
+            && (a_rs == 1 || m * k <= A_COPY)
+            && OWN_KERNEL.load(Ordering::Relaxed)
+            && fma_kernel_available();
+        if !fits {
+            return false;
+        }
+        let mut column_sums = fused.column_sums;
+        if let Some(s) = column_sums.as_deref_mut() {
+            s.fill(0.0);
+        }
+        let epi = x86::Epilogue {
+            bias: fused.bias.map_or(std::ptr::null(), |x| x.as_ptr()),
+            tanh: fused.tanh,
+            h: fused.tanh_grad_of.map_or(std::ptr::null(), |h| h.as_ptr()),
+            sums: column_sums.map_or(std::ptr::null_mut(), |s| s.as_mut_ptr()),
+        };
+        // SAFETY: as in `gemm`; the epilogue's slices were checked to cover m rows (and n
+        // columns at C's stride for `h`).
+        unsafe {
+            let mut copy = std::mem::MaybeUninit::<[f32; A_COPY]>::uninit();
+            let (a_ptr, lda) = a_contiguous(a.data.ptr(), m, k, a_rs, a_cs, &mut copy);
+            x86::gemm_f32(
+                m,
+                n,
+                k,
+                a_ptr,
+                lda,
+                b.data.ptr(),
+                b_rs,
+                b_cs,
+                c.data.ptr_mut(),
+                c_cs,
+                false,
+                &epi,
+            );
+        }
+        true
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let _ = fused;
+        false
+    }
+}
+
+/// `A`'s data with contiguous columns: `a` itself when its row stride is 1, else a copy of
+/// its `m × k` elements into `copy` (`m·k ≤ A_COPY`). Returns the pointer and column stride.
+///
+/// # Safety
+/// `a` addresses an `m × k` matrix with strides `rs`, `cs`.
+unsafe fn a_contiguous(
+    a: *const f32,
+    m: usize,
+    k: usize,
+    rs: usize,
+    cs: usize,
+    copy: &mut std::mem::MaybeUninit<[f32; A_COPY]>,
+) -> (*const f32, usize) {
+    if rs == 1 {
+        return (a, cs);
+    }
+    debug_assert!(m * k <= A_COPY);
+    // Only the m·k elements written here are read.
+    let dst = copy.as_mut_ptr() as *mut f32;
+    // SAFETY: the caller's shape and strides; dst holds A_COPY ≥ m·k elements.
+    unsafe {
+        for kk in 0..k {
+            for i in 0..m {
+                dst.add(kk * m + i).write(*a.add(i * rs + kk * cs));
+            }
+        }
+    }
+    (dst as *const f32, m)
 }
 
 /// Whether this CPU runs [`gemm`]'s own kernel (AVX2 and FMA, as matrixmultiply's FMA kernels
@@ -122,6 +247,30 @@ mod x86 {
     use std::arch::x86_64::*;
 
     use super::KC;
+    use crate::activation::tanh_f32x8;
+
+    /// [`super::Fused`] as pointers (null: the step is off), applied in the store of the last
+    /// `k` block (the bias in the first).
+    pub(super) struct Epilogue {
+        pub bias: *const f32,
+        pub tanh: bool,
+        pub h: *const f32,
+        pub sums: *mut f32,
+    }
+
+    impl Epilogue {
+        /// Nothing but the product.
+        pub const NONE: Epilogue = Epilogue {
+            bias: std::ptr::null(),
+            tanh: false,
+            h: std::ptr::null(),
+            sums: std::ptr::null_mut(),
+        };
+
+        fn is_none(&self) -> bool {
+            self.bias.is_null() && !self.tanh && self.h.is_null() && self.sums.is_null()
+        }
+    }
 
     /// Rows of C per tile (two vectors).
     const MR: usize = 16;
@@ -129,10 +278,12 @@ mod x86 {
     const NR: usize = 6;
 
     /// `C ← A·B (+ C if accumulate)`: `A` is `m × k` with column `kk` at `a + kk·lda`
-    /// (contiguous rows), `B(kk, j)` at `b + kk·rsb + j·csb`, `C` column `j` at `c + j·ldc`.
+    /// (contiguous rows), `B(kk, j)` at `b + kk·rsb + j·csb`, `C` column `j` at `c + j·ldc`;
+    /// then `epi`'s steps.
     ///
     /// # Safety
-    /// The CPU has AVX2 and FMA; the pointers address matrices of those shapes and strides.
+    /// The CPU has AVX2 and FMA; the pointers address matrices of those shapes and strides,
+    /// and `epi`'s of `m` rows (`h`: `n` columns at stride `ldc`; `sums` zeroed).
     #[target_feature(enable = "avx2,fma")]
     #[allow(clippy::too_many_arguments)]
     pub(super) unsafe fn gemm_f32(
@@ -147,11 +298,14 @@ mod x86 {
         c: *mut f32,
         ldc: usize,
         accumulate: bool,
+        epi: &Epilogue,
     ) {
         let mut k0 = 0;
         let mut add = accumulate;
         while k0 < k {
             let kc = KC.min(k - k0);
+            let first = k0 == 0;
+            let last = k0 + kc == k;
             // SAFETY (all calls below): the tiles stay inside the m × n output and the k
             // block stays inside 0..k, so every address is within the caller's matrices.
             unsafe {
@@ -174,6 +328,24 @@ mod x86 {
                             c: c.add(i0 + j0 * ldc),
                             ldc,
                             add,
+                            epi: (!epi.is_none()).then(|| TileEpilogue {
+                                bias: if first && !epi.bias.is_null() {
+                                    epi.bias.add(i0)
+                                } else {
+                                    std::ptr::null()
+                                },
+                                tanh: last && epi.tanh,
+                                h: if last && !epi.h.is_null() {
+                                    epi.h.add(i0 + j0 * ldc)
+                                } else {
+                                    std::ptr::null()
+                                },
+                                sums: if last && !epi.sums.is_null() {
+                                    epi.sums.add(i0)
+                                } else {
+                                    std::ptr::null_mut()
+                                },
+                            }),
                         };
                         macro_rules! by_cols {
                             ($mv:literal, $masked:literal) => {
@@ -215,6 +387,15 @@ mod x86 {
         c: *mut f32,
         ldc: usize,
         add: bool,
+        epi: Option<TileEpilogue>,
+    }
+
+    /// A tile's [`Epilogue`]: pointers offset to its first row (and column, for `h`).
+    struct TileEpilogue {
+        bias: *const f32,
+        tanh: bool,
+        h: *const f32,
+        sums: *mut f32,
     }
 
     /// A mask of the first `rows` (0..=8) lanes.
@@ -263,11 +444,33 @@ mod x86 {
                 let cj = t.c.add(j * t.ldc);
                 for (v, &x) in accj.iter().enumerate() {
                     let p = cj.add(8 * v);
-                    let y = if t.add {
+                    let mut y = if t.add {
                         _mm256_add_ps(load(p, v), x)
                     } else {
                         x
                     };
+                    if let Some(e) = &t.epi {
+                        if !e.bias.is_null() {
+                            y = _mm256_add_ps(load(e.bias.add(8 * v), v), y);
+                        }
+                        if e.tanh {
+                            y = tanh_f32x8(y);
+                        }
+                        if !e.h.is_null() {
+                            let h = load(e.h.add(j * t.ldc + 8 * v), v);
+                            let one = _mm256_set1_ps(1.0);
+                            y = _mm256_mul_ps(y, _mm256_sub_ps(one, _mm256_mul_ps(h, h)));
+                        }
+                        if !e.sums.is_null() {
+                            let s = e.sums.add(8 * v);
+                            let total = _mm256_add_ps(load(s, v), y);
+                            if MASKED && v + 1 == MV {
+                                _mm256_maskstore_ps(s, mask, total);
+                            } else {
+                                _mm256_storeu_ps(s, total);
+                            }
+                        }
+                    }
                     if MASKED && v + 1 == MV {
                         _mm256_maskstore_ps(p, mask, y);
                     } else {
@@ -349,6 +552,103 @@ mod tests {
                 assert_eq!(diff, 0, "{m}×{k}·{k}×{n} (ta {ta}, tb {tb}, β {beta})");
             }
         }
+    }
+
+    /// The fused steps give the bits of the separate passes they replace (the forward's bias
+    /// and tanh; the backward's tanh gradient and bias gradient), masked rows included.
+    #[test]
+    fn fused_steps_give_the_separate_passes_bits() {
+        use crate::activation::tanh_f32;
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        for (m, k, n, a_t) in [
+            (64, 6, 64, false),
+            (64, 64, 512, false),
+            (6, 64, 64, false),
+            (13, 64, 7, false),
+            (64, 6, 64, true),
+            (64, 64, 64, true),
+            (21, 33, 9, true),
+        ] {
+            let a: Vec<f32> = random(&mut rng, m * k).iter().map(|x| 3.0 * x).collect();
+            let b = random(&mut rng, k * n);
+            let bias = random(&mut rng, m);
+            let h = random(&mut rng, m * n);
+            let a_view: MatrixView<'_, f32, Dyn, Dyn, Dyn, Dyn> = if a_t {
+                MatrixView::from_slice_with_strides_generic(&a, Dyn(m), Dyn(k), Dyn(k), Dyn(1))
+            } else {
+                MatrixView::from_slice_with_strides_generic(&a, Dyn(m), Dyn(k), Dyn(1), Dyn(m))
+            };
+            let b_view = DMatrixView::from_slice(&b, k, n);
+            let same =
+                |x: &[f32], y: &[f32]| x.iter().zip(y).all(|(p, q)| p.to_bits() == q.to_bits());
+            for tanh in [false, true] {
+                // Separate: C = b, C += A·B, then tanh.
+                let mut want = DMatrix::from_fn(m, n, |i, _| bias[i]);
+                want.gemm(1.0, &a_view, &b_view, 1.0);
+                if tanh {
+                    want.iter_mut().for_each(|x| *x = tanh_f32(*x));
+                }
+                let mut got = DMatrix::from_element(m, n, f32::NAN);
+                let fused = Fused {
+                    bias: Some(&bias),
+                    tanh,
+                    ..Fused::default()
+                };
+                assert!(gemm_fused(&mut got, &a_view, &b_view, fused), "{m}×{k}×{n}");
+                assert!(
+                    same(got.as_slice(), want.as_slice()),
+                    "bias, tanh {tanh}: {m}×{k}×{n}"
+                );
+            }
+            // Separate: C = A·B, C ⊙= 1 − h², sums over columns.
+            let mut want = DMatrix::from_element(m, n, 0.0f32);
+            want.gemm(1.0, &a_view, &b_view, 0.0);
+            for (x, &hv) in want.iter_mut().zip(&h) {
+                *x *= 1.0 - hv * hv;
+            }
+            let mut want_sums = vec![0.0f32; m];
+            for col in want.as_slice().chunks_exact(m) {
+                for (s, &x) in want_sums.iter_mut().zip(col) {
+                    *s += x;
+                }
+            }
+            let mut got = DMatrix::from_element(m, n, f32::NAN);
+            let mut sums = vec![f32::NAN; m];
+            let fused = Fused {
+                tanh_grad_of: Some(&h),
+                column_sums: Some(&mut sums),
+                ..Fused::default()
+            };
+            assert!(gemm_fused(&mut got, &a_view, &b_view, fused));
+            assert!(
+                same(got.as_slice(), want.as_slice()),
+                "tanh grad: {m}×{k}×{n}"
+            );
+            assert!(same(&sums, &want_sums), "column sums: {m}×{k}×{n}");
+        }
+        // Not taken: k past one block, a bias of the wrong length, or the kernel off.
+        let (a, b) = (random(&mut rng, 64 * 300), random(&mut rng, 300 * 8));
+        let (av, bv) = (
+            DMatrixView::from_slice(&a, 64, 300),
+            DMatrixView::from_slice(&b, 300, 8),
+        );
+        let mut c = DMatrix::from_element(64, 8, 7.0f32);
+        assert!(!gemm_fused(&mut c, &av, &bv, Fused::default()));
+        let short = [0.0f32; 3];
+        let (a, b) = (random(&mut rng, 64 * 64), random(&mut rng, 64 * 8));
+        let (av, bv) = (
+            DMatrixView::from_slice(&a, 64, 64),
+            DMatrixView::from_slice(&b, 64, 8),
+        );
+        let fused = Fused {
+            bias: Some(&short),
+            ..Fused::default()
+        };
+        assert!(!gemm_fused(&mut c, &av, &bv, fused));
+        assert!(
+            c.iter().all(|&x| x == 7.0),
+            "a refused call touches nothing"
+        );
     }
 
     #[test]

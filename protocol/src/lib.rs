@@ -9,6 +9,7 @@ pub const OBS_DIM: usize = 6;
 pub const ACT_DIM: usize = 6;
 
 pub mod action_map;
+pub mod activation;
 pub mod checkpoint;
 pub mod contract;
 pub mod env_config;

@@ -13,6 +13,7 @@
 //! The float type is anything implementing [`Float`] (`f32` in production, `f64` for gradient
 //! checks). See [`crate::layout`] for the parameter order and storage order.
 
+use std::any::TypeId;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use nalgebra::{DMatrix, DMatrixView, DMatrixViewMut, RealField};
@@ -61,27 +62,7 @@ impl Float for f64 {
     }
 }
 
-/// `tanh` for `f32` as Eigen's `generic_fast_tanh_float`: the [13/6] odd/even rational
-/// minimax approximation on `[-7.905, 7.905]` (beyond which `tanh` rounds to ±1).
-/// Absolute error below 5e-7 everywhere (≤ 4 ulp near saturation, ~1 ulp near 0; tested),
-/// about 15× faster than libm's `tanhf` in a loop because it vectorises. PyTorch's own
-/// float32 CPU `tanh` is a vectorised approximation too (SLEEF, 1 ulp).
-#[inline(always)]
-pub fn tanh_f32(x: f32) -> f32 {
-    let x = x.clamp(-7.905_311, 7.905_311);
-    let x2 = x * x;
-    let mut p = x2 * -2.760_768_5e-16 + 2.000_188e-13;
-    p = p * x2 + -8.604_672e-11;
-    p = p * x2 + 5.122_297e-8;
-    p = p * x2 + 1.485_722_4e-5;
-    p = p * x2 + 6.372_619e-4;
-    p = p * x2 + 4.893_524_6e-3;
-    p *= x;
-    let mut q = x2 * 1.198_258_4e-6 + 1.185_347_1e-4;
-    q = q * x2 + 2.268_434_6e-3;
-    q = q * x2 + 4.893_525e-3;
-    p / q
-}
+pub use crate::activation::tanh_f32;
 
 /// `0.5 · ln(2π)`, the per-dimension constant of the Gaussian log-density.
 pub const HALF_LN_2PI: f64 = 0.918_938_533_204_672_7;
@@ -295,20 +276,26 @@ impl<T: Float> MlpActivations<T> {
     #[inline(always)]
     fn forward_here(&mut self, net: &MlpLayout, params: &[T], x: &DMatrixView<'_, T>) {
         let n = x.ncols();
-        dense_batch(
-            &weight_view(params, &net.w1),
+        let w1 = weight_view(params, &net.w1);
+        if !dense_act(
+            &w1,
             group(params, &net.b1),
             x,
             &mut self.h1.columns_mut(0, n),
-        );
-        tanh_in_place(&mut self.h1.as_mut_slice()[..HIDDEN * n]);
-        dense_batch(
-            &weight_view(params, &net.w2),
-            group(params, &net.b2),
+            true,
+        ) {
+            tanh_in_place(&mut self.h1.as_mut_slice()[..HIDDEN * n]);
+        }
+        let (w2, b2) = (weight_view(params, &net.w2), group(params, &net.b2));
+        if !dense_act(
+            &w2,
+            b2,
             &self.h1.columns(0, n),
             &mut self.h2.columns_mut(0, n),
-        );
-        tanh_in_place(&mut self.h2.as_mut_slice()[..HIDDEN * n]);
+            true,
+        ) {
+            tanh_in_place(&mut self.h2.as_mut_slice()[..HIDDEN * n]);
+        }
         if net.output() == 1 {
             // The value head: one dot product per observation, over contiguous slices (the
             // same order of operations as `dense_batch`'s narrow path, without its indexing).
@@ -326,14 +313,49 @@ impl<T: Float> MlpActivations<T> {
                 *y = b + acc;
             }
         } else {
-            dense_batch(
+            dense_act(
                 &weight_view(params, &net.w3),
                 group(params, &net.b3),
                 &self.h2.columns(0, n),
                 &mut self.out.columns_mut(0, n),
+                false,
             );
         }
     }
+}
+
+/// `Y ← W·X + b·1ᵀ`, then `tanh` if `tanh` in the same pass where [`crate::gemm::gemm_fused`]
+/// applies (`f32` on an AVX2 + FMA CPU; returns `true`), else [`dense_batch`] alone (returns
+/// `false`: the caller's `tanh` pass gives the same bits).
+#[inline]
+fn dense_act<T: Float>(
+    w: &DMatrixView<'_, T>,
+    b: &[T],
+    x: &DMatrixView<'_, T>,
+    y: &mut DMatrixViewMut<'_, T>,
+    tanh: bool,
+) -> bool {
+    if TypeId::of::<T>() == TypeId::of::<f32>() {
+        // SAFETY: T is f32 (checked just above), so each cast is to the very same type.
+        let (w32, b32, x32, y32) = unsafe {
+            (
+                &*(w as *const DMatrixView<'_, T>).cast::<DMatrixView<'_, f32>>(),
+                &*(b as *const [T] as *const [f32]),
+                &*(x as *const DMatrixView<'_, T>).cast::<DMatrixView<'_, f32>>(),
+                &mut *(y as *mut DMatrixViewMut<'_, T>).cast::<DMatrixViewMut<'_, f32>>(),
+            )
+        };
+        let fused = crate::gemm::Fused {
+            bias: Some(b32),
+            tanh,
+            ..Default::default()
+        };
+        if crate::gemm::gemm_fused(y32, w32, x32, fused) {
+            return true;
+        }
+    }
+    dense_batch(w, b, x, y);
+    false
 }
 
 /// Runs `f` inside a function compiled for AVX2 when the CPU has it (checked at run time, a

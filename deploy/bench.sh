@@ -2,7 +2,8 @@
 # End-to-end benchmarks: the paper run (sync and async) with its time breakdown and CPU use, the
 # PPO update against a 64³ gemm, a scaling table over 1, 2, 3, 4, 6, 8 actors × 1 and 4 envs per
 # actor (training, and collection alone), a long run's memory, and the paper run without and
-# with the live evaluator (--live-eval; ratio of training times). Writes the Markdown report to
+# with the live evaluator (--live-eval; ratio of training times), and the update beside the
+# floor of its own matrix products (cargo bench --bench floors). Writes the Markdown report to
 # docs/performance.md (and stdout) and copies its targets and scaling tables into README.md
 # between the bench markers; arguments go to quadgain-bench (--help). Component
 # benchmarks are criterion's:
@@ -14,5 +15,12 @@ cargo build --release --quiet --manifest-path "$root/Cargo.toml" --bins >&2
 # The update/gemm ratio, measured first while nothing else runs.
 ratio="$(cargo bench --quiet --manifest-path "$root/Cargo.toml" -p quadgain-learner --bench ppo \
   -- --ratio-only 2>/dev/null | grep 'efficiency ratio')"
+# The update's floors: its own products timed alone, the paper's minibatch and real-mix's.
+floors=()
+for batch in 64 512; do
+  while IFS= read -r line; do floors+=(--floors-line "$line"); done < <(
+    cargo bench --quiet --manifest-path "$root/Cargo.toml" -p quadgain-learner --bench floors \
+      -- --batch "$batch" 2>/dev/null | grep '^floors: ')
+done
 exec "$root/target/release/quadgain-bench" --out "$root/docs/performance.md" \
-  --readme "$root/README.md" --update-ratio-line "$ratio" "$@"
+  --readme "$root/README.md" --update-ratio-line "$ratio" "${floors[@]}" "$@"

@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # Does the learning result depend on the CPU's SIMD? The PPO update's matrix products go through
-# matrixmultiply, which picks its kernel at run time (AVX-512, AVX2+FMA, AVX, SSE2). This builds
+# quadgain_protocol::gemm on CPUs with AVX2 + FMA (the same bits as matrixmultiply's FMA kernels,
+# without their packing) and through matrixmultiply elsewhere, which picks its kernel at run time
+# (AVX-512, AVX2+FMA, AVX, SSE2). This builds
 # quadgain-train-inproc three times -- the kernel this CPU picks, and matrixmultiply restricted
 # to AVX2+FMA and to AVX (no FMA) through its build-time MMTEST_FEATURE switch, as on CPUs that
 # have no more -- trains the same seeds with each and compares the tables byte for byte.
@@ -39,9 +41,13 @@ for features in fma,avx2 avx; do
       continue 2
     fi
   done
+  # A CPU without FMA runs neither quadgain's own kernel (protocol::gemm needs AVX2 + FMA)
+  # nor matrixmultiply's FMA kernels: the build for it turns quadgain's off too.
+  own=()
+  if [[ "$features" != *fma* ]]; then own=(--features quadgain-protocol/matrixmultiply-only); fi
   MMTEST_FEATURE="$features" CARGO_TARGET_DIR="$root/target/kernel-${features/,/-}" \
     cargo build --release --quiet --manifest-path "$root/Cargo.toml" -p quadgain-learner \
-    --bin quadgain-train-inproc >&2
+    --bin quadgain-train-inproc "${own[@]}" >&2
   study "$features" "$root/target/kernel-${features/,/-}/release/quadgain-train-inproc"
   n="$(grep -c '^| [0-9]* | waypoints' "$work/native.table")"
   if cmp -s "$work/native.table" "$work/$features.table"; then

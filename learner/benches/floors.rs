@@ -302,6 +302,13 @@ fn main() {
         (Net::new(IN, 1, &mut rng).flops() + Net::new(1, 1, &mut rng).flops())
             + 2.0 * 3.0 * H as f64
     };
+    let n_updates = config.n_updates() as f64;
+    println!(
+        "floors: the {n_updates} updates of PpoConfig's default run (batch {batch}): {:.2} GFLOP each; the products alone take {:.2} s on one core, {:.2} s on two",
+        flops / 1e9,
+        n_updates * flops / (rates[0].0 * 1e9),
+        n_updates * flops / (rates[0].1 * 1e9),
+    );
     let mut ppo = Ppo::new(config).expect("SPEC defaults with a valid batch size");
     let buffer = common::synthetic_rollout(&ppo);
     for threads in [1usize, 2] {

@@ -230,11 +230,11 @@ unsafe fn a_contiguous(
 /// Whether this CPU runs [`gemm`]'s own kernel (AVX2 and FMA, as matrixmultiply's FMA kernels
 /// need); otherwise [`gemm`] is nalgebra's.
 pub fn fma_kernel_available() -> bool {
-    #[cfg(target_arch = "x86_64")]
+    #[cfg(all(target_arch = "x86_64", not(feature = "matrixmultiply-only")))]
     {
         std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
     }
-    #[cfg(not(target_arch = "x86_64"))]
+    #[cfg(any(not(target_arch = "x86_64"), feature = "matrixmultiply-only"))]
     {
         false
     }

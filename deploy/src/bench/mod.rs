@@ -53,6 +53,8 @@ pub struct BenchConfig {
     pub async_actor_nice: Option<ActorNice>,
     /// A line of `cargo bench --bench ppo -- --ratio-only` output to include.
     pub update_ratio_line: Option<String>,
+    /// The `floors:` lines of `cargo bench --bench floors` to include (may be empty).
+    pub floors_lines: Vec<String>,
 }
 
 /// The Markdown report, and the part of it that goes into the README.

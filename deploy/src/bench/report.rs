@@ -67,6 +67,32 @@ pub(crate) async fn report(opts: &BenchConfig, ctx: &Ctx) -> Result<BenchReport,
         109.0 / sync.train_s,
         met(109.0 / sync.train_s >= 20.0)
     );
+    if !opts.floors_lines.is_empty() {
+        md += "\n## Floors\n\n`cargo bench -p quadgain-learner --bench floors` (the update's own matrix products timed alone, quadgain's kernel and matrixmultiply alternated round by round; then the update with either):\n\n";
+        for line in &opts.floors_lines {
+            md += &format!("- {}\n", line.trim().trim_start_matches("floors: "));
+        }
+        // The paper run beside the floor of its updates' products on two cores.
+        let floor = opts
+            .floors_lines
+            .iter()
+            .find(|l| l.contains("updates of PpoConfig's default run (batch 64)"))
+            .and_then(|l| l.split(" s on two").next())
+            .and_then(|l| l.rsplit(", ").next())
+            .and_then(|s| s.trim().parse::<f64>().ok());
+        if let Some(floor) = floor {
+            let update_s = sync.summary["breakdown"]["update_s"]
+                .as_f64()
+                .unwrap_or(f64::NAN);
+            md += &format!(
+                "\nSync paper run {:.2} s against {floor:.2} s for its updates' products alone on two cores: {:.2}× the floor (the update alone: {:.2} s, {:.2}×).\n",
+                sync.train_s,
+                sync.train_s / floor,
+                update_s,
+                update_s / floor,
+            );
+        }
+    }
     if let Some(line) = &opts.update_ratio_line {
         md += &format!(
             "\n## PPO update\n\n`cargo bench -p quadgain-learner --bench ppo -- --ratio-only` (plain timer, one run):\n\n> {}\n",

@@ -52,6 +52,9 @@ struct Args {
     /// A line of `cargo bench --bench ppo -- --ratio-only` output to include (bench.sh).
     #[arg(long)]
     update_ratio_line: Option<String>,
+    /// A `floors:` line of `cargo bench --bench floors` output to include; repeatable (bench.sh).
+    #[arg(long)]
+    floors_line: Vec<String>,
     /// Also copy the date line, the targets table and the scaling tables into FILE (the
     /// README), replacing what stands between `<!-- bench:begin -->` and `<!-- bench:end -->`.
     #[arg(long)]
@@ -119,6 +122,7 @@ fn config(args: Args) -> Result<(BenchConfig, Option<PathBuf>, Option<PathBuf>)>
         learning_seeds,
         async_actor_nice,
         update_ratio_line: args.update_ratio_line,
+        floors_lines: args.floors_line,
     };
     Ok((config, args.out, args.readme))
 }

@@ -1,11 +1,12 @@
 //! Proves with a counting global allocator that the PPO update and rollout collection do not
 //! allocate per minibatch / per step.
 //!
-//! One exception is measured rather than hidden: matrixmultiply (which nalgebra's `gemm` hands
-//! the wide layers to) allocates one SIMD-aligned packing buffer per call and frees it before
-//! returning. Those requests are recognisable by their alignment (≥ 32 bytes: AVX/AVX-512
-//! kernels); every other allocation (Vec, Box, String: alignment ≤ 16) must be absent, and the
-//! aligned ones must number exactly one per `gemm` call and all be freed.
+//! On a CPU with AVX2 and FMA the update's products run on `quadgain_protocol::gemm`'s kernel,
+//! which allocates nothing: the update then makes no allocation at all. Elsewhere they go to
+//! matrixmultiply, which allocates one SIMD-aligned packing buffer per call and frees it before
+//! returning; those requests are recognisable by their alignment (≥ 32 bytes: AVX/AVX-512
+//! kernels), must number exactly one per `gemm` call and all be freed. Every other allocation
+//! (Vec, Box, String: alignment ≤ 16) must be absent either way.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -92,7 +93,7 @@ fn synthetic_rollout(ppo: &Ppo, rng: &mut ChaCha8Rng) -> RolloutBuffer {
     })
 }
 
-/// matrixmultiply calls per minibatch: forward policy 3 (all layers), value 2 (the one-row
+/// matrix products per minibatch (matrixmultiply calls where it runs them): forward policy 3 (all layers), value 2 (the one-row
 /// head is a dot product); backward policy 5 (∂W3, ∂h2, ∂W2, ∂h1, ∂W1), value 3 (∂W2, ∂h1, ∂W1).
 const GEMMS_PER_MINIBATCH: usize = 3 + 2 + 5 + 3;
 
@@ -120,17 +121,22 @@ fn update_and_rollout_do_not_allocate() {
         "the PPO update made {} ordinary allocations ({minibatches} minibatches)",
         c.plain
     );
+    let packing = if quadgain_protocol::gemm::fma_kernel_available() {
+        0
+    } else {
+        GEMMS_PER_MINIBATCH * minibatches
+    };
     assert_eq!(
-        c.aligned,
-        GEMMS_PER_MINIBATCH * minibatches,
-        "aligned allocations must be exactly matrixmultiply's one packing buffer per gemm"
+        c.aligned, packing,
+        "aligned allocations: none with quadgain's kernel, else matrixmultiply's one packing \
+         buffer per gemm"
     );
     assert_eq!(
         c.aligned_freed, c.aligned,
         "packing buffers must all be freed"
     );
     println!(
-        "update: {} minibatches, 0 ordinary allocations, {} transient matrixmultiply packing buffers",
+        "update: {} minibatches, 0 ordinary allocations, {} transient packing buffers",
         minibatches, c.aligned
     );
 

@@ -41,24 +41,13 @@ pub fn gemm<T, SA, SB, SC>(
     SB: Storage<T, Dyn, Dyn>,
     SC: StorageMut<T, Dyn, Dyn>,
 {
-    let (m, k) = a.shape();
-    let (kb, n) = b.shape();
-    assert_eq!(k, kb, "gemm: A columns vs B rows");
-    assert_eq!(c.shape(), (m, n), "gemm: output shape");
+    let (m, n, k) = product_shape("gemm", a.shape(), b.shape(), c.shape());
     #[cfg(target_arch = "x86_64")]
     {
-        let (c_rs, c_cs) = c.strides();
-        let (a_rs, a_cs) = a.strides();
-        let (b_rs, b_cs) = b.strides();
+        let ((c_rs, c_cs), (a_rs, a_cs), (b_rs, b_cs)) = (c.strides(), a.strides(), b.strides());
         let fits = TypeId::of::<T>() == TypeId::of::<f32>()
             && (beta == T::zero() || beta == T::one())
-            && m > SMALL_DIM
-            && n > SMALL_DIM
-            && k > SMALL_DIM
-            && c_rs == 1
-            && (a_rs == 1 || m * k <= A_COPY)
-            && OWN_KERNEL.load(Ordering::Relaxed)
-            && fma_kernel_available();
+            && kernel_takes(m, n, k, c_rs, a_rs);
         if fits {
             // SAFETY: T is f32 (checked by TypeId above), so the pointer casts are identities;
             // the views' shapes and strides describe memory they own or borrow for these
@@ -93,6 +82,34 @@ pub fn gemm<T, SA, SB, SC>(
 }
 
 static OWN_KERNEL: AtomicBool = AtomicBool::new(true);
+
+/// `(m, n, k)` of `C(m×n) ← A(m×k)·B(k×n)`.
+///
+/// # Panics
+/// If the shapes do not match (naming `op`).
+fn product_shape(
+    op: &str,
+    (m, k): (usize, usize),
+    (kb, n): (usize, usize),
+    c: (usize, usize),
+) -> (usize, usize, usize) {
+    assert_eq!(k, kb, "{op}: A columns vs B rows");
+    assert_eq!(c, (m, n), "{op}: output shape");
+    (m, n, k)
+}
+
+/// Whether the kernel takes an `m × k` by `k × n` product into a C of row stride `c_rs` from an
+/// A of row stride `a_rs`: a shape nalgebra hands to matrixmultiply, C's columns contiguous,
+/// A's contiguous or small enough to copy, and the kernel on and supported by the CPU.
+fn kernel_takes(m: usize, n: usize, k: usize, c_rs: usize, a_rs: usize) -> bool {
+    m > SMALL_DIM
+        && n > SMALL_DIM
+        && k > SMALL_DIM
+        && c_rs == 1
+        && (a_rs == 1 || m * k <= A_COPY)
+        && OWN_KERNEL.load(Ordering::Relaxed)
+        && fma_kernel_available()
+}
 
 /// Whether [`gemm`] may use its own kernel (default `true`; process-wide). Benchmarks turn it
 /// off to time matrixmultiply on the same work in the same run; the bits are the same.
@@ -132,29 +149,16 @@ where
     SB: Storage<f32, Dyn, Dyn>,
     SC: StorageMut<f32, Dyn, Dyn>,
 {
-    let (m, k) = a.shape();
-    let (kb, n) = b.shape();
-    assert_eq!(k, kb, "gemm_fused: A columns vs B rows");
-    assert_eq!(c.shape(), (m, n), "gemm_fused: output shape");
+    let (m, n, k) = product_shape("gemm_fused", a.shape(), b.shape(), c.shape());
     #[cfg(target_arch = "x86_64")]
     {
-        let (c_rs, c_cs) = c.strides();
-        let (a_rs, a_cs) = a.strides();
-        let (b_rs, b_cs) = b.strides();
+        let ((c_rs, c_cs), (a_rs, a_cs), (b_rs, b_cs)) = (c.strides(), a.strides(), b.strides());
         let sized = fused.bias.is_none_or(|x| x.len() == m)
             && fused
                 .tanh_grad_of
                 .is_none_or(|h| n == 0 || h.len() >= (n - 1) * c_cs + m)
             && fused.column_sums.as_ref().is_none_or(|s| s.len() == m);
-        let fits = sized
-            && m > SMALL_DIM
-            && n > SMALL_DIM
-            && k > SMALL_DIM
-            && k <= KC
-            && c_rs == 1
-            && (a_rs == 1 || m * k <= A_COPY)
-            && OWN_KERNEL.load(Ordering::Relaxed)
-            && fma_kernel_available();
+        let fits = sized && k <= KC && kernel_takes(m, n, k, c_rs, a_rs);
         if !fits {
             return false;
         }

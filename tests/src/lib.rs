@@ -221,39 +221,16 @@ impl Proc {
         }
     }
 
-    /// SIGKILL the process and its process group, reap it, and wait (at most 10 s) until no
-    /// member of the group is left running: a killed launcher's learner and actors still hold
-    /// the run's lock and files for a moment after the launcher itself is reaped.
+    /// SIGKILL the process and its process group, and reap it.
     pub fn kill(&mut self) {
         if let Some(c) = self.child.as_mut() {
-            let pgid = c.id() as libc::pid_t;
             // SAFETY: kill(2) on the process group this child leads (process_group(0) above).
             unsafe {
-                libc::kill(-pgid, libc::SIGKILL);
+                libc::kill(-(c.id() as libc::pid_t), libc::SIGKILL);
             }
             if self.status.is_none() {
                 let _ = c.kill();
                 self.status = c.wait().ok();
-            }
-            // Members of the group are reparented and reaped by init; what matters is that
-            // none still runs (a zombie holds no lock or file). Signal again each round, in
-            // case one was forked while the first signal went out.
-            let gone = wait_until(Duration::from_secs(10), || {
-                let running = running_in_group(pgid);
-                if running > 0 {
-                    // SAFETY: as above; the group id is still ours while a member lives.
-                    unsafe {
-                        libc::kill(-pgid, libc::SIGKILL);
-                    }
-                }
-                running == 0
-            });
-            if !gone {
-                eprintln!(
-                    "warning: {} pids of {}'s process group still run 10 s after SIGKILL",
-                    running_in_group(pgid),
-                    self.name
-                );
             }
         }
     }
@@ -273,29 +250,6 @@ impl Drop for Proc {
     fn drop(&mut self) {
         self.kill();
     }
-}
-
-/// How many processes of process group `pgid` are alive and not zombies, from /proc/*/stat.
-fn running_in_group(pgid: libc::pid_t) -> usize {
-    let Ok(dir) = std::fs::read_dir("/proc") else {
-        return 0;
-    };
-    dir.filter_map(|e| e.ok())
-        .filter(|e| {
-            e.file_name()
-                .to_str()
-                .is_some_and(|n| n.bytes().all(|b| b.is_ascii_digit()))
-        })
-        .filter_map(|e| std::fs::read_to_string(e.path().join("stat")).ok())
-        .filter(|stat| {
-            // After the parenthesised command name: state, ppid, pgrp.
-            let rest = stat.rsplit_once(')').map(|(_, r)| r).unwrap_or("");
-            let mut f = rest.split_whitespace();
-            let state = f.next();
-            let pgrp = f.nth(1).and_then(|p| p.parse::<libc::pid_t>().ok());
-            pgrp == Some(pgid) && state != Some("Z") && state != Some("X")
-        })
-        .count()
 }
 
 /// CPU time (user + system) of process `pid`, from /proc/PID/stat.

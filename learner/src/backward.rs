@@ -19,8 +19,6 @@
 //! networks at once) run `loss`'s forward pass and this one on a minibatch.
 
 use nalgebra::{DMatrix, DMatrixViewMut, Dyn, MatrixView};
-use std::any::TypeId;
-
 use quadgain_protocol::gemm::{Fused, gemm, gemm_fused};
 use quadgain_protocol::layout::{Group, HIDDEN, LAYOUT, MlpLayout, N_PARAMS};
 use quadgain_protocol::mlp::{Float, MlpActivations, log_std};
@@ -83,27 +81,13 @@ fn through_tanh_product<T: Float>(
     b_grad: &mut [T],
     n: usize,
 ) {
-    if TypeId::of::<T>() == TypeId::of::<f32>() {
-        // SAFETY: T is f32 (checked just above), so each cast is to the very same type.
-        let (dh32, wt32, g32, h32, b32) =
-            unsafe {
-                (
-                    &mut *(dh as *mut DMatrix<T>).cast::<DMatrix<f32>>(),
-                    &*(wt as *const TView<'_, T>).cast::<TView<'_, f32>>(),
-                    &*(g as *const MatrixView<'_, T, Dyn, Dyn, nalgebra::U1, Dyn>)
-                        .cast::<MatrixView<'_, f32, Dyn, Dyn, nalgebra::U1, Dyn>>(),
-                    &*(h as *const DMatrix<T>).cast::<DMatrix<f32>>(),
-                    &mut *(b_grad as *mut [T] as *mut [f32]),
-                )
-            };
-        let fused = Fused {
-            tanh_grad_of: Some(h32.as_slice()),
-            column_sums: Some(b32),
-            ..Fused::default()
-        };
-        if gemm_fused(&mut dh32.columns_mut(0, n), wt32, g32, fused) {
-            return;
-        }
+    let fused = Fused {
+        tanh_grad_of: Some(h.as_slice()),
+        column_sums: Some(&mut *b_grad),
+        ..Fused::default()
+    };
+    if gemm_fused(&mut dh.columns_mut(0, n), wt, g, fused) {
+        return;
     }
     gemm(&mut dh.columns_mut(0, n), wt, g, T::zero());
     through_tanh(dh, h, n);

@@ -41,75 +41,20 @@ pub fn gemm<T, SA, SB, SC>(
     SB: Storage<T, Dyn, Dyn>,
     SC: StorageMut<T, Dyn, Dyn>,
 {
-    let (m, n, k) = product_shape("gemm", a.shape(), b.shape(), c.shape());
-    #[cfg(target_arch = "x86_64")]
-    {
-        let ((c_rs, c_cs), (a_rs, a_cs), (b_rs, b_cs)) = (c.strides(), a.strides(), b.strides());
-        let fits = TypeId::of::<T>() == TypeId::of::<f32>()
-            && (beta == T::zero() || beta == T::one())
-            && kernel_takes(m, n, k, c_rs, a_rs);
-        if fits {
-            // SAFETY: T is f32 (checked by TypeId above), so the pointer casts are identities;
-            // the views' shapes and strides describe memory they own or borrow for these
-            // borrows' lifetimes (nalgebra's invariant), `c` uniquely; the CPU has AVX2 and
-            // FMA (checked), the only requirement of the target-feature function.
-            unsafe {
-                let a_ptr = a.data.ptr() as *const f32;
-                let b_ptr = b.data.ptr() as *const f32;
-                let c_ptr = c.data.ptr_mut() as *mut f32;
-                let mut copy = std::mem::MaybeUninit::<[f32; A_COPY]>::uninit();
-                let (a_ptr, lda) = a_contiguous(a_ptr, m, k, a_rs, a_cs, &mut copy);
-                let accumulate = beta == T::one();
-                x86::gemm_f32(
-                    m,
-                    n,
-                    k,
-                    a_ptr,
-                    lda,
-                    b_ptr,
-                    b_rs,
-                    b_cs,
-                    c_ptr,
-                    c_cs,
-                    accumulate,
-                    &x86::Epilogue::NONE,
-                );
-            }
+    let accumulate = beta == T::one();
+    if accumulate || beta == T::zero() {
+        if let Some(layout) = Layout::of("gemm", c, a, b) {
+            // SAFETY: the layout is these matrices' (`Layout::of`), `c` borrowed uniquely.
+            unsafe { layout.run(c, a, b, accumulate, &Epilogue::NONE) };
             return;
         }
+    } else {
+        Layout::shape("gemm", c, a, b);
     }
     c.gemm(T::one(), a, b, beta);
 }
 
 static OWN_KERNEL: AtomicBool = AtomicBool::new(true);
-
-/// `(m, n, k)` of `C(m×n) ← A(m×k)·B(k×n)`.
-///
-/// # Panics
-/// If the shapes do not match (naming `op`).
-fn product_shape(
-    op: &str,
-    (m, k): (usize, usize),
-    (kb, n): (usize, usize),
-    c: (usize, usize),
-) -> (usize, usize, usize) {
-    assert_eq!(k, kb, "{op}: A columns vs B rows");
-    assert_eq!(c, (m, n), "{op}: output shape");
-    (m, n, k)
-}
-
-/// Whether the kernel takes an `m × k` by `k × n` product into a C of row stride `c_rs` from an
-/// A of row stride `a_rs`: a shape nalgebra hands to matrixmultiply, C's columns contiguous,
-/// A's contiguous or small enough to copy, and the kernel on and supported by the CPU.
-fn kernel_takes(m: usize, n: usize, k: usize, c_rs: usize, a_rs: usize) -> bool {
-    m > SMALL_DIM
-        && n > SMALL_DIM
-        && k > SMALL_DIM
-        && c_rs == 1
-        && (a_rs == 1 || m * k <= A_COPY)
-        && OWN_KERNEL.load(Ordering::Relaxed)
-        && fma_kernel_available()
-}
 
 /// Whether [`gemm`] may use its own kernel (default `true`; process-wide). Benchmarks turn it
 /// off to time matrixmultiply on the same work in the same run; the bits are the same.
@@ -120,115 +65,256 @@ pub fn set_own_kernel(enabled: bool) {
 /// Element-wise steps of the MLP done in [`gemm_fused`]'s store, in this order, on each
 /// element `y` of `A·B`: the same operations as the separate passes over the stored product,
 /// so the same bits.
-#[derive(Debug, Default)]
-pub struct Fused<'a> {
+#[derive(Debug)]
+pub struct Fused<'a, T> {
     /// `y ← b_i + y`: the layer's bias (`m` long), as a product into a C that holds the bias.
-    pub bias: Option<&'a [f32]>,
+    pub bias: Option<&'a [T]>,
     /// Then `y ← tanh(y)` ([`crate::activation::tanh_f32`]).
     pub tanh: bool,
     /// Then `y ← y·(1 − h²)`, `h` an `m × n` column-major matrix with C's column stride: the
     /// gradient through a `tanh` whose output was `h`.
-    pub tanh_grad_of: Option<&'a [f32]>,
+    pub tanh_grad_of: Option<&'a [T]>,
     /// Then `sums_i ← Σ_j y_ij`, summed from zero in order of `j` (overwritten; `m` long):
     /// the bias gradient.
-    pub column_sums: Option<&'a mut [f32]>,
+    pub column_sums: Option<&'a mut [T]>,
+}
+
+impl<T> Default for Fused<'_, T> {
+    /// No step: the bare product.
+    fn default() -> Self {
+        Self {
+            bias: None,
+            tanh: false,
+            tanh_grad_of: None,
+            column_sums: None,
+        }
+    }
 }
 
 /// `C ← A·B` followed by the [`Fused`] steps, in one pass: `true` if done, `false` (nothing
-/// touched) where the kernel does not apply — not an AVX2 + FMA CPU, a shape [`gemm`] would
-/// not take, `k` over [`KC`], or operands of the wrong size — and the caller runs the steps
-/// apart.
-pub fn gemm_fused<SA, SB, SC>(
-    c: &mut Matrix<f32, Dyn, Dyn, SC>,
-    a: &Matrix<f32, Dyn, Dyn, SA>,
-    b: &Matrix<f32, Dyn, Dyn, SB>,
-    fused: Fused<'_>,
+/// touched) where the kernel does not apply — `T` not `f32`, not an AVX2 + FMA CPU, a shape
+/// [`gemm`] would not take, `k` over [`KC`], or operands of the wrong size — and the caller
+/// runs the steps apart.
+///
+/// # Panics
+/// If the shapes do not match.
+pub fn gemm_fused<T, SA, SB, SC>(
+    c: &mut Matrix<T, Dyn, Dyn, SC>,
+    a: &Matrix<T, Dyn, Dyn, SA>,
+    b: &Matrix<T, Dyn, Dyn, SB>,
+    fused: Fused<'_, T>,
 ) -> bool
 where
-    SA: Storage<f32, Dyn, Dyn>,
-    SB: Storage<f32, Dyn, Dyn>,
-    SC: StorageMut<f32, Dyn, Dyn>,
+    T: RealField + Copy,
+    SA: Storage<T, Dyn, Dyn>,
+    SB: Storage<T, Dyn, Dyn>,
+    SC: StorageMut<T, Dyn, Dyn>,
 {
-    let (m, n, k) = product_shape("gemm_fused", a.shape(), b.shape(), c.shape());
-    #[cfg(target_arch = "x86_64")]
+    let Some(layout) = Layout::of("gemm_fused", c, a, b) else {
+        return false;
+    };
+    let (m, n) = (layout.m, layout.n);
+    let sized = fused.bias.is_none_or(|x| x.len() == m)
+        && fused
+            .tanh_grad_of
+            .is_none_or(|h| h.len() >= (n - 1) * layout.c_cs + m)
+        && fused.column_sums.as_ref().is_none_or(|s| s.len() == m);
+    if !sized || layout.k > KC {
+        return false;
+    }
+    let mut column_sums = fused.column_sums;
+    if let Some(s) = column_sums.as_deref_mut() {
+        s.fill(T::zero());
+    }
+    // T is f32 (`Layout::of` checked it), so these are f32 pointers.
+    let epi = Epilogue {
+        bias: fused.bias.map_or(std::ptr::null(), |x| x.as_ptr().cast()),
+        tanh: fused.tanh,
+        h: fused
+            .tanh_grad_of
+            .map_or(std::ptr::null(), |h| h.as_ptr().cast()),
+        sums: column_sums.map_or(std::ptr::null_mut(), |s| s.as_mut_ptr().cast()),
+    };
+    // SAFETY: the layout is these matrices' (`Layout::of`), `c` borrowed uniquely; the
+    // epilogue's slices were checked to cover m rows (and n columns at C's stride for `h`).
+    unsafe { layout.run(c, a, b, false, &epi) };
+    true
+}
+
+/// Shapes and strides of a product the kernel takes (see [`Layout::of`]).
+struct Layout {
+    m: usize,
+    n: usize,
+    k: usize,
+    a_rs: usize,
+    a_cs: usize,
+    b_rs: usize,
+    b_cs: usize,
+    c_cs: usize,
+}
+
+impl Layout {
+    /// `(m, n, k)` of `C(m×n) ← A(m×k)·B(k×n)`.
+    ///
+    /// # Panics
+    /// If the shapes do not match (naming `op`).
+    fn shape<T, SA, SB, SC>(
+        op: &str,
+        c: &Matrix<T, Dyn, Dyn, SC>,
+        a: &Matrix<T, Dyn, Dyn, SA>,
+        b: &Matrix<T, Dyn, Dyn, SB>,
+    ) -> (usize, usize, usize)
+    where
+        T: RealField + Copy,
+        SA: Storage<T, Dyn, Dyn>,
+        SB: Storage<T, Dyn, Dyn>,
+        SC: Storage<T, Dyn, Dyn>,
     {
+        let ((m, k), (kb, n)) = (a.shape(), b.shape());
+        assert_eq!(k, kb, "{op}: A columns vs B rows");
+        assert_eq!(c.shape(), (m, n), "{op}: output shape");
+        (m, n, k)
+    }
+
+    /// The layout if the kernel takes this product: `T` is `f32`, a shape nalgebra hands to
+    /// matrixmultiply, C's columns contiguous, A's contiguous or small enough to copy, and the
+    /// kernel on and supported by the CPU.
+    ///
+    /// # Panics
+    /// If the shapes do not match (naming `op`).
+    fn of<T, SA, SB, SC>(
+        op: &str,
+        c: &Matrix<T, Dyn, Dyn, SC>,
+        a: &Matrix<T, Dyn, Dyn, SA>,
+        b: &Matrix<T, Dyn, Dyn, SB>,
+    ) -> Option<Layout>
+    where
+        T: RealField + Copy,
+        SA: Storage<T, Dyn, Dyn>,
+        SB: Storage<T, Dyn, Dyn>,
+        SC: Storage<T, Dyn, Dyn>,
+    {
+        let (m, n, k) = Self::shape(op, c, a, b);
         let ((c_rs, c_cs), (a_rs, a_cs), (b_rs, b_cs)) = (c.strides(), a.strides(), b.strides());
-        let sized = fused.bias.is_none_or(|x| x.len() == m)
-            && fused
-                .tanh_grad_of
-                .is_none_or(|h| n == 0 || h.len() >= (n - 1) * c_cs + m)
-            && fused.column_sums.as_ref().is_none_or(|s| s.len() == m);
-        let fits = sized && k <= KC && kernel_takes(m, n, k, c_rs, a_rs);
-        if !fits {
-            return false;
-        }
-        let mut column_sums = fused.column_sums;
-        if let Some(s) = column_sums.as_deref_mut() {
-            s.fill(0.0);
-        }
-        let epi = x86::Epilogue {
-            bias: fused.bias.map_or(std::ptr::null(), |x| x.as_ptr()),
-            tanh: fused.tanh,
-            h: fused.tanh_grad_of.map_or(std::ptr::null(), |h| h.as_ptr()),
-            sums: column_sums.map_or(std::ptr::null_mut(), |s| s.as_mut_ptr()),
-        };
-        // SAFETY: as in `gemm`; the epilogue's slices were checked to cover m rows (and n
-        // columns at C's stride for `h`).
+        let takes = TypeId::of::<T>() == TypeId::of::<f32>()
+            && m > SMALL_DIM
+            && n > SMALL_DIM
+            && k > SMALL_DIM
+            && c_rs == 1
+            && (a_rs == 1 || m * k <= A_COPY)
+            && OWN_KERNEL.load(Ordering::Relaxed)
+            && fma_kernel_available();
+        takes.then_some(Layout {
+            m,
+            n,
+            k,
+            a_rs,
+            a_cs,
+            b_rs,
+            b_cs,
+            c_cs,
+        })
+    }
+
+    /// Runs the kernel: `C ← A·B (+ C if accumulate)`, then `epi`'s steps.
+    ///
+    /// # Safety
+    /// `self` is `Layout::of(c, a, b)` (so `T` is `f32` and the CPU has the kernel), and
+    /// `epi`'s pointers are null or address `m` rows (`h`: `n` columns at C's stride).
+    unsafe fn run<T, SA, SB, SC>(
+        &self,
+        c: &mut Matrix<T, Dyn, Dyn, SC>,
+        a: &Matrix<T, Dyn, Dyn, SA>,
+        b: &Matrix<T, Dyn, Dyn, SB>,
+        accumulate: bool,
+        epi: &Epilogue,
+    ) where
+        T: RealField + Copy,
+        SA: Storage<T, Dyn, Dyn>,
+        SB: Storage<T, Dyn, Dyn>,
+        SC: StorageMut<T, Dyn, Dyn>,
+    {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: T is f32 (the caller's contract), so the pointer casts are identities; the
+        // views' shapes and strides describe memory they own or borrow for these borrows'
+        // lifetimes (nalgebra's invariant); the CPU has AVX2 and FMA (`Layout::of` checked).
         unsafe {
             let mut copy = std::mem::MaybeUninit::<[f32; A_COPY]>::uninit();
-            let (a_ptr, lda) = a_contiguous(a.data.ptr(), m, k, a_rs, a_cs, &mut copy);
+            let (a_ptr, lda) = self.a_contiguous(a.data.ptr().cast(), &mut copy);
             x86::gemm_f32(
-                m,
-                n,
-                k,
+                self.m,
+                self.n,
+                self.k,
                 a_ptr,
                 lda,
-                b.data.ptr(),
-                b_rs,
-                b_cs,
-                c.data.ptr_mut(),
-                c_cs,
-                false,
-                &epi,
+                b.data.ptr().cast(),
+                self.b_rs,
+                self.b_cs,
+                c.data.ptr_mut().cast(),
+                self.c_cs,
+                accumulate,
+                epi,
             );
         }
-        true
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            // `Layout::of` is never `Some` here: no kernel.
+            let _ = (c, a, b, accumulate, epi);
+            unreachable!("protocol::gemm has no kernel on this architecture");
+        }
     }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        let _ = fused;
-        false
+
+    /// `A`'s data with contiguous columns: `a` itself when its row stride is 1, else a copy of
+    /// its `m × k` elements into `copy` (`m·k ≤ A_COPY`). Returns the pointer and column
+    /// stride.
+    ///
+    /// # Safety
+    /// `a` addresses an `m × k` matrix with this layout's strides.
+    #[cfg(target_arch = "x86_64")]
+    unsafe fn a_contiguous(
+        &self,
+        a: *const f32,
+        copy: &mut std::mem::MaybeUninit<[f32; A_COPY]>,
+    ) -> (*const f32, usize) {
+        let (m, k, rs, cs) = (self.m, self.k, self.a_rs, self.a_cs);
+        if rs == 1 {
+            return (a, cs);
+        }
+        debug_assert!(m * k <= A_COPY);
+        // Only the m·k elements written here are read.
+        let dst = copy.as_mut_ptr() as *mut f32;
+        // SAFETY: the caller's shape and strides; dst holds A_COPY ≥ m·k elements.
+        unsafe {
+            for kk in 0..k {
+                for i in 0..m {
+                    dst.add(kk * m + i).write(*a.add(i * rs + kk * cs));
+                }
+            }
+        }
+        (dst as *const f32, m)
     }
 }
 
-/// `A`'s data with contiguous columns: `a` itself when its row stride is 1, else a copy of
-/// its `m × k` elements into `copy` (`m·k ≤ A_COPY`). Returns the pointer and column stride.
-///
-/// # Safety
-/// `a` addresses an `m × k` matrix with strides `rs`, `cs`.
-unsafe fn a_contiguous(
-    a: *const f32,
-    m: usize,
-    k: usize,
-    rs: usize,
-    cs: usize,
-    copy: &mut std::mem::MaybeUninit<[f32; A_COPY]>,
-) -> (*const f32, usize) {
-    if rs == 1 {
-        return (a, cs);
+/// [`Fused`] as pointers (null: the step is off), for the kernel's store.
+struct Epilogue {
+    bias: *const f32,
+    tanh: bool,
+    h: *const f32,
+    sums: *mut f32,
+}
+
+impl Epilogue {
+    /// Nothing but the product.
+    const NONE: Epilogue = Epilogue {
+        bias: std::ptr::null(),
+        tanh: false,
+        h: std::ptr::null(),
+        sums: std::ptr::null_mut(),
+    };
+
+    fn is_none(&self) -> bool {
+        self.bias.is_null() && !self.tanh && self.h.is_null() && self.sums.is_null()
     }
-    debug_assert!(m * k <= A_COPY);
-    // Only the m·k elements written here are read.
-    let dst = copy.as_mut_ptr() as *mut f32;
-    // SAFETY: the caller's shape and strides; dst holds A_COPY ≥ m·k elements.
-    unsafe {
-        for kk in 0..k {
-            for i in 0..m {
-                dst.add(kk * m + i).write(*a.add(i * rs + kk * cs));
-            }
-        }
-    }
-    (dst as *const f32, m)
 }
 
 /// Whether this CPU runs [`gemm`]'s own kernel (AVX2 and FMA, as matrixmultiply's FMA kernels
@@ -250,29 +336,40 @@ mod x86 {
     //! two A vectors and a broadcast: 15 of the 16 registers).
     use std::arch::x86_64::*;
 
-    use super::KC;
+    use super::{Epilogue, KC};
     use crate::activation::tanh_f32x8;
 
-    /// [`super::Fused`] as pointers (null: the step is off), applied in the store of the last
-    /// `k` block (the bias in the first).
-    pub(super) struct Epilogue {
-        pub bias: *const f32,
-        pub tanh: bool,
-        pub h: *const f32,
-        pub sums: *mut f32,
-    }
-
     impl Epilogue {
-        /// Nothing but the product.
-        pub const NONE: Epilogue = Epilogue {
-            bias: std::ptr::null(),
-            tanh: false,
-            h: std::ptr::null(),
-            sums: std::ptr::null_mut(),
-        };
-
-        fn is_none(&self) -> bool {
-            self.bias.is_null() && !self.tanh && self.h.is_null() && self.sums.is_null()
+        /// The steps for the tile at row `i0`, column `j0` of a C with column stride `ldc`, in
+        /// the `k` block that is the `first` and/or the `last`: the bias in the first block,
+        /// the rest in the last; `None` if no step is left.
+        ///
+        /// # Safety
+        /// `(i0, j0)` lies inside the matrices the pointers address.
+        unsafe fn at(
+            &self,
+            i0: usize,
+            j0: usize,
+            ldc: usize,
+            first: bool,
+            last: bool,
+        ) -> Option<Self> {
+            // A step that is on, in its block, moved to the tile; null otherwise.
+            let moved = |p: *const f32, on: bool, d: usize| {
+                // SAFETY: the caller's; a null pointer is not moved.
+                if on && !p.is_null() {
+                    unsafe { p.add(d) }
+                } else {
+                    std::ptr::null()
+                }
+            };
+            let e = Epilogue {
+                bias: moved(self.bias, first, i0),
+                tanh: last && self.tanh,
+                h: moved(self.h, last, i0 + j0 * ldc),
+                sums: moved(self.sums, last, i0).cast_mut(),
+            };
+            (!e.is_none()).then_some(e)
         }
     }
 
@@ -332,24 +429,7 @@ mod x86 {
                             c: c.add(i0 + j0 * ldc),
                             ldc,
                             add,
-                            epi: (!epi.is_none()).then(|| TileEpilogue {
-                                bias: if first && !epi.bias.is_null() {
-                                    epi.bias.add(i0)
-                                } else {
-                                    std::ptr::null()
-                                },
-                                tanh: last && epi.tanh,
-                                h: if last && !epi.h.is_null() {
-                                    epi.h.add(i0 + j0 * ldc)
-                                } else {
-                                    std::ptr::null()
-                                },
-                                sums: if last && !epi.sums.is_null() {
-                                    epi.sums.add(i0)
-                                } else {
-                                    std::ptr::null_mut()
-                                },
-                            }),
+                            epi: epi.at(i0, j0, ldc, first, last),
                         };
                         macro_rules! by_cols {
                             ($mv:literal, $masked:literal) => {
@@ -391,15 +471,8 @@ mod x86 {
         c: *mut f32,
         ldc: usize,
         add: bool,
-        epi: Option<TileEpilogue>,
-    }
-
-    /// A tile's [`Epilogue`]: pointers offset to its first row (and column, for `h`).
-    struct TileEpilogue {
-        bias: *const f32,
-        tanh: bool,
-        h: *const f32,
-        sums: *mut f32,
+        /// This tile's steps ([`Epilogue::at`]).
+        epi: Option<Epilogue>,
     }
 
     /// A mask of the first `rows` (0..=8) lanes.
@@ -428,6 +501,13 @@ mod x86 {
                     _mm256_maskload_ps(p, mask)
                 } else {
                     _mm256_loadu_ps(p)
+                }
+            };
+            let store = |p: *mut f32, v: usize, y: __m256| {
+                if MASKED && v + 1 == MV {
+                    _mm256_maskstore_ps(p, mask, y)
+                } else {
+                    _mm256_storeu_ps(p, y)
                 }
             };
             for kk in 0..t.kc {
@@ -467,19 +547,10 @@ mod x86 {
                         }
                         if !e.sums.is_null() {
                             let s = e.sums.add(8 * v);
-                            let total = _mm256_add_ps(load(s, v), y);
-                            if MASKED && v + 1 == MV {
-                                _mm256_maskstore_ps(s, mask, total);
-                            } else {
-                                _mm256_storeu_ps(s, total);
-                            }
+                            store(s, v, _mm256_add_ps(load(s, v), y));
                         }
                     }
-                    if MASKED && v + 1 == MV {
-                        _mm256_maskstore_ps(p, mask, y);
-                    } else {
-                        _mm256_storeu_ps(p, y);
-                    }
+                    store(p, v, y);
                 }
             }
         }

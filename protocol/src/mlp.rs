@@ -13,7 +13,6 @@
 //! The float type is anything implementing [`Float`] (`f32` in production, `f64` for gradient
 //! checks). See [`crate::layout`] for the parameter order and storage order.
 
-use std::any::TypeId;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use nalgebra::{DMatrix, DMatrixView, DMatrixViewMut, RealField};
@@ -335,24 +334,13 @@ fn dense_act<T: Float>(
     y: &mut DMatrixViewMut<'_, T>,
     tanh: bool,
 ) -> bool {
-    if TypeId::of::<T>() == TypeId::of::<f32>() {
-        // SAFETY: T is f32 (checked just above), so each cast is to the very same type.
-        let (w32, b32, x32, y32) = unsafe {
-            (
-                &*(w as *const DMatrixView<'_, T>).cast::<DMatrixView<'_, f32>>(),
-                &*(b as *const [T] as *const [f32]),
-                &*(x as *const DMatrixView<'_, T>).cast::<DMatrixView<'_, f32>>(),
-                &mut *(y as *mut DMatrixViewMut<'_, T>).cast::<DMatrixViewMut<'_, f32>>(),
-            )
-        };
-        let fused = crate::gemm::Fused {
-            bias: Some(b32),
-            tanh,
-            ..Default::default()
-        };
-        if crate::gemm::gemm_fused(y32, w32, x32, fused) {
-            return true;
-        }
+    let fused = crate::gemm::Fused {
+        bias: Some(b),
+        tanh,
+        ..Default::default()
+    };
+    if crate::gemm::gemm_fused(y, w, x, fused) {
+        return true;
     }
     dense_batch(w, b, x, y);
     false

@@ -129,15 +129,13 @@ impl Net {
         );
     }
 
-    /// Multiply-add FLOPs of [`Net::step`].
+    /// Multiply-add FLOPs of [`Net::step`]: its [`products`].
     fn flops(&self) -> f64 {
-        let n = (self.x.len() / IN) as f64;
-        let (h, i, o) = (H as f64, IN as f64, self.out as f64);
-        let mut f = h * i + h * h + h * h + h * h + h * i;
-        if self.out > 1 {
-            f += 3.0 * o * h;
-        }
-        2.0 * n * f
+        products(self.x.len() / IN)
+            .iter()
+            .filter(|p| self.out > 1 || !p.policy_head)
+            .map(|p| (2 * p.m * p.k * p.n) as f64)
+            .sum()
     }
 }
 
@@ -145,19 +143,32 @@ impl Net {
 /// machine (a shared VM's speed drifts by tens of per cent), and the best round counts.
 const ROUNDS: usize = 5;
 
-/// Seconds per call of `f` over at least `min` (after one call to warm up).
+/// Seconds per call of `f` over at least `min` (after one call to warm up); `f` returns how
+/// many calls it made.
 fn time_of(mut f: impl FnMut() -> u32, min: Duration) -> f64 {
     f();
-    (0..1)
-        .map(|_| {
-            let t0 = Instant::now();
-            let mut calls = 0u32;
-            while t0.elapsed() < min {
-                calls += f();
-            }
-            t0.elapsed().as_secs_f64() / f64::from(calls)
-        })
-        .fold(f64::INFINITY, f64::min)
+    let t0 = Instant::now();
+    let mut calls = 0u32;
+    while t0.elapsed() < min {
+        calls += f();
+    }
+    t0.elapsed().as_secs_f64() / f64::from(calls)
+}
+
+/// `measure()` with quadgain's kernel and with matrixmultiply, alternated for [`ROUNDS`]
+/// rounds, keeping the `better` of each kernel's rounds: `[quadgain, matrixmultiply]`. Leaves
+/// quadgain's kernel on.
+fn alternated<T: Copy>(mut measure: impl FnMut() -> T, better: impl Fn(T, T) -> T) -> [T; 2] {
+    let mut best: [Option<T>; 2] = [None, None];
+    for _ in 0..ROUNDS {
+        for (b, own) in best.iter_mut().zip([true, false]) {
+            set_own_kernel(own);
+            let x = measure();
+            *b = Some(b.map_or(x, |y| better(y, x)));
+        }
+    }
+    set_own_kernel(true);
+    best.map(|b| b.expect("ROUNDS > 0"))
 }
 
 /// GFLOP/s of the products alone: both networks on one core, and one network per core.
@@ -205,12 +216,15 @@ struct Product {
     a_t: bool,
     b_t: bool,
     beta: f32,
+    /// One of the policy head's products: the value network's one-row head does these as
+    /// loops, not products.
+    policy_head: bool,
 }
 
 /// The policy network's products for a minibatch of `n` (the value network's are the same
-/// without the three 6-row ones).
+/// without the three `policy_head` ones), in the order [`Net::step`] makes them.
 fn products(n: usize) -> [Product; 8] {
-    let p = |what, m, k, nn, a_t, b_t, beta| Product {
+    let p = |what, m, k, nn, a_t, b_t, beta, policy_head| Product {
         what,
         m,
         k,
@@ -218,16 +232,17 @@ fn products(n: usize) -> [Product; 8] {
         a_t,
         b_t,
         beta,
+        policy_head,
     };
     [
-        p("layer 1: W1·X + b1", H, IN, n, false, false, 1.0),
-        p("layer 2: W2·H1 + b2", H, H, n, false, false, 1.0),
-        p("head: W3·H2 + b3", IN, H, n, false, false, 1.0),
-        p("∂W3 = G3·H2ᵀ", IN, n, H, false, true, 0.0),
-        p("∂H2 = W3ᵀ·G3", H, IN, n, true, false, 0.0),
-        p("∂W2 = G2·H1ᵀ", H, n, H, false, true, 0.0),
-        p("∂H1 = W2ᵀ·G2", H, H, n, true, false, 0.0),
-        p("∂W1 = G1·Xᵀ", H, n, IN, false, true, 0.0),
+        p("layer 1: W1·X + b1", H, IN, n, false, false, 1.0, false),
+        p("layer 2: W2·H1 + b2", H, H, n, false, false, 1.0, false),
+        p("head: W3·H2 + b3", IN, H, n, false, false, 1.0, true),
+        p("∂W3 = G3·H2ᵀ", IN, n, H, false, true, 0.0, true),
+        p("∂H2 = W3ᵀ·G3", H, IN, n, true, false, 0.0, true),
+        p("∂W2 = G2·H1ᵀ", H, n, H, false, true, 0.0, false),
+        p("∂H1 = W2ᵀ·G2", H, H, n, true, false, 0.0, false),
+        p("∂W1 = G1·Xᵀ", H, n, IN, false, true, 0.0, false),
     ]
 }
 
@@ -263,27 +278,16 @@ fn main() {
         })
         .unwrap_or(64);
     for p in products(batch) {
-        let mut r = [0.0f64; 2];
-        for _ in 0..ROUNDS {
-            for (i, own) in [true, false].into_iter().enumerate() {
-                set_own_kernel(own);
-                r[i] = r[i].max(product_rate(&p));
-            }
-        }
+        let r = alternated(|| product_rate(&p), f64::max);
         println!(
             "floors: {} ({}×{}·{}×{}): {:.1} GFLOP/s quadgain kernel, {:.1} matrixmultiply, one core",
             p.what, p.m, p.k, p.k, p.n, r[0], r[1]
         );
     }
-    let mut rates = [(0.0f64, 0.0f64); 2];
-    for _ in 0..ROUNDS {
-        for (i, own) in [true, false].into_iter().enumerate() {
-            set_own_kernel(own);
-            let (one, two) = product_rates(batch);
-            rates[i] = (rates[i].0.max(one), rates[i].1.max(two));
-        }
-    }
-    set_own_kernel(true);
+    let rates = alternated(
+        || product_rates(batch),
+        |(a1, a2), (b1, b2)| (a1.max(b1), a2.max(b2)),
+    );
     let kernel = |own: bool| if own { "quadgain" } else { "matrixmultiply" };
     for (own, (one, two)) in [true, false].into_iter().zip(&rates) {
         println!(
@@ -297,11 +301,7 @@ fn main() {
         batch_size: batch,
         ..PpoConfig::default()
     };
-    let flops = config.rollout_size() as f64 * config.n_epochs as f64 * {
-        let mut rng = ChaCha8Rng::seed_from_u64(3);
-        (Net::new(IN, 1, &mut rng).flops() + Net::new(1, 1, &mut rng).flops())
-            + 2.0 * 3.0 * H as f64
-    };
+    let flops = (config.rollout_size() * config.n_epochs) as f64 * common::FLOPS_PER_SAMPLE as f64;
     let n_updates = config.n_updates() as f64;
     println!(
         "floors: the {n_updates} updates of PpoConfig's default run (batch {batch}): {:.2} GFLOP each; the products alone take {:.2} s on one core, {:.2} s on two",
@@ -313,16 +313,14 @@ fn main() {
     let buffer = common::synthetic_rollout(&ppo);
     for threads in [1usize, 2] {
         ppo.set_threads(threads);
-        let mut t = [f64::INFINITY; 2];
-        for _ in 0..ROUNDS {
-            for (i, own) in [true, false].into_iter().enumerate() {
-                set_own_kernel(own);
+        let t = alternated(
+            || {
                 let t0 = Instant::now();
                 black_box(ppo.update(&buffer));
-                t[i] = t[i].min(t0.elapsed().as_secs_f64());
-            }
-        }
-        set_own_kernel(true);
+                t0.elapsed().as_secs_f64()
+            },
+            f64::min,
+        );
         let floor = if threads == 1 { rates[0].0 } else { rates[0].1 };
         println!(
             "floors: update (batch {batch}, {threads} thread(s)): {:.1} ms quadgain kernel, {:.1} ms matrixmultiply ({:.2}× faster); {:.1} GFLOP/s = {:.2} of the products' {floor:.1} GFLOP/s on {threads} core(s)",

@@ -16,18 +16,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
 mod common;
-use common::synthetic_rollout;
-
-/// Multiply-add FLOPs (2·m·n·k per product) per sample of one minibatch step: forward of both
-/// nets, and their backward without the input gradient. Element-wise work, tanh and Adam
-/// are not counted.
-const FLOPS_PER_SAMPLE: u64 = {
-    let fwd_pi = 2 * (64 * 6 + 64 * 64 + 6 * 64);
-    let fwd_v = 2 * (64 * 6 + 64 * 64 + 64);
-    let bwd_pi = 2 * (6 * 64 + 64 * 6 + 64 * 64 + 64 * 64 + 64 * 6);
-    let bwd_v = 2 * (64 + 64 + 64 * 64 + 64 * 64 + 64 * 6);
-    (fwd_pi + fwd_v + bwd_pi + bwd_v) as u64
-};
+use common::{FLOPS_PER_SAMPLE, synthetic_rollout};
 
 fn matrices() -> (DMatrix<f32>, DMatrix<f32>, DMatrix<f32>) {
     let mut rng = ChaCha8Rng::seed_from_u64(1);

@@ -13,12 +13,13 @@ use crate::small_config;
 /// Updates of each run; fragments of 256 steps × 3 actors.
 const UPDATES: usize = 16;
 
-/// Every file of `dir/checkpoints` by name, with its bytes.
+/// The run's learner log so far (empty if there is none), for failure messages.
 fn learner_log(run: &Path) -> String {
     std::fs::read_to_string(quadgain_protocol::run_dir::RunDir::new(run).learner_log())
         .unwrap_or_default()
 }
 
+/// Every file of `dir/checkpoints` by name, with its bytes.
 fn checkpoints(run: &Path) -> BTreeMap<String, Vec<u8>> {
     std::fs::read_dir(run.join("checkpoints"))
         .expect("the run has a checkpoint directory")

@@ -332,8 +332,15 @@ fn dropping_the_hosts_leaves_no_namespace_mount_or_process() {
         .iter()
         .map(|p| std::fs::read_link(format!("/proc/{p}/ns/mnt")).unwrap())
         .collect();
-    // An orphan on host 2, no Proc guards it: only the Drop of Hosts can end it.
-    let out = sh_on(&hosts, 2, "sleep 1000 >/dev/null 2>&1 & echo $!", &log);
+    // An orphan on host 2, no Proc guards it: only the Drop of Hosts can end it. `setsid`
+    // takes it out of sh's process group, which sh_on's Proc kills when sh has exited (in
+    // that group the orphan died at once, and this assertion raced that kill).
+    let out = sh_on(
+        &hosts,
+        2,
+        "setsid sleep 1000 >/dev/null 2>&1 & echo $!",
+        &log,
+    );
     let orphan: u32 = out.trim().parse().unwrap();
     assert!(wait_until(SHORT, || cmdline(orphan) == "sleep 1000"));
     let listed = netns_list();

@@ -277,6 +277,13 @@ impl ActorHost<'_> {
                     );
                 }
                 if self.ports.is_none() {
+                    // A bridge killed while it made them left them unusable.
+                    for path in self.domain.remove_abandoned_services()? {
+                        tracing::warn!(
+                            path = %path.display(),
+                            "removed a service a killed bridge had not finished making"
+                        );
+                    }
                     self.ports = Some(LearnerPorts::create(&self.domain, N_PARAMS)?);
                     tracing::info!("the run's services are served on this host");
                 }

@@ -641,6 +641,46 @@ impl RunDomain {
         .map_err(ipc_err("list nodes"))?;
         Ok(alive)
     }
+
+    /// Remove the static configs of services whose creator died before it finished them, and
+    /// return their paths. iceoryx2 0.10 writes a service's static config as a file of mode
+    /// 0600 and makes it read-only once written; a creator killed in between leaves the 0600
+    /// file for ever (its dead-node cleanup skips a config it cannot open), and every later
+    /// open or create of that service fails with `HangsInCreation`: a run killed while its
+    /// learner made its services could never be resumed. Only a node named [`LEARNER_NODE`]
+    /// creates services ([`LearnerPorts::create`]), so with none of them alive no service is
+    /// being created and such a file is abandoned. Dead nodes' resources are removed first
+    /// ([`Self::alive_nodes`]).
+    pub fn remove_abandoned_services(&self) -> Result<Vec<PathBuf>, TransportError> {
+        if self.alive_nodes()?.iter().any(|n| n == LEARNER_NODE) {
+            return Ok(Vec::new());
+        }
+        let dir = PathBuf::from(self.config.global.service_dir().to_string());
+        let prefix = self.shm_prefix();
+        let suffix = self
+            .config
+            .global
+            .service
+            .static_config_storage_suffix
+            .to_string();
+        let Ok(entries) = std::fs::read_dir(&dir) else {
+            return Ok(Vec::new());
+        };
+        let mut removed = Vec::new();
+        for e in entries.flatten() {
+            let name = e.file_name().to_string_lossy().into_owned();
+            let unfinished = std::fs::symlink_metadata(e.path())
+                .is_ok_and(|m| m.is_file() && m.mode() & 0o7777 == 0o600);
+            if name.starts_with(&prefix)
+                && name.ends_with(&suffix)
+                && unfinished
+                && std::fs::remove_file(e.path()).is_ok()
+            {
+                removed.push(e.path());
+            }
+        }
+        Ok(removed)
+    }
 }
 
 impl RunDomain {

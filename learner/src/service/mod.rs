@@ -355,8 +355,19 @@ struct Transport {
 /// services.
 fn open_transport(domain: RunDomain, start: &Start) -> Result<Transport, LearnerError> {
     let actors = &start.actors;
-    // A crashed earlier run with this id may have left resources: clean dead nodes first.
-    let _ = domain.alive_nodes();
+    // A crashed earlier run with this id may have left resources: dead nodes' ports, and
+    // services its learner was killed while making (which would fail every open).
+    match domain.remove_abandoned_services() {
+        Ok(gone) => {
+            for path in gone {
+                tracing::warn!(
+                    path = %path.display(),
+                    "removed a service a killed learner had not finished making"
+                );
+            }
+        }
+        Err(e) => tracing::warn!("cannot clean a crashed run's leftovers: {e}"),
+    }
     if start.fresh {
         // A run that starts at update 0 has its actors start their sampler streams from the
         // seed, whatever an earlier run (or incarnation) with this id left.

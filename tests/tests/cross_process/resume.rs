@@ -191,3 +191,75 @@ fn a_sync_run_interrupted_at_a_random_update_and_resumed_ends_bit_identical() {
         );
     }
 }
+
+/// A learner killed while it makes its services leaves a service's static config unfinished
+/// (a file of mode 0600 that iceoryx2 never finishes or removes), which made every later open
+/// fail with `HangsInCreation`: the run could never be resumed (seen in the test above, seed 4,
+/// killed just after its directory held the run). Here every service of a killed run is put
+/// in that state, and the resume removes them, says so, and runs to the end.
+#[test]
+fn a_run_whose_learner_was_killed_making_its_services_resumes() {
+    let dir = temp_dir("abandoned-services");
+    let cfg = small_config(&dir, 256, 3, 4, "sync");
+    let run = dir.join("run");
+    let mut p = Proc::spawn("killed", &mut launch(&run, &cfg, 7), &dir);
+    // Killed once its services exist and before any actor can have trained: all seven are
+    // there, and the run is not complete.
+    assert!(
+        p.wait_for_log("learner ready", Duration::from_secs(60)),
+        "the learner did not get ready: {}",
+        p.log()
+    );
+    p.kill();
+    let lock = run.join(quadgain_protocol::run_dir::RUN_LOCK);
+    assert!(
+        wait_until(Duration::from_secs(20), || {
+            quadgain_protocol::lock::ExclusiveLock::try_lock(&lock).is_ok()
+        }),
+        "the killed run's processes still hold {}",
+        lock.display()
+    );
+    // The run's iceoryx2 root, from the learner's "session token written" line.
+    let log = p.log();
+    let token = log
+        .lines()
+        .find(|l| l.contains("session token written"))
+        .and_then(|l| l.split("path=").nth(1))
+        .map(|p| PathBuf::from(p.trim()))
+        .unwrap_or_else(|| panic!("no session token line in the learner's log:\n{log}"));
+    let services = token
+        .parent()
+        .expect("the token lies in the run's root")
+        .join("services");
+    use std::os::unix::fs::PermissionsExt;
+    let mut unfinished = 0;
+    for e in std::fs::read_dir(&services)
+        .unwrap_or_else(|e| panic!("{}: {e}", services.display()))
+        .flatten()
+    {
+        if e.file_name().to_string_lossy().ends_with(".service") {
+            std::fs::set_permissions(e.path(), std::fs::Permissions::from_mode(0o600))
+                .expect("the test owns the run's files");
+            unfinished += 1;
+        }
+    }
+    // fragments, members, states, weights, control, wake_learner, wake_actors.
+    assert_eq!(
+        unfinished,
+        7,
+        "the run's services in {}",
+        services.display()
+    );
+    let run_s = run.to_str().expect("test paths are UTF-8");
+    let mut resumed = Proc::spawn("resumed", &mut launcher_cmd(&["--resume", run_s]), &dir);
+    let (st, _) = resumed.expect_exit(Duration::from_secs(120));
+    let log = resumed.log();
+    assert!(st.success(), "resume: {log}");
+    assert_eq!(
+        log.matches("removed a service a killed learner had not finished making")
+            .count(),
+        7,
+        "{log}"
+    );
+    assert_eq!(metrics(&run).len(), 4, "every update once");
+}

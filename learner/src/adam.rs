@@ -82,7 +82,10 @@ impl Adam {
     /// # Panics
     /// If `params`, `grad` and the state differ in length.
     pub fn step(&mut self, params: &mut [f32], grad: &[f32]) {
-        self.step_split(params, grad, None);
+        self.check_lengths(params, grad);
+        let step = self.begin_step(1.0);
+        let (m, v) = (&mut self.state.m[..], &mut self.state.v[..]);
+        step.apply(params, grad, m, v);
     }
 
     /// [`Self::step`] with the element-wise work in two parts, `..split` on this core and
@@ -98,15 +101,66 @@ impl Adam {
         grad: &[f32],
         split: usize,
     ) {
-        self.step_split(params, grad, Some((two_core, split)));
+        let step = self.begin_step(1.0);
+        self.apply_parallel(step, two_core, params, grad, split);
     }
 
-    fn step_split(
+    /// Begins a step: `t += 1`, and the step's scalars, to be applied with
+    /// [`AdamStep::apply`] (to all parameters, in parts in any order) before the next
+    /// `begin_step`. Each gradient element is multiplied by `grad_scale` first (a gradient
+    /// clip's coefficient; 1 leaves it exact).
+    pub fn begin_step(&mut self, grad_scale: f32) -> AdamStep {
+        let c = self.config;
+        self.state.step += 1;
+        let t = self.state.step as f64;
+        let bias1 = 1.0 - c.beta1.powf(t);
+        let bias2_sqrt = (1.0 - c.beta2.powf(t)).sqrt();
+        AdamStep {
+            step_size: (c.lr / bias1) as f32,
+            bias2_sqrt: bias2_sqrt as f32,
+            one_minus_b1: (1.0 - c.beta1) as f32,
+            b2: c.beta2 as f32,
+            one_minus_b2: (1.0 - c.beta2) as f32,
+            eps: c.eps as f32,
+            grad_scale,
+        }
+    }
+
+    /// The moments `(m, v)` of the parameters `..at` and of `at..`, for applying a step in
+    /// two parts.
+    ///
+    /// # Panics
+    /// If `at` exceeds the length.
+    pub fn moments_split_at(&mut self, at: usize) -> (Moments<'_>, Moments<'_>) {
+        let (m0, m1) = self.state.m.split_at_mut(at);
+        let (v0, v1) = self.state.v.split_at_mut(at);
+        (Moments { m: m0, v: v0 }, Moments { m: m1, v: v1 })
+    }
+
+    /// Applies a begun `step` to all parameters, `..split` on this core and `split..` on
+    /// `two_core`'s helper.
+    ///
+    /// # Panics
+    /// As [`Self::step_parallel`].
+    pub fn apply_parallel(
         &mut self,
+        step: AdamStep,
+        two_core: &mut TwoCore,
         params: &mut [f32],
         grad: &[f32],
-        split: Option<(&mut TwoCore, usize)>,
+        split: usize,
     ) {
+        self.check_lengths(params, grad);
+        let (p0, p1) = params.split_at_mut(split);
+        let (g0, g1) = grad.split_at(split);
+        let (a, b) = self.moments_split_at(split);
+        two_core.join(
+            || step.apply(p0, g0, a.m, a.v),
+            || step.apply(p1, g1, b.m, b.v),
+        );
+    }
+
+    fn check_lengths(&self, params: &[f32], grad: &[f32]) {
         let n = self.state.m.len();
         assert!(
             params.len() == n && grad.len() == n,
@@ -114,47 +168,65 @@ impl Adam {
             params.len(),
             grad.len()
         );
-        let c = self.config;
-        self.state.step += 1;
-        let t = self.state.step as f64;
-        let bias1 = 1.0 - c.beta1.powf(t);
-        let bias2_sqrt = (1.0 - c.beta2.powf(t)).sqrt();
-        let step_size = (c.lr / bias1) as f32;
-        let bias2_sqrt = bias2_sqrt as f32;
-        let one_minus_b1 = (1.0 - c.beta1) as f32;
-        let b2 = c.beta2 as f32;
-        let one_minus_b2 = (1.0 - c.beta2) as f32;
-        let eps = c.eps as f32;
-        let (m, v) = (&mut self.state.m[..], &mut self.state.v[..]);
-        // Element-wise only, so 256-bit vectors give the same bits as scalar code (tested).
-        let part = |params: &mut [f32], grad: &[f32], m: &mut [f32], v: &mut [f32]| {
-            quadgain_protocol::mlp::with_wide_simd(
-                #[inline(always)]
-                || {
-                    for (((p, &g), m), v) in params
-                        .iter_mut()
-                        .zip(grad)
-                        .zip(m.iter_mut())
-                        .zip(v.iter_mut())
-                    {
-                        *m += one_minus_b1 * (g - *m);
-                        *v = b2 * *v + one_minus_b2 * g * g;
-                        let denom = v.sqrt() / bias2_sqrt + eps;
-                        *p -= step_size * *m / denom;
-                    }
-                },
-            )
-        };
-        match split {
-            None => part(params, grad, m, v),
-            Some((two_core, k)) => {
-                let (p0, p1) = params.split_at_mut(k);
-                let (g0, g1) = grad.split_at(k);
-                let (m0, m1) = m.split_at_mut(k);
-                let (v0, v1) = v.split_at_mut(k);
-                two_core.join(|| part(p0, g0, m0, v0), || part(p1, g1, m1, v1));
-            }
-        }
+    }
+}
+
+/// The first and second moments of a run of parameters ([`Adam::moments_split_at`]).
+#[derive(Debug)]
+pub struct Moments<'a> {
+    /// First moments.
+    pub m: &'a mut [f32],
+    /// Second moments.
+    pub v: &'a mut [f32],
+}
+
+/// One Adam step's scalars (after its `t += 1`; [`Adam::begin_step`]), in `f32` as the
+/// element-wise work uses them.
+#[derive(Debug, Clone, Copy)]
+pub struct AdamStep {
+    step_size: f32,
+    bias2_sqrt: f32,
+    one_minus_b1: f32,
+    b2: f32,
+    one_minus_b2: f32,
+    eps: f32,
+    grad_scale: f32,
+}
+
+impl AdamStep {
+    /// The step on `params` with gradient `grad` (times the step's gradient scale) and those
+    /// parameters' moments `m`, `v`. Every element is computed on its own, so any partition of
+    /// the parameters gives the same bits, and 256-bit vectors the scalar code's (tested).
+    ///
+    /// # Panics
+    /// If the four slices differ in length.
+    pub fn apply(&self, params: &mut [f32], grad: &[f32], m: &mut [f32], v: &mut [f32]) {
+        let n = params.len();
+        assert!(
+            grad.len() == n && m.len() == n && v.len() == n,
+            "AdamStep::apply: params {n} / grad {} / m {} / v {}",
+            grad.len(),
+            m.len(),
+            v.len()
+        );
+        let s = *self;
+        quadgain_protocol::mlp::with_wide_simd(
+            #[inline(always)]
+            || {
+                for (((p, &g), m), v) in params
+                    .iter_mut()
+                    .zip(grad)
+                    .zip(m.iter_mut())
+                    .zip(v.iter_mut())
+                {
+                    let g = g * s.grad_scale;
+                    *m += s.one_minus_b1 * (g - *m);
+                    *v = s.b2 * *v + s.one_minus_b2 * g * g;
+                    let denom = v.sqrt() / s.bias2_sqrt + s.eps;
+                    *p -= s.step_size * *m / denom;
+                }
+            },
+        )
     }
 }
 

@@ -25,7 +25,8 @@ use quadgain_protocol::mlp::{Float, MlpActivations, log_std};
 use quadgain_protocol::{ACT_DIM, OBS_DIM};
 
 use crate::loss::{
-    LossCoefs, LossTerms, LossWorkspace, Minibatch, combine_terms, policy_forward, value_forward,
+    LossCoefs, LossTerms, LossWorkspace, Minibatch, VALUE_IN_HALF, VALUE_START, combine_terms,
+    policy_forward, value_forward,
 };
 use crate::two_core::TwoCore;
 
@@ -206,8 +207,7 @@ impl<T: Float> LossWorkspace<T> {
         coefs: &LossCoefs<T>,
         grad: &mut [T],
     ) {
-        let split = LAYOUT.value.w1.offset;
-        let (g_policy, g_value) = grad[..N_PARAMS].split_at_mut(split);
+        let (g_policy, g_value) = grad[..N_PARAMS].split_at_mut(VALUE_START);
         policy_backward(
             &self.fwd.policy,
             &self.adv,
@@ -225,11 +225,10 @@ impl<T: Float> LossWorkspace<T> {
             &mut self.d_value,
             &mut self.dh2_v,
             &mut self.dh1_v,
-            params,
+            &params[VALUE_START..],
             mb,
             coefs,
             g_value,
-            split,
         );
     }
 
@@ -247,40 +246,53 @@ impl<T: Float> LossWorkspace<T> {
         terms
     }
 
-    /// The same loss and gradient, bit for bit, with the policy network (forward and backward)
-    /// on this core and the value network on `two_core`'s helper: the two share nothing but
-    /// the read-only inputs, and write disjoint parts of `grad`.
-    pub fn loss_and_grad_parallel(
+    /// The same loss and gradient, bit for bit, with the policy side (network and log_std,
+    /// forward and backward) on this core and the value network on `two_core`'s helper: the
+    /// two share nothing but the read-only inputs, and each reads and writes its own half of
+    /// `params` and `grad` (split at `LAYOUT.value.w1.offset`).
+    ///
+    /// Before its forward pass each side calls its `before` closure with its half of `params`
+    /// (mutable) and of `grad` (the previous gradient, still there): so the previous
+    /// minibatch's optimiser step can be applied half by half inside this one fork instead of
+    /// a fork of its own.
+    #[allow(clippy::too_many_arguments)]
+    pub fn loss_and_grad_parallel<P, V>(
         &mut self,
         two_core: &mut TwoCore,
-        params: &[T],
+        params: &mut [T],
         mb: &Minibatch<T>,
         coefs: &LossCoefs<T>,
         grad: &mut [T],
+        before_policy: P,
+        before_value: V,
     ) -> LossTerms<T>
     where
         T: Send + Sync,
+        P: FnOnce(&mut [T], &[T]) + Send,
+        V: FnOnce(&mut [T], &[T]) + Send,
     {
         let n = self.checked_len(mb);
-        let split = LAYOUT.value.w1.offset;
-        let (g_policy, g_value) = grad[..N_PARAMS].split_at_mut(split);
+        let (g_policy, g_value) = grad[..N_PARAMS].split_at_mut(VALUE_START);
+        let (p_policy, p_value) = params[..N_PARAMS].split_at_mut(VALUE_START);
         let (fwd_p, fwd_v) = (&mut self.fwd.policy, &mut self.fwd.value);
         let (adv, log_ratio, ratio) = (&mut self.adv, &mut self.log_ratio, &mut self.ratio);
         let (d_mean, dh2, dh1) = (&mut self.d_mean, &mut self.dh2, &mut self.dh1);
         let (d_value, dh2_v, dh1_v) = (&mut self.d_value, &mut self.dh2_v, &mut self.dh1_v);
         let (p, sq) = two_core.join(
             || {
-                let p = policy_forward(fwd_p, adv, log_ratio, ratio, params, mb, coefs);
+                before_policy(p_policy, g_policy);
+                let p_policy = &*p_policy;
+                let p = policy_forward(fwd_p, adv, log_ratio, ratio, p_policy, mb, coefs);
                 policy_backward(
-                    fwd_p, adv, ratio, d_mean, dh2, dh1, params, mb, coefs, g_policy,
+                    fwd_p, adv, ratio, d_mean, dh2, dh1, p_policy, mb, coefs, g_policy,
                 );
                 p
             },
             || {
-                let sq = value_forward(fwd_v, params, mb);
-                value_backward(
-                    fwd_v, d_value, dh2_v, dh1_v, params, mb, coefs, g_value, split,
-                );
+                before_value(p_value, g_value);
+                let p_value = &*p_value;
+                let sq = value_forward(fwd_v, p_value, mb);
+                value_backward(fwd_v, d_value, dh2_v, dh1_v, p_value, mb, coefs, g_value);
                 sq
             },
         );
@@ -341,19 +353,19 @@ pub(crate) fn policy_backward<T: Float>(
     mlp_backward(&LAYOUT.policy, params, x, act, d_mean, dh2, dh1, n, grad, 0);
 }
 
-/// Gradient of `vf_coef·L_v` w.r.t. the value network, written to `grad`: the parameters from
-/// `base = LAYOUT.value.w1.offset` on. Reads the activations [`crate::loss::value_forward`] left.
+/// Gradient of `vf_coef·L_v` w.r.t. the value network, from its parameters `value_params`
+/// (`params[VALUE_START..]`) into `grad`, the same half of the gradient. Reads the activations
+/// [`crate::loss::value_forward`] left.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn value_backward<T: Float>(
     act: &MlpActivations<T>,
     d_value: &mut DMatrix<T>,
     dh2: &mut DMatrix<T>,
     dh1: &mut DMatrix<T>,
-    params: &[T],
+    value_params: &[T],
     mb: &Minibatch<T>,
     coefs: &LossCoefs<T>,
     grad: &mut [T],
-    base: usize,
 ) {
     let n = mb.len();
     let nt = T::of_f64(n as f64);
@@ -365,8 +377,8 @@ pub(crate) fn value_backward<T: Float>(
     }
     let x = &mb.obs[..n * OBS_DIM];
     mlp_backward(
-        &LAYOUT.value,
-        params,
+        &VALUE_IN_HALF,
+        value_params,
         x,
         act,
         d_value,
@@ -374,7 +386,7 @@ pub(crate) fn value_backward<T: Float>(
         dh1,
         n,
         grad,
-        base,
+        0,
     );
 }
 

@@ -14,7 +14,7 @@
 //! ```
 
 use nalgebra::{DMatrix, DMatrixView};
-use quadgain_protocol::layout::{HIDDEN, LAYOUT};
+use quadgain_protocol::layout::{HIDDEN, LAYOUT, MlpLayout};
 use quadgain_protocol::mlp::{BatchScratch, Float, HALF_LN_2PI, MlpActivations, entropy, log_std};
 use quadgain_protocol::{ACT_DIM, OBS_DIM};
 
@@ -171,7 +171,7 @@ impl<T: Float> LossWorkspace<T> {
             mb,
             coefs,
         );
-        let sq = value_forward(&mut self.fwd.value, params, mb);
+        let sq = value_forward(&mut self.fwd.value, &params[VALUE_START..], mb);
         combine_terms(p, sq, n, params, coefs)
     }
 
@@ -186,6 +186,14 @@ impl<T: Float> LossWorkspace<T> {
         n
     }
 }
+
+/// Where the value network's parameters start: `params[..VALUE_START]` are the policy side's
+/// (policy network and log_std), `params[VALUE_START..]` the value network's, so the two sides
+/// can be handed one half each.
+pub(crate) const VALUE_START: usize = LAYOUT.value.w1.offset;
+
+/// The value network's layout within `params[VALUE_START..]`.
+pub(crate) const VALUE_IN_HALF: MlpLayout = LAYOUT.value.shifted_down(VALUE_START);
 
 /// The policy side's forward results: the summed surrogate, KL terms and clipped count.
 #[derive(Debug, Clone, Copy)]
@@ -261,15 +269,16 @@ pub(crate) fn policy_forward<T: Float>(
     PolicySums { surr, kl, clipped }
 }
 
-/// Value network forward; returns `Σ (R − V)²` and keeps the activations in `act`.
+/// Value network forward from its parameters `value_params` (`params[VALUE_START..]`);
+/// returns `Σ (R − V)²` and keeps the activations in `act`.
 pub(crate) fn value_forward<T: Float>(
     act: &mut MlpActivations<T>,
-    params: &[T],
+    value_params: &[T],
     mb: &Minibatch<T>,
 ) -> T {
     let n = mb.len();
     let x = DMatrixView::from_slice(&mb.obs[..n * OBS_DIM], OBS_DIM, n);
-    act.forward(&LAYOUT.value, params, &x);
+    act.forward(&VALUE_IN_HALF, value_params, &x);
     let values = &act.out;
     let mut sq = T::zero();
     for j in 0..n {

@@ -7,10 +7,10 @@ use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
-use crate::adam::{Adam, AdamConfig};
+use crate::adam::{Adam, AdamConfig, AdamStep};
 use crate::config::{ConfigError, PpoConfig};
 use crate::init::init_for;
-use crate::loss::{LossCoefs, LossWorkspace, Minibatch};
+use crate::loss::{LossCoefs, LossWorkspace, Minibatch, VALUE_START};
 use crate::rollout_buffer::RolloutBuffer;
 use crate::two_core::TwoCore;
 
@@ -252,6 +252,10 @@ impl Ppo {
         let bs = self.config.batch_size;
         let max_norm = self.config.max_grad_norm;
         let (mut ent, mut pg, mut vl, mut cf, mut gn) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        // With two cores, a minibatch's Adam step is begun after its gradient and applied at
+        // the start of the next minibatch's fork, each core to its own network's half (the
+        // networks share no parameter): one fork per minibatch instead of two, the same bits.
+        let mut pending: Option<AdamStep> = None;
         let mut count = 0usize;
         let mut last_loss = 0.0;
         let mut approx_kl = 0.0;
@@ -264,31 +268,37 @@ impl Ppo {
             let (mut kl_sum, mut kl_count) = (0.0, 0usize);
             for chunk in self.perm.chunks(bs) {
                 buffer.gather(chunk, &mut self.mb);
-                let t = if self.parallel {
-                    self.ws.loss_and_grad_parallel(
+                let (t, norm) = if self.parallel {
+                    let step = pending.take();
+                    let (policy, value) = self.adam.moments_split_at(VALUE_START);
+                    let t = self.ws.loss_and_grad_parallel(
                         &mut self.two_core,
-                        &self.params,
+                        &mut self.params,
                         &self.mb,
                         &self.coefs,
                         &mut self.grad,
-                    )
-                } else {
-                    self.ws
-                        .loss_and_grad(&self.params, &self.mb, &self.coefs, &mut self.grad)
-                };
-                let norm = clip_grad_norm(&mut self.grad, max_norm);
-                if self.parallel {
-                    // The policy's and the value network's parameters on one core each.
-                    let split = LAYOUT.value.w1.offset;
-                    self.adam.step_parallel(
-                        &mut self.two_core,
-                        &mut self.params,
-                        &self.grad,
-                        split,
+                        |p, g| {
+                            if let Some(s) = step {
+                                s.apply(p, g, policy.m, policy.v);
+                            }
+                        },
+                        |p, g| {
+                            if let Some(s) = step {
+                                s.apply(p, g, value.m, value.v);
+                            }
+                        },
                     );
+                    let norm = sum_squares(&self.grad).sqrt();
+                    pending = Some(self.adam.begin_step(clip_scale(norm, max_norm)));
+                    (t, norm)
                 } else {
+                    let t =
+                        self.ws
+                            .loss_and_grad(&self.params, &self.mb, &self.coefs, &mut self.grad);
+                    let norm = clip_grad_norm(&mut self.grad, max_norm);
                     self.adam.step(&mut self.params, &self.grad);
-                }
+                    (t, norm)
+                };
                 ent += f64::from(t.entropy_loss);
                 pg += f64::from(t.policy_loss);
                 vl += f64::from(t.value_loss);
@@ -301,6 +311,15 @@ impl Ppo {
             }
             approx_kl = kl_sum / kl_count as f64;
             self.epochs_done += 1;
+        }
+        if let Some(step) = pending {
+            self.adam.apply_parallel(
+                step,
+                &mut self.two_core,
+                &mut self.params,
+                &self.grad,
+                VALUE_START,
+            );
         }
         self.updates_done += 1;
         let c = count as f64;
@@ -374,14 +393,20 @@ enum Order<'a> {
 /// returns the norm before clipping. The norm is taken in `f64` by [`sum_squares`].
 pub fn clip_grad_norm(grad: &mut [f32], max_norm: f64) -> f64 {
     let norm = sum_squares(grad).sqrt();
-    let coef = max_norm / (norm + 1e-6);
-    if coef < 1.0 {
-        let c = coef as f32;
+    let c = clip_scale(norm, max_norm);
+    if c != 1.0 {
         for g in grad.iter_mut() {
             *g *= c;
         }
     }
     norm
+}
+
+/// The factor [`clip_grad_norm`] scales a gradient of norm `norm` by: `max_norm / (norm +
+/// 1e-6)` in `f32` when that is below 1, else exactly 1.
+pub fn clip_scale(norm: f64, max_norm: f64) -> f32 {
+    let coef = max_norm / (norm + 1e-6);
+    if coef < 1.0 { coef as f32 } else { 1.0 }
 }
 
 /// `Σ g²` in `f64`, in eight interleaved partial sums (element `i` into sum `i mod 8`) added

@@ -81,6 +81,22 @@ impl Group {
         self.offset..self.end()
     }
 
+    /// The same group `by` elements earlier: its place in a slice of the flat vector that
+    /// starts at parameter `by`.
+    ///
+    /// # Panics
+    /// If `by` exceeds the offset (at compile time in a `const`).
+    pub const fn shifted_down(&self, by: usize) -> Self {
+        assert!(
+            by <= self.offset,
+            "a group shifted before the vector's start"
+        );
+        Self {
+            offset: self.offset - by,
+            ..*self
+        }
+    }
+
     /// Index of element `(row, col)` in the flat vector (column-major).
     #[inline]
     pub const fn index(&self, row: usize, col: usize) -> usize {
@@ -141,6 +157,19 @@ impl MlpLayout {
     /// Index range covering the whole network.
     pub const fn range(&self) -> core::ops::Range<usize> {
         self.w1.offset..self.b3.end()
+    }
+
+    /// The same network `by` elements earlier ([`Group::shifted_down`] of every group): its
+    /// layout in a slice of the flat vector that starts at parameter `by`.
+    pub const fn shifted_down(&self, by: usize) -> Self {
+        Self {
+            w1: self.w1.shifted_down(by),
+            b1: self.b1.shifted_down(by),
+            w2: self.w2.shifted_down(by),
+            b2: self.b2.shifted_down(by),
+            w3: self.w3.shifted_down(by),
+            b3: self.b3.shifted_down(by),
+        }
     }
 }
 

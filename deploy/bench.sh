@@ -23,4 +23,5 @@ for batch in 64 512; do
       -- --batch "$batch" 2>/dev/null | grep '^floors: ')
 done
 exec "$root/target/release/quadgain-bench" --out "$root/docs/performance.md" \
-  --readme "$root/README.md" --update-ratio-line "$ratio" "${floors[@]}" "$@"
+  --readme "$root/README.md" --update-ratio-line "$ratio" "${floors[@]}" \
+  --real-mix "$root/deploy/real-mix.toml" "$@"

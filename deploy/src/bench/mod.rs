@@ -6,6 +6,7 @@ mod learning_seeds;
 mod live_eval;
 mod measure;
 pub mod readme;
+mod real_mix;
 mod report;
 mod sampler;
 mod table;
@@ -55,6 +56,9 @@ pub struct BenchConfig {
     pub update_ratio_line: Option<String>,
     /// The `floors:` lines of `cargo bench --bench floors` to include (may be empty).
     pub floors_lines: Vec<String>,
+    /// A real-mix configuration (`deploy/real-mix.toml`) whose seed 0 is trained in sync and
+    /// async mode for the realistic-plant section; `None` skips it.
+    pub real_mix: Option<PathBuf>,
 }
 
 /// The Markdown report, and the part of it that goes into the README.
@@ -125,6 +129,14 @@ pub enum BenchError {
     /// `quadgain-eval` failed.
     #[error("quadgain-eval failed: {0}")]
     EvalFailed(ExitStatus),
+    /// A run configuration the bench was given cannot be used.
+    #[error("configuration {}", .path.display())]
+    Config {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: quadgain_learner::run_config::RunConfigError,
+    },
     /// The README lacks the bench block's markers.
     #[error("the README has no {} … {} markers", readme::BEGIN, readme::END)]
     NoMarkers,

@@ -9,6 +9,7 @@ use quadgain_learner::run_config::{Mode, RunConfig};
 use super::learning_seeds::learning_seeds;
 use super::live_eval::live_eval_overhead;
 use super::measure::{Ctx, Outcome, run, scaled, steady_rate};
+use super::real_mix::real_mix;
 use super::table::{breakdown_rows, eval_cell, met, worst_change};
 use super::{BenchConfig, BenchError, BenchReport};
 
@@ -60,6 +61,11 @@ pub(crate) async fn report(opts: &BenchConfig, ctx: &Ctx) -> Result<BenchReport,
     }
     if opts.learning_seeds > 0 {
         md += &learning_seeds(ctx, opts.learning_seeds).await?;
+    }
+    if let Some(config) = &opts.real_mix {
+        let r = real_mix(ctx, config).await?;
+        md += &r.markdown;
+        targets += &r.targets;
     }
     targets += &format!(
         "| 1. paper run ≥ 20× SB3 (109 s), aim 40× | sync {:.2} s = {:.1}× | {} |\n",

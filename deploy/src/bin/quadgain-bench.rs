@@ -55,6 +55,10 @@ struct Args {
     /// A `floors:` line of `cargo bench --bench floors` output to include; repeatable (bench.sh).
     #[arg(long)]
     floors_line: Vec<String>,
+    /// Also train seed 0 of this real-mix configuration (deploy/real-mix.toml) in sync and in
+    /// async mode, without evaluation, and report its time breakdown and work floor.
+    #[arg(long, value_name = "CONFIG")]
+    real_mix: Option<PathBuf>,
     /// Also copy the date line, the targets table and the scaling tables into FILE (the
     /// README), replacing what stands between `<!-- bench:begin -->` and `<!-- bench:end -->`.
     #[arg(long)]
@@ -123,6 +127,7 @@ fn config(args: Args) -> Result<(BenchConfig, Option<PathBuf>, Option<PathBuf>)>
         async_actor_nice,
         update_ratio_line: args.update_ratio_line,
         floors_lines: args.floors_line,
+        real_mix: args.real_mix,
     };
     Ok((config, args.out, args.readme))
 }

@@ -22,6 +22,10 @@ for batch in 64 512; do
     cargo bench --quiet --manifest-path "$root/Cargo.toml" -p quadgain-learner --bench floors \
       -- --batch "$batch" 2>/dev/null | grep '^floors: ')
 done
+# The rollout's floor: a decision against its policy forward pass and plant steps timed alone.
+while IFS= read -r line; do floors+=(--floors-line "$line"); done < <(
+  cargo bench --quiet --manifest-path "$root/Cargo.toml" -p quadgain-actor --bench rollout_floor \
+    2>/dev/null | grep '^floors: ')
 exec "$root/target/release/quadgain-bench" --out "$root/docs/performance.md" \
   --readme "$root/README.md" --update-ratio-line "$ratio" "${floors[@]}" \
   --real-mix "$root/deploy/real-mix.toml" "$@"

@@ -23,7 +23,13 @@ const TARGET_S: f64 = 35.0;
 
 /// Trains seed 0 of the configuration at `config` (`deploy/real-mix.toml`) in sync, then in
 /// async mode, without evaluation.
-pub(crate) async fn real_mix(ctx: &Ctx, config: &Path) -> Result<RealMix, BenchError> {
+/// `floors` are the `floors:` lines bench.sh passed: the rollout floor's is quoted beside the
+/// sync run's wait for fragments.
+pub(crate) async fn real_mix(
+    ctx: &Ctx,
+    config: &Path,
+    floors: &[String],
+) -> Result<RealMix, BenchError> {
     let base = RunConfig::load(config).map_err(|source| BenchError::Config {
         path: config.to_path_buf(),
         source,
@@ -64,6 +70,17 @@ pub(crate) async fn real_mix(ctx: &Ctx, config: &Path) -> Result<RealMix, BenchE
         md += &breakdown_rows(&o.summary);
     }
     let (sync, asy) = (&runs[0].1, &runs[1].1);
+    if let Some(floor) = collection_floor_s(floors) {
+        let wait = sync.summary["breakdown"]["wait_s"]
+            .as_f64()
+            .unwrap_or(f64::NAN);
+        md += &format!(
+            "
+The sync run waited {wait:.2} s for its fragments; their collection on two cores              at the rollout floor (policy forward + plant steps, `rollout_floor`) takes              {floor:.2} s: {:.2}× the floor.
+",
+            wait / floor
+        );
+    }
     let targets = format!(
         "| 19. real-mix seed trains in ≤ {TARGET_S:.0} s | sync {:.2} s | {} |\n\
          | 19. async faster than sync on real-mix | {:.2} s vs {:.2} s | {} |\n",
@@ -77,4 +94,32 @@ pub(crate) async fn real_mix(ctx: &Ctx, config: &Path) -> Result<RealMix, BenchE
         markdown: md,
         targets,
     })
+}
+
+/// The real-mix run's collection time at the rollout floor, s, from `rollout_floor`'s line
+/// "floors: rollout, real-mix: the run's … take A s of collection on two cores at this rate,
+/// B s at the floor" (`actor/benches/rollout_floor.rs`): B.
+fn collection_floor_s(floors: &[String]) -> Option<f64> {
+    floors
+        .iter()
+        .find(|l| l.contains("rollout, real-mix: the run's"))
+        .and_then(|l| l.rsplit(", ").next())
+        .and_then(|s| s.split(" s at the floor").next())
+        .and_then(|s| s.trim().parse::<f64>().ok())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reads_the_collection_floor_from_rollout_floors_line() {
+        let lines = [
+            "floors: rollout, paper: the run's 40 updates × 3 actors × 2048 decisions take              0.14 s of collection on two cores at this rate, 0.11 s at the floor",
+            "floors: rollout, real-mix: the run's 977 updates × 3 actors × 2048 decisions take              9.54 s of collection on two cores at this rate, 8.89 s at the floor",
+        ]
+        .map(String::from);
+        assert_eq!(collection_floor_s(&lines), Some(8.89));
+        assert_eq!(collection_floor_s(&lines[..1]), None);
+    }
 }

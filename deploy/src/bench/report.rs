@@ -63,7 +63,7 @@ pub(crate) async fn report(opts: &BenchConfig, ctx: &Ctx) -> Result<BenchReport,
         md += &learning_seeds(ctx, opts.learning_seeds).await?;
     }
     if let Some(config) = &opts.real_mix {
-        let r = real_mix(ctx, config).await?;
+        let r = real_mix(ctx, config, &opts.floors_lines).await?;
         md += &r.markdown;
         targets += &r.targets;
     }
@@ -74,7 +74,7 @@ pub(crate) async fn report(opts: &BenchConfig, ctx: &Ctx) -> Result<BenchReport,
         met(109.0 / sync.train_s >= 20.0)
     );
     if !opts.floors_lines.is_empty() {
-        md += "\n## Floors\n\n`cargo bench -p quadgain-learner --bench floors` (the update's own matrix products timed alone, quadgain's kernel and matrixmultiply alternated round by round; then the update with either):\n\n";
+        md += "\n## Floors\n\n`cargo bench -p quadgain-learner --bench floors` (the update's own matrix products timed alone, quadgain's kernel and matrixmultiply alternated round by round; then the update with either) and `cargo bench -p quadgain-actor --bench rollout_floor` (a recorded decision against the policy's forward pass and the plant steps timed alone):\n\n";
         for line in &opts.floors_lines {
             md += &format!("- {}\n", line.trim().trim_start_matches("floors: "));
         }

@@ -15,5 +15,7 @@ fi
 # cross-process tests that start run-local.sh find them fresh instead of rebuilding zenoh.
 cargo build --release --workspace --bins
 cargo test --release --workspace -- --test-threads=2
+# The Python package (python/): built into a venv of its own, its pytest suite run.
+deploy/python-test.sh
 cargo fmt --all --check
 cargo clippy --release --workspace --all-targets -- -D warnings

@@ -1,0 +1,20 @@
+//! `quadgain._core`: the Rust MDP as Python classes, one environment ([`env::Env`]) and a
+//! batch stepped in one call on NumPy arrays ([`vec_env::VecEnv`]); the Gymnasium wrappers are
+//! in `py/quadgain/`.
+
+mod config;
+mod env;
+mod vec_env;
+
+use pyo3::prelude::*;
+
+/// The native module: `Env`, `VecEnv` and the SPEC's dimensions.
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<env::Env>()?;
+    m.add_class::<vec_env::VecEnv>()?;
+    m.add("OBS_DIM", quadgain_mdp::OBS_DIM)?;
+    m.add("ACT_DIM", quadgain_mdp::ACT_DIM)?;
+    m.add("DT_S", quadgain_mdp::DT_S)?;
+    Ok(())
+}

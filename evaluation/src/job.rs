@@ -11,6 +11,7 @@ mod suite_job;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
+use crate::controller::Controller;
 use crate::eval::{ControllerChoice, EvalReport, evaluate, safety, safety_task_count};
 use crate::output::{self, OutputError};
 use crate::plots;
@@ -249,9 +250,12 @@ pub fn run(config: &EvalConfig, out: &mut dyn Write, err: &mut dyn Write) -> Res
         Job::Suite(suite) => return suite_job::run_suite_job(config, suite, out, err),
     };
     let mut ctrl = choice.build();
-    let mut report = evaluate(ctrl.as_mut(), &params, config.plots_dir.is_some());
-    report.controller = choice.label().to_string();
-    report.safety = Some(safety(ctrl.as_mut(), &params));
+    let report = score(
+        ctrl.as_mut(),
+        choice.label(),
+        &params,
+        config.plots_dir.is_some(),
+    );
     debug_assert_eq!(report.safety.map(|s| s.steps), Some(safety_task_count()));
 
     emit(config, &table(&report), &report, out, err)?;
@@ -263,6 +267,21 @@ pub fn run(config: &EvalConfig, out: &mut dyn Write, err: &mut dyn Write) -> Res
         )?;
     }
     Ok(())
+}
+
+/// One controller's evaluation exactly as `quadgain-eval --json` writes it: the paper's
+/// trajectories against the baseline (with their traces when `traces`: the plots' data),
+/// under `label`, and its safety envelope. The Python package's `evaluate` calls this too.
+pub fn score(
+    ctrl: &mut dyn Controller,
+    label: &str,
+    params: &QuadParams,
+    traces: bool,
+) -> EvalReport {
+    let mut report = evaluate(ctrl, params, traces);
+    report.controller = label.to_string();
+    report.safety = Some(safety(ctrl, params));
+    report
 }
 
 /// The table of one controller's scores against the baseline, and its safety envelope.

@@ -12,6 +12,7 @@ Rust call on NumPy arrays (same-step auto-reset, as Stable-Baselines3's VecEnv).
 from __future__ import annotations
 
 import json
+import os
 from typing import Any
 
 import gymnasium
@@ -22,7 +23,17 @@ from gymnasium.vector.utils import batch_space
 
 from . import _core
 
-__all__ = ["QuadGainEnv", "QuadGainVectorEnv", "OBS_DIM", "ACT_DIM", "DT_S", "OUTCOMES"]
+__all__ = [
+    "QuadGainEnv",
+    "QuadGainVectorEnv",
+    "evaluate",
+    "load_checkpoint",
+    "Checkpoint",
+    "OBS_DIM",
+    "ACT_DIM",
+    "DT_S",
+    "OUTCOMES",
+]
 
 OBS_DIM: int = _core.OBS_DIM
 ACT_DIM: int = _core.ACT_DIM
@@ -204,6 +215,76 @@ class QuadGainVectorEnv(VectorEnv):
             self._truncated.copy(),
             info,
         )
+
+
+def evaluate(controller=None, plant: str = "ideal", env_config: dict | None = None, suite: bool = False) -> dict:
+    """Score a controller as ``quadgain-eval --json`` does: the three SPEC 1.5 trajectories
+    against the baseline (ISE, ITSE and their changes) and the safety envelope (SPEC 5.1), as
+    the same dict.
+
+    controller: ``None`` or ``"baseline"`` (the baseline gains), six static gains
+    ``[Kpx, KpVx, Kpθ, Kpω, Kpy, KpVy]`` within SPEC 1.3's ranges, a checkpoint path (``str``
+    or ``os.PathLike``) or a callable ``obs -> action`` (6 values in [-1, 1], clipped); plant
+    and env_config as for ``QuadGainEnv``.
+    """
+    if suite:
+        raise NotImplementedError("suite=True: the evaluation suite is not available from Python yet; run quadgain-eval --suite")
+    config = _config_json(plant, "paper", "paper", env_config)
+    if controller is None or (isinstance(controller, str) and controller == "baseline"):
+        text = _core.evaluate_baseline(config)
+    elif isinstance(controller, (str, os.PathLike)):
+        text = _core.evaluate_checkpoint(os.fspath(controller), config)
+    elif callable(controller):
+        def action(obs, f=controller):
+            return np.ascontiguousarray(np.asarray(f(obs), dtype=np.float64).reshape(-1))
+
+        text = _core.evaluate_callable(action, "callable", config)
+    else:
+        try:
+            gains = [float(g) for g in controller]
+        except TypeError:
+            raise TypeError(
+                "controller: expected None, 'baseline', six gains, a checkpoint path or a callable"
+            ) from None
+        if len(gains) != ACT_DIM:
+            raise ValueError(f"controller: {len(gains)} gains, expected {ACT_DIM}")
+        text = _core.evaluate_gains(gains, config)
+    return json.loads(text)
+
+
+class Checkpoint:
+    """A checkpoint's policy: ``params`` (each group by name, weights as ``out × in``
+    ``float32`` arrays, torch's ``nn.Linear.weight`` orientation), ``flat_params``,
+    ``run_config`` (dict), ``policy_version``, and ``predict(obs)``, the deterministic action
+    equal to the Rust forward pass."""
+
+    def __init__(self, path):
+        self._core = _core.Policy(os.fspath(path))
+        self.flat_params: np.ndarray = self._core.flat_params()
+        self.params: dict[str, np.ndarray] = {}
+        for name, offset, rows, cols in _core.layout():
+            flat = self.flat_params[offset : offset + rows * cols]
+            # Column-major in the flat vector (quadgain_protocol::layout).
+            self.params[name] = flat.reshape(cols, rows).T.copy() if cols > 1 else flat.copy()
+        self.run_config: dict = json.loads(self._core.run_config)
+        self.policy_version: int = self._core.policy_version
+
+    def predict(self, obs) -> np.ndarray:
+        """The Gaussian's mean clipped to [-1, 1] for ``obs`` (6 values, or ``n × 6``),
+        computed in f32 exactly as the evaluation's controller computes it."""
+        o = np.asarray(obs, dtype=np.float64)
+        single = o.ndim == 1
+        o2 = np.ascontiguousarray(o.reshape(1, -1) if single else o)
+        if o2.ndim != 2 or o2.shape[1] != OBS_DIM:
+            raise ValueError(f"obs: shape {o.shape}, expected ({OBS_DIM},) or (n, {OBS_DIM})")
+        a = self._core.predict(o2)
+        return a[0] if single else a
+
+
+def load_checkpoint(path) -> Checkpoint:
+    """The checkpoint at ``path`` (verified on load: a damaged or foreign file raises
+    ``ValueError`` naming it)."""
+    return Checkpoint(path)
 
 
 gymnasium.register(

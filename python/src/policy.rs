@@ -1,0 +1,98 @@
+//! `quadgain._core.Policy`: a checkpoint's policy in Python, its parameters as NumPy and its
+//! deterministic action, the same forward pass the evaluation flies.
+
+use std::path::PathBuf;
+
+use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray2, PyUntypedArrayMethods};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use quadgain_protocol::layout::LAYOUT;
+use quadgain_protocol::mlp::{ForwardScratch, deterministic_action};
+use quadgain_protocol::{ACT_DIM, OBS_DIM};
+
+use crate::evaluate::load;
+
+/// A trained policy read from a checkpoint.
+#[pyclass(module = "quadgain._core", name = "Policy")]
+pub(crate) struct Policy {
+    params: Vec<f32>,
+    run_config: String,
+    policy_version: u64,
+    scratch: ForwardScratch<f32>,
+}
+
+#[pymethods]
+impl Policy {
+    /// The checkpoint at `path`, verified (magic, format, checksum, layout).
+    #[new]
+    fn new(path: PathBuf) -> PyResult<Self> {
+        let c = load(&path)?;
+        Ok(Self {
+            params: c.params,
+            run_config: c.header.run_config,
+            policy_version: c.header.policy_version,
+            scratch: ForwardScratch::new(),
+        })
+    }
+
+    /// The flat parameter vector (`float32`, `quadgain_protocol::layout`'s order), a copy.
+    fn flat_params<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f32>> {
+        PyArray1::from_slice(py, &self.params)
+    }
+
+    /// The run configuration the checkpoint was trained with (JSON text).
+    #[getter]
+    fn run_config(&self) -> &str {
+        &self.run_config
+    }
+
+    /// Updates that made this policy.
+    #[getter]
+    fn policy_version(&self) -> u64 {
+        self.policy_version
+    }
+
+    /// The deterministic actions of `obs` (`n × 6`, `float64`): the Gaussian's mean clipped
+    /// to [-1, 1], computed in `f32` from the observation rounded to `f32`, exactly as the
+    /// evaluation's controller computes it; `n × 6` `float64`.
+    fn predict<'py>(
+        &mut self,
+        py: Python<'py>,
+        obs: PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let shape = obs.shape();
+        if shape[1] != OBS_DIM {
+            return Err(PyValueError::new_err(format!(
+                "obs: {} columns, expected {OBS_DIM}",
+                shape[1]
+            )));
+        }
+        let n = shape[0];
+        let x = obs.as_slice()?;
+        let out = PyArray2::<f64>::zeros(py, [n, ACT_DIM], false);
+        {
+            let mut w = out.readwrite();
+            let dst = w.as_slice_mut()?;
+            for (o, a) in x.chunks_exact(OBS_DIM).zip(dst.chunks_exact_mut(ACT_DIM)) {
+                let o: [f32; OBS_DIM] = std::array::from_fn(|i| o[i] as f32);
+                let mut m = [0.0f32; ACT_DIM];
+                deterministic_action(&self.params, &o, &mut self.scratch, &mut m);
+                for (d, v) in a.iter_mut().zip(m) {
+                    *d = f64::from(v);
+                }
+            }
+        }
+        Ok(out)
+    }
+}
+
+/// The parameter groups of the flat vector: `(name, offset, rows, cols)` each, weights
+/// column-major (`rows × cols` = `out × in`).
+#[pyfunction]
+pub(crate) fn layout() -> Vec<(&'static str, usize, usize, usize)> {
+    LAYOUT
+        .groups()
+        .iter()
+        .map(|g| (g.name, g.offset, g.rows, g.cols))
+        .collect()
+}

@@ -22,7 +22,11 @@ SPEC4 = {0: (-61.5, -63.8, -67.6), 1: (-47.1, -49.8, -53.7), 2: (-45.8, -45.2, -
 
 
 def main() -> int:
-    seed = int(sys.argv[1]) if len(sys.argv) > 1 else 0
+    args = [a for a in sys.argv[1:] if not a.startswith("--")]
+    seed = int(args[0]) if args else 0
+    # --spec4-init: start from SPEC 4's initial parameters (golden/sb3_update_seed0.json,
+    # seed 0), so that torch's orthogonal initialisation of this version is out of the picture.
+    spec4_init = "--spec4-init" in sys.argv
     check_env(quadgain.QuadGainEnv())
     env = make_vec_env(quadgain.QuadGainEnv, n_envs=3, seed=seed, vec_env_cls=DummyVecEnv)
     # SPEC 2: 3 envs × 2048 steps, minibatch 64, γ 0.99, lr 3e-4; the rest SB3's defaults
@@ -39,11 +43,20 @@ def main() -> int:
         device="cpu",
         verbose=0,
     )
+    if spec4_init:
+        from pathlib import Path
+
+        golden = Path(__file__).resolve().parents[2] / "shared" / "golden" / "sb3_update_seed0.json"
+        state = model.policy.state_dict()
+        for name, ref in json.loads(golden.read_text())["params_before"].items():
+            state[name] = torch.tensor(np.asarray(ref["values"], dtype=np.float32).reshape(ref["shape"]))
+        model.policy.load_state_dict(state)
     t0 = time.perf_counter()
     model.learn(total_timesteps=240_000)
     train_s = time.perf_counter() - t0
     report = quadgain.evaluate(lambda obs: model.predict(obs, deterministic=True)[0])
-    print(f"SB3 {__import__('stable_baselines3').__version__}, torch {torch.__version__}, seed {seed}: "
+    print(f"SB3 {__import__('stable_baselines3').__version__}, torch {torch.__version__}, seed {seed}"
+          f"{' from SPEC 4 initial parameters' if spec4_init else ''}: "
           f"{model.num_timesteps} steps in {train_s:.1f} s")
     print("| trajectory | ΔISE % here | SPEC 4 (Python model) | ΔITSE % here |")
     print("|---|---|---|---|")

@@ -200,17 +200,24 @@ fn a_sync_run_interrupted_at_a_random_update_and_resumed_ends_bit_identical() {
 #[test]
 fn a_run_whose_learner_was_killed_making_its_services_resumes() {
     let dir = temp_dir("abandoned-services");
-    let cfg = small_config(&dir, 256, 3, 4, "sync");
+    // Long enough (~1 s) that the kill, within 50 ms of the learner getting ready, comes
+    // before its end: a finished run removes its services itself.
+    const LONG: usize = 200;
+    let cfg = small_config(&dir, 256, 3, LONG, "sync");
     let run = dir.join("run");
     let mut p = Proc::spawn("killed", &mut launch(&run, &cfg, 7), &dir);
-    // Killed once its services exist and before any actor can have trained: all seven are
-    // there, and the run is not complete.
+    // Killed once its services exist: all seven are there, and the run is not complete.
     assert!(
         p.wait_for_log("learner ready", Duration::from_secs(60)),
         "the learner did not get ready: {}",
         p.log()
     );
     p.kill();
+    assert!(
+        metrics(&run).len() < LONG,
+        "the run ended before the kill; the test needs a longer run: {}",
+        p.log()
+    );
     let lock = run.join(quadgain_protocol::run_dir::RUN_LOCK);
     assert!(
         wait_until(Duration::from_secs(20), || {
@@ -261,5 +268,5 @@ fn a_run_whose_learner_was_killed_making_its_services_resumes() {
         7,
         "{log}"
     );
-    assert_eq!(metrics(&run).len(), 4, "every update once");
+    assert_eq!(metrics(&run).len(), LONG, "every update once");
 }

@@ -172,8 +172,8 @@ pub(crate) async fn report(opts: &BenchConfig, ctx: &Ctx) -> Result<BenchReport,
              real actor processes collect and publish, the learner receives and validates every fragment \
              and answers with the next policy version at once, without values, update or checkpoints). \
              env steps/s between the first and the last round:\n\n\
-             | actors | envs/actor | env steps/s | vs 1 actor | vs the best of its column | CPU | stale fragments |\n\
-             |---|---|---|---|---|---|---|\n",
+             | actors | envs/actor | env steps/s | vs 1 actor | vs the best of its column | CPU | learner / actors CPU | stale fragments |\n\
+             |---|---|---|---|---|---|---|---|\n",
             opts.collect_updates
         );
         for k in [1usize, 4] {
@@ -188,14 +188,15 @@ pub(crate) async fn report(opts: &BenchConfig, ctx: &Ctx) -> Result<BenchReport,
                     n,
                     steady_rate(&o),
                     o.cpu_pct,
+                    (o.learner_cpu_pct, o.actors_cpu_pct),
                     o.summary["fragments_stale"].as_u64(),
                 ));
             }
             let one = rows[0].1;
             let peak = rows.iter().map(|r| r.1).fold(0.0, f64::max);
-            for (n, rate, cpu, stale) in &rows {
+            for (n, rate, cpu, (learner, actors), stale) in &rows {
                 scaling += &format!(
-                    "| {n} | {k} | {rate:.0} | {:.2}× | {:.0} % | {cpu:.0} % | {} |\n",
+                    "| {n} | {k} | {rate:.0} | {:.2}× | {:.0} % | {cpu:.0} % | {learner:.0} % / {actors:.0} % | {} |\n",
                     rate / one,
                     100.0 * rate / peak,
                     stale.map_or("—".to_owned(), |s| s.to_string())

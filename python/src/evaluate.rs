@@ -3,46 +3,91 @@
 //! that JSON text, so Python's dict has the same shape and the same numbers.
 
 use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
 
 use numpy::{PyArray1, PyReadonlyArray1};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use quadgain_evaluation::job::score;
+use quadgain_evaluation::suite::{ControllerFactory, SuiteSpec, run_suite};
 use quadgain_evaluation::{Controller, ControllerChoice};
 use quadgain_mdp::gains::Gains;
-use quadgain_mdp::{ACT_DIM, GainRanges, OBS_DIM};
+use quadgain_mdp::{ACT_DIM, GainRanges, OBS_DIM, QuadParams};
 use quadgain_protocol::checkpoint::Checkpoint;
 use quadgain_protocol::layout::N_PARAMS;
 
 use crate::config::setting;
 
-/// The report of `choice` on the plant of `config_json`, as JSON.
-fn report_json(choice: &ControllerChoice, config_json: &str) -> PyResult<String> {
-    let plant = setting(config_json, None)?.plant;
-    let mut ctrl = choice.build();
-    let report = score(ctrl.as_mut(), choice.label(), &plant, false);
-    serde_json::to_string(&report)
+/// `doc` as JSON text.
+fn json(doc: &impl serde::Serialize) -> PyResult<String> {
+    serde_json::to_string(doc)
         .map_err(|e| PyValueError::new_err(format!("the report does not serialise: {e}")))
+}
+
+/// The suite of SPEC 5.4 (its default spec: trajectories × noise seeds, held-out steps, the
+/// safety envelope × noise seeds) flown by the controllers `make` builds, labelled `label`,
+/// on `plant`: one entry of `quadgain-eval --suite --json`'s `controllers`, as JSON. The GIL
+/// is released meanwhile (the suite runs on rayon's threads).
+fn suite_json(
+    py: Python<'_>,
+    label: &str,
+    make: ControllerFactory<'_>,
+    plant: &QuadParams,
+) -> PyResult<String> {
+    let report = py
+        .detach(|| run_suite(&SuiteSpec::default(), plant, label, make))
+        .map_err(|e| PyValueError::new_err(format!("suite: {e}")))?;
+    json(&report)
+}
+
+/// The report of `choice` on the plant of `config_json` (the suite's with `suite`), as JSON.
+fn report_json(
+    py: Python<'_>,
+    choice: &ControllerChoice,
+    config_json: &str,
+    suite: bool,
+) -> PyResult<String> {
+    let plant = setting(config_json, None)?.plant;
+    if suite {
+        return suite_json(py, choice.label(), &|| choice.build(), &plant);
+    }
+    let mut ctrl = choice.build();
+    json(&score(ctrl.as_mut(), choice.label(), &plant, false))
 }
 
 /// The baseline static gains (SPEC 1.3, `a = 0`).
 #[pyfunction]
-pub(crate) fn evaluate_baseline(config_json: &str) -> PyResult<String> {
-    report_json(&ControllerChoice::Baseline, config_json)
+pub(crate) fn evaluate_baseline(
+    py: Python<'_>,
+    config_json: &str,
+    suite: bool,
+) -> PyResult<String> {
+    report_json(py, &ControllerChoice::Baseline, config_json, suite)
 }
 
 /// Six static gains `[Kpx, KpVx, Kpθ, Kpω, Kpy, KpVy]`, each within SPEC 1.3's range.
 #[pyfunction]
-pub(crate) fn evaluate_gains(gains: [f64; 6], config_json: &str) -> PyResult<String> {
+pub(crate) fn evaluate_gains(
+    py: Python<'_>,
+    gains: [f64; 6],
+    config_json: &str,
+    suite: bool,
+) -> PyResult<String> {
     let g = Gains::try_new(gains, &GainRanges::SPEC)
         .map_err(|e| PyValueError::new_err(format!("controller: {e}")))?;
-    report_json(&ControllerChoice::Static(g), config_json)
+    report_json(py, &ControllerChoice::Static(g), config_json, suite)
 }
 
 /// The policy of a checkpoint file (verified on load).
 #[pyfunction]
-pub(crate) fn evaluate_checkpoint(path: PathBuf, config_json: &str) -> PyResult<String> {
-    report_json(&ControllerChoice::Policy(load(&path)?.params), config_json)
+pub(crate) fn evaluate_checkpoint(
+    py: Python<'_>,
+    path: PathBuf,
+    config_json: &str,
+    suite: bool,
+) -> PyResult<String> {
+    let choice = ControllerChoice::Policy(load(&path)?.params);
+    report_json(py, &choice, config_json, suite)
 }
 
 /// The checkpoint at `path`, verified, its parameters checked against this build's layout.
@@ -97,22 +142,74 @@ impl Controller for Callable<'_> {
 }
 
 /// A callable `obs -> action` (Python wraps the user's to return a `float64` array of 6),
-/// labelled `label` in the report.
+/// labelled `label` in the report (the suite's with `suite`).
 #[pyfunction]
 pub(crate) fn evaluate_callable(
+    py: Python<'_>,
     f: &Bound<'_, PyAny>,
     label: &str,
     config_json: &str,
+    suite: bool,
 ) -> PyResult<String> {
     let plant = setting(config_json, None)?.plant;
+    if suite {
+        // The suite's flights run on rayon's threads: each controller takes the GIL per
+        // decision, and the first error of any is kept.
+        let first_error: Arc<Mutex<Option<PyErr>>> = Arc::default();
+        let f: Py<PyAny> = f.clone().unbind();
+        let make = || -> Box<dyn Controller> {
+            Box::new(Threaded {
+                f: Python::attach(|py| f.clone_ref(py)),
+                first_error: Arc::clone(&first_error),
+            })
+        };
+        let text = suite_json(py, label, &make, &plant)?;
+        let error = first_error.lock().map_or(None, |mut slot| slot.take());
+        return match error {
+            Some(e) => Err(e),
+            None => Ok(text),
+        };
+    }
     let mut ctrl = Callable {
         f: f.clone(),
         error: None,
     };
     let report = score(&mut ctrl, label, &plant, false);
-    if let Some(e) = ctrl.error {
-        return Err(e);
+    match ctrl.error {
+        Some(e) => Err(e),
+        None => json(&report),
     }
-    serde_json::to_string(&report)
-        .map_err(|e| PyValueError::new_err(format!("the report does not serialise: {e}")))
+}
+
+/// [`Callable`] for a flight on another thread: takes the GIL per decision; the first error
+/// of any flight goes to `first_error` (later flights then fly the baseline at once).
+struct Threaded {
+    f: Py<PyAny>,
+    first_error: Arc<Mutex<Option<PyErr>>>,
+}
+
+impl Controller for Threaded {
+    fn gains(&mut self, observation: &[f64; OBS_DIM]) -> Gains {
+        let failed = |slot: &Mutex<Option<PyErr>>| slot.lock().map(|e| e.is_some()).unwrap_or(true);
+        if !failed(&self.first_error) {
+            let result = Python::attach(|py| {
+                Callable {
+                    f: self.f.bind(py).clone(),
+                    error: None,
+                }
+                .action(observation)
+            });
+            match result {
+                Ok(a) => return Gains::from_action(&a),
+                Err(e) => {
+                    if let Ok(mut slot) = self.first_error.lock()
+                        && slot.is_none()
+                    {
+                        *slot = Some(e);
+                    }
+                }
+            }
+        }
+        Gains::from_action(&[0.0; ACT_DIM])
+    }
 }

@@ -105,3 +105,41 @@ def test_bad_controllers_and_files_raise_naming_them(tmp_path, checkpoint):
         quadgain.load_checkpoint(damaged)
     with pytest.raises(ValueError, match="damaged.ckpt"):
         quadgain.evaluate(damaged)
+
+
+def _suite_json(checkpoint, plant):
+    """quadgain-eval --suite on `plant` with the real plant's tuned files and the checkpoint:
+    its controllers by label."""
+    data = ROOT / "evaluation" / "data" / "real"
+    doc = _eval_json(
+        "--suite", "--plant", plant, "--static", str(data / "static.json"),
+        "--schedule", str(data / "schedule.json"), "--checkpoint", str(checkpoint),
+    )
+    return {c["controller"]: c for c in doc["controllers"]}
+
+
+@pytest.mark.parametrize("plant", ["ideal", "real"])
+def test_the_suite_equals_quadgain_evals_entries(checkpoint, plant):
+    expected = _suite_json(checkpoint, plant)
+    assert quadgain.evaluate(suite=True, plant=plant) == expected["baseline"]
+    assert quadgain.evaluate(checkpoint, suite=True, plant=plant) == expected["policy"]
+    # The tuned static gains given as six gains: the same flights under the label "static".
+    g = json.loads((ROOT / "evaluation" / "data" / "real" / "static.json").read_text())["gains"]
+    gains = [g[k] for k in ("kpx", "kpvx", "kpth", "kpw", "kpy", "kpvy")]
+    ours = quadgain.evaluate(gains, suite=True, plant=plant)
+    assert ours["controller"] == "static"
+    ours["controller"] = "tuned_static"
+    assert ours == expected["tuned_static"]
+    # A Python callable flown on the suite's threads: predict gives the policy's entry.
+    ckpt = quadgain.load_checkpoint(checkpoint)
+    by_python = quadgain.evaluate(ckpt.predict, suite=True, plant=plant)
+    by_python["controller"] = "policy"
+    assert by_python == expected["policy"]
+
+
+def test_a_failing_callable_on_the_suite_raises_its_error():
+    def bad(obs):
+        raise KeyError("from the controller")
+
+    with pytest.raises(KeyError, match="from the controller"):
+        quadgain.evaluate(bad, suite=True)

@@ -220,25 +220,27 @@ class QuadGainVectorEnv(VectorEnv):
 def evaluate(controller=None, plant: str = "ideal", env_config: dict | None = None, suite: bool = False) -> dict:
     """Score a controller as ``quadgain-eval --json`` does: the three SPEC 1.5 trajectories
     against the baseline (ISE, ITSE and their changes) and the safety envelope (SPEC 5.1), as
-    the same dict.
+    the same dict. With ``suite=True``, the evaluation suite of SPEC 5.4 instead (the
+    trajectories × 5 noise seeds, 32 held-out steps, the safety envelope × 5 noise seeds): the
+    dict of this controller's entry in ``quadgain-eval --suite --json``'s ``controllers``.
 
     controller: ``None`` or ``"baseline"`` (the baseline gains), six static gains
     ``[Kpx, KpVx, Kpθ, Kpω, Kpy, KpVy]`` within SPEC 1.3's ranges, a checkpoint path (``str``
     or ``os.PathLike``) or a callable ``obs -> action`` (6 values in [-1, 1], clipped); plant
     and env_config as for ``QuadGainEnv``.
     """
-    if suite:
-        raise NotImplementedError("suite=True: the evaluation suite is not available from Python yet; run quadgain-eval --suite")
+    if not isinstance(suite, bool):
+        raise TypeError(f"suite: expected a bool, got {type(suite).__name__}")
     config = _config_json(plant, "paper", "paper", env_config)
     if controller is None or (isinstance(controller, str) and controller == "baseline"):
-        text = _core.evaluate_baseline(config)
+        text = _core.evaluate_baseline(config, suite)
     elif isinstance(controller, (str, os.PathLike)):
-        text = _core.evaluate_checkpoint(os.fspath(controller), config)
+        text = _core.evaluate_checkpoint(os.fspath(controller), config, suite)
     elif callable(controller):
         def action(obs, f=controller):
             return np.ascontiguousarray(np.asarray(f(obs), dtype=np.float64).reshape(-1))
 
-        text = _core.evaluate_callable(action, "callable", config)
+        text = _core.evaluate_callable(action, "callable", config, suite)
     else:
         try:
             gains = [float(g) for g in controller]
@@ -248,7 +250,7 @@ def evaluate(controller=None, plant: str = "ideal", env_config: dict | None = No
             ) from None
         if len(gains) != ACT_DIM:
             raise ValueError(f"controller: {len(gains)} gains, expected {ACT_DIM}")
-        text = _core.evaluate_gains(gains, config)
+        text = _core.evaluate_gains(gains, config, suite)
     return json.loads(text)
 
 

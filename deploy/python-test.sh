@@ -16,7 +16,9 @@ if [ ! -x "$venv/bin/python" ]; then
 fi
 "$venv/bin/python" -m pip install --quiet --disable-pip-version-check \
   "maturin>=1.5,<2" "gymnasium>=1.1,<2" "numpy>=1.24" "pytest>=8"
-# Built by maturin through cargo, into the workspace's target directory (release profile).
-"$venv/bin/python" -m pip install --quiet --disable-pip-version-check --force-reinstall \
-  --no-deps ./python
+# Built by maturin through cargo, into the workspace's target directory (release profile);
+# with the venv's maturin (no isolated build environment to download it into each time; its
+# PEP 517 hook runs `maturin` from PATH).
+PATH="$PWD/$venv/bin:$PATH" "$venv/bin/python" -m pip install --quiet --disable-pip-version-check --force-reinstall \
+  --no-deps --no-build-isolation ./python
 exec "$venv/bin/python" -m pytest -q -p no:cacheprovider python/tests

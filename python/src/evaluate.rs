@@ -14,7 +14,6 @@ use quadgain_evaluation::{Controller, ControllerChoice};
 use quadgain_mdp::gains::Gains;
 use quadgain_mdp::{ACT_DIM, GainRanges, OBS_DIM, QuadParams};
 use quadgain_protocol::checkpoint::Checkpoint;
-use quadgain_protocol::layout::N_PARAMS;
 
 use crate::config::setting;
 
@@ -40,19 +39,31 @@ fn suite_json(
     json(&report)
 }
 
-/// The report of `choice` on the plant of `config_json` (the suite's with `suite`), as JSON.
+/// The report of the controllers `make` builds, labelled `label`, on the plant of
+/// `config_json` (the suite's with `suite`), as JSON: `quadgain-eval --json`'s, or an entry
+/// of `quadgain-eval --suite --json`'s `controllers`.
 fn report_json(
     py: Python<'_>,
-    choice: &ControllerChoice,
+    label: &str,
+    make: ControllerFactory<'_>,
     config_json: &str,
     suite: bool,
 ) -> PyResult<String> {
     let plant = setting(config_json, None)?.plant;
     if suite {
-        return suite_json(py, choice.label(), &|| choice.build(), &plant);
+        return suite_json(py, label, make, &plant);
     }
-    let mut ctrl = choice.build();
-    json(&score(ctrl.as_mut(), choice.label(), &plant, false))
+    json(&score(make().as_mut(), label, &plant, false))
+}
+
+/// [`report_json`] of one of `quadgain-eval`'s controllers.
+fn choice_json(
+    py: Python<'_>,
+    choice: &ControllerChoice,
+    config_json: &str,
+    suite: bool,
+) -> PyResult<String> {
+    report_json(py, choice.label(), &|| choice.build(), config_json, suite)
 }
 
 /// The baseline static gains (SPEC 1.3, `a = 0`).
@@ -62,7 +73,7 @@ pub(crate) fn evaluate_baseline(
     config_json: &str,
     suite: bool,
 ) -> PyResult<String> {
-    report_json(py, &ControllerChoice::Baseline, config_json, suite)
+    choice_json(py, &ControllerChoice::Baseline, config_json, suite)
 }
 
 /// Six static gains `[Kpx, KpVx, Kpθ, Kpω, Kpy, KpVy]`, each within SPEC 1.3's range.
@@ -75,7 +86,7 @@ pub(crate) fn evaluate_gains(
 ) -> PyResult<String> {
     let g = Gains::try_new(gains, &GainRanges::SPEC)
         .map_err(|e| PyValueError::new_err(format!("controller: {e}")))?;
-    report_json(py, &ControllerChoice::Static(g), config_json, suite)
+    choice_json(py, &ControllerChoice::Static(g), config_json, suite)
 }
 
 /// The policy of a checkpoint file (verified on load).
@@ -87,62 +98,18 @@ pub(crate) fn evaluate_checkpoint(
     suite: bool,
 ) -> PyResult<String> {
     let choice = ControllerChoice::Policy(load(&path)?.params);
-    report_json(py, &choice, config_json, suite)
+    choice_json(py, &choice, config_json, suite)
 }
 
-/// The checkpoint at `path`, verified, its parameters checked against this build's layout.
+/// The checkpoint at `path`, verified on load (magic, format, checksum, shapes against this
+/// build's layout, finiteness), its error naming the file.
 pub(crate) fn load(path: &std::path::Path) -> PyResult<Checkpoint> {
-    let ckpt = Checkpoint::load(path).map_err(|e| PyValueError::new_err(format!("{e}")))?;
-    if ckpt.params.len() != N_PARAMS {
-        return Err(PyValueError::new_err(format!(
-            "{}: holds {} parameters, this build's layout has {N_PARAMS}",
-            path.display(),
-            ckpt.params.len()
-        )));
-    }
-    Ok(ckpt)
-}
-
-/// A Python callable `obs -> action` (NumPy `float64` arrays of 6) as a controller; the
-/// action is clipped to [-1, 1] and mapped to gains (SPEC 1.3). The first error the callable
-/// raises (or a wrong action) is kept and raised after the flight; until then the baseline's
-/// gains fly.
-struct Callable<'py> {
-    f: Bound<'py, PyAny>,
-    error: Option<PyErr>,
-}
-
-impl Callable<'_> {
-    fn action(&self, observation: &[f64; OBS_DIM]) -> PyResult<[f64; ACT_DIM]> {
-        let obs = PyArray1::from_slice(self.f.py(), observation);
-        let out = self.f.call1((obs,))?;
-        let a: PyReadonlyArray1<'_, f64> = out.extract().map_err(|_| {
-            PyValueError::new_err("controller: the callable must return 6 float64 values")
-        })?;
-        let a = a.as_slice()?;
-        a.try_into().map_err(|_| {
-            PyValueError::new_err(format!(
-                "controller: the callable returned {} values, expected {ACT_DIM}",
-                a.len()
-            ))
-        })
-    }
-}
-
-impl Controller for Callable<'_> {
-    fn gains(&mut self, observation: &[f64; OBS_DIM]) -> Gains {
-        if self.error.is_none() {
-            match self.action(observation) {
-                Ok(a) => return Gains::from_action(&a),
-                Err(e) => self.error = Some(e),
-            }
-        }
-        Gains::from_action(&[0.0; ACT_DIM])
-    }
+    Checkpoint::load(path).map_err(|e| PyValueError::new_err(format!("{e}")))
 }
 
 /// A callable `obs -> action` (Python wraps the user's to return a `float64` array of 6),
-/// labelled `label` in the report (the suite's with `suite`).
+/// labelled `label` in the report (the suite's with `suite`). The first error any flight's
+/// callable raises is raised after the evaluation.
 #[pyfunction]
 pub(crate) fn evaluate_callable(
     py: Python<'_>,
@@ -151,61 +118,60 @@ pub(crate) fn evaluate_callable(
     config_json: &str,
     suite: bool,
 ) -> PyResult<String> {
-    let plant = setting(config_json, None)?.plant;
-    if suite {
-        // The suite's flights run on rayon's threads: each controller takes the GIL per
-        // decision, and the first error of any is kept.
-        let first_error: Arc<Mutex<Option<PyErr>>> = Arc::default();
-        let f: Py<PyAny> = f.clone().unbind();
-        let make = || -> Box<dyn Controller> {
-            Box::new(Threaded {
-                f: Python::attach(|py| f.clone_ref(py)),
-                first_error: Arc::clone(&first_error),
-            })
-        };
-        let text = suite_json(py, label, &make, &plant)?;
-        let error = first_error.lock().map_or(None, |mut slot| slot.take());
-        return match error {
-            Some(e) => Err(e),
-            None => Ok(text),
-        };
-    }
-    let mut ctrl = Callable {
-        f: f.clone(),
-        error: None,
+    let first_error: Arc<Mutex<Option<PyErr>>> = Arc::default();
+    let f: Py<PyAny> = f.clone().unbind();
+    let make = || -> Box<dyn Controller> {
+        Box::new(PyController {
+            f: Python::attach(|py| f.clone_ref(py)),
+            first_error: Arc::clone(&first_error),
+        })
     };
-    let report = score(&mut ctrl, label, &plant, false);
-    match ctrl.error {
+    let text = report_json(py, label, &make, config_json, suite)?;
+    match first_error.lock().map_or(None, |mut slot| slot.take()) {
         Some(e) => Err(e),
-        None => json(&report),
+        None => Ok(text),
     }
 }
 
-/// [`Callable`] for a flight on another thread: takes the GIL per decision; the first error
-/// of any flight goes to `first_error` (later flights then fly the baseline at once).
-struct Threaded {
+/// A Python callable `obs -> action` (NumPy `float64` arrays of 6) as a controller; the
+/// action is clipped to [-1, 1] and mapped to gains (SPEC 1.3). It takes the GIL for each
+/// decision (the suite flies on rayon's threads). The first error of any flight (the
+/// callable's, or a wrong action) goes to `first_error`; from then on every flight flies the
+/// baseline's gains at once.
+struct PyController {
     f: Py<PyAny>,
     first_error: Arc<Mutex<Option<PyErr>>>,
 }
 
-impl Controller for Threaded {
+impl PyController {
+    fn action(&self, observation: &[f64; OBS_DIM]) -> PyResult<[f64; ACT_DIM]> {
+        Python::attach(|py| {
+            let obs = PyArray1::from_slice(py, observation);
+            let out = self.f.bind(py).call1((obs,))?;
+            let a: PyReadonlyArray1<'_, f64> = out.extract().map_err(|_| {
+                PyValueError::new_err("controller: the callable must return 6 float64 values")
+            })?;
+            let a = a.as_slice()?;
+            a.try_into().map_err(|_| {
+                PyValueError::new_err(format!(
+                    "controller: the callable returned {} values, expected {ACT_DIM}",
+                    a.len()
+                ))
+            })
+        })
+    }
+}
+
+impl Controller for PyController {
     fn gains(&mut self, observation: &[f64; OBS_DIM]) -> Gains {
-        let failed = |slot: &Mutex<Option<PyErr>>| slot.lock().map(|e| e.is_some()).unwrap_or(true);
-        if !failed(&self.first_error) {
-            let result = Python::attach(|py| {
-                Callable {
-                    f: self.f.bind(py).clone(),
-                    error: None,
-                }
-                .action(observation)
-            });
-            match result {
+        // A poisoned lock counts as failed: a flight panicked.
+        let failed = self.first_error.lock().map_or(true, |e| e.is_some());
+        if !failed {
+            match self.action(observation) {
                 Ok(a) => return Gains::from_action(&a),
                 Err(e) => {
-                    if let Ok(mut slot) = self.first_error.lock()
-                        && slot.is_none()
-                    {
-                        *slot = Some(e);
+                    if let Ok(mut slot) = self.first_error.lock() {
+                        slot.get_or_insert(e);
                     }
                 }
             }

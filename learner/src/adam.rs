@@ -88,23 +88,6 @@ impl Adam {
         step.apply(params, grad, m, v);
     }
 
-    /// [`Self::step`] with the element-wise work in two parts, `..split` on this core and
-    /// `split..` on `two_core`'s helper: the same bits, since every element is computed on its
-    /// own.
-    ///
-    /// # Panics
-    /// As [`Self::step`], and if `split` exceeds the length.
-    pub fn step_parallel(
-        &mut self,
-        two_core: &mut TwoCore,
-        params: &mut [f32],
-        grad: &[f32],
-        split: usize,
-    ) {
-        let step = self.begin_step(1.0);
-        self.apply_parallel(step, two_core, params, grad, split);
-    }
-
     /// Begins a step: `t += 1`, and the step's scalars, to be applied with
     /// [`AdamStep::apply`] (to all parameters, in parts in any order) before the next
     /// `begin_step`. Each gradient element is multiplied by `grad_scale` first (a gradient
@@ -138,10 +121,11 @@ impl Adam {
     }
 
     /// Applies a begun `step` to all parameters, `..split` on this core and `split..` on
-    /// `two_core`'s helper.
+    /// `two_core`'s helper: the same bits as one part, since every element is computed on its
+    /// own.
     ///
     /// # Panics
-    /// As [`Self::step_parallel`].
+    /// As [`Self::step`], and if `split` exceeds the length.
     pub fn apply_parallel(
         &mut self,
         step: AdamStep,

@@ -43,13 +43,13 @@ fn transposed<T: Float>(data: &[T], rows: usize, cols: usize) -> TView<'_, T> {
     )
 }
 
-/// The slice of `grad` holding group `g`, where `grad` starts at parameter `base`.
-fn at<'a, T>(grad: &'a mut [T], g: &Group, base: usize) -> &'a mut [T] {
-    &mut grad[g.offset - base..g.end() - base]
+/// The slice of `grad` holding group `g` (`g`'s layout is that of the slice).
+fn at<'a, T>(grad: &'a mut [T], g: &Group) -> &'a mut [T] {
+    &mut grad[g.range()]
 }
 
-fn grad_view<'a, T: Float>(grad: &'a mut [T], g: &Group, base: usize) -> DMatrixViewMut<'a, T> {
-    DMatrixViewMut::from_slice(at(grad, g, base), g.rows, g.cols)
+fn grad_view<'a, T: Float>(grad: &'a mut [T], g: &Group) -> DMatrixViewMut<'a, T> {
+    DMatrixViewMut::from_slice(at(grad, g), g.rows, g.cols)
 }
 
 /// `∂b = Σ_j G[:, j]` into `grad[b]`, for `G` stored column-major in `g` (`out.len()` rows):
@@ -96,8 +96,9 @@ fn through_tanh_product<T: Float>(
 }
 
 /// Back-propagates `d_out` (`out × n`, ∂L/∂output) through one MLP, writing the gradients of
-/// all six groups of `net` into `grad`, a slice of the gradient vector starting at parameter
-/// `base` (so the two networks can write their parts at the same time).
+/// all six groups of `net` into `grad`. `params` and `grad` are the same part of the parameter
+/// and gradient vectors, `net` its layout (so the two networks can work on their own halves at
+/// the same time).
 #[allow(clippy::too_many_arguments)]
 fn mlp_backward<T: Float>(
     net: &MlpLayout,
@@ -109,11 +110,10 @@ fn mlp_backward<T: Float>(
     dh1: &mut DMatrix<T>,
     n: usize,
     grad: &mut [T],
-    base: usize,
 ) {
     quadgain_protocol::mlp::with_wide_simd(
         #[inline(always)]
-        || mlp_backward_here(net, params, x, act, d_out, dh2, dh1, n, grad, base),
+        || mlp_backward_here(net, params, x, act, d_out, dh2, dh1, n, grad),
     )
 }
 
@@ -129,7 +129,6 @@ fn mlp_backward_here<T: Float>(
     dh1: &mut DMatrix<T>,
     n: usize,
     grad: &mut [T],
-    base: usize,
 ) {
     let out = net.output();
     let d_out_n = d_out.columns(0, n);
@@ -137,22 +136,22 @@ fn mlp_backward_here<T: Float>(
     let h1 = act.h1.as_slice();
 
     // Output layer: ∂W3 = G·h2ᵀ, ∂b3 = G·1, ∂h2 = W3ᵀ·G.
-    bias_grad(&d_out.as_slice()[..out * n], at(grad, &net.b3, base));
+    bias_grad(&d_out.as_slice()[..out * n], at(grad, &net.b3));
     if out > 5 {
         gemm(
-            &mut grad_view(grad, &net.w3, base),
+            &mut grad_view(grad, &net.w3),
             &d_out_n,
             &transposed(h2, HIDDEN, n),
             T::zero(),
         );
         let w3t = transposed(&params[net.w3.range()], out, HIDDEN);
-        through_tanh_product(dh2, &w3t, &d_out_n, &act.h2, at(grad, &net.b2, base), n);
+        through_tanh_product(dh2, &w3t, &d_out_n, &act.h2, at(grad, &net.b2), n);
     } else {
         // One-row head: a dot product per weight and an outer product (nalgebra would take
         // its slow per-column path for these shapes anyway).
         assert_eq!(out, 1, "heads of 2..=5 outputs are not used");
         let g = &d_out.as_slice()[..n];
-        let gw = at(grad, &net.w3, base);
+        let gw = at(grad, &net.w3);
         gw.fill(T::zero());
         for (j, &gj) in g.iter().enumerate() {
             for (w, &h) in gw.iter_mut().zip(&h2[j * HIDDEN..(j + 1) * HIDDEN]) {
@@ -169,24 +168,24 @@ fn mlp_backward_here<T: Float>(
             }
         }
         through_tanh(dh2, &act.h2, n);
-        bias_grad(&dh2.as_slice()[..HIDDEN * n], at(grad, &net.b2, base));
+        bias_grad(&dh2.as_slice()[..HIDDEN * n], at(grad, &net.b2));
     }
 
     // Second layer (∂b2 is done).
     let dz2 = dh2.columns(0, n);
     gemm(
-        &mut grad_view(grad, &net.w2, base),
+        &mut grad_view(grad, &net.w2),
         &dz2,
         &transposed(h1, HIDDEN, n),
         T::zero(),
     );
     let w2t = transposed(&params[net.w2.range()], HIDDEN, HIDDEN);
-    through_tanh_product(dh1, &w2t, &dz2, &act.h1, at(grad, &net.b1, base), n);
+    through_tanh_product(dh1, &w2t, &dz2, &act.h1, at(grad, &net.b1), n);
 
     // First layer (∂b1 is done; the input gradient is not needed).
     let dz1 = dh1.columns(0, n);
     gemm(
-        &mut grad_view(grad, &net.w1, base),
+        &mut grad_view(grad, &net.w1),
         &dz1,
         &transposed(x, OBS_DIM, n),
         T::zero(),
@@ -350,7 +349,7 @@ pub(crate) fn policy_backward<T: Float>(
         *g = gl - coefs.ent_coef;
     }
     let x = &mb.obs[..n * OBS_DIM];
-    mlp_backward(&LAYOUT.policy, params, x, act, d_mean, dh2, dh1, n, grad, 0);
+    mlp_backward(&LAYOUT.policy, params, x, act, d_mean, dh2, dh1, n, grad);
 }
 
 /// Gradient of `vf_coef·L_v` w.r.t. the value network, from its parameters `value_params`
@@ -386,7 +385,6 @@ pub(crate) fn value_backward<T: Float>(
         dh1,
         n,
         grad,
-        0,
     );
 }
 

@@ -23,6 +23,7 @@ const TARGET_S: f64 = 35.0;
 
 /// Trains seed 0 of the configuration at `config` (`deploy/real-mix.toml`) in sync, then in
 /// async mode, without evaluation.
+///
 /// `floors` are the `floors:` lines bench.sh passed: the rollout floor's is quoted beside the
 /// sync run's wait for fragments.
 pub(crate) async fn real_mix(
@@ -75,9 +76,9 @@ pub(crate) async fn real_mix(
             .as_f64()
             .unwrap_or(f64::NAN);
         md += &format!(
-            "
-The sync run waited {wait:.2} s for its fragments; their collection on two cores              at the rollout floor (policy forward + plant steps, `rollout_floor`) takes              {floor:.2} s: {:.2}× the floor.
-",
+            "\nThe sync run waited {wait:.2} s for its fragments; their collection on two cores \
+             at the rollout floor (policy forward + plant steps, `rollout_floor`) takes \
+             {floor:.2} s: {:.2}× the floor.\n",
             wait / floor
         );
     }
@@ -115,8 +116,10 @@ mod tests {
     #[test]
     fn reads_the_collection_floor_from_rollout_floors_line() {
         let lines = [
-            "floors: rollout, paper: the run's 40 updates × 3 actors × 2048 decisions take              0.14 s of collection on two cores at this rate, 0.11 s at the floor",
-            "floors: rollout, real-mix: the run's 977 updates × 3 actors × 2048 decisions take              9.54 s of collection on two cores at this rate, 8.89 s at the floor",
+            "floors: rollout, paper: the run's 40 updates × 3 actors × 2048 decisions take \
+             0.14 s of collection on two cores at this rate, 0.11 s at the floor",
+            "floors: rollout, real-mix: the run's 977 updates × 3 actors × 2048 decisions take \
+             9.54 s of collection on two cores at this rate, 8.89 s at the floor",
         ]
         .map(String::from);
         assert_eq!(collection_floor_s(&lines), Some(8.89));

@@ -6,17 +6,14 @@ use criterion::{Criterion, Throughput, black_box, criterion_group, criterion_mai
 use quadgain_actor::rollout::Rollout;
 use quadgain_mdp::{QuadParams, Task};
 
+mod common;
+
 /// What one collected step costs — env step, policy inference, sampling, writing the record —
 /// against its floor, the policy's forward pass alone (issue 5: within 2×).
 fn rollout_step(c: &mut Criterion) {
-    use quadgain_protocol::layout::{LAYOUT, N_PARAMS};
     use quadgain_protocol::message::StepRecord;
     use quadgain_protocol::mlp::{ForwardScratch, policy_mean};
-    // Small deterministic weights, log_std 0, as a policy early in training.
-    let mut params: Vec<f32> = (0..N_PARAMS)
-        .map(|i| ((i % 17) as f32 - 8.0) * 0.01)
-        .collect();
-    params[LAYOUT.log_std.range()].fill(0.0);
+    let params = common::early_policy();
     const N: usize = 2048;
     let mut g = c.benchmark_group("rollout");
     g.throughput(Throughput::Elements(N as u64));
@@ -44,12 +41,8 @@ fn rollout_step(c: &mut Criterion) {
 /// on the realistic plant, whose state carries noise and wind generators).
 fn state_per_fragment(c: &mut Criterion) {
     use quadgain_protocol::env_config::PlantPreset;
-    use quadgain_protocol::layout::{LAYOUT, N_PARAMS};
     use quadgain_protocol::message::StepRecord;
-    let mut params: Vec<f32> = (0..N_PARAMS)
-        .map(|i| ((i % 17) as f32 - 8.0) * 0.01)
-        .collect();
-    params[LAYOUT.log_std.range()].fill(0.0);
+    let params = common::early_policy();
     let mut g = c.benchmark_group("state");
     for (name, plant, k, n) in [
         ("paper_1env", QuadParams::default(), 1usize, 2048usize),

@@ -14,9 +14,10 @@ use quadgain_mdp::env::EpisodeSetup;
 use quadgain_mdp::task::Task;
 use quadgain_mdp::vec_env::{VecEnv, VecStep};
 use quadgain_mdp::{ACT_DIM, EnvConfig, PlantPreset, QuadParams, RewardMode, TaskFamily};
-use quadgain_protocol::layout::{LAYOUT, N_PARAMS};
 use quadgain_protocol::message::StepRecord;
 use quadgain_protocol::mlp::{ForwardScratch, policy_mean};
+
+mod common;
 
 /// Decisions per round: one fragment of the paper run's (`ppo.n_steps`).
 const N: usize = 2048;
@@ -39,11 +40,7 @@ fn best(mut f: impl FnMut()) -> f64 {
 fn setting(name: &str, env: &EnvConfig, shaping: Shaping, updates: u64, actors: u64) {
     let plant = QuadParams::from_env(env).expect("the bench's settings are valid");
     let setup: EpisodeSetup = env.setup().expect("the bench's settings are valid");
-    // Small deterministic weights, log_std 0, as a policy early in training.
-    let mut params: Vec<f32> = (0..N_PARAMS)
-        .map(|i| ((i % 17) as f32 - 8.0) * 0.01)
-        .collect();
-    params[LAYOUT.log_std.range()].fill(0.0);
+    let params = common::early_policy();
     let mut rollout = Rollout::with_setup(1, plant, Task::training(), setup, 0.99, 0, 0);
     rollout.set_shaping(shaping);
     let mut records = vec![StepRecord::default(); N];

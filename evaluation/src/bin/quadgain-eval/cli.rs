@@ -11,7 +11,6 @@ use quadgain_evaluation::suite::SuiteSpec;
 use quadgain_evaluation::tune::{MixObjective, Objective, TuneSettings, schedule_settings};
 use quadgain_mdp::{EnvConfig, GainRanges, Gains, PlantPreset, QuadParams};
 use quadgain_protocol::checkpoint::Checkpoint;
-use quadgain_protocol::layout::N_PARAMS;
 use std::path::PathBuf;
 
 use crate::follow_cli::FollowArgs;
@@ -186,17 +185,8 @@ pub fn eval_config(cli: Cli) -> Result<EvalConfig> {
             anyhow::bail!("{flag} is an option of {of}");
         }
     }
-    let load_policy = |path: &PathBuf| -> Result<Vec<f32>> {
-        let ckpt = Checkpoint::load(path)?;
-        if ckpt.params.len() != N_PARAMS {
-            anyhow::bail!(
-                "{}: holds {} parameters, this build's layout has {N_PARAMS}",
-                path.display(),
-                ckpt.params.len()
-            );
-        }
-        Ok(ckpt.params)
-    };
+    // Checkpoint::load verifies the file, its shapes against this build's layout included.
+    let load_policy = |path: &PathBuf| -> Result<Vec<f32>> { Ok(Checkpoint::load(path)?.params) };
     let objective = match t.objective.unwrap_or(ObjectiveArg::Step) {
         ObjectiveArg::Step => {
             if t.episodes.is_some() || t.margin.is_some() {

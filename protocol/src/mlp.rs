@@ -89,7 +89,14 @@ impl<T: Float> Default for ForwardScratch<T> {
     }
 }
 
-/// `y = W·x + b` for one input vector; `w` is `OUT × IN` column-major.
+/// Rows of `y` a single-observation layer computes at once: 32 `f32` accumulators are 8 SSE or
+/// 4 AVX registers, so the block stays in registers across the whole sum.
+const ROW_BLOCK: usize = 32;
+
+/// `y = W·x + b` for one input vector; `w` is `OUT × IN` column-major. Each `yᵢ` starts at
+/// `bᵢ` and adds `wᵢₖ·xₖ` (a product, then a sum) for `k = 0, 1, …` in order; layers wider
+/// than [`ROW_BLOCK`] go block by block, which changes no operation, only where the partial
+/// sums live.
 #[inline(always)]
 fn dense<T: Float, const IN: usize, const OUT: usize>(
     w: &[T],
@@ -98,12 +105,35 @@ fn dense<T: Float, const IN: usize, const OUT: usize>(
     y: &mut [T; OUT],
 ) {
     let w = &w[..IN * OUT];
-    y.copy_from_slice(&b[..OUT]);
-    for (col, &xj) in w.chunks_exact(OUT).zip(x.iter()) {
-        for (yi, &wij) in y.iter_mut().zip(col) {
-            *yi += wij * xj;
+    if OUT.is_multiple_of(ROW_BLOCK) {
+        for (blk, yb) in y.chunks_exact_mut(ROW_BLOCK).enumerate() {
+            dense_rows::<T, IN, ROW_BLOCK>(w, OUT, blk * ROW_BLOCK, b, x, yb);
+        }
+    } else {
+        dense_rows::<T, IN, OUT>(w, OUT, 0, b, x, y);
+    }
+}
+
+/// Rows `first..first + R` of [`dense`], the partial sums in a local array (registers) rather
+/// than in `y`; `w`'s columns are `out` long.
+#[inline(always)]
+fn dense_rows<T: Float, const IN: usize, const R: usize>(
+    w: &[T],
+    out: usize,
+    first: usize,
+    b: &[T],
+    x: &[T; IN],
+    y: &mut [T],
+) {
+    let mut acc = [T::zero(); R];
+    acc.copy_from_slice(&b[first..first + R]);
+    for (k, &xk) in x.iter().enumerate() {
+        let col = &w[k * out + first..k * out + first + R];
+        for (a, &wik) in acc.iter_mut().zip(col) {
+            *a += wik * xk;
         }
     }
+    y.copy_from_slice(&acc);
 }
 
 #[inline(always)]
@@ -142,7 +172,8 @@ fn hidden<T: Float>(
     tanh_in_place(&mut scratch.h2);
 }
 
-/// The policy's action mean `μ(obs)` for one observation (unclipped).
+/// The policy's action mean `μ(obs)` for one observation (unclipped), compiled for 256-bit
+/// vectors where the CPU has them ([`with_wide_simd`]; the same bits either way).
 ///
 /// # Panics
 /// If `params` is shorter than `LAYOUT.policy_range().end` (the value net may be absent).
@@ -153,32 +184,42 @@ pub fn policy_mean<T: Float>(
     scratch: &mut ForwardScratch<T>,
     out: &mut [T; ACT_DIM],
 ) {
-    let net = &LAYOUT.policy;
-    hidden(net, params, obs, scratch);
-    dense(
-        group(params, &net.w3),
-        group(params, &net.b3),
-        &scratch.h2,
-        out,
-    );
+    with_wide_simd(
+        #[inline(always)]
+        || {
+            let net = &LAYOUT.policy;
+            hidden(net, params, obs, scratch);
+            dense(
+                group(params, &net.w3),
+                group(params, &net.b3),
+                &scratch.h2,
+                out,
+            );
+        },
+    )
 }
 
-/// The value estimate `V(obs)` for one observation.
+/// The value estimate `V(obs)` for one observation, compiled like [`policy_mean`].
 ///
 /// # Panics
 /// If `params.len() < N_PARAMS`.
 #[inline]
 pub fn value<T: Float>(params: &[T], obs: &[T; OBS_DIM], scratch: &mut ForwardScratch<T>) -> T {
-    let net = &LAYOUT.value;
-    hidden(net, params, obs, scratch);
-    let mut v = [T::zero(); 1];
-    dense(
-        group(params, &net.w3),
-        group(params, &net.b3),
-        &scratch.h2,
-        &mut v,
-    );
-    v[0]
+    with_wide_simd(
+        #[inline(always)]
+        || {
+            let net = &LAYOUT.value;
+            hidden(net, params, obs, scratch);
+            let mut v = [T::zero(); 1];
+            dense(
+                group(params, &net.w3),
+                group(params, &net.b3),
+                &scratch.h2,
+                &mut v,
+            );
+            v[0]
+        },
+    )
 }
 
 /// The deterministic action: the policy mean clipped to `[-1, 1]` (SPEC 1.4, evaluation).

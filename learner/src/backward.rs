@@ -253,9 +253,10 @@ impl<T: Float> LossWorkspace<T> {
     /// Before its forward pass each side calls its `before` closure with its half of `params`
     /// (mutable) and of `grad` (the previous gradient, still there): so the previous
     /// minibatch's optimiser step can be applied half by half inside this one fork instead of
-    /// a fork of its own.
+    /// a fork of its own. After its gradient each side calls its `after` closure with its
+    /// half of the new gradient; their results come back beside the loss terms.
     #[allow(clippy::too_many_arguments)]
-    pub fn loss_and_grad_parallel<P, V>(
+    pub fn loss_and_grad_parallel<P, V, AP, AV, RP, RV>(
         &mut self,
         two_core: &mut TwoCore,
         params: &mut [T],
@@ -264,11 +265,17 @@ impl<T: Float> LossWorkspace<T> {
         grad: &mut [T],
         before_policy: P,
         before_value: V,
-    ) -> LossTerms<T>
+        after_policy: AP,
+        after_value: AV,
+    ) -> (LossTerms<T>, RP, RV)
     where
         T: Send + Sync,
         P: FnOnce(&mut [T], &[T]) + Send,
         V: FnOnce(&mut [T], &[T]) + Send,
+        AP: FnOnce(&[T]) -> RP + Send,
+        AV: FnOnce(&[T]) -> RV + Send,
+        RP: Send,
+        RV: Send,
     {
         let n = self.checked_len(mb);
         let (g_policy, g_value) = grad[..N_PARAMS].split_at_mut(VALUE_START);
@@ -277,7 +284,7 @@ impl<T: Float> LossWorkspace<T> {
         let (adv, log_ratio, ratio) = (&mut self.adv, &mut self.log_ratio, &mut self.ratio);
         let (d_mean, dh2, dh1) = (&mut self.d_mean, &mut self.dh2, &mut self.dh1);
         let (d_value, dh2_v, dh1_v) = (&mut self.d_value, &mut self.dh2_v, &mut self.dh1_v);
-        let (p, sq) = two_core.join(
+        let ((p, rp), (sq, rv)) = two_core.join(
             || {
                 before_policy(p_policy, g_policy);
                 let p_policy = &*p_policy;
@@ -285,17 +292,17 @@ impl<T: Float> LossWorkspace<T> {
                 policy_backward(
                     fwd_p, adv, ratio, d_mean, dh2, dh1, p_policy, mb, coefs, g_policy,
                 );
-                p
+                (p, after_policy(g_policy))
             },
             || {
                 before_value(p_value, g_value);
                 let p_value = &*p_value;
                 let sq = value_forward(fwd_v, p_value, mb);
                 value_backward(fwd_v, d_value, dh2_v, dh1_v, p_value, mb, coefs, g_value);
-                sq
+                (sq, after_value(g_value))
             },
         );
-        combine_terms(p, sq, n, params, coefs)
+        (combine_terms(p, sq, n, params, coefs), rp, rv)
     }
 }
 

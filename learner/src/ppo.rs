@@ -10,7 +10,7 @@ use serde::Serialize;
 use crate::adam::{Adam, AdamConfig, AdamStep};
 use crate::config::{ConfigError, PpoConfig};
 use crate::init::init_for;
-use crate::loss::{LossCoefs, LossWorkspace, Minibatch, VALUE_START};
+use crate::loss::{LossCoefs, LossTerms, LossWorkspace, Minibatch, VALUE_START};
 use crate::rollout_buffer::RolloutBuffer;
 use crate::two_core::TwoCore;
 
@@ -82,6 +82,8 @@ pub struct Ppo {
     coefs: LossCoefs<f32>,
     ws: LossWorkspace<f32>,
     mb: Minibatch<f32>,
+    /// The next minibatch, gathered on the second core while this one trains (two cores).
+    mb_next: Minibatch<f32>,
     grad: Vec<f32>,
     perm: Vec<usize>,
     epochs_done: u64,
@@ -135,6 +137,7 @@ impl Ppo {
             },
             ws: LossWorkspace::new(bs),
             mb: Minibatch::new(bs),
+            mb_next: Minibatch::new(bs),
             grad: vec![0.0; N_PARAMS],
             perm: Vec::with_capacity(config.rollout_size()),
             parallel: false,
@@ -249,68 +252,132 @@ impl Ppo {
         self.adam.set_lr(lr);
         self.perm.clear();
         self.perm.extend(0..n);
+        let sums = if self.parallel {
+            self.minibatches_two_cores(buffer, order)
+        } else {
+            self.minibatches_one_core(buffer, order)
+        };
+        self.updates_done += 1;
+        let c = sums.count as f64;
+        let ls = &self.params[LAYOUT.log_std.range()];
+        UpdateStats {
+            entropy_loss: sums.entropy / c,
+            policy_gradient_loss: sums.policy / c,
+            value_loss: sums.value / c,
+            approx_kl: sums.approx_kl,
+            clip_fraction: sums.clip_fraction / c,
+            loss: sums.last_loss,
+            explained_variance: buffer.explained_variance(),
+            std: ls.iter().map(|&x| f64::from(x.exp())).sum::<f64>() / ls.len() as f64,
+            learning_rate: self.adam.config().lr,
+            n_updates: self.epochs_done,
+            grad_norm: sums.grad_norm / c,
+        }
+    }
+
+    /// The sample order of `epoch` into `perm`: numpy's permutation in SB3, a Fisher–Yates
+    /// shuffle of `0..n` here (the only use of the RNG in an update), or the given one.
+    fn draw_order(&mut self, order: Order<'_>, epoch: usize) {
+        match order {
+            Order::Shuffled => self.perm.shuffle(&mut self.rng),
+            Order::Given(perms) => self.perm.copy_from_slice(&perms[epoch]),
+        }
+    }
+
+    /// The update's minibatches on one core: gather, loss and gradient, clip, Adam step.
+    fn minibatches_one_core(&mut self, buffer: &RolloutBuffer, order: Order<'_>) -> UpdateSums {
         let bs = self.config.batch_size;
         let max_norm = self.config.max_grad_norm;
-        let (mut ent, mut pg, mut vl, mut cf, mut gn) = (0.0, 0.0, 0.0, 0.0, 0.0);
-        // With two cores, a minibatch's Adam step is begun after its gradient and applied at
-        // the start of the next minibatch's fork, each core to its own network's half (the
-        // networks share no parameter): one fork per minibatch instead of two, the same bits.
-        let mut pending: Option<AdamStep> = None;
-        let mut count = 0usize;
-        let mut last_loss = 0.0;
-        let mut approx_kl = 0.0;
+        let mut sums = UpdateSums::default();
         for epoch in 0..self.config.n_epochs {
-            match order {
-                // numpy's permutation in SB3; a Fisher–Yates shuffle of 0..n here.
-                Order::Shuffled => self.perm.shuffle(&mut self.rng),
-                Order::Given(perms) => self.perm.copy_from_slice(&perms[epoch]),
-            }
-            let (mut kl_sum, mut kl_count) = (0.0, 0usize);
+            self.draw_order(order, epoch);
+            let mut kl = KlMean::default();
             for chunk in self.perm.chunks(bs) {
                 buffer.gather(chunk, &mut self.mb);
-                let (t, norm) = if self.parallel {
-                    let step = pending.take();
-                    let (policy, value) = self.adam.moments_split_at(VALUE_START);
-                    let t = self.ws.loss_and_grad_parallel(
-                        &mut self.two_core,
-                        &mut self.params,
-                        &self.mb,
-                        &self.coefs,
-                        &mut self.grad,
-                        |p, g| {
-                            if let Some(s) = step {
-                                s.apply(p, g, policy.m, policy.v);
-                            }
-                        },
-                        |p, g| {
-                            if let Some(s) = step {
-                                s.apply(p, g, value.m, value.v);
-                            }
-                        },
-                    );
-                    let norm = sum_squares(&self.grad).sqrt();
-                    pending = Some(self.adam.begin_step(clip_scale(norm, max_norm)));
-                    (t, norm)
-                } else {
-                    let t =
-                        self.ws
-                            .loss_and_grad(&self.params, &self.mb, &self.coefs, &mut self.grad);
-                    let norm = clip_grad_norm(&mut self.grad, max_norm);
-                    self.adam.step(&mut self.params, &self.grad);
-                    (t, norm)
-                };
-                ent += f64::from(t.entropy_loss);
-                pg += f64::from(t.policy_loss);
-                vl += f64::from(t.value_loss);
-                cf += f64::from(t.clip_fraction);
-                gn += norm;
-                kl_sum += f64::from(t.approx_kl);
-                kl_count += 1;
-                count += 1;
-                last_loss = f64::from(t.loss);
+                let t = self
+                    .ws
+                    .loss_and_grad(&self.params, &self.mb, &self.coefs, &mut self.grad);
+                let (policy_sq, value_sq) = halves_sum_squares(&self.grad);
+                let norm = grad_norm(policy_sq, value_sq);
+                let c = clip_scale(norm, max_norm);
+                if c != 1.0 {
+                    for g in self.grad.iter_mut() {
+                        *g *= c;
+                    }
+                }
+                self.adam.step(&mut self.params, &self.grad);
+                sums.add(&t, norm);
+                kl.add(t.approx_kl);
             }
-            approx_kl = kl_sum / kl_count as f64;
+            sums.approx_kl = kl.mean();
             self.epochs_done += 1;
+        }
+        sums
+    }
+
+    /// The same minibatches on two cores, the same bits: one fork per minibatch. The policy
+    /// side (network and log_std) runs on this core, the value network on the helper; each
+    /// first applies the previous minibatch's Adam step to its own half of the parameters
+    /// (begun once that gradient's norm was known), and after its gradient sums the squares
+    /// of its half while that half is in its cache. The helper then gathers the next
+    /// minibatch, so between two forks only the norm's square root and the step's scalars
+    /// remain. The last step is applied after the loop.
+    fn minibatches_two_cores(&mut self, buffer: &RolloutBuffer, order: Order<'_>) -> UpdateSums {
+        let bs = self.config.batch_size;
+        let max_norm = self.config.max_grad_norm;
+        let per_epoch = buffer.len().div_ceil(bs);
+        let total = per_epoch * self.config.n_epochs;
+        let chunk = |i: usize| (i % per_epoch) * bs..((i % per_epoch + 1) * bs).min(buffer.len());
+        let mut sums = UpdateSums::default();
+        let mut kl = KlMean::default();
+        let mut pending: Option<AdamStep> = None;
+        self.draw_order(order, 0);
+        buffer.gather(&self.perm[chunk(0)], &mut self.mb);
+        for i in 0..total {
+            let epoch_ends = (i + 1).is_multiple_of(per_epoch);
+            if epoch_ends && i + 1 < total {
+                // The next epoch's order, drawn now (the same draws, taken a minibatch early)
+                // so the helper can gather its first minibatch; this one is gathered already.
+                self.draw_order(order, (i + 1) / per_epoch);
+            }
+            let next = (i + 1 < total).then(|| &self.perm[chunk(i + 1)]);
+            let mb_next = &mut self.mb_next;
+            let step = pending.take();
+            let (policy, value) = self.adam.moments_split_at(VALUE_START);
+            let (t, policy_sq, value_sq) = self.ws.loss_and_grad_parallel(
+                &mut self.two_core,
+                &mut self.params,
+                &self.mb,
+                &self.coefs,
+                &mut self.grad,
+                |p, g| {
+                    if let Some(s) = step {
+                        s.apply(p, g, policy.m, policy.v);
+                    }
+                },
+                |p, g| {
+                    if let Some(s) = step {
+                        s.apply(p, g, value.m, value.v);
+                    }
+                },
+                sum_squares,
+                |g| {
+                    let sq = sum_squares(g);
+                    if let Some(next) = next {
+                        buffer.gather(next, mb_next);
+                    }
+                    sq
+                },
+            );
+            std::mem::swap(&mut self.mb, &mut self.mb_next);
+            let norm = grad_norm(policy_sq, value_sq);
+            pending = Some(self.adam.begin_step(clip_scale(norm, max_norm)));
+            sums.add(&t, norm);
+            kl.add(t.approx_kl);
+            if epoch_ends {
+                sums.approx_kl = std::mem::take(&mut kl).mean();
+                self.epochs_done += 1;
+            }
         }
         if let Some(step) = pending {
             self.adam.apply_parallel(
@@ -321,22 +388,7 @@ impl Ppo {
                 VALUE_START,
             );
         }
-        self.updates_done += 1;
-        let c = count as f64;
-        let ls = &self.params[LAYOUT.log_std.range()];
-        UpdateStats {
-            entropy_loss: ent / c,
-            policy_gradient_loss: pg / c,
-            value_loss: vl / c,
-            approx_kl,
-            clip_fraction: cf / c,
-            loss: last_loss,
-            explained_variance: buffer.explained_variance(),
-            std: ls.iter().map(|&x| f64::from(x.exp())).sum::<f64>() / ls.len() as f64,
-            learning_rate: self.adam.config().lr,
-            n_updates: self.epochs_done,
-            grad_norm: gn / c,
-        }
+        sums
     }
 
     /// A checkpoint of the learner's full state; `env_steps` is the caller's step count.
@@ -389,20 +441,65 @@ enum Order<'a> {
     Given(&'a [Vec<usize>]),
 }
 
-/// torch's `clip_grad_norm_`: scales `grad` by `min(1, max_norm / (‖grad‖₂ + 1e-6))` and
-/// returns the norm before clipping. The norm is taken in `f64` by [`sum_squares`].
-pub fn clip_grad_norm(grad: &mut [f32], max_norm: f64) -> f64 {
-    let norm = sum_squares(grad).sqrt();
-    let c = clip_scale(norm, max_norm);
-    if c != 1.0 {
-        for g in grad.iter_mut() {
-            *g *= c;
-        }
-    }
-    norm
+/// The sums over an update's minibatches that its [`UpdateStats`] are made of.
+#[derive(Debug, Clone, Copy, Default)]
+struct UpdateSums {
+    entropy: f64,
+    policy: f64,
+    value: f64,
+    clip_fraction: f64,
+    grad_norm: f64,
+    count: usize,
+    /// The loss of the last minibatch.
+    last_loss: f64,
+    /// The mean approximate KL of the last epoch (SB3 logs that one).
+    approx_kl: f64,
 }
 
-/// The factor [`clip_grad_norm`] scales a gradient of norm `norm` by: `max_norm / (norm +
+impl UpdateSums {
+    fn add(&mut self, t: &LossTerms<f32>, norm: f64) {
+        self.entropy += f64::from(t.entropy_loss);
+        self.policy += f64::from(t.policy_loss);
+        self.value += f64::from(t.value_loss);
+        self.clip_fraction += f64::from(t.clip_fraction);
+        self.grad_norm += norm;
+        self.count += 1;
+        self.last_loss = f64::from(t.loss);
+    }
+}
+
+/// The mean approximate KL over one epoch's minibatches.
+#[derive(Debug, Clone, Copy, Default)]
+struct KlMean {
+    sum: f64,
+    count: usize,
+}
+
+impl KlMean {
+    fn add(&mut self, kl: f32) {
+        self.sum += f64::from(kl);
+        self.count += 1;
+    }
+
+    fn mean(self) -> f64 {
+        self.sum / self.count as f64
+    }
+}
+
+/// `Σ g²` of a full gradient's two halves, the policy side's (`..VALUE_START`) and the value
+/// network's, each by [`sum_squares`]: the two-core update sums each half on the core that
+/// computed it, and the one-core update the same way, so both give the same norm.
+pub fn halves_sum_squares(grad: &[f32]) -> (f64, f64) {
+    let (policy, value) = grad[..N_PARAMS].split_at(VALUE_START);
+    (sum_squares(policy), sum_squares(value))
+}
+
+/// torch's `clip_grad_norm_` norm `‖grad‖₂` from the halves' [`halves_sum_squares`], in `f64`.
+pub fn grad_norm(policy_sq: f64, value_sq: f64) -> f64 {
+    (policy_sq + value_sq).sqrt()
+}
+
+/// torch's `clip_grad_norm_` factor for a gradient of norm `norm`: `max_norm / (norm +
 /// 1e-6)` in `f32` when that is below 1, else exactly 1.
 pub fn clip_scale(norm: f64, max_norm: f64) -> f32 {
     let coef = max_norm / (norm + 1e-6);
@@ -436,14 +533,22 @@ mod tests {
 
     #[test]
     fn clip_grad_norm_like_torch() {
-        // ‖(3, 4)‖ = 5 > 0.5: scaled by 0.5/(5 + 1e-6) → (0.3, 0.4) up to 1e-7.
-        let mut g = [3.0f32, 4.0];
-        assert_eq!(clip_grad_norm(&mut g, 0.5), 5.0);
-        assert!((g[0] - 0.3).abs() < 1e-6 && (g[1] - 0.4).abs() < 1e-6);
-        // Below the limit: untouched.
-        let mut g = [0.03f32, 0.04];
-        clip_grad_norm(&mut g, 0.5);
-        assert_eq!(g, [0.03, 0.04]);
+        // A gradient of (3, 4) split over the two halves: ‖·‖ = 5 > 0.5, scaled by
+        // 0.5/(5 + 1e-6) → (0.3, 0.4) up to 1e-7.
+        let mut g = vec![0.0f32; N_PARAMS];
+        g[0] = 3.0;
+        g[N_PARAMS - 1] = 4.0;
+        let (p, v) = halves_sum_squares(&g);
+        assert_eq!((p, v), (9.0, 16.0));
+        let norm = grad_norm(p, v);
+        assert_eq!(norm, 5.0);
+        let c = clip_scale(norm, 0.5);
+        assert!((3.0 * c - 0.3).abs() < 1e-6 && (4.0 * c - 0.4).abs() < 1e-6);
+        // Below the limit: exactly 1, so the gradient is untouched.
+        assert_eq!(
+            clip_scale(grad_norm(0.03f64.powi(2), 0.04f64.powi(2)), 0.5),
+            1.0
+        );
     }
 
     #[test]

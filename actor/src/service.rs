@@ -395,7 +395,9 @@ impl Actor {
         }
     }
 
-    fn send_member(&mut self, kind: u32) -> Result<(), ActorError> {
+    /// Sends a membership message; returns whether it reached the learner's subscriber (a
+    /// learner still making its ports has none yet, and iceoryx2 keeps no copy for it).
+    fn send_member(&mut self, kind: u32) -> Result<bool, ActorError> {
         let msg = MemberMsg {
             msg: self.header(
                 MAGIC_MEMBER,
@@ -408,7 +410,8 @@ impl Actor {
             reserved: 0,
         };
         self.member_seq += 1;
-        self.ports
+        let reached = self
+            .ports
             .members
             .send_copy(msg)
             .map_err(|e| ActorError::Port(format!("send membership: {e:?}")))?;
@@ -416,7 +419,7 @@ impl Actor {
             .wake_learner
             .notify()
             .map_err(|e| ActorError::Port(format!("notify learner: {e:?}")))?;
-        Ok(())
+        Ok(reached > 0)
     }
 
     /// Take the run's contract from a valid control message: the first one is checked against
@@ -782,6 +785,10 @@ fn send_state(
     Ok(())
 }
 
+/// How soon a JOIN that reached no learner subscriber is sent again: the learner makes its
+/// subscriber a few milliseconds after the services an actor opens.
+const JOIN_RETRY: Duration = Duration::from_millis(10);
+
 /// Join run `cfg.run_id` and collect until the learner orders shutdown (Ok) or disappears (Err).
 pub fn run_actor(cfg: &ActorConfig) -> Result<ActorSummary, ActorError> {
     if cfg.n_envs == 0 || cfg.n_envs > MAX_ENVS_PER_ACTOR {
@@ -825,7 +832,9 @@ pub fn run_actor(cfg: &ActorConfig) -> Result<ActorSummary, ActorError> {
         incarnation = actor.incarnation,
         "joining"
     );
-    actor.send_member(member_kind::JOIN)?;
+    // A JOIN that reached no subscriber (the learner was still making its ports) is sent
+    // again after JOIN_RETRY instead of the usual second.
+    let mut join_reached = actor.send_member(member_kind::JOIN)?;
     let mut last_join = Instant::now();
     let mut learner_seen = Instant::now();
     let mut last_check = Instant::now();
@@ -885,7 +894,12 @@ pub fn run_actor(cfg: &ActorConfig) -> Result<ActorSummary, ActorError> {
                 });
             }
         }
-        if !actor.is_member() && last_join.elapsed() >= Duration::from_secs(1) {
+        let rejoin_after = if join_reached {
+            Duration::from_secs(1)
+        } else {
+            JOIN_RETRY
+        };
+        if !actor.is_member() && last_join.elapsed() >= rejoin_after {
             // Not (or no longer) in the learner's roster: the learner has not processed the
             // join yet, or it dropped this actor as stalled (e.g. after a SIGSTOP). Join again;
             // fragments made before are stale and the learner drops them.
@@ -894,14 +908,19 @@ pub fn run_actor(cfg: &ActorConfig) -> Result<ActorSummary, ActorError> {
                 actor.outstanding = 0;
                 actor.was_member = false;
             }
-            actor.send_member(member_kind::JOIN)?;
+            join_reached = actor.send_member(member_kind::JOIN)?;
             last_join = Instant::now();
         }
         actor.was_member |= actor.is_member();
         if actor.may_produce() {
             actor.produce()?;
         } else {
-            wait_events(&actor.ports.wake, Duration::from_millis(500))?;
+            let timeout = if actor.is_member() || join_reached {
+                Duration::from_millis(500)
+            } else {
+                JOIN_RETRY
+            };
+            wait_events(&actor.ports.wake, timeout)?;
         }
     }
 }

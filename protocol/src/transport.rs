@@ -189,9 +189,16 @@ impl OpenError {
     }
 }
 
+/// [`open_patiently`]'s first pause between two tries.
+const OPEN_FIRST_PAUSE: Duration = Duration::from_millis(5);
+
+/// [`open_patiently`]'s longest pause between two tries.
+const OPEN_LAST_PAUSE: Duration = Duration::from_millis(200);
+
 /// Call `open` (e.g. [`ActorPorts::open`]) until it succeeds or fails for good; while the
 /// failure is transient ([`OpenError::is_transient`]: the learner has not made its services
-/// yet) try again every 200 ms for up to `timeout`, then return the last error. `Ok(None)`
+/// yet) try again after pauses doubling from 5 ms to 200 ms for up to `timeout`, then return
+/// the last error. `Ok(None)`
 /// when `stop` says so first.
 pub fn open_patiently<T>(
     timeout: Duration,
@@ -199,6 +206,7 @@ pub fn open_patiently<T>(
     mut open: impl FnMut() -> Result<T, OpenError>,
 ) -> Result<Option<T>, OpenError> {
     let t0 = std::time::Instant::now();
+    let mut pause = OPEN_FIRST_PAUSE;
     loop {
         if stop() {
             return Ok(None);
@@ -206,8 +214,12 @@ pub fn open_patiently<T>(
         match open() {
             Ok(p) => return Ok(Some(p)),
             Err(e) if e.is_transient() && t0.elapsed() < timeout => {
-                // iceoryx2 has no event for a service's creation: coarse steps, start-up only.
-                std::thread::sleep(Duration::from_millis(200));
+                // polling-ok: iceoryx2 has no event for a service's creation. Start-up only, in
+                // pauses that double from 5 ms to 200 ms: a process started beside its learner
+                // (which makes its services in ~20 ms) opens them ~5–20 ms late instead of
+                // 200 ms, and a long wait costs five opens a second.
+                std::thread::sleep(pause);
+                pause = (pause * 2).min(OPEN_LAST_PAUSE);
             }
             Err(e) => return Err(e),
         }

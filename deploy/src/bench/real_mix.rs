@@ -82,13 +82,16 @@ pub(crate) async fn real_mix(
             wait / floor
         );
     }
+    let work_floor = |o: &Outcome| o.train_s * o.cpu_pct / 100.0 / cores;
     let targets = format!(
-        "| 19. real-mix seed trains in ≤ {TARGET_S:.0} s | sync {:.2} s | {} |\n\
-         | 19. async faster than sync on real-mix | {:.2} s vs {:.2} s | {} |\n",
+        "| 19. real-mix seed trains in ≤ {TARGET_S:.0} s | sync {:.2} s; its work floor {:.2} s | {} |\n\
+         | 19. async faster than sync on real-mix | {:.2} s vs {:.2} s; async's work floor {:.2} s | {} |\n",
         sync.train_s,
+        work_floor(sync),
         met(sync.train_s <= TARGET_S),
         asy.train_s,
         sync.train_s,
+        work_floor(asy),
         met(asy.train_s < sync.train_s),
     );
     Ok(RealMix {

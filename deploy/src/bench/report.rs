@@ -79,13 +79,23 @@ pub(crate) async fn report(opts: &BenchConfig, ctx: &Ctx) -> Result<BenchReport,
             md += &format!("- {}\n", line.trim().trim_start_matches("floors: "));
         }
         // The paper run beside the floor of its updates' products on two cores.
-        let floor = opts
-            .floors_lines
-            .iter()
-            .find(|l| l.contains("updates of PpoConfig's default run (batch 64)"))
-            .and_then(|l| l.split(" s on two").next())
-            .and_then(|l| l.rsplit(", ").next())
-            .and_then(|s| s.trim().parse::<f64>().ok());
+        let floor = paper_products_floor_s(&opts.floors_lines);
+        targets += &format!(
+            "| 19. sync paper run ≤ {PAPER_TARGET_S} s (≥ 70× SB3) | {:.2} s = {:.1}×; its updates' products alone on two cores {} | {} |\n",
+            sync.train_s,
+            109.0 / sync.train_s,
+            floor.map_or("—".to_owned(), |f| format!(
+                "{f:.2} s ({:.2}× that floor)",
+                sync.train_s / f
+            )),
+            met(sync.train_s <= PAPER_TARGET_S)
+        );
+        if let Some(r) = update_products_ratio(&opts.floors_lines) {
+            targets += &format!(
+                "| 19. update ≥ 0.8 of its own products' two-core rate (batch 64) | {r:.2} | {} |\n",
+                met(r >= 0.8)
+            );
+        }
         if let Some(floor) = floor {
             let update_s = sync.summary["breakdown"]["update_s"]
                 .as_f64()
@@ -299,4 +309,57 @@ fn cpu_model() -> String {
                 .map(|m| m.trim().to_owned())
         })
         .unwrap_or_else(|| "an unknown CPU".into())
+}
+
+/// Issue 19's time target of a sync paper run, s.
+const PAPER_TARGET_S: f64 = 1.5;
+
+/// The paper run's floor, s: its 40 updates' products alone on two cores, from the floors
+/// bench's line "floors: the 40 updates of PpoConfig's default run (batch 64): … the products
+/// alone take A s on one core, B s on two": B.
+fn paper_products_floor_s(floors: &[String]) -> Option<f64> {
+    floors
+        .iter()
+        .find(|l| l.contains("updates of PpoConfig's default run (batch 64)"))
+        .and_then(|l| l.split(" s on two").next())
+        .and_then(|l| l.rsplit(", ").next())
+        .and_then(|s| s.trim().parse::<f64>().ok())
+}
+
+/// The two-thread update's rate as a share of its own products' two-core rate at batch 64,
+/// from the floors bench's line "floors: update (batch 64, 2 thread(s)): … = R of the
+/// products' …": R.
+fn update_products_ratio(floors: &[String]) -> Option<f64> {
+    floors
+        .iter()
+        .find(|l| l.contains("update (batch 64, 2 thread(s))"))
+        .and_then(|l| l.split(" of the products'").next())
+        .and_then(|l| l.rsplit("= ").next())
+        .and_then(|s| s.trim().parse::<f64>().ok())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reads_the_paper_floor_and_the_update_ratio_from_the_floors_lines() {
+        let lines = [
+            "floors: the 40 updates of PpoConfig's default run (batch 512): 3.37 GFLOP each; the \
+             products alone take 1.82 s on one core, 1.01 s on two",
+            "floors: the 40 updates of PpoConfig's default run (batch 64): 3.37 GFLOP each; the \
+             products alone take 1.71 s on one core, 0.94 s on two",
+            "floors: update (batch 512, 2 thread(s)): 33.3 ms quadgain kernel, 37.6 ms \
+             matrixmultiply (1.13× faster); 101.4 GFLOP/s = 0.68 of the products' 148.6 GFLOP/s \
+             on 2 core(s)",
+            "floors: update (batch 64, 2 thread(s)): 37.2 ms quadgain kernel, 43.9 ms \
+             matrixmultiply (1.18× faster); 90.6 GFLOP/s = 0.63 of the products' 143.0 GFLOP/s \
+             on 2 core(s)",
+        ]
+        .map(String::from);
+        assert_eq!(paper_products_floor_s(&lines), Some(0.94));
+        assert_eq!(update_products_ratio(&lines), Some(0.63));
+        assert_eq!(paper_products_floor_s(&lines[..1]), None);
+        assert_eq!(update_products_ratio(&lines[..3]), None);
+    }
 }

@@ -6,6 +6,8 @@ use std::time::Duration;
 use quadgain_evaluation::PAPER_REDUCTION_PCT;
 use quadgain_learner::run_config::{Mode, RunConfig};
 
+use quadgain_study::seed_study::wilson_95;
+
 use super::BenchError;
 use super::measure::{Ctx, run};
 use super::table::{eval_cell, median, worst_change};
@@ -19,6 +21,8 @@ pub(crate) async fn learning_seeds(ctx: &Ctx, n: u64) -> Result<String, BenchErr
         n - 1
     );
     let (mut w_sync, mut w_async) = (Vec::new(), Vec::new());
+    // Per mode, each seed's ΔISE per trajectory (in the evaluation's order).
+    let (mut ise_sync, mut ise_async): (Vec<Vec<f64>>, Vec<Vec<f64>>) = (Vec::new(), Vec::new());
     for seed in 0..n {
         let mut cells = Vec::new();
         for mode in [Mode::Sync, Mode::Async] {
@@ -28,22 +32,66 @@ pub(crate) async fn learning_seeds(ctx: &Ctx, n: u64) -> Result<String, BenchErr
             let name = format!("seed-{seed}-{mode:?}").to_lowercase();
             let o = run(ctx, &name, cfg, true, Duration::from_millis(200)).await?;
             let w = worst_change(&o.eval);
+            let ise: Vec<f64> = o.eval.as_ref().map_or_else(Vec::new, |e| {
+                e.trajectories.iter().map(|t| t.ise_change_pct).collect()
+            });
             match mode {
-                Mode::Sync => w_sync.push(w),
-                Mode::Async => w_async.push(w),
-            }
+                Mode::Sync => (w_sync.push(w), ise_sync.push(ise)),
+                Mode::Async => (w_async.push(w), ise_async.push(ise)),
+            };
             cells.push(format!("{} | {w:.1}", eval_cell(&o.eval)));
         }
         md += &format!("| {seed} | {} |\n", cells.join(" | "));
     }
-    let met = |v: &[f64]| v.iter().filter(|&&w| w <= -PAPER_REDUCTION_PCT).count();
-    md += &format!(
-        "\nSeeds meeting −40 % on every trajectory: sync {} of {n}, async {} of {n}; median worst: \
-         sync {:.1} %, async {:.1} %.\n",
-        met(&w_sync),
-        met(&w_async),
-        median(w_sync.clone()),
-        median(w_async.clone()),
-    );
+    md += "\nOver these seeds (judge the modes by these, not by one seed; the README's 100-seed \
+           study gives the sync distribution):\n\n\
+           | mode | seeds meeting −40 % on every trajectory | 95 % Wilson interval | mean ΔISE waypoints / circle / figure_eight % | median worst % |\n\
+           |---|---|---|---|---|\n";
+    for (mode, worst, ise) in [
+        ("sync", &w_sync, &ise_sync),
+        ("async", &w_async, &ise_async),
+    ] {
+        let k = worst.iter().filter(|&&w| w <= -PAPER_REDUCTION_PCT).count();
+        let (lo, hi) = wilson_95(k, worst.len());
+        md += &format!(
+            "| {mode} | {k} of {} | {:.0}–{:.0} % | {} | {:.1} |\n",
+            worst.len(),
+            100.0 * lo,
+            100.0 * hi,
+            trajectory_means(ise),
+            median(worst.clone()),
+        );
+    }
     Ok(md)
+}
+
+/// The mean over seeds of each trajectory's ΔISE, as "a / b / c" (seeds without an
+/// evaluation are left out; "—" if none has one).
+fn trajectory_means(ise: &[Vec<f64>]) -> String {
+    let scored: Vec<&Vec<f64>> = ise.iter().filter(|v| !v.is_empty()).collect();
+    let Some(first) = scored.first() else {
+        return "—".into();
+    };
+    (0..first.len())
+        .map(|t| {
+            let sum: f64 = scored
+                .iter()
+                .map(|v| v.get(t).copied().unwrap_or(f64::NAN))
+                .sum();
+            format!("{:.1}", sum / scored.len() as f64)
+        })
+        .collect::<Vec<_>>()
+        .join(" / ")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn trajectory_means_average_each_trajectory_over_the_scored_seeds() {
+        let ise = vec![vec![-40.0, -50.0, -60.0], vec![], vec![-20.0, -30.0, -41.0]];
+        assert_eq!(trajectory_means(&ise), "-30.0 / -40.0 / -50.5");
+        assert_eq!(trajectory_means(&[vec![]]), "—");
+    }
 }

@@ -188,6 +188,7 @@ pub fn accept_fragment(
         n_envs,
         records,
         bootstrap: &header.bootstrap_obs,
+        lagged: false,
     };
     let counts = assemble(
         &mut buffer,

@@ -1,10 +1,14 @@
 //! Trajectory fragments → a PPO rollout buffer: values at rollout time, bootstrap values and
-//! episode statistics. The learner process and the in-process loop share this one path.
+//! episode statistics, and for samples an older policy made the proximal log-probabilities
+//! and importance weights of the decoupled PPO objective. The learner process and the
+//! in-process loop share this one path.
 
-use quadgain_protocol::OBS_DIM;
 use quadgain_protocol::message::StepRecord;
-use quadgain_protocol::mlp::{ForwardScratch, value, with_wide_simd};
+use quadgain_protocol::mlp::{
+    ForwardScratch, log_prob, log_std, policy_mean, value, with_wide_simd,
+};
 use quadgain_protocol::outcome::Outcome;
+use quadgain_protocol::{ACT_DIM, OBS_DIM};
 
 use crate::rollout_buffer::RolloutBuffer;
 use crate::stats::EpisodeStats;
@@ -20,6 +24,9 @@ pub struct FragmentRef<'a> {
     pub records: &'a [StepRecord],
     /// Bootstrap observations, at least `n_envs`.
     pub bootstrap: &'a [[f32; OBS_DIM]],
+    /// Made by an older policy than the one being trained (async mode's one-version lag):
+    /// its samples get the proximal policy's log-probabilities and importance weights.
+    pub lagged: bool,
 }
 
 /// Episodes that ended in one update, by outcome.
@@ -38,6 +45,14 @@ pub struct OutcomeCounts {
 /// flags as recorded; `V(s)` and the bootstrap `V(s_n)` computed with `params` (the policy the
 /// samples were made with in sync mode), the rollout's values on both cores with `two_core`.
 /// Finished episodes go into `stats`.
+///
+/// Samples of a [`FragmentRef::lagged`] fragment were drawn from an older behaviour policy μ.
+/// For them the decoupled PPO objective (Hilton et al. 2021, "Batch size-invariance for policy
+/// optimization") takes the current policy `params` as the proximal policy: the log-prob the
+/// update's ratio starts from is `log π_prox(a|s)`, so its clip range is centred on the policy
+/// being trained, and the sample's surrogate is weighted by `π_prox(a|s)/μ(a|s)`, so the
+/// estimate stays one of the behaviour data. Samples of the current policy keep their
+/// recorded log-prob and a weight of exactly 1.
 ///
 /// # Panics
 /// If the buffer's shape does not match the fragments (the caller sizes it from them).
@@ -72,6 +87,9 @@ pub fn assemble<'a>(
                 }
             }
             buffer.bootstrap_values[env] = value(params, &f.bootstrap[e], scratch);
+            if f.lagged {
+                proximal(buffer, env, params, scratch);
+            }
             env += 1;
         }
     }
@@ -82,6 +100,30 @@ pub fn assemble<'a>(
     );
     rollout_values(buffer, params, two_core);
     counts
+}
+
+/// The decoupled objective's proximal log-probabilities `log π_prox(a|s)` (policy `params`)
+/// and importance weights `π_prox/μ` for the samples of buffer env `env`, in place of their
+/// behaviour log-probabilities `log μ(a|s)`.
+fn proximal(
+    buffer: &mut RolloutBuffer,
+    env: usize,
+    params: &[f32],
+    scratch: &mut ForwardScratch<f32>,
+) {
+    let ls = log_std(params);
+    for t in 0..buffer.n_steps() {
+        let k = buffer.index(env, t);
+        let obs: &[f32; OBS_DIM] = buffer.obs[k * OBS_DIM..(k + 1) * OBS_DIM]
+            .try_into()
+            .expect("a sample's observation is OBS_DIM long");
+        let mut mean = [0.0f32; ACT_DIM];
+        policy_mean(params, obs, scratch, &mut mean);
+        let prox = log_prob(&buffer.actions[k * ACT_DIM..(k + 1) * ACT_DIM], &mean, ls);
+        let behaviour = buffer.log_probs[k];
+        buffer.weights[k] = (f64::from(prox) - f64::from(behaviour)).exp() as f32;
+        buffer.log_probs[k] = prox;
+    }
 }
 
 /// `V(s)` of every stored observation with the single-observation pass (each value on its
@@ -113,5 +155,66 @@ fn rollout_values(buffer: &mut RolloutBuffer, params: &[f32], two_core: Option<&
             tc.join(|| part(v0, o0), || part(v1, o1));
         }
         None => part(values, obs),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    /// Two one-env fragments of 3 steps made by some older policy, whose behaviour
+    /// log-probabilities are recorded as given.
+    fn records() -> Vec<StepRecord> {
+        (0..3)
+            .map(|t| StepRecord {
+                obs: [0.1 * t as f32, -0.2, 0.3, 0.05, -0.1, 0.2],
+                action: [0.3, -0.1 * t as f32, 0.2, 0.0, 0.4, -0.3],
+                log_prob: -7.0 - 0.25 * t as f32,
+                reward: 1.0,
+                ..StepRecord::default()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_lagged_fragment_gets_the_proximal_log_probs_and_weights_a_current_one_keeps_its_own() {
+        let params = crate::init::init_params(&mut ChaCha8Rng::seed_from_u64(3), 0.0);
+        let recs = records();
+        let boot = [[0.0f32; OBS_DIM]];
+        let mut buffer = RolloutBuffer::new(2, 3);
+        let fragments = [false, true].map(|lagged| FragmentRef {
+            n_envs: 1,
+            records: &recs,
+            bootstrap: &boot,
+            lagged,
+        });
+        assemble(
+            &mut buffer,
+            fragments,
+            &params,
+            &mut ForwardScratch::new(),
+            &mut EpisodeStats::new(),
+            None,
+        );
+        let mut scratch = ForwardScratch::new();
+        for (t, r) in recs.iter().enumerate() {
+            // Env 0 is current: the recorded log-prob, weight exactly 1.
+            let k = buffer.index(0, t);
+            assert_eq!((buffer.log_probs[k], buffer.weights[k]), (r.log_prob, 1.0));
+            // Env 1 is lagged: log π(a|s) of `params`, and π/μ.
+            let mut mean = [0.0f32; ACT_DIM];
+            policy_mean(&params, &r.obs, &mut scratch, &mut mean);
+            let prox = log_prob(&r.action, &mean, log_std(&params));
+            let k = buffer.index(1, t);
+            assert_eq!(buffer.log_probs[k], prox);
+            let want = (f64::from(prox) - f64::from(r.log_prob)).exp();
+            assert!((f64::from(buffer.weights[k]) - want).abs() <= 1e-6 * want);
+            assert!(
+                buffer.weights[k] != 1.0,
+                "the test's behaviour log-probs are not π's"
+            );
+        }
     }
 }

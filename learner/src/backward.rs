@@ -561,10 +561,17 @@ mod tests {
     }
 
     /// Central differences (h = 1e-6) for every parameter, compared group by group.
-    fn check(fault: Fault) -> Vec<GroupError> {
+    /// The analytic gradient against central differences, group by group; `weighted` gives
+    /// the samples importance weights spread over [0.5, 1.5) (the decoupled objective).
+    fn check(weighted: bool, fault: Fault) -> Vec<GroupError> {
         let mut rng = ChaCha8Rng::seed_from_u64(42);
         let p = params(&mut rng);
-        let mb = minibatch(&p, &mut rng);
+        let mut mb = minibatch(&p, &mut rng);
+        if weighted {
+            for (j, w) in mb.weights.iter_mut().enumerate() {
+                *w = 0.5 + j as f64 / N as f64;
+            }
+        }
         let c = coefs();
         let mut ws = LossWorkspace::<f64>::new(N);
         let mut grad = vec![f64::NAN; N_PARAMS];
@@ -616,9 +623,41 @@ mod tests {
 
     #[test]
     fn gradient_matches_finite_differences_for_every_group() {
-        for e in check(Fault::None) {
+        for e in check(false, Fault::None) {
             println!("{:16} rel err {:.2e}", e.name, e.rel);
             assert!(e.rel < 1e-6, "{}: relative error {:.3e}", e.name, e.rel);
+        }
+    }
+
+    #[test]
+    fn gradient_of_the_weighted_objective_matches_finite_differences() {
+        for e in check(true, Fault::None) {
+            assert!(e.rel < 1e-6, "{}: relative error {:.3e}", e.name, e.rel);
+        }
+    }
+
+    /// Weights of 2 double the surrogate and the policy network's gradient exactly (a
+    /// power of two scales without rounding) and leave the value network's untouched.
+    #[test]
+    fn a_weight_of_two_doubles_the_surrogate_and_the_policy_gradient_exactly() {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let p = params(&mut rng);
+        let mut mb = minibatch(&p, &mut rng);
+        let c = coefs();
+        let mut ws = LossWorkspace::<f64>::new(N);
+        let (mut g1, mut g2) = (vec![0.0; N_PARAMS], vec![0.0; N_PARAMS]);
+        let t1 = ws.loss_and_grad(&p, &mb, &c, &mut g1);
+        mb.weights.fill(2.0);
+        let t2 = ws.loss_and_grad(&p, &mb, &c, &mut g2);
+        assert_eq!(t2.policy_loss, 2.0 * t1.policy_loss);
+        assert_eq!(t2.value_loss, t1.value_loss);
+        assert_eq!(t2.clip_fraction, t1.clip_fraction);
+        let net = LAYOUT.policy.w1.offset..LAYOUT.policy.b3.range().end;
+        for k in net {
+            assert_eq!(g2[k], 2.0 * g1[k], "policy parameter {k}");
+        }
+        for k in VALUE_START..N_PARAMS {
+            assert_eq!(g2[k], g1[k], "value parameter {k}");
         }
     }
 
@@ -651,7 +690,7 @@ mod tests {
             ),
         ];
         for (fault, broken) in cases {
-            for e in check(fault) {
+            for e in check(false, fault) {
                 let fails = e.rel >= 1e-6;
                 assert_eq!(
                     fails,

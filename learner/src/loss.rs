@@ -7,7 +7,7 @@
 //! Â      = (A − mean A) / (std₁ A + 1e-8)            (per minibatch, ddof = 1; if enabled, n > 1)
 //! log π  = Σᵢ −(aᵢ − μᵢ)²/(2σᵢ²) − log σᵢ − ½ ln 2π    (σ = exp(log_std), a unclipped)
 //! r      = exp(log π − log π_old)
-//! L_pg   = −mean(min(r·Â, clip(r, 1 − ε, 1 + ε)·Â))
+//! L_pg   = −mean(w·min(r·Â, clip(r, 1 − ε, 1 + ε)·Â))      (w = 1 but for lagged samples)
 //! L_v    = mean((R − V)²)                              (no value clipping)
 //! L_ent  = −mean(H),  H = Σᵢ ½ + ½ ln 2π + log σᵢ
 //! L      = L_pg + ent_coef·L_ent + vf_coef·L_v
@@ -38,8 +38,10 @@ pub struct Minibatch<T> {
     pub obs: Vec<T>,
     /// Unclipped actions as sampled, `6·len` used.
     pub actions: Vec<T>,
-    /// Behaviour log-probabilities of the actions.
+    /// Behaviour log-probabilities of the actions (the proximal policy's for lagged samples).
     pub old_log_prob: Vec<T>,
+    /// Importance weights of the surrogate terms (1 unless the sample is lagged).
+    pub weights: Vec<T>,
     /// Advantages (not normalised).
     pub advantages: Vec<T>,
     /// Returns `A + V_old`, the value targets.
@@ -54,6 +56,7 @@ impl<T: Float> Minibatch<T> {
             obs: vec![T::zero(); capacity * OBS_DIM],
             actions: vec![T::zero(); capacity * ACT_DIM],
             old_log_prob: vec![T::zero(); capacity],
+            weights: vec![T::one(); capacity],
             advantages: vec![T::zero(); capacity],
             returns: vec![T::zero(); capacity],
             len: capacity,
@@ -232,6 +235,11 @@ pub(crate) fn policy_forward<T: Float>(
         for a in adv.iter_mut() {
             *a = (*a - mean) / denom;
         }
+    }
+    // The decoupled objective's importance weights w·min(r·Â, clip(r)·Â) = min(r·wÂ,
+    // clip(r)·wÂ) for w > 0: folded into Â after its normalisation (× 1 changes no bit).
+    for (a, &w) in adv.iter_mut().zip(&mb.weights[..n]) {
+        *a *= w;
     }
 
     let ls = log_std(params);

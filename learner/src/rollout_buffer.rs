@@ -22,6 +22,9 @@ pub struct RolloutBuffer {
     pub actions: Vec<f32>,
     /// Behaviour log-probabilities of the unclipped actions.
     pub log_probs: Vec<f32>,
+    /// Importance weight of each sample's surrogate term, `π_prox/μ` (see
+    /// [`crate::assemble`]'s proximal pass); exactly 1 for a sample the current policy made.
+    pub weights: Vec<f32>,
     /// Values at rollout time.
     pub values: Vec<f32>,
     /// Rewards (with `γ·V(terminal obs)` added on time-limit truncations).
@@ -47,6 +50,7 @@ impl RolloutBuffer {
             obs: vec![0.0; n * OBS_DIM],
             actions: vec![0.0; n * ACT_DIM],
             log_probs: vec![0.0; n],
+            weights: vec![1.0; n],
             values: vec![0.0; n],
             rewards: vec![0.0; n],
             dones: vec![false; n],
@@ -102,6 +106,7 @@ impl RolloutBuffer {
         self.obs[k * OBS_DIM..(k + 1) * OBS_DIM].copy_from_slice(obs);
         self.actions[k * ACT_DIM..(k + 1) * ACT_DIM].copy_from_slice(action);
         self.log_probs[k] = log_prob;
+        self.weights[k] = 1.0;
         self.values[k] = value;
         self.rewards[k] = reward;
         self.dones[k] = done;
@@ -163,6 +168,7 @@ impl RolloutBuffer {
                 mb.actions[j * ACT_DIM + d] = T::of_f64(f64::from(self.actions[k * ACT_DIM + d]));
             }
             mb.old_log_prob[j] = T::of_f64(f64::from(self.log_probs[k]));
+            mb.weights[j] = T::of_f64(f64::from(self.weights[k]));
             mb.advantages[j] = T::of_f64(f64::from(self.advantages[k]));
             mb.returns[j] = T::of_f64(f64::from(self.returns[k]));
         }

@@ -15,9 +15,21 @@ use quadgain_protocol::env_config::{EnvConfig, EnvConfigError};
 pub enum Mode {
     /// Every sample of an update comes from the newest policy (the paper's semantics).
     Sync,
-    /// Actors keep collecting during the update; samples one version old are used with their
-    /// recorded behaviour log-probabilities, older ones are dropped and counted.
+    /// Actors keep collecting during the update; samples one version old are used (as
+    /// [`RunSection::lagged_samples`] says), older ones are dropped and counted.
     Async,
+}
+
+/// How the update treats samples one policy version old (async mode).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LaggedSamples {
+    /// The decoupled PPO objective: the ratio starts from the current policy's log-prob and
+    /// each sample's surrogate is weighted by `π_current/μ` (`crate::assemble`).
+    #[default]
+    Decoupled,
+    /// As recorded: the ratio starts from the behaviour log-prob, weight 1 (before 2026-12-22).
+    AsRecorded,
 }
 
 impl Mode {
@@ -74,6 +86,9 @@ pub struct RunSection {
     /// collection rate through the real processes and IPC (`deploy/bench.sh`). The run
     /// trains nothing. Default `false`.
     pub bench_collect_only: bool,
+    /// How samples one policy version old enter the update (async mode): `"decoupled"` (the
+    /// decoupled PPO objective) or `"as_recorded"`. Default `"decoupled"`.
+    pub lagged_samples: LaggedSamples,
 }
 
 impl Default for RunSection {
@@ -88,6 +103,7 @@ impl Default for RunSection {
             learner_threads: 0,
             stall_timeout_s: 2.0,
             bench_collect_only: false,
+            lagged_samples: LaggedSamples::Decoupled,
         }
     }
 }

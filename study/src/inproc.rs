@@ -167,6 +167,8 @@ impl InprocTrainer {
                 n_envs: 1,
                 records,
                 bootstrap: boot,
+                // The in-process loop is sync: every sample is the current policy's.
+                lagged: false,
             });
         assemble(
             &mut self.buffer,

@@ -20,6 +20,7 @@ use crate::assemble::{FragmentRef, OutcomeCounts, assemble};
 use crate::ckpt_writer::Job;
 use crate::ppo::UpdateStats;
 use crate::rollout_buffer::RolloutBuffer;
+use crate::run_config::LaggedSamples;
 
 /// How the training loop ended.
 pub(super) struct LoopEnd {
@@ -233,11 +234,14 @@ impl Learner {
     /// Phase assemble: the round's records into `buffer` (values and log-probabilities by the
     /// current policy), then returns and advantages.
     fn assemble_round(&mut self, buffer: &mut RolloutBuffer, round: &[Fragment]) -> OutcomeCounts {
+        let current = self.ppo.policy_version();
+        let decoupled = self.opts.config.run.lagged_samples == LaggedSamples::Decoupled;
         let (params, two_core) = self.ppo.params_and_two_core();
         let fragments = round.iter().map(|f| FragmentRef {
             n_envs: f.header.n_envs as usize,
             records: &f.records,
             bootstrap: &f.header.bootstrap_obs,
+            lagged: decoupled && f.header.msg.policy_version < current,
         });
         let counts = assemble(
             buffer,

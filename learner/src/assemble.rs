@@ -87,9 +87,7 @@ pub fn assemble<'a>(
                 }
             }
             buffer.bootstrap_values[env] = value(params, &f.bootstrap[e], scratch);
-            if f.lagged {
-                proximal(buffer, env, params, scratch);
-            }
+            buffer.lagged[env] = f.lagged;
             env += 1;
         }
     }
@@ -102,60 +100,112 @@ pub fn assemble<'a>(
     counts
 }
 
-/// The decoupled objective's proximal log-probabilities `log π_prox(a|s)` (policy `params`)
-/// and importance weights `π_prox/μ` for the samples of buffer env `env`, in place of their
-/// behaviour log-probabilities `log μ(a|s)`.
-fn proximal(
-    buffer: &mut RolloutBuffer,
-    env: usize,
-    params: &[f32],
-    scratch: &mut ForwardScratch<f32>,
-) {
-    let ls = log_std(params);
-    for t in 0..buffer.n_steps() {
-        let k = buffer.index(env, t);
-        let obs: &[f32; OBS_DIM] = buffer.obs[k * OBS_DIM..(k + 1) * OBS_DIM]
-            .try_into()
-            .expect("a sample's observation is OBS_DIM long");
-        let mut mean = [0.0f32; ACT_DIM];
-        policy_mean(params, obs, scratch, &mut mean);
-        let prox = log_prob(&buffer.actions[k * ACT_DIM..(k + 1) * ACT_DIM], &mean, ls);
-        let behaviour = buffer.log_probs[k];
-        buffer.weights[k] = (f64::from(prox) - f64::from(behaviour)).exp() as f32;
-        buffer.log_probs[k] = prox;
-    }
-}
-
 /// `V(s)` of every stored observation with the single-observation pass (each value on its
-/// own, so the same bits however the work is split): with `two_core`, the two halves of the
-/// rollout on the two cores (the actors wait in sync mode; the update's own helper thread,
-/// see [`crate::two_core`] for why not rayon's pool), compiled for 256-bit vectors where the
-/// CPU has them. Nothing is allocated per sample (a scratch per half lives on the stack).
+/// own, so the same bits however the work is split), and for the samples of lagged envs the
+/// proximal log-prob and weight ([`proximal`]): with `two_core`, the two halves of the rollout
+/// on the two cores (the actors wait in sync mode; the update's own helper thread, see
+/// [`crate::two_core`] for why not rayon's pool), compiled for 256-bit vectors where the CPU
+/// has them. Nothing is allocated per sample (a scratch per half lives on the stack).
 fn rollout_values(buffer: &mut RolloutBuffer, params: &[f32], two_core: Option<&mut TwoCore>) {
-    let (obs, values) = (&buffer.obs, &mut buffer.values[..]);
-    let part = |v: &mut [f32], o: &[f32]| {
+    let n_steps = buffer.n_steps();
+    let lagged = &buffer.lagged;
+    let samples = Samples {
+        first: 0,
+        obs: &buffer.obs,
+        actions: &buffer.actions,
+        log_probs: &mut buffer.log_probs,
+        weights: &mut buffer.weights,
+        values: &mut buffer.values,
+    };
+    let part = |s: Samples<'_>| {
         let mut scratch = ForwardScratch::new();
         with_wide_simd(
             #[inline(always)]
             || {
-                for (vi, oi) in v.iter_mut().zip(o.chunks_exact(OBS_DIM)) {
-                    let oi: &[f32; OBS_DIM] = oi
+                let rows = s
+                    .values
+                    .iter_mut()
+                    .zip(s.obs.chunks_exact(OBS_DIM))
+                    .zip(s.actions.chunks_exact(ACT_DIM))
+                    .zip(s.log_probs.iter_mut().zip(s.weights.iter_mut()));
+                for (i, (((v, o), a), (lp, w))) in rows.enumerate() {
+                    let o: &[f32; OBS_DIM] = o
                         .try_into()
                         .expect("chunks_exact yields OBS_DIM-long observations");
-                    *vi = value(params, oi, &mut scratch);
+                    *v = value(params, o, &mut scratch);
+                    if lagged[(s.first + i) / n_steps] {
+                        proximal(params, o, a, lp, w, &mut scratch);
+                    }
                 }
             },
         )
     };
     match two_core {
         Some(tc) => {
-            let half = values.len() / 2;
-            let (v0, v1) = values.split_at_mut(half);
-            let (o0, o1) = obs.split_at(half * OBS_DIM);
-            tc.join(|| part(v0, o0), || part(v1, o1));
+            let half = samples.values.len() / 2;
+            let (s0, s1) = samples.split_at(half);
+            tc.join(|| part(s0), || part(s1));
         }
-        None => part(values, obs),
+        None => part(samples),
     }
+}
+
+/// The per-sample columns of a rollout buffer from sample `first` on, for [`rollout_values`].
+struct Samples<'a> {
+    first: usize,
+    obs: &'a [f32],
+    actions: &'a [f32],
+    log_probs: &'a mut [f32],
+    weights: &'a mut [f32],
+    values: &'a mut [f32],
+}
+
+impl<'a> Samples<'a> {
+    /// The samples before `mid` and from `mid` on.
+    fn split_at(self, mid: usize) -> (Samples<'a>, Samples<'a>) {
+        let (o0, o1) = self.obs.split_at(mid * OBS_DIM);
+        let (a0, a1) = self.actions.split_at(mid * ACT_DIM);
+        let (l0, l1) = self.log_probs.split_at_mut(mid);
+        let (w0, w1) = self.weights.split_at_mut(mid);
+        let (v0, v1) = self.values.split_at_mut(mid);
+        (
+            Samples {
+                first: self.first,
+                obs: o0,
+                actions: a0,
+                log_probs: l0,
+                weights: w0,
+                values: v0,
+            },
+            Samples {
+                first: self.first + mid,
+                obs: o1,
+                actions: a1,
+                log_probs: l1,
+                weights: w1,
+                values: v1,
+            },
+        )
+    }
+}
+
+/// The decoupled objective's proximal log-probability `log π_prox(a|s)` (policy `params`) of
+/// one sample, written over its behaviour log-probability `log μ(a|s)` in `log_prob_io`, and
+/// its importance weight `π_prox/μ`.
+#[inline(always)]
+fn proximal(
+    params: &[f32],
+    obs: &[f32; OBS_DIM],
+    action: &[f32],
+    log_prob_io: &mut f32,
+    weight: &mut f32,
+    scratch: &mut ForwardScratch<f32>,
+) {
+    let mut mean = [0.0f32; ACT_DIM];
+    policy_mean(params, obs, scratch, &mut mean);
+    let prox = log_prob(action, &mean, log_std(params));
+    *weight = (f64::from(prox) - f64::from(*log_prob_io)).exp() as f32;
+    *log_prob_io = prox;
 }
 
 #[cfg(test)]
@@ -183,20 +233,30 @@ mod tests {
         let params = crate::init::init_params(&mut ChaCha8Rng::seed_from_u64(3), 0.0);
         let recs = records();
         let boot = [[0.0f32; OBS_DIM]];
-        let mut buffer = RolloutBuffer::new(2, 3);
-        let fragments = [false, true].map(|lagged| FragmentRef {
-            n_envs: 1,
-            records: &recs,
-            bootstrap: &boot,
-            lagged,
-        });
-        assemble(
-            &mut buffer,
-            fragments,
-            &params,
-            &mut ForwardScratch::new(),
-            &mut EpisodeStats::new(),
-            None,
+        let fill = |two_core: Option<&mut TwoCore>| {
+            let mut buffer = RolloutBuffer::new(2, 3);
+            let fragments = [false, true].map(|lagged| FragmentRef {
+                n_envs: 1,
+                records: &recs,
+                bootstrap: &boot,
+                lagged,
+            });
+            assemble(
+                &mut buffer,
+                fragments,
+                &params,
+                &mut ForwardScratch::new(),
+                &mut EpisodeStats::new(),
+                two_core,
+            );
+            buffer
+        };
+        let buffer = fill(None);
+        // On two cores (the lagged env is the second half, which starts at sample 3): the same.
+        let both = fill(Some(&mut TwoCore::default()));
+        assert_eq!(
+            (&both.log_probs, &both.weights, &both.values),
+            (&buffer.log_probs, &buffer.weights, &buffer.values)
         );
         let mut scratch = ForwardScratch::new();
         for (t, r) in recs.iter().enumerate() {

@@ -25,6 +25,9 @@ pub struct RolloutBuffer {
     /// Importance weight of each sample's surrogate term, `π_prox/μ` (see
     /// [`crate::assemble`]'s proximal pass); exactly 1 for a sample the current policy made.
     pub weights: Vec<f32>,
+    /// Per env: its samples were made by an older policy ([`crate::assemble`] gives them the
+    /// proximal log-probs and weights).
+    pub lagged: Vec<bool>,
     /// Values at rollout time.
     pub values: Vec<f32>,
     /// Rewards (with `γ·V(terminal obs)` added on time-limit truncations).
@@ -51,6 +54,7 @@ impl RolloutBuffer {
             actions: vec![0.0; n * ACT_DIM],
             log_probs: vec![0.0; n],
             weights: vec![1.0; n],
+            lagged: vec![false; n_envs],
             values: vec![0.0; n],
             rewards: vec![0.0; n],
             dones: vec![false; n],

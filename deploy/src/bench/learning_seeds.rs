@@ -13,7 +13,23 @@ use super::measure::{Ctx, run};
 use super::table::{eval_cell, median, worst_change};
 
 /// Seeds 0..n of the paper run, sync and async alternated, each evaluated.
-pub(crate) async fn learning_seeds(ctx: &Ctx, n: u64) -> Result<String, BenchError> {
+/// Seeds meeting the paper's mark on every trajectory, per mode, of `n` trained.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct PassCounts {
+    pub(crate) sync: usize,
+    pub(crate) asynchronous: usize,
+    pub(crate) n: usize,
+}
+
+impl PassCounts {
+    /// Whether async's pass rate is within sync's 95 % Wilson interval or above it.
+    pub(crate) fn async_within_sync(&self) -> bool {
+        let (lo, _) = wilson_95(self.sync, self.n);
+        self.asynchronous as f64 / self.n as f64 >= lo
+    }
+}
+
+pub(crate) async fn learning_seeds(ctx: &Ctx, n: u64) -> Result<(String, PassCounts), BenchError> {
     let mut md = format!(
         "\nLearning result of the paper run for seeds 0–{} (`quadgain-bench --learning-seeds {n}`): \
          ΔISE waypoints / circle / figure_eight %, and the worst ΔISE or ΔITSE of the three \
@@ -47,11 +63,17 @@ pub(crate) async fn learning_seeds(ctx: &Ctx, n: u64) -> Result<String, BenchErr
            study gives the sync distribution):\n\n\
            | mode | seeds meeting −40 % on every trajectory | 95 % Wilson interval | mean ΔISE waypoints / circle / figure_eight % | median worst % |\n\
            |---|---|---|---|---|\n";
+    let passes = |worst: &[f64]| worst.iter().filter(|&&w| w <= -PAPER_REDUCTION_PCT).count();
+    let counts = PassCounts {
+        sync: passes(&w_sync),
+        asynchronous: passes(&w_async),
+        n: w_sync.len(),
+    };
     for (mode, worst, ise) in [
         ("sync", &w_sync, &ise_sync),
         ("async", &w_async, &ise_async),
     ] {
-        let k = worst.iter().filter(|&&w| w <= -PAPER_REDUCTION_PCT).count();
+        let k = passes(worst);
         let (lo, hi) = wilson_95(k, worst.len());
         md += &format!(
             "| {mode} | {k} of {} | {:.0}–{:.0} % | {} | {:.1} |\n",
@@ -62,7 +84,7 @@ pub(crate) async fn learning_seeds(ctx: &Ctx, n: u64) -> Result<String, BenchErr
             median(worst.clone()),
         );
     }
-    Ok(md)
+    Ok((md, counts))
 }
 
 /// The mean over seeds of each trajectory's ΔISE, as "a / b / c" (seeds without an
@@ -93,5 +115,18 @@ mod tests {
         let ise = vec![vec![-40.0, -50.0, -60.0], vec![], vec![-20.0, -30.0, -41.0]];
         assert_eq!(trajectory_means(&ise), "-30.0 / -40.0 / -50.5");
         assert_eq!(trajectory_means(&[vec![]]), "—");
+    }
+
+    #[test]
+    fn async_is_judged_against_syncs_interval() {
+        // 6 of 10: Wilson 31–83 %. 3 of 10 (30 %) lies below it, 4 of 10 within.
+        let c = |a| PassCounts {
+            sync: 6,
+            asynchronous: a,
+            n: 10,
+        };
+        assert!(!c(3).async_within_sync());
+        assert!(c(4).async_within_sync());
+        assert!(c(9).async_within_sync());
     }
 }

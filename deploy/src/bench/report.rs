@@ -5,6 +5,7 @@ use std::time::Duration;
 
 use quadgain_evaluation::EvalReport;
 use quadgain_learner::run_config::{Mode, RunConfig};
+use quadgain_study::seed_study::wilson_95;
 
 use super::learning_seeds::learning_seeds;
 use super::live_eval::live_eval_overhead;
@@ -21,7 +22,7 @@ pub(crate) async fn report(opts: &BenchConfig, ctx: &Ctx) -> Result<BenchReport,
         cpu_model(),
         std::thread::available_parallelism().map_or(0, |n| n.get())
     );
-    let mut targets = String::from("| target (issue 5) | measured | |\n|---|---|---|\n");
+    let mut targets = String::from("| target (issue 5; 7 and 19 where marked) | measured | |\n|---|---|---|\n");
     let mut scaling = String::new();
     let mut md = String::from(
         "## Paper run\n\n`deploy/run-local.sh` with `deploy/paper.toml` (3 actors, 245 760 steps); CPU is the \
@@ -59,8 +60,11 @@ pub(crate) async fn report(opts: &BenchConfig, ctx: &Ctx) -> Result<BenchReport,
         md += &text;
         live_ratio = Some(ratio);
     }
+    let mut passes = None;
     if opts.learning_seeds > 0 {
-        md += &learning_seeds(ctx, opts.learning_seeds).await?;
+        let (text, counts) = learning_seeds(ctx, opts.learning_seeds).await?;
+        md += &text;
+        passes = Some(counts);
     }
     if let Some(config) = &opts.real_mix {
         let r = real_mix(ctx, config, &opts.floors_lines).await?;
@@ -133,7 +137,7 @@ pub(crate) async fn report(opts: &BenchConfig, ctx: &Ctx) -> Result<BenchReport,
     targets += &format!(
         "| 4. async ≥ 180 % CPU | {:.0} % (sync {:.0} %) | {} |\n\
          | 4. async faster than sync | {:.2} s vs {:.2} s (learner waited {:.2} vs {:.2} s) | {} |\n\
-         | 4. async learning result ≥ 40 % on every trajectory (ISE and ITSE) | worst {:.1} % (sync {:.1} %) | {} |\n",
+         | 4. async learning result ≥ 40 % on every trajectory (ISE and ITSE), seed 0 alone (one seed decides little: see the next row) | worst {:.1} % (sync {:.1} %) | {} |\n",
         asy.cpu_pct,
         sync.cpu_pct,
         met(asy.cpu_pct >= 180.0),
@@ -149,6 +153,19 @@ pub(crate) async fn report(opts: &BenchConfig, ctx: &Ctx) -> Result<BenchReport,
             .as_ref()
             .is_some_and(EvalReport::meets_paper_criterion))
     );
+    if let Some(p) = passes {
+        let (lo, hi) = wilson_95(p.sync, p.n);
+        targets += &format!(
+            "| 4. (issue 19) async's learning over seeds 0–{}: its pass rate within or above sync's 95 % interval | async {} of {n}, sync {} of {n} ({:.0}–{:.0} %) | {} |\n",
+            p.n - 1,
+            p.asynchronous,
+            p.sync,
+            100.0 * lo,
+            100.0 * hi,
+            met(p.async_within_sync()),
+            n = p.n,
+        );
+    }
     let ipc = sync.summary["breakdown"]["ipc_share_pct"]
         .as_f64()
         .unwrap_or(f64::NAN);

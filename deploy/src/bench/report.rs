@@ -22,7 +22,8 @@ pub(crate) async fn report(opts: &BenchConfig, ctx: &Ctx) -> Result<BenchReport,
         cpu_model(),
         std::thread::available_parallelism().map_or(0, |n| n.get())
     );
-    let mut targets = String::from("| target (issue 5; 7 and 19 where marked) | measured | |\n|---|---|---|\n");
+    let mut targets =
+        String::from("| target (issue 5; 7 and 19 where marked) | measured | |\n|---|---|---|\n");
     let mut scaling = String::new();
     let mut md = String::from(
         "## Paper run\n\n`deploy/run-local.sh` with `deploy/paper.toml` (3 actors, 245 760 steps); CPU is the \

@@ -8,7 +8,7 @@ use quadgain_learner::run_config::{Mode, RunConfig};
 
 use super::BenchError;
 use super::measure::{Ctx, Outcome, run};
-use super::table::{breakdown_rows, met};
+use super::table::{breakdown_rows, floors_figure, met};
 
 /// The section's Markdown and its rows of the targets table.
 pub(crate) struct RealMix {
@@ -104,12 +104,12 @@ pub(crate) async fn real_mix(
 /// "floors: rollout, real-mix: the run's … take A s of collection on two cores at this rate,
 /// B s at the floor" (`actor/benches/rollout_floor.rs`): B.
 fn collection_floor_s(floors: &[String]) -> Option<f64> {
-    floors
-        .iter()
-        .find(|l| l.contains("rollout, real-mix: the run's"))
-        .and_then(|l| l.rsplit(", ").next())
-        .and_then(|s| s.split(" s at the floor").next())
-        .and_then(|s| s.trim().parse::<f64>().ok())
+    floors_figure(
+        floors,
+        "rollout, real-mix: the run's",
+        ", ",
+        " s at the floor",
+    )
 }
 
 #[cfg(test)]

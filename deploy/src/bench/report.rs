@@ -11,7 +11,7 @@ use super::learning_seeds::learning_seeds;
 use super::live_eval::live_eval_overhead;
 use super::measure::{Ctx, Outcome, run, scaled, steady_rate};
 use super::real_mix::real_mix;
-use super::table::{breakdown_rows, eval_cell, met, worst_change};
+use super::table::{breakdown_rows, eval_cell, floors_figure, met, worst_change};
 use super::{BenchConfig, BenchError, BenchReport};
 
 /// Every run the configuration asks for, in order, and the report composed from them.
@@ -336,24 +336,24 @@ const PAPER_TARGET_S: f64 = 1.5;
 /// bench's line "floors: the 40 updates of PpoConfig's default run (batch 64): … the products
 /// alone take A s on one core, B s on two": B.
 fn paper_products_floor_s(floors: &[String]) -> Option<f64> {
-    floors
-        .iter()
-        .find(|l| l.contains("updates of PpoConfig's default run (batch 64)"))
-        .and_then(|l| l.split(" s on two").next())
-        .and_then(|l| l.rsplit(", ").next())
-        .and_then(|s| s.trim().parse::<f64>().ok())
+    floors_figure(
+        floors,
+        "updates of PpoConfig's default run (batch 64)",
+        ", ",
+        " s on two",
+    )
 }
 
 /// The two-thread update's rate as a share of its own products' two-core rate at batch 64,
 /// from the floors bench's line "floors: update (batch 64, 2 thread(s)): … = R of the
 /// products' …": R.
 fn update_products_ratio(floors: &[String]) -> Option<f64> {
-    floors
-        .iter()
-        .find(|l| l.contains("update (batch 64, 2 thread(s))"))
-        .and_then(|l| l.split(" of the products'").next())
-        .and_then(|l| l.rsplit("= ").next())
-        .and_then(|s| s.trim().parse::<f64>().ok())
+    floors_figure(
+        floors,
+        "update (batch 64, 2 thread(s))",
+        "= ",
+        " of the products'",
+    )
 }
 
 #[cfg(test)]

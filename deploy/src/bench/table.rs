@@ -50,6 +50,20 @@ pub(crate) fn eval_cell(e: &Option<EvalReport>) -> String {
         .join(" / ")
 }
 
+/// The number in the first of the `floors:` lines that contains `line_with`: what stands
+/// after the last `after` in the part of the line before the first `before` (e.g. "…, 0.94 s
+/// on two" with `", "` and `" s on two"` gives 0.94). `None` if no line has it.
+pub(crate) fn floors_figure(
+    floors: &[String],
+    line_with: &str,
+    after: &str,
+    before: &str,
+) -> Option<f64> {
+    let line = floors.iter().find(|l| l.contains(line_with))?;
+    let head = line.split(before).next()?;
+    head.rsplit(after).next()?.trim().parse().ok()
+}
+
 /// Median of `xs` (not empty).
 pub(crate) fn median(mut xs: Vec<f64>) -> f64 {
     xs.sort_by(f64::total_cmp);

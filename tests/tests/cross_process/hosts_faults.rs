@@ -210,9 +210,19 @@ fn kill_9_of_an_actor_hosts_bridge_loses_exactly_what_it_held_unacknowledged() {
     run.hosts.rate_limit_out(2, "128kbit").expect("tc works");
     run.wait_updates(3, Duration::from_secs(90));
     // Cut host 2's link (the queue on it goes with it) while its bridge holds a fragment that
-    // has not crossed; once that stays so for a second, kill the bridge.
+    // has not crossed; once that stays so for a second, kill the bridge. The cut comes just
+    // after the bridge took a new fragment (it needs over a second to cross at 128 kbit/s),
+    // never just after a delivery: that fragment's acknowledgement may still be on its way
+    // back, so the bridge would count it as held although the learner has it.
+    let fragments_taken = |run: &Run| run.status(2).and_then(|s| s["fragments"].as_u64());
     let mut held = 0;
     for attempt in 0..8 {
+        let before = fragments_taken(&run).unwrap_or(0);
+        assert!(
+            wait_until(Duration::from_secs(10), || fragments_taken(&run)
+                > Some(before)),
+            "host 2's bridge takes a new fragment within 10 s (it had taken {before})"
+        );
         run.hosts.cut(2).expect("ip works");
         let mut last = None;
         let mut since = Instant::now();

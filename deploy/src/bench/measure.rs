@@ -33,9 +33,10 @@ pub(crate) struct Outcome {
     /// getrusage(RUSAGE_CHILDREN) once they are reaped) over the training wall time, %.
     pub(crate) cpu_pct: f64,
     /// The learner's and the actors' share of that, from the /proc samples (%, approximate:
-    /// each process's last sample is up to one interval before it exits).
-    pub(crate) learner_cpu_pct: f64,
-    pub(crate) actors_cpu_pct: f64,
+    /// each process's last sample is up to one interval before it exits); `None` when no
+    /// sample caught a process of that kind (a run shorter than the sampling interval).
+    pub(crate) learner_cpu_pct: Option<f64>,
+    pub(crate) actors_cpu_pct: Option<f64>,
     /// Env steps and updates trained, from summary.json.
     pub(crate) env_steps: u64,
     pub(crate) updates: u64,
@@ -133,13 +134,13 @@ pub(crate) async fn run_with(
         .collect();
     let cpu_s = (cpu1 - cpu0).as_secs_f64();
     let share = |prefix: &str| {
-        100.0
-            * procs
-                .values()
-                .filter(|p| p.name.starts_with(prefix))
-                .map(|p| p.cpu_s)
-                .sum::<f64>()
-            / out.train_s.max(1e-9)
+        let mut sampled = procs
+            .values()
+            .filter(|p| p.name.starts_with(prefix))
+            .peekable();
+        sampled.peek()?;
+        let cpu_s: f64 = sampled.map(|p| p.cpu_s).sum();
+        Some(100.0 * cpu_s / out.train_s.max(1e-9))
     };
     Ok(Outcome {
         train_s: out.train_s,

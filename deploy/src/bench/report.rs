@@ -11,7 +11,7 @@ use super::learning_seeds::learning_seeds;
 use super::live_eval::live_eval_overhead;
 use super::measure::{Ctx, Outcome, run, scaled, steady_rate};
 use super::real_mix::real_mix;
-use super::table::{breakdown_rows, eval_cell, floors_figure, met, worst_change};
+use super::table::{breakdown_rows, cpu_cell, eval_cell, floors_figure, met, worst_change};
 use super::{BenchConfig, BenchError, BenchReport};
 
 /// Every run the configuration asks for, in order, and the report composed from them.
@@ -39,12 +39,12 @@ pub(crate) async fn report(opts: &BenchConfig, ctx: &Ctx) -> Result<BenchReport,
         let name = format!("paper-{mode:?}").to_lowercase();
         let o = run(ctx, &name, cfg, true, Duration::from_millis(100)).await?;
         md += &format!(
-            "| {mode:?} | {:.2} | {:.1}× | {:.0} % | {:.0} % / {:.0} % | {:.1} / {:.1} MiB | {} |\n",
+            "| {mode:?} | {:.2} | {:.1}× | {:.0} % | {} / {} | {:.1} / {:.1} MiB | {} |\n",
             o.train_s,
             109.0 / o.train_s,
             o.cpu_pct,
-            o.learner_cpu_pct,
-            o.actors_cpu_pct,
+            cpu_cell(o.learner_cpu_pct),
+            cpu_cell(o.actors_cpu_pct),
             o.summary["peak_rss_kib"].as_f64().unwrap_or(f64::NAN) / 1024.0,
             o.max_rss_kib as f64 / 1024.0,
             eval_cell(&o.eval)
@@ -199,7 +199,8 @@ pub(crate) async fn report(opts: &BenchConfig, ctx: &Ctx) -> Result<BenchReport,
             "\nCollection alone ({} rounds per configuration, async, `run.bench_collect_only = true`: the \
              real actor processes collect and publish, the learner receives and validates every fragment \
              and answers with the next policy version at once, without values, update or checkpoints). \
-             env steps/s between the first and the last round:\n\n\
+             env steps/s between the first and the last round; learner / actors CPU from `/proc` samples \
+             every 50 ms (— where a run ended before one caught it):\n\n\
              | actors | envs/actor | env steps/s | vs 1 actor | vs the best of its column | CPU | learner / actors CPU | stale fragments |\n\
              |---|---|---|---|---|---|---|---|\n",
             opts.collect_updates
@@ -211,7 +212,8 @@ pub(crate) async fn report(opts: &BenchConfig, ctx: &Ctx) -> Result<BenchReport,
                 cfg.run.mode = Mode::Async;
                 cfg.run.bench_collect_only = true;
                 let name = format!("collect-{n}x{k}");
-                let o = run(ctx, &name, cfg, false, Duration::from_millis(200)).await?;
+                // These runs last 0.1–0.5 s: a coarser interval would miss their processes.
+                let o = run(ctx, &name, cfg, false, Duration::from_millis(50)).await?;
                 rows.push((
                     n,
                     steady_rate(&o),
@@ -224,9 +226,11 @@ pub(crate) async fn report(opts: &BenchConfig, ctx: &Ctx) -> Result<BenchReport,
             let peak = rows.iter().map(|r| r.1).fold(0.0, f64::max);
             for (n, rate, cpu, (learner, actors), stale) in &rows {
                 scaling += &format!(
-                    "| {n} | {k} | {rate:.0} | {:.2}× | {:.0} % | {cpu:.0} % | {learner:.0} % / {actors:.0} % | {} |\n",
+                    "| {n} | {k} | {rate:.0} | {:.2}× | {:.0} % | {cpu:.0} % | {} / {} | {} |\n",
                     rate / one,
                     100.0 * rate / peak,
+                    cpu_cell(*learner),
+                    cpu_cell(*actors),
                     stale.map_or("—".to_owned(), |s| s.to_string())
                 );
             }

@@ -64,6 +64,11 @@ pub(crate) fn floors_figure(
     head.rsplit(after).next()?.trim().parse().ok()
 }
 
+/// A CPU share as a table cell: "12 %", or "—" when no sample caught the processes.
+pub(crate) fn cpu_cell(pct: Option<f64>) -> String {
+    pct.map_or_else(|| "—".to_owned(), |p| format!("{p:.0} %"))
+}
+
 /// Median of `xs` (not empty).
 pub(crate) fn median(mut xs: Vec<f64>) -> f64 {
     xs.sort_by(f64::total_cmp);
@@ -79,4 +84,33 @@ pub(crate) fn median(mut xs: Vec<f64>) -> f64 {
 /// was not evaluated.
 pub(crate) fn worst_change(e: &Option<EvalReport>) -> f64 {
     e.as_ref().map_or(f64::NAN, EvalReport::worst_change_pct)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_cpu_share_no_sample_caught_is_a_dash_not_minus_zero() {
+        // An empty f64 sum is −0.0, which printed as "-0 %" before.
+        assert_eq!(cpu_cell(None), "—");
+        assert_eq!(cpu_cell(Some(12.4)), "12 %");
+        assert_eq!(cpu_cell(Some(0.0)), "0 %");
+    }
+
+    #[test]
+    fn a_floors_figure_is_read_between_its_markers() {
+        let floors = vec![
+            "floors: other line, 9.9 s on two".to_owned(),
+            "floors: the run's products take 1.72 s on one core, 0.95 s on two".to_owned(),
+        ];
+        assert_eq!(
+            floors_figure(&floors, "products take", ", ", " s on two"),
+            Some(0.95)
+        );
+        assert_eq!(
+            floors_figure(&floors, "no such line", ", ", " s on two"),
+            None
+        );
+    }
 }

@@ -31,7 +31,7 @@ elif has fma && has avx2; then native="AVX2+FMA"
 elif has avx; then native="AVX"
 else native="SSE2"; fi
 echo "native: this CPU's best kernel is $native"
-cargo build --release --quiet --manifest-path "$root/Cargo.toml" -p quadgain-learner \
+cargo build --release --quiet --manifest-path "$root/Cargo.toml" -p quadgain-study \
   --bin quadgain-train-inproc >&2
 study native "$root/target/release/quadgain-train-inproc"
 for features in fma,avx2 avx; do
@@ -46,7 +46,7 @@ for features in fma,avx2 avx; do
   own=()
   if [[ "$features" != *fma* ]]; then own=(--features quadgain-protocol/matrixmultiply-only); fi
   MMTEST_FEATURE="$features" CARGO_TARGET_DIR="$root/target/kernel-${features/,/-}" \
-    cargo build --release --quiet --manifest-path "$root/Cargo.toml" -p quadgain-learner \
+    cargo build --release --quiet --manifest-path "$root/Cargo.toml" -p quadgain-study \
     --bin quadgain-train-inproc "${own[@]}" >&2
   study "$features" "$root/target/kernel-${features/,/-}/release/quadgain-train-inproc"
   n="$(grep -c '^| [0-9]* | waypoints' "$work/native.table")"

@@ -26,6 +26,13 @@ done
 while IFS= read -r line; do floors+=(--floors-line "$line"); done < <(
   cargo bench --quiet --manifest-path "$root/Cargo.toml" -p quadgain-actor --bench rollout_floor \
     2>/dev/null | grep '^floors: ')
+# The collection's tail: a sync round's three rollouts started at once on the two cores, as
+# the kernel places them and pinned in rotating chunks (an experiment, not what the actor does).
+for rotate in 0 8; do
+  while IFS= read -r line; do floors+=(--floors-line "$line"); done < <(
+    cargo bench --quiet --manifest-path "$root/Cargo.toml" -p quadgain-actor --bench collection_tail \
+      -- --rotate "$rotate" 2>/dev/null | grep '^floors: ')
+done
 exec "$root/target/release/quadgain-bench" --out "$root/docs/performance.md" \
   --readme "$root/README.md" --update-ratio-line "$ratio" "${floors[@]}" \
   --real-mix "$root/deploy/real-mix.toml" "$@"

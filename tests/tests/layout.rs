@@ -655,6 +655,19 @@ fn crates_depend_only_downwards() {
         "quadgain-actor",
         &["quadgain-learner", "quadgain-evaluation"],
     );
+    // It only turns dependency features on for the workspace's builds; only the Python package,
+    // which maturin builds alone, links it (build-features/Cargo.toml says why).
+    only("quadgain-build-features", &[]);
+    let linking: Vec<&String> = all
+        .iter()
+        .filter(|(_, deps)| deps.contains("quadgain-build-features"))
+        .map(|(name, _)| name)
+        .collect();
+    assert_eq!(
+        linking,
+        ["quadgain-python"],
+        "crates linking quadgain-build-features"
+    );
 }
 
 /// A graph from `a->b` edges.

@@ -7,30 +7,32 @@
 # docs/performance.md (and stdout) and copies its targets and scaling tables into README.md
 # between the bench markers; arguments go to quadgain-bench (--help). Component
 # benchmarks are criterion's:
-#   cargo bench -p quadgain-mdp --bench env;  cargo bench -p quadgain-learner --bench ppo
+#   cargo bench --workspace --bench env;  cargo bench --workspace --bench ppo
+# (`--workspace` with the bench's name, not `-p`: the whole workspace's features, so the benches
+# reuse the binaries' dependencies instead of compiling ~80 crates again; docs/ci.md.)
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 root="$(dirname "$here")"
 cargo build --release --quiet --manifest-path "$root/Cargo.toml" --bins >&2
 # The update/gemm ratio, measured first while nothing else runs.
-ratio="$(cargo bench --quiet --manifest-path "$root/Cargo.toml" -p quadgain-learner --bench ppo \
+ratio="$(cargo bench --quiet --manifest-path "$root/Cargo.toml" --workspace --bench ppo \
   -- --ratio-only 2>/dev/null | grep 'efficiency ratio')"
 # The update's floors: its own products timed alone, the paper's minibatch and real-mix's.
 floors=()
 for batch in 64 512; do
   while IFS= read -r line; do floors+=(--floors-line "$line"); done < <(
-    cargo bench --quiet --manifest-path "$root/Cargo.toml" -p quadgain-learner --bench floors \
+    cargo bench --quiet --manifest-path "$root/Cargo.toml" --workspace --bench floors \
       -- --batch "$batch" 2>/dev/null | grep '^floors: ')
 done
 # The rollout's floor: a decision against its policy forward pass and plant steps timed alone.
 while IFS= read -r line; do floors+=(--floors-line "$line"); done < <(
-  cargo bench --quiet --manifest-path "$root/Cargo.toml" -p quadgain-actor --bench rollout_floor \
+  cargo bench --quiet --manifest-path "$root/Cargo.toml" --workspace --bench rollout_floor \
     2>/dev/null | grep '^floors: ')
 # The collection's tail: a sync round's three rollouts started at once on the two cores, as
 # the kernel places them and pinned in rotating chunks (an experiment, not what the actor does).
 for rotate in 0 8; do
   while IFS= read -r line; do floors+=(--floors-line "$line"); done < <(
-    cargo bench --quiet --manifest-path "$root/Cargo.toml" -p quadgain-actor --bench collection_tail \
+    cargo bench --quiet --manifest-path "$root/Cargo.toml" --workspace --bench collection_tail \
       -- --rotate "$rotate" 2>/dev/null | grep '^floors: ')
 done
 exec "$root/target/release/quadgain-bench" --out "$root/docs/performance.md" \

@@ -9,7 +9,9 @@
 #
 #   deploy/kernels.sh [SEEDS]     (comma-separated; default 0,1,2; e.g. "$(seq -s, 0 99)")
 #
-# Each restricted build has its own target directory (target/kernel-<features>, ~2 min to build
+# Every build selects the workspace (`--workspace --bin`, not `-p`), so the three differ only in the
+# kernel and the native one reuses the binaries' dependencies (docs/ci.md). Each restricted
+# build has its own target directory (target/kernel-<features>, ~2 min to build
 # the first time). A kernel the CPU lacks is skipped with a note (matrixmultiply falls back).
 set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
@@ -31,7 +33,7 @@ elif has fma && has avx2; then native="AVX2+FMA"
 elif has avx; then native="AVX"
 else native="SSE2"; fi
 echo "native: this CPU's best kernel is $native"
-cargo build --release --quiet --manifest-path "$root/Cargo.toml" -p quadgain-study \
+cargo build --release --quiet --manifest-path "$root/Cargo.toml" --workspace \
   --bin quadgain-train-inproc >&2
 study native "$root/target/release/quadgain-train-inproc"
 for features in fma,avx2 avx; do
@@ -46,7 +48,7 @@ for features in fma,avx2 avx; do
   own=()
   if [[ "$features" != *fma* ]]; then own=(--features quadgain-protocol/matrixmultiply-only); fi
   MMTEST_FEATURE="$features" CARGO_TARGET_DIR="$root/target/kernel-${features/,/-}" \
-    cargo build --release --quiet --manifest-path "$root/Cargo.toml" -p quadgain-study \
+    cargo build --release --quiet --manifest-path "$root/Cargo.toml" --workspace \
     --bin quadgain-train-inproc "${own[@]}" >&2
   study "$features" "$root/target/kernel-${features/,/-}/release/quadgain-train-inproc"
   n="$(grep -c '^| [0-9]* | waypoints' "$work/native.table")"

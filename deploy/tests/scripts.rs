@@ -184,6 +184,64 @@ fn problems(cmd: &str, pkgs: &BTreeMap<String, Targets>) -> Vec<String> {
     out
 }
 
+/// Whether `cmd` compiles with cargo for one package alone (`-p`): that resolves the package's own
+/// features and compiles ~80 dependencies a second time beside the binaries' build; a script
+/// selects `--workspace` and names the target instead (docs/ci.md). A command that means to (it
+/// measures such a build) says so with a `# one-package-ok: why` comment on its line.
+fn builds_one_package(cmd: &str) -> bool {
+    let Some(at) = cmd.find("cargo ") else {
+        return false;
+    };
+    if cmd.contains("# one-package-ok:") {
+        return false;
+    }
+    let words: Vec<&str> = cmd[at..].split_whitespace().collect();
+    let compiles = words
+        .iter()
+        .find(|w| !w.starts_with('-') && **w != "cargo")
+        .is_some_and(|sub| ["build", "bench", "run", "test", "rustc"].contains(sub));
+    compiles && words.iter().any(|w| *w == "-p" || *w == "--package")
+}
+
+#[test]
+fn no_script_builds_one_package_alone() {
+    let mut all = Vec::new();
+    for f in &scripts() {
+        let text = std::fs::read_to_string(f).unwrap_or_else(|e| panic!("{}: {e}", f.display()));
+        for cmd in commands(&text)
+            .into_iter()
+            .filter(|c| builds_one_package(c))
+        {
+            all.push(format!("{}:\n    {cmd}", f.display()));
+        }
+    }
+    assert!(
+        all.is_empty(),
+        "scripts that build with `-p` (use `--workspace --bin NAME` or `--bench NAME`):\n{}",
+        all.join("\n")
+    );
+}
+
+#[test]
+fn one_package_builds_are_told_from_others() {
+    assert!(builds_one_package(
+        "cargo bench --quiet -p quadgain-learner --bench floors"
+    ));
+    assert!(builds_one_package(
+        "x=$(cargo build --release --package quadgain-study)"
+    ));
+    assert!(!builds_one_package(
+        "cargo bench --quiet --workspace --bench floors -- --batch 64"
+    ));
+    assert!(!builds_one_package(
+        "mkdir -p \"$dir\" && cargo build --bins"
+    ));
+    assert!(!builds_one_package("cargo tree -p quadgain-python"));
+    assert!(!builds_one_package(
+        "step x cargo build -p quadgain-python # one-package-ok: as maturin does"
+    ));
+}
+
 #[test]
 fn every_script_names_packages_binaries_and_benches_the_workspace_has() {
     let pkgs = packages();

@@ -203,18 +203,27 @@ fn builds_one_package(cmd: &str) -> bool {
     compiles && words.iter().any(|w| *w == "-p" || *w == "--package")
 }
 
+/// Every command of every script, with the script's path.
+fn all_commands() -> Vec<(PathBuf, String)> {
+    let files = scripts();
+    assert!(files.len() > 5, "the scripts are found: {files:?}");
+    files
+        .into_iter()
+        .flat_map(|f| {
+            let text =
+                std::fs::read_to_string(&f).unwrap_or_else(|e| panic!("{}: {e}", f.display()));
+            commands(&text).into_iter().map(move |c| (f.clone(), c))
+        })
+        .collect()
+}
+
 #[test]
 fn no_script_builds_one_package_alone() {
-    let mut all = Vec::new();
-    for f in &scripts() {
-        let text = std::fs::read_to_string(f).unwrap_or_else(|e| panic!("{}: {e}", f.display()));
-        for cmd in commands(&text)
-            .into_iter()
-            .filter(|c| builds_one_package(c))
-        {
-            all.push(format!("{}:\n    {cmd}", f.display()));
-        }
-    }
+    let all: Vec<String> = all_commands()
+        .into_iter()
+        .filter(|(_, cmd)| builds_one_package(cmd))
+        .map(|(f, cmd)| format!("{}:\n    {cmd}", f.display()))
+        .collect();
     assert!(
         all.is_empty(),
         "scripts that build with `-p` (use `--workspace --bin NAME` or `--bench NAME`):\n{}",
@@ -255,17 +264,14 @@ fn every_script_names_packages_binaries_and_benches_the_workspace_has() {
             .is_some_and(|t| t.benches.contains("floors")),
         "the discovery finds a known bench: {pkgs:?}"
     );
-    let mut all = Vec::new();
-    let files = scripts();
-    assert!(files.len() > 5, "the scripts are found: {files:?}");
-    for f in &files {
-        let text = std::fs::read_to_string(f).unwrap_or_else(|e| panic!("{}: {e}", f.display()));
-        for cmd in commands(&text) {
-            for p in problems(&cmd, &pkgs) {
-                all.push(format!("{}: {p}\n    {cmd}", f.display()));
-            }
-        }
-    }
+    let all: Vec<String> = all_commands()
+        .into_iter()
+        .flat_map(|(f, cmd)| {
+            problems(&cmd, &pkgs)
+                .into_iter()
+                .map(move |p| format!("{}: {p}\n    {cmd}", f.display()))
+        })
+        .collect();
     assert!(
         all.is_empty(),
         "scripts name what the workspace lacks:\n{}",

@@ -4,7 +4,7 @@
 //! sharing one core to the end. Real processes, `deploy/real-mix.toml`'s setting, each round
 //! started through pipes (blocking reads, no polling).
 //!
-//! `cargo bench -p quadgain-actor --bench collection_tail [-- --actors 3 --rounds 40
+//! `cargo bench --workspace --bench collection_tail [-- --actors 3 --rounds 40
 //! --rotate K]`. With `--rotate K` each rollout runs in K chunks, and before chunk j a process
 //! pins itself to the (id + j)-th of its allowed CPUs. That is an experiment in placing the
 //! rollouts from user space, not something the actor does.

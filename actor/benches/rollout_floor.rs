@@ -3,7 +3,7 @@
 //! for the paper's setting and for `deploy/real-mix.toml`'s (realistic plant, "mix" tasks,
 //! baseline-normalised reward, action repeat 5). Prints `floors:` lines (`deploy/bench.sh`).
 //!
-//! `cargo bench -p quadgain-actor --bench rollout_floor`: plain timer, best of 5 rounds of
+//! `cargo bench --workspace --bench rollout_floor`: plain timer, best of 5 rounds of
 //! 2048 decisions each, one env (the actors' default).
 
 use std::hint::black_box;

@@ -3,7 +3,7 @@
 //! update runs them), with quadgain's kernel and with matrixmultiply, in this one run; then the
 //! update itself with either kernel. Prints one `floors:` line per figure for `deploy/bench.sh`.
 //!
-//! `cargo bench -p quadgain-learner --bench floors [-- --batch 512]` (default: the paper's 64).
+//! `cargo bench --workspace --bench floors [-- --batch 512]` (default: the paper's 64).
 
 use std::hint::black_box;
 use std::time::{Duration, Instant};

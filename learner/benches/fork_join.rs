@@ -5,7 +5,7 @@
 //! ratio beside/alone: rayon's idle workers yield, and a yield hands the core to the idle
 //! thread until the next tick; `TwoCore` spins without yielding, then blocks.
 //!
-//! `cargo bench -p quadgain-learner --bench fork_join [-- REPS]` (default 7 alternated reps).
+//! `cargo bench --workspace --bench fork_join [-- REPS]` (default 7 alternated reps).
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};

@@ -92,7 +92,7 @@ pub(crate) async fn live_eval_overhead(
          on `learner::two_core` (a persistent helper; both sides spin with `spin_loop` ≤ 50 µs, \
          then block on a futex, so a woken update thread preempts the scorer at once), and the \
          follower flies the safety envelope (~87 % of a scoring) every 10 versions. \
-         `cargo bench -p quadgain-learner --bench fork_join` shows the mechanism alone: the \
+         `cargo bench --workspace --bench fork_join` shows the mechanism alone: the \
          update's fork/join pattern beside two SCHED_IDLE spinners, rayon vs TwoCore.\n",
         list(&off),
         spread(&off),

@@ -79,7 +79,7 @@ pub(crate) async fn report(opts: &BenchConfig, ctx: &Ctx) -> Result<BenchReport,
         met(109.0 / sync.train_s >= 20.0)
     );
     if !opts.floors_lines.is_empty() {
-        md += "\n## Floors\n\n`cargo bench -p quadgain-learner --bench floors` (the update's own matrix products timed alone, quadgain's kernel and matrixmultiply alternated round by round; then the update with either), `cargo bench -p quadgain-actor --bench rollout_floor` (a recorded decision against the policy's forward pass and the plant steps timed alone) and `cargo bench -p quadgain-actor --bench collection_tail [-- --rotate 8]` (a sync round's three rollouts started at once, against one alone):\n\n";
+        md += "\n## Floors\n\n`cargo bench --workspace --bench floors` (the update's own matrix products timed alone, quadgain's kernel and matrixmultiply alternated round by round; then the update with either), `cargo bench --workspace --bench rollout_floor` (a recorded decision against the policy's forward pass and the plant steps timed alone) and `cargo bench --workspace --bench collection_tail [-- --rotate 8]` (a sync round's three rollouts started at once, against one alone):\n\n";
         for line in &opts.floors_lines {
             md += &format!("- {}\n", line.trim().trim_start_matches("floors: "));
         }
@@ -116,7 +116,7 @@ pub(crate) async fn report(opts: &BenchConfig, ctx: &Ctx) -> Result<BenchReport,
     }
     if let Some(line) = &opts.update_ratio_line {
         md += &format!(
-            "\n## PPO update\n\n`cargo bench -p quadgain-learner --bench ppo -- --ratio-only` (plain timer, one run):\n\n> {}\n",
+            "\n## PPO update\n\n`cargo bench --workspace --bench ppo -- --ratio-only` (plain timer, one run):\n\n> {}\n",
             line.trim()
         );
         let ratio = line

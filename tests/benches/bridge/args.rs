@@ -19,7 +19,7 @@ pub struct Args {
 }
 
 /// Usage text.
-pub const USAGE: &str = "usage: cargo bench -p quadgain-tests --bench bridge -- \
+pub const USAGE: &str = "usage: cargo bench --workspace --bench bridge -- \
 [--reps N (1..=10, default 3)] [--updates N (1..=1000, default: the paper's)] \
 [--run-timeout-s S (10..=3600, default 600)] [--json PATH (default <target>/bridge-bench.json)] \
 [--quic (the link as deployed: QUIC, mutual TLS; default plain TCP)]";

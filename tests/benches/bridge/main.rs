@@ -2,7 +2,7 @@
 //! and across two hosts of the hosts harness (`quadgain-bridge` on each), interleaved in one
 //! invocation; env steps/s, fragment and weights latencies, bytes on the veth per env step and
 //! the bridges' CPU per fragment, as a table (stdout) and JSON. `docs/bridge-bench.md` has the
-//! figures and what they project to. `cargo bench -p quadgain-tests --bench bridge [-- flags]`.
+//! figures and what they project to. `cargo bench --workspace --bench bridge [-- flags]`.
 
 mod args;
 mod probe;

@@ -9,6 +9,7 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
 use std::process::Command;
+use std::sync::OnceLock;
 
 /// `name version` → the feature sets cargo tree shows it with.
 type Features = BTreeMap<String, BTreeSet<String>>;
@@ -109,6 +110,12 @@ fn drift(bins: &Graph, other: &Graph, other_name: &str) -> Vec<String> {
     out
 }
 
+/// The binaries' build (`cargo build --workspace --bins`), resolved once for every test here.
+fn bins() -> &'static Graph {
+    static BINS: OnceLock<Graph> = OnceLock::new();
+    BINS.get_or_init(|| Graph::of(&["--workspace"], false))
+}
+
 fn assert_no_drift(bins: &Graph, other: &Graph, other_name: &str) {
     assert!(
         bins.target.len() > 100 && bins.all.len() > bins.target.len(),
@@ -128,7 +135,7 @@ fn assert_no_drift(bins: &Graph, other: &Graph, other_name: &str) {
 
 #[test]
 fn the_tests_build_the_binaries_dependencies_alike() {
-    let bins = Graph::of(&["--workspace"], false);
+    let bins = bins();
     let tests = Graph::of(&["--workspace"], true);
     assert!(
         tests.target.len() > bins.target.len(),
@@ -136,18 +143,17 @@ fn the_tests_build_the_binaries_dependencies_alike() {
         tests.target.len(),
         bins.target.len()
     );
-    assert_no_drift(&bins, &tests, "the tests");
+    assert_no_drift(bins, &tests, "the tests");
 }
 
 #[test]
 fn the_python_package_alone_builds_the_binaries_dependencies_alike() {
-    let bins = Graph::of(&["--workspace"], false);
     let python = Graph::of(&["-p", "quadgain-python"], false);
     assert!(
         python.target.keys().any(|k| k.starts_with("pyo3 ")),
         "the Python package's graph holds pyo3"
     );
-    assert_no_drift(&bins, &python, "maturin's `-p quadgain-python`");
+    assert_no_drift(bins(), &python, "maturin's `-p quadgain-python`");
 }
 
 #[test]

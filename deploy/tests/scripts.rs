@@ -135,6 +135,12 @@ fn values_of<'a>(words: &'a [&'a str], flags: &[&str]) -> Vec<&'a str> {
         .collect()
 }
 
+/// The words of `cmd` from its first `cargo ` on, or `None` if it runs no cargo.
+fn cargo_words(cmd: &str) -> Option<Vec<&str>> {
+    let at = cmd.find("cargo ")?;
+    Some(cmd[at..].split_whitespace().collect())
+}
+
 /// Problems of one command: packages, binaries and benches it names that do not exist.
 fn problems(cmd: &str, pkgs: &BTreeMap<String, Targets>) -> Vec<String> {
     let mut out = Vec::new();
@@ -153,10 +159,9 @@ fn problems(cmd: &str, pkgs: &BTreeMap<String, Targets>) -> Vec<String> {
             ));
         }
     }
-    let Some(at) = cmd.find("cargo ") else {
+    let Some(words) = cargo_words(cmd) else {
         return out;
     };
-    let words: Vec<&str> = cmd[at..].split_whitespace().collect();
     let named = values_of(&words, &["-p", "--package"]);
     for p in &named {
         if !pkgs.contains_key(*p) {
@@ -189,18 +194,17 @@ fn problems(cmd: &str, pkgs: &BTreeMap<String, Targets>) -> Vec<String> {
 /// selects `--workspace` and names the target instead (docs/ci.md). A command that means to (it
 /// measures such a build) says so with a `# one-package-ok: why` comment on its line.
 fn builds_one_package(cmd: &str) -> bool {
-    let Some(at) = cmd.find("cargo ") else {
+    let Some(words) = cargo_words(cmd) else {
         return false;
     };
     if cmd.contains("# one-package-ok:") {
         return false;
     }
-    let words: Vec<&str> = cmd[at..].split_whitespace().collect();
     let compiles = words
         .iter()
         .find(|w| !w.starts_with('-') && **w != "cargo")
         .is_some_and(|sub| ["build", "bench", "run", "test", "rustc"].contains(sub));
-    compiles && words.iter().any(|w| *w == "-p" || *w == "--package")
+    compiles && !values_of(&words, &["-p", "--package"]).is_empty()
 }
 
 /// Every command of every script, with the script's path.

@@ -7,7 +7,7 @@
 //! AVX2+FMA) the CPU picks. For the update's shapes (64×6, 64×64, 6×64 operands, 64 to 512
 //! columns) most of its time is packing the operands into panels on every call. [`gemm`] runs
 //! the same chains from the operands where they lie, register-tiled (16 rows × 6 columns of
-//! accumulators), so its results are the same bits. Where the same bits are not guaranteed
+//! accumulators, or 8 × 12 where at most 8 rows are left), so its results are the same bits. Where the same bits are not guaranteed
 //! (a CPU without FMA, where matrixmultiply's AVX kernel multiplies and adds separately; `f64`;
 //! a shape nalgebra would not hand to matrixmultiply) it calls nalgebra's `gemm` itself.
 
@@ -332,8 +332,9 @@ pub fn fma_kernel_available() -> bool {
 
 #[cfg(target_arch = "x86_64")]
 mod x86 {
-    //! The AVX2 + FMA kernel: tiles of up to two 8-row vectors × six columns (12 accumulators,
-    //! two A vectors and a broadcast: 15 of the 16 registers).
+    //! The AVX2 + FMA kernel: tiles of up to two 8-row vectors × six columns, or one vector ×
+    //! twelve columns where at most 8 rows are left (12 accumulators, the A vectors and a
+    //! broadcast: 14 or 15 of the 16 registers).
     use std::arch::x86_64::*;
 
     use super::{Epilogue, KC};
@@ -375,8 +376,12 @@ mod x86 {
 
     /// Rows of C per tile (two vectors).
     const MR: usize = 16;
-    /// Columns of C per tile.
+    /// Columns of C per tile of two vectors.
     const NR: usize = 6;
+    /// Columns of C per tile of one vector (at most 8 rows): twelve chains, enough to hide the
+    /// FMA's latency (4 cycles at 2 per cycle) where six would leave the pipes idle a quarter
+    /// of the time, as in the 6-row head and its weight gradient.
+    const NR1: usize = 12;
 
     /// `C ← A·B (+ C if accumulate)`: `A` is `m × k` with column `kk` at `a + kk·lda`
     /// (contiguous rows), `B(kk, j)` at `b + kk·rsb + j·csb`, `C` column `j` at `c + j·ldc`;
@@ -415,9 +420,10 @@ mod x86 {
                 let mut i0 = 0;
                 while i0 < m {
                     let rows = MR.min(m - i0);
+                    let nr = if rows <= 8 { NR1 } else { NR };
                     let mut j0 = 0;
                     while j0 < n {
-                        let cols = NR.min(n - j0);
+                        let cols = nr.min(n - j0);
                         let t = Tile {
                             rows,
                             kc,
@@ -432,6 +438,22 @@ mod x86 {
                             epi: epi.at(i0, j0, ldc, first, last),
                         };
                         macro_rules! by_cols {
+                            (1, $masked:literal) => {
+                                match cols {
+                                    12 => tile::<1, 12, $masked>(&t),
+                                    11 => tile::<1, 11, $masked>(&t),
+                                    10 => tile::<1, 10, $masked>(&t),
+                                    9 => tile::<1, 9, $masked>(&t),
+                                    8 => tile::<1, 8, $masked>(&t),
+                                    7 => tile::<1, 7, $masked>(&t),
+                                    6 => tile::<1, 6, $masked>(&t),
+                                    5 => tile::<1, 5, $masked>(&t),
+                                    4 => tile::<1, 4, $masked>(&t),
+                                    3 => tile::<1, 3, $masked>(&t),
+                                    2 => tile::<1, 2, $masked>(&t),
+                                    _ => tile::<1, 1, $masked>(&t),
+                                }
+                            };
                             ($mv:literal, $masked:literal) => {
                                 match cols {
                                     6 => tile::<$mv, 6, $masked>(&t),
@@ -594,6 +616,10 @@ mod tests {
             (64, 64, 512, true, false),
             (13, 9, 7, false, false),
             (37, 600, 11, true, true),
+            // One-vector tiles of twelve columns, with remainders of 11, 6 and 1 columns.
+            (8, 64, 71, false, true),
+            (7, 20, 18, true, false),
+            (6, 64, 13, false, false),
         ];
         for (m, k, n, ta, tb) in cases {
             let a = random(&mut rng, m * k);

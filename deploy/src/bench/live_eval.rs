@@ -10,14 +10,21 @@ use super::BenchError;
 use super::measure::{Ctx, run_with};
 use super::table::median;
 
+/// What [`live_eval_overhead`] measured.
+pub(crate) struct LiveEval {
+    /// The report's section.
+    pub text: String,
+    /// Median training time with the live evaluator over median without.
+    pub ratio: f64,
+    /// Training times of the runs without it, s: sync paper runs like the report's own.
+    pub without_s: Vec<f64>,
+}
+
 /// The live evaluator's section of the report, and the ratio of the median training times
 /// with / without it: the sync paper run without and with `--live-eval`, alternated `pairs`
 /// times in this run, so both see the same machine (training wall times, their ratio, and
 /// what the follower scored).
-pub(crate) async fn live_eval_overhead(
-    ctx: &Ctx,
-    pairs: usize,
-) -> Result<(String, f64), BenchError> {
+pub(crate) async fn live_eval_overhead(ctx: &Ctx, pairs: usize) -> Result<LiveEval, BenchError> {
     let (mut off, mut on) = (Vec::new(), Vec::new());
     let (mut scored, mut skipped, mut versions) = (Vec::new(), Vec::new(), 0u64);
     let mut with_safety = Vec::new();
@@ -104,5 +111,9 @@ pub(crate) async fn live_eval_overhead(
         median(with_safety),
         median(skipped),
     );
-    Ok((text, m_on / m_off))
+    Ok(LiveEval {
+        text,
+        ratio: m_on / m_off,
+        without_s: off,
+    })
 }

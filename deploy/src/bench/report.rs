@@ -11,7 +11,7 @@ use super::learning_seeds::learning_seeds;
 use super::live_eval::live_eval_overhead;
 use super::measure::{Ctx, Outcome, run, scaled, steady_rate};
 use super::real_mix::real_mix;
-use super::table::{breakdown_rows, cpu_cell, eval_cell, floors_figure, met, worst_change};
+use super::table::{breakdown_rows, cpu_cell, eval_cell, floors_figure, median, met, worst_change};
 use super::{BenchConfig, BenchError, BenchReport};
 
 /// Every run the configuration asks for, in order, and the report composed from them.
@@ -33,6 +33,9 @@ pub(crate) async fn report(opts: &BenchConfig, ctx: &Ctx) -> Result<BenchReport,
     );
     let mut paper = Vec::new();
     let mut live_ratio = None;
+    // Every sync paper run of this bench (the table's, then the live-evaluator section's runs
+    // without it): the time targets judge their median, not one draw of this VM's drift.
+    let mut sync_runs_s = Vec::new();
     for mode in [Mode::Sync, Mode::Async] {
         let mut cfg = RunConfig::default();
         cfg.run.mode = mode;
@@ -52,15 +55,19 @@ pub(crate) async fn report(opts: &BenchConfig, ctx: &Ctx) -> Result<BenchReport,
         paper.push(o);
     }
     let (sync, asy) = (&paper[0], &paper[1]);
+    sync_runs_s.push(sync.train_s);
     md += "\nWhere the sync paper run's learner time goes:\n\n";
     md += &breakdown_rows(&sync.summary);
     md += "\nThe async run's:\n\n";
     md += &breakdown_rows(&asy.summary);
     if opts.live_eval_pairs > 0 {
-        let (text, ratio) = live_eval_overhead(ctx, opts.live_eval_pairs).await?;
-        md += &text;
-        live_ratio = Some(ratio);
+        let live = live_eval_overhead(ctx, opts.live_eval_pairs).await?;
+        md += &live.text;
+        live_ratio = Some(live.ratio);
+        sync_runs_s.extend(live.without_s);
     }
+    let paper_s = median(sync_runs_s.clone());
+    let paper_cell = sync_runs_cell(&sync_runs_s);
     let mut passes = None;
     if opts.learning_seeds > 0 {
         let (text, counts) = learning_seeds(ctx, opts.learning_seeds).await?;
@@ -73,10 +80,9 @@ pub(crate) async fn report(opts: &BenchConfig, ctx: &Ctx) -> Result<BenchReport,
         targets += &r.targets;
     }
     targets += &format!(
-        "| 1. paper run ≥ 20× SB3 (109 s), aim 40× | sync {:.2} s = {:.1}× | {} |\n",
-        sync.train_s,
-        109.0 / sync.train_s,
-        met(109.0 / sync.train_s >= 20.0)
+        "| 1. paper run ≥ 20× SB3 (109 s), aim 40× | sync {paper_cell} = {:.1}× | {} |\n",
+        109.0 / paper_s,
+        met(109.0 / paper_s >= 20.0)
     );
     if !opts.floors_lines.is_empty() {
         md += "\n## Floors\n\n`cargo bench --workspace --bench floors` (the update's own matrix products timed alone, quadgain's kernel and matrixmultiply alternated round by round; then the update with either), `cargo bench --workspace --bench rollout_floor` (a recorded decision against the policy's forward pass and the plant steps timed alone) and `cargo bench --workspace --bench collection_tail [-- --rotate 8]` (a sync round's three rollouts started at once, against one alone):\n\n";
@@ -86,14 +92,13 @@ pub(crate) async fn report(opts: &BenchConfig, ctx: &Ctx) -> Result<BenchReport,
         // The paper run beside the floor of its updates' products on two cores.
         let floor = paper_products_floor_s(&opts.floors_lines);
         targets += &format!(
-            "| 19. sync paper run ≤ {PAPER_TARGET_S} s (≥ 70× SB3) | {:.2} s = {:.1}×; its updates' products alone on two cores {} | {} |\n",
-            sync.train_s,
-            109.0 / sync.train_s,
+            "| 19. sync paper run ≤ {PAPER_TARGET_S} s (≥ 70× SB3) | {paper_cell} = {:.1}×; its updates' products alone on two cores {} | {} |\n",
+            109.0 / paper_s,
             floor.map_or("—".to_owned(), |f| format!(
                 "{f:.2} s ({:.2}× that floor)",
-                sync.train_s / f
+                paper_s / f
             )),
-            met(sync.train_s <= PAPER_TARGET_S)
+            met(paper_s <= PAPER_TARGET_S)
         );
         if let Some(r) = update_products_ratio(&opts.floors_lines) {
             targets += &format!(
@@ -333,6 +338,23 @@ fn cpu_model() -> String {
         .unwrap_or_else(|| "an unknown CPU".into())
 }
 
+/// The sync paper runs' training times as a target cell: the one figure, or the median of
+/// several and each run's.
+fn sync_runs_cell(runs_s: &[f64]) -> String {
+    match runs_s {
+        [one] => format!("{one:.2} s"),
+        runs => format!(
+            "median {:.2} s of {} runs ({})",
+            median(runs.to_vec()),
+            runs.len(),
+            runs.iter()
+                .map(|s| format!("{s:.2}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+    }
+}
+
 /// Issue 19's time target of a sync paper run, s.
 const PAPER_TARGET_S: f64 = 1.5;
 
@@ -383,5 +405,18 @@ mod tests {
         assert_eq!(update_products_ratio(&lines), Some(0.63));
         assert_eq!(paper_products_floor_s(&lines[..1]), None);
         assert_eq!(update_products_ratio(&lines[..3]), None);
+    }
+
+    #[test]
+    fn the_paper_runs_cell_gives_the_median_and_each_run() {
+        assert_eq!(sync_runs_cell(&[1.944]), "1.94 s");
+        assert_eq!(
+            sync_runs_cell(&[1.94, 1.64, 1.68, 1.65, 1.66, 1.66]),
+            "median 1.66 s of 6 runs (1.94, 1.64, 1.68, 1.65, 1.66, 1.66)"
+        );
+        assert_eq!(
+            sync_runs_cell(&[2.0, 1.0, 1.5]),
+            "median 1.50 s of 3 runs (2.00, 1.00, 1.50)"
+        );
     }
 }

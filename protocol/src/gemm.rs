@@ -283,6 +283,13 @@ impl Layout {
         debug_assert!(m * k <= A_COPY);
         // Only the m·k elements written here are read.
         let dst = copy.as_mut_ptr() as *mut f32;
+        if cs == 1 && m.is_multiple_of(8) && k.is_multiple_of(8) {
+            // A transposed contiguous matrix (the backward pass's W2ᵀ): 8 × 8 blocks through
+            // registers instead of one strided load per element.
+            // SAFETY: as below; the CPU has AVX2 (`Layout::of` checked the kernel's features).
+            unsafe { x86::transpose_copy(a, rs, m, k, dst) };
+            return (dst as *const f32, m);
+        }
         // SAFETY: the caller's shape and strides; dst holds A_COPY ≥ m·k elements.
         unsafe {
             for kk in 0..k {
@@ -371,6 +378,58 @@ mod x86 {
                 sums: moved(self.sums, last, i0).cast_mut(),
             };
             (!e.is_none()).then_some(e)
+        }
+    }
+
+    /// `dst[kk·m + i] ← a[i·rs + kk]` for `i < m`, `kk < k` (both multiples of 8): the
+    /// column-major copy of a matrix whose rows are contiguous, in 8 × 8 blocks transposed in
+    /// registers. Moves the values only, so the same bits as the element-wise copy.
+    ///
+    /// # Safety
+    /// The CPU has AVX2; `a` addresses `m` rows of `k` floats at stride `rs`, `dst` `m·k`
+    /// floats.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn transpose_copy(
+        a: *const f32,
+        rs: usize,
+        m: usize,
+        k: usize,
+        dst: *mut f32,
+    ) {
+        // SAFETY: every block's rows i0..i0+8 and columns k0..k0+8 lie inside both matrices.
+        unsafe {
+            for i0 in (0..m).step_by(8) {
+                for k0 in (0..k).step_by(8) {
+                    let r = |i: usize| _mm256_loadu_ps(a.add((i0 + i) * rs + k0));
+                    let (r0, r1, r2, r3) = (r(0), r(1), r(2), r(3));
+                    let (r4, r5, r6, r7) = (r(4), r(5), r(6), r(7));
+                    let t0 = _mm256_unpacklo_ps(r0, r1);
+                    let t1 = _mm256_unpackhi_ps(r0, r1);
+                    let t2 = _mm256_unpacklo_ps(r2, r3);
+                    let t3 = _mm256_unpackhi_ps(r2, r3);
+                    let t4 = _mm256_unpacklo_ps(r4, r5);
+                    let t5 = _mm256_unpackhi_ps(r4, r5);
+                    let t6 = _mm256_unpacklo_ps(r6, r7);
+                    let t7 = _mm256_unpackhi_ps(r6, r7);
+                    let u0 = _mm256_shuffle_ps::<0x44>(t0, t2);
+                    let u1 = _mm256_shuffle_ps::<0xEE>(t0, t2);
+                    let u2 = _mm256_shuffle_ps::<0x44>(t1, t3);
+                    let u3 = _mm256_shuffle_ps::<0xEE>(t1, t3);
+                    let u4 = _mm256_shuffle_ps::<0x44>(t4, t6);
+                    let u5 = _mm256_shuffle_ps::<0xEE>(t4, t6);
+                    let u6 = _mm256_shuffle_ps::<0x44>(t5, t7);
+                    let u7 = _mm256_shuffle_ps::<0xEE>(t5, t7);
+                    let col = |kk: usize| dst.add((k0 + kk) * m + i0);
+                    _mm256_storeu_ps(col(0), _mm256_permute2f128_ps::<0x20>(u0, u4));
+                    _mm256_storeu_ps(col(1), _mm256_permute2f128_ps::<0x20>(u1, u5));
+                    _mm256_storeu_ps(col(2), _mm256_permute2f128_ps::<0x20>(u2, u6));
+                    _mm256_storeu_ps(col(3), _mm256_permute2f128_ps::<0x20>(u3, u7));
+                    _mm256_storeu_ps(col(4), _mm256_permute2f128_ps::<0x31>(u0, u4));
+                    _mm256_storeu_ps(col(5), _mm256_permute2f128_ps::<0x31>(u1, u5));
+                    _mm256_storeu_ps(col(6), _mm256_permute2f128_ps::<0x31>(u2, u6));
+                    _mm256_storeu_ps(col(7), _mm256_permute2f128_ps::<0x31>(u3, u7));
+                }
+            }
         }
     }
 
@@ -620,6 +679,9 @@ mod tests {
             (8, 64, 71, false, true),
             (7, 20, 18, true, false),
             (6, 64, 13, false, false),
+            // Transposed A copied in 8 × 8 blocks.
+            (16, 24, 9, true, false),
+            (64, 64, 64, true, true),
         ];
         for (m, k, n, ta, tb) in cases {
             let a = random(&mut rng, m * k);

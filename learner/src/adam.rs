@@ -194,23 +194,50 @@ impl AdamStep {
             v.len()
         );
         let s = *self;
+        // x / 1 is x, exactly: from the step where √(1 − β₂ᵗ) rounds to 1 in f32 (16 628 with
+        // SB3's β₂ = 0.999, 57 % of the paper run's steps) the division by it, one of the
+        // divider's three operations per element here, is left out with the same bits.
+        let unit_bias2 = s.bias2_sqrt == 1.0;
         quadgain_protocol::mlp::with_wide_simd(
             #[inline(always)]
             || {
-                for (((p, &g), m), v) in params
-                    .iter_mut()
-                    .zip(grad)
-                    .zip(m.iter_mut())
-                    .zip(v.iter_mut())
-                {
-                    let g = g * s.grad_scale;
-                    *m += s.one_minus_b1 * (g - *m);
-                    *v = s.b2 * *v + s.one_minus_b2 * g * g;
-                    let denom = v.sqrt() / s.bias2_sqrt + s.eps;
-                    *p -= s.step_size * *m / denom;
+                if unit_bias2 {
+                    s.elements::<true>(params, grad, m, v);
+                } else {
+                    s.elements::<false>(params, grad, m, v);
                 }
             },
         )
+    }
+
+    /// [`Self::apply`]'s loop; with `UNIT_BIAS2` (`bias2_sqrt` is 1) without the division by
+    /// it.
+    #[inline(always)]
+    fn elements<const UNIT_BIAS2: bool>(
+        self,
+        params: &mut [f32],
+        grad: &[f32],
+        m: &mut [f32],
+        v: &mut [f32],
+    ) {
+        let s = self;
+        for (((p, &g), m), v) in params
+            .iter_mut()
+            .zip(grad)
+            .zip(m.iter_mut())
+            .zip(v.iter_mut())
+        {
+            let g = g * s.grad_scale;
+            *m += s.one_minus_b1 * (g - *m);
+            *v = s.b2 * *v + s.one_minus_b2 * g * g;
+            let root = v.sqrt();
+            let denom = if UNIT_BIAS2 {
+                root
+            } else {
+                root / s.bias2_sqrt
+            } + s.eps;
+            *p -= s.step_size * *m / denom;
+        }
     }
 }
 
@@ -254,7 +281,8 @@ mod tests {
     fn vectorised_step_equals_a_scalar_loop_bit_for_bit() {
         // The production loop (AVX2 where the CPU has it) against the same formula one
         // element at a time, over 1003 parameters (not a multiple of any vector width) with
-        // gradients from 1e-8 to 1e3 of both signs and zeros, for three steps.
+        // gradients from 1e-8 to 1e3 of both signs and zeros: three steps, then steps past
+        // 16 628, where √(1 − β₂ᵗ) is 1 in f32 and `apply` leaves its division out.
         let n = 1003;
         let grads = |k: usize| -> Vec<f32> {
             (0..n)
@@ -273,7 +301,13 @@ mod tests {
         let mut adam = Adam::new(n, cfg);
         let mut p: Vec<f32> = (0..n).map(|i| (i as f32 * 0.37).sin()).collect();
         let (mut q, mut m, mut v) = (p.clone(), vec![0.0f32; n], vec![0.0f32; n]);
-        for k in 1..=3 {
+        for k in (1..=3).chain(16_620..=16_640) {
+            if k > 3 {
+                // Jump to step k − 1 as a resumed run does (the moments carry on).
+                let mut state = adam.state().clone();
+                state.step = k as u64 - 1;
+                adam = Adam::from_state(state, cfg);
+            }
             let g = grads(k);
             adam.step(&mut p, &g);
             let t = k as f64;

@@ -210,15 +210,18 @@ pub(crate) async fn report(opts: &BenchConfig, ctx: &Ctx) -> Result<BenchReport,
              |---|---|---|---|---|---|---|---|\n",
             opts.collect_updates
         );
+        let collect = |n: usize, k: usize, name: String| {
+            let mut cfg = scaled(n, k, opts.collect_updates);
+            cfg.run.mode = Mode::Async;
+            cfg.run.bench_collect_only = true;
+            // These runs last 0.1–0.5 s: a coarser interval would miss their processes.
+            async move { run(ctx, &name, cfg, false, Duration::from_millis(50)).await }
+        };
+        let mut pairs_md = String::new();
         for k in [1usize, 4] {
             let mut rows = Vec::new();
             for n in [1usize, 2, 3, 4, 6, 8] {
-                let mut cfg = scaled(n, k, opts.collect_updates);
-                cfg.run.mode = Mode::Async;
-                cfg.run.bench_collect_only = true;
-                let name = format!("collect-{n}x{k}");
-                // These runs last 0.1–0.5 s: a coarser interval would miss their processes.
-                let o = run(ctx, &name, cfg, false, Duration::from_millis(50)).await?;
+                let o = collect(n, k, format!("collect-{n}x{k}")).await?;
                 rows.push((
                     n,
                     steady_rate(&o),
@@ -239,16 +242,31 @@ pub(crate) async fn report(opts: &BenchConfig, ctx: &Ctx) -> Result<BenchReport,
                     stale.map_or("—".to_owned(), |s| s.to_string())
                 );
             }
-            let two = rows[1].1 / one;
+            // The 1 → 2 target from alternated pairs, not from the table's one run of each:
+            // a run lasts well under a second, so one slow moment of the VM decides it.
+            let (mut ones, mut twos) = (Vec::new(), Vec::new());
+            for i in 0..COLLECT_PAIRS {
+                for (n, rates) in [(1, &mut ones), (2, &mut twos)] {
+                    let o = collect(n, k, format!("collect-pair{i}-{n}x{k}")).await?;
+                    rates.push(steady_rate(&o));
+                }
+            }
+            let two = median(twos.clone()) / median(ones.clone());
+            pairs_md += &collection_pairs_line(k, &ones, &twos);
             let eight = rows[5].1 / peak;
             targets += &format!(
-                "| 3. collection 1 → 2 actors ≥ 1.8×, {k} env(s)/actor | {two:.2}× | {} |\n\
+                "| 3. collection 1 → 2 actors ≥ 1.8×, {k} env(s)/actor | {two:.2}× (medians of {COLLECT_PAIRS} alternated pairs; the table's single runs {:.2}×) | {} |\n\
                  | 3. collection at 8 actors ≥ 90 % of the peak, {k} env(s)/actor | {:.0} % | {} |\n",
+                rows[1].1 / one,
                 met(two >= 1.8),
                 100.0 * eight,
                 met(eight >= 0.9)
             );
         }
+        scaling += &format!(
+            "\nThe target 1 → 2 actors, from the same collection-only runs alternated 1 actor, 2 \
+             actors, {COLLECT_PAIRS} times (env steps/s of each run; the ratio of the medians):\n\n{pairs_md}"
+        );
     }
 
     if !scaling.is_empty() {
@@ -338,6 +356,27 @@ fn cpu_model() -> String {
         .unwrap_or_else(|| "an unknown CPU".into())
 }
 
+/// Alternated pairs of collection-only runs with 1 and 2 actors behind the 1 → 2 target.
+const COLLECT_PAIRS: usize = 5;
+
+/// The report's line for the 1 → 2 pairs at `k` envs per actor: each run's env steps/s and
+/// the ratio of the medians.
+fn collection_pairs_line(k: usize, ones: &[f64], twos: &[f64]) -> String {
+    let list = |v: &[f64]| {
+        v.iter()
+            .map(|x| format!("{x:.0}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let (m1, m2) = (median(ones.to_vec()), median(twos.to_vec()));
+    format!(
+        "- {k} env(s)/actor: 1 actor {} (median {m1:.0}); 2 actors {} (median {m2:.0}): **{:.2}×**\n",
+        list(ones),
+        list(twos),
+        m2 / m1
+    )
+}
+
 /// The sync paper runs' training times as a target cell: the one figure, or the median of
 /// several and each run's.
 fn sync_runs_cell(runs_s: &[f64]) -> String {
@@ -405,6 +444,19 @@ mod tests {
         assert_eq!(update_products_ratio(&lines), Some(0.63));
         assert_eq!(paper_products_floor_s(&lines[..1]), None);
         assert_eq!(update_products_ratio(&lines[..3]), None);
+    }
+
+    #[test]
+    fn the_collection_pairs_line_gives_each_run_and_the_ratio_of_medians() {
+        assert_eq!(
+            collection_pairs_line(
+                4,
+                &[60000.0, 64000.0, 62000.0],
+                &[130000.0, 100000.0, 124000.0]
+            ),
+            "- 4 env(s)/actor: 1 actor 60000, 64000, 62000 (median 62000); 2 actors 130000, \
+             100000, 124000 (median 124000): **2.00×**\n"
+        );
     }
 
     #[test]

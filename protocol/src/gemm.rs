@@ -7,9 +7,10 @@
 //! AVX2+FMA) the CPU picks. For the update's shapes (64×6, 64×64, 6×64 operands, 64 to 512
 //! columns) most of its time is packing the operands into panels on every call. [`gemm`] runs
 //! the same chains from the operands where they lie, register-tiled (16 rows × 6 columns of
-//! accumulators, or 8 × 12 where at most 8 rows are left), so its results are the same bits. Where the same bits are not guaranteed
-//! (a CPU without FMA, where matrixmultiply's AVX kernel multiplies and adds separately; `f64`;
-//! a shape nalgebra would not hand to matrixmultiply) it calls nalgebra's `gemm` itself.
+//! accumulators, or 8 × 12 where at most 8 rows are left), so its results are the same bits.
+//! Where the same bits are not guaranteed (a CPU without FMA, where matrixmultiply's AVX kernel
+//! multiplies and adds separately; `f64`; a shape nalgebra would not hand to matrixmultiply) it
+//! calls nalgebra's `gemm` itself.
 
 use std::any::TypeId;
 use std::sync::atomic::{AtomicBool, Ordering};

@@ -8,7 +8,7 @@ use quadgain_protocol::run_dir::RunDir;
 
 use super::BenchError;
 use super::measure::{Ctx, run_with};
-use super::table::median;
+use super::table::{figure_list, median};
 
 /// What [`live_eval_overhead`] measured.
 pub(crate) struct LiveEval {
@@ -75,12 +75,6 @@ pub(crate) async fn live_eval_overhead(ctx: &Ctx, pairs: usize) -> Result<LiveEv
         });
         hi / lo
     };
-    let list = |v: &[f64]| {
-        v.iter()
-            .map(|x| format!("{x:.2}"))
-            .collect::<Vec<_>>()
-            .join(", ")
-    };
     let text = format!(
         "\nLive evaluator (`--live-eval`: scoring at SCHED_IDLE, the safety envelope every 10 \
          versions and for the final one) beside the sync paper run, {pairs} pair(s) alternated in \
@@ -101,9 +95,9 @@ pub(crate) async fn live_eval_overhead(ctx: &Ctx, pairs: usize) -> Result<LiveEv
          follower flies the safety envelope (~87 % of a scoring) every 10 versions. \
          `cargo bench --workspace --bench fork_join` shows the mechanism alone: the \
          update's fork/join pattern beside two SCHED_IDLE spinners, rayon vs TwoCore.\n",
-        list(&off),
+        figure_list(&off, 2),
         spread(&off),
-        list(&on),
+        figure_list(&on, 2),
         spread(&on),
         m_on / m_off,
         median(scored),

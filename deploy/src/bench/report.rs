@@ -11,7 +11,9 @@ use super::learning_seeds::learning_seeds;
 use super::live_eval::live_eval_overhead;
 use super::measure::{Ctx, Outcome, run, scaled, steady_rate};
 use super::real_mix::real_mix;
-use super::table::{breakdown_rows, cpu_cell, eval_cell, floors_figure, median, met, worst_change};
+use super::table::{
+    breakdown_rows, cpu_cell, eval_cell, figure_list, floors_figure, median, met, worst_change,
+};
 use super::{BenchConfig, BenchError, BenchReport};
 
 /// Every run the configuration asks for, in order, and the report composed from them.
@@ -66,8 +68,7 @@ pub(crate) async fn report(opts: &BenchConfig, ctx: &Ctx) -> Result<BenchReport,
         live_ratio = Some(live.ratio);
         sync_runs_s.extend(live.without_s);
     }
-    let paper_s = median(sync_runs_s.clone());
-    let paper_cell = sync_runs_cell(&sync_runs_s);
+    let (paper_s, paper_cell) = sync_runs(&sync_runs_s);
     let mut passes = None;
     if opts.learning_seeds > 0 {
         let (text, counts) = learning_seeds(ctx, opts.learning_seeds).await?;
@@ -251,8 +252,8 @@ pub(crate) async fn report(opts: &BenchConfig, ctx: &Ctx) -> Result<BenchReport,
                     rates.push(steady_rate(&o));
                 }
             }
-            let two = median(twos.clone()) / median(ones.clone());
-            pairs_md += &collection_pairs_line(k, &ones, &twos);
+            let (two, line) = collection_pairs(k, &ones, &twos);
+            pairs_md += &line;
             let eight = rows[5].1 / peak;
             targets += &format!(
                 "| 3. collection 1 → 2 actors ≥ 1.8×, {k} env(s)/actor | {two:.2}× (medians of {COLLECT_PAIRS} alternated pairs; the table's single runs {:.2}×) | {} |\n\
@@ -359,39 +360,32 @@ fn cpu_model() -> String {
 /// Alternated pairs of collection-only runs with 1 and 2 actors behind the 1 → 2 target.
 const COLLECT_PAIRS: usize = 5;
 
-/// The report's line for the 1 → 2 pairs at `k` envs per actor: each run's env steps/s and
-/// the ratio of the medians.
-fn collection_pairs_line(k: usize, ones: &[f64], twos: &[f64]) -> String {
-    let list = |v: &[f64]| {
-        v.iter()
-            .map(|x| format!("{x:.0}"))
-            .collect::<Vec<_>>()
-            .join(", ")
-    };
+/// The 1 → 2 pairs at `k` envs per actor (env steps/s of each run): the ratio of the medians,
+/// and the report's line with each run and both medians.
+fn collection_pairs(k: usize, ones: &[f64], twos: &[f64]) -> (f64, String) {
     let (m1, m2) = (median(ones.to_vec()), median(twos.to_vec()));
-    format!(
+    let line = format!(
         "- {k} env(s)/actor: 1 actor {} (median {m1:.0}); 2 actors {} (median {m2:.0}): **{:.2}×**\n",
-        list(ones),
-        list(twos),
+        figure_list(ones, 0),
+        figure_list(twos, 0),
         m2 / m1
-    )
+    );
+    (m2 / m1, line)
 }
 
-/// The sync paper runs' training times as a target cell: the one figure, or the median of
-/// several and each run's.
-fn sync_runs_cell(runs_s: &[f64]) -> String {
-    match runs_s {
+/// The sync paper runs' training times, s: their median, and the target cell (the one figure,
+/// or the median of several and each run's).
+fn sync_runs(runs_s: &[f64]) -> (f64, String) {
+    let m = median(runs_s.to_vec());
+    let cell = match runs_s {
         [one] => format!("{one:.2} s"),
         runs => format!(
-            "median {:.2} s of {} runs ({})",
-            median(runs.to_vec()),
+            "median {m:.2} s of {} runs ({})",
             runs.len(),
-            runs.iter()
-                .map(|s| format!("{s:.2}"))
-                .collect::<Vec<_>>()
-                .join(", ")
+            figure_list(runs, 2)
         ),
-    }
+    };
+    (m, cell)
 }
 
 /// Issue 19's time target of a sync paper run, s.
@@ -449,26 +443,33 @@ mod tests {
     #[test]
     fn the_collection_pairs_line_gives_each_run_and_the_ratio_of_medians() {
         assert_eq!(
-            collection_pairs_line(
+            collection_pairs(
                 4,
                 &[60000.0, 64000.0, 62000.0],
                 &[130000.0, 100000.0, 124000.0]
             ),
-            "- 4 env(s)/actor: 1 actor 60000, 64000, 62000 (median 62000); 2 actors 130000, \
-             100000, 124000 (median 124000): **2.00×**\n"
+            (
+                2.0,
+                "- 4 env(s)/actor: 1 actor 60000, 64000, 62000 (median 62000); 2 actors 130000, \
+                 100000, 124000 (median 124000): **2.00×**\n"
+                    .to_owned()
+            )
         );
     }
 
     #[test]
     fn the_paper_runs_cell_gives_the_median_and_each_run() {
-        assert_eq!(sync_runs_cell(&[1.944]), "1.94 s");
+        assert_eq!(sync_runs(&[1.944]), (1.944, "1.94 s".to_owned()));
         assert_eq!(
-            sync_runs_cell(&[1.94, 1.64, 1.68, 1.65, 1.66, 1.66]),
-            "median 1.66 s of 6 runs (1.94, 1.64, 1.68, 1.65, 1.66, 1.66)"
+            sync_runs(&[1.94, 1.64, 1.68, 1.65, 1.66, 1.66]),
+            (
+                1.66,
+                "median 1.66 s of 6 runs (1.94, 1.64, 1.68, 1.65, 1.66, 1.66)".to_owned()
+            )
         );
         assert_eq!(
-            sync_runs_cell(&[2.0, 1.0, 1.5]),
-            "median 1.50 s of 3 runs (2.00, 1.00, 1.50)"
+            sync_runs(&[2.0, 1.0, 1.5]),
+            (1.5, "median 1.50 s of 3 runs (2.00, 1.00, 1.50)".to_owned())
         );
     }
 }

@@ -69,6 +69,15 @@ pub(crate) fn cpu_cell(pct: Option<f64>) -> String {
     pct.map_or_else(|| "—".to_owned(), |p| format!("{p:.0} %"))
 }
 
+/// `xs` with `decimals` decimals, comma-separated ("1.64, 1.68"): each run's figure beside a
+/// median.
+pub(crate) fn figure_list(xs: &[f64], decimals: usize) -> String {
+    xs.iter()
+        .map(|x| format!("{x:.decimals$}"))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
 /// Median of `xs` (not empty).
 pub(crate) fn median(mut xs: Vec<f64>) -> f64 {
     xs.sort_by(f64::total_cmp);

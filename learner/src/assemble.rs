@@ -4,9 +4,8 @@
 //! in-process loop share this one path.
 
 use quadgain_protocol::message::StepRecord;
-use quadgain_protocol::mlp::{
-    ForwardScratch, log_prob, log_std, policy_mean, value, with_wide_simd,
-};
+use quadgain_protocol::mlp::{ForwardScratch, log_prob, log_std, value};
+use quadgain_protocol::mlp_lanes;
 use quadgain_protocol::outcome::Outcome;
 use quadgain_protocol::{ACT_DIM, OBS_DIM};
 
@@ -100,12 +99,15 @@ pub fn assemble<'a>(
     counts
 }
 
-/// `V(s)` of every stored observation with the single-observation pass (each value on its
-/// own, so the same bits however the work is split), and for the samples of lagged envs the
-/// proximal log-prob and weight ([`proximal`]): with `two_core`, the two halves of the rollout
-/// on the two cores (the actors wait in sync mode; the update's own helper thread, see
-/// [`crate::two_core`] for why not rayon's pool), compiled for 256-bit vectors where the CPU
-/// has them. Nothing is allocated per sample (a scratch per half lives on the stack).
+/// Samples whose policy means [`rollout_values`] computes at once (a stack buffer of 6 kB).
+const MEANS_CHUNK: usize = 16 * mlp_lanes::LANES;
+
+/// `V(s)` of every stored observation, and for the samples of lagged envs the proximal
+/// log-prob and weight ([`proximal`]), by the single-observation passes in SIMD lanes
+/// ([`mlp_lanes`]: each value the same bits as on its own, however the work is split): with
+/// `two_core`, the two halves of the rollout on the two cores (the actors wait in sync mode;
+/// the update's own helper thread, see [`crate::two_core`] for why not rayon's pool). Nothing
+/// is allocated (the means of a chunk of lagged samples live on the stack).
 fn rollout_values(buffer: &mut RolloutBuffer, params: &[f32], two_core: Option<&mut TwoCore>) {
     let n_steps = buffer.n_steps();
     let lagged = &buffer.lagged;
@@ -117,28 +119,37 @@ fn rollout_values(buffer: &mut RolloutBuffer, params: &[f32], two_core: Option<&
         weights: &mut buffer.weights,
         values: &mut buffer.values,
     };
+    let log_std = log_std(params);
     let part = |s: Samples<'_>| {
-        let mut scratch = ForwardScratch::new();
-        with_wide_simd(
-            #[inline(always)]
-            || {
-                let rows = s
-                    .values
-                    .iter_mut()
-                    .zip(s.obs.chunks_exact(OBS_DIM))
-                    .zip(s.actions.chunks_exact(ACT_DIM))
-                    .zip(s.log_probs.iter_mut().zip(s.weights.iter_mut()));
-                for (i, (((v, o), a), (lp, w))) in rows.enumerate() {
-                    let o: &[f32; OBS_DIM] = o
-                        .try_into()
-                        .expect("chunks_exact yields OBS_DIM-long observations");
-                    *v = value(params, o, &mut scratch);
-                    if lagged[(s.first + i) / n_steps] {
-                        proximal(params, o, a, lp, w, &mut scratch);
+        mlp_lanes::values(params, s.obs, s.values);
+        let n = s.values.len();
+        let mut means = [0.0f32; MEANS_CHUNK * ACT_DIM];
+        // Env by env (each env's samples are contiguous), the lagged ones chunk by chunk.
+        let mut i = 0;
+        while i < n {
+            let env = (s.first + i) / n_steps;
+            let end = ((env + 1) * n_steps - s.first).min(n);
+            if lagged[env] {
+                for start in (i..end).step_by(MEANS_CHUNK) {
+                    let c = (end - start).min(MEANS_CHUNK);
+                    let means = &mut means[..c * ACT_DIM];
+                    mlp_lanes::policy_means(
+                        params,
+                        &s.obs[start * OBS_DIM..(start + c) * OBS_DIM],
+                        means,
+                    );
+                    let rows = means
+                        .chunks_exact(ACT_DIM)
+                        .zip(s.actions[start * ACT_DIM..].chunks_exact(ACT_DIM))
+                        .zip(s.log_probs[start..start + c].iter_mut())
+                        .zip(s.weights[start..start + c].iter_mut());
+                    for (((mean, a), lp), w) in rows {
+                        proximal(mean, a, log_std, lp, w);
                     }
                 }
-            },
-        )
+            }
+            i = end;
+        }
     };
     match two_core {
         Some(tc) => {
@@ -189,21 +200,19 @@ impl<'a> Samples<'a> {
     }
 }
 
-/// The decoupled objective's proximal log-probability `log π_prox(a|s)` (policy `params`) of
-/// one sample, written over its behaviour log-probability `log μ(a|s)` in `log_prob_io`, and
-/// its importance weight `π_prox/μ`.
+/// The decoupled objective's proximal log-probability `log π_prox(a|s)` of one sample (the
+/// proximal policy's mean `mean` at its observation and its `log_std`), written over its
+/// behaviour log-probability `log μ(a|s)` in `log_prob_io`, and its importance weight
+/// `π_prox/μ`.
 #[inline(always)]
 fn proximal(
-    params: &[f32],
-    obs: &[f32; OBS_DIM],
+    mean: &[f32],
     action: &[f32],
+    log_std: &[f32],
     log_prob_io: &mut f32,
     weight: &mut f32,
-    scratch: &mut ForwardScratch<f32>,
 ) {
-    let mut mean = [0.0f32; ACT_DIM];
-    policy_mean(params, obs, scratch, &mut mean);
-    let prox = log_prob(action, &mean, log_std(params));
+    let prox = log_prob(action, mean, log_std);
     *weight = (f64::from(prox) - f64::from(*log_prob_io)).exp() as f32;
     *log_prob_io = prox;
 }
@@ -211,6 +220,8 @@ fn proximal(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use quadgain_protocol::mlp::policy_mean;
+    use rand::Rng;
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
 
@@ -226,6 +237,66 @@ mod tests {
                 ..StepRecord::default()
             })
             .collect()
+    }
+
+    /// Every value and proximal log-prob the same bits as the single-observation pass gives
+    /// for its sample alone: envs longer than a chunk of means, a lagged env cut by the split
+    /// into halves, a length no multiple of the lanes.
+    #[test]
+    fn values_and_proximal_log_probs_are_the_single_pass_bits_however_split() {
+        let params = crate::init::init_params(&mut ChaCha8Rng::seed_from_u64(9), 0.0);
+        let n_steps = MEANS_CHUNK + 44 + 3;
+        let mut rng = ChaCha8Rng::seed_from_u64(10);
+        let recs: Vec<StepRecord> = (0..n_steps)
+            .map(|_| StepRecord {
+                obs: std::array::from_fn(|_| rng.random_range(-2.0..2.0)),
+                action: std::array::from_fn(|_| rng.random_range(-1.5..1.5)),
+                log_prob: rng.random_range(-9.0..-5.0),
+                ..StepRecord::default()
+            })
+            .collect();
+        let boot = [[0.0f32; OBS_DIM]];
+        let lagged = [false, true, true];
+        let fill = |two_core: Option<&mut TwoCore>| {
+            let mut buffer = RolloutBuffer::new(3, n_steps);
+            let fragments = lagged.map(|lagged| FragmentRef {
+                n_envs: 1,
+                records: &recs,
+                bootstrap: &boot,
+                lagged,
+            });
+            assemble(
+                &mut buffer,
+                fragments,
+                &params,
+                &mut ForwardScratch::new(),
+                &mut EpisodeStats::new(),
+                two_core,
+            );
+            buffer
+        };
+        let mut scratch = ForwardScratch::new();
+        for buffer in [fill(None), fill(Some(&mut TwoCore::default()))] {
+            for (e, &lag) in lagged.iter().enumerate() {
+                for (t, r) in recs.iter().enumerate() {
+                    let k = buffer.index(e, t);
+                    let v = value(&params, &r.obs, &mut scratch);
+                    assert_eq!(buffer.values[k].to_bits(), v.to_bits(), "value {e}.{t}");
+                    let mut mean = [0.0f32; ACT_DIM];
+                    policy_mean(&params, &r.obs, &mut scratch, &mut mean);
+                    let lp = if lag {
+                        log_prob(&r.action, &mean, log_std(&params))
+                    } else {
+                        r.log_prob
+                    };
+                    assert_eq!(
+                        buffer.log_probs[k].to_bits(),
+                        lp.to_bits(),
+                        "log-prob {e}.{t}"
+                    );
+                }
+            }
+        }
     }
 
     #[test]

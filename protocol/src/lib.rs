@@ -19,6 +19,7 @@ pub mod layout;
 pub mod lock;
 pub mod message;
 pub mod mlp;
+pub mod mlp_lanes;
 pub mod outcome;
 mod pod;
 pub mod private_fs;

@@ -397,7 +397,7 @@ fn dense_act<T: Float>(
 pub fn with_wide_simd<R>(f: impl FnOnce() -> R) -> R {
     #[cfg(target_arch = "x86_64")]
     {
-        if WIDE_SIMD.load(Ordering::Relaxed) && std::arch::is_x86_feature_detected!("avx2") {
+        if wide_simd_available() {
             // SAFETY: the CPU supports AVX2 (checked just above), the only requirement of
             // calling a function compiled with `target_feature(enable = "avx2")`.
             return unsafe { run_avx2(f) };
@@ -407,6 +407,14 @@ pub fn with_wide_simd<R>(f: impl FnOnce() -> R) -> R {
 }
 
 static WIDE_SIMD: AtomicBool = AtomicBool::new(true);
+
+/// Whether [`with_wide_simd`] takes its 256-bit path: the CPU has AVX2 and [`set_wide_simd`]
+/// has not turned it off.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+pub(crate) fn wide_simd_available() -> bool {
+    WIDE_SIMD.load(Ordering::Relaxed) && std::arch::is_x86_feature_detected!("avx2")
+}
 
 /// Whether [`with_wide_simd`] may use AVX2 (default `true`; process-wide). Tests turn it off
 /// to check that both paths give the same bits.

@@ -3,7 +3,8 @@
 # PPO update against a 64³ gemm, a scaling table over 1, 2, 3, 4, 6, 8 actors × 1 and 4 envs per
 # actor (training, and collection alone), a long run's memory, and the paper run without and
 # with the live evaluator (--live-eval; ratio of training times), and the update beside the
-# floor of its own matrix products (cargo bench --bench floors). Writes the Markdown report to
+# floor of its own matrix products (cargo bench --bench floors), and seed 0 of deploy/real-mix.toml
+# in three alternated sync / async pairs (the realistic-plant targets judge the medians). Writes the Markdown report to
 # docs/performance.md (and stdout) and copies its targets and scaling tables into README.md
 # between the bench markers; arguments go to quadgain-bench (--help). Component
 # benchmarks are criterion's:
@@ -37,4 +38,4 @@ for rotate in 0 8; do
 done
 exec "$root/target/release/quadgain-bench" --out "$root/docs/performance.md" \
   --readme "$root/README.md" --update-ratio-line "$ratio" "${floors[@]}" \
-  --real-mix "$root/deploy/real-mix.toml" "$@"
+  --real-mix "$root/deploy/real-mix.toml" --real-mix-pairs 3 "$@"

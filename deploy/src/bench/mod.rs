@@ -22,6 +22,8 @@ use quadgain_evaluation::output::{self, OutputError};
 pub const SCALING_UPDATES: RangeInclusive<u64> = 1..=100;
 /// Allowed pairs of paper runs without and with the live evaluator (0 skips the table).
 pub const LIVE_EVAL_PAIRS: RangeInclusive<usize> = 0..=10;
+/// Allowed sync / async pairs of the realistic-plant section.
+pub const REAL_MIX_PAIRS: RangeInclusive<usize> = 1..=5;
 /// Allowed updates per configuration of the collection-only table.
 pub const COLLECT_UPDATES: RangeInclusive<u64> = 2..=1000;
 /// Allowed factors of the memory run over the paper's steps (0: no memory run).
@@ -59,6 +61,8 @@ pub struct BenchConfig {
     /// A real-mix configuration (`deploy/real-mix.toml`) whose seed 0 is trained in sync and
     /// async mode for the realistic-plant section; `None` skips it.
     pub real_mix: Option<PathBuf>,
+    /// Alternated sync / async pairs of the real-mix seed, in [`REAL_MIX_PAIRS`].
+    pub real_mix_pairs: usize,
 }
 
 /// The Markdown report, and the part of it that goes into the README.

@@ -76,7 +76,7 @@ pub(crate) async fn report(opts: &BenchConfig, ctx: &Ctx) -> Result<BenchReport,
         passes = Some(counts);
     }
     if let Some(config) = &opts.real_mix {
-        let r = real_mix(ctx, config, &opts.floors_lines).await?;
+        let r = real_mix(ctx, config, opts.real_mix_pairs, &opts.floors_lines).await?;
         md += &r.markdown;
         targets += &r.targets;
     }

@@ -59,6 +59,10 @@ struct Args {
     /// async mode, without evaluation, and report its time breakdown and work floor.
     #[arg(long, value_name = "CONFIG")]
     real_mix: Option<PathBuf>,
+    /// With --real-mix: alternated sync / async pairs of that seed, 1..=5; the targets judge
+    /// the medians.
+    #[arg(long, default_value_t = 1)]
+    real_mix_pairs: usize,
     /// Also copy the date line, the targets table and the scaling tables into FILE (the
     /// README), replacing what stands between `<!-- bench:begin -->` and `<!-- bench:end -->`.
     #[arg(long)]
@@ -101,6 +105,11 @@ fn config(args: Args) -> Result<(BenchConfig, Option<PathBuf>, Option<PathBuf>)>
         args.learning_seeds,
         bench::LEARNING_SEEDS,
     )?;
+    let real_mix_pairs = in_range(
+        "--real-mix-pairs",
+        args.real_mix_pairs,
+        bench::REAL_MIX_PAIRS,
+    )?;
     let scaling_updates = in_range(
         "--scaling-updates",
         args.scaling_updates,
@@ -128,6 +137,7 @@ fn config(args: Args) -> Result<(BenchConfig, Option<PathBuf>, Option<PathBuf>)>
         update_ratio_line: args.update_ratio_line,
         floors_lines: args.floors_line,
         real_mix: args.real_mix,
+        real_mix_pairs,
     };
     Ok((config, args.out, args.readme))
 }
@@ -188,6 +198,10 @@ mod tests {
             (
                 &["--live-eval-pairs", "11"],
                 "--live-eval-pairs 11 is out of range: allowed 0..=10",
+            ),
+            (
+                &["--real-mix-pairs", "0"],
+                "--real-mix-pairs 0 is out of range: allowed 1..=5",
             ),
             (
                 &["--learning-seeds", "21"],

@@ -3,7 +3,8 @@
 //!
 //! `valgrind --tool=callgrind --toggle-collect='*Ppo::update*' target/release/deps/update_profile-*`
 //! counts the instructions of the update alone (repeatable, unlike wall time on a shared
-//! machine). Arguments: `[updates] [threads]` (defaults 1 and 1), and `--matrixmultiply` to
+//! machine). Arguments: `[updates] [threads] [batch]` (defaults 1, 1 and the paper's minibatch
+//! of 64; `deploy/real-mix.toml` trains with 512), and `--matrixmultiply` to
 //! run the products through nalgebra/matrixmultiply and the element-wise passes apart instead
 //! of `quadgain_protocol::gemm` (the CRC must not change).
 
@@ -15,10 +16,15 @@ fn main() {
     let mut args = std::env::args().skip(1).filter(|a| !a.starts_with("--"));
     let updates: u32 = args.next().and_then(|a| a.parse().ok()).unwrap_or(1);
     let threads: usize = args.next().and_then(|a| a.parse().ok()).unwrap_or(1);
+    let batch: Option<usize> = args.next().and_then(|a| a.parse().ok());
     if std::env::args().any(|a| a == "--matrixmultiply") {
         quadgain_protocol::gemm::set_own_kernel(false);
     }
-    let mut ppo = Ppo::new(PpoConfig::default()).expect("SPEC defaults are valid");
+    let mut config = PpoConfig::default();
+    if let Some(b) = batch {
+        config.batch_size = b;
+    }
+    let mut ppo = Ppo::new(config).expect("SPEC defaults with a minibatch dividing the rollout");
     ppo.set_threads(threads);
     let buffer = common::synthetic_rollout(&ppo);
     for _ in 0..updates {
@@ -34,7 +40,8 @@ fn main() {
         h.update(&x.to_bits().to_le_bytes());
     }
     println!(
-        "{updates} update(s) on {threads} thread(s): state crc32 {:08x}",
+        "{updates} update(s) on {threads} thread(s), minibatch {}: state crc32 {:08x}",
+        ppo.config().batch_size,
         h.finalize()
     );
 }

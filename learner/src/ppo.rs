@@ -11,7 +11,7 @@ use crate::adam::{Adam, AdamConfig, AdamStep};
 use crate::config::{ConfigError, PpoConfig};
 use crate::init::init_for;
 use crate::loss::{LossCoefs, LossTerms, LossWorkspace, Minibatch, VALUE_START};
-use crate::rollout_buffer::RolloutBuffer;
+use crate::rollout_buffer::{PackedRollout, RolloutBuffer};
 use crate::two_core::TwoCore;
 
 /// What one update logs, under SB3's names (`train/…`).
@@ -84,6 +84,8 @@ pub struct Ppo {
     mb: Minibatch<f32>,
     /// The next minibatch, gathered on the second core while this one trains (two cores).
     mb_next: Minibatch<f32>,
+    /// The rollout being trained on, one cache line per sample (the minibatches' source).
+    packed: PackedRollout,
     grad: Vec<f32>,
     perm: Vec<usize>,
     epochs_done: u64,
@@ -138,6 +140,7 @@ impl Ppo {
             ws: LossWorkspace::new(bs),
             mb: Minibatch::new(bs),
             mb_next: Minibatch::new(bs),
+            packed: PackedRollout::default(),
             grad: vec![0.0; N_PARAMS],
             perm: Vec::with_capacity(config.rollout_size()),
             parallel: false,
@@ -252,10 +255,11 @@ impl Ppo {
         self.adam.set_lr(lr);
         self.perm.clear();
         self.perm.extend(0..n);
+        buffer.pack_into(&mut self.packed);
         let sums = if self.parallel {
             self.minibatches_two_cores(buffer, order)
         } else {
-            self.minibatches_one_core(buffer, order)
+            self.minibatches_one_core(order)
         };
         self.updates_done += 1;
         let c = sums.count as f64;
@@ -285,7 +289,7 @@ impl Ppo {
     }
 
     /// The update's minibatches on one core: gather, loss and gradient, clip, Adam step.
-    fn minibatches_one_core(&mut self, buffer: &RolloutBuffer, order: Order<'_>) -> UpdateSums {
+    fn minibatches_one_core(&mut self, order: Order<'_>) -> UpdateSums {
         let bs = self.config.batch_size;
         let max_norm = self.config.max_grad_norm;
         let mut sums = UpdateSums::default();
@@ -293,7 +297,7 @@ impl Ppo {
             self.draw_order(order, epoch);
             let mut kl = KlMean::default();
             for chunk in self.perm.chunks(bs) {
-                buffer.gather(chunk, &mut self.mb);
+                self.packed.gather(chunk, &mut self.mb);
                 let t = self
                     .ws
                     .loss_and_grad(&self.params, &self.mb, &self.coefs, &mut self.grad);
@@ -332,7 +336,7 @@ impl Ppo {
         let mut kl = KlMean::default();
         let mut pending: Option<AdamStep> = None;
         self.draw_order(order, 0);
-        buffer.gather(&self.perm[chunk(0)], &mut self.mb);
+        self.packed.gather(&self.perm[chunk(0)], &mut self.mb);
         for i in 0..total {
             let epoch_ends = (i + 1).is_multiple_of(per_epoch);
             if epoch_ends && i + 1 < total {
@@ -342,6 +346,7 @@ impl Ppo {
             }
             let next = (i + 1 < total).then(|| &self.perm[chunk(i + 1)]);
             let mb_next = &mut self.mb_next;
+            let packed = &self.packed;
             let step = pending.take();
             let (policy, value) = self.adam.moments_split_at(VALUE_START);
             let (t, policy_sq, value_sq) = self.ws.loss_and_grad_parallel(
@@ -364,7 +369,7 @@ impl Ppo {
                 |g| {
                     let sq = sum_squares(g);
                     if let Some(next) = next {
-                        buffer.gather(next, mb_next);
+                        packed.gather(next, mb_next);
                     }
                     sq
                 },

@@ -158,6 +158,32 @@ impl RolloutBuffer {
         }
     }
 
+    /// Every sample's training inputs, one cache line each, into `out` (its storage reused):
+    /// what [`PackedRollout::gather`] reads.
+    pub fn pack_into(&self, out: &mut PackedRollout) {
+        out.samples.clear();
+        out.samples.extend((0..self.len()).map(|k| self.sample(k)));
+    }
+
+    /// Sample `k`'s training inputs.
+    ///
+    /// # Panics
+    /// If `k` is out of range.
+    fn sample(&self, k: usize) -> PackedSample {
+        PackedSample {
+            obs: self.obs[k * OBS_DIM..(k + 1) * OBS_DIM]
+                .try_into()
+                .expect("OBS_DIM values per sample"),
+            action: self.actions[k * ACT_DIM..(k + 1) * ACT_DIM]
+                .try_into()
+                .expect("ACT_DIM values per sample"),
+            log_prob: self.log_probs[k],
+            weight: self.weights[k],
+            advantage: self.advantages[k],
+            ret: self.returns[k],
+        }
+    }
+
     /// Copies the samples at `indices` into `mb` (converting to `T`); allocates nothing.
     ///
     /// # Panics
@@ -165,18 +191,94 @@ impl RolloutBuffer {
     pub fn gather<T: Float>(&self, indices: &[usize], mb: &mut Minibatch<T>) {
         mb.set_len(indices.len());
         for (j, &k) in indices.iter().enumerate() {
-            for d in 0..OBS_DIM {
-                mb.obs[j * OBS_DIM + d] = T::of_f64(f64::from(self.obs[k * OBS_DIM + d]));
-            }
-            for d in 0..ACT_DIM {
-                mb.actions[j * ACT_DIM + d] = T::of_f64(f64::from(self.actions[k * ACT_DIM + d]));
-            }
-            mb.old_log_prob[j] = T::of_f64(f64::from(self.log_probs[k]));
-            mb.weights[j] = T::of_f64(f64::from(self.weights[k]));
-            mb.advantages[j] = T::of_f64(f64::from(self.advantages[k]));
-            mb.returns[j] = T::of_f64(f64::from(self.returns[k]));
+            put(mb, j, &self.sample(k));
         }
     }
+}
+
+/// One sample's training inputs in one 64-byte cache line (16 `f32`).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[repr(C, align(64))]
+pub struct PackedSample {
+    /// The observation.
+    pub obs: [f32; OBS_DIM],
+    /// The unclipped action.
+    pub action: [f32; ACT_DIM],
+    /// The log-prob the update's ratio starts from.
+    pub log_prob: f32,
+    /// The surrogate's importance weight.
+    pub weight: f32,
+    /// The GAE advantage (not normalised).
+    pub advantage: f32,
+    /// The return the value net regresses on.
+    pub ret: f32,
+}
+
+const _: () = assert!(std::mem::size_of::<PackedSample>() == 64);
+
+/// Samples ahead that [`PackedRollout::gather`] asks the cache for: the rollout does not stay
+/// in L2 beside a 512-sample minibatch's activations, and one L3 miss per sample, taken in
+/// turn, was the gather's whole cost.
+const PREFETCH_AHEAD: usize = 8;
+
+/// A hint to bring `s`'s cache line into L1 (no effect on any value).
+#[inline(always)]
+fn prefetch(s: &PackedSample) {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: a prefetch reads nothing architecturally and cannot fault; `s` is a valid
+    // reference anyway.
+    unsafe {
+        use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+        _mm_prefetch::<_MM_HINT_T0>((s as *const PackedSample).cast::<i8>());
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = s;
+}
+
+/// A rollout's training inputs sample by sample ([`RolloutBuffer::pack_into`]). A minibatch
+/// gathers samples in random order: from the buffer's columns that touches six cache lines
+/// per sample (obs, action, and four scalars, in an L3-sized rollout), from here one.
+#[derive(Debug, Clone, Default)]
+pub struct PackedRollout {
+    samples: Vec<PackedSample>,
+}
+
+impl PackedRollout {
+    /// Copies the samples at `indices` into `mb` (converting to `T`), the same values as
+    /// [`RolloutBuffer::gather`]; allocates nothing.
+    ///
+    /// # Panics
+    /// If `indices` is longer than `mb`'s capacity or an index is out of range.
+    pub fn gather<T: Float>(&self, indices: &[usize], mb: &mut Minibatch<T>) {
+        mb.set_len(indices.len());
+        for (j, &k) in indices.iter().enumerate() {
+            if let Some(&ahead) = indices.get(j + PREFETCH_AHEAD) {
+                prefetch(&self.samples[ahead]);
+            }
+            put(mb, j, &self.samples[k]);
+        }
+    }
+}
+
+/// Row `j` of `mb` from `s` (converting to `T`).
+#[inline(always)]
+fn put<T: Float>(mb: &mut Minibatch<T>, j: usize, s: &PackedSample) {
+    for (dst, &x) in mb.obs[j * OBS_DIM..(j + 1) * OBS_DIM]
+        .iter_mut()
+        .zip(&s.obs)
+    {
+        *dst = T::of_f64(f64::from(x));
+    }
+    for (dst, &x) in mb.actions[j * ACT_DIM..(j + 1) * ACT_DIM]
+        .iter_mut()
+        .zip(&s.action)
+    {
+        *dst = T::of_f64(f64::from(x));
+    }
+    mb.old_log_prob[j] = T::of_f64(f64::from(s.log_prob));
+    mb.weights[j] = T::of_f64(f64::from(s.weight));
+    mb.advantages[j] = T::of_f64(f64::from(s.advantage));
+    mb.returns[j] = T::of_f64(f64::from(s.ret));
 }
 
 #[cfg(test)]
@@ -244,5 +346,42 @@ mod tests {
         assert_eq!(&mb.advantages[..2], &[12.0, 10.0]);
         assert_eq!(&mb.returns[..2], &[22.0, 20.0]);
         assert!((mb.old_log_prob[0] - 0.2).abs() < 1e-7);
+    }
+
+    #[test]
+    fn the_packed_gather_gives_the_columns_gather() {
+        let (n_envs, n_steps) = (3, 7);
+        let mut b = RolloutBuffer::new(n_envs, n_steps);
+        for e in 0..n_envs {
+            for t in 0..n_steps {
+                let x = (e * 10 + t) as f32;
+                let o: [f32; 6] = std::array::from_fn(|d| x + d as f32 * 0.01);
+                let a: [f32; 6] = std::array::from_fn(|d| -x - d as f32 * 0.02);
+                b.store(e, t, &o, &a, x * 0.1, x, 0.5 * x, t == 3);
+            }
+        }
+        b.bootstrap_values = vec![1.0, 2.0, 3.0];
+        b.weights = (0..b.len()).map(|k| 1.0 + k as f32 * 0.125).collect();
+        b.compute_returns_and_advantages(0.9, 0.95);
+        let mut packed = PackedRollout::default();
+        b.pack_into(&mut packed);
+        let indices = [20, 0, 7, 13, 3, 3, 19];
+        let (mut want, mut got) = (Minibatch::<f32>::new(8), Minibatch::<f32>::new(8));
+        b.gather(&indices, &mut want);
+        packed.gather(&indices, &mut got);
+        assert_eq!(got.len(), 7);
+        assert_eq!(
+            (&got.obs, &got.actions, &got.old_log_prob),
+            (&want.obs, &want.actions, &want.old_log_prob)
+        );
+        assert_eq!(
+            (&got.weights, &got.advantages, &got.returns),
+            (&want.weights, &want.advantages, &want.returns)
+        );
+        // Packing again reuses the storage and follows the buffer.
+        b.weights[20] = 9.0;
+        b.pack_into(&mut packed);
+        packed.gather(&[20], &mut got);
+        assert_eq!(got.weights[0], 9.0);
     }
 }

@@ -7,7 +7,8 @@ use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray2, PyUntypedArray
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use quadgain_protocol::layout::LAYOUT;
-use quadgain_protocol::mlp::{ForwardScratch, deterministic_action};
+use quadgain_protocol::mlp::clip_action;
+use quadgain_protocol::mlp_lanes;
 use quadgain_protocol::{ACT_DIM, OBS_DIM};
 
 use crate::evaluate::load;
@@ -18,7 +19,6 @@ pub(crate) struct Policy {
     params: Vec<f32>,
     run_config: String,
     policy_version: u64,
-    scratch: ForwardScratch<f32>,
 }
 
 #[pymethods]
@@ -31,7 +31,6 @@ impl Policy {
             params: c.params,
             run_config: c.header.run_config,
             policy_version: c.header.policy_version,
-            scratch: ForwardScratch::new(),
         })
     }
 
@@ -53,10 +52,11 @@ impl Policy {
     }
 
     /// The deterministic actions of `obs` (`n × 6`, `float64`): the Gaussian's mean clipped
-    /// to [-1, 1], computed in `f32` from the observation rounded to `f32`, exactly as the
-    /// evaluation's controller computes it; `n × 6` `float64`.
+    /// to [-1, 1], computed in `f32` from the observation rounded to `f32`, the same bits as
+    /// the evaluation's controller gives each (many observations at once in SIMD lanes,
+    /// `quadgain_protocol::mlp_lanes`); `n × 6` `float64`.
     fn predict<'py>(
-        &mut self,
+        &self,
         py: Python<'py>,
         obs: PyReadonlyArray2<'py, f64>,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
@@ -69,14 +69,19 @@ impl Policy {
         }
         let n = shape[0];
         let x = obs.as_slice()?;
+        let obs32: Vec<f32> = x.iter().map(|&v| v as f32).collect();
+        let mut means = vec![0.0f32; n * ACT_DIM];
+        mlp_lanes::policy_means(&self.params, &obs32, &mut means);
         let out = PyArray2::<f64>::zeros(py, [n, ACT_DIM], false);
         {
             let mut w = out.readwrite();
             let dst = w.as_slice_mut()?;
-            for (o, a) in x.chunks_exact(OBS_DIM).zip(dst.chunks_exact_mut(ACT_DIM)) {
-                let o: [f32; OBS_DIM] = std::array::from_fn(|i| o[i] as f32);
-                let mut m = [0.0f32; ACT_DIM];
-                deterministic_action(&self.params, &o, &mut self.scratch, &mut m);
+            for (m, a) in means
+                .chunks_exact(ACT_DIM)
+                .zip(dst.chunks_exact_mut(ACT_DIM))
+            {
+                let mut m: [f32; ACT_DIM] = m.try_into().expect("chunks_exact yields ACT_DIM");
+                clip_action(&mut m);
                 for (d, v) in a.iter_mut().zip(m) {
                     *d = f64::from(v);
                 }

@@ -56,7 +56,6 @@ pub(crate) async fn real_mix(
         "\n## Realistic-plant run\n\nSeed 0 of `{}` (3 actors; the realistic plant, the \"mix\" tasks, \
          action repeat 5, minibatch 512), trained without evaluation. The work floor is the CPU \
          time all its processes used, spread over {cores:.0} cores without an idle moment: no \
-         overlap of collection and update can train faster than that.\n\n\
          overlap of collection and update can train faster than that. {pairs} alternated \
          sync / async pair(s), in the order run.\n\n\
          | mode | training s | updates | env steps | CPU (all processes) | work floor s | vs floor |\n\

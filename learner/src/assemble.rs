@@ -239,6 +239,33 @@ mod tests {
             .collect()
     }
 
+    /// A buffer assembled from one one-env fragment of `recs` per entry of `lagged` (lagged or
+    /// not), with a zero bootstrap observation each.
+    fn assembled(
+        recs: &[StepRecord],
+        lagged: &[bool],
+        params: &[f32],
+        two_core: Option<&mut TwoCore>,
+    ) -> RolloutBuffer {
+        let boot = [[0.0f32; OBS_DIM]];
+        let mut buffer = RolloutBuffer::new(lagged.len(), recs.len());
+        let fragments = lagged.iter().map(|&lagged| FragmentRef {
+            n_envs: 1,
+            records: recs,
+            bootstrap: &boot,
+            lagged,
+        });
+        assemble(
+            &mut buffer,
+            fragments,
+            params,
+            &mut ForwardScratch::new(),
+            &mut EpisodeStats::new(),
+            two_core,
+        );
+        buffer
+    }
+
     /// Every value and proximal log-prob the same bits as the single-observation pass gives
     /// for its sample alone: envs longer than a chunk of means, a lagged env cut by the split
     /// into halves, a length no multiple of the lanes.
@@ -255,26 +282,8 @@ mod tests {
                 ..StepRecord::default()
             })
             .collect();
-        let boot = [[0.0f32; OBS_DIM]];
         let lagged = [false, true, true];
-        let fill = |two_core: Option<&mut TwoCore>| {
-            let mut buffer = RolloutBuffer::new(3, n_steps);
-            let fragments = lagged.map(|lagged| FragmentRef {
-                n_envs: 1,
-                records: &recs,
-                bootstrap: &boot,
-                lagged,
-            });
-            assemble(
-                &mut buffer,
-                fragments,
-                &params,
-                &mut ForwardScratch::new(),
-                &mut EpisodeStats::new(),
-                two_core,
-            );
-            buffer
-        };
+        let fill = |two_core| assembled(&recs, &lagged, &params, two_core);
         let mut scratch = ForwardScratch::new();
         for buffer in [fill(None), fill(Some(&mut TwoCore::default()))] {
             for (e, &lag) in lagged.iter().enumerate() {
@@ -303,25 +312,7 @@ mod tests {
     fn a_lagged_fragment_gets_the_proximal_log_probs_and_weights_a_current_one_keeps_its_own() {
         let params = crate::init::init_params(&mut ChaCha8Rng::seed_from_u64(3), 0.0);
         let recs = records();
-        let boot = [[0.0f32; OBS_DIM]];
-        let fill = |two_core: Option<&mut TwoCore>| {
-            let mut buffer = RolloutBuffer::new(2, 3);
-            let fragments = [false, true].map(|lagged| FragmentRef {
-                n_envs: 1,
-                records: &recs,
-                bootstrap: &boot,
-                lagged,
-            });
-            assemble(
-                &mut buffer,
-                fragments,
-                &params,
-                &mut ForwardScratch::new(),
-                &mut EpisodeStats::new(),
-                two_core,
-            );
-            buffer
-        };
+        let fill = |two_core| assembled(&recs, &[false, true], &params, two_core);
         let buffer = fill(None);
         // On two cores (the lagged env is the second half, which starts at sample 3): the same.
         let both = fill(Some(&mut TwoCore::default()));

@@ -203,7 +203,8 @@ impl Ppo {
     /// over a fresh random permutation in minibatches of `batch_size` (the last one smaller
     /// if it does not divide), with per-minibatch advantage normalisation, global
     /// gradient-norm clipping and one Adam step per minibatch. Allocates nothing per
-    /// minibatch (nor at all, once `perm` has grown to the rollout size).
+    /// minibatch (nor at all, once `perm` and the packed rollout have grown to the rollout
+    /// size).
     ///
     /// # Panics
     /// If the buffer's advantages are stale (call

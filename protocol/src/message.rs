@@ -158,7 +158,7 @@ pub struct StepRecord {
     pub episode_len: u32,
     /// 1 when the episode ended on this step (a termination), else 0.
     pub done: u8,
-    /// One of the [`outcome`] codes; not `NONE` exactly when `done`.
+    /// One of the [`crate::outcome`] codes; not `NONE` exactly when `done`.
     pub outcome: u8,
     /// Reserved, zero.
     pub reserved: [u8; 6],

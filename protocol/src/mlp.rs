@@ -1,9 +1,11 @@
 //! Forward pass of the policy and value MLPs over the flat parameter vector, generic over float.
 //!
-//! Two paths with identical results (up to float rounding):
+//! Three paths with identical results (up to float rounding; the first two to the bit):
 //! - **single observation** ([`policy_mean`], [`value`], [`deterministic_action`]): the actor's
 //!   per-step cost; plain column-axpy loops over fixed sizes into a stack [`ForwardScratch`],
 //!   no allocation, no nalgebra dispatch overhead.
+//! - **lanes** ([`crate::mlp_lanes`]): the single-observation pass over many observations at
+//!   once, 16 in the SIMD lanes, with the single pass's bits (the learner's values).
 //! - **batch** ([`BatchScratch::forward_policy`], [`BatchScratch::forward_value`]): nalgebra
 //!   views over the flat slice and `gemm` into preallocated matrices. Observations are the
 //!   columns of a `6 × n` column-major matrix, i.e. `n` observations back to back. Layers whose

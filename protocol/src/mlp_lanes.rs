@@ -10,8 +10,9 @@
 //!
 //! Same bits: output `i` of a layer starts at `bᵢ` and adds `wᵢₖ·xₖ` (a product, then a sum,
 //! never fused) for `k = 0, 1, …` in order, exactly as [`crate::mlp`]'s `dense`; the activation
-//! is the same [`Float::act_tanh`] of each element. Lanes beyond the last observation carry
-//! zeros and are dropped.
+//! is [`crate::activation::tanh_f32`] of each element, eight at a time by the same operations.
+//! Lanes beyond the last observation carry zeros and are dropped. `f32` only: the learner's
+//! and the actors' type (`f64` gradient checks use the single pass).
 
 use crate::layout::{Group, HIDDEN, LAYOUT, MlpLayout};
 use crate::mlp::{ForwardScratch, policy_mean, value};

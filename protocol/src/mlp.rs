@@ -145,8 +145,9 @@ fn tanh_in_place<T: Float>(v: &mut [T]) {
     }
 }
 
+/// The part of `params` that group `g` occupies.
 #[inline(always)]
-fn group<'a, T>(params: &'a [T], g: &Group) -> &'a [T] {
+pub(crate) fn group<'a, T>(params: &'a [T], g: &Group) -> &'a [T] {
     &params[g.range()]
 }
 

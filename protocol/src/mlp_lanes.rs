@@ -14,8 +14,8 @@
 //! Lanes beyond the last observation carry zeros and are dropped. `f32` only: the learner's
 //! and the actors' type (`f64` gradient checks use the single pass).
 
-use crate::layout::{Group, HIDDEN, LAYOUT, MlpLayout};
-use crate::mlp::{ForwardScratch, policy_mean, value};
+use crate::layout::{HIDDEN, LAYOUT, MlpLayout};
+use crate::mlp::{ForwardScratch, group, policy_mean, value};
 use crate::{ACT_DIM, OBS_DIM};
 
 /// Observations per block: two 256-bit vectors of `f32`.
@@ -23,11 +23,6 @@ pub const LANES: usize = 16;
 /// Output rows computed side by side: `ROWS × LANES` accumulators are eight 256-bit registers,
 /// which leaves room for the inputs and the broadcast weights.
 pub const ROWS: usize = 4;
-
-#[inline(always)]
-fn group<'a>(params: &'a [f32], g: &Group) -> &'a [f32] {
-    &params[g.range()]
-}
 
 /// `V(o)` of every observation of `obs` (`OBS_DIM` values each, back to back) into `out`, the
 /// same bits as [`crate::mlp::value`] of each: in lanes where the CPU has AVX (and
@@ -40,7 +35,7 @@ pub fn values(params: &[f32], obs: &[f32], out: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
     if crate::mlp::wide_simd_available() {
         // SAFETY: the CPU has AVX (checked by `wide_simd_available`), the only requirement.
-        unsafe { x86::values(params, obs, out) };
+        unsafe { x86::heads::<1>(&LAYOUT.value, params, obs, out) };
         return;
     }
     let mut scratch = ForwardScratch::new();
@@ -66,7 +61,7 @@ pub fn policy_means(params: &[f32], obs: &[f32], out: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
     if crate::mlp::wide_simd_available() {
         // SAFETY: as in `values`.
-        unsafe { x86::policy_means(params, obs, out) };
+        unsafe { x86::heads::<ACT_DIM>(&LAYOUT.policy, params, obs, out) };
         return;
     }
     let mut scratch = ForwardScratch::new();
@@ -80,7 +75,7 @@ pub fn policy_means(params: &[f32], obs: &[f32], out: &mut [f32]) {
 /// The lanes on AVX: each block of [`LANES`] observations is two `__m256` per input.
 #[cfg(target_arch = "x86_64")]
 mod x86 {
-    use super::{ACT_DIM, HIDDEN, LANES, LAYOUT, MlpLayout, OBS_DIM, ROWS, group};
+    use super::{HIDDEN, LANES, MlpLayout, OBS_DIM, ROWS, group};
     use crate::activation::tanh_f32x8;
     use std::arch::x86_64::*;
 
@@ -190,53 +185,34 @@ mod x86 {
         out
     }
 
-    /// [`super::values`] on AVX.
+    /// [`super::values`] (`OUT` = 1, the value net) and [`super::policy_means`] (`OUT` =
+    /// `ACT_DIM`, the policy) on AVX: `net`'s head of every observation of `obs`, `OUT`
+    /// values each, back to back into `out`.
     #[target_feature(enable = "avx")]
-    pub(super) fn values(params: &[f32], obs: &[f32], out: &mut [f32]) {
-        let net = &LAYOUT.value;
+    pub(super) fn heads<const OUT: usize>(
+        net: &MlpLayout,
+        params: &[f32],
+        obs: &[f32],
+        out: &mut [f32],
+    ) {
         let zero = [_mm256_setzero_ps(); 2];
         let mut h = Hidden {
             h1: [zero; HIDDEN],
             h2: [zero; HIDDEN],
         };
-        let mut v = [zero; 1];
-        for (chunk, o) in obs.chunks(LANES * OBS_DIM).zip(out.chunks_mut(LANES)) {
+        let mut y = [zero; OUT];
+        for (chunk, o) in obs.chunks(LANES * OBS_DIM).zip(out.chunks_mut(LANES * OUT)) {
             hidden(net, params, &load(chunk), &mut h);
             dense(
                 group(params, &net.w3),
                 group(params, &net.b3),
                 &h.h2,
-                &mut v,
+                &mut y,
             );
-            o.copy_from_slice(&store(&v[0])[..o.len()]);
-        }
-    }
-
-    /// [`super::policy_means`] on AVX.
-    #[target_feature(enable = "avx")]
-    pub(super) fn policy_means(params: &[f32], obs: &[f32], out: &mut [f32]) {
-        let net = &LAYOUT.policy;
-        let zero = [_mm256_setzero_ps(); 2];
-        let mut h = Hidden {
-            h1: [zero; HIDDEN],
-            h2: [zero; HIDDEN],
-        };
-        let mut m = [zero; ACT_DIM];
-        for (chunk, o) in obs
-            .chunks(LANES * OBS_DIM)
-            .zip(out.chunks_mut(LANES * ACT_DIM))
-        {
-            hidden(net, params, &load(chunk), &mut h);
-            dense(
-                group(params, &net.w3),
-                group(params, &net.b3),
-                &h.h2,
-                &mut m,
-            );
-            let lanes = m.map(|mi| store(&mi));
-            for (l, row) in o.chunks_exact_mut(ACT_DIM).enumerate() {
-                for (oi, mi) in row.iter_mut().zip(&lanes) {
-                    *oi = mi[l];
+            let lanes = y.map(|yi| store(&yi));
+            for (l, row) in o.chunks_exact_mut(OUT).enumerate() {
+                for (oi, yi) in row.iter_mut().zip(&lanes) {
+                    *oi = yi[l];
                 }
             }
         }

@@ -390,19 +390,21 @@ fn dense_act<T: Float>(
     false
 }
 
-/// Runs `f` inside a function compiled for AVX2 when the CPU has it (checked at run time, a
-/// cached flag), else as it is. Loops that the compiler inlines into `f` then use 256-bit
-/// vectors instead of SSE2's 128 bits. Element-wise `+ − × ÷ √`, `min`/`max` give the same
-/// bits at any vector width, and Rust never fuses a multiply and an add on its own, so the
-/// results are bit-identical either way (tested in the learner); only the speed differs.
+/// Runs `f` inside a function compiled for AVX2 and FMA when the CPU has both (checked at run
+/// time, a cached flag), else as it is. Loops that the compiler inlines into `f` then use
+/// 256-bit vectors instead of SSE2's 128 bits, and `mul_add` (only [`tanh_f32`] uses it) is one
+/// instruction instead of a call into libm. Element-wise `+ − × ÷ √`, `min`/`max` and `mul_add`
+/// give the same bits at any vector width, and Rust never fuses a multiply and an add on its
+/// own, so the results are bit-identical either way (tested in the learner); only the speed
+/// differs.
 /// [`set_wide_simd`]`(false)` turns the wide path off (for tests comparing the two).
 #[inline(always)]
 pub fn with_wide_simd<R>(f: impl FnOnce() -> R) -> R {
     #[cfg(target_arch = "x86_64")]
     {
         if wide_simd_available() {
-            // SAFETY: the CPU supports AVX2 (checked just above), the only requirement of
-            // calling a function compiled with `target_feature(enable = "avx2")`.
+            // SAFETY: the CPU supports AVX2 and FMA (checked just above), the only requirement
+            // of calling a function compiled with `target_feature(enable = "avx2,fma")`.
             return unsafe { run_avx2(f) };
         }
     }
@@ -411,22 +413,24 @@ pub fn with_wide_simd<R>(f: impl FnOnce() -> R) -> R {
 
 static WIDE_SIMD: AtomicBool = AtomicBool::new(true);
 
-/// Whether [`with_wide_simd`] takes its 256-bit path: the CPU has AVX2 and [`set_wide_simd`]
-/// has not turned it off.
+/// Whether [`with_wide_simd`] takes its 256-bit path: the CPU has AVX2 and FMA and
+/// [`set_wide_simd`] has not turned it off.
 #[cfg(target_arch = "x86_64")]
 #[inline]
 pub(crate) fn wide_simd_available() -> bool {
-    WIDE_SIMD.load(Ordering::Relaxed) && std::arch::is_x86_feature_detected!("avx2")
+    WIDE_SIMD.load(Ordering::Relaxed)
+        && std::arch::is_x86_feature_detected!("avx2")
+        && std::arch::is_x86_feature_detected!("fma")
 }
 
-/// Whether [`with_wide_simd`] may use AVX2 (default `true`; process-wide). Tests turn it off
+/// Whether [`with_wide_simd`] may use AVX2 and FMA (default `true`; process-wide). Tests turn it off
 /// to check that both paths give the same bits.
 pub fn set_wide_simd(enabled: bool) {
     WIDE_SIMD.store(enabled, Ordering::Relaxed);
 }
 
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,fma")]
 fn run_avx2<R>(f: impl FnOnce() -> R) -> R {
     f()
 }
@@ -662,8 +666,10 @@ mod tests {
             max_rel_small < 4.0 * f64::from(f32::EPSILON),
             "max rel error {max_rel_small:e}"
         );
-        // Saturates one ulp below ±1.
-        assert_eq!(tanh_f32(100.0), 1.0 - f32::EPSILON / 2.0);
+        // Saturates three ulps below ±1 (fused; one ulp with the separate multiply and add of
+        // before 2026-12-24), so 1 − h² stays positive.
+        assert_eq!(tanh_f32(100.0), 1.0 - 1.5 * f32::EPSILON);
+        assert_eq!(tanh_f32(100.0).to_bits(), 0x3f7f_fffd);
         assert_eq!(tanh_f32(-100.0), -tanh_f32(100.0));
         assert_eq!(tanh_f32(0.0), 0.0);
         assert_eq!(0.3f64.act_tanh(), 0.3f64.tanh());

@@ -25,7 +25,7 @@ pub const LANES: usize = 16;
 pub const ROWS: usize = 4;
 
 /// `V(o)` of every observation of `obs` (`OBS_DIM` values each, back to back) into `out`, the
-/// same bits as [`crate::mlp::value`] of each: in lanes where the CPU has AVX (and
+/// same bits as [`crate::mlp::value`] of each: in lanes where the CPU has AVX2 and FMA (and
 /// [`crate::mlp::set_wide_simd`] allows it), else by the single pass itself.
 ///
 /// # Panics
@@ -34,7 +34,7 @@ pub fn values(params: &[f32], obs: &[f32], out: &mut [f32]) {
     assert_eq!(obs.len(), out.len() * OBS_DIM, "one value per observation");
     #[cfg(target_arch = "x86_64")]
     if crate::mlp::wide_simd_available() {
-        // SAFETY: the CPU has AVX (checked by `wide_simd_available`), the only requirement.
+        // SAFETY: the CPU has AVX and FMA (checked by `wide_simd_available`), the only requirement.
         unsafe { x86::heads::<1>(&LAYOUT.value, params, obs, out) };
         return;
     }
@@ -72,7 +72,7 @@ pub fn policy_means(params: &[f32], obs: &[f32], out: &mut [f32]) {
     }
 }
 
-/// The lanes on AVX: each block of [`LANES`] observations is two `__m256` per input.
+/// The lanes on AVX (with FMA for `tanh`): each block of [`LANES`] observations is two `__m256` per input.
 #[cfg(target_arch = "x86_64")]
 mod x86 {
     use super::{HIDDEN, LANES, MlpLayout, OBS_DIM, ROWS, group};
@@ -84,7 +84,7 @@ mod x86 {
 
     /// `y = W·x + b` for every lane; `w` is `OUT × IN` column-major (the layout's order). Each
     /// output starts at `bᵢ` and adds `wᵢₖ·xₖ` (multiply, then add) for `k` in order.
-    #[target_feature(enable = "avx")]
+    #[target_feature(enable = "avx,fma")]
     #[inline]
     fn dense<const IN: usize, const OUT: usize>(
         w: &[f32],
@@ -123,11 +123,11 @@ mod x86 {
         }
     }
 
-    #[target_feature(enable = "avx")]
+    #[target_feature(enable = "avx,fma")]
     #[inline]
     fn tanh_in_place<const N: usize>(v: &mut [Lanes; N]) {
         for x in v.iter_mut().flatten() {
-            // SAFETY: this function is compiled for AVX, which is all `tanh_f32x8` needs.
+            // SAFETY: this function is compiled for AVX and FMA, all that `tanh_f32x8` needs.
             *x = unsafe { tanh_f32x8(*x) };
         }
     }
@@ -139,7 +139,7 @@ mod x86 {
     }
 
     /// The two hidden layers of `net` for the lanes of `x`, left in `h.h2`.
-    #[target_feature(enable = "avx")]
+    #[target_feature(enable = "avx,fma")]
     #[inline]
     fn hidden(net: &MlpLayout, params: &[f32], x: &[Lanes; OBS_DIM], h: &mut Hidden) {
         dense(group(params, &net.w1), group(params, &net.b1), x, &mut h.h1);
@@ -155,7 +155,7 @@ mod x86 {
 
     /// Block `chunk` (up to [`LANES`] observations) transposed into lanes; the lanes after the
     /// last observation are zero.
-    #[target_feature(enable = "avx")]
+    #[target_feature(enable = "avx,fma")]
     #[inline]
     fn load(chunk: &[f32]) -> [Lanes; OBS_DIM] {
         let mut t = [[0.0f32; LANES]; OBS_DIM];
@@ -172,7 +172,7 @@ mod x86 {
     }
 
     /// The lanes of `v` as floats.
-    #[target_feature(enable = "avx")]
+    #[target_feature(enable = "avx,fma")]
     #[inline]
     fn store(v: &Lanes) -> [f32; LANES] {
         let mut out = [0.0f32; LANES];
@@ -188,7 +188,7 @@ mod x86 {
     /// [`super::values`] (`OUT` = 1, the value net) and [`super::policy_means`] (`OUT` =
     /// `ACT_DIM`, the policy) on AVX: `net`'s head of every observation of `obs`, `OUT`
     /// values each, back to back into `out`.
-    #[target_feature(enable = "avx")]
+    #[target_feature(enable = "avx,fma")]
     pub(super) fn heads<const OUT: usize>(
         net: &MlpLayout,
         params: &[f32],

@@ -27,6 +27,8 @@ done
 [ -f "$CONFIG" ] || { echo "policy.sh: no config file $CONFIG" >&2; exit 2; }
 "$ROOT/deploy/sweep.sh" --out "$OUT" --seeds "$SEEDS" "$CONFIG"
 Q="$ROOT/target/release/quadgain-eval"
+# The tuned controllers deploy/real/make.sh writes (built into the evaluation crate).
+DATA="$ROOT/evaluation/data/real"
 NAME=$(basename "$CONFIG" .toml)
 {
   echo "policy $NAME on the suite (deploy/real/policy.sh); % vs baseline / vs tuned static"
@@ -34,17 +36,17 @@ NAME=$(basename "$CONFIG" .toml)
   sed -n 2,3p "$HERE/suite.md"
   for S in $SEEDS; do
     RUN="$OUT/$NAME-s$S"
-    "$Q" --suite --env-config "$RUN/config.toml" --static "$HERE/static.json" \
-      --schedule "$HERE/schedule.json" --checkpoint "$RUN/checkpoints/latest.ckpt" \
-      --json "$RUN.suite.json" > "$RUN.suite.md" 2>/dev/null
+    "$Q" --suite --env-config "$RUN/config.toml" --static "$DATA/static.json" \
+      --schedule "$DATA/schedule.json" --checkpoint "$RUN/checkpoints/latest.ckpt" \
+      --json "$RUN.suite.json" > "$RUN.suite.md" 2> "$RUN.suite.err"
     grep '^| policy' "$RUN.suite.md" | sed "s/^| policy /| policy seed $S, final /"
     # The checkpoint chosen on training-side data only (docs/sweep.md, "Checkpoint selection").
-    "$ROOT/target/release/quadgain-select" "$RUN" > /dev/null 2>&1
+    "$ROOT/target/release/quadgain-select" "$RUN" > /dev/null 2> "$RUN.select.err"
     U=$(sed -n 's/^chosen: update \([0-9]*\) .*/\1/p' "$RUN/selection.md")
-    "$Q" --suite --env-config "$RUN/config.toml" --static "$HERE/static.json" \
-      --schedule "$HERE/schedule.json" --checkpoint "$RUN/checkpoints/selected.ckpt" \
+    "$Q" --suite --env-config "$RUN/config.toml" --static "$DATA/static.json" \
+      --schedule "$DATA/schedule.json" --checkpoint "$RUN/checkpoints/selected.ckpt" \
       --json "$RUN.selected.suite.json" \
-      > "$RUN.selected.suite.md" 2>/dev/null
+      > "$RUN.selected.suite.md" 2> "$RUN.selected.suite.err"
     grep '^| policy' "$RUN.selected.suite.md" | sed "s/^| policy /| policy seed $S, selected (update $U) /"
   done
 } > "$OUT/policy-suite.md"

@@ -187,7 +187,25 @@ fn product_rates(n: usize) -> (f64, f64) {
         },
         Duration::from_millis(300),
     );
-    let two = time_of(
+    let two = two_core_time(&mut pi, &mut v, reps, Duration::from_millis(300));
+    black_box((&pi.y, &v.gw1));
+    (flops / one / 1e9, flops / two / 1e9)
+}
+
+/// GFLOP/s of the products on two cores alone (one network per core), over `min`.
+fn two_core_rate(n: usize, min: Duration) -> f64 {
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let (mut pi, mut v) = (Net::new(IN, n, &mut rng), Net::new(1, n, &mut rng));
+    let flops = pi.flops() + v.flops();
+    let reps = (64 * 200 / n).max(20) as u32;
+    let two = two_core_time(&mut pi, &mut v, reps, min);
+    black_box((&pi.y, &v.gw1));
+    flops / two / 1e9
+}
+
+/// Seconds per minibatch step of both networks' products, one network per core.
+fn two_core_time(pi: &mut Net, v: &mut Net, reps: u32, min: Duration) -> f64 {
+    time_of(
         || {
             std::thread::scope(|s| {
                 s.spawn(|| {
@@ -201,10 +219,8 @@ fn product_rates(n: usize) -> (f64, f64) {
             });
             reps
         },
-        Duration::from_millis(300),
-    );
-    black_box((&pi.y, &v.gw1));
-    (flops / one / 1e9, flops / two / 1e9)
+        min,
+    )
 }
 
 /// One product of the update, `C(m×n) ← A(m×k)·B(k×n) + β·C`, with A or B read transposed.
@@ -331,4 +347,38 @@ fn main() {
             flops / t[0] / 1e9 / floor
         );
     }
+    paired_ratio(&mut ppo, &buffer, batch, flops);
+}
+
+/// Rounds of [`paired_ratio`].
+const PAIRED_ROUNDS: usize = 7;
+
+/// The two-thread update's rate against its products' two-core rate, the two measured back to
+/// back in each of [`PAIRED_ROUNDS`] rounds (quadgain's kernel): this VM's two vCPUs drift in
+/// speed apart from each other for seconds at a time, and a ratio of two bests taken seconds
+/// apart reads that drift as much as the update (docs/update-kernels.md, "2026-12-24, night").
+/// Prints each round's ratio and their median, the figure issue 19's target reads.
+fn paired_ratio(ppo: &mut Ppo, buffer: &quadgain_learner::RolloutBuffer, batch: usize, flops: f64) {
+    set_own_kernel(true);
+    ppo.set_threads(2);
+    let mut ratios: Vec<f64> = (0..PAIRED_ROUNDS)
+        .map(|_| {
+            let products = two_core_rate(batch, Duration::from_millis(200));
+            let t = (0..3)
+                .map(|_| {
+                    let t0 = Instant::now();
+                    black_box(ppo.update(buffer));
+                    t0.elapsed().as_secs_f64()
+                })
+                .fold(f64::INFINITY, f64::min);
+            flops / t / 1e9 / products
+        })
+        .collect();
+    let each: Vec<String> = ratios.iter().map(|r| format!("{r:.2}")).collect();
+    ratios.sort_by(f64::total_cmp);
+    println!(
+        "floors: update (batch {batch}, 2 thread(s)) beside its products on two cores, back to back in {PAIRED_ROUNDS} rounds (fastest of 3 updates against 200 ms of products each): ratios {}; median {:.2}",
+        each.join(", "),
+        ratios[PAIRED_ROUNDS / 2]
+    );
 }

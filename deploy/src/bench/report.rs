@@ -101,11 +101,24 @@ pub(crate) async fn report(opts: &BenchConfig, ctx: &Ctx) -> Result<BenchReport,
             )),
             met(paper_s <= PAPER_TARGET_S)
         );
-        if let Some(r) = update_products_ratio(&opts.floors_lines) {
-            targets += &format!(
-                "| 19. update ≥ 0.8 of its own products' two-core rate (batch 64) | {r:.2} | {} |\n",
-                met(r >= 0.8)
-            );
+        let bests = update_products_ratio(&opts.floors_lines);
+        match (paired_update_ratio(&opts.floors_lines), bests) {
+            (Some((median, rounds)), bests) => {
+                targets += &format!(
+                    "| 19. update ≥ 0.8 of its own products' two-core rate (batch 64) | median {median:.2} of rounds measuring both back to back ({rounds}){} | {} |\n",
+                    bests.map_or(String::new(), |b| format!(
+                        "; the bests of separate runs give {b:.2}"
+                    )),
+                    met(median >= 0.8)
+                );
+            }
+            (None, Some(r)) => {
+                targets += &format!(
+                    "| 19. update ≥ 0.8 of its own products' two-core rate (batch 64) | {r:.2} | {} |\n",
+                    met(r >= 0.8)
+                );
+            }
+            (None, None) => {}
         }
         if let Some(floor) = floor {
             let update_s = sync.summary["breakdown"]["update_s"]
@@ -415,9 +428,39 @@ fn update_products_ratio(floors: &[String]) -> Option<f64> {
     )
 }
 
+/// The same ratio measured back to back, round by round, from the floors bench's line
+/// "floors: update (batch 64, 2 thread(s)) beside its products on two cores, … ratios A, B, …;
+/// median M": `(M, "A, B, …")`.
+fn paired_update_ratio(floors: &[String]) -> Option<(f64, String)> {
+    let line = floors
+        .iter()
+        .find(|l| l.contains("update (batch 64, 2 thread(s)) beside its products"))?;
+    let (head, median) = line.rsplit_once("; median ")?;
+    let (_, rounds) = head.rsplit_once("ratios ")?;
+    Some((median.trim().parse().ok()?, rounds.to_owned()))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn reads_the_back_to_back_ratios_and_their_median() {
+        let lines = [
+            "floors: update (batch 512, 2 thread(s)) beside its products on two cores, back to \
+             back in 3 rounds (fastest of 3 updates against 200 ms of products each): ratios \
+             0.90, 0.80, 0.85; median 0.85",
+            "floors: update (batch 64, 2 thread(s)) beside its products on two cores, back to \
+             back in 3 rounds (fastest of 3 updates against 200 ms of products each): ratios \
+             0.61, 0.72, 0.66; median 0.66",
+        ]
+        .map(String::from);
+        assert_eq!(
+            paired_update_ratio(&lines),
+            Some((0.66, "0.61, 0.72, 0.66".to_owned()))
+        );
+        assert_eq!(paired_update_ratio(&lines[..1]), None);
+    }
 
     #[test]
     fn reads_the_paper_floor_and_the_update_ratio_from_the_floors_lines() {

@@ -293,6 +293,7 @@ fn main() {
                 .expect("--batch takes a minibatch size (2..=6144)")
         })
         .unwrap_or(64);
+    core_speeds(batch);
     for p in products(batch) {
         let r = alternated(|| product_rate(&p), f64::max);
         println!(
@@ -348,6 +349,48 @@ fn main() {
         );
     }
     paired_ratio(&mut ppo, &buffer, batch, flops);
+}
+
+/// Rounds of [`core_speeds`].
+const SPEED_ROUNDS: usize = 7;
+
+/// How far apart the two cores run when both are busy: in each of [`SPEED_ROUNDS`] rounds two
+/// threads make the same products (one policy network's minibatch steps, 100 ms worth) at the
+/// same time, each timing its own; prints each round's slower / faster time and their median.
+/// On a VM whose vCPUs drift apart, every two-core figure of this bench is bound by the slower.
+fn core_speeds(n: usize) {
+    let reps = (64 * 400 / n).max(40);
+    let mut ratios: Vec<f64> = (0..SPEED_ROUNDS)
+        .map(|round| {
+            let time_one = || {
+                let mut rng = ChaCha8Rng::seed_from_u64(5 + round as u64);
+                let mut net = Net::new(IN, n, &mut rng);
+                net.step();
+                let t0 = Instant::now();
+                for _ in 0..reps {
+                    net.step();
+                }
+                black_box(&net.gw1);
+                t0.elapsed().as_secs_f64()
+            };
+            let (a, b) = std::thread::scope(|s| {
+                let other = s.spawn(time_one);
+                let here = time_one();
+                (
+                    here,
+                    other.join().expect("the timing thread does not panic"),
+                )
+            });
+            a.max(b) / a.min(b)
+        })
+        .collect();
+    let each: Vec<String> = ratios.iter().map(|r| format!("{r:.2}")).collect();
+    ratios.sort_by(f64::total_cmp);
+    println!(
+        "floors: the two cores at once, the same products on each (batch {n}), slower / faster time in {SPEED_ROUNDS} rounds: {}; median {:.2}",
+        each.join(", "),
+        ratios[SPEED_ROUNDS / 2]
+    );
 }
 
 /// Rounds of [`paired_ratio`].

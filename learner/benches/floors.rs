@@ -1,7 +1,10 @@
 //! The PPO update beside its arithmetic floor: the matrix products one minibatch step makes (the
 //! update's own shapes), timed alone on one core and on two (one network per core, as the
 //! update runs them), with quadgain's kernel and with matrixmultiply, in this one run; then the
-//! update itself with either kernel. Prints one `floors:` line per figure for `deploy/bench.sh`.
+//! update itself with either kernel, and against its products back to back. First it measures
+//! how far apart the two cores run when both are busy (this VM's vCPUs differ by up to 2×),
+//! which bounds every two-core figure. Prints one `floors:` line per figure for
+//! `deploy/bench.sh`.
 //!
 //! `cargo bench --workspace --bench floors [-- --batch 512]` (default: the paper's 64).
 

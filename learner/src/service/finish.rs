@@ -65,9 +65,10 @@ impl Learner {
             wait_events(&self.ports.wake, Duration::from_millis(200))?;
             self.drain_members()?;
             // Fragments made after the last update are read and counted too, so every
-            // delivered fragment is in the ledger.
+            // delivered fragment is in the ledger (listed first, as in `keep_roster`).
+            let alive = self.alive_actor_ids()?;
             self.drain_late_fragments()?;
-            self.check_liveness()?;
+            self.forget_dead(&alive);
         }
         self.drain_late_fragments()
     }

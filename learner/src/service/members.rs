@@ -306,13 +306,23 @@ impl Learner {
         }
     }
 
-    pub(super) fn check_liveness(&mut self) -> Result<(), LearnerError> {
-        let alive: Vec<u32> = self
+    /// The ids of the actors whose nodes are alive now. List them *before* draining the
+    /// queues, then pass them to [`Self::forget_dead`]: a process the listing shows dead had
+    /// finished publishing before it died, so what it sent is in the queues by then, and a
+    /// drain between the two takes it in as a member's (see `forget`). Drained before the
+    /// listing instead, a fragment sent in between would come from an unknown sender.
+    pub(super) fn alive_actor_ids(&self) -> Result<Vec<u32>, LearnerError> {
+        Ok(self
             .domain
             .alive_nodes()?
             .iter()
             .filter_map(|n| actor_id_of_node(n))
-            .collect();
+            .collect())
+    }
+
+    /// Take the members that `alive` (from [`Self::alive_actor_ids`]) does not list out of
+    /// the roster.
+    pub(super) fn forget_dead(&mut self, alive: &[u32]) {
         let dead: Vec<u32> = self
             .roster
             .keys()
@@ -329,7 +339,6 @@ impl Learner {
                 self.forget(id, m, Departure::Died);
             }
         }
-        Ok(())
     }
 
     /// Take member `id` out of the roster because it left, stalled or died.

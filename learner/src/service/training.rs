@@ -132,11 +132,13 @@ impl Learner {
     fn keep_roster(&mut self, clocks: &mut Clocks) -> Result<(), LearnerError> {
         if clocks.last_liveness.elapsed() >= Duration::from_millis(500) {
             clocks.last_liveness = Instant::now();
-            // A fragment an actor sent just before it died is taken in first, so that it
-            // counts as delivered (see `forget`) however the death and the listing interleave.
+            // The listing first, then the drain: a fragment an actor sent just before it died
+            // is taken in before the actor is forgotten, so that it counts as delivered (see
+            // `forget`) however the death, the listing and the drain interleave.
+            let alive = self.alive_actor_ids()?;
             self.drain_states()?;
             self.drain_fragments()?;
-            self.check_liveness()?;
+            self.forget_dead(&alive);
             self.check_stalls();
             // A subscriber that came without joining (a restarted bridge's, a live evaluator)
             // gets the newest weights and control within half a second, not at the next

@@ -363,7 +363,7 @@ const SPEED_ROUNDS: usize = 7;
 /// On a VM whose vCPUs drift apart, every two-core figure of this bench is bound by the slower.
 fn core_speeds(n: usize) {
     let reps = (64 * 400 / n).max(40);
-    let mut ratios: Vec<f64> = (0..SPEED_ROUNDS)
+    let ratios: Vec<f64> = (0..SPEED_ROUNDS)
         .map(|round| {
             let time_one = || {
                 let mut rng = ChaCha8Rng::seed_from_u64(5 + round as u64);
@@ -387,13 +387,17 @@ fn core_speeds(n: usize) {
             a.max(b) / a.min(b)
         })
         .collect();
-    let each: Vec<String> = ratios.iter().map(|r| format!("{r:.2}")).collect();
-    ratios.sort_by(f64::total_cmp);
+    let (each, median) = rounds_and_median(ratios);
     println!(
-        "floors: the two cores at once, the same products on each (batch {n}), slower / faster time in {SPEED_ROUNDS} rounds: {}; median {:.2}",
-        each.join(", "),
-        ratios[SPEED_ROUNDS / 2]
+        "floors: the two cores at once, the same products on each (batch {n}), slower / faster time in {SPEED_ROUNDS} rounds: {each}; median {median:.2}"
     );
+}
+
+/// Each round's figure in order ("1.21, 1.06, …") and the rounds' median.
+fn rounds_and_median(mut rounds: Vec<f64>) -> (String, f64) {
+    let each: Vec<String> = rounds.iter().map(|r| format!("{r:.2}")).collect();
+    rounds.sort_by(f64::total_cmp);
+    (each.join(", "), rounds[rounds.len() / 2])
 }
 
 /// Rounds of [`paired_ratio`].
@@ -407,7 +411,7 @@ const PAIRED_ROUNDS: usize = 7;
 fn paired_ratio(ppo: &mut Ppo, buffer: &quadgain_learner::RolloutBuffer, batch: usize, flops: f64) {
     set_own_kernel(true);
     ppo.set_threads(2);
-    let mut ratios: Vec<f64> = (0..PAIRED_ROUNDS)
+    let ratios: Vec<f64> = (0..PAIRED_ROUNDS)
         .map(|_| {
             let products = two_core_rate(batch, Duration::from_millis(200));
             let t = (0..3)
@@ -420,11 +424,8 @@ fn paired_ratio(ppo: &mut Ppo, buffer: &quadgain_learner::RolloutBuffer, batch: 
             flops / t / 1e9 / products
         })
         .collect();
-    let each: Vec<String> = ratios.iter().map(|r| format!("{r:.2}")).collect();
-    ratios.sort_by(f64::total_cmp);
+    let (each, median) = rounds_and_median(ratios);
     println!(
-        "floors: update (batch {batch}, 2 thread(s)) beside its products on two cores, back to back in {PAIRED_ROUNDS} rounds (fastest of 3 updates against 200 ms of products each): ratios {}; median {:.2}",
-        each.join(", "),
-        ratios[PAIRED_ROUNDS / 2]
+        "floors: update (batch {batch}, 2 thread(s)) beside its products on two cores, back to back in {PAIRED_ROUNDS} rounds (fastest of 3 updates against 200 ms of products each): ratios {each}; median {median:.2}"
     );
 }

@@ -174,12 +174,18 @@ fn alternated<T: Copy>(mut measure: impl FnMut() -> T, better: impl Fn(T, T) -> 
     best.map(|b| b.expect("ROUNDS > 0"))
 }
 
+/// The policy and the value network's operands for a minibatch of `n`, their products' FLOPs
+/// per minibatch step, and the steps per timed call.
+fn both_nets(n: usize) -> (Net, Net, f64, u32) {
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let (pi, v) = (Net::new(IN, n, &mut rng), Net::new(1, n, &mut rng));
+    let flops = pi.flops() + v.flops();
+    (pi, v, flops, (64 * 200 / n).max(20) as u32)
+}
+
 /// GFLOP/s of the products alone: both networks on one core, and one network per core.
 fn product_rates(n: usize) -> (f64, f64) {
-    let mut rng = ChaCha8Rng::seed_from_u64(3);
-    let (mut pi, mut v) = (Net::new(IN, n, &mut rng), Net::new(1, n, &mut rng));
-    let flops = pi.flops() + v.flops();
-    let reps = (64 * 200 / n).max(20) as u32;
+    let (mut pi, mut v, flops, reps) = both_nets(n);
     let one = time_of(
         || {
             for _ in 0..reps {
@@ -197,10 +203,7 @@ fn product_rates(n: usize) -> (f64, f64) {
 
 /// GFLOP/s of the products on two cores alone (one network per core), over `min`.
 fn two_core_rate(n: usize, min: Duration) -> f64 {
-    let mut rng = ChaCha8Rng::seed_from_u64(3);
-    let (mut pi, mut v) = (Net::new(IN, n, &mut rng), Net::new(1, n, &mut rng));
-    let flops = pi.flops() + v.flops();
-    let reps = (64 * 200 / n).max(20) as u32;
+    let (mut pi, mut v, flops, reps) = both_nets(n);
     let two = two_core_time(&mut pi, &mut v, reps, min);
     black_box((&pi.y, &v.gw1));
     flops / two / 1e9

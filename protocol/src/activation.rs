@@ -24,8 +24,8 @@ const Q: [f32; 4] = [1.198_258_4e-6, 1.185_347_1e-4, 2.268_434_6e-3, 4.893_525e-
 /// about 15× faster than libm's `tanhf` in a loop because it vectorises. PyTorch's own
 /// float32 CPU `tanh` is a vectorised approximation too (SLEEF, 1 ulp).
 ///
-/// The steps were a multiply and an add each until 2026-12-24; fused, the eight-lane form in
-/// the update's forward pass is 3–5 % of the whole update faster (docs/update-kernels.md), and
+/// The steps were a multiply and an add each until 2026-12-24. Fused, they make the whole
+/// update 3–5 % faster (the eight-lane form in its forward pass; docs/update-kernels.md), and
 /// every seed was redrawn (README, "Results").
 #[inline(always)]
 pub fn tanh_f32(x: f32) -> f32 {

@@ -423,8 +423,8 @@ pub(crate) fn wide_simd_available() -> bool {
         && std::arch::is_x86_feature_detected!("fma")
 }
 
-/// Whether [`with_wide_simd`] may use AVX2 and FMA (default `true`; process-wide). Tests turn it off
-/// to check that both paths give the same bits.
+/// Whether [`with_wide_simd`] may use AVX2 and FMA (default `true`; process-wide). Tests turn
+/// it off to check that both paths give the same bits.
 pub fn set_wide_simd(enabled: bool) {
     WIDE_SIMD.store(enabled, Ordering::Relaxed);
 }

@@ -72,7 +72,8 @@ pub fn policy_means(params: &[f32], obs: &[f32], out: &mut [f32]) {
     }
 }
 
-/// The lanes on AVX (with FMA for `tanh`): each block of [`LANES`] observations is two `__m256` per input.
+/// The lanes on AVX (with FMA for `tanh`): each block of [`LANES`] observations is two
+/// `__m256` per input.
 #[cfg(target_arch = "x86_64")]
 mod x86 {
     use super::{HIDDEN, LANES, MlpLayout, OBS_DIM, ROWS, group};

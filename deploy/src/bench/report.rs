@@ -101,24 +101,25 @@ pub(crate) async fn report(opts: &BenchConfig, ctx: &Ctx) -> Result<BenchReport,
             )),
             met(paper_s <= PAPER_TARGET_S)
         );
+        // The back-to-back median when the floors bench printed it, else the ratio of bests.
         let bests = update_products_ratio(&opts.floors_lines);
-        match (paired_update_ratio(&opts.floors_lines), bests) {
-            (Some((median, rounds)), bests) => {
-                targets += &format!(
-                    "| 19. update ≥ 0.8 of its own products' two-core rate (batch 64) | median {median:.2} of rounds measuring both back to back ({rounds}){} | {} |\n",
+        let ratio = match (paired_update_ratio(&opts.floors_lines), bests) {
+            (Some((median, rounds)), bests) => Some((
+                median,
+                format!(
+                    "median {median:.2} of rounds measuring both back to back ({rounds}){}",
                     bests.map_or(String::new(), |b| format!(
                         "; the bests of separate runs give {b:.2}"
-                    )),
-                    met(median >= 0.8)
-                );
-            }
-            (None, Some(r)) => {
-                targets += &format!(
-                    "| 19. update ≥ 0.8 of its own products' two-core rate (batch 64) | {r:.2} | {} |\n",
-                    met(r >= 0.8)
-                );
-            }
-            (None, None) => {}
+                    ))
+                ),
+            )),
+            (None, bests) => bests.map(|r| (r, format!("{r:.2}"))),
+        };
+        if let Some((r, cell)) = ratio {
+            targets += &format!(
+                "| 19. update ≥ 0.8 of its own products' two-core rate (batch 64) | {cell} | {} |\n",
+                met(r >= 0.8)
+            );
         }
         if let Some(floor) = floor {
             let update_s = sync.summary["breakdown"]["update_s"]

@@ -11,16 +11,16 @@
 use std::hint::black_box;
 use std::time::{Duration, Instant};
 
-use nalgebra::{DMatrix, Dyn, MatrixView};
+use nalgebra::DMatrix;
 use quadgain_learner::{Ppo, PpoConfig};
 use quadgain_protocol::gemm::{gemm, set_own_kernel};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 mod common;
+mod shapes;
 
-const H: usize = 64;
-const IN: usize = 6;
+use shapes::{H, IN, Product, products, time_of, view};
 
 /// One network's operands for a minibatch of `n`: weights, activations and gradients with the
 /// shapes and orientations the update uses (column-major; `ᵀ` views are strided, as there).
@@ -39,17 +39,6 @@ struct Net {
     gw1: DMatrix<f32>,
     gw2: DMatrix<f32>,
     gw3: DMatrix<f32>,
-}
-
-type View<'a> = MatrixView<'a, f32, Dyn, Dyn, Dyn, Dyn>;
-
-/// `rows × cols` column-major data, or its transpose when `t`.
-fn view(data: &[f32], rows: usize, cols: usize, t: bool) -> View<'_> {
-    if t {
-        MatrixView::from_slice_with_strides_generic(data, Dyn(rows), Dyn(cols), Dyn(cols), Dyn(1))
-    } else {
-        MatrixView::from_slice_with_strides_generic(data, Dyn(rows), Dyn(cols), Dyn(1), Dyn(rows))
-    }
 }
 
 impl Net {
@@ -137,7 +126,7 @@ impl Net {
         products(self.x.len() / IN)
             .iter()
             .filter(|p| self.out > 1 || !p.policy_head)
-            .map(|p| (2 * p.m * p.k * p.n) as f64)
+            .map(Product::flops)
             .sum()
     }
 }
@@ -145,18 +134,6 @@ impl Net {
 /// Rounds of each measurement; the kernels alternate round by round, so that both see the same
 /// machine (a shared VM's speed drifts by tens of per cent), and the best round counts.
 const ROUNDS: usize = 5;
-
-/// Seconds per call of `f` over at least `min` (after one call to warm up); `f` returns how
-/// many calls it made.
-fn time_of(mut f: impl FnMut() -> u32, min: Duration) -> f64 {
-    f();
-    let t0 = Instant::now();
-    let mut calls = 0u32;
-    while t0.elapsed() < min {
-        calls += f();
-    }
-    t0.elapsed().as_secs_f64() / f64::from(calls)
-}
 
 /// `measure()` with quadgain's kernel and with matrixmultiply, alternated for [`ROUNDS`]
 /// rounds, keeping the `better` of each kernel's rounds: `[quadgain, matrixmultiply]`. Leaves
@@ -229,45 +206,6 @@ fn two_core_time(pi: &mut Net, v: &mut Net, reps: u32, min: Duration) -> f64 {
     )
 }
 
-/// One product of the update, `C(m×n) ← A(m×k)·B(k×n) + β·C`, with A or B read transposed.
-struct Product {
-    what: &'static str,
-    m: usize,
-    k: usize,
-    n: usize,
-    a_t: bool,
-    b_t: bool,
-    beta: f32,
-    /// One of the policy head's products: the value network's one-row head does these as
-    /// loops, not products.
-    policy_head: bool,
-}
-
-/// The policy network's products for a minibatch of `n` (the value network's are the same
-/// without the three `policy_head` ones), in the order [`Net::step`] makes them.
-fn products(n: usize) -> [Product; 8] {
-    let p = |what, m, k, nn, a_t, b_t, beta, policy_head| Product {
-        what,
-        m,
-        k,
-        n: nn,
-        a_t,
-        b_t,
-        beta,
-        policy_head,
-    };
-    [
-        p("layer 1: W1·X + b1", H, IN, n, false, false, 1.0, false),
-        p("layer 2: W2·H1 + b2", H, H, n, false, false, 1.0, false),
-        p("head: W3·H2 + b3", IN, H, n, false, false, 1.0, true),
-        p("∂W3 = G3·H2ᵀ", IN, n, H, false, true, 0.0, true),
-        p("∂H2 = W3ᵀ·G3", H, IN, n, true, false, 0.0, true),
-        p("∂W2 = G2·H1ᵀ", H, n, H, false, true, 0.0, false),
-        p("∂H1 = W2ᵀ·G2", H, H, n, true, false, 0.0, false),
-        p("∂W1 = G1·Xᵀ", H, n, IN, false, true, 0.0, false),
-    ]
-}
-
 /// GFLOP/s of one product alone on one core.
 fn product_rate(p: &Product) -> f64 {
     let mut rng = ChaCha8Rng::seed_from_u64(4);
@@ -287,7 +225,7 @@ fn product_rate(p: &Product) -> f64 {
         Duration::from_millis(100),
     );
     black_box(&c);
-    (2 * p.m * p.k * p.n) as f64 / t / 1e9
+    p.flops() / t / 1e9
 }
 
 fn main() {

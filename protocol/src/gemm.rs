@@ -1,5 +1,5 @@
-//! `C ← A·B + β·C` for the MLP's small fixed shapes, without packing, bit-identical to nalgebra's
-//! `gemm` (matrixmultiply) on every CPU.
+//! `C ← A·B + β·C` for the MLP's small fixed shapes, with little packing, bit-identical to
+//! nalgebra's `gemm` (matrixmultiply) on every CPU.
 //!
 //! matrixmultiply computes each element of `A·B` as one chain of fused multiply-adds over `k`
 //! from zero, in blocks of [`KC`] along `k` (the first block applies `β`, later ones add), and
@@ -8,6 +8,9 @@
 //! columns) most of its time is packing the operands into panels on every call. [`gemm`] runs
 //! the same chains from the operands where they lie, register-tiled (16 rows × 6 columns of
 //! accumulators, or 8 × 12 where at most 8 rows are left), so its results are the same bits.
+//! Only a weight gradient over a long minibatch (`G·Hᵀ`, `k` ≥ 128) has its B block copied
+//! into panels first, as matrixmultiply does, since each tile would otherwise read a few
+//! floats from each of `k` cache lines.
 //! Where the same bits are not guaranteed (a CPU without FMA, where matrixmultiply's AVX kernel
 //! multiplies and adds separately; `f64`; a shape nalgebra would not hand to matrixmultiply) it
 //! calls nalgebra's `gemm` itself.
@@ -434,6 +437,39 @@ mod x86 {
         }
     }
 
+    /// The widest `n` whose B block [`gemm_f32`] packs into panels (the update's 64, and 6).
+    const PACK_N: usize = 64;
+    /// The shortest `k` block it packs B for: below it the block's B rows stay in L1 anyway.
+    const PACK_MIN_KC: usize = 128;
+    /// Floats of the packed B block: `KC` terms × `PACK_N` columns rounded up to [`NR`].
+    const PACK_LEN: usize = KC * PACK_N.div_ceil(NR) * NR;
+
+    /// Copies the `kc × n` block of B at `b` (element `(kk, j)` at `b + kk·rsb + j`) into
+    /// panels of [`NR`] columns, panel after panel, each `kc` rows of `NR` floats (the last
+    /// panel's unused columns are left unwritten): so a tile reads its B values in order, from
+    /// a few cache lines, instead of a few floats from each of `kc` lines. Moves the values
+    /// only, so the product's bits do not change.
+    ///
+    /// # Safety
+    /// `b` addresses that block, `n ≤ PACK_N`, `kc ≤ KC`, `dst` `PACK_LEN` floats.
+    #[target_feature(enable = "avx2")]
+    unsafe fn pack_b(b: *const f32, rsb: usize, kc: usize, n: usize, dst: *mut f32) {
+        // SAFETY: the caller's; panel p of columns 6p..6p+6 starts at dst + 6p·kc.
+        unsafe {
+            let full = n / NR * NR;
+            for kk in 0..kc {
+                let row = b.add(kk * rsb);
+                for j0 in (0..full).step_by(NR) {
+                    let v = (row.add(j0) as *const [f32; NR]).read_unaligned();
+                    (dst.add(j0 * kc + kk * NR) as *mut [f32; NR]).write_unaligned(v);
+                }
+                for j in full..n {
+                    dst.add(full * kc + kk * NR + (j - full)).write(*row.add(j));
+                }
+            }
+        }
+    }
+
     /// Rows of C per tile (two vectors).
     const MR: usize = 16;
     /// Columns of C per tile of two vectors.
@@ -466,6 +502,82 @@ mod x86 {
         accumulate: bool,
         epi: &Epilogue,
     ) {
+        let g = Gemm {
+            m,
+            n,
+            k,
+            a,
+            lda,
+            b,
+            rsb,
+            csb,
+            c,
+            ldc,
+            accumulate,
+        };
+        // A long k with B's rows contiguous (a weight gradient, `G·Hᵀ`): each tile would
+        // read a few floats of B from each of kc cache lines. Pack each block into panels.
+        let pack = csb == 1 && rsb >= 16 && k >= PACK_MIN_KC && n <= PACK_N && m.is_multiple_of(MR);
+        // SAFETY: the caller's.
+        unsafe {
+            if pack {
+                packed_blocks(&g, epi);
+            } else {
+                blocks(&g, epi, std::ptr::null_mut());
+            }
+        }
+    }
+
+    /// [`gemm_f32`]'s operands.
+    struct Gemm {
+        m: usize,
+        n: usize,
+        k: usize,
+        a: *const f32,
+        lda: usize,
+        b: *const f32,
+        rsb: usize,
+        csb: usize,
+        c: *mut f32,
+        ldc: usize,
+        accumulate: bool,
+    }
+
+    /// [`blocks`] with B's blocks packed into a buffer on this frame's stack (a frame of its
+    /// own, so that the other products do not pay for its stack pages).
+    ///
+    /// # Safety
+    /// As [`gemm_f32`]'s, and B's block fits the buffer: `n ≤ PACK_N`, B's rows contiguous.
+    #[target_feature(enable = "avx2,fma")]
+    #[inline(never)]
+    unsafe fn packed_blocks(g: &Gemm, epi: &Epilogue) {
+        let mut packed = std::mem::MaybeUninit::<[f32; PACK_LEN]>::uninit();
+        // SAFETY: the caller's; the buffer holds PACK_LEN floats.
+        unsafe { blocks(g, epi, packed.as_mut_ptr() as *mut f32) }
+    }
+
+    /// The product in blocks of [`KC`] along `k`, tile by tile; each block of B first copied
+    /// into panels at `packed` ([`pack_b`]) unless it is null.
+    ///
+    /// # Safety
+    /// As [`gemm_f32`]'s; a non-null `packed` addresses `PACK_LEN` floats and B fits it.
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    unsafe fn blocks(g: &Gemm, epi: &Epilogue, packed: *mut f32) {
+        let Gemm {
+            m,
+            n,
+            k,
+            a,
+            lda,
+            b,
+            rsb,
+            csb,
+            c,
+            ldc,
+            accumulate,
+        } = *g;
+        let pack = !packed.is_null();
         let mut k0 = 0;
         let mut add = accumulate;
         while k0 < k {
@@ -473,10 +585,21 @@ mod x86 {
             let first = k0 == 0;
             let last = k0 + kc == k;
             // SAFETY (all calls below): the tiles stay inside the m × n output and the k
-            // block stays inside 0..k, so every address is within the caller's matrices.
+            // block stays inside 0..k, so every address is within the caller's matrices;
+            // a packed block is read only where pack_b wrote it (m a multiple of MR: every
+            // tile has NR columns but the last, whose panel holds its columns).
             unsafe {
                 let ab = a.add(k0 * lda);
                 let bb = b.add(k0 * rsb);
+                if pack {
+                    pack_b(bb, rsb, kc, n, packed);
+                }
+                // Where the tile at column j0 reads B (`base + j0·step`), and B's strides there.
+                let (b_base, b_step, b_rs, b_cs) = if pack {
+                    (packed as *const f32, kc, NR, 1)
+                } else {
+                    (bb, csb, rsb, csb)
+                };
                 let mut i0 = 0;
                 while i0 < m {
                     let rows = MR.min(m - i0);
@@ -489,9 +612,9 @@ mod x86 {
                             kc,
                             a: ab.add(i0),
                             lda,
-                            b: bb.add(j0 * csb),
-                            rsb,
-                            csb,
+                            b: b_base.add(j0 * b_step),
+                            rsb: b_rs,
+                            csb: b_cs,
                             c: c.add(i0 + j0 * ldc),
                             ldc,
                             add,

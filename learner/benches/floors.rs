@@ -229,14 +229,7 @@ fn product_rate(p: &Product) -> f64 {
 }
 
 fn main() {
-    let batch: usize = std::env::args()
-        .skip_while(|a| a != "--batch")
-        .nth(1)
-        .map(|a| {
-            a.parse()
-                .expect("--batch takes a minibatch size (2..=6144)")
-        })
-        .unwrap_or(64);
+    let batch = shapes::batch_arg();
     core_speeds(batch);
     for p in products(batch) {
         let r = alternated(|| product_rate(&p), f64::max);

@@ -112,14 +112,7 @@ fn gemm_crate_error(p: &Product) -> f32 {
 }
 
 fn main() {
-    let batch: usize = std::env::args()
-        .skip_while(|a| a != "--batch")
-        .nth(1)
-        .map(|a| {
-            a.parse()
-                .expect("--batch takes a minibatch size (2..=6144)")
-        })
-        .unwrap_or(64);
+    let batch = shapes::batch_arg();
     let ps = products(batch);
     // Per kernel: the best seconds of each product, and of the step's sum (policy network
     // and value network, whose one-row head makes no products here).

@@ -246,17 +246,19 @@ impl Layout {
             let mut copy = std::mem::MaybeUninit::<[f32; A_COPY]>::uninit();
             let (a_ptr, lda) = self.a_contiguous(a.data.ptr().cast(), &mut copy);
             x86::gemm_f32(
-                self.m,
-                self.n,
-                self.k,
-                a_ptr,
-                lda,
-                b.data.ptr().cast(),
-                self.b_rs,
-                self.b_cs,
-                c.data.ptr_mut().cast(),
-                self.c_cs,
-                accumulate,
+                &x86::Gemm {
+                    m: self.m,
+                    n: self.n,
+                    k: self.k,
+                    a: a_ptr,
+                    lda,
+                    b: b.data.ptr().cast(),
+                    rsb: self.b_rs,
+                    csb: self.b_cs,
+                    c: c.data.ptr_mut().cast(),
+                    ldc: self.c_cs,
+                    accumulate,
+                },
                 epi,
             );
         }
@@ -479,68 +481,44 @@ mod x86 {
     /// of the time, as in the 6-row head and its weight gradient.
     const NR1: usize = 12;
 
-    /// `C ← A·B (+ C if accumulate)`: `A` is `m × k` with column `kk` at `a + kk·lda`
-    /// (contiguous rows), `B(kk, j)` at `b + kk·rsb + j·csb`, `C` column `j` at `c + j·ldc`;
-    /// then `epi`'s steps.
+    /// `C ← A·B (+ C if accumulate)` for the operands `g`, then `epi`'s steps.
     ///
     /// # Safety
-    /// The CPU has AVX2 and FMA; the pointers address matrices of those shapes and strides,
+    /// The CPU has AVX2 and FMA; `g`'s pointers address matrices of its shapes and strides,
     /// and `epi`'s of `m` rows (`h`: `n` columns at stride `ldc`; `sums` zeroed).
     #[target_feature(enable = "avx2,fma")]
-    #[allow(clippy::too_many_arguments)]
-    pub(super) unsafe fn gemm_f32(
-        m: usize,
-        n: usize,
-        k: usize,
-        a: *const f32,
-        lda: usize,
-        b: *const f32,
-        rsb: usize,
-        csb: usize,
-        c: *mut f32,
-        ldc: usize,
-        accumulate: bool,
-        epi: &Epilogue,
-    ) {
-        let g = Gemm {
-            m,
-            n,
-            k,
-            a,
-            lda,
-            b,
-            rsb,
-            csb,
-            c,
-            ldc,
-            accumulate,
-        };
+    pub(super) unsafe fn gemm_f32(g: &Gemm, epi: &Epilogue) {
+        let Gemm {
+            m, n, k, rsb, csb, ..
+        } = *g;
         // A long k with B's rows contiguous (a weight gradient, `G·Hᵀ`): each tile would
         // read a few floats of B from each of kc cache lines. Pack each block into panels.
         let pack = csb == 1 && rsb >= 16 && k >= PACK_MIN_KC && n <= PACK_N && m.is_multiple_of(MR);
         // SAFETY: the caller's.
         unsafe {
             if pack {
-                packed_blocks(&g, epi);
+                packed_blocks(g, epi);
             } else {
-                blocks(&g, epi, std::ptr::null_mut());
+                blocks(g, epi, std::ptr::null_mut());
             }
         }
     }
 
-    /// [`gemm_f32`]'s operands.
-    struct Gemm {
-        m: usize,
-        n: usize,
-        k: usize,
-        a: *const f32,
-        lda: usize,
-        b: *const f32,
-        rsb: usize,
-        csb: usize,
-        c: *mut f32,
-        ldc: usize,
-        accumulate: bool,
+    /// [`gemm_f32`]'s operands: `A` is `m × k` with column `kk` at `a + kk·lda` (contiguous
+    /// rows), `B(kk, j)` at `b + kk·rsb + j·csb`, `C` column `j` at `c + j·ldc`.
+    pub(super) struct Gemm {
+        pub(super) m: usize,
+        pub(super) n: usize,
+        pub(super) k: usize,
+        pub(super) a: *const f32,
+        pub(super) lda: usize,
+        pub(super) b: *const f32,
+        pub(super) rsb: usize,
+        pub(super) csb: usize,
+        pub(super) c: *mut f32,
+        pub(super) ldc: usize,
+        /// Add the product to C instead of overwriting it.
+        pub(super) accumulate: bool,
     }
 
     /// [`blocks`] with B's blocks packed into a buffer on this frame's stack (a frame of its

@@ -22,6 +22,18 @@ pub fn view(data: &[f32], rows: usize, cols: usize, t: bool) -> View<'_> {
     }
 }
 
+/// The `--batch N` argument (default: the paper's minibatch of 64).
+pub fn batch_arg() -> usize {
+    std::env::args()
+        .skip_while(|a| a != "--batch")
+        .nth(1)
+        .map(|a| {
+            a.parse()
+                .expect("--batch takes a minibatch size (2..=6144)")
+        })
+        .unwrap_or(64)
+}
+
 /// Seconds per call of `f` over at least `min` (after one call to warm up); `f` returns how
 /// many calls it made.
 pub fn time_of(mut f: impl FnMut() -> u32, min: Duration) -> f64 {

@@ -7,8 +7,8 @@
 //! AVX2+FMA) the CPU picks. For the update's shapes (64×6, 64×64, 6×64 operands, 64 to 512
 //! columns) most of its time is packing the operands into panels on every call. [`gemm`] runs
 //! the same chains from the operands where they lie, register-tiled (16 rows × 6 columns of
-//! accumulators, or 8 × 12 where at most 8 rows are left), so its results are the same bits.
-//! Only a weight gradient over a long minibatch (`G·Hᵀ`, `k` ≥ 128) has its B block copied
+//! accumulators, or 8 × 12 where at most 8 rows are left; a product over six terms in 16-row
+//! strips that keep A in registers), so its results are the same bits. Only a weight gradient over a long minibatch (`G·Hᵀ`, `k` ≥ 128) has its B block copied
 //! into panels first, as matrixmultiply does, since each tile would otherwise read a few
 //! floats from each of `k` cache lines.
 //! Where the same bits are not guaranteed (a CPU without FMA, where matrixmultiply's AVX kernel
@@ -309,6 +309,7 @@ impl Layout {
 }
 
 /// [`Fused`] as pointers (null: the step is off), for the kernel's store.
+#[derive(Clone, Copy)]
 struct Epilogue {
     bias: *const f32,
     tanh: bool,
@@ -347,7 +348,8 @@ pub fn fma_kernel_available() -> bool {
 mod x86 {
     //! The AVX2 + FMA kernel: tiles of up to two 8-row vectors × six columns, or one vector ×
     //! twelve columns where at most 8 rows are left (12 accumulators, the A vectors and a
-    //! broadcast: 14 or 15 of the 16 registers).
+    //! broadcast: 14 or 15 of the 16 registers); for a product over six terms, 16-row strips
+    //! with A in registers, column by column.
     use std::arch::x86_64::*;
 
     use super::{Epilogue, KC};
@@ -581,6 +583,24 @@ mod x86 {
                 let mut i0 = 0;
                 while i0 < m {
                     let rows = MR.min(m - i0);
+                    if rows == MR && k == STRIP_K {
+                        let t = Tile {
+                            rows,
+                            kc,
+                            a: ab.add(i0),
+                            lda,
+                            b: b_base,
+                            rsb: b_rs,
+                            csb: b_cs,
+                            c: c.add(i0),
+                            ldc,
+                            add,
+                            epi: epi.at(i0, 0, ldc, first, last),
+                        };
+                        strip(&t, n);
+                        i0 += rows;
+                        continue;
+                    }
                     let nr = if rows <= 8 { NR1 } else { NR };
                     let mut j0 = 0;
                     while j0 < n {
@@ -643,6 +663,7 @@ mod x86 {
     }
 
     /// One tile's operands (see [`gemm_f32`]); `rows` of C from `c`, `kc` terms.
+    #[derive(Clone, Copy)]
     struct Tile {
         rows: usize,
         kc: usize,
@@ -669,6 +690,49 @@ mod x86 {
         }
     }
 
+    /// Vector `v` of `MV` at `p`: the last one through `mask` if `MASKED`.
+    ///
+    /// # Safety
+    /// `p` addresses 8 floats, or the mask's lanes of them for a masked last vector.
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    unsafe fn load_vector<const MV: usize, const MASKED: bool>(
+        p: *const f32,
+        v: usize,
+        mask: __m256i,
+    ) -> __m256 {
+        // SAFETY: the caller's.
+        unsafe {
+            if MASKED && v + 1 == MV {
+                _mm256_maskload_ps(p, mask)
+            } else {
+                _mm256_loadu_ps(p)
+            }
+        }
+    }
+
+    /// Stores `y` as vector `v` of `MV` at `p`, as [`load_vector`] reads it.
+    ///
+    /// # Safety
+    /// As [`load_vector`]'s, for writing.
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    unsafe fn store_vector<const MV: usize, const MASKED: bool>(
+        p: *mut f32,
+        v: usize,
+        y: __m256,
+        mask: __m256i,
+    ) {
+        // SAFETY: the caller's.
+        unsafe {
+            if MASKED && v + 1 == MV {
+                _mm256_maskstore_ps(p, mask, y)
+            } else {
+                _mm256_storeu_ps(p, y)
+            }
+        }
+    }
+
     /// One `MV`-vector × `NC`-column tile over `kc` terms: `acc = fma(a, b, acc)` from zero in
     /// order of `k`, then stored or added to C. With `MASKED`, the last vector holds
     /// `rows − 8·(MV−1)` rows, read and written through a mask.
@@ -679,20 +743,7 @@ mod x86 {
         let mut acc = [[_mm256_setzero_ps(); MV]; NC];
         // SAFETY: as gemm_f32's; rows past `t.rows` are read and written through the mask only.
         unsafe {
-            let load = |p: *const f32, v: usize| {
-                if MASKED && v + 1 == MV {
-                    _mm256_maskload_ps(p, mask)
-                } else {
-                    _mm256_loadu_ps(p)
-                }
-            };
-            let store = |p: *mut f32, v: usize, y: __m256| {
-                if MASKED && v + 1 == MV {
-                    _mm256_maskstore_ps(p, mask, y)
-                } else {
-                    _mm256_storeu_ps(p, y)
-                }
-            };
+            let load = |p: *const f32, v: usize| load_vector::<MV, MASKED>(p, v, mask);
             for kk in 0..t.kc {
                 let ak = t.a.add(kk * t.lda);
                 let mut av = [_mm256_setzero_ps(); MV];
@@ -708,32 +759,111 @@ mod x86 {
                 }
             }
             for (j, accj) in acc.iter().enumerate() {
+                finish_column::<MV, MASKED>(t, j, accj, mask);
+            }
+        }
+    }
+
+    /// Column `j` of a tile (or strip) whose products are `acc`: added to C if the tile adds,
+    /// then the epilogue's steps, then stored. With `MASKED`, the last vector goes through
+    /// `mask`.
+    ///
+    /// # Safety
+    /// As [`tile`]'s, for column `j` of `t`.
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    unsafe fn finish_column<const MV: usize, const MASKED: bool>(
+        t: &Tile,
+        j: usize,
+        acc: &[__m256; MV],
+        mask: __m256i,
+    ) {
+        // SAFETY: the caller's; rows past `t.rows` only through the mask.
+        unsafe {
+            let load = |p: *const f32, v: usize| load_vector::<MV, MASKED>(p, v, mask);
+            let store =
+                |p: *mut f32, v: usize, y: __m256| store_vector::<MV, MASKED>(p, v, y, mask);
+            let cj = t.c.add(j * t.ldc);
+            for (v, &x) in acc.iter().enumerate() {
+                let p = cj.add(8 * v);
+                let mut y = if t.add {
+                    _mm256_add_ps(load(p, v), x)
+                } else {
+                    x
+                };
+                if let Some(e) = &t.epi {
+                    if !e.bias.is_null() {
+                        y = _mm256_add_ps(load(e.bias.add(8 * v), v), y);
+                    }
+                    if e.tanh {
+                        y = tanh_f32x8(y);
+                    }
+                    if !e.h.is_null() {
+                        let h = load(e.h.add(j * t.ldc + 8 * v), v);
+                        let one = _mm256_set1_ps(1.0);
+                        y = _mm256_mul_ps(y, _mm256_sub_ps(one, _mm256_mul_ps(h, h)));
+                    }
+                    if !e.sums.is_null() {
+                        let s = e.sums.add(8 * v);
+                        store(s, v, _mm256_add_ps(load(s, v), y));
+                    }
+                }
+                store(p, v, y);
+            }
+        }
+    }
+
+    /// Terms of the products [`strip`] takes: the first layer's `W1·X` and `∂H2 = W3ᵀ·G3`
+    /// (the observation and action widths).
+    const STRIP_K: usize = 6;
+
+    /// A 16-row strip of C across all `n` columns of a product over [`STRIP_K`] terms: A's
+    /// twelve vectors stay in registers and the columns are taken one at a time, six
+    /// broadcasts and twelve FMAs each, where a 16 × 6 tile would reload A and drain its
+    /// chains for every six columns. Each element is the same chain as in [`tile`], and the
+    /// columns' steps run in the same order, so the same bits.
+    ///
+    /// # Safety
+    /// As [`tile`]'s with `t.rows` = 16 and `t.kc` = [`STRIP_K`], for `n` columns from `t`'s.
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    unsafe fn strip(t: &Tile, n: usize) {
+        // SAFETY: the caller's.
+        unsafe {
+            let mut a = [[_mm256_setzero_ps(); 2]; STRIP_K];
+            for (kk, ak) in a.iter_mut().enumerate() {
+                let p = t.a.add(kk * t.lda);
+                *ak = [_mm256_loadu_ps(p), _mm256_loadu_ps(p.add(8))];
+            }
+            // The products (added to C if the tile adds) first, with nothing else in the
+            // registers; then the epilogue's steps over the stored columns, which are the
+            // same steps on the same values (an f32 store and load is exact).
+            for j in 0..n {
+                let bj = t.b.add(j * t.csb);
+                let mut acc = [_mm256_setzero_ps(); 2];
+                for (kk, ak) in a.iter().enumerate() {
+                    let bv = _mm256_broadcast_ss(&*bj.add(kk * t.rsb));
+                    acc[0] = _mm256_fmadd_ps(ak[0], bv, acc[0]);
+                    acc[1] = _mm256_fmadd_ps(ak[1], bv, acc[1]);
+                }
                 let cj = t.c.add(j * t.ldc);
-                for (v, &x) in accj.iter().enumerate() {
+                for (v, &x) in acc.iter().enumerate() {
                     let p = cj.add(8 * v);
-                    let mut y = if t.add {
-                        _mm256_add_ps(load(p, v), x)
+                    let y = if t.add {
+                        _mm256_add_ps(_mm256_loadu_ps(p), x)
                     } else {
                         x
                     };
-                    if let Some(e) = &t.epi {
-                        if !e.bias.is_null() {
-                            y = _mm256_add_ps(load(e.bias.add(8 * v), v), y);
-                        }
-                        if e.tanh {
-                            y = tanh_f32x8(y);
-                        }
-                        if !e.h.is_null() {
-                            let h = load(e.h.add(j * t.ldc + 8 * v), v);
-                            let one = _mm256_set1_ps(1.0);
-                            y = _mm256_mul_ps(y, _mm256_sub_ps(one, _mm256_mul_ps(h, h)));
-                        }
-                        if !e.sums.is_null() {
-                            let s = e.sums.add(8 * v);
-                            store(s, v, _mm256_add_ps(load(s, v), y));
-                        }
-                    }
-                    store(p, v, y);
+                    _mm256_storeu_ps(p, y);
+                }
+            }
+            if t.epi.is_some() {
+                let then = Tile { add: false, ..*t };
+                let mask = lanes(8);
+                for j in 0..n {
+                    let cj = t.c.add(j * t.ldc);
+                    let y = [_mm256_loadu_ps(cj), _mm256_loadu_ps(cj.add(8))];
+                    finish_column::<2, false>(&then, j, &y, mask);
                 }
             }
         }
@@ -784,6 +914,9 @@ mod tests {
             // Transposed A copied in 8 × 8 blocks.
             (16, 24, 9, true, false),
             (64, 64, 64, true, true),
+            // Over six terms: two 16-row strips, then an 8-row tile.
+            (40, 6, 13, false, false),
+            (40, 6, 13, true, true),
         ];
         for (m, k, n, ta, tb) in cases {
             let a = random(&mut rng, m * k);
@@ -833,6 +966,8 @@ mod tests {
             (64, 6, 64, true),
             (64, 64, 64, true),
             (21, 33, 9, true),
+            // Over six terms: 16-row strips and a 9-row tile.
+            (41, 6, 70, false),
         ] {
             let a: Vec<f32> = random(&mut rng, m * k).iter().map(|x| 3.0 * x).collect();
             let b = random(&mut rng, k * n);

@@ -8,9 +8,10 @@
 //! columns) most of its time is packing the operands into panels on every call. [`gemm`] runs
 //! the same chains from the operands where they lie, register-tiled (16 rows × 6 columns of
 //! accumulators, or 8 × 12 where at most 8 rows are left; a product over six terms in 16-row
-//! strips that keep A in registers), so its results are the same bits. Only a weight gradient over a long minibatch (`G·Hᵀ`, `k` ≥ 128) has its B block copied
-//! into panels first, as matrixmultiply does, since each tile would otherwise read a few
-//! floats from each of `k` cache lines.
+//! strips that keep A in registers), so its results are the same bits. Only a weight gradient
+//! over a long minibatch (`G·Hᵀ`, `k` ≥ 128) has its B block copied into panels first, as
+//! matrixmultiply does, since each tile would otherwise read a few floats from each of `k`
+//! cache lines.
 //! Where the same bits are not guaranteed (a CPU without FMA, where matrixmultiply's AVX kernel
 //! multiplies and adds separately; `f64`; a shape nalgebra would not hand to matrixmultiply) it
 //! calls nalgebra's `gemm` itself.

@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 use nalgebra::DMatrix;
 use quadgain_learner::{Ppo, PpoConfig};
 use quadgain_protocol::gemm::{gemm, set_own_kernel};
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 mod common;
@@ -43,8 +43,7 @@ struct Net {
 
 impl Net {
     fn new(out: usize, n: usize, rng: &mut ChaCha8Rng) -> Self {
-        let mut v =
-            |len: usize| -> Vec<f32> { (0..len).map(|_| rng.random_range(-1.0..1.0)).collect() };
+        let mut v = |len: usize| shapes::random(rng, len);
         let (w1, w2, w3, x) = (v(H * IN), v(H * H), v(out * H), v(IN * n));
         let m = |r: usize, c: usize| DMatrix::<f32>::from_element(r, c, 0.5);
         Net {
@@ -208,19 +207,15 @@ fn two_core_time(pi: &mut Net, v: &mut Net, reps: u32, min: Duration) -> f64 {
 
 /// GFLOP/s of one product alone on one core.
 fn product_rate(p: &Product) -> f64 {
-    let mut rng = ChaCha8Rng::seed_from_u64(4);
-    let mut v =
-        |len: usize| -> Vec<f32> { (0..len).map(|_| rng.random_range(-1.0..1.0)).collect() };
-    let (a, b) = (v(p.m * p.k), v(p.k * p.n));
-    let mut c = DMatrix::<f32>::from_element(p.m, p.n, 0.5);
+    let (a, b, mut c) = shapes::operands(p);
     let (av, bv) = (view(&a, p.m, p.k, p.a_t), view(&b, p.k, p.n, p.b_t));
-    let reps = (1 << 22) / (p.m * p.k * p.n).max(1) + 1;
+    let reps = shapes::reps(p);
     let t = time_of(
         || {
             for _ in 0..reps {
                 gemm(&mut c, black_box(&av), black_box(&bv), p.beta);
             }
-            reps as u32
+            reps
         },
         Duration::from_millis(100),
     );

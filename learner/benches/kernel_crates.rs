@@ -12,7 +12,7 @@ use std::time::Duration;
 
 use nalgebra::DMatrix;
 use quadgain_protocol::gemm::{gemm, set_own_kernel};
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 mod shapes;
@@ -76,19 +76,15 @@ fn product(kernel: Kernel, p: &Product, a: &[f32], b: &[f32], c: &mut DMatrix<f3
 
 /// Seconds per call of `p` through `kernel`, over 100 ms.
 fn seconds(kernel: Kernel, p: &Product) -> f64 {
-    let mut rng = ChaCha8Rng::seed_from_u64(4);
-    let mut v =
-        |len: usize| -> Vec<f32> { (0..len).map(|_| rng.random_range(-1.0..1.0)).collect() };
-    let (a, b) = (v(p.m * p.k), v(p.k * p.n));
-    let mut c = DMatrix::<f32>::from_element(p.m, p.n, 0.5);
+    let (a, b, mut c) = shapes::operands(p);
     set_own_kernel(matches!(kernel, Kernel::Quadgain));
-    let reps = (1 << 22) / (p.m * p.k * p.n).max(1) + 1;
+    let reps = shapes::reps(p);
     let t = time_of(
         || {
             for _ in 0..reps {
                 product(kernel, p, &a, &b, &mut c);
             }
-            reps as u32
+            reps
         },
         Duration::from_millis(100),
     );
@@ -101,8 +97,7 @@ fn seconds(kernel: Kernel, p: &Product) -> f64 {
 /// (they sum in different orders, so not the same bits), which must be rounding-sized.
 fn gemm_crate_error(p: &Product) -> f32 {
     let mut rng = ChaCha8Rng::seed_from_u64(5);
-    let mut v =
-        |len: usize| -> Vec<f32> { (0..len).map(|_| rng.random_range(-1.0..1.0)).collect() };
+    let mut v = |len: usize| shapes::random(&mut rng, len);
     let (a, b, c0) = (v(p.m * p.k), v(p.k * p.n), v(p.m * p.n));
     let mut want = DMatrix::from_column_slice(p.m, p.n, &c0);
     let mut got = want.clone();

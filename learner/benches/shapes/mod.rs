@@ -3,7 +3,9 @@
 
 use std::time::{Duration, Instant};
 
-use nalgebra::{Dyn, MatrixView};
+use nalgebra::{DMatrix, Dyn, MatrixView};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 
 /// Hidden width of both networks.
 pub const H: usize = 64;
@@ -20,6 +22,24 @@ pub fn view(data: &[f32], rows: usize, cols: usize, t: bool) -> View<'_> {
     } else {
         MatrixView::from_slice_with_strides_generic(data, Dyn(rows), Dyn(cols), Dyn(1), Dyn(rows))
     }
+}
+
+/// `len` values uniform in [−1, 1) from `rng`.
+pub fn random(rng: &mut ChaCha8Rng, len: usize) -> Vec<f32> {
+    (0..len).map(|_| rng.random_range(-1.0..1.0)).collect()
+}
+
+/// Operands for timing `p`: A and B as [`random`] draws them from seed 4, C all 0.5.
+pub fn operands(p: &Product) -> (Vec<f32>, Vec<f32>, DMatrix<f32>) {
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    let a = random(&mut rng, p.m * p.k);
+    let b = random(&mut rng, p.k * p.n);
+    (a, b, DMatrix::from_element(p.m, p.n, 0.5))
+}
+
+/// Calls of `p` per timed batch: about 2²² multiply-adds.
+pub fn reps(p: &Product) -> u32 {
+    ((1 << 22) / (p.m * p.k * p.n).max(1) + 1) as u32
 }
 
 /// The `--batch N` argument (default: the paper's minibatch of 64).

@@ -581,24 +581,25 @@ mod x86 {
                 } else {
                     (bb, csb, rsb, csb)
                 };
+                // The tile of `rows` rows at (i0, j0) (a strip starts at column 0).
+                let tile_at = |i0: usize, j0: usize, rows: usize| Tile {
+                    rows,
+                    kc,
+                    a: ab.add(i0),
+                    lda,
+                    b: b_base.add(j0 * b_step),
+                    rsb: b_rs,
+                    csb: b_cs,
+                    c: c.add(i0 + j0 * ldc),
+                    ldc,
+                    add,
+                    epi: epi.at(i0, j0, ldc, first, last),
+                };
                 let mut i0 = 0;
                 while i0 < m {
                     let rows = MR.min(m - i0);
                     if rows == MR && k == STRIP_K {
-                        let t = Tile {
-                            rows,
-                            kc,
-                            a: ab.add(i0),
-                            lda,
-                            b: b_base,
-                            rsb: b_rs,
-                            csb: b_cs,
-                            c: c.add(i0),
-                            ldc,
-                            add,
-                            epi: epi.at(i0, 0, ldc, first, last),
-                        };
-                        strip(&t, n);
+                        strip(&tile_at(i0, 0, rows), n);
                         i0 += rows;
                         continue;
                     }
@@ -606,19 +607,7 @@ mod x86 {
                     let mut j0 = 0;
                     while j0 < n {
                         let cols = nr.min(n - j0);
-                        let t = Tile {
-                            rows,
-                            kc,
-                            a: ab.add(i0),
-                            lda,
-                            b: b_base.add(j0 * b_step),
-                            rsb: b_rs,
-                            csb: b_cs,
-                            c: c.add(i0 + j0 * ldc),
-                            ldc,
-                            add,
-                            epi: epi.at(i0, j0, ldc, first, last),
-                        };
+                        let t = tile_at(i0, j0, rows);
                         macro_rules! by_cols {
                             (1, $masked:literal) => {
                                 match cols {
@@ -839,6 +828,8 @@ mod x86 {
             // The products (added to C if the tile adds) first, with nothing else in the
             // registers; then the epilogue's steps over the stored columns, which are the
             // same steps on the same values (an f32 store and load is exact).
+            let mask = lanes(8);
+            let products = Tile { epi: None, ..*t };
             for j in 0..n {
                 let bj = t.b.add(j * t.csb);
                 let mut acc = [_mm256_setzero_ps(); 2];
@@ -847,20 +838,10 @@ mod x86 {
                     acc[0] = _mm256_fmadd_ps(ak[0], bv, acc[0]);
                     acc[1] = _mm256_fmadd_ps(ak[1], bv, acc[1]);
                 }
-                let cj = t.c.add(j * t.ldc);
-                for (v, &x) in acc.iter().enumerate() {
-                    let p = cj.add(8 * v);
-                    let y = if t.add {
-                        _mm256_add_ps(_mm256_loadu_ps(p), x)
-                    } else {
-                        x
-                    };
-                    _mm256_storeu_ps(p, y);
-                }
+                finish_column::<2, false>(&products, j, &acc, mask);
             }
             if t.epi.is_some() {
                 let then = Tile { add: false, ..*t };
-                let mask = lanes(8);
                 for j in 0..n {
                     let cj = t.c.add(j * t.ldc);
                     let y = [_mm256_loadu_ps(cj), _mm256_loadu_ps(cj.add(8))];

@@ -454,22 +454,19 @@ fn a_full_or_read_only_checkpoint_disk_warns_keeps_the_last_good_checkpoint_and_
     };
     // A read-only remount fails (EBUSY) while a file on it is open for writing, and the
     // learner opens a checkpoint's temporary file there at every update for the moment its
-    // write takes to fail: so try again, up to 100 times 20 ms apart.
+    // write takes to fail: so try again for up to 2 s.
     let remount = |opts: &str| {
-        let mut st = None;
-        for _ in 0..100 {
-            let s = std::process::Command::new("mount")
+        let mut last = None;
+        let done = wait_until(Duration::from_secs(2), || {
+            let st = std::process::Command::new("mount")
                 .args(["-o", &format!("remount,{opts}")])
                 .arg(&ckpts)
                 .status();
-            let ok = s.as_ref().is_ok_and(|s| s.success());
-            st = Some(s);
-            if ok {
-                return;
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        panic!("remount {opts}, 100 tries: the last {st:?}");
+            let ok = st.as_ref().is_ok_and(|s| s.success());
+            last = Some(st);
+            ok
+        });
+        assert!(done, "remount {opts} for 2 s: the last {last:?}");
     };
     let st = mount("size=200k,mode=0700");
     assert!(

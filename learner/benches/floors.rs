@@ -24,6 +24,7 @@ use shapes::{H, IN, Product, products, time_of, view};
 
 /// One network's operands for a minibatch of `n`: weights, activations and gradients with the
 /// shapes and orientations the update uses (column-major; `ᵀ` views are strided, as there).
+/// As in the update, each hidden layer's gradient takes the place of its activations.
 struct Net {
     out: usize,
     w1: Vec<f32>,
@@ -34,8 +35,6 @@ struct Net {
     h2: DMatrix<f32>,
     y: DMatrix<f32>,
     g3: DMatrix<f32>,
-    dh2: DMatrix<f32>,
-    dh1: DMatrix<f32>,
     gw1: DMatrix<f32>,
     gw2: DMatrix<f32>,
     gw3: DMatrix<f32>,
@@ -43,7 +42,10 @@ struct Net {
 
 impl Net {
     fn new(out: usize, n: usize, rng: &mut ChaCha8Rng) -> Self {
-        let mut v = |len: usize| shapes::random(rng, len);
+        // Weights in [−1/8, 1/8): the activations, which the backward products overwrite
+        // and the forward ones accumulate into, then stay bounded from step to step.
+        let mut v =
+            |len: usize| -> Vec<f32> { shapes::random(rng, len).iter().map(|x| x / 8.0).collect() };
         let (w1, w2, w3, x) = (v(H * IN), v(H * H), v(out * H), v(IN * n));
         let m = |r: usize, c: usize| DMatrix::<f32>::from_element(r, c, 0.5);
         Net {
@@ -56,8 +58,6 @@ impl Net {
             h2: m(H, n),
             y: m(out, n),
             g3: m(out, n),
-            dh2: m(H, n),
-            dh1: m(H, n),
             gw1: m(H, IN),
             gw2: m(H, H),
             gw3: m(out, H),
@@ -94,7 +94,7 @@ impl Net {
                 0.0,
             );
             gemm(
-                &mut self.dh2,
+                &mut self.h2,
                 &view(&self.w3, H, self.out, true),
                 &self.g3.columns(0, n),
                 0.0,
@@ -102,19 +102,19 @@ impl Net {
         }
         gemm(
             &mut self.gw2,
-            &self.dh2.columns(0, n),
+            &self.h2.columns(0, n),
             &view(self.h1.as_slice(), n, H, true),
             0.0,
         );
         gemm(
-            &mut self.dh1,
+            &mut self.h1,
             &view(&self.w2, H, H, true),
-            &self.dh2.columns(0, n),
+            &self.h2.columns(0, n),
             0.0,
         );
         gemm(
             &mut self.gw1,
-            &self.dh1.columns(0, n),
+            &self.h1.columns(0, n),
             &view(&self.x, n, IN, true),
             0.0,
         );

@@ -63,57 +63,59 @@ fn bias_grad<T: Float>(g: &[T], out: &mut [T]) {
     }
 }
 
-/// `h ← G ⊙ (1 − h²)` reading the activation `h` and overwriting `G` in place.
-fn through_tanh<T: Float>(g: &mut DMatrix<T>, h: &DMatrix<T>, n: usize) {
+/// `h ← G ⊙ (1 − h²)`: the gradient `G` through a `tanh` layer, in place of its output `h`.
+fn through_tanh<T: Float>(h: &mut DMatrix<T>, g: &DMatrix<T>, n: usize) {
     let len = HIDDEN * n;
-    for (gv, &hv) in g.as_mut_slice()[..len].iter_mut().zip(&h.as_slice()[..len]) {
-        *gv *= T::one() - hv * hv;
+    for (hv, &gv) in h.as_mut_slice()[..len].iter_mut().zip(&g.as_slice()[..len]) {
+        *hv = gv * (T::one() - *hv * *hv);
     }
 }
 
-/// `dh ← (Wᵀ·G) ⊙ (1 − h²)` (the gradient through a `tanh` layer whose output was `h`) and
-/// its bias gradient `∂b = Σ_j dh[:, j]`: in one pass where `gemm_fused` applies (`f32` on an
-/// AVX2 + FMA CPU), else the product, [`through_tanh`] and [`bias_grad`]; the same bits.
+/// `h ← (Wᵀ·G) ⊙ (1 − h²)`: the gradient through a `tanh` layer written in place of its output
+/// `h`, and its bias gradient `∂b = Σ_j h[:, j]` after. In one pass where `gemm_fused` applies
+/// (`f32` on an AVX2 + FMA CPU), else the product into `scratch`, [`through_tanh`] and
+/// [`bias_grad`]; the same bits.
 fn through_tanh_product<T: Float>(
-    dh: &mut DMatrix<T>,
+    h: &mut DMatrix<T>,
+    scratch: &mut DMatrix<T>,
     wt: &TView<'_, T>,
     g: &MatrixView<'_, T, Dyn, Dyn, nalgebra::U1, Dyn>,
-    h: &DMatrix<T>,
     b_grad: &mut [T],
     n: usize,
 ) {
     let fused = Fused {
-        tanh_grad_of: Some(h.as_slice()),
+        tanh_grad_in_place: true,
         column_sums: Some(&mut *b_grad),
         ..Fused::default()
     };
-    if gemm_fused(&mut dh.columns_mut(0, n), wt, g, fused) {
+    if gemm_fused(&mut h.columns_mut(0, n), wt, g, fused) {
         return;
     }
-    gemm(&mut dh.columns_mut(0, n), wt, g, T::zero());
-    through_tanh(dh, h, n);
-    bias_grad(&dh.as_slice()[..HIDDEN * n], b_grad);
+    gemm(&mut scratch.columns_mut(0, n), wt, g, T::zero());
+    through_tanh(h, scratch, n);
+    bias_grad(&h.as_slice()[..HIDDEN * n], b_grad);
 }
 
 /// Back-propagates `d_out` (`out × n`, ∂L/∂output) through one MLP, writing the gradients of
 /// all six groups of `net` into `grad`. `params` and `grad` are the same part of the parameter
 /// and gradient vectors, `net` its layout (so the two networks can work on their own halves at
-/// the same time).
+/// the same time). The gradients through the hidden layers are written in place of their
+/// activations `act.h2` and `act.h1`, which it consumes; `scratch` (`64 × n`) serves where the
+/// fused kernel does not apply.
 #[allow(clippy::too_many_arguments)]
 fn mlp_backward<T: Float>(
     net: &MlpLayout,
     params: &[T],
     x: &[T],
-    act: &MlpActivations<T>,
+    act: &mut MlpActivations<T>,
     d_out: &DMatrix<T>,
-    dh2: &mut DMatrix<T>,
-    dh1: &mut DMatrix<T>,
+    scratch: &mut DMatrix<T>,
     n: usize,
     grad: &mut [T],
 ) {
     quadgain_protocol::mlp::with_wide_simd(
         #[inline(always)]
-        || mlp_backward_here(net, params, x, act, d_out, dh2, dh1, n, grad),
+        || mlp_backward_here(net, params, x, act, d_out, scratch, n, grad),
     )
 }
 
@@ -123,29 +125,26 @@ fn mlp_backward_here<T: Float>(
     net: &MlpLayout,
     params: &[T],
     x: &[T],
-    act: &MlpActivations<T>,
+    act: &mut MlpActivations<T>,
     d_out: &DMatrix<T>,
-    dh2: &mut DMatrix<T>,
-    dh1: &mut DMatrix<T>,
+    scratch: &mut DMatrix<T>,
     n: usize,
     grad: &mut [T],
 ) {
     let out = net.output();
     let d_out_n = d_out.columns(0, n);
-    let h2 = act.h2.as_slice();
-    let h1 = act.h1.as_slice();
 
-    // Output layer: ∂W3 = G·h2ᵀ, ∂b3 = G·1, ∂h2 = W3ᵀ·G.
+    // Output layer: ∂W3 = G·h2ᵀ, ∂b3 = G·1, then ∂z2 = (W3ᵀ·G) ⊙ (1 − h2²) in h2's place.
     bias_grad(&d_out.as_slice()[..out * n], at(grad, &net.b3));
     if out > 5 {
         gemm(
             &mut grad_view(grad, &net.w3),
             &d_out_n,
-            &transposed(h2, HIDDEN, n),
+            &transposed(act.h2.as_slice(), HIDDEN, n),
             T::zero(),
         );
         let w3t = transposed(&params[net.w3.range()], out, HIDDEN);
-        through_tanh_product(dh2, &w3t, &d_out_n, &act.h2, at(grad, &net.b2), n);
+        through_tanh_product(&mut act.h2, scratch, &w3t, &d_out_n, at(grad, &net.b2), n);
     } else {
         // One-row head: a dot product per weight and an outer product (nalgebra would take
         // its slow per-column path for these shapes anyway).
@@ -154,36 +153,39 @@ fn mlp_backward_here<T: Float>(
         let gw = at(grad, &net.w3);
         gw.fill(T::zero());
         for (j, &gj) in g.iter().enumerate() {
-            for (w, &h) in gw.iter_mut().zip(&h2[j * HIDDEN..(j + 1) * HIDDEN]) {
+            for (w, &h) in gw
+                .iter_mut()
+                .zip(&act.h2.as_slice()[j * HIDDEN..(j + 1) * HIDDEN])
+            {
                 *w += gj * h;
             }
         }
+        // `(W3ᵀ·g) ⊙ (1 − h2²)` element by element, each `h` read before it is replaced.
         let w3 = &params[net.w3.range()];
         for (j, &gj) in g.iter().enumerate() {
-            for (d, &w) in dh2.as_mut_slice()[j * HIDDEN..(j + 1) * HIDDEN]
+            for (h, &w) in act.h2.as_mut_slice()[j * HIDDEN..(j + 1) * HIDDEN]
                 .iter_mut()
                 .zip(w3)
             {
-                *d = w * gj;
+                *h = w * gj * (T::one() - *h * *h);
             }
         }
-        through_tanh(dh2, &act.h2, n);
-        bias_grad(&dh2.as_slice()[..HIDDEN * n], at(grad, &net.b2));
+        bias_grad(&act.h2.as_slice()[..HIDDEN * n], at(grad, &net.b2));
     }
 
-    // Second layer (∂b2 is done).
-    let dz2 = dh2.columns(0, n);
+    // Second layer (∂b2 is done): ∂W2 = ∂z2·h1ᵀ, then ∂z1 in h1's place.
+    let dz2 = act.h2.columns(0, n);
     gemm(
         &mut grad_view(grad, &net.w2),
         &dz2,
-        &transposed(h1, HIDDEN, n),
+        &transposed(act.h1.as_slice(), HIDDEN, n),
         T::zero(),
     );
     let w2t = transposed(&params[net.w2.range()], HIDDEN, HIDDEN);
-    through_tanh_product(dh1, &w2t, &dz2, &act.h1, at(grad, &net.b1), n);
+    through_tanh_product(&mut act.h1, scratch, &w2t, &dz2, at(grad, &net.b1), n);
 
     // First layer (∂b1 is done; the input gradient is not needed).
-    let dz1 = dh1.columns(0, n);
+    let dz1 = act.h1.columns(0, n);
     gemm(
         &mut grad_view(grad, &net.w1),
         &dz1,
@@ -195,7 +197,8 @@ fn mlp_backward_here<T: Float>(
 impl<T: Float> LossWorkspace<T> {
     /// The gradient of the loss evaluated by the last [`Self::forward`] (same `params`, `mb`
     /// and `coefs`), written to `grad` (`N_PARAMS` long, every element overwritten).
-    /// Allocates nothing.
+    /// Allocates nothing. It consumes that forward pass's hidden activations (the gradients
+    /// through them take their place), so each call needs a forward pass of its own.
     ///
     /// # Panics
     /// If `grad.len() < N_PARAMS` or `mb` is larger than the last forward pass's.
@@ -208,22 +211,20 @@ impl<T: Float> LossWorkspace<T> {
     ) {
         let (g_policy, g_value) = grad[..N_PARAMS].split_at_mut(VALUE_START);
         policy_backward(
-            &self.fwd.policy,
+            &mut self.fwd.policy,
             &self.adv,
             &self.ratio,
             &mut self.d_mean,
-            &mut self.dh2,
-            &mut self.dh1,
+            &mut self.scratch,
             params,
             mb,
             coefs,
             g_policy,
         );
         value_backward(
-            &self.fwd.value,
+            &mut self.fwd.value,
             &mut self.d_value,
-            &mut self.dh2_v,
-            &mut self.dh1_v,
+            &mut self.scratch_v,
             &params[VALUE_START..],
             mb,
             coefs,
@@ -282,15 +283,15 @@ impl<T: Float> LossWorkspace<T> {
         let (p_policy, p_value) = params[..N_PARAMS].split_at_mut(VALUE_START);
         let (fwd_p, fwd_v) = (&mut self.fwd.policy, &mut self.fwd.value);
         let (adv, log_ratio, ratio) = (&mut self.adv, &mut self.log_ratio, &mut self.ratio);
-        let (d_mean, dh2, dh1) = (&mut self.d_mean, &mut self.dh2, &mut self.dh1);
-        let (d_value, dh2_v, dh1_v) = (&mut self.d_value, &mut self.dh2_v, &mut self.dh1_v);
+        let (d_mean, scratch) = (&mut self.d_mean, &mut self.scratch);
+        let (d_value, scratch_v) = (&mut self.d_value, &mut self.scratch_v);
         let ((p, rp), (sq, rv)) = two_core.join(
             || {
                 before_policy(p_policy, g_policy);
                 let p_policy = &*p_policy;
                 let p = policy_forward(fwd_p, adv, log_ratio, ratio, p_policy, mb, coefs);
                 policy_backward(
-                    fwd_p, adv, ratio, d_mean, dh2, dh1, p_policy, mb, coefs, g_policy,
+                    fwd_p, adv, ratio, d_mean, scratch, p_policy, mb, coefs, g_policy,
                 );
                 (p, after_policy(g_policy))
             },
@@ -298,7 +299,7 @@ impl<T: Float> LossWorkspace<T> {
                 before_value(p_value, g_value);
                 let p_value = &*p_value;
                 let sq = value_forward(fwd_v, p_value, mb);
-                value_backward(fwd_v, d_value, dh2_v, dh1_v, p_value, mb, coefs, g_value);
+                value_backward(fwd_v, d_value, scratch_v, p_value, mb, coefs, g_value);
                 (sq, after_value(g_value))
             },
         );
@@ -308,15 +309,15 @@ impl<T: Float> LossWorkspace<T> {
 
 /// Gradient of the policy side (surrogate and entropy) w.r.t. the policy network and log_std,
 /// written to `grad`: the parameters `0..LAYOUT.value.w1.offset`. Reads what
-/// [`crate::loss::policy_forward`] left in `act`, `adv` and `ratio`.
+/// [`crate::loss::policy_forward`] left in `act`, `adv` and `ratio`, and consumes `act`'s hidden
+/// activations (see [`mlp_backward`]).
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn policy_backward<T: Float>(
-    act: &MlpActivations<T>,
+    act: &mut MlpActivations<T>,
     adv: &[T],
     ratio: &[T],
     d_mean: &mut DMatrix<T>,
-    dh2: &mut DMatrix<T>,
-    dh1: &mut DMatrix<T>,
+    scratch: &mut DMatrix<T>,
     params: &[T],
     mb: &Minibatch<T>,
     coefs: &LossCoefs<T>,
@@ -356,18 +357,17 @@ pub(crate) fn policy_backward<T: Float>(
         *g = gl - coefs.ent_coef;
     }
     let x = &mb.obs[..n * OBS_DIM];
-    mlp_backward(&LAYOUT.policy, params, x, act, d_mean, dh2, dh1, n, grad);
+    mlp_backward(&LAYOUT.policy, params, x, act, d_mean, scratch, n, grad);
 }
 
 /// Gradient of `vf_coef·L_v` w.r.t. the value network, from its parameters `value_params`
 /// (`params[VALUE_START..]`) into `grad`, the same half of the gradient. Reads the activations
-/// [`crate::loss::value_forward`] left.
+/// [`crate::loss::value_forward`] left, and consumes the hidden ones (see [`mlp_backward`]).
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn value_backward<T: Float>(
-    act: &MlpActivations<T>,
+    act: &mut MlpActivations<T>,
     d_value: &mut DMatrix<T>,
-    dh2: &mut DMatrix<T>,
-    dh1: &mut DMatrix<T>,
+    scratch: &mut DMatrix<T>,
     value_params: &[T],
     mb: &Minibatch<T>,
     coefs: &LossCoefs<T>,
@@ -388,8 +388,7 @@ pub(crate) fn value_backward<T: Float>(
         x,
         act,
         d_value,
-        dh2,
-        dh1,
+        scratch,
         n,
         grad,
     );
@@ -501,13 +500,17 @@ mod tests {
                 ..*c
             },
             Fault::TanhDerivative => {
+                // The backward pass left `∂L/∂z2` in place of `h2`; `h1` comes from a
+                // forward pass of its own.
+                let mut fresh = LossWorkspace::<f64>::new(mb.len());
+                fresh.forward(p, mb, c);
                 let x = &mb.obs[..mb.len() * OBS_DIM];
                 first_layer_with_tanh_prime_1_minus_h(
                     &LAYOUT.policy,
                     p,
                     x,
-                    &ws.fwd.policy,
-                    &ws.dh2,
+                    &fresh.fwd.policy.h1,
+                    &ws.fwd.policy.h2,
                     mb.len(),
                     grad,
                 );
@@ -515,24 +518,27 @@ mod tests {
                     &LAYOUT.value,
                     p,
                     x,
-                    &ws.fwd.value,
-                    &ws.dh2_v,
+                    &fresh.fwd.value.h1,
+                    &ws.fwd.value.h2,
                     mb.len(),
                     grad,
                 );
                 return;
             }
         };
+        // A backward pass consumes its forward pass's activations.
+        ws.forward(p, mb, c);
         ws.backward(p, mb, &wrong, grad);
     }
 
     /// `∂W1`, `∂b1` of `net` into `grad` (the whole gradient vector) from `dz2 = ∂L/∂z2` (what
-    /// the backward pass leaves in its `dh2` buffer), with `∂z1 = (W2ᵀ·dz2) ⊙ (1 − h1)`.
+    /// the backward pass leaves in place of `h2`) and the forward pass's `h1`, with
+    /// `∂z1 = (W2ᵀ·dz2) ⊙ (1 − h1)`.
     fn first_layer_with_tanh_prime_1_minus_h(
         net: &MlpLayout,
         p: &[f64],
         x: &[f64],
-        act: &MlpActivations<f64>,
+        h1: &DMatrix<f64>,
         dz2: &DMatrix<f64>,
         n: usize,
         grad: &mut [f64],
@@ -542,7 +548,7 @@ mod tests {
         for j in 0..n {
             for r in 0..HIDDEN {
                 let back: f64 = (0..HIDDEN).map(|k| w2[k + r * HIDDEN] * dz2[(k, j)]).sum();
-                dz1[(r, j)] = back * (1.0 - act.h1[(r, j)]);
+                dz1[(r, j)] = back * (1.0 - h1[(r, j)]);
             }
         }
         for r in 0..HIDDEN {

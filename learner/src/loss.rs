@@ -114,11 +114,12 @@ pub struct LossWorkspace<T: Float> {
     pub(crate) ratio: Vec<T>,
     pub(crate) d_mean: DMatrix<T>,
     pub(crate) d_value: DMatrix<T>,
-    pub(crate) dh2: DMatrix<T>,
-    pub(crate) dh1: DMatrix<T>,
-    /// The value network's backward buffers (its own, so both networks can run at once).
-    pub(crate) dh2_v: DMatrix<T>,
-    pub(crate) dh1_v: DMatrix<T>,
+    /// The policy network's backward product where the fused kernel does not apply (`f64`,
+    /// a CPU without AVX2 + FMA, matrixmultiply on); otherwise each hidden layer's gradient is
+    /// computed in place of its activations (`backward::mlp_backward`).
+    pub(crate) scratch: DMatrix<T>,
+    /// The value network's (its own, so both networks can run at once).
+    pub(crate) scratch_v: DMatrix<T>,
 }
 
 impl<T: Float> LossWorkspace<T> {
@@ -131,10 +132,8 @@ impl<T: Float> LossWorkspace<T> {
             ratio: vec![T::zero(); capacity],
             d_mean: DMatrix::zeros(ACT_DIM, capacity),
             d_value: DMatrix::zeros(1, capacity),
-            dh2: DMatrix::zeros(HIDDEN, capacity),
-            dh1: DMatrix::zeros(HIDDEN, capacity),
-            dh2_v: DMatrix::zeros(HIDDEN, capacity),
-            dh1_v: DMatrix::zeros(HIDDEN, capacity),
+            scratch: DMatrix::zeros(HIDDEN, capacity),
+            scratch_v: DMatrix::zeros(HIDDEN, capacity),
         }
     }
 

@@ -76,9 +76,11 @@ pub struct Fused<'a, T> {
     pub bias: Option<&'a [T]>,
     /// Then `y ← tanh(y)` ([`crate::activation::tanh_f32`]).
     pub tanh: bool,
-    /// Then `y ← y·(1 − h²)`, `h` an `m × n` column-major matrix with C's column stride: the
-    /// gradient through a `tanh` whose output was `h`.
-    pub tanh_grad_of: Option<&'a [T]>,
+    /// Then `y ← y·(1 − h²)`, `h` being C's element before the product: the gradient through
+    /// a `tanh` whose output C held, written in its place (so the backward pass needs no
+    /// second matrix of the layer's size, and its working set fits the cache at long
+    /// minibatches). Each element's `h` is read before its result is stored.
+    pub tanh_grad_in_place: bool,
     /// Then `sums_i ← Σ_j y_ij`, summed from zero in order of `j` (overwritten; `m` long):
     /// the bias gradient.
     pub column_sums: Option<&'a mut [T]>,
@@ -90,7 +92,7 @@ impl<T> Default for Fused<'_, T> {
         Self {
             bias: None,
             tanh: false,
-            tanh_grad_of: None,
+            tanh_grad_in_place: false,
             column_sums: None,
         }
     }
@@ -118,11 +120,8 @@ where
     let Some(layout) = Layout::of("gemm_fused", c, a, b) else {
         return false;
     };
-    let (m, n) = (layout.m, layout.n);
+    let m = layout.m;
     let sized = fused.bias.is_none_or(|x| x.len() == m)
-        && fused
-            .tanh_grad_of
-            .is_none_or(|h| h.len() >= (n - 1) * layout.c_cs + m)
         && fused.column_sums.as_ref().is_none_or(|s| s.len() == m);
     if !sized || layout.k > KC {
         return false;
@@ -131,17 +130,17 @@ where
     if let Some(s) = column_sums.as_deref_mut() {
         s.fill(T::zero());
     }
-    // T is f32 (`Layout::of` checked it), so these are f32 pointers.
+    // T is f32 (`Layout::of` checked it), so these are f32 pointers. `h` is C's own data,
+    // set where C's pointer is taken (`Layout::run`).
     let epi = Epilogue {
         bias: fused.bias.map_or(std::ptr::null(), |x| x.as_ptr().cast()),
         tanh: fused.tanh,
-        h: fused
-            .tanh_grad_of
-            .map_or(std::ptr::null(), |h| h.as_ptr().cast()),
+        h: std::ptr::null(),
+        h_is_c: fused.tanh_grad_in_place,
         sums: column_sums.map_or(std::ptr::null_mut(), |s| s.as_mut_ptr().cast()),
     };
     // SAFETY: the layout is these matrices' (`Layout::of`), `c` borrowed uniquely; the
-    // epilogue's slices were checked to cover m rows (and n columns at C's stride for `h`).
+    // epilogue's slices were checked to cover m rows.
     unsafe { layout.run(c, a, b, false, &epi) };
     true
 }
@@ -221,11 +220,12 @@ impl Layout {
         })
     }
 
-    /// Runs the kernel: `C ← A·B (+ C if accumulate)`, then `epi`'s steps.
+    /// Runs the kernel: `C ← A·B (+ C if accumulate)`, then `epi`'s steps (with `h` at C
+    /// where `epi.h_is_c`).
     ///
     /// # Safety
     /// `self` is `Layout::of(c, a, b)` (so `T` is `f32` and the CPU has the kernel), and
-    /// `epi`'s pointers are null or address `m` rows (`h`: `n` columns at C's stride).
+    /// `epi`'s pointers are null or address `m` rows.
     unsafe fn run<T, SA, SB, SC>(
         &self,
         c: &mut Matrix<T, Dyn, Dyn, SC>,
@@ -246,6 +246,11 @@ impl Layout {
         unsafe {
             let mut copy = std::mem::MaybeUninit::<[f32; A_COPY]>::uninit();
             let (a_ptr, lda) = self.a_contiguous(a.data.ptr().cast(), &mut copy);
+            let c_ptr: *mut f32 = c.data.ptr_mut().cast();
+            let epi = &Epilogue {
+                h: if epi.h_is_c { c_ptr } else { epi.h },
+                ..*epi
+            };
             x86::gemm_f32(
                 &x86::Gemm {
                     m: self.m,
@@ -256,7 +261,7 @@ impl Layout {
                     b: b.data.ptr().cast(),
                     rsb: self.b_rs,
                     csb: self.b_cs,
-                    c: c.data.ptr_mut().cast(),
+                    c: c_ptr,
                     ldc: self.c_cs,
                     accumulate,
                 },
@@ -314,7 +319,10 @@ impl Layout {
 struct Epilogue {
     bias: *const f32,
     tanh: bool,
+    /// The `tanh` output whose gradient is taken: C itself (`h_is_c`), C's column stride.
     h: *const f32,
+    /// `h` is to be C's pointer (set by `Layout::run`, where C's pointer is taken).
+    h_is_c: bool,
     sums: *mut f32,
 }
 
@@ -324,6 +332,7 @@ impl Epilogue {
         bias: std::ptr::null(),
         tanh: false,
         h: std::ptr::null(),
+        h_is_c: false,
         sums: std::ptr::null_mut(),
     };
 
@@ -384,6 +393,7 @@ mod x86 {
                 bias: moved(self.bias, first, i0),
                 tanh: last && self.tanh,
                 h: moved(self.h, last, i0 + j0 * ldc),
+                h_is_c: self.h_is_c,
                 sums: moved(self.sums, last, i0).cast_mut(),
             };
             (!e.is_none()).then_some(e)
@@ -827,10 +837,11 @@ mod x86 {
             }
             // The products (added to C if the tile adds) first, with nothing else in the
             // registers; then the epilogue's steps over the stored columns, which are the
-            // same steps on the same values (an f32 store and load is exact).
+            // same steps on the same values (an f32 store and load is exact). Unless the
+            // epilogue reads C's old values (`h_is_c`): then each column's steps follow its
+            // product, as in a tile.
             let mask = lanes(8);
-            let products = Tile { epi: None, ..*t };
-            for j in 0..n {
+            let product = |j: usize| {
                 let bj = t.b.add(j * t.csb);
                 let mut acc = [_mm256_setzero_ps(); 2];
                 for (kk, ak) in a.iter().enumerate() {
@@ -838,7 +849,17 @@ mod x86 {
                     acc[0] = _mm256_fmadd_ps(ak[0], bv, acc[0]);
                     acc[1] = _mm256_fmadd_ps(ak[1], bv, acc[1]);
                 }
-                finish_column::<2, false>(&products, j, &acc, mask);
+                acc
+            };
+            if t.epi.is_some_and(|e| e.h_is_c) {
+                for j in 0..n {
+                    finish_column::<2, false>(t, j, &product(j), mask);
+                }
+                return;
+            }
+            let products = Tile { epi: None, ..*t };
+            for j in 0..n {
+                finish_column::<2, false>(&products, j, &product(j), mask);
             }
             if t.epi.is_some() {
                 let then = Tile { add: false, ..*t };
@@ -994,10 +1015,11 @@ mod tests {
                     *s += x;
                 }
             }
-            let mut got = DMatrix::from_element(m, n, f32::NAN);
+            // In place: C holds h on entry.
+            let mut got = DMatrix::from_column_slice(m, n, &h);
             let mut sums = vec![f32::NAN; m];
             let fused = Fused {
-                tanh_grad_of: Some(&h),
+                tanh_grad_in_place: true,
                 column_sums: Some(&mut sums),
                 ..Fused::default()
             };

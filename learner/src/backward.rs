@@ -198,11 +198,12 @@ impl<T: Float> LossWorkspace<T> {
     /// The gradient of the loss evaluated by the last [`Self::forward`] (same `params`, `mb`
     /// and `coefs`), written to `grad` (`N_PARAMS` long, every element overwritten).
     /// Allocates nothing. It consumes that forward pass's hidden activations (the gradients
-    /// through them take their place), so each call needs a forward pass of its own.
+    /// through them take their place), so each call needs a forward pass of its own: outside
+    /// the crate only [`Self::loss_and_grad`] pairs them.
     ///
     /// # Panics
     /// If `grad.len() < N_PARAMS` or `mb` is larger than the last forward pass's.
-    pub fn backward(
+    pub(crate) fn backward(
         &mut self,
         params: &[T],
         mb: &Minibatch<T>,
@@ -232,8 +233,8 @@ impl<T: Float> LossWorkspace<T> {
         );
     }
 
-    /// [`Self::forward`] then [`Self::backward`]: the loss and its gradient (written to
-    /// `grad`, every element overwritten).
+    /// [`Self::forward`] then the backward pass (which consumes the forward pass's hidden
+    /// activations): the loss and its gradient (written to `grad`, every element overwritten).
     pub fn loss_and_grad(
         &mut self,
         params: &[T],

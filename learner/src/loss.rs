@@ -152,8 +152,8 @@ impl<T: Float> LossWorkspace<T> {
         self.fwd.value.out[(0, j)]
     }
 
-    /// Evaluates the loss of `mb` at `params`, keeping the intermediates that
-    /// [`Self::backward`] needs. Allocates nothing.
+    /// Evaluates the loss of `mb` at `params`, keeping the intermediates that the backward
+    /// pass of [`Self::loss_and_grad`] needs. Allocates nothing.
     ///
     /// # Panics
     /// If `mb.len()` exceeds the capacity or is 0, or `params.len() < N_PARAMS`.

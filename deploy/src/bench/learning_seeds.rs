@@ -29,7 +29,18 @@ impl PassCounts {
     }
 }
 
-pub(crate) async fn learning_seeds(ctx: &Ctx, n: u64) -> Result<(String, PassCounts), BenchError> {
+/// The training times of the section's runs, s, per mode in seed order (sync and async
+/// alternated, so each seed is a pair that saw the same moments of the machine).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub(crate) struct ModeTimes {
+    pub(crate) sync_s: Vec<f64>,
+    pub(crate) async_s: Vec<f64>,
+}
+
+pub(crate) async fn learning_seeds(
+    ctx: &Ctx,
+    n: u64,
+) -> Result<(String, PassCounts, ModeTimes), BenchError> {
     let mut md = format!(
         "\nLearning result of the paper run for seeds 0–{} (`quadgain-bench --learning-seeds {n}`): \
          ΔISE waypoints / circle / figure_eight %, and the worst ΔISE or ΔITSE of the three \
@@ -37,6 +48,7 @@ pub(crate) async fn learning_seeds(ctx: &Ctx, n: u64) -> Result<(String, PassCou
         n - 1
     );
     let (mut w_sync, mut w_async) = (Vec::new(), Vec::new());
+    let mut times = ModeTimes::default();
     // Per mode, each seed's ΔISE per trajectory (in the evaluation's order).
     let (mut ise_sync, mut ise_async): (Vec<Vec<f64>>, Vec<Vec<f64>>) = (Vec::new(), Vec::new());
     for seed in 0..n {
@@ -52,8 +64,16 @@ pub(crate) async fn learning_seeds(ctx: &Ctx, n: u64) -> Result<(String, PassCou
                 e.trajectories.iter().map(|t| t.ise_change_pct).collect()
             });
             match mode {
-                Mode::Sync => (w_sync.push(w), ise_sync.push(ise)),
-                Mode::Async => (w_async.push(w), ise_async.push(ise)),
+                Mode::Sync => (
+                    w_sync.push(w),
+                    ise_sync.push(ise),
+                    times.sync_s.push(o.train_s),
+                ),
+                Mode::Async => (
+                    w_async.push(w),
+                    ise_async.push(ise),
+                    times.async_s.push(o.train_s),
+                ),
             };
             cells.push(format!("{} | {w:.1}", eval_cell(&o.eval)));
         }
@@ -84,7 +104,7 @@ pub(crate) async fn learning_seeds(ctx: &Ctx, n: u64) -> Result<(String, PassCou
             median(worst.clone()),
         );
     }
-    Ok((md, counts))
+    Ok((md, counts, times))
 }
 
 /// The mean over seeds of each trajectory's ΔISE, as "a / b / c" (seeds without an

@@ -70,10 +70,14 @@ pub(crate) async fn report(opts: &BenchConfig, ctx: &Ctx) -> Result<BenchReport,
     }
     let (paper_s, paper_cell) = sync_runs(&sync_runs_s);
     let mut passes = None;
+    // Alternated sync / async pairs of paper runs: the one above, then the learning seeds'.
+    let (mut pair_sync_s, mut pair_async_s) = (vec![sync.train_s], vec![asy.train_s]);
     if opts.learning_seeds > 0 {
-        let (text, counts) = learning_seeds(ctx, opts.learning_seeds).await?;
+        let (text, counts, times) = learning_seeds(ctx, opts.learning_seeds).await?;
         md += &text;
         passes = Some(counts);
+        pair_sync_s.extend(times.sync_s);
+        pair_async_s.extend(times.async_s);
     }
     if let Some(config) = &opts.real_mix {
         let r = real_mix(ctx, config, opts.real_mix_pairs, &opts.floors_lines).await?;
@@ -156,17 +160,14 @@ pub(crate) async fn report(opts: &BenchConfig, ctx: &Ctx) -> Result<BenchReport,
             .unwrap_or(f64::NAN)
     };
     targets += &format!(
-        "| 4. async ≥ 180 % CPU | {:.0} % (sync {:.0} %) | {} |\n\
-         | 4. async faster than sync | {:.2} s vs {:.2} s (learner waited {:.2} vs {:.2} s) | {} |\n\
-         | 4. async learning result ≥ 40 % on every trajectory (ISE and ITSE), seed 0 alone (one seed decides little: see the next row) | worst {:.1} % (sync {:.1} %) | {} |\n",
+        "| 4. async ≥ 180 % CPU | {:.0} % (sync {:.0} %) | {} |\n",
         asy.cpu_pct,
         sync.cpu_pct,
         met(asy.cpu_pct >= 180.0),
-        asy.train_s,
-        sync.train_s,
-        b_wait(asy),
-        b_wait(sync),
-        met(asy.train_s < sync.train_s),
+    );
+    targets += &async_vs_sync_row(&pair_sync_s, &pair_async_s, (b_wait(sync), b_wait(asy)));
+    targets += &format!(
+        "| 4. async learning result ≥ 40 % on every trajectory (ISE and ITSE), seed 0 alone (one seed decides little: see the next row) | worst {:.1} % (sync {:.1} %) | {} |\n",
         -worst_change(&asy.eval),
         -worst_change(&sync.eval),
         met(asy
@@ -402,6 +403,32 @@ fn sync_runs(runs_s: &[f64]) -> (f64, String) {
     (m, cell)
 }
 
+/// Issue 4's "async faster than sync" row, judged on the medians of the alternated pairs of
+/// paper runs (`sync_s[i]` beside `async_s[i]`; the first is the paper pair whose learner
+/// waited `waited_s` = (sync, async) seconds for fragments): one pair's difference is within
+/// this VM's run-to-run swings, as the other time targets' medians are.
+fn async_vs_sync_row(sync_s: &[f64], async_s: &[f64], waited_s: (f64, f64)) -> String {
+    let (first_sync, first_async) = (sync_s[0], async_s[0]);
+    let first = format!(
+        "{first_async:.2} s vs {first_sync:.2} s (learner waited {:.2} vs {:.2} s)",
+        waited_s.1, waited_s.0
+    );
+    if sync_s.len() == 1 {
+        return format!(
+            "| 4. async faster than sync | {first} | {} |\n",
+            met(first_async < first_sync)
+        );
+    }
+    let (ms, ma) = (median(sync_s.to_vec()), median(async_s.to_vec()));
+    format!(
+        "| 4. async faster than sync | async median {ma:.2} s vs sync median {ms:.2} s over {} \
+         alternated pairs (the paper run's, then the learning seeds'); the paper pair alone \
+         {first} | {} |\n",
+        sync_s.len(),
+        met(ma < ms)
+    )
+}
+
 /// Issue 19's time target of a sync paper run, s.
 const PAPER_TARGET_S: f64 = 1.5;
 
@@ -444,6 +471,27 @@ fn paired_update_ratio(floors: &[String]) -> Option<(f64, String)> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn async_against_sync_is_judged_on_the_pairs_medians() {
+        // One pair: that pair decides.
+        let one = async_vs_sync_row(&[3.2], &[3.8], (0.15, 0.32));
+        assert_eq!(
+            one,
+            "| 4. async faster than sync | 3.80 s vs 3.20 s (learner waited 0.32 vs 0.15 s) | \
+             **missed** |\n"
+        );
+        // Three pairs: the first has async slower, the medians (2.9 vs 3.0) have it faster.
+        let three = async_vs_sync_row(&[3.2, 3.0, 2.8], &[3.8, 2.7, 2.9], (0.15, 0.32));
+        assert!(
+            three.starts_with(
+                "| 4. async faster than sync | async median 2.90 s vs sync median 3.00 s over 3 \
+                 alternated pairs"
+            ),
+            "{three}"
+        );
+        assert!(three.ends_with("| met |\n"), "{three}");
+    }
 
     #[test]
     fn reads_the_back_to_back_ratios_and_their_median() {

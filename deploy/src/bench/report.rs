@@ -406,7 +406,8 @@ fn sync_runs(runs_s: &[f64]) -> (f64, String) {
 /// Issue 4's "async faster than sync" row, judged on the medians of the alternated pairs of
 /// paper runs (`sync_s[i]` beside `async_s[i]`; the first is the paper pair whose learner
 /// waited `waited_s` = (sync, async) seconds for fragments): one pair's difference is within
-/// this VM's run-to-run swings, as the other time targets' medians are.
+/// this VM's run-to-run swings, as the other time targets' medians are. Both slices start with
+/// that pair, so neither is empty.
 fn async_vs_sync_row(sync_s: &[f64], async_s: &[f64], waited_s: (f64, f64)) -> String {
     let (first_sync, first_async) = (sync_s[0], async_s[0]);
     let first = format!(

@@ -130,13 +130,11 @@ where
     if let Some(s) = column_sums.as_deref_mut() {
         s.fill(T::zero());
     }
-    // T is f32 (`Layout::of` checked it), so these are f32 pointers. `h` is C's own data,
-    // set where C's pointer is taken (`Layout::run`).
+    // T is f32 (`Layout::of` checked it), so these are f32 pointers.
     let epi = Epilogue {
         bias: fused.bias.map_or(std::ptr::null(), |x| x.as_ptr().cast()),
         tanh: fused.tanh,
-        h: std::ptr::null(),
-        h_is_c: fused.tanh_grad_in_place,
+        tanh_grad: fused.tanh_grad_in_place,
         sums: column_sums.map_or(std::ptr::null_mut(), |s| s.as_mut_ptr().cast()),
     };
     // SAFETY: the layout is these matrices' (`Layout::of`), `c` borrowed uniquely; the
@@ -220,8 +218,7 @@ impl Layout {
         })
     }
 
-    /// Runs the kernel: `C ← A·B (+ C if accumulate)`, then `epi`'s steps (with `h` at C
-    /// where `epi.h_is_c`).
+    /// Runs the kernel: `C ← A·B (+ C if accumulate)`, then `epi`'s steps.
     ///
     /// # Safety
     /// `self` is `Layout::of(c, a, b)` (so `T` is `f32` and the CPU has the kernel), and
@@ -246,11 +243,6 @@ impl Layout {
         unsafe {
             let mut copy = std::mem::MaybeUninit::<[f32; A_COPY]>::uninit();
             let (a_ptr, lda) = self.a_contiguous(a.data.ptr().cast(), &mut copy);
-            let c_ptr: *mut f32 = c.data.ptr_mut().cast();
-            let epi = &Epilogue {
-                h: if epi.h_is_c { c_ptr } else { epi.h },
-                ..*epi
-            };
             x86::gemm_f32(
                 &x86::Gemm {
                     m: self.m,
@@ -261,7 +253,7 @@ impl Layout {
                     b: b.data.ptr().cast(),
                     rsb: self.b_rs,
                     csb: self.b_cs,
-                    c: c_ptr,
+                    c: c.data.ptr_mut().cast(),
                     ldc: self.c_cs,
                     accumulate,
                 },
@@ -319,10 +311,8 @@ impl Layout {
 struct Epilogue {
     bias: *const f32,
     tanh: bool,
-    /// The `tanh` output whose gradient is taken: C itself (`h_is_c`), C's column stride.
-    h: *const f32,
-    /// `h` is to be C's pointer (set by `Layout::run`, where C's pointer is taken).
-    h_is_c: bool,
+    /// `y ← y·(1 − h²)` with `h` C's element before the store ([`Fused::tanh_grad_in_place`]).
+    tanh_grad: bool,
     sums: *mut f32,
 }
 
@@ -331,13 +321,12 @@ impl Epilogue {
     const NONE: Epilogue = Epilogue {
         bias: std::ptr::null(),
         tanh: false,
-        h: std::ptr::null(),
-        h_is_c: false,
+        tanh_grad: false,
         sums: std::ptr::null_mut(),
     };
 
     fn is_none(&self) -> bool {
-        self.bias.is_null() && !self.tanh && self.h.is_null() && self.sums.is_null()
+        self.bias.is_null() && !self.tanh && !self.tanh_grad && self.sums.is_null()
     }
 }
 
@@ -366,20 +355,13 @@ mod x86 {
     use crate::activation::tanh_f32x8;
 
     impl Epilogue {
-        /// The steps for the tile at row `i0`, column `j0` of a C with column stride `ldc`, in
-        /// the `k` block that is the `first` and/or the `last`: the bias in the first block,
-        /// the rest in the last; `None` if no step is left.
+        /// The steps for the tile at row `i0`, in the `k` block that is the `first` and/or the
+        /// `last`: the bias in the first block, the rest in the last; `None` if no step is
+        /// left.
         ///
         /// # Safety
-        /// `(i0, j0)` lies inside the matrices the pointers address.
-        unsafe fn at(
-            &self,
-            i0: usize,
-            j0: usize,
-            ldc: usize,
-            first: bool,
-            last: bool,
-        ) -> Option<Self> {
+        /// Row `i0` lies inside the vectors the pointers address.
+        unsafe fn at(&self, i0: usize, first: bool, last: bool) -> Option<Self> {
             // A step that is on, in its block, moved to the tile; null otherwise.
             let moved = |p: *const f32, on: bool, d: usize| {
                 // SAFETY: the caller's; a null pointer is not moved.
@@ -392,8 +374,7 @@ mod x86 {
             let e = Epilogue {
                 bias: moved(self.bias, first, i0),
                 tanh: last && self.tanh,
-                h: moved(self.h, last, i0 + j0 * ldc),
-                h_is_c: self.h_is_c,
+                tanh_grad: last && self.tanh_grad,
                 sums: moved(self.sums, last, i0).cast_mut(),
             };
             (!e.is_none()).then_some(e)
@@ -498,7 +479,7 @@ mod x86 {
     ///
     /// # Safety
     /// The CPU has AVX2 and FMA; `g`'s pointers address matrices of its shapes and strides,
-    /// and `epi`'s of `m` rows (`h`: `n` columns at stride `ldc`; `sums` zeroed).
+    /// and `epi`'s of `m` rows (`sums` zeroed).
     #[target_feature(enable = "avx2,fma")]
     pub(super) unsafe fn gemm_f32(g: &Gemm, epi: &Epilogue) {
         let Gemm {
@@ -603,7 +584,7 @@ mod x86 {
                     c: c.add(i0 + j0 * ldc),
                     ldc,
                     add,
-                    epi: epi.at(i0, j0, ldc, first, last),
+                    epi: epi.at(i0, first, last),
                 };
                 let mut i0 = 0;
                 while i0 < m {
@@ -798,8 +779,9 @@ mod x86 {
                     if e.tanh {
                         y = tanh_f32x8(y);
                     }
-                    if !e.h.is_null() {
-                        let h = load(e.h.add(j * t.ldc + 8 * v), v);
+                    if e.tanh_grad {
+                        // C holds h (never added to: `gemm_fused` makes one block, β = 0).
+                        let h = load(p, v);
                         let one = _mm256_set1_ps(1.0);
                         y = _mm256_mul_ps(y, _mm256_sub_ps(one, _mm256_mul_ps(h, h)));
                     }
@@ -838,7 +820,7 @@ mod x86 {
             // The products (added to C if the tile adds) first, with nothing else in the
             // registers; then the epilogue's steps over the stored columns, which are the
             // same steps on the same values (an f32 store and load is exact). Unless the
-            // epilogue reads C's old values (`h_is_c`): then each column's steps follow its
+            // epilogue reads C's old values (`tanh_grad`): then each column's steps follow its
             // product, as in a tile.
             let mask = lanes(8);
             let product = |j: usize| {
@@ -851,7 +833,7 @@ mod x86 {
                 }
                 acc
             };
-            if t.epi.is_some_and(|e| e.h_is_c) {
+            if t.epi.is_some_and(|e| e.tanh_grad) {
                 for j in 0..n {
                     finish_column::<2, false>(t, j, &product(j), mask);
                 }

@@ -6,10 +6,9 @@
 //! token file shows the learner started a new session (a restart with `--resume`) the actor
 //! exits with [`ActorError::SessionChanged`] (a supervisor restarts it into the new session).
 //! After every delivered fragment the actor stores its sampler position owner-only in the run's
-//! root (`actor-<id>.sampler`), so a restarted actor continues its noise stream exactly.
+//! root ([`crate::sampler_store`]), so a restarted actor continues its noise stream exactly.
 
 use core::time::Duration;
-use std::path::PathBuf;
 use std::time::Instant;
 
 use quadgain_protocol::OBS_DIM;
@@ -19,14 +18,14 @@ use quadgain_protocol::message::{
     MAX_STATE_BYTES, MemberMsg, MsgHeader, RejectCounters, RejectReason, member_kind, mode,
     monotonic_ns, run_state, validate_control, validate_weights,
 };
-use quadgain_protocol::private_fs;
 use quadgain_protocol::transport::{
     ActorPorts, FragmentPublisher, LEARNER_NODE, OpenError, RunDomain, StatePublisher,
     TransportError, actor_id_of_node, actor_node_name, open_patiently, read_session_token,
     wait_events,
 };
 
-use crate::rollout::{Rollout, SamplerPosition, Shaping};
+use crate::rollout::{Rollout, Shaping};
+use crate::sampler_store::{SamplerStore, load_sampler};
 use quadgain_mdp::env::EpisodeSetup;
 use quadgain_mdp::params::QuadParams;
 use quadgain_mdp::task::Task;
@@ -217,94 +216,6 @@ pub struct ActorSummary {
     pub rejected: RejectCounters,
 }
 
-/// File in the run's root that holds actor `id`'s sampler position.
-pub fn sampler_file(domain: &RunDomain, id: u32) -> PathBuf {
-    domain.root_dir().join(format!("actor-{id}.sampler"))
-}
-
-/// The stored line of a sampler position: `seed n_envs env_steps word_pos… next_episode_seed…`.
-fn sampler_line(seed: u64, pos: &SamplerPosition) -> String {
-    let mut line = format!("{seed} {} {}", pos.word_pos.len(), pos.env_steps);
-    for w in &pos.word_pos {
-        line.push_str(&format!(" {w}"));
-    }
-    for s in &pos.next_episode_seed {
-        line.push_str(&format!(" {s}"));
-    }
-    line
-}
-
-/// The run seed and position of a stored line, if it is well formed. A line of the format
-/// before the episode seeds were stored (`k` word positions only) gives a position without
-/// them.
-fn parse_sampler_line(text: &str) -> Option<(u64, SamplerPosition)> {
-    let mut it = text.split_whitespace();
-    let seed: u64 = it.next()?.parse().ok()?;
-    let k: usize = it.next()?.parse().ok()?;
-    let env_steps: u64 = it.next()?.parse().ok()?;
-    let rest: Vec<&str> = it.collect();
-    if !(rest.len() == k || rest.len() == 2 * k) {
-        return None;
-    }
-    let word_pos: Vec<u128> = rest[..k]
-        .iter()
-        .map(|w| w.parse().ok())
-        .collect::<Option<_>>()?;
-    let next_episode_seed: Vec<u64> = rest[k..]
-        .iter()
-        .map(|w| w.parse().ok())
-        .collect::<Option<_>>()?;
-    let pos = SamplerPosition {
-        env_steps,
-        word_pos,
-        next_episode_seed,
-    };
-    Some((seed, pos))
-}
-
-/// The position in a stored line, if it is well formed and for this seed and number of
-/// environments.
-fn parse_sampler(text: &str, seed: u64, n_envs: usize) -> Option<SamplerPosition> {
-    parse_sampler_line(text)
-        .and_then(|(s, pos)| (s == seed && pos.word_pos.len() == n_envs).then_some(pos))
-}
-
-/// Environment steps actor `id` had taken at its last delivered fragment, from the sampler
-/// position it stores after every delivery (`None` before its first delivery, once the run
-/// removed the file, or if the line is not well formed). For tools that follow a run's
-/// progress from outside.
-pub fn stored_env_steps(domain: &RunDomain, id: u32) -> Option<u64> {
-    let text = read_sampler_text(domain, id)?;
-    parse_sampler_line(&text).map(|(_, pos)| pos.env_steps)
-}
-
-/// The stored sampler line of actor `id`, read without following a link and only from an
-/// owner-only file of this user.
-fn read_sampler_text(domain: &RunDomain, id: u32) -> Option<String> {
-    let bytes = private_fs::read_private(&sampler_file(domain, id)).ok()?;
-    String::from_utf8(bytes).ok()
-}
-
-/// Store the sampler position ([`sampler_line`]) owner-only and atomically, through a fresh
-/// exclusive temporary file (never a planted link): a crash of this process leaves the old or
-/// the new line. No fsync: it must survive the process, not the machine.
-fn save_sampler(
-    domain: &RunDomain,
-    id: u32,
-    seed: u64,
-    pos: &SamplerPosition,
-) -> Result<(), private_fs::PrivateError> {
-    let line = format!("{}\n", sampler_line(seed, pos));
-    private_fs::write_private(&sampler_file(domain, id), line.as_bytes(), false)
-}
-
-/// The sampler position a previous process of actor `id` stored for this seed and number of
-/// environments, if any.
-fn load_sampler(domain: &RunDomain, id: u32, seed: u64, n_envs: usize) -> Option<SamplerPosition> {
-    let text = read_sampler_text(domain, id)?;
-    parse_sampler(&text, seed, n_envs)
-}
-
 fn choose_actor_id(domain: &RunDomain, wanted: Option<u32>) -> Result<u32, ActorError> {
     let used: Vec<u32> = domain
         .alive_nodes()?
@@ -365,6 +276,8 @@ struct Actor {
     state_publisher: Option<StatePublisher>,
     /// The encoded state, reused from fragment to fragment.
     state_buf: Vec<u8>,
+    /// Where the sampler position goes after every delivered fragment.
+    sampler: SamplerStore,
     /// Fragments sent and not yet known to be consumed: +1 per send, −k when the weights
     /// advance by k versions (each update consumes one fragment of every member).
     outstanding: u32,
@@ -683,12 +596,7 @@ impl Actor {
             .map_err(|e| ActorError::Port(format!("notify learner: {e:?}")))?;
         self.outstanding += 1;
         self.summary.fragments_sent += 1;
-        if let Err(e) = save_sampler(
-            &self.domain,
-            self.id,
-            ctrl.seed,
-            &rollout.sampler_position(),
-        ) {
+        if let Err(e) = self.sampler.save(ctrl.seed, &rollout.sampler_position()) {
             // Not fatal: a restart would then replay part of the stream.
             tracing::warn!("cannot store the sampler position: {e}");
         }
@@ -799,6 +707,7 @@ pub fn run_actor(cfg: &ActorConfig) -> Result<ActorSummary, ActorError> {
     let ports = open_with_retry(&domain, cfg, id)?;
     // The learner writes the token before it creates its services, so it is there now.
     let session = read_session_token(&domain)?;
+    let sampler = SamplerStore::new(&domain, id);
     let mut actor = Actor {
         ports,
         publisher: None,
@@ -815,6 +724,7 @@ pub fn run_actor(cfg: &ActorConfig) -> Result<ActorSummary, ActorError> {
         rollout: None,
         state_publisher: None,
         state_buf: Vec::new(),
+        sampler,
         outstanding: 0,
         was_member: false,
         incarnation: quadgain_protocol::message::new_incarnation(),
@@ -921,39 +831,6 @@ pub fn run_actor(cfg: &ActorConfig) -> Result<ActorSummary, ActorError> {
                 JOIN_RETRY
             };
             wait_events(&actor.ports.wake, timeout)?;
-        }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn a_stored_sampler_line_round_trips_and_bad_or_foreign_lines_are_ignored() {
-        let pos = SamplerPosition {
-            env_steps: 6144,
-            word_pos: vec![3, u128::MAX],
-            next_episode_seed: vec![17, u64::MAX],
-        };
-        let line = sampler_line(9, &pos);
-        assert_eq!(line, format!("9 2 6144 3 {} 17 {}", u128::MAX, u64::MAX));
-        assert_eq!(parse_sampler(&line, 9, 2), Some(pos.clone()));
-        // Read without knowing the seed (stored_env_steps): the seed comes with the position.
-        assert_eq!(parse_sampler_line(&line), Some((9, pos.clone())));
-        // The format before the episode seeds: word positions only.
-        let old = parse_sampler("9 2 6144 3 4", 9, 2).expect("the old format still loads");
-        assert_eq!((old.word_pos, old.next_episode_seed), (vec![3, 4], vec![]));
-        // Another run seed or environment count, a torn or garbled line: nothing.
-        for (text, seed, n) in [
-            (line.as_str(), 8, 2),
-            (line.as_str(), 9, 3),
-            ("9 2 6144 3", 9, 2),
-            ("9 2 6144 3 4 5", 9, 2),
-            ("9 2 6144 3 x", 9, 2),
-            ("", 9, 2),
-        ] {
-            assert_eq!(parse_sampler(text, seed, n), None, "{text:?}");
         }
     }
 }

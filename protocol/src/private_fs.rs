@@ -1,5 +1,6 @@
 //! Owner-only directories and files: made 0700 / 0600, verified before use, never opened
-//! through a symbolic link, replaced atomically.
+//! through a symbolic link, replaced atomically (or, for a record rewritten many times a second,
+//! rewritten in place by its owner: [`open_private_rw`]).
 //!
 //! Everything of a run that other users must not read or replace (the run roots, the session
 //! token, the domain secret, the actors' sampler positions and resume states, the lock files)
@@ -163,17 +164,42 @@ pub fn private_dir_exists(dir: &Path) -> Result<bool, PrivateError> {
 /// Open the existing file `path` for reading, never through a symbolic link, and verify the
 /// opened file: regular, owned by the effective user, mode not wider than 0600.
 pub fn open_private(path: &Path) -> Result<File, PrivateError> {
-    let file = OpenOptions::new()
-        .read(true)
-        .custom_flags(libc::O_NOFOLLOW | libc::O_CLOEXEC | libc::O_NONBLOCK)
-        .open(path)
-        .map_err(|e| {
-            if e.raw_os_error() == Some(libc::ELOOP) {
-                PrivateError::Symlink(path.to_path_buf())
-            } else {
-                io_at(path)(e)
-            }
-        })?;
+    verified_open(
+        path,
+        OpenOptions::new()
+            .read(true)
+            .custom_flags(libc::O_NOFOLLOW | libc::O_CLOEXEC | libc::O_NONBLOCK),
+    )
+}
+
+/// Open `path` for reading and rewriting in place, creating it owner-only (0600) if missing,
+/// never through a symbolic link, and verify the opened file as [`open_private`] does. For a
+/// record its one writer replaces many times a second (an actor's sampler position after every
+/// fragment), where [`write_private`]'s rename per write costs a flush of the file's data on
+/// ext4 (its replace-by-rename heuristic). A rewrite is not atomic for a concurrent reader, so
+/// such a record carries its own check (a CRC) and a reader drops a torn one.
+pub fn open_private_rw(path: &Path) -> Result<File, PrivateError> {
+    verified_open(
+        path,
+        OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .mode(0o600)
+            .custom_flags(libc::O_NOFOLLOW | libc::O_CLOEXEC),
+    )
+}
+
+/// `options.open(path)`, a link at `path` reported as [`PrivateError::Symlink`], then the
+/// opened file verified: regular, owned by the effective user, mode not wider than 0600.
+fn verified_open(path: &Path, options: &OpenOptions) -> Result<File, PrivateError> {
+    let file = options.open(path).map_err(|e| {
+        if e.raw_os_error() == Some(libc::ELOOP) {
+            PrivateError::Symlink(path.to_path_buf())
+        } else {
+            io_at(path)(e)
+        }
+    })?;
     let meta = file.metadata().map_err(io_at(path))?;
     verify(path, &meta, false)?;
     Ok(file)
@@ -352,6 +378,35 @@ mod tests {
         for other in ["actor-3.sampler", ".tmp-1-2", "x.tmp-1", ".hidden"] {
             assert_eq!(temp_file_target(other), None, "{other}");
         }
+        std::fs::remove_dir_all(&d).unwrap();
+    }
+
+    #[test]
+    fn a_file_rewritten_in_place_is_made_owner_only_and_never_opened_through_a_link() {
+        use std::os::unix::fs::FileExt;
+        let d = scratch("rw");
+        ensure_private_dir(&d).unwrap();
+        let path = d.join("record");
+        let f = open_private_rw(&path).unwrap();
+        f.write_all_at(b"first", 0).unwrap();
+        let meta = std::fs::symlink_metadata(&path).unwrap();
+        assert!(meta.is_file() && meta.mode() & 0o777 == 0o600);
+        // Opened again, it keeps what it holds, and a rewrite lands in place.
+        let g = open_private_rw(&path).unwrap();
+        g.write_all_at(b"F", 0).unwrap();
+        assert_eq!(read_private(&path).unwrap(), b"First");
+        // A link planted at the path is refused, and its target is left alone.
+        let victim = d.join("victim");
+        std::fs::write(&victim, "precious").unwrap();
+        let link = d.join("planted");
+        std::os::unix::fs::symlink(&victim, &link).unwrap();
+        let e = open_private_rw(&link).unwrap_err();
+        assert!(matches!(e, PrivateError::Symlink(_)), "{e}");
+        assert_eq!(std::fs::read(&victim).unwrap(), b"precious");
+        // So is a file others may read.
+        std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o644)).unwrap();
+        let e = open_private_rw(&path).unwrap_err();
+        assert!(matches!(e, PrivateError::TooOpen { .. }), "{e}");
         std::fs::remove_dir_all(&d).unwrap();
     }
 }

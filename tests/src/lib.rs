@@ -439,8 +439,8 @@ pub fn find_pids(needles: &[&str]) -> Vec<u32> {
 /// (`None` before its first delivery or once the run removed the file).
 pub fn actor_delivered_steps(run_id: &str, actor: u32) -> Option<u64> {
     let domain = quadgain_protocol::transport::RunDomain::new(run_id).ok()?;
-    // Written by rename, so never torn.
-    quadgain_actor::service::stored_env_steps(&domain, actor)
+    // A read that catches a rewrite half done fails its CRC and gives `None`: callers poll.
+    quadgain_actor::sampler_store::stored_env_steps(&domain, actor)
 }
 
 /// Whether process `pid` is alive (not gone, not a zombie: a zombie's cmdline is empty).

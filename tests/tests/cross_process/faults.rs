@@ -264,6 +264,20 @@ fn with_restart_actors_a_killed_actor_comes_back_and_the_run_completes() {
         (2_304_000..2_304_000 + 3 * 512).contains(&steps),
         "the planned total: {steps}"
     );
+    // The new process continued the killed one's noise stream from the position it stored
+    // after its last delivered fragment (a whole number of them, 512 steps each), rather
+    // than replaying it from the start.
+    let log = std::fs::read_to_string(run.join("logs").join("actor-1.log")).unwrap_or_default();
+    let continued: Vec<u64> = log
+        .lines()
+        .filter_map(|l| l.split("sampler stream at env step ").nth(1))
+        .filter_map(|rest| rest.split_whitespace().next()?.parse().ok())
+        .collect();
+    assert!(
+        matches!(continued[..], [n] if n > 0 && n % 512 == 0),
+        "the restarted actor continued its stream once, from a delivered fragment: \
+         {continued:?} in {log}"
+    );
 }
 
 /// Configuration of the fault tests below: 3 envs × 512 steps per update, `updates` updates.

@@ -36,6 +36,13 @@ for rotate in 0 8; do
     cargo bench --quiet --manifest-path "$root/Cargo.toml" --workspace --bench collection_tail \
       -- --rotate "$rotate" 2>/dev/null | grep '^floors: ')
 done
+# The ceiling of the 1 -> 2 actors target: two paper rollouts (1 and 4 envs each) back to back
+# on the two cores at once, against one alone.
+for envs in 1 4; do
+  while IFS= read -r line; do floors+=(--floors-line "$line"); done < <(
+    cargo bench --quiet --manifest-path "$root/Cargo.toml" --workspace --bench collection_tail \
+      -- --actors 2 --setting paper --envs "$envs" 2>/dev/null | grep '^floors: collection without')
+done
 exec "$root/target/release/quadgain-bench" --out "$root/docs/performance.md" \
   --readme "$root/README.md" --update-ratio-line "$ratio" "${floors[@]}" \
   --real-mix "$root/deploy/real-mix.toml" --real-mix-pairs 3 "$@"

@@ -90,7 +90,7 @@ pub(crate) async fn report(opts: &BenchConfig, ctx: &Ctx) -> Result<BenchReport,
         met(109.0 / paper_s >= 20.0)
     );
     if !opts.floors_lines.is_empty() {
-        md += "\n## Floors\n\n`cargo bench --workspace --bench floors` (the update's own matrix products timed alone, quadgain's kernel and matrixmultiply alternated round by round; then the update with either), `cargo bench --workspace --bench rollout_floor` (a recorded decision against the policy's forward pass and the plant steps timed alone) and `cargo bench --workspace --bench collection_tail [-- --rotate 8]` (a sync round's three rollouts started at once, against one alone):\n\n";
+        md += "\n## Floors\n\n`cargo bench --workspace --bench floors` (the update's own matrix products timed alone, quadgain's kernel and matrixmultiply alternated round by round; then the update with either), `cargo bench --workspace --bench rollout_floor` (a recorded decision against the policy's forward pass and the plant steps timed alone) and `cargo bench --workspace --bench collection_tail [-- --rotate 8 | --actors 2 --setting paper --envs K]` (a sync round's three rollouts started at once, against one alone; then the same rollouts back to back, all at once against one alone, for 200 ms rounds: with two paper rollouts, the ceiling of the 1 → 2 actors target):\n\n";
         for line in &opts.floors_lines {
             md += &format!("- {}\n", line.trim().trim_start_matches("floors: "));
         }
@@ -270,8 +270,14 @@ pub(crate) async fn report(opts: &BenchConfig, ctx: &Ctx) -> Result<BenchReport,
             let (two, line) = collection_pairs(k, &ones, &twos);
             pairs_md += &line;
             let eight = rows[5].1 / peak;
+            let ceiling = two_rollouts_ceiling(&opts.floors_lines, k).map_or(String::new(), |c| {
+                format!(
+                    "; this machine's ceiling: two such rollouts back to back at once collect at \
+                     {c:.2}× one alone's rate (`collection_tail`)"
+                )
+            });
             targets += &format!(
-                "| 3. collection 1 → 2 actors ≥ 1.8×, {k} env(s)/actor | {two:.2}× (medians of {COLLECT_PAIRS} alternated pairs; the table's single runs {:.2}×) | {} |\n\
+                "| 3. collection 1 → 2 actors ≥ 1.8×, {k} env(s)/actor | {two:.2}× (medians of {COLLECT_PAIRS} alternated pairs; the table's single runs {:.2}×){ceiling} | {} |\n\
                  | 3. collection at 8 actors ≥ 90 % of the peak, {k} env(s)/actor | {:.0} % | {} |\n",
                 rows[1].1 / one,
                 met(two >= 1.8),
@@ -457,6 +463,23 @@ fn update_products_ratio(floors: &[String]) -> Option<f64> {
     )
 }
 
+/// The most a second actor of `k` envs can add here: from the `collection_tail` bench's line
+/// "floors: collection without pause: 2 paper rollouts of 2048 decisions[ × k envs], back to
+/// back … collect at R× the rate of one alone …": R.
+fn two_rollouts_ceiling(floors: &[String], k: usize) -> Option<f64> {
+    let envs = if k > 1 {
+        format!(" × {k} envs")
+    } else {
+        String::new()
+    };
+    floors_figure(
+        floors,
+        &format!("collection without pause: 2 paper rollouts of 2048 decisions{envs}, back"),
+        "collect at ",
+        "× the rate",
+    )
+}
+
 /// The same ratio measured back to back, round by round, from the floors bench's line
 /// "floors: update (batch 64, 2 thread(s)) beside its products on two cores, … ratios A, B, …;
 /// median M": `(M, "A, B, …")`.
@@ -531,6 +554,26 @@ mod tests {
         assert_eq!(update_products_ratio(&lines), Some(0.63));
         assert_eq!(paper_products_floor_s(&lines[..1]), None);
         assert_eq!(update_products_ratio(&lines[..3]), None);
+    }
+
+    #[test]
+    fn reads_the_two_rollouts_ceiling_of_its_env_count() {
+        let lines = [
+            "floors: collection without pause: 3 real-mix rollouts of 2048 decisions, back to \
+             back on 2 core(s), all at once, collect at 1.99× the rate of one alone (median of \
+             10 alternated rounds of 200 ms each; 2 if they did not slow each other down)",
+            "floors: collection without pause: 2 paper rollouts of 2048 decisions × 4 envs, back \
+             to back on 2 core(s), all at once, collect at 1.92× the rate of one alone (median \
+             of 10 alternated rounds of 200 ms each; 2 if they did not slow each other down)",
+            "floors: collection without pause: 2 paper rollouts of 2048 decisions, back to back \
+             on 2 core(s), all at once, collect at 1.87× the rate of one alone (median of 10 \
+             alternated rounds of 200 ms each; 2 if they did not slow each other down)",
+        ]
+        .map(String::from);
+        assert_eq!(two_rollouts_ceiling(&lines, 1), Some(1.87));
+        assert_eq!(two_rollouts_ceiling(&lines, 4), Some(1.92));
+        assert_eq!(two_rollouts_ceiling(&lines, 8), None);
+        assert_eq!(two_rollouts_ceiling(&lines[..1], 1), None);
     }
 
     #[test]

@@ -193,10 +193,6 @@ impl Learner {
         let n_steps = self.opts.config.ppo.n_steps;
         let n_envs: usize = round.iter().map(|f| f.header.n_envs as usize).sum();
         let n_fragments = round.len().max(1);
-        let mut buffer = match self.buffer.take() {
-            Some(b) if b.n_envs() == n_envs && b.n_steps() == n_steps => b,
-            _ => RolloutBuffer::new(n_envs, n_steps),
-        };
         let current = self.ppo.policy_version();
         let lag_sum: f64 = round
             .iter()
@@ -213,6 +209,12 @@ impl Learner {
             self.times.assemble_s += t_assemble.elapsed().as_secs_f64();
             (UpdateStats::skipped(), samples, OutcomeCounts::default())
         } else {
+            // The last round's buffer, reused when the round has its shape (no allocation and
+            // no page faults per update).
+            let mut buffer = match self.buffer.take() {
+                Some(b) if b.n_envs() == n_envs && b.n_steps() == n_steps => b,
+                _ => RolloutBuffer::new(n_envs, n_steps),
+            };
             let counts = self.assemble_round(&mut buffer, &round);
             self.times.assemble_s += t_assemble.elapsed().as_secs_f64();
             let stats = self.update_policy(&buffer);

@@ -337,9 +337,12 @@ fn main() {
     println!(
         "floors: collection without pause: {rollouts}, back to back on {cores} core(s){pinned}, \
          all at once, collect at {:.2}× the rate of one alone (median of {RATE_ROUNDS} \
-         alternated rounds of {} ms each; {} if they did not slow each other down)",
-        median(rates),
+         alternated rounds of {} ms each, from {:.2}× to {:.2}×; {} if they did not slow each \
+         other down)",
+        median(rates.clone()),
         WINDOW.as_millis(),
+        rates.iter().copied().fold(f64::INFINITY, f64::min),
+        rates.iter().copied().fold(0.0, f64::max),
         o.actors.min(cores)
     );
 }

@@ -567,7 +567,8 @@ mod tests {
              of 10 alternated rounds of 200 ms each; 2 if they did not slow each other down)",
             "floors: collection without pause: 2 paper rollouts of 2048 decisions, back to back \
              on 2 core(s), all at once, collect at 1.87× the rate of one alone (median of 10 \
-             alternated rounds of 200 ms each; 2 if they did not slow each other down)",
+             alternated rounds of 200 ms each, from 1.09× to 2.43×; 2 if they did not slow each \
+             other down)",
         ]
         .map(String::from);
         assert_eq!(two_rollouts_ceiling(&lines, 1), Some(1.87));

@@ -65,9 +65,9 @@ fn checked_fields(text: &str) -> Option<&str> {
         .then_some(fields)
 }
 
-/// The run seed and position in a line's fields, if they are well formed. Fields of the format
-/// before the episode seeds were stored (`k` word positions only) give a position without
-/// them.
+/// The run seed and position in a line's fields, if they are well formed. Fields without the
+/// episode seeds (`k` word positions only, as stored before those were) give a position
+/// without them; the writer here always stores both.
 fn parse_fields(fields: &str) -> Option<(u64, SamplerPosition)> {
     let mut it = fields.split_whitespace();
     let seed: u64 = it.next()?.parse().ok()?;

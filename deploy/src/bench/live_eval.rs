@@ -7,6 +7,7 @@ use quadgain_learner::run_config::RunConfig;
 use quadgain_protocol::run_dir::RunDir;
 
 use super::BenchError;
+use super::interval::{interval_words, paren};
 use super::measure::{Ctx, run_with};
 use super::table::{figure_list, median};
 
@@ -16,6 +17,8 @@ pub(crate) struct LiveEval {
     pub text: String,
     /// Median training time with the live evaluator over median without.
     pub ratio: f64,
+    /// The ratio's 95 % bootstrap interval in words ([`interval_words`]; empty for one pair).
+    pub interval: String,
     /// Training times of the runs without it, s: sync paper runs like the report's own.
     pub without_s: Vec<f64>,
 }
@@ -69,6 +72,7 @@ pub(crate) async fn live_eval_overhead(ctx: &Ctx, pairs: usize) -> Result<LiveEv
         }
     }
     let (m_off, m_on) = (median(off.clone()), median(on.clone()));
+    let interval = interval_words(&on, &off);
     let spread = |v: &[f64]| {
         let (lo, hi) = v.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), &x| {
             (lo.min(x), hi.max(x))
@@ -81,8 +85,8 @@ pub(crate) async fn live_eval_overhead(ctx: &Ctx, pairs: usize) -> Result<LiveEv
          this run:\n\n\
          | | training s (each run) | median | slowest / fastest |\n|---|---|---|---|\n\
          | without | {} | {m_off:.2} | {:.3} |\n| with | {} | {m_on:.2} | {:.3} |\n\n\
-         Ratio with / without (medians): **{:.3}** (issue 7 asks for no measurable slow-down: \
-         within the run-to-run noise, ≤ ~1.03). The follower scored a median {:.0} of the \
+         Ratio with / without (medians): **{:.3}**{} (issue 7 asks for no measurable \
+         slow-down: within the run-to-run noise, ≤ ~1.03). The follower scored a median {:.0} of the \
          {versions} policy versions (0–{}), {:.0} of them with the safety envelope, and skipped \
          {:.0}; it always scores the final one in full.\n\n\
          Why it used to cost 1.34× (2026-12-12 16:46Z, rayon): the update forked and joined \
@@ -100,6 +104,7 @@ pub(crate) async fn live_eval_overhead(ctx: &Ctx, pairs: usize) -> Result<LiveEv
         figure_list(&on, 2),
         spread(&on),
         m_on / m_off,
+        paren(&interval),
         median(scored),
         versions.saturating_sub(1),
         median(with_safety),
@@ -108,6 +113,7 @@ pub(crate) async fn live_eval_overhead(ctx: &Ctx, pairs: usize) -> Result<LiveEv
     Ok(LiveEval {
         text,
         ratio: m_on / m_off,
+        interval,
         without_s: off,
     })
 }

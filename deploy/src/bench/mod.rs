@@ -2,6 +2,7 @@
 //! and async) with its time breakdown and CPU use, a scaling table over actor and env counts
 //! (full training, and collection alone), and a long run's memory — as a Markdown report.
 
+mod interval;
 mod learning_seeds;
 mod live_eval;
 mod measure;

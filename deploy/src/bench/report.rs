@@ -7,6 +7,7 @@ use quadgain_evaluation::EvalReport;
 use quadgain_learner::run_config::{Mode, RunConfig};
 use quadgain_study::seed_study::wilson_95;
 
+use super::interval::{interval_words, paren};
 use super::learning_seeds::learning_seeds;
 use super::live_eval::live_eval_overhead;
 use super::measure::{Ctx, Outcome, run, scaled, steady_rate};
@@ -65,7 +66,7 @@ pub(crate) async fn report(opts: &BenchConfig, ctx: &Ctx) -> Result<BenchReport,
     if opts.live_eval_pairs > 0 {
         let live = live_eval_overhead(ctx, opts.live_eval_pairs).await?;
         md += &live.text;
-        live_ratio = Some(live.ratio);
+        live_ratio = Some((live.ratio, live.interval));
         sync_runs_s.extend(live.without_s);
     }
     let (paper_s, paper_cell) = sync_runs(&sync_runs_s);
@@ -276,8 +277,9 @@ pub(crate) async fn report(opts: &BenchConfig, ctx: &Ctx) -> Result<BenchReport,
                      {c:.2}× one alone's rate (`collection_tail`)"
                 )
             });
+            let interval = interval_words(&twos, &ones);
             targets += &format!(
-                "| 3. collection 1 → 2 actors ≥ 1.8×, {k} env(s)/actor | {two:.2}× (medians of {COLLECT_PAIRS} alternated pairs; the table's single runs {:.2}×){ceiling} | {} |\n\
+                "| 3. collection 1 → 2 actors ≥ 1.8×, {k} env(s)/actor | {two:.2}× (medians of {COLLECT_PAIRS} alternated pairs, {interval}; the table's single runs {:.2}×){ceiling} | {} |\n\
                  | 3. collection at 8 actors ≥ 90 % of the peak, {k} env(s)/actor | {:.0} % | {} |\n",
                 rows[1].1 / one,
                 met(two >= 1.8),
@@ -342,10 +344,11 @@ pub(crate) async fn report(opts: &BenchConfig, ctx: &Ctx) -> Result<BenchReport,
             met(worst <= 2.0)
         );
     }
-    if let Some(r) = live_ratio {
+    if let Some((r, interval)) = live_ratio {
         targets += &format!(
             "| 7. (issue 7) the live evaluator does not slow training: sync paper run with / \
-             without `--live-eval`, ratio of medians ≤ 1.03 | {r:.3} | {} |\n",
+             without `--live-eval`, ratio of medians ≤ 1.03 | {r:.3}{} | {} |\n",
+            paren(&interval),
             met(r <= 1.03)
         );
     }
@@ -386,10 +389,11 @@ const COLLECT_PAIRS: usize = 5;
 fn collection_pairs(k: usize, ones: &[f64], twos: &[f64]) -> (f64, String) {
     let (m1, m2) = (median(ones.to_vec()), median(twos.to_vec()));
     let line = format!(
-        "- {k} env(s)/actor: 1 actor {} (median {m1:.0}); 2 actors {} (median {m2:.0}): **{:.2}×**\n",
+        "- {k} env(s)/actor: 1 actor {} (median {m1:.0}); 2 actors {} (median {m2:.0}): **{:.2}×**{}\n",
         figure_list(ones, 0),
         figure_list(twos, 0),
-        m2 / m1
+        m2 / m1,
+        paren(&interval_words(twos, ones))
     );
     (m2 / m1, line)
 }
@@ -587,8 +591,11 @@ mod tests {
             ),
             (
                 2.0,
+                // The interval's ends are the extreme ratios 100000 / 64000 and 130000 / 60000:
+                // a resampled median of three is the lowest (or highest) run with probability
+                // 7/27, so each extreme ratio has 49/729 ≈ 6.7 % > 2.5 %.
                 "- 4 env(s)/actor: 1 actor 60000, 64000, 62000 (median 62000); 2 actors 130000, \
-                 100000, 124000 (median 124000): **2.00×**\n"
+                 100000, 124000 (median 124000): **2.00×** (95 % bootstrap interval 1.56–2.17)\n"
                     .to_owned()
             )
         );

@@ -137,6 +137,8 @@ pub struct SamplerStore {
     path: PathBuf,
     file: Option<File>,
     line: String,
+    /// Whether the last save failed ([`SamplerStore::store`] warns once per failing stretch).
+    failing: bool,
 }
 
 impl SamplerStore {
@@ -146,7 +148,23 @@ impl SamplerStore {
             path: sampler_file(domain, id),
             file: None,
             line: String::new(),
+            failing: false,
         }
+    }
+
+    /// [`SamplerStore::save`], logged: a warning when saves start failing (a full or removed
+    /// runtime directory; not fatal, a restart would then replay part of the stream) and a note
+    /// when they work again, not a line per fragment.
+    pub fn store(&mut self, seed: u64, pos: &SamplerPosition) {
+        let result = self.save(seed, pos);
+        match (&result, self.failing) {
+            (Err(e), false) => tracing::warn!(
+                "cannot store the sampler position (no more warnings until it works again): {e}"
+            ),
+            (Ok(()), true) => tracing::info!("storing the sampler position again"),
+            _ => {}
+        }
+        self.failing = result.is_err();
     }
 
     /// Store `pos` of the run `seed`: one rewrite of the whole line in place. No fsync: it must
@@ -256,6 +274,7 @@ mod tests {
             path: path.clone(),
             file: None,
             line: String::new(),
+            failing: false,
         };
         let mut pos = SamplerPosition {
             env_steps: 2048,
@@ -281,6 +300,16 @@ mod tests {
         store.save(1, &pos).unwrap();
         let text = std::fs::read_to_string(&path).unwrap();
         assert_eq!(parse_stored(&text).map(|(_, p)| p.env_steps), Some(6144));
+        // With the directory gone a save fails (and `store` remembers it, to warn once); once
+        // the directory is back, the next one works again.
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert!(store.save(1, &pos).is_err());
+        store.store(1, &pos);
+        assert!(store.failing);
+        private_fs::ensure_private_dir(&dir).unwrap();
+        store.store(1, &pos);
+        assert!(!store.failing);
+        assert!(std::fs::read_to_string(&path).is_ok_and(|t| parse_stored(&t).is_some()));
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

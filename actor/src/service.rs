@@ -596,10 +596,7 @@ impl Actor {
             .map_err(|e| ActorError::Port(format!("notify learner: {e:?}")))?;
         self.outstanding += 1;
         self.summary.fragments_sent += 1;
-        if let Err(e) = self.sampler.save(ctrl.seed, &rollout.sampler_position()) {
-            // Not fatal: a restart would then replay part of the stream.
-            tracing::warn!("cannot store the sampler position: {e}");
-        }
+        self.sampler.store(ctrl.seed, &rollout.sampler_position());
         Ok(())
     }
 }

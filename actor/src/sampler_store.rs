@@ -7,7 +7,7 @@
 //! same length and the file never holds a tail of an older one. The writer keeps it open and
 //! rewrites it with one `pwrite` (`private_fs::open_private_rw`) instead of replacing it by a
 //! rename: on ext4 each such rename flushed the file's data, a disk write per fragment that held
-//! the actor off the CPU (docs/performance.md, "2026-12-25"). A reader that catches a rewrite
+//! the actor off the CPU (docs/update-kernels.md, "2026-12-25, later"). A reader that catches a rewrite
 //! half done, or a machine that crashed in one, sees a line whose CRC does not match: it is
 //! dropped as a missing position is (the stream then starts again from its beginning).
 
@@ -65,16 +65,15 @@ fn checked_fields(text: &str) -> Option<&str> {
         .then_some(fields)
 }
 
-/// The run seed and position in a line's fields, if they are well formed. Fields without the
-/// episode seeds (`k` word positions only, as stored before those were) give a position
-/// without them; the writer here always stores both.
+/// The run seed and position in a line's fields ([`write_line`]'s: `k` word positions, then
+/// `k` episode seeds), if they are well formed.
 fn parse_fields(fields: &str) -> Option<(u64, SamplerPosition)> {
     let mut it = fields.split_whitespace();
     let seed: u64 = it.next()?.parse().ok()?;
     let k: usize = it.next()?.parse().ok()?;
     let env_steps: u64 = it.next()?.parse().ok()?;
     let rest: Vec<&str> = it.collect();
-    if !(rest.len() == k || rest.len() == 2 * k) {
+    if rest.len() != 2 * k {
         return None;
     }
     let word_pos: Vec<u128> = rest[..k]
@@ -152,7 +151,7 @@ impl SamplerStore {
         }
     }
 
-    /// [`SamplerStore::save`], logged: a warning when saves start failing (a full or removed
+    /// Store `pos` of the run `seed` (one rewrite of the line in place), logged: a warning when saves start failing (a full or removed
     /// runtime directory; not fatal, a restart would then replay part of the stream) and a note
     /// when they work again, not a line per fragment.
     pub fn store(&mut self, seed: u64, pos: &SamplerPosition) {
@@ -170,7 +169,7 @@ impl SamplerStore {
     /// Store `pos` of the run `seed`: one rewrite of the whole line in place. No fsync: it must
     /// survive the process, not the machine. If the run removed the file meanwhile (a learner
     /// starting the run afresh), it is made again.
-    pub fn save(&mut self, seed: u64, pos: &SamplerPosition) -> Result<(), PrivateError> {
+    fn save(&mut self, seed: u64, pos: &SamplerPosition) -> Result<(), PrivateError> {
         self.line.clear();
         write_line(&mut self.line, seed, pos);
         let linked = |f: &File| f.metadata().is_ok_and(|m| m.nlink() > 0);
@@ -231,12 +230,6 @@ mod tests {
             next_episode_seed: vec![0, 0],
         };
         assert_eq!(line_of(0, &small).len(), line.len());
-        // The format before the episode seeds: word positions only.
-        let old = parse_fields("9 2 6144 3 4").expect("the old fields still parse");
-        assert_eq!(
-            (old.1.word_pos, old.1.next_episode_seed),
-            (vec![3, 4], vec![])
-        );
         // A line cut short, one byte changed, no CRC, no newline: nothing.
         let changed = line.replacen("6144", "6145", 1);
         for text in [
@@ -258,8 +251,15 @@ mod tests {
         );
         let torn = format!("{}{}", &newer[..10], &line[10..]);
         assert_eq!(parse_stored(&torn), None);
-        // Well formed, checked, and of another field count: nothing.
-        for fields in ["9 2 6144 3", "9 2 6144 3 4 5", "9 2 6144 3 x"] {
+        // Well formed, checked, and of another field count (word positions without episode
+        // seeds, as stored before the CRC, included): nothing.
+        for fields in [
+            "9 2 6144 3",
+            "9 2 6144 3 4",
+            "9 2 6144 3 4 5",
+            "9 2 6144 3 x",
+            "9 2 6144 3 x 5 6",
+        ] {
             assert_eq!(parse_fields(fields), None, "{fields:?}");
         }
     }

@@ -34,20 +34,11 @@ pub(crate) fn ratio_of_medians_interval(num: &[f64], den: &[f64]) -> Option<(f64
     Some((at(0.025), at(0.975)))
 }
 
-/// `" (words)"`, or `""` for no words: an interval after the figure it qualifies.
-pub(crate) fn paren(words: &str) -> String {
-    if words.is_empty() {
-        String::new()
-    } else {
-        format!(" ({words})")
-    }
-}
-
-/// `ratio_of_medians_interval` as a report's words: "95 % interval 0.93–1.21", or "" when
-/// there is none.
-pub(crate) fn interval_words(num: &[f64], den: &[f64]) -> String {
+/// [`ratio_of_medians_interval`] as the report writes it after the ratio it qualifies:
+/// `" (95 % bootstrap interval 0.93–1.21)"`, or `""` when there is none.
+pub(crate) fn interval_after(num: &[f64], den: &[f64]) -> String {
     ratio_of_medians_interval(num, den).map_or(String::new(), |(lo, hi)| {
-        format!("95 % bootstrap interval {lo:.2}–{hi:.2}")
+        format!(" (95 % bootstrap interval {lo:.2}–{hi:.2})")
     })
 }
 
@@ -75,6 +66,10 @@ mod tests {
         // The same runs, the same interval; one run a side, none.
         assert_eq!(ratio_of_medians_interval(&num, &den), Some((lo, hi)));
         assert_eq!(ratio_of_medians_interval(&[1.0], &den), None);
-        assert_eq!(interval_words(&[1.0], &den), "");
+        assert_eq!(interval_after(&[1.0], &den), "");
+        assert_eq!(
+            interval_after(&[3.0; 4], &[1.5; 5]),
+            " (95 % bootstrap interval 2.00–2.00)"
+        );
     }
 }

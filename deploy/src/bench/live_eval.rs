@@ -7,7 +7,7 @@ use quadgain_learner::run_config::RunConfig;
 use quadgain_protocol::run_dir::RunDir;
 
 use super::BenchError;
-use super::interval::{interval_words, paren};
+use super::interval::interval_after;
 use super::measure::{Ctx, run_with};
 use super::table::{figure_list, median};
 
@@ -17,7 +17,8 @@ pub(crate) struct LiveEval {
     pub text: String,
     /// Median training time with the live evaluator over median without.
     pub ratio: f64,
-    /// The ratio's 95 % bootstrap interval in words ([`interval_words`]; empty for one pair).
+    /// The ratio's 95 % bootstrap interval as written after it ([`interval_after`]; empty for
+    /// one pair).
     pub interval: String,
     /// Training times of the runs without it, s: sync paper runs like the report's own.
     pub without_s: Vec<f64>,
@@ -72,7 +73,7 @@ pub(crate) async fn live_eval_overhead(ctx: &Ctx, pairs: usize) -> Result<LiveEv
         }
     }
     let (m_off, m_on) = (median(off.clone()), median(on.clone()));
-    let interval = interval_words(&on, &off);
+    let interval = interval_after(&on, &off);
     let spread = |v: &[f64]| {
         let (lo, hi) = v.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), &x| {
             (lo.min(x), hi.max(x))
@@ -104,7 +105,7 @@ pub(crate) async fn live_eval_overhead(ctx: &Ctx, pairs: usize) -> Result<LiveEv
         figure_list(&on, 2),
         spread(&on),
         m_on / m_off,
-        paren(&interval),
+        interval,
         median(scored),
         versions.saturating_sub(1),
         median(with_safety),

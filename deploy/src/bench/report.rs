@@ -7,7 +7,7 @@ use quadgain_evaluation::EvalReport;
 use quadgain_learner::run_config::{Mode, RunConfig};
 use quadgain_study::seed_study::wilson_95;
 
-use super::interval::{interval_words, paren};
+use super::interval::interval_after;
 use super::learning_seeds::learning_seeds;
 use super::live_eval::live_eval_overhead;
 use super::measure::{Ctx, Outcome, run, scaled, steady_rate};
@@ -277,9 +277,9 @@ pub(crate) async fn report(opts: &BenchConfig, ctx: &Ctx) -> Result<BenchReport,
                      {c:.2}× one alone's rate (`collection_tail`)"
                 )
             });
-            let interval = interval_words(&twos, &ones);
+            let interval = interval_after(&twos, &ones);
             targets += &format!(
-                "| 3. collection 1 → 2 actors ≥ 1.8×, {k} env(s)/actor | {two:.2}× (medians of {COLLECT_PAIRS} alternated pairs, {interval}; the table's single runs {:.2}×){ceiling} | {} |\n\
+                "| 3. collection 1 → 2 actors ≥ 1.8×, {k} env(s)/actor | {two:.2}×{interval} (medians of {COLLECT_PAIRS} alternated pairs; the table's single runs {:.2}×){ceiling} | {} |\n\
                  | 3. collection at 8 actors ≥ 90 % of the peak, {k} env(s)/actor | {:.0} % | {} |\n",
                 rows[1].1 / one,
                 met(two >= 1.8),
@@ -347,8 +347,7 @@ pub(crate) async fn report(opts: &BenchConfig, ctx: &Ctx) -> Result<BenchReport,
     if let Some((r, interval)) = live_ratio {
         targets += &format!(
             "| 7. (issue 7) the live evaluator does not slow training: sync paper run with / \
-             without `--live-eval`, ratio of medians ≤ 1.03 | {r:.3}{} | {} |\n",
-            paren(&interval),
+             without `--live-eval`, ratio of medians ≤ 1.03 | {r:.3}{interval} | {} |\n",
             met(r <= 1.03)
         );
     }
@@ -393,7 +392,7 @@ fn collection_pairs(k: usize, ones: &[f64], twos: &[f64]) -> (f64, String) {
         figure_list(ones, 0),
         figure_list(twos, 0),
         m2 / m1,
-        paren(&interval_words(twos, ones))
+        interval_after(twos, ones)
     );
     (m2 / m1, line)
 }

@@ -24,7 +24,7 @@ use std::time::{Duration, Instant};
 
 use quadgain_actor::rollout::{Rollout, Shaping};
 use quadgain_mdp::task::Task;
-use quadgain_mdp::{EnvConfig, PlantPreset, QuadParams, RewardMode, TaskFamily};
+use quadgain_mdp::{EnvConfig, QuadParams};
 use quadgain_protocol::message::StepRecord;
 
 mod common;
@@ -68,18 +68,7 @@ impl Setting {
     /// The environment and the actor's shaping of this setting.
     fn env(self) -> (EnvConfig, Shaping) {
         match self {
-            Setting::RealMix => (
-                EnvConfig {
-                    plant: PlantPreset::Real,
-                    task: TaskFamily::Mix,
-                    reward: RewardMode::BaselineNormalised,
-                    ..EnvConfig::default()
-                },
-                Shaping {
-                    action_repeat: 5,
-                    reward_scale: 0.03,
-                },
-            ),
+            Setting::RealMix => common::real_mix(),
             Setting::Paper => (EnvConfig::default(), Shaping::default()),
         }
     }

@@ -13,7 +13,7 @@ use quadgain_actor::rollout::{Rollout, Shaping};
 use quadgain_mdp::env::EpisodeSetup;
 use quadgain_mdp::task::Task;
 use quadgain_mdp::vec_env::{VecEnv, VecStep};
-use quadgain_mdp::{ACT_DIM, EnvConfig, PlantPreset, QuadParams, RewardMode, TaskFamily};
+use quadgain_mdp::{ACT_DIM, EnvConfig, QuadParams};
 use quadgain_protocol::message::StepRecord;
 use quadgain_protocol::mlp::{ForwardScratch, policy_mean};
 
@@ -98,15 +98,6 @@ fn setting(name: &str, env: &EnvConfig, shaping: Shaping, updates: u64, actors: 
 
 fn main() {
     setting("paper", &EnvConfig::default(), Shaping::default(), 40, 3);
-    let real_mix = EnvConfig {
-        plant: PlantPreset::Real,
-        task: TaskFamily::Mix,
-        reward: RewardMode::BaselineNormalised,
-        ..EnvConfig::default()
-    };
-    let shaping = Shaping {
-        action_repeat: 5,
-        reward_scale: 0.03,
-    };
+    let (real_mix, shaping) = common::real_mix();
     setting("real-mix", &real_mix, shaping, 977, 3);
 }

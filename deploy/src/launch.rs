@@ -261,6 +261,15 @@ fn take_run_lock(run_dir: &Path) -> Result<Arc<ExclusiveLock>, LaunchError> {
     }
 }
 
+/// The run id of the newest launch `launches.jsonl` records for `run_dir` (`None` without one,
+/// or with a last line that is not a launch record): a resume keeps its run's iceoryx2 domain,
+/// whose crashed processes' leftovers it cleans up, whatever the run was started with.
+pub fn recorded_run_id(run_dir: &Path) -> Option<String> {
+    let text = std::fs::read_to_string(RunDir::new(run_dir).launches()).ok()?;
+    let last: serde_json::Value = serde_json::from_str(text.lines().last()?).ok()?;
+    last["run_id"].as_str().map(str::to_owned)
+}
+
 /// One line of `launches.jsonl`: this launch's settings, and for a resume where it continues
 /// and what its flags changed.
 fn launch_record(cfg: &LaunchConfig) -> String {

@@ -18,7 +18,7 @@ use quadgain_protocol::run_dir::RunDir;
 use quadgain_protocol::transport::{RunDomain, TransportError};
 
 use crate::bridge::{BridgeFlagError, BridgeFlags, BridgeListen, check_remote_actors};
-use crate::launch::{ActorNice, LaunchConfig, ResumeRecord, SettingChange};
+use crate::launch::{ActorNice, LaunchConfig, ResumeRecord, SettingChange, recorded_run_id};
 use crate::run_id::run_id_for_dir;
 
 /// What `quadgain-run` was asked to launch; `None` takes the configuration's value or the
@@ -37,7 +37,8 @@ pub struct RunRequest {
     pub seed: Option<u64>,
     /// Run directory [default: `runs/<UTC timestamp>`].
     pub run_dir: Option<PathBuf>,
-    /// Run id [default: derived from the run directory].
+    /// Run id [default: derived from the run directory; a resume's, the id of the run's last
+    /// launch in `launches.jsonl` (its domain holds what the run's killed processes left)].
     pub run_id: Option<String>,
     /// Continue the run in this directory with its saved configuration (`run_dir` and
     /// `config`, if given, must name the same directory and configuration).
@@ -123,6 +124,9 @@ pub enum RunRequestError {
     Complete {
         /// The run directory.
         dir: PathBuf,
+        /// The run id the resume would have used: its iceoryx2 domain holds only what the
+        /// run's stopped processes left.
+        run_id: String,
         /// Updates of its latest checkpoint.
         updates: u64,
         /// Environment steps of its latest checkpoint.
@@ -421,7 +425,16 @@ impl RunRequest {
             }
             .into());
         }
-        let run_id = self.run_id.unwrap_or_else(|| run_id_for_dir(&run_dir));
+        // A resume runs in its run's domain unless told otherwise, so it finds (and removes)
+        // what the run's killed processes left there.
+        let run_id = match self.run_id {
+            Some(id) => id,
+            None => self
+                .resume
+                .as_deref()
+                .and_then(recorded_run_id)
+                .unwrap_or_else(|| run_id_for_dir(&run_dir)),
+        };
         let mode = config.run.mode;
         RunDomain::new(&run_id)?;
         let bin_dir = match self.bin_dir {
@@ -432,7 +445,7 @@ impl RunRequest {
                 .map(|p| p.to_path_buf())
                 .ok_or(RunRequestError::NoBinDir)?,
         };
-        let (mut lock, resume_record) = lock_and_check(&run_dir, &config, changes)?;
+        let (mut lock, resume_record) = lock_and_check(&run_dir, &run_id, &config, changes)?;
         lock.record_holder().map_err(RunRequestError::Lock)?;
         Ok(LaunchConfig {
             run_dir,
@@ -457,6 +470,7 @@ impl RunRequest {
 /// one (`changes` is `None`), an incomplete run with a checkpoint for a resume.
 fn lock_and_check(
     run_dir: &Path,
+    run_id: &str,
     config: &RunConfig,
     changes: Option<Vec<SettingChange>>,
 ) -> Result<(ExclusiveLock, Option<ResumeRecord>), RunRequestError> {
@@ -495,6 +509,7 @@ fn lock_and_check(
     if header.env_steps >= config.ppo.total_timesteps {
         return Err(RunRequestError::Complete {
             dir: run_dir.to_path_buf(),
+            run_id: run_id.to_owned(),
             updates: header.update_index,
             env_steps: header.env_steps,
             total: config.ppo.total_timesteps,
@@ -732,6 +747,40 @@ mod tests {
         .unwrap_err();
         assert!(e.to_string().contains("0..=1021"), "{e}");
         assert!(!dir.exists(), "a refused request writes nothing");
+    }
+
+    #[test]
+    fn a_resume_keeps_the_run_id_its_run_was_launched_with_unless_given_one() {
+        let dir = std::env::temp_dir().join(format!("quadgain-run-id-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let layout = RunDir::new(&dir);
+        std::fs::write(layout.config(), RunConfig::default().to_toml()).unwrap();
+        let resume = |run_id: Option<&str>| {
+            RunRequest {
+                resume: Some(dir.clone()),
+                run_id: run_id.map(str::to_owned),
+                bin_dir: Some(PathBuf::from("/nowhere")),
+                ..RunRequest::default()
+            }
+            .resolve()
+            .map(|c| c.run_id)
+            .unwrap()
+        };
+        // No launch recorded (a run copied without its launches.jsonl): the directory's id.
+        assert_eq!(resume(None), run_id_for_dir(&dir));
+        std::fs::write(
+            layout.launches(),
+            "{\"launch\":\"start\",\"run_id\":\"first-id\"}\n\
+             {\"launch\":\"resume\",\"run_id\":\"last-id\"}\n",
+        )
+        .unwrap();
+        assert_eq!(resume(None), "last-id");
+        assert_eq!(resume(Some("given-id")), "given-id");
+        // A last line that is no launch record (a torn write): the directory's id.
+        std::fs::write(layout.launches(), "{\"launch\":\"st").unwrap();
+        assert_eq!(resume(None), run_id_for_dir(&dir));
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

@@ -524,7 +524,11 @@ impl RunDomain {
     /// process still running loses nothing. With `run_finished` (the learner, after the last
     /// update) the session token and the actors' sampler positions (`actor-<id>.sampler`) go
     /// first, whether or not nodes remain; without it they stay for a `--resume`, and so does
-    /// the root directory. Returns whether the domain had no node left.
+    /// the root directory. With no node left, the segments and event sockets no node owns go
+    /// too (what a killed learner's half-made services left once
+    /// [`Self::remove_abandoned_services`] removed their records), if made before the listing
+    /// that found no node: a process starting meanwhile keeps its own. Returns whether the
+    /// domain had no node left.
     pub fn remove_if_unused(&self, run_finished: bool) -> bool {
         if run_finished {
             let _ = std::fs::remove_file(self.session_token_path());
@@ -536,7 +540,8 @@ impl RunDomain {
         // removed (listed, but no longer alive): wait a moment for them to go, so the last one
         // out still cleans up. A live node ends the wait at once.
         let mut tries = 0;
-        loop {
+        let listed_at = loop {
+            let listed_at = std::time::SystemTime::now();
             let (mut nodes, mut alive) = (0usize, 0usize);
             if Node::<Ipc>::list(&self.config, |state| {
                 nodes += 1;
@@ -549,20 +554,33 @@ impl RunDomain {
                 return false;
             }
             if nodes == 0 {
-                break;
+                break listed_at;
             }
             tries += 1;
             if tries >= 10 {
                 return false;
             }
             std::thread::sleep(Duration::from_millis(20)); // polling-ok: at most 10 × 20 ms at exit, for nodes being removed by their own processes
-        }
+        };
+        let older = |f: &std::path::Path| {
+            std::fs::symlink_metadata(f)
+                .and_then(|m| m.modified())
+                .is_ok_and(|t| t < listed_at)
+        };
         for f in self.shm_files() {
-            if f.to_string_lossy().ends_with(".global_mgmt") {
+            if f.to_string_lossy().ends_with(".global_mgmt") || older(&f) {
                 let _ = std::fs::remove_file(&f);
             }
         }
         let root = self.root_dir();
+        let prefix = self.shm_prefix();
+        for e in std::fs::read_dir(&root).into_iter().flatten().flatten() {
+            use std::os::unix::fs::FileTypeExt;
+            let socket = e.file_type().is_ok_and(|t| t.is_socket());
+            if socket && e.file_name().to_string_lossy().starts_with(&prefix) && older(&e.path()) {
+                let _ = std::fs::remove_file(e.path());
+            }
+        }
         // rmdir removes only empty directories: anything a live process made stays.
         for sub in ["nodes", "services"] {
             let _ = std::fs::remove_dir(root.join(sub));
@@ -621,6 +639,8 @@ impl RunDomain {
         let node_name = NodeName::new(name).map_err(ipc_err("node name"))?;
         // The root first, owner-only and verified: iceoryx2 would make it 0750.
         self.owner_only_root()?;
+        // A new node cleans up the domain's dead nodes: not through an empty segment.
+        self.log_removed_empty_segments();
         let node = NodeBuilder::new()
             .name(&node_name)
             .config(&self.config)
@@ -632,9 +652,11 @@ impl RunDomain {
         Ok(node)
     }
 
-    /// Names of the alive nodes of this domain; dead nodes' resources are removed on the way.
+    /// Names of the alive nodes of this domain; dead nodes' resources are removed on the way
+    /// (after the empty segments a killed process left: [`Self::remove_empty_segments`]).
     pub fn alive_nodes(&self) -> Result<Vec<String>, TransportError> {
         let mut alive = Vec::new();
+        let mut dead = Vec::new();
         Node::<Ipc>::list(&self.config, |state| {
             match state {
                 NodeState::Alive(view) => {
@@ -642,16 +664,37 @@ impl RunDomain {
                         alive.push(d.name().to_string());
                     }
                 }
-                NodeState::Dead(view) => {
-                    // A crashed process: free its ports and shared memory now.
-                    let _ = view.try_remove_stale_resources();
-                }
+                NodeState::Dead(view) => dead.push(view),
                 NodeState::Inaccessible(_) | NodeState::Undefined(_) => {}
             }
             CallbackProgression::Continue
         })
         .map_err(ipc_err("list nodes"))?;
+        if !dead.is_empty() {
+            self.log_removed_empty_segments();
+        }
+        for view in dead {
+            // A crashed process: free its ports and shared memory now.
+            let _ = view.try_remove_stale_resources();
+        }
         Ok(alive)
+    }
+
+    /// Remove the domain's shared-memory files that a process killed between creating and
+    /// sizing them left empty, and return their paths. iceoryx2 0.10, run as root, retries
+    /// opening an empty segment for ever, so a dead node's cleanup that reaches one never ends
+    /// (`transport/empty_segments.rs`). A file counts as abandoned once it has been empty for
+    /// iceoryx2's creation timeout (`global.creation_timeout`, 1 s); a younger one is waited
+    /// for, at most that long. [`Self::alive_nodes`] and [`Self::node`] call this first.
+    pub fn remove_empty_segments(&self) -> Vec<PathBuf> {
+        empty_segments::remove_empty_files(|| self.shm_files(), self.config.global.creation_timeout)
+    }
+
+    /// [`Self::remove_empty_segments`], each removed file logged as a warning.
+    fn log_removed_empty_segments(&self) {
+        for path in self.remove_empty_segments() {
+            tracing::warn!(path = %path.display(), "{EMPTY_SEGMENT_REMOVED}");
+        }
     }
 
     /// Remove the static configs of services whose creator died before it finished them, and
@@ -725,6 +768,9 @@ pub struct SweepReport {
     /// `/dev/shm` files of a quadgain prefix whose run has no root directory any more (the
     /// node counter of a run cleaned up by hand), idle long enough, removed.
     pub orphan_files: usize,
+    /// Empty segments a killed process left in a domain ([`RunDomain::remove_empty_segments`]),
+    /// removed before its dead nodes' cleanup could hang on them.
+    pub empty_segments: Vec<PathBuf>,
 }
 
 /// Clean up after this user's quadgain runs on this host that no process serves any more: for
@@ -767,6 +813,7 @@ fn sweep_domains_where(
         if !pick(domain.name_bits) {
             continue;
         }
+        report.empty_segments.extend(domain.remove_empty_segments());
         match domain.alive_nodes() {
             Ok(alive) if alive.is_empty() => {}
             _ => {
@@ -797,6 +844,13 @@ fn is_sampler_file(name: &str) -> bool {
 pub const RESUME_SUFFIX: &str = ".resume";
 
 /// Why a resume file was not used.
+mod empty_segments;
+
+/// What a process logs, and the launcher prints, for each empty shared-memory file it removed
+/// ([`RunDomain::remove_empty_segments`]).
+pub const EMPTY_SEGMENT_REMOVED: &str =
+    "removed an empty shared-memory file a killed process had not finished making";
+
 #[derive(Debug, thiserror::Error)]
 pub enum ResumeFileError {
     /// It could not be read safely (a link, another owner, too open) or written.
@@ -1584,6 +1638,36 @@ mod tests {
     }
 
     #[test]
+    fn with_no_node_left_the_segments_and_sockets_no_node_owns_go_and_newer_files_stay() {
+        let domain = RunDomain::new(&format!("orphans-{}", std::process::id())).unwrap();
+        drop(domain.node("learner").unwrap());
+        create_session_token(&domain).unwrap();
+        let prefix = domain.shm_prefix();
+        // A killed learner's half-made service: its dynamic config and a listener's socket.
+        let segment = PathBuf::from(format!("/dev/shm/{prefix}x.dynamic"));
+        std::fs::write(&segment, [0u8; 64]).unwrap();
+        backdate(&segment, Duration::from_secs(5));
+        let socket = domain.root_dir().join(format!("{prefix}x.event"));
+        drop(std::os::unix::net::UnixListener::bind(&socket).unwrap());
+        // A file made after the listing (a process starting meanwhile): kept.
+        let newer = PathBuf::from(format!("/dev/shm/{prefix}y.dynamic"));
+        std::fs::write(&newer, [0u8; 64]).unwrap();
+        std::fs::File::open(&newer)
+            .unwrap()
+            .set_modified(std::time::SystemTime::now() + Duration::from_secs(60))
+            .unwrap();
+        assert!(domain.remove_if_unused(false));
+        assert!(!segment.exists() && !socket.exists());
+        assert!(newer.exists());
+        assert!(
+            domain.session_token_path().exists(),
+            "an interrupted run keeps its root for --resume"
+        );
+        std::fs::remove_file(&newer).unwrap();
+        assert!(domain.purge().unwrap());
+    }
+
+    #[test]
     fn a_waiting_listener_times_out_without_events() {
         let domain = RunDomain::new(&format!("idle-{}", std::process::id())).unwrap();
         {
@@ -1765,6 +1849,10 @@ mod tests {
         let idle = idle_domain("sweep-idle");
         let resumable = idle_domain("sweep-resumable");
         std::fs::write(resumable.root_dir().join("actor-3.sampler"), "x").unwrap();
+        // A segment its creator was killed before sizing: removed even where the domain stays.
+        let empty = PathBuf::from(format!("/dev/shm/{}x.connection", resumable.shm_prefix()));
+        std::fs::write(&empty, b"").unwrap();
+        backdate(&empty, Duration::from_secs(5));
         backdate(&resumable.root_dir(), Duration::from_secs(7200));
         let live = idle_domain("sweep-live");
         let _node = live.node("actor-0").unwrap();
@@ -1813,8 +1901,10 @@ mod tests {
             resumable: 1,
             recent: 1,
             orphan_files: 1,
+            empty_segments: vec![empty.clone()],
         };
         assert_eq!(report, expected);
+        assert!(!empty.exists());
 
         sweep_domains_where(hour, true, pick);
         assert!(

@@ -14,7 +14,9 @@ use quadgain_deploy::ledger_table::ledger_table;
 use quadgain_deploy::run_request::{RunRequest, RunRequestError};
 use quadgain_learner::run_config::Mode;
 use quadgain_protocol::run_dir::RunDir;
-use quadgain_protocol::transport::sweep_stale_domains;
+use quadgain_protocol::transport::{
+    EMPTY_SEGMENT_REMOVED, RunDomain, SweepReport, sweep_stale_domains,
+};
 
 /// Train the paper's PPO gain scheduler with separate actor processes and evaluate it.
 #[derive(Debug, Parser)]
@@ -38,7 +40,8 @@ struct Args {
     /// Run directory [default: runs/<UTC timestamp>].
     #[arg(long)]
     run_dir: Option<PathBuf>,
-    /// Run id [default: derived from the run directory].
+    /// Run id [default: derived from the run directory; with --resume, the id the run was last
+    /// launched with (launches.jsonl)].
     #[arg(long)]
     run_id: Option<String>,
     /// Continue the run in DIR from its latest checkpoint, with its saved configuration: flags
@@ -133,9 +136,27 @@ impl Args {
     }
 }
 
+/// A complete run's iceoryx2 domain holds nothing a resume needs: what its stopped processes
+/// left there (a stop after the last update keeps the session token, so no sweep without
+/// `--all` would take it) goes, unless a process of it is alive.
+fn remove_complete_runs_domain(run_id: &str) {
+    if let Ok(domain) = RunDomain::new(run_id) {
+        let _ = domain.purge();
+    }
+}
+
+/// One line per empty segment a sweep removed (a killed process's, which would have hung
+/// every later cleanup of its run).
+fn print_empty_segments(report: &SweepReport) {
+    for path in &report.empty_segments {
+        eprintln!("quadgain: {EMPTY_SEGMENT_REMOVED}: {}", path.display());
+    }
+}
+
 /// `--clean`: sweep the host's stale run domains and say what was done.
 fn clean(all: bool) {
     let r = sweep_stale_domains(Duration::from_secs(60), all);
+    print_empty_segments(&r);
     eprintln!(
         "quadgain: removed {} stale run domain(s) and {} orphaned shared-memory file(s); kept {} \
          with a live process, {} changed in the last minute, {} unfinished (for --resume; \
@@ -166,6 +187,7 @@ fn run(args: Args) -> Result<(), Failure> {
     // What crashed runs left (shared memory, empty node records) goes before a new run adds
     // its own; only domains idle for 10 minutes with nothing to resume.
     let swept = sweep_stale_domains(Duration::from_secs(600), false);
+    print_empty_segments(&swept);
     if swept.removed + swept.orphan_files > 0 {
         eprintln!(
             "quadgain: removed the leftovers of {} finished or crashed run(s) ({} orphaned file(s))",
@@ -176,7 +198,10 @@ fn run(args: Args) -> Result<(), Failure> {
     let (evaluate, bin_dir) = (request.evaluate, request.bin_dir.clone());
     let cfg = match request.resolve() {
         Ok(c) => c,
-        Err(RunRequestError::Complete { dir, .. }) if evaluate && evaluation_unfinished(&dir) => {
+        Err(RunRequestError::Complete { dir, run_id, .. })
+            if evaluate && evaluation_unfinished(&dir) =>
+        {
+            remove_complete_runs_domain(&run_id);
             // Training finished but its evaluation did not (stopped meanwhile): do that now.
             eprintln!(
                 "quadgain: {} finished training; its evaluation did not finish: evaluating it",
@@ -200,6 +225,9 @@ fn run(args: Args) -> Result<(), Failure> {
         Err(e @ RunRequestError::Complete { .. }) => {
             // Asked to continue a run that is done: it is in the state asked for.
             eprintln!("quadgain: {e}");
+            if let RunRequestError::Complete { run_id, .. } = &e {
+                remove_complete_runs_domain(run_id);
+            }
             return Ok(());
         }
         Err(e @ (RunRequestError::CurrentExe(_) | RunRequestError::NoBinDir)) => {

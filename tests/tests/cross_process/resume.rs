@@ -34,9 +34,13 @@ fn checkpoints(run: &Path) -> BTreeMap<String, Vec<u8>> {
         .collect()
 }
 
-/// The launcher for a run of `cfg` in `run` with three actors (evaluating at the end).
-fn launch(run: &Path, cfg: &Path, seed: u64) -> std::process::Command {
+/// The launcher for a run `id` of `cfg` in `run` with three actors (evaluating at the end). A
+/// resume (`--resume`, no `--run-id`) keeps the id, so the test's [`TestRunId`] removes what
+/// both launches left, whatever the kill left behind.
+fn launch(run: &Path, id: &TestRunId, cfg: &Path, seed: u64) -> std::process::Command {
     launcher_cmd(&[
+        "--run-id",
+        id,
         "--config",
         cfg.to_str().expect("test paths are UTF-8"),
         "--run-dir",
@@ -51,9 +55,10 @@ fn launch(run: &Path, cfg: &Path, seed: u64) -> std::process::Command {
 /// Run to the end and return the run directory.
 fn uninterrupted(dir: &Path, cfg: &Path, seed: u64) -> PathBuf {
     let run = dir.join(format!("straight-{seed}"));
+    let id = run_id(&format!("straight-{seed}"));
     let mut p = Proc::spawn(
         &format!("straight-{seed}"),
-        &mut launch(&run, cfg, seed),
+        &mut launch(&run, &id, cfg, seed),
         dir,
     );
     let (st, _) = p.expect_exit(Duration::from_secs(120));
@@ -76,7 +81,8 @@ enum Interrupt {
 fn interrupted(dir: &Path, cfg: &Path, seed: u64, after: usize, how: Interrupt) -> (PathBuf, bool) {
     let run = dir.join(format!("interrupted-{seed}"));
     let name = format!("interrupted-{seed}");
-    let mut p = Proc::spawn(&name, &mut launch(&run, cfg, seed), dir);
+    let id = run_id(&name);
+    let mut p = Proc::spawn(&name, &mut launch(&run, &id, cfg, seed), dir);
     // The run's config.toml is there once the launcher holds the directory: from then on it is
     // a run to resume, whether or not an update was checkpointed.
     assert!(
@@ -192,6 +198,25 @@ fn a_sync_run_interrupted_at_a_random_update_and_resumed_ends_bit_identical() {
     }
 }
 
+/// Kill the launcher `p` of the run in `run` (its whole process group) before the run's
+/// `updates` are done, and wait until its processes' exits release the run's lock.
+fn kill_before_its_end(p: &mut Proc, run: &Path, updates: usize) {
+    p.kill();
+    assert!(
+        metrics(run).len() < updates,
+        "the run ended before the kill; the test needs a longer run: {}",
+        p.log()
+    );
+    let lock = run.join(quadgain_protocol::run_dir::RUN_LOCK);
+    assert!(
+        wait_until(Duration::from_secs(20), || {
+            quadgain_protocol::lock::ExclusiveLock::try_lock(&lock).is_ok()
+        }),
+        "the killed run's processes still hold {}",
+        lock.display()
+    );
+}
+
 /// A learner killed while it makes its services leaves a service's static config unfinished
 /// (a file of mode 0600 that iceoryx2 never finishes or removes), which made every later open
 /// fail with `HangsInCreation`: the run could never be resumed (seen in the test above, seed 4,
@@ -205,27 +230,15 @@ fn a_run_whose_learner_was_killed_making_its_services_resumes() {
     const LONG: usize = 200;
     let cfg = small_config(&dir, 256, 3, LONG, "sync");
     let run = dir.join("run");
-    let mut p = Proc::spawn("killed", &mut launch(&run, &cfg, 7), &dir);
+    let id = run_id("abandoned-services");
+    let mut p = Proc::spawn("killed", &mut launch(&run, &id, &cfg, 7), &dir);
     // Killed once its services exist: all seven are there, and the run is not complete.
     assert!(
         p.wait_for_log("learner ready", Duration::from_secs(60)),
         "the learner did not get ready: {}",
         p.log()
     );
-    p.kill();
-    assert!(
-        metrics(&run).len() < LONG,
-        "the run ended before the kill; the test needs a longer run: {}",
-        p.log()
-    );
-    let lock = run.join(quadgain_protocol::run_dir::RUN_LOCK);
-    assert!(
-        wait_until(Duration::from_secs(20), || {
-            quadgain_protocol::lock::ExclusiveLock::try_lock(&lock).is_ok()
-        }),
-        "the killed run's processes still hold {}",
-        lock.display()
-    );
+    kill_before_its_end(&mut p, &run, LONG);
     // The run's iceoryx2 root, from the learner's "session token written" line.
     let log = p.log();
     let token = log
@@ -268,5 +281,59 @@ fn a_run_whose_learner_was_killed_making_its_services_resumes() {
         7,
         "{log}"
     );
+    assert_eq!(metrics(&run).len(), LONG, "every update once");
+}
+
+/// A process killed between creating a shared-memory segment and sizing it leaves an empty
+/// file of mode 0200. iceoryx2 0.10 run as root opens such a file, maps zero bytes and tries
+/// again, for ever (that retry has no timeout), so the dead-node cleanup of every later
+/// process of the run hung: the resume, a new start with the run's id, `--clean`. Here one
+/// connection of a killed run is put in that state; the resume, started without `--run-id`,
+/// runs in the run's own domain (its launch record's id), removes the file, says so, and runs
+/// to the end.
+#[test]
+fn a_run_killed_while_making_a_connection_resumes_in_its_own_domain() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = temp_dir("empty-connection");
+    let id = run_id("empty-connection");
+    const LONG: usize = 200;
+    let cfg = small_config(&dir, 256, 3, LONG, "sync");
+    let run = dir.join("run");
+    let mut p = Proc::spawn("killed", &mut launch(&run, &id, &cfg, 7), &dir);
+    // Killed once fragments flowed: every actor's connections to the learner exist.
+    assert!(
+        wait_until(Duration::from_secs(60), || !metrics(&run).is_empty()),
+        "no update: {}",
+        p.log()
+    );
+    kill_before_its_end(&mut p, &run, LONG);
+    let domain = quadgain_protocol::transport::RunDomain::new(&id).expect("a test id is valid");
+    let victim = domain
+        .shm_files()
+        .into_iter()
+        .find(|f| f.to_string_lossy().ends_with(".connection"))
+        .unwrap_or_else(|| panic!("no connection of run {id} in /dev/shm"));
+    std::fs::OpenOptions::new()
+        .write(true)
+        .truncate(true)
+        .open(&victim)
+        .and_then(|_| std::fs::set_permissions(&victim, std::fs::Permissions::from_mode(0o200)))
+        .unwrap_or_else(|e| panic!("{}: {e}", victim.display()));
+    let run_s = run.to_str().expect("test paths are UTF-8");
+    let mut resumed = Proc::spawn("resumed", &mut launcher_cmd(&["--resume", run_s]), &dir);
+    let (st, _) = resumed.expect_exit(Duration::from_secs(120));
+    let log = resumed.log();
+    assert!(st.success(), "resume: {log}");
+    let name = victim
+        .file_name()
+        .expect("a /dev/shm file has a name")
+        .to_string_lossy()
+        .into_owned();
+    assert!(
+        log.lines()
+            .any(|l| l.contains("removed an empty shared-memory file") && l.contains(&name)),
+        "{log}"
+    );
+    assert!(!victim.exists(), "{} is still there", victim.display());
     assert_eq!(metrics(&run).len(), LONG, "every update once");
 }

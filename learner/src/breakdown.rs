@@ -113,13 +113,17 @@ pub struct BreakdownSummary {
     pub weights_latency_p50_us: f64,
     /// Weights latency p99, µs.
     pub weights_latency_p99_us: f64,
-    /// Share of the wall time spent in IPC (latency sums over the critical path), %.
+    /// Share of the wall time spent in IPC on the critical path, %: one fragment and one
+    /// weights latency (p50) per update, but never more than the learner waited for fragments
+    /// (an async fragment in transit, or queued, while the learner updates costs it nothing;
+    /// its latency is mostly that queueing).
     pub ipc_share_pct: f64,
 }
 
 impl Breakdown {
     /// Totals for a run of `wall_s` seconds; `updates` weight broadcasts were on the critical
-    /// path once each, and so was one fragment latency per update.
+    /// path once each, and so was one fragment latency per update, within the time the learner
+    /// waited for fragments (see [`BreakdownSummary::ipc_share_pct`]).
     pub fn summary(&self, wall_s: f64, updates: u64) -> BreakdownSummary {
         let phases = self.startup_s
             + self.wait_s
@@ -128,10 +132,11 @@ impl Breakdown {
             + self.publish_s
             + self.io_s;
         let per = |xs: &Latencies| xs.percentile(50.0);
-        let ipc_s = (per(&self.fragment_latency_us).max(0.0)
+        let ipc_s = ((per(&self.fragment_latency_us).max(0.0)
             + per(&self.weights_latency_us).max(0.0))
             * 1e-6
-            * updates as f64;
+            * updates as f64)
+            .min(self.wait_s);
         BreakdownSummary {
             wall_s,
             startup_s: self.startup_s,
@@ -257,5 +262,12 @@ mod tests {
             s.ipc_share_pct
         );
         assert!(s.table().contains("PPO update"));
+        // Async: fragments queue ~50 ms while the learner updates, which waited 0.04 s in all:
+        // the IPC on its critical path is at most those 0.04 s (0.8 % of 5 s), not 40 × 50 ms.
+        let mut queued = Breakdown { wait_s: 0.04, ..b };
+        queued.fragment_latency_us = Latencies::default();
+        queued.fragment_latency_us.record(50_000.0);
+        let s = queued.summary(5.0, 40);
+        assert!((s.ipc_share_pct - 0.8).abs() < 1e-9, "{}", s.ipc_share_pct);
     }
 }

@@ -28,7 +28,9 @@ pub(crate) fn breakdown_rows(s: &serde_json::Value) -> String {
         t += &format!("| {name} | {v:.3} | {:.1} % |\n", 100.0 * v / wall);
     }
     t += &format!(
-        "\nIPC: fragments p50 {:.0} µs, p99 {:.0} µs; weights p50 {:.0} µs, p99 {:.0} µs; {:.2} % of the run.\n",
+        "\nIPC: fragments p50 {:.0} µs, p99 {:.0} µs; weights p50 {:.0} µs, p99 {:.0} µs (send → receipt); \
+         {:.2} % of the run on the learner's critical path (one of each per update, at most its wait \
+         for fragments: in async mode fragments queue while it updates).\n",
         b["fragment_latency_p50_us"].as_f64().unwrap_or(f64::NAN),
         b["fragment_latency_p99_us"].as_f64().unwrap_or(f64::NAN),
         b["weights_latency_p50_us"].as_f64().unwrap_or(f64::NAN),

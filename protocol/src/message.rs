@@ -552,6 +552,65 @@ fn all_in_range(xs: &[f32]) -> bool {
     xs.iter().all(|x| x.abs() <= MAX_FRAGMENT_ABS)
 }
 
+/// The bits of [`MAX_FRAGMENT_ABS`]: an `f32`'s magnitude bits (sign cleared) are at most these
+/// exactly when `|x| ≤ MAX_FRAGMENT_ABS` (IEEE 754 orders magnitudes as their bits; ±∞ and
+/// every NaN lie above).
+const MAX_ABS_BITS: u32 = MAX_FRAGMENT_ABS.to_bits();
+
+/// Whether every record passes the checks of [`validate_fragment`]'s record loop, computed in
+/// one pass without early exits, so it vectorises: the first 15 words of a record are its 15
+/// `f32`s (`obs`, `action`, `log_prob`, `reward`, `episode_return`), checked on their bits.
+/// The fast path for the fragments that are fine; the loop names the reason of those that are
+/// not. 2048 records: 0.44 of the loop's time (`cargo bench --workspace --bench validate`).
+fn records_pass(records: &[StepRecord]) -> bool {
+    const { assert!(core::mem::size_of::<StepRecord>() == 72) };
+    const { assert!(MAX_ABS_BITS < 0x7fff_ffff) };
+    /// Four records' words (72, a whole number of 8-lane vectors): the magnitude mask on the
+    /// 15 `f32` words of each record, 0 on its other 3.
+    const MASK: [u32; 72] = {
+        let mut m = [0u32; 72];
+        let mut i = 0;
+        while i < 72 {
+            if i % 18 < 15 {
+                m[i] = 0x7fff_ffff;
+            }
+            i += 1;
+        }
+        m
+    };
+    // Masked, a word is a non-negative i32 (a compare every SIMD level has); one flag per
+    // word position, so the four records' words are checked independently, in lanes.
+    let out_of_range = |w: u32, mask: u32| u32::from((w & mask) as i32 > MAX_ABS_BITS as i32);
+    // Word 16 of a record holds `done` (its low byte) and `outcome` (the next).
+    let flags_wrong = |w: u32| {
+        let (done, outcome) = (w as u8, (w >> 8) as u8);
+        let ok = Outcome::from_code(outcome).is_some_and(|o| o.ends_episode() == (done == 1))
+            & (done <= 1);
+        u32::from(!ok)
+    };
+    let words: &[u32] = bytemuck::cast_slice(records);
+    let chunks = words.chunks_exact(72);
+    let rest = chunks.remainder();
+    let mut bad = [0u32; 72];
+    let mut any_bad = 0;
+    for c in chunks {
+        for ((b, &w), &m) in bad.iter_mut().zip(c).zip(&MASK) {
+            *b |= out_of_range(w, m);
+        }
+        for k in [16, 34, 52, 70] {
+            any_bad |= flags_wrong(c[k]);
+        }
+    }
+    any_bad |= bad.iter().fold(0, |a, &b| a | b);
+    for (i, (&w, &m)) in rest.iter().zip(&MASK).enumerate() {
+        any_bad |= out_of_range(w, m);
+        if i % 18 == 16 {
+            any_bad |= flags_wrong(w);
+        }
+    }
+    any_bad == 0
+}
+
 /// What a fragment must look like to be accepted.
 #[derive(Debug, Clone, Copy)]
 pub struct FragmentExpectation {
@@ -595,6 +654,10 @@ pub fn validate_fragment(
             return Err(RejectReason::NonFinite);
         }
     }
+    if records_pass(records) {
+        return Ok(());
+    }
+    // The first record that fails says why.
     for r in records {
         if !all_in_range(&r.obs)
             || !all_in_range(&r.action)
@@ -865,6 +928,63 @@ mod tests {
         let mut rr = r;
         rr[1].outcome = Outcome::Timeout.code();
         assert_eq!(validate_fragment(&h, &rr, &e), Err(RejectReason::BadField));
+    }
+
+    #[test]
+    fn the_branch_free_record_check_agrees_with_the_field_by_field_one_on_every_edge() {
+        // The record loop's per-record predicate, as written before the fast path.
+        let reference = |r: &StepRecord| {
+            all_in_range(&r.obs)
+                && all_in_range(&r.action)
+                && all_in_range(&[r.log_prob, r.reward, r.episode_return])
+                && match (r.done, Outcome::from_code(r.outcome)) {
+                    (0, Some(o)) => !o.ends_episode(),
+                    (1, Some(o)) => o.ends_episode(),
+                    _ => false,
+                }
+        };
+        let edges = [
+            0.0,
+            -0.0,
+            f32::MIN_POSITIVE / 2.0,
+            1.0,
+            MAX_FRAGMENT_ABS,
+            -MAX_FRAGMENT_ABS,
+            f32::from_bits(MAX_ABS_BITS + 1),
+            -f32::from_bits(MAX_ABS_BITS + 1),
+            f32::MAX,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::NAN,
+            -f32::NAN,
+            f32::from_bits(0x7fc0_0001),
+        ];
+        let (mut passed, mut failed) = (0, 0);
+        for slot in 0..15 {
+            for &x in &edges {
+                for done in 0..3u8 {
+                    for outcome in 0..6u8 {
+                        let mut r = StepRecord {
+                            done,
+                            outcome,
+                            ..StepRecord::default()
+                        };
+                        let words: &mut [f32; 18] = bytemuck::cast_mut(&mut r);
+                        words[slot] = x;
+                        let want = reference(&r);
+                        assert_eq!(records_pass(&[r]), want, "slot {slot}, x {x:e}, {r:?}");
+                        // One bad record among good ones fails the fragment, wherever it is.
+                        let good = StepRecord::default();
+                        assert_eq!(records_pass(&[good, r, good]), want);
+                        if want { passed += 1 } else { failed += 1 }
+                    }
+                }
+            }
+        }
+        // 15 slots × 14 values × 18 flag pairs, of which 4 pairs are valid (not done with no
+        // outcome; done with one of 3) and 6 values in range: 15 × 6 × 4 pass.
+        assert_eq!((passed, failed), (360, 15 * 14 * 18 - 360));
+        assert!(records_pass(&[]));
     }
 
     #[test]

@@ -9,14 +9,15 @@ use anyhow::Context;
 use clap::Parser;
 use quadgain_cli::{Failure, finish};
 use quadgain_deploy::bridge::BridgeFlags;
+use quadgain_deploy::housekeeping::{
+    CLEAN_SWEEP_LIMIT, LAUNCH_SWEEP_LIMIT, SweepTimedOut, sweep_within,
+};
 use quadgain_deploy::launch::{ActorNice, LaunchError, evaluate_run, launch};
 use quadgain_deploy::ledger_table::ledger_table;
 use quadgain_deploy::run_request::{RunRequest, RunRequestError};
 use quadgain_learner::run_config::Mode;
 use quadgain_protocol::run_dir::RunDir;
-use quadgain_protocol::transport::{
-    EMPTY_SEGMENT_REMOVED, RunDomain, SweepReport, sweep_stale_domains,
-};
+use quadgain_protocol::transport::{EMPTY_SEGMENT_REMOVED, RunDomain, SweepReport};
 
 /// Train the paper's PPO gain scheduler with separate actor processes and evaluate it.
 #[derive(Debug, Parser)]
@@ -153,9 +154,10 @@ fn print_empty_segments(report: &SweepReport) {
     }
 }
 
-/// `--clean`: sweep the host's stale run domains and say what was done.
-fn clean(all: bool) {
-    let r = sweep_stale_domains(Duration::from_secs(60), all);
+/// `--clean`: sweep the host's stale run domains and say what was done (an error if the sweep
+/// does not finish within [`CLEAN_SWEEP_LIMIT`]).
+fn clean(all: bool) -> Result<(), SweepTimedOut> {
+    let r = sweep_within(Duration::from_secs(60), all, CLEAN_SWEEP_LIMIT)?;
     print_empty_segments(&r);
     eprintln!(
         "quadgain: removed {} stale run domain(s) and {} orphaned shared-memory file(s); kept {} \
@@ -163,6 +165,7 @@ fn clean(all: bool) {
          --all removes them)",
         r.removed, r.orphan_files, r.alive, r.recent, r.resumable
     );
+    Ok(())
 }
 
 fn main() -> ExitCode {
@@ -174,8 +177,7 @@ fn main() -> ExitCode {
 /// 2), an interrupted run exit 130 (resumable), any other failure exit 1.
 fn run(args: Args) -> Result<(), Failure> {
     if args.clean {
-        clean(args.all);
-        return Ok(());
+        return clean(args.all).map_err(Failure::from);
     }
     if args.all {
         // Checked here, not with clap's `requires`: with `--config` given (run-local.sh adds
@@ -186,13 +188,19 @@ fn run(args: Args) -> Result<(), Failure> {
     }
     // What crashed runs left (shared memory, empty node records) goes before a new run adds
     // its own; only domains idle for 10 minutes with nothing to resume.
-    let swept = sweep_stale_domains(Duration::from_secs(600), false);
-    print_empty_segments(&swept);
-    if swept.removed + swept.orphan_files > 0 {
-        eprintln!(
-            "quadgain: removed the leftovers of {} finished or crashed run(s) ({} orphaned file(s))",
-            swept.removed, swept.orphan_files
-        );
+    match sweep_within(Duration::from_secs(600), false, LAUNCH_SWEEP_LIMIT) {
+        Ok(swept) => {
+            print_empty_segments(&swept);
+            if swept.removed + swept.orphan_files > 0 {
+                eprintln!(
+                    "quadgain: removed the leftovers of {} finished or crashed run(s) ({} \
+                     orphaned file(s))",
+                    swept.removed, swept.orphan_files
+                );
+            }
+        }
+        // Other runs' housekeeping: this run's own domain is cleaned by its learner.
+        Err(e) => eprintln!("quadgain: warning: {e}; starting the run without it"),
     }
     let request = args.request();
     let (evaluate, bin_dir) = (request.evaluate, request.bin_dir.clone());

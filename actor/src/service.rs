@@ -701,7 +701,11 @@ pub fn run_actor(cfg: &ActorConfig) -> Result<ActorSummary, ActorError> {
     }
     let domain = RunDomain::new(&cfg.run_id)?;
     let id = choose_actor_id(&domain, cfg.actor_id)?;
-    let ports = open_with_retry(&domain, cfg, id)?;
+    let ports = open_with_retry(&domain, cfg, id).inspect_err(|_| {
+        // No node of this actor is left: what iceoryx2 left of its tries (the node counter,
+        // empty directories) goes, unless another process of the run is there.
+        domain.remove_if_unused(false);
+    })?;
     // The learner writes the token before it creates its services, so it is there now.
     let session = read_session_token(&domain)?;
     let sampler = SamplerStore::new(&domain, id);

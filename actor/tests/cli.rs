@@ -99,4 +99,14 @@ fn no_learner_within_the_join_timeout_is_a_runtime_failure_exit_1() {
             && err.contains("within 1 s"),
         "{err}"
     );
+    // It leaves nothing of the run on the machine (it used to leave the run's root directory
+    // and iceoryx2's node counter).
+    let domain =
+        quadgain_protocol::transport::RunDomain::new(&run_id).expect("the test's run id is valid");
+    assert!(
+        !domain.root_dir().exists(),
+        "{} is left",
+        domain.root_dir().display()
+    );
+    assert_eq!(domain.shm_files(), Vec::<PathBuf>::new());
 }

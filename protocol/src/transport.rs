@@ -685,7 +685,8 @@ impl RunDomain {
     /// opening an empty segment for ever, so a dead node's cleanup that reaches one never ends
     /// (`transport/empty_segments.rs`). A file counts as abandoned once it has been empty for
     /// iceoryx2's creation timeout (`global.creation_timeout`, 1 s); a younger one is waited
-    /// for, at most that long. [`Self::alive_nodes`] and [`Self::node`] call this first.
+    /// for, at most that long. [`Self::node`] calls this first, and [`Self::alive_nodes`]
+    /// before it cleans up dead nodes.
     pub fn remove_empty_segments(&self) -> Vec<PathBuf> {
         empty_segments::remove_empty_files(|| self.shm_files(), self.config.global.creation_timeout)
     }

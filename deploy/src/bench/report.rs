@@ -25,6 +25,7 @@ pub(crate) async fn report(opts: &BenchConfig, ctx: &Ctx) -> Result<BenchReport,
         cpu_model(),
         std::thread::available_parallelism().map_or(0, |n| n.get())
     );
+    head += &machine_line(&opts.floors_lines);
     let mut targets =
         String::from("| target (issue 5; 7 and 19 where marked) | measured | |\n|---|---|---|\n");
     let mut scaling = String::new();
@@ -454,6 +455,24 @@ fn paper_products_floor_s(floors: &[String]) -> Option<f64> {
     )
 }
 
+/// What this VM's two cores gave during the run, from the batch-64 floors line: "The update's
+/// matrix products (batch 64) took A s on one core and B s on two here: a two-core speed-up
+/// of A/B. …", then a blank line; empty without the line. A VM whose second core is busy
+/// elsewhere shows it here, and every wall-clock figure of the report moves with it.
+fn machine_line(floors: &[String]) -> String {
+    let line = "updates of PpoConfig's default run (batch 64)";
+    let one = floors_figure(floors, line, "take ", " s on one core");
+    match (one, paper_products_floor_s(floors)) {
+        (Some(one), Some(two)) if two > 0.0 => format!(
+            "The update's matrix products (batch 64) took {one:.2} s on one core and {two:.2} s on \
+             two here: a two-core speed-up of {:.2} (2 at most). The wall-clock figures below move \
+             with it.\n\n",
+            one / two
+        ),
+        _ => String::new(),
+    }
+}
+
 /// The two-thread update's rate as a share of its own products' two-core rate at batch 64,
 /// from the floors bench's line "floors: update (batch 64, 2 thread(s)): … = R of the
 /// products' …": R.
@@ -555,6 +574,14 @@ mod tests {
         .map(String::from);
         assert_eq!(paper_products_floor_s(&lines), Some(0.94));
         assert_eq!(update_products_ratio(&lines), Some(0.63));
+        // 1.71 / 0.94 = 1.82 (by hand).
+        assert_eq!(
+            machine_line(&lines),
+            "The update's matrix products (batch 64) took 1.71 s on one core and 0.94 s on two \
+             here: a two-core speed-up of 1.82 (2 at most). The wall-clock figures below move \
+             with it.\n\n"
+        );
+        assert_eq!(machine_line(&lines[..1]), "");
         assert_eq!(paper_products_floor_s(&lines[..1]), None);
         assert_eq!(update_products_ratio(&lines[..3]), None);
     }

@@ -373,6 +373,13 @@ impl RunDomain {
         key: u64,
     ) -> Result<Self, TransportError> {
         let mut config = Config::default();
+        // iceoryx2 cleans up dead nodes when a node is dropped, without the guard against empty
+        // segments (`RunDomain::remove_empty_segments`) that a dead node's cleanup must come
+        // after: a process's exit could hang there. Dead nodes are cleaned through
+        // `alive_nodes` instead, which runs the guard first: by the learner every 500 ms, and
+        // in `remove_if_unused`, which the learner, the actors and the launcher call on their
+        // way out.
+        config.global.node.cleanup_dead_nodes_on_destruction = false;
         let name_bits = runtime_dir::shm_name_bits(secret, key);
         let prefix = shm_prefix_of(name_bits);
         config.global.prefix = FileName::new(prefix.as_bytes()).map_err(ipc_err("prefix"))?;
@@ -539,6 +546,9 @@ impl RunDomain {
         // Processes that end together each see the others' nodes while those are being
         // removed (listed, but no longer alive): wait a moment for them to go, so the last one
         // out still cleans up. A live node ends the wait at once.
+        // Dead nodes first, as iceoryx2 would on a node's drop (turned off: see `of_key`), but
+        // behind the guard against empty segments.
+        let _ = self.alive_nodes();
         let mut tries = 0;
         let listed_at = loop {
             let listed_at = std::time::SystemTime::now();

@@ -124,9 +124,9 @@ pub enum RunRequestError {
     Complete {
         /// The run directory.
         dir: PathBuf,
-        /// The run id the resume would have used: its iceoryx2 domain holds only what the
-        /// run's stopped processes left.
-        run_id: String,
+        /// The run's own id (its last launch's, or the directory's), whose iceoryx2 domain holds
+        /// only what the run's stopped processes left; `None` when `--run-id` named another.
+        run_id: Option<String>,
         /// Updates of its latest checkpoint.
         updates: u64,
         /// Environment steps of its latest checkpoint.
@@ -427,14 +427,12 @@ impl RunRequest {
         }
         // A resume runs in its run's domain unless told otherwise, so it finds (and removes)
         // what the run's killed processes left there.
-        let run_id = match self.run_id {
-            Some(id) => id,
-            None => self
-                .resume
-                .as_deref()
-                .and_then(recorded_run_id)
-                .unwrap_or_else(|| run_id_for_dir(&run_dir)),
-        };
+        let own_run_id = self
+            .resume
+            .as_deref()
+            .and_then(recorded_run_id)
+            .unwrap_or_else(|| run_id_for_dir(&run_dir));
+        let run_id = self.run_id.unwrap_or_else(|| own_run_id.clone());
         let mode = config.run.mode;
         RunDomain::new(&run_id)?;
         let bin_dir = match self.bin_dir {
@@ -445,7 +443,8 @@ impl RunRequest {
                 .map(|p| p.to_path_buf())
                 .ok_or(RunRequestError::NoBinDir)?,
         };
-        let (mut lock, resume_record) = lock_and_check(&run_dir, &run_id, &config, changes)?;
+        let own = (run_id == own_run_id).then_some(own_run_id.as_str());
+        let (mut lock, resume_record) = lock_and_check(&run_dir, own, &config, changes)?;
         lock.record_holder().map_err(RunRequestError::Lock)?;
         Ok(LaunchConfig {
             run_dir,
@@ -470,7 +469,7 @@ impl RunRequest {
 /// one (`changes` is `None`), an incomplete run with a checkpoint for a resume.
 fn lock_and_check(
     run_dir: &Path,
-    run_id: &str,
+    own_run_id: Option<&str>,
     config: &RunConfig,
     changes: Option<Vec<SettingChange>>,
 ) -> Result<(ExclusiveLock, Option<ResumeRecord>), RunRequestError> {
@@ -509,7 +508,7 @@ fn lock_and_check(
     if header.env_steps >= config.ppo.total_timesteps {
         return Err(RunRequestError::Complete {
             dir: run_dir.to_path_buf(),
-            run_id: run_id.to_owned(),
+            run_id: own_run_id.map(str::to_owned),
             updates: header.update_index,
             env_steps: header.env_steps,
             total: config.ppo.total_timesteps,

@@ -139,9 +139,10 @@ impl Args {
 
 /// A complete run's iceoryx2 domain holds nothing a resume needs: what its stopped processes
 /// left there (a stop after the last update keeps the session token, so no sweep without
-/// `--all` would take it) goes, unless a process of it is alive.
-fn remove_complete_runs_domain(run_id: &str) {
-    if let Ok(domain) = RunDomain::new(run_id) {
+/// `--all` would take it) goes, unless a process of it is alive. Only the run's own domain
+/// (`None`: `--run-id` named another, perhaps an unfinished run's, which keeps its state).
+fn remove_complete_runs_domain(run_id: Option<&str>) {
+    if let Some(domain) = run_id.and_then(|id| RunDomain::new(id).ok()) {
         let _ = domain.purge();
     }
 }
@@ -209,7 +210,7 @@ fn run(args: Args) -> Result<(), Failure> {
         Err(RunRequestError::Complete { dir, run_id, .. })
             if evaluate && evaluation_unfinished(&dir) =>
         {
-            remove_complete_runs_domain(&run_id);
+            remove_complete_runs_domain(run_id.as_deref());
             // Training finished but its evaluation did not (stopped meanwhile): do that now.
             eprintln!(
                 "quadgain: {} finished training; its evaluation did not finish: evaluating it",
@@ -234,7 +235,7 @@ fn run(args: Args) -> Result<(), Failure> {
             // Asked to continue a run that is done: it is in the state asked for.
             eprintln!("quadgain: {e}");
             if let RunRequestError::Complete { run_id, .. } = &e {
-                remove_complete_runs_domain(run_id);
+                remove_complete_runs_domain(run_id.as_deref());
             }
             return Ok(());
         }

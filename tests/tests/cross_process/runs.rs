@@ -487,6 +487,33 @@ fn a_killed_run_resumes_conflicting_flags_are_refused_and_a_finished_run_is_left
             "--resume of a finished run changed files"
         );
     }
+    // A stop after the last update leaves the run's domain with its session token (no sweep
+    // without --all takes it): the resume that finds the run complete removes the domain. It
+    // never touches another run's, named by --run-id: that one may be unfinished.
+    use quadgain_protocol::transport::{RunDomain, create_session_token};
+    let own = RunDomain::new(&id).expect("a test id is valid");
+    create_session_token(&own).expect("the test owns the run's domain");
+    let other_id = run_id("finished-other");
+    let other = RunDomain::new(&other_id).expect("a test id is valid");
+    create_session_token(&other).expect("the test owns that domain");
+    for (ids, gone) in [(&other_id, false), (&id, true)] {
+        let (st, _, log) = run_with_timeout(
+            "finished-again",
+            &mut launcher_cmd(&["--resume", run_s, "--run-id", ids]),
+            &dir,
+            Duration::from_secs(20),
+        );
+        assert_eq!(st.code(), Some(0), "{log}");
+        assert_eq!(
+            !own.session_token_path().exists(),
+            gone,
+            "--run-id {ids}: {log}"
+        );
+        assert!(
+            other.session_token_path().exists(),
+            "--run-id {ids} removed another run's domain: {log}"
+        );
+    }
 }
 
 /// Issue 17 (b): `--actors 1 --mode async` runs what it prints: one actor, async, one env per

@@ -112,7 +112,9 @@ mod tests {
             waited >= Duration::from_millis(250) && waited < grace + SLACK + grace,
             "{waited:?}"
         );
-        // Sized by its creator 50 ms in: kept, and the wait ends then, not at the grace.
+        // Sized by its creator 50 ms in: kept, and the wait ends then, not at the grace (a long
+        // one here, so a loaded machine cannot push the writer past it).
+        let grace = Duration::from_secs(3);
         let f = d.join("being-made");
         std::fs::write(&f, b"").unwrap();
         let writer = {
@@ -124,11 +126,7 @@ mod tests {
         };
         let t = Instant::now();
         assert_eq!(remove_empty_files(files(&d), grace), Vec::<PathBuf>::new());
-        assert!(
-            t.elapsed() < Duration::from_millis(250),
-            "{:?}",
-            t.elapsed()
-        );
+        assert!(t.elapsed() < Duration::from_secs(1), "{:?}", t.elapsed());
         writer.join().unwrap();
         assert_eq!(std::fs::read(&f).unwrap(), b"contents");
         std::fs::remove_dir_all(&d).unwrap();

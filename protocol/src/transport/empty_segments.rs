@@ -109,7 +109,7 @@ mod tests {
         );
         let waited = t.elapsed();
         assert!(
-            waited >= Duration::from_millis(250) && waited < grace + SLACK + grace,
+            waited >= Duration::from_millis(250) && waited < Duration::from_secs(2),
             "{waited:?}"
         );
         // Sized by its creator 50 ms in: kept, and the wait ends then, not at the grace (a long

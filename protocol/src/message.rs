@@ -552,6 +552,12 @@ fn all_in_range(xs: &[f32]) -> bool {
     xs.iter().all(|x| x.abs() <= MAX_FRAGMENT_ABS)
 }
 
+/// Whether a record's `done` flag and `outcome` code agree: not done with no outcome, or done
+/// with one that ends an episode.
+fn flags_consistent(done: u8, outcome: u8) -> bool {
+    Outcome::from_code(outcome).is_some_and(|o| o.ends_episode() == (done == 1)) & (done <= 1)
+}
+
 /// The bits of [`MAX_FRAGMENT_ABS`]: an `f32`'s magnitude bits (sign cleared) are at most these
 /// exactly when `|x| ≤ MAX_FRAGMENT_ABS` (IEEE 754 orders magnitudes as their bits; ±∞ and
 /// every NaN lie above).
@@ -582,12 +588,7 @@ fn records_pass(records: &[StepRecord]) -> bool {
     // word position, so the four records' words are checked independently, in lanes.
     let out_of_range = |w: u32, mask: u32| u32::from((w & mask) as i32 > MAX_ABS_BITS as i32);
     // Word 16 of a record holds `done` (its low byte) and `outcome` (the next).
-    let flags_wrong = |w: u32| {
-        let (done, outcome) = (w as u8, (w >> 8) as u8);
-        let ok = Outcome::from_code(outcome).is_some_and(|o| o.ends_episode() == (done == 1))
-            & (done <= 1);
-        u32::from(!ok)
-    };
+    let flags_wrong = |w: u32| u32::from(!flags_consistent(w as u8, (w >> 8) as u8));
     let words: &[u32] = bytemuck::cast_slice(records);
     let chunks = words.chunks_exact(72);
     let rest = chunks.remainder();
@@ -665,12 +666,7 @@ pub fn validate_fragment(
         {
             return Err(RejectReason::NonFinite);
         }
-        let valid_outcome = match (r.done, Outcome::from_code(r.outcome)) {
-            (0, Some(o)) => !o.ends_episode(),
-            (1, Some(o)) => o.ends_episode(),
-            _ => false,
-        };
-        if !valid_outcome {
+        if !flags_consistent(r.done, r.outcome) {
             return Err(RejectReason::BadField);
         }
     }
@@ -973,9 +969,16 @@ mod tests {
                         words[slot] = x;
                         let want = reference(&r);
                         assert_eq!(records_pass(&[r]), want, "slot {slot}, x {x:e}, {r:?}");
-                        // One bad record among good ones fails the fragment, wherever it is.
+                        // One bad record among good ones fails the fragment, wherever it is:
+                        // among the last records that fill no four-record block, and inside
+                        // the first and the second block.
                         let good = StepRecord::default();
                         assert_eq!(records_pass(&[good, r, good]), want);
+                        for at in [0, 5, 8] {
+                            let mut nine = [good; 9];
+                            nine[at] = r;
+                            assert_eq!(records_pass(&nine), want, "record {at} of 9");
+                        }
                         if want { passed += 1 } else { failed += 1 }
                     }
                 }

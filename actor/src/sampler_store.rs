@@ -151,9 +151,9 @@ impl SamplerStore {
         }
     }
 
-    /// Store `pos` of the run `seed` (one rewrite of the line in place), logged: a warning when saves start failing (a full or removed
-    /// runtime directory; not fatal, a restart would then replay part of the stream) and a note
-    /// when they work again, not a line per fragment.
+    /// Store `pos` of the run `seed` (one rewrite of the line in place), logged: a warning when
+    /// saves start failing (a full or removed runtime directory; not fatal, a restart would then
+    /// replay part of the stream) and a note when they work again, not a line per fragment.
     pub fn store(&mut self, seed: u64, pos: &SamplerPosition) {
         let result = self.save(seed, pos);
         match (&result, self.failing) {

@@ -330,8 +330,10 @@ fn a_run_killed_while_making_a_connection_resumes_in_its_own_domain() {
         .to_string_lossy()
         .into_owned();
     assert!(
-        log.lines()
-            .any(|l| l.contains("removed an empty shared-memory file") && l.contains(&name)),
+        log.lines().any(
+            |l| l.contains(quadgain_protocol::transport::EMPTY_SEGMENT_REMOVED)
+                && l.contains(&name)
+        ),
         "{log}"
     );
     assert!(!victim.exists(), "{} is still there", victim.display());

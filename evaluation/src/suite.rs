@@ -213,6 +213,17 @@ fn mean(v: &[f64]) -> f64 {
 /// Builds a fresh controller for each flight (flights run in parallel).
 pub type ControllerFactory<'a> = &'a (dyn Fn() -> Box<dyn Controller> + Sync);
 
+/// How [`run_suite_with`] flies the suite's flights.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FlightOrder {
+    /// On the current rayon pool, flights interleaved across its threads.
+    Parallel,
+    /// One after another on the calling thread, in the suite's order: for a controller that
+    /// must not be called from two threads or two flights at once (a Python callable that
+    /// keeps state between decisions).
+    InOrder,
+}
+
 /// Fly the suite with the controllers `make` builds, on the current rayon pool. The result
 /// depends on the spec, the plant and the controller only (not on the number of threads).
 pub fn run_suite(
@@ -221,51 +232,64 @@ pub fn run_suite(
     controller: &str,
     make: ControllerFactory<'_>,
 ) -> Result<SuiteReport, SuiteError> {
+    run_suite_with(spec, params, controller, make, FlightOrder::Parallel)
+}
+
+/// [`run_suite`] with the flights flown in `order`; the report is the same either way for a
+/// controller whose gains depend on the observation only.
+pub fn run_suite_with(
+    spec: &SuiteSpec,
+    params: &QuadParams,
+    controller: &str,
+    make: ControllerFactory<'_>,
+    order: FlightOrder,
+) -> Result<SuiteReport, SuiteError> {
     spec.validate()?;
     let trajectories = Task::evaluation_set();
     let heldout = spec.heldout();
     let safety: Vec<Task> = safety_tasks().collect();
-    let outcomes: Vec<Outcome> = jobs(spec)
-        .par_iter()
-        .map(|job| {
-            let mut c = make();
-            match *job {
-                Job::Trajectory { t, seed } => {
-                    let task = trajectories[t];
-                    let f = fly_seeded(
-                        c.as_mut(),
-                        params,
-                        task,
-                        task.eval_horizon_steps(),
-                        seed,
-                        None,
-                    );
-                    Outcome::Flight {
-                        ise: f.ise,
-                        itse: f.itse,
-                        diverged: false,
-                    }
-                }
-                Job::HeldOut { i } => {
-                    let h = heldout[i];
-                    let f = fly_seeded(c.as_mut(), params, h.task, HELDOUT_STEPS, h.seed, None);
-                    Outcome::Flight {
-                        ise: f.ise,
-                        itse: f.itse,
-                        diverged: f.max_distance_m.is_nan()
-                            || f.max_distance_m > SAFETY_DIVERGENCE_M,
-                    }
-                }
-                Job::Safety { j, seed } => Outcome::Safety(diverges_on_seeded(
+    let fly = |job: &Job| -> Outcome {
+        let mut c = make();
+        match *job {
+            Job::Trajectory { t, seed } => {
+                let task = trajectories[t];
+                let f = fly_seeded(
                     c.as_mut(),
                     params,
-                    safety[j],
+                    task,
+                    task.eval_horizon_steps(),
                     seed,
-                    SAFETY_STEPS,
-                )),
+                    None,
+                );
+                Outcome::Flight {
+                    ise: f.ise,
+                    itse: f.itse,
+                    diverged: false,
+                }
             }
-        })
-        .collect();
+            Job::HeldOut { i } => {
+                let h = heldout[i];
+                let f = fly_seeded(c.as_mut(), params, h.task, HELDOUT_STEPS, h.seed, None);
+                Outcome::Flight {
+                    ise: f.ise,
+                    itse: f.itse,
+                    diverged: f.max_distance_m.is_nan() || f.max_distance_m > SAFETY_DIVERGENCE_M,
+                }
+            }
+            Job::Safety { j, seed } => Outcome::Safety(diverges_on_seeded(
+                c.as_mut(),
+                params,
+                safety[j],
+                seed,
+                SAFETY_STEPS,
+            )),
+        }
+    };
+    let jobs = jobs(spec);
+    let outcomes: Vec<Outcome> = match order {
+        FlightOrder::Parallel => jobs.par_iter().map(fly).collect(),
+        FlightOrder::InOrder => jobs.iter().map(fly).collect(),
+    };
 
     let k = spec.noise_seeds;
     let flights = |range: std::ops::Range<usize>| -> Vec<(f64, f64, bool)> {
@@ -504,6 +528,48 @@ mod tests {
         let one = run(1);
         assert_eq!(one, run(2));
         assert!(one.contains("\"ise_per_seed\""), "{one}");
+    }
+
+    #[test]
+    fn in_order_the_same_bytes_and_each_flight_begins_after_the_last_ends() {
+        use std::sync::{Arc, Mutex};
+        type Log = Arc<Mutex<Vec<(usize, std::thread::ThreadId)>>>;
+        /// Records which flight each decision belongs to and the thread that made it.
+        struct Recorder(usize, Log);
+        impl Controller for Recorder {
+            fn gains(&mut self, _: &[f64; 6]) -> quadgain_mdp::gains::Gains {
+                let id = std::thread::current().id();
+                self.1.lock().unwrap().push((self.0, id));
+                quadgain_mdp::gains::Gains::baseline()
+            }
+        }
+        let p = QuadParams::REAL;
+        let log = Log::default();
+        let next = std::sync::atomic::AtomicUsize::new(0);
+        let make = || -> Box<dyn Controller> {
+            let flight = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            Box::new(Recorder(flight, Arc::clone(&log)))
+        };
+        let in_order = in_pool(2, || {
+            run_suite_with(&small(), &p, "baseline", &make, FlightOrder::InOrder).unwrap()
+        });
+        let parallel = in_pool(2, || {
+            run_suite(&small(), &p, "baseline", &baseline).unwrap()
+        });
+        assert_eq!(
+            serde_json::to_string(&in_order).unwrap(),
+            serde_json::to_string(&parallel).unwrap()
+        );
+        let log = log.lock().unwrap().clone();
+        // Flights 0, 1, 2, … each whole before the next, all on one thread.
+        let flights = next.into_inner();
+        assert_eq!(flights, jobs(&small()).len());
+        assert!(
+            log.windows(2)
+                .all(|w| w[1].0 == w[0].0 || w[1].0 == w[0].0 + 1)
+        );
+        assert_eq!(log.last().map(|l| l.0), Some(flights - 1));
+        assert!(log.iter().all(|l| l.1 == log[0].1));
     }
 
     #[test]

@@ -7,6 +7,7 @@ use pyo3::exceptions::PyValueError;
 use quadgain_mdp::env::EpisodeSetup;
 use quadgain_mdp::task::Task;
 use quadgain_mdp::{EnvConfig, QuadParams, TaskFamily};
+use serde::Deserialize;
 
 /// What one environment of a configuration is made of.
 #[derive(Debug, Clone, Copy)]
@@ -22,8 +23,7 @@ pub(crate) struct Setting {
 /// `config_json`: a JSON object with the `[env]` table's keys (`plant`, `task`, `reward` and
 /// the plant options of `EnvConfig`); `goal`: the unit step's goal, m, for `task = "paper"`.
 pub(crate) fn setting(config_json: &str, goal: Option<(f64, f64)>) -> PyResult<Setting> {
-    let env: EnvConfig = serde_json::from_str(config_json)
-        .map_err(|e| PyValueError::new_err(format!("env_config: {e}")))?;
+    let env = env_table(config_json)?;
     env.validate()
         .map_err(|e| PyValueError::new_err(format!("env_config: {e}")))?;
     let setup = env
@@ -48,4 +48,25 @@ pub(crate) fn setting(config_json: &str, goal: Option<(f64, f64)>) -> PyResult<S
         }
     };
     Ok(Setting { plant, task, setup })
+}
+
+/// The `[env]` table of `config_json`. serde names an unknown key but not the key of a value
+/// of the wrong type, so on a refusal the first key refused on its own is named.
+fn env_table(config_json: &str) -> PyResult<EnvConfig> {
+    let value: serde_json::Value = serde_json::from_str(config_json)
+        .map_err(|e| PyValueError::new_err(format!("env_config: {e}")))?;
+    EnvConfig::deserialize(&value).map_err(|e| {
+        let culprit = value.as_object().and_then(|table| {
+            table.iter().find(|(key, v)| {
+                let alone = serde_json::json!({ key.as_str(): v });
+                EnvConfig::deserialize(&alone).is_err()
+            })
+        });
+        match culprit {
+            Some((key, _)) if !e.to_string().contains(key.as_str()) => {
+                PyValueError::new_err(format!("env_config: {key}: {e}"))
+            }
+            _ => PyValueError::new_err(format!("env_config: {e}")),
+        }
+    })
 }

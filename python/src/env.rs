@@ -1,11 +1,11 @@
 //! One environment (`quadgain._core.Env`): reset and step as SPEC 1 defines them, the
 //! observation, state and action as NumPy `float64` arrays.
 
-use numpy::{PyArray1, PyReadonlyArray1};
-use pyo3::exceptions::PyValueError;
+use numpy::{Ix1, PyArray1};
 use pyo3::prelude::*;
 use quadgain_mdp::{ACT_DIM, QuadEnv};
 
+use crate::arrays::input;
 use crate::config::setting;
 
 /// A quadrotor flying one task: `reset(seed)`, then `step(action)` until it ends.
@@ -35,17 +35,19 @@ impl Env {
 
     /// One control step with `action` (6 reals, clipped to [-1, 1]): `(observation, reward,
     /// terminated, truncated, outcome)`, the outcome `none`, `success`, `deviation` or
-    /// `timeout`.
+    /// `timeout`. `action` is a `float64` array of 6; a NaN in it counts as 0 (that gain's
+    /// baseline value, SPEC 1.3's map).
     #[allow(clippy::type_complexity)]
     fn step<'py>(
         &mut self,
         py: Python<'py>,
-        action: PyReadonlyArray1<'py, f64>,
+        action: &Bound<'py, PyAny>,
     ) -> PyResult<(Bound<'py, PyArray1<f64>>, f64, bool, bool, &'static str)> {
-        let a = action.as_slice()?;
-        let a: [f64; ACT_DIM] = a.try_into().map_err(|_| {
-            PyValueError::new_err(format!("action: {} values, expected {ACT_DIM}", a.len()))
-        })?;
+        let action = input::<f64, Ix1>("action", action, &[Some(ACT_DIM)])?;
+        let a: [f64; ACT_DIM] = action
+            .as_slice()?
+            .try_into()
+            .expect("the shape was checked: ACT_DIM values");
         let r = self.env.step(&a);
         Ok((
             PyArray1::from_slice(py, &r.observation),

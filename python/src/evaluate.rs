@@ -9,7 +9,7 @@ use numpy::{PyArray1, PyReadonlyArray1};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use quadgain_evaluation::job::score;
-use quadgain_evaluation::suite::{ControllerFactory, SuiteSpec, run_suite};
+use quadgain_evaluation::suite::{ControllerFactory, FlightOrder, SuiteSpec, run_suite_with};
 use quadgain_evaluation::{Controller, ControllerChoice};
 use quadgain_mdp::gains::Gains;
 use quadgain_mdp::{ACT_DIM, GainRanges, OBS_DIM, QuadParams};
@@ -25,33 +25,40 @@ fn json(doc: &impl serde::Serialize) -> PyResult<String> {
 
 /// The suite of SPEC 5.4 (its default spec: trajectories × noise seeds, held-out steps, the
 /// safety envelope × noise seeds) flown by the controllers `make` builds, labelled `label`,
-/// on `plant`: one entry of `quadgain-eval --suite --json`'s `controllers`, as JSON. The GIL
-/// is released meanwhile (the suite runs on rayon's threads).
+/// on `plant`: one entry of `quadgain-eval --suite --json`'s `controllers`, as JSON. In
+/// parallel, on rayon's threads with the GIL released; in order, on this thread with the GIL
+/// held (a Python controller's flights one after another, and Ctrl-C seen at its next call).
 fn suite_json(
     py: Python<'_>,
     label: &str,
     make: ControllerFactory<'_>,
     plant: &QuadParams,
+    order: FlightOrder,
 ) -> PyResult<String> {
-    let report = py
-        .detach(|| run_suite(&SuiteSpec::default(), plant, label, make))
-        .map_err(|e| PyValueError::new_err(format!("suite: {e}")))?;
+    let spec = SuiteSpec::default();
+    let run = || run_suite_with(&spec, plant, label, make, order);
+    let report = match order {
+        FlightOrder::Parallel => py.detach(run),
+        FlightOrder::InOrder => run(),
+    }
+    .map_err(|e| PyValueError::new_err(format!("suite: {e}")))?;
     json(&report)
 }
 
 /// The report of the controllers `make` builds, labelled `label`, on the plant of
 /// `config_json` (the suite's with `suite`), as JSON: `quadgain-eval --json`'s, or an entry
-/// of `quadgain-eval --suite --json`'s `controllers`.
+/// of `quadgain-eval --suite --json`'s `controllers` (its flights in `order`).
 fn report_json(
     py: Python<'_>,
     label: &str,
     make: ControllerFactory<'_>,
     config_json: &str,
     suite: bool,
+    order: FlightOrder,
 ) -> PyResult<String> {
     let plant = setting(config_json, None)?.plant;
     if suite {
-        return suite_json(py, label, make, &plant);
+        return suite_json(py, label, make, &plant, order);
     }
     json(&score(make().as_mut(), label, &plant, false))
 }
@@ -63,7 +70,15 @@ fn choice_json(
     config_json: &str,
     suite: bool,
 ) -> PyResult<String> {
-    report_json(py, choice.label(), &|| choice.build(), config_json, suite)
+    let make = || choice.build();
+    report_json(
+        py,
+        choice.label(),
+        &make,
+        config_json,
+        suite,
+        FlightOrder::Parallel,
+    )
 }
 
 /// The baseline static gains (SPEC 1.3, `a = 0`).
@@ -108,25 +123,33 @@ pub(crate) fn load(path: &std::path::Path) -> PyResult<Checkpoint> {
 }
 
 /// A callable `obs -> action` (Python wraps the user's to return a `float64` array of 6),
-/// labelled `label` in the report (the suite's with `suite`). The first error any flight's
-/// callable raises is raised after the evaluation.
+/// labelled `label` in the report (the suite's with `suite`), and `reset`, called with no
+/// argument before each flight. The flights are flown one after another on this thread, so
+/// a controller with state sees one flight at a time. The first error any call raises
+/// (Ctrl-C's `KeyboardInterrupt` too) is raised after the evaluation.
 #[pyfunction]
+#[pyo3(signature = (f, label, config_json, suite, reset=None))]
 pub(crate) fn evaluate_callable(
     py: Python<'_>,
     f: &Bound<'_, PyAny>,
     label: &str,
     config_json: &str,
     suite: bool,
+    reset: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<String> {
     let first_error: Arc<Mutex<Option<PyErr>>> = Arc::default();
     let f: Py<PyAny> = f.clone().unbind();
+    let reset: Option<Py<PyAny>> = reset.map(|r| r.clone().unbind());
     let make = || -> Box<dyn Controller> {
-        Box::new(PyController {
-            f: Python::attach(|py| f.clone_ref(py)),
-            first_error: Arc::clone(&first_error),
+        Python::attach(|py| {
+            Box::new(PyController {
+                f: f.clone_ref(py),
+                reset: reset.as_ref().map(|r| r.clone_ref(py)),
+                first_error: Arc::clone(&first_error),
+            })
         })
     };
-    let text = report_json(py, label, &make, config_json, suite)?;
+    let text = report_json(py, label, &make, config_json, suite, FlightOrder::InOrder)?;
     match first_error.lock().map_or(None, |mut slot| slot.take()) {
         Some(e) => Err(e),
         None => Ok(text),
@@ -134,18 +157,33 @@ pub(crate) fn evaluate_callable(
 }
 
 /// A Python callable `obs -> action` (NumPy `float64` arrays of 6) as a controller; the
-/// action is clipped to [-1, 1] and mapped to gains (SPEC 1.3). It takes the GIL for each
-/// decision (the suite flies on rayon's threads). The first error of any flight (the
-/// callable's, or a wrong action) goes to `first_error`; from then on every flight flies the
-/// baseline's gains at once.
+/// action is clipped to [-1, 1] and mapped to gains (SPEC 1.3, a NaN counting as 0), and
+/// `reset` is called before each flight. The first error of any call (the callable's, a
+/// wrong action, `reset`'s, or a signal's such as Ctrl-C's) goes to `first_error`; from then
+/// on every flight flies the baseline's gains at once.
 struct PyController {
     f: Py<PyAny>,
+    reset: Option<Py<PyAny>>,
     first_error: Arc<Mutex<Option<PyErr>>>,
 }
 
 impl PyController {
+    /// Whether an earlier call failed (a poisoned lock counts: a flight panicked).
+    fn failed(&self) -> bool {
+        self.first_error.lock().map_or(true, |e| e.is_some())
+    }
+
+    /// Keep `e` unless an earlier error is kept already.
+    fn keep(&self, e: PyErr) {
+        if let Ok(mut slot) = self.first_error.lock() {
+            slot.get_or_insert(e);
+        }
+    }
+
     fn action(&self, observation: &[f64; OBS_DIM]) -> PyResult<[f64; ACT_DIM]> {
         Python::attach(|py| {
+            // Signal handlers run here, between two decisions (on the main thread).
+            py.check_signals()?;
             let obs = PyArray1::from_slice(py, observation);
             let out = self.f.bind(py).call1((obs,))?;
             let a: PyReadonlyArray1<'_, f64> = out.extract().map_err(|_| {
@@ -164,18 +202,21 @@ impl PyController {
 
 impl Controller for PyController {
     fn gains(&mut self, observation: &[f64; OBS_DIM]) -> Gains {
-        // A poisoned lock counts as failed: a flight panicked.
-        let failed = self.first_error.lock().map_or(true, |e| e.is_some());
-        if !failed {
+        if !self.failed() {
             match self.action(observation) {
                 Ok(a) => return Gains::from_action(&a),
-                Err(e) => {
-                    if let Ok(mut slot) = self.first_error.lock() {
-                        slot.get_or_insert(e);
-                    }
-                }
+                Err(e) => self.keep(e),
             }
         }
         Gains::from_action(&[0.0; ACT_DIM])
+    }
+
+    fn reset(&mut self) {
+        let Some(reset) = &self.reset else { return };
+        if !self.failed()
+            && let Err(e) = Python::attach(|py| reset.bind(py).call0().map(drop))
+        {
+            self.keep(e);
+        }
     }
 }

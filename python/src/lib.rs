@@ -2,6 +2,7 @@
 //! batch stepped in one call on NumPy arrays ([`vec_env::VecEnv`]); the Gymnasium wrappers are
 //! in `py/quadgain/`.
 
+mod arrays;
 mod config;
 mod env;
 mod evaluate;

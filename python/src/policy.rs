@@ -3,14 +3,14 @@
 
 use std::path::PathBuf;
 
-use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray2, PyUntypedArrayMethods};
-use pyo3::exceptions::PyValueError;
+use numpy::{Ix2, PyArray1, PyArray2, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use quadgain_protocol::layout::LAYOUT;
 use quadgain_protocol::mlp::clip_action;
 use quadgain_protocol::mlp_lanes;
 use quadgain_protocol::{ACT_DIM, OBS_DIM};
 
+use crate::arrays::input;
 use crate::evaluate::load;
 
 /// A trained policy read from a checkpoint.
@@ -54,20 +54,15 @@ impl Policy {
     /// The deterministic actions of `obs` (`n × 6`, `float64`): the Gaussian's mean clipped
     /// to [-1, 1], computed in `f32` from the observation rounded to `f32`, the same bits as
     /// the evaluation's controller gives each (many observations at once in SIMD lanes,
-    /// `quadgain_protocol::mlp_lanes`); `n × 6` `float64`.
+    /// `quadgain_protocol::mlp_lanes`); `n × 6` `float64`, C order. A NaN observation gives
+    /// NaN actions (the clip keeps NaN).
     fn predict<'py>(
         &self,
         py: Python<'py>,
-        obs: PyReadonlyArray2<'py, f64>,
+        obs: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let shape = obs.shape();
-        if shape[1] != OBS_DIM {
-            return Err(PyValueError::new_err(format!(
-                "obs: {} columns, expected {OBS_DIM}",
-                shape[1]
-            )));
-        }
-        let n = shape[0];
+        let obs = input::<f64, Ix2>("obs", obs, &[None, Some(OBS_DIM)])?;
+        let n = obs.shape()[0];
         let x = obs.as_slice()?;
         let obs32: Vec<f32> = x.iter().map(|&v| v as f32).collect();
         let mut means = vec![0.0f32; n * ACT_DIM];

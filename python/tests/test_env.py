@@ -105,3 +105,80 @@ def test_bad_arguments_raise_naming_the_argument():
         venv.step(np.zeros((3, 6)))
     with pytest.raises(ValueError, match="seed"):
         venv.reset(seed=[1, 2, 3])
+
+
+def test_bad_seeds_and_env_config_values_raise_naming_them():
+    env = quadgain.QuadGainEnv()
+    for bad, kind in ((-1, ValueError), (2**64, ValueError), (True, TypeError), (1.5, TypeError)):
+        with pytest.raises(kind, match="^seed: "):
+            env.reset(seed=bad)
+    assert env.reset(seed=np.uint64(7))[1]["seed"] == 7
+    venv = quadgain.QuadGainVectorEnv(np.int64(3))
+    with pytest.raises(ValueError, match=r"^seed\[0\]: -1 is out of range"):
+        venv.reset(seed=[-1, 0, 1])
+    with pytest.raises(TypeError, match=r"^seed\[1\]: expected an int, got float"):
+        venv.reset(seed=[0, 1.5, 1])
+    assert isinstance(venv.reset()[1]["seed"], int), "a drawn seed is reported"
+    for bad, kind in ((-1, ValueError), (2**70, ValueError), (True, TypeError)):
+        with pytest.raises(kind, match="^num_envs: "):
+            quadgain.QuadGainVectorEnv(bad)
+    # A NumPy scalar is its value; a wrong type or a non-finite number names the key.
+    assert quadgain.QuadGainEnv(env_config={"mass_factor": np.float32(1.5)}).reset(seed=0)
+    with pytest.raises(ValueError, match=r"^env_config: rotor_tau_s = nan is not finite$"):
+        quadgain.QuadGainEnv(env_config={"rotor_tau_s": float("nan")})
+    with pytest.raises(ValueError, match=r"^env_config: mass_factor: invalid type: string"):
+        quadgain.QuadGainEnv(env_config={"mass_factor": "1.0"})
+    with pytest.raises(TypeError, match=r"^env_config: wind_x_m_s: expected a number, got list"):
+        quadgain.QuadGainEnv(env_config={"wind_x_m_s": [1.0]})
+    # The goal is any two numbers; anything else names it.
+    a, b = quadgain.QuadGainEnv(goal=[2, 1]), quadgain.QuadGainEnv(goal=(2.0, 1.0))
+    assert np.array_equal(a.reset(seed=0)[0], b.reset(seed=0)[0])
+    with pytest.raises(ValueError, match="^goal: 3 values"):
+        quadgain.QuadGainEnv(goal=(1.0, 2.0, 3.0))
+
+
+def test_the_native_vector_env_refuses_arrays_it_would_misread_or_cannot_write():
+    """``_core.VecEnv`` reads and writes the caller's arrays in place, row by row: an array in
+    another memory order, of another dtype or shape, read-only, or passed as two arguments is
+    refused naming the argument, and nothing is written."""
+    from quadgain import _core
+
+    n = 3
+    v = _core.VecEnv(n, '{"plant":"ideal","task":"paper","reward":"paper"}')
+    seeds = np.arange(n, dtype=np.uint64)
+    obs = np.zeros((n, 6))
+    v.reset(seeds, obs)
+    first = obs.copy()
+
+    def outputs():
+        return [np.zeros((n, 6)), np.zeros((n, 6)), np.zeros(n), np.zeros(n, bool), np.zeros(n, bool), np.zeros(n, np.uint8)]
+
+    actions = np.zeros((n, 6))
+    with pytest.raises(ValueError, match=r"^obs: not C-contiguous"):
+        v.reset(seeds, np.zeros((n, 6), order="F"))
+    with pytest.raises(ValueError, match=r"^actions: not C-contiguous"):
+        v.step(np.asfortranarray(np.ones((n, 6))), *outputs())
+    with pytest.raises(TypeError, match=r"^actions: expected a C-contiguous float64 array of shape \(3, 6\), got float32"):
+        v.step(actions.astype(np.float32), *outputs())
+    with pytest.raises(ValueError, match=r"^obs: expected a C-contiguous float64 array of shape \(3, 6\), got float64 of shape \[4, 3\]"):
+        v.step(actions, np.zeros((4, 3)), *outputs()[1:])
+    with pytest.raises(TypeError, match=r"^seeds: expected a NumPy array"):
+        v.reset([0, 1, 2], obs)
+    ro = np.zeros((n, 6))
+    ro.setflags(write=False)
+    with pytest.raises(ValueError, match=r"^obs: the array is read-only"):
+        v.reset(seeds, ro)
+    shared = outputs()
+    shared[4] = shared[3]
+    with pytest.raises(ValueError, match=r"^truncated: shares its memory with another argument"):
+        v.step(actions, *shared)
+    with pytest.raises(ValueError, match=r"^obs: shares its memory"):
+        v.step(actions, actions, *outputs()[1:])
+    # None of the refused calls stepped the envs: the next step is the first one.
+    out = outputs()
+    v.step(actions, *out)
+    w = _core.VecEnv(n, '{"plant":"ideal","task":"paper","reward":"paper"}')
+    w.reset(seeds, first)
+    expected = outputs()
+    w.step(actions, *expected)
+    assert all(np.array_equal(a, b) for a, b in zip(out, expected))

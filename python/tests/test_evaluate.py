@@ -143,3 +143,33 @@ def test_a_failing_callable_on_the_suite_raises_its_error():
 
     with pytest.raises(KeyError, match="from the controller"):
         quadgain.evaluate(bad, suite=True)
+
+
+def test_a_callable_with_state_sees_one_flight_at_a_time_on_this_thread():
+    """The suite's flights of a Python controller are flown one after another on the calling
+    thread, each after a call of the controller's ``reset``; the report is the stateless
+    suite's."""
+    import threading
+
+    class Recorder:
+        def __init__(self):
+            self.resets = 0
+            self.calls = 0
+            self.threads = set()
+
+        def reset(self):
+            self.resets += 1
+
+        def __call__(self, obs):
+            self.calls += 1
+            self.threads.add(threading.get_ident())
+            return np.zeros(6)
+
+    r = Recorder()
+    got = quadgain.evaluate(r, plant="real", suite=True)
+    assert got == quadgain.evaluate("baseline", plant="real", suite=True) | {"controller": "callable"}
+    # 3 trajectories × 5 seeds, 32 held-out steps, 80 safety steps × 5 seeds (SPEC 5.4).
+    assert r.resets == 3 * 5 + 32 + 80 * 5
+    assert r.threads == {threading.get_ident()}
+    with pytest.raises(ValueError, match=r"controller: the callable returned shape \(2, 3\), expected \(6,\)"):
+        quadgain.evaluate(lambda o: np.zeros((2, 3)))

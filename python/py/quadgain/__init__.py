@@ -12,6 +12,8 @@ Rust call on NumPy arrays (same-step auto-reset, as Stable-Baselines3's VecEnv).
 from __future__ import annotations
 
 import json
+import math
+import operator
 import os
 from typing import Any
 
@@ -49,8 +51,44 @@ TASKS = ("paper", "mix")
 REWARDS = ("paper", "baseline_normalised")
 
 
-def _config_json(plant: str, task: str, reward: str, env_config: dict | None) -> str:
-    """The run configuration's ``[env]`` table as JSON; the Rust side checks every value."""
+def _seed(name: str, value) -> int:
+    """``value`` as a seed (an int, NumPy's too, in 0..2**64), or an error naming ``name``."""
+    if isinstance(value, (bool, np.bool_)):
+        raise TypeError(f"{name}: expected an int, got bool")
+    try:
+        seed = operator.index(value)
+    except TypeError:
+        raise TypeError(f"{name}: expected an int, got {type(value).__name__}") from None
+    if not 0 <= seed < 2**64:
+        raise ValueError(f"{name}: {seed} is out of range: 0..2**64")
+    return seed
+
+
+def _env_value(key, value):
+    """``env_config[key]`` as JSON carries it to the Rust side (which checks its range): a
+    NumPy scalar as its Python value; a non-finite number or a value JSON cannot carry is an
+    error naming the key."""
+    if not isinstance(key, str):
+        raise TypeError(f"env_config: keys are strings, got {type(key).__name__} {key!r}")
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ValueError(f"env_config: {key} = {value} is not finite")
+    if value is not None and not isinstance(value, (str, int, float)):
+        raise TypeError(f"env_config: {key}: expected a number, got {type(value).__name__}")
+    return value
+
+
+def _config_json(
+    plant: str,
+    task: str,
+    reward: str,
+    env_config: dict | None,
+    arguments: tuple[str, ...] = ("plant", "task", "reward"),
+) -> str:
+    """The run configuration's ``[env]`` table as JSON; the Rust side checks every value.
+    ``arguments``: which of plant, task and reward the caller takes as arguments (the others
+    are fixed by what it does)."""
     for name, value, allowed in (
         ("plant", plant, PLANTS),
         ("task", task, TASKS),
@@ -64,11 +102,16 @@ def _config_json(plant: str, task: str, reward: str, env_config: dict | None) ->
     if env_config is not None:
         if not isinstance(env_config, dict):
             raise TypeError(f"env_config: expected a dict, got {type(env_config).__name__}")
-        for key in env_config:
-            if key in table:
+        for key, value in env_config.items():
+            if key in table and key in arguments:
                 raise ValueError(f"env_config: give {key!r} as the argument {key}=, not here")
-        table.update(env_config)
-    return json.dumps(table)
+            if key in table:
+                raise ValueError(
+                    f"env_config: {key!r} cannot be set here: the evaluation flies the paper's "
+                    "trajectories (SPEC 1.5) and scores them by ISE and ITSE"
+                )
+            table[key] = _env_value(key, value)
+    return json.dumps(table, allow_nan=False)
 
 
 def _action_space() -> spaces.Box:
@@ -105,22 +148,33 @@ class QuadGainEnv(gymnasium.Env):
         goal: tuple[float, float] | None = None,
     ):
         super().__init__()
+        if goal is not None:
+            try:
+                goal = tuple(float(x) for x in goal)
+            except (TypeError, ValueError):
+                raise TypeError(f"goal: expected two numbers (x, y) in m, got {goal!r}") from None
+            if len(goal) != 2:
+                raise ValueError(f"goal: {len(goal)} values, expected 2: (x, y) in m")
         self._core = _core.Env(_config_json(plant, task, reward, env_config), goal)
         self.action_space = _action_space()
         self.observation_space = _observation_space()
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        """A new episode: with ``seed`` the Rust environment's ``reset(seed)`` exactly;
-        without, a seed drawn from this environment's generator."""
+        """A new episode: with ``seed`` (an int in 0..2**64) the Rust environment's
+        ``reset(seed)`` exactly; without, a seed drawn from this environment's generator."""
+        if seed is not None:
+            seed = _seed("seed", seed)
         super().reset(seed=seed)
         if seed is None:
             seed = int(self.np_random.integers(0, _SEED_BOUND))
-        elif not 0 <= seed < 2**64:
-            raise ValueError(f"seed: {seed} is out of range: 0..2**64")
         obs = self._core.reset(seed)
         return obs, {"seed": seed}
 
     def step(self, action):
+        """One control step (0.01 s) with ``action``, six values clipped to [-1, 1] (a NaN
+        counts as 0, that gain's baseline value). After the episode has ended (``terminated``
+        or ``truncated``) the plant flies on and the ending is reported again at each step:
+        call ``reset``."""
         a = np.asarray(action, dtype=np.float64)
         if a.shape != (ACT_DIM,):
             raise ValueError(f"action: shape {a.shape}, expected ({ACT_DIM},)")
@@ -157,8 +211,14 @@ class QuadGainVectorEnv(VectorEnv):
         reward: str = "paper",
         env_config: dict | None = None,
     ):
-        if not isinstance(num_envs, int) or isinstance(num_envs, bool):
-            raise TypeError(f"num_envs: expected an int, got {type(num_envs).__name__}")
+        if isinstance(num_envs, (bool, np.bool_)):
+            raise TypeError("num_envs: expected an int, got bool")
+        try:
+            num_envs = operator.index(num_envs)
+        except TypeError:
+            raise TypeError(f"num_envs: expected an int, got {type(num_envs).__name__}") from None
+        if not 1 <= num_envs <= 65536:
+            raise ValueError(f"num_envs: {num_envs} is out of range: 1..=65536")
         self._core = _core.VecEnv(num_envs, _config_json(plant, task, reward, env_config))
         self.num_envs = num_envs
         self.single_action_space = _action_space()
@@ -174,21 +234,26 @@ class QuadGainVectorEnv(VectorEnv):
         self._outcome = np.zeros(n, dtype=np.uint8)
 
     def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None):
+        """New episodes for every env: ``seed`` an int ``s`` (env ``i`` gets ``s + i``,
+        wrapping at 2**64), one int per env, or ``None`` (drawn from this env's generator
+        and reported in ``info["seed"]``)."""
         n = self.num_envs
+        info: dict[str, Any] = {}
         if isinstance(seed, (list, tuple, np.ndarray)):
             if len(seed) != n:
                 raise ValueError(f"seed: {len(seed)} seeds, expected {n}")
-            seeds = np.asarray(seed, dtype=np.uint64)
+            seeds = np.array([_seed(f"seed[{i}]", s) for i, s in enumerate(seed)], dtype=np.uint64)
             super().reset(seed=int(seeds[0]))
         else:
+            if seed is not None:
+                seed = _seed("seed", seed)
             super().reset(seed=seed)
             if seed is None:
                 seed = int(self.np_random.integers(0, _SEED_BOUND))
-            elif not 0 <= seed < 2**64:
-                raise ValueError(f"seed: {seed} is out of range: 0..2**64")
+                info["seed"] = seed
             seeds = (np.uint64(seed) + np.arange(n, dtype=np.uint64)).astype(np.uint64)
         self._core.reset(np.ascontiguousarray(seeds), self._obs)
-        return self._obs.copy(), {}
+        return self._obs.copy(), info
 
     def step(self, actions):
         a = np.ascontiguousarray(actions, dtype=np.float64)
@@ -226,25 +291,41 @@ def evaluate(controller=None, plant: str = "ideal", env_config: dict | None = No
 
     controller: ``None`` or ``"baseline"`` (the baseline gains), six static gains
     ``[Kpx, KpVx, Kpθ, Kpω, Kpy, KpVy]`` within SPEC 1.3's ranges, a checkpoint path (``str``
-    or ``os.PathLike``) or a callable ``obs -> action`` (6 values in [-1, 1], clipped); plant
-    and env_config as for ``QuadGainEnv``.
+    ``bytes`` or ``os.PathLike``) or a callable ``obs -> action`` (6 values in [-1, 1],
+    clipped; a NaN counts as 0, the baseline's value); plant and env_config as for
+    ``QuadGainEnv``.
+
+    A callable is called from this thread, one flight after another, and, if it has a
+    ``reset()`` method, that is called before each flight, so a controller with state (an
+    integrator, a filter, a recurrent policy) sees one flight at a time. An exception it
+    raises, or Ctrl-C, ends its calls: the flights left fly the baseline gains and then the
+    exception is raised.
     """
     if not isinstance(suite, bool):
         raise TypeError(f"suite: expected a bool, got {type(suite).__name__}")
-    config = _config_json(plant, "paper", "paper", env_config)
+    config = _config_json(plant, "paper", "paper", env_config, arguments=("plant",))
     if controller is None or (isinstance(controller, str) and controller == "baseline"):
         text = _core.evaluate_baseline(config, suite)
-    elif isinstance(controller, (str, os.PathLike)):
-        text = _core.evaluate_checkpoint(os.fspath(controller), config, suite)
+    elif isinstance(controller, (str, bytes, os.PathLike)):
+        text = _core.evaluate_checkpoint(os.fsdecode(controller), config, suite)
+    elif isinstance(controller, Checkpoint):
+        raise TypeError(
+            "controller: give a Checkpoint as its file's path, or its predict method as a callable"
+        )
     elif callable(controller):
         def action(obs, f=controller):
-            return np.ascontiguousarray(np.asarray(f(obs), dtype=np.float64).reshape(-1))
+            a = np.ascontiguousarray(f(obs), dtype=np.float64)
+            if a.shape != (ACT_DIM,):
+                raise ValueError(f"controller: the callable returned shape {a.shape}, expected ({ACT_DIM},)")
+            return a
 
-        text = _core.evaluate_callable(action, "callable", config, suite)
+        reset = getattr(controller, "reset", None)
+        reset = reset if callable(reset) else None
+        text = _core.evaluate_callable(action, "callable", config, suite, reset)
     else:
         try:
             gains = [float(g) for g in controller]
-        except TypeError:
+        except (TypeError, ValueError):
             raise TypeError(
                 "controller: expected None, 'baseline', six gains, a checkpoint path or a callable"
             ) from None
@@ -273,7 +354,8 @@ class Checkpoint:
 
     def predict(self, obs) -> np.ndarray:
         """The Gaussian's mean clipped to [-1, 1] for ``obs`` (6 values, or ``n × 6``),
-        computed in f32 exactly as the evaluation's controller computes it."""
+        computed in f32 exactly as the evaluation's controller computes it. An observation
+        that is not finite in f32 (NaN, ±inf, beyond ±3.4e38) can give NaN actions."""
         o = np.asarray(obs, dtype=np.float64)
         single = o.ndim == 1
         o2 = np.ascontiguousarray(o.reshape(1, -1) if single else o)

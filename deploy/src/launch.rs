@@ -531,8 +531,7 @@ pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
         None
     };
 
-    let mut sigint = signal(SignalKind::interrupt()).map_err(io_err(run_dir))?;
-    let mut sigterm = signal(SignalKind::terminate()).map_err(io_err(run_dir))?;
+    let mut signals = Signals::new(run_dir)?;
     let mut interrupted = false;
     let mut failed = 0usize;
     let note_exit = |failed: &mut usize, id: u32, st: Option<ExitStatus>, during_training: bool| {
@@ -576,11 +575,11 @@ pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
                 }
                 send_signal(&learner, libc::SIGINT);
             }
-            _ = sigint.recv() => {
+            _ = signals.int.recv() => {
                 interrupted = true;
                 send_signal(&learner, libc::SIGINT);
             }
-            _ = sigterm.recv() => {
+            _ = signals.term.recv() => {
                 interrupted = true;
                 send_signal(&learner, libc::SIGINT);
             }
@@ -640,7 +639,12 @@ pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
 
     let t_eval = Instant::now();
     if cfg.evaluate {
-        evaluate_run(&cfg.bin_dir, run_dir).await?;
+        // A stop while the processes wound down stops the run before its evaluation, which
+        // `--resume` then does.
+        if signals.pending().await {
+            return Err(LaunchError::Interrupted(run_dir.display().to_string()));
+        }
+        evaluate_with(&cfg.bin_dir, run_dir, &mut signals).await?;
     }
     Ok(LaunchOutcome {
         train_s,
@@ -653,67 +657,101 @@ pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
 /// it is compared with (`static.json`) and the report (`report/`). Run after training, and by
 /// `--resume` of a run whose training finished but whose evaluation did not.
 pub async fn evaluate_run(bin_dir: &Path, run_dir: &Path) -> Result<(), LaunchError> {
+    evaluate_with(bin_dir, run_dir, &mut Signals::new(run_dir)?).await
+}
+
+/// [`evaluate_run`], stopped by the launcher's `signals`.
+async fn evaluate_with(
+    bin_dir: &Path,
+    run_dir: &Path,
+    signals: &mut Signals,
+) -> Result<(), LaunchError> {
     let layout = RunDir::new(run_dir);
     let config_path = layout.config();
-    let bin = |name: &str| bin_dir.join(name);
-    let ckpt = layout.latest_checkpoint();
-    let status = Command::new(bin("quadgain-eval"))
+    let eval = bin_dir.join("quadgain-eval");
+    let mut table = Command::new(&eval);
+    table
         .arg("--checkpoint")
-        .arg(&ckpt)
+        .arg(layout.latest_checkpoint())
         .arg("--env-config")
         .arg(&config_path)
         .arg("--json")
         .arg(layout.eval_json())
         .arg("--plots")
-        .arg(layout.plots())
-        .kill_on_drop(true)
-        .status()
-        .await
-        .map_err(|source| LaunchError::Spawn {
-            what: "evaluation".to_owned(),
-            path: bin("quadgain-eval").display().to_string(),
-            source,
-        })?;
-    if !status.success() {
-        return Err(LaunchError::Eval(describe(&status)));
-    }
+        .arg(layout.plots());
+    eval_step("evaluation", &mut table, run_dir, signals).await?;
     // The tuned static gains the report compares the policy with, into run_dir/static.json
     // (the search's default seed: the same comparator for every run on this plant).
-    let status = Command::new(bin("quadgain-eval"))
-        .arg("--tune-static")
+    let mut tune = Command::new(&eval);
+    tune.arg("--tune-static")
         .arg("--out")
         .arg(layout.static_gains())
         .arg("--env-config")
-        .arg(&config_path)
-        .kill_on_drop(true)
-        .status()
-        .await
-        .map_err(|source| LaunchError::Spawn {
-            what: "static-gain search".to_owned(),
-            path: bin("quadgain-eval").display().to_string(),
-            source,
-        })?;
-    if !status.success() {
-        return Err(LaunchError::Eval(format!(
-            "--tune-static: {}",
-            describe(&status)
-        )));
+        .arg(&config_path);
+    eval_step("static-gain search", &mut tune, run_dir, signals).await?;
+    // The paper's figures and table of the run, into run_dir/report/ (report.md last).
+    let mut report = Command::new(bin_dir.join("quadgain-report"));
+    report.arg(run_dir);
+    eval_step("report", &mut report, run_dir, signals).await
+}
+
+/// The launcher's SIGINT and SIGTERM, from the start of its run to the end of its evaluation.
+struct Signals {
+    int: tokio::signal::unix::Signal,
+    term: tokio::signal::unix::Signal,
+}
+
+impl Signals {
+    fn new(run_dir: &Path) -> Result<Self, LaunchError> {
+        Ok(Self {
+            int: signal(SignalKind::interrupt()).map_err(io_err(run_dir))?,
+            term: signal(SignalKind::terminate()).map_err(io_err(run_dir))?,
+        })
     }
-    // The paper's figures and table of the run, into run_dir/report/.
-    let status = Command::new(bin("quadgain-report"))
-        .arg(run_dir)
-        .kill_on_drop(true)
-        .status()
-        .await
-        .map_err(|source| LaunchError::Spawn {
-            what: "report".to_owned(),
-            path: bin("quadgain-report").display().to_string(),
-            source,
-        })?;
+
+    /// Whether either came since they were last received (without waiting: a timeout polls
+    /// its future once before it looks at the clock).
+    async fn pending(&mut self) -> bool {
+        let zero = Duration::ZERO;
+        tokio::time::timeout(zero, self.int.recv()).await.is_ok()
+            || tokio::time::timeout(zero, self.term.recv()).await.is_ok()
+    }
+}
+
+/// One step of the evaluation, `what`, run to its end. A SIGINT or SIGTERM of the launcher
+/// meanwhile, or the step's own death by one (Ctrl-C reaches the whole process group), stops
+/// it: [`LaunchError::Interrupted`], and `--resume` evaluates the run again from its first
+/// step, since [`RunDir::evaluation_complete`] is false until the report's index is written.
+async fn eval_step(
+    what: &str,
+    cmd: &mut Command,
+    run_dir: &Path,
+    signals: &mut Signals,
+) -> Result<(), LaunchError> {
+    use std::os::unix::process::ExitStatusExt;
+    let mut child = spawn(what, cmd)?;
+    let status = tokio::select! {
+        status = child.wait() => status.map_err(io_err(run_dir))?,
+        _ = signals.int.recv() => return stopped(&mut child, run_dir).await,
+        _ = signals.term.recv() => return stopped(&mut child, run_dir).await,
+    };
+    let by_signal = matches!(status.signal(), Some(libc::SIGINT | libc::SIGTERM))
+        || status.code() == Some(i32::from(quadgain_cli::exit::INTERRUPTED));
+    if by_signal {
+        return Err(LaunchError::Interrupted(run_dir.display().to_string()));
+    }
     if !status.success() {
-        return Err(LaunchError::Eval(format!("report: {}", describe(&status))));
+        return Err(LaunchError::Eval(format!("{what}: {}", describe(&status))));
     }
     Ok(())
+}
+
+/// Stop an evaluation step the launcher was told to stop (it holds nothing to save: the run
+/// evaluates again on `--resume`): the run was interrupted.
+async fn stopped(child: &mut Child, run_dir: &Path) -> Result<(), LaunchError> {
+    let _ = child.start_kill();
+    let _ = child.wait().await;
+    Err(LaunchError::Interrupted(run_dir.display().to_string()))
 }
 
 #[cfg(test)]

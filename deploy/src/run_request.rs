@@ -111,6 +111,20 @@ pub enum RunRequestError {
     /// `--resume` of a run without a checkpoint.
     #[error("--resume {}: no checkpoint at {}", .0.display(), RunDir::new(.0).latest_checkpoint().display())]
     NothingToResume(PathBuf),
+    /// `--resume` of a run whose `latest.ckpt` is gone although its other files record
+    /// updates (`RunDir::updates_on_record`): started again, those would be lost.
+    #[error(
+        "--resume: {} is missing, but the run records {updates} update(s) (metrics.jsonl, \
+         numbered checkpoints); nothing was changed. Put it back (a numbered checkpoint copied \
+         to latest.ckpt resumes from its update) or start a new run elsewhere",
+        .latest.display()
+    )]
+    CheckpointLost {
+        /// The missing checkpoint.
+        latest: PathBuf,
+        /// Updates the run's other files record.
+        updates: u64,
+    },
     /// The resumed run's checkpoint cannot be read.
     #[error(transparent)]
     Checkpoint(#[from] CheckpointError),
@@ -492,6 +506,10 @@ fn lock_and_check(
         return Ok((lock, None));
     };
     let latest = layout.latest_checkpoint();
+    let updates = layout.updates_on_record();
+    if !latest.exists() && updates >= 2 {
+        return Err(RunRequestError::CheckpointLost { latest, updates });
+    }
     if !latest.exists() {
         // Stopped before its first checkpoint: the learner starts it again from update 0
         // with its saved configuration (config.toml was read above).

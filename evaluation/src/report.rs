@@ -1066,7 +1066,7 @@ fn notes_section(notes: &[String]) -> String {
 
 /// Write `md` as `out/report.md`; returns its path.
 fn write_index(out: &Path, md: &str) -> Result<PathBuf, ReportError> {
-    let index = out.join("report.md");
+    let index = out.join(quadgain_protocol::run_dir::REPORT_MD);
     std::fs::write(&index, md).map_err(|source| ReportError::Write {
         path: index.clone(),
         source,

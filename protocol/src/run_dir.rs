@@ -50,6 +50,9 @@ pub const PLOTS: &str = "plots";
 pub const STATIC_GAINS: &str = "static.json";
 /// The report's directory name.
 pub const REPORT: &str = "report";
+/// The report's index (inside [`REPORT`]), written last: its presence marks the evaluation of
+/// the run finished.
+pub const REPORT_MD: &str = "report.md";
 /// The live follower's curve file name.
 pub const EVAL_CURVE: &str = "eval_curve.jsonl";
 
@@ -177,6 +180,37 @@ impl RunDir {
         self.0.join(REPORT)
     }
 
+    /// `report/report.md`.
+    pub fn report_md(&self) -> PathBuf {
+        self.report().join(REPORT_MD)
+    }
+
+    /// Whether the evaluation finished: its three steps (`eval.json`, `static.json`, the
+    /// report) each left their output, the report's index last.
+    pub fn evaluation_complete(&self) -> bool {
+        self.eval_json().is_file() && self.static_gains().is_file() && self.report_md().is_file()
+    }
+
+    /// How many updates the run's files other than `latest.ckpt` record: the lines of
+    /// `metrics.jsonl` or the newest numbered checkpoint's update, whichever is more (0 if
+    /// neither exists). The first update's checkpoint may still be in flight when its metrics
+    /// line (or, with `checkpoint_every = 1`, its numbered copy) is written, so a run killed
+    /// then records 1 without a `latest.ckpt` and rightly starts again; 2 or more without one
+    /// mean `latest.ckpt` was lost.
+    pub fn updates_on_record(&self) -> u64 {
+        let lines = std::fs::read_to_string(self.metrics()).map_or(0, |t| {
+            t.lines().filter(|l| !l.trim().is_empty()).count() as u64
+        });
+        let numbered = std::fs::read_dir(self.checkpoints())
+            .into_iter()
+            .flatten()
+            .flatten()
+            .filter_map(|e| parse_numbered_checkpoint(&e.file_name().to_string_lossy()))
+            .max()
+            .unwrap_or(0);
+        lines.max(numbered)
+    }
+
     /// `eval_curve.jsonl`.
     pub fn eval_curve(&self) -> PathBuf {
         self.0.join(EVAL_CURVE)
@@ -226,6 +260,25 @@ mod tests {
         assert_eq!(d.existing_run_file(), Some(d.metrics()));
         std::fs::write(d.config(), "").unwrap();
         assert_eq!(d.existing_run_file(), Some(d.config()));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn the_updates_on_record_are_the_metrics_lines_or_the_newest_numbered_checkpoint() {
+        let dir = std::env::temp_dir().join(format!("qg-record-{}", std::process::id()));
+        let d = RunDir::new(&dir);
+        std::fs::create_dir_all(d.checkpoints()).unwrap();
+        assert_eq!(d.updates_on_record(), 0, "nothing yet");
+        std::fs::write(d.metrics(), "{}\n{}\n\n{}\n").unwrap();
+        assert_eq!(d.updates_on_record(), 3, "blank lines are no updates");
+        for name in [
+            "update-0008.ckpt",
+            "update-0004.ckpt",
+            "update-0012.ckpt.tmp",
+        ] {
+            std::fs::write(d.checkpoints().join(name), "").unwrap();
+        }
+        assert_eq!(d.updates_on_record(), 8, "the newest numbered checkpoint");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

@@ -228,8 +228,7 @@ fn run(args: Args) -> Result<(), Failure> {
                 .enable_all()
                 .build()
                 .context("cannot start the supervisor runtime")?;
-            rt.block_on(evaluate_run(&bin_dir, &dir))?;
-            return Ok(());
+            return rt.block_on(evaluate_run(&bin_dir, &dir)).map_err(failure);
         }
         Err(e @ RunRequestError::Complete { .. }) => {
             // Asked to continue a run that is done: it is in the state asked for.
@@ -249,16 +248,21 @@ fn run(args: Args) -> Result<(), Failure> {
         .build()
         .context("cannot start the supervisor runtime")?;
     let summary_path = RunDir::new(&cfg.run_dir).summary();
-    let out = rt.block_on(launch(cfg)).map_err(|e| match e {
-        LaunchError::Interrupted(_) => Failure::interrupted(e),
-        _ => Failure::from(e),
-    })?;
+    let out = rt.block_on(launch(cfg)).map_err(failure)?;
     print_ledger(&summary_path);
     eprintln!(
         "quadgain: training {:.1} s, evaluation {:.1} s",
         out.train_s, out.eval_s
     );
     Ok(())
+}
+
+/// A launch's failure: an interrupted run exits 130 (resumable), any other 1.
+fn failure(e: LaunchError) -> Failure {
+    match e {
+        LaunchError::Interrupted(_) => Failure::interrupted(e),
+        _ => Failure::from(e),
+    }
 }
 
 /// The learner's fragment ledger of `summary.json` on stderr, as a table (or why not).
@@ -277,8 +281,9 @@ fn print_ledger(summary_path: &std::path::Path) {
 }
 
 /// Whether the run in `dir` was launched to be evaluated (its last launch in
-/// `launches.jsonl` says so) and its `eval.json` is not there: stopped after training, during
-/// its evaluation.
+/// `launches.jsonl` says so) and its evaluation did not finish (`RunDir::evaluation_complete`:
+/// the table, the tuned static gains and the report): stopped after training, during its
+/// evaluation.
 fn evaluation_unfinished(dir: &std::path::Path) -> bool {
     let layout = RunDir::new(dir);
     let last_launch = std::fs::read_to_string(layout.launches())
@@ -286,5 +291,5 @@ fn evaluation_unfinished(dir: &std::path::Path) -> bool {
         .and_then(|t| t.lines().last().map(str::to_owned))
         .and_then(|l| serde_json::from_str::<serde_json::Value>(&l).ok());
     let wanted = last_launch.is_some_and(|l| l["evaluate"] == serde_json::Value::Bool(true));
-    wanted && !layout.eval_json().exists()
+    wanted && !layout.evaluation_complete()
 }

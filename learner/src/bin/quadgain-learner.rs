@@ -11,6 +11,7 @@ use clap::Parser;
 use quadgain_cli::{Failure, UsageContext, finish};
 use quadgain_learner::run_config::{Mode, RunConfig};
 use quadgain_learner::service::{LearnerError, LearnerOptions, run_learner};
+use quadgain_protocol::run_dir::RunDir;
 use quadgain_protocol::transport::{RunDomain, TransportError};
 
 /// Run the learner of a quadgain training run. Settings come from `--config` (a TOML file,
@@ -55,8 +56,11 @@ fn options(
     bar: indicatif::ProgressBar,
 ) -> anyhow::Result<LearnerOptions> {
     RunDomain::new(&args.run_id).context("--run-id")?;
+    // A resume without --config continues the run's saved configuration.
+    let saved = RunDir::new(&args.run_dir).config();
     let mut config = match &args.config {
         Some(p) => RunConfig::load(p)?,
+        None if args.resume && saved.exists() => RunConfig::load(&saved)?,
         None => RunConfig::default(),
     };
     if let Some(s) = args.steps {
@@ -110,7 +114,8 @@ fn learn() -> Result<(), Failure> {
             let class = match &e {
                 LearnerError::Interrupted { .. } => Failure::interrupted,
                 LearnerError::Transport(TransportError::BadRunId(_))
-                | LearnerError::NothingToResume(_) => Failure::usage,
+                | LearnerError::NothingToResume(_)
+                | LearnerError::CheckpointLost { .. } => Failure::usage,
                 _ => Failure::Runtime,
             };
             return Err(class(

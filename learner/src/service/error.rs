@@ -94,6 +94,20 @@ pub enum LearnerError {
     /// Nothing to resume from.
     #[error("--resume: no checkpoint at {0}")]
     NothingToResume(String),
+    /// `--resume` of a run whose `latest.ckpt` is gone although its other files record
+    /// updates ([`RunDir::updates_on_record`](quadgain_protocol::run_dir::RunDir::updates_on_record)):
+    /// started again, those updates would be lost. Nothing was changed.
+    #[error(
+        "--resume: {latest} is missing, but the run records {updates} update(s) \
+         (metrics.jsonl, numbered checkpoints); nothing was changed. Put it back (a numbered \
+         checkpoint copied to latest.ckpt resumes from its update) or start a new run elsewhere"
+    )]
+    CheckpointLost {
+        /// The missing checkpoint.
+        latest: String,
+        /// Updates the run's other files record.
+        updates: u64,
+    },
     /// Stopped by SIGINT/SIGTERM; the latest checkpoint is resumable.
     #[error("interrupted after {updates} updates ({env_steps} env steps); resume with --resume")]
     Interrupted {

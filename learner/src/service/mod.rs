@@ -282,7 +282,14 @@ fn start_or_resume(opts: &LearnerOptions) -> Result<Start, LearnerError> {
     let mut actors = Vec::new();
     let latest = dir.latest_checkpoint();
     // A run stopped before its first checkpoint (its config.toml written, no update saved)
-    // resumes from update 0: exactly a new run with its saved configuration.
+    // resumes from update 0: exactly a new run with its saved configuration. One whose files
+    // record later updates lost its checkpoint instead, and is refused.
+    if opts.resume && !latest.exists() && dir.updates_on_record() >= 2 {
+        return Err(LearnerError::CheckpointLost {
+            latest: latest.display().to_string(),
+            updates: dir.updates_on_record(),
+        });
+    }
     let fresh = opts.resume && !latest.exists() && dir.config().exists();
     if fresh {
         truncate_metrics(&dir.metrics(), 0)?;

@@ -339,3 +339,59 @@ fn a_run_killed_while_making_a_connection_resumes_in_its_own_domain() {
     assert!(!victim.exists(), "{} is still there", victim.display());
     assert_eq!(metrics(&run).len(), LONG, "every update once");
 }
+
+/// A stop once training is over (Ctrl-C to the launcher while its processes wind down or
+/// while it evaluates) is an interruption, exit 130, with the evaluation unfinished; the
+/// resume evaluates the run, all three steps, and leaves every file of the evaluation.
+#[test]
+fn a_run_stopped_after_training_exits_130_and_its_resume_evaluates_it() {
+    let dir = temp_dir("stop-in-eval");
+    let cfg = small_config(&dir, 256, 3, 2, "sync");
+    let run = dir.join("run");
+    let id = run_id("stop-in-eval");
+    let mut p = Proc::spawn("stop-in-eval", &mut launch(&run, &id, &cfg, 5), &dir);
+    let layout = quadgain_protocol::run_dir::RunDir::new(&run);
+    // The learner writes summary.json as it ends; the evaluation takes seconds after that.
+    assert!(
+        wait_until(Duration::from_secs(60), || layout.summary().exists()),
+        "training did not end: {}",
+        p.log()
+    );
+    p.signal(libc::SIGINT);
+    let (st, _) = p.expect_exit(Duration::from_secs(30));
+    assert_eq!(st.code(), Some(130), "{}", p.log());
+    assert!(p.log().contains("resume with"), "{}", p.log());
+    assert!(
+        !layout.evaluation_complete(),
+        "the stop came before the report"
+    );
+    let run_s = run.to_str().expect("test paths are UTF-8");
+    let mut resumed = Proc::spawn(
+        "stop-in-eval-resumed",
+        &mut launcher_cmd(&["--resume", run_s]),
+        &dir,
+    );
+    let (st, _) = resumed.expect_exit(Duration::from_secs(120));
+    assert!(st.success(), "{}", resumed.log());
+    assert!(
+        resumed
+            .log()
+            .contains("finished training; its evaluation did not finish"),
+        "{}",
+        resumed.log()
+    );
+    assert!(layout.evaluation_complete(), "{}", resumed.log());
+    assert_eq!(metrics(&run).len(), 2, "the resume trained nothing more");
+    // Resumed again, the run is complete and stays as it is.
+    let mut again = Proc::spawn(
+        "stop-in-eval-again",
+        &mut launcher_cmd(&["--resume", run_s]),
+        &dir,
+    );
+    let (st, _) = again.expect_exit(Duration::from_secs(60));
+    assert!(
+        st.success() && again.log().contains("already complete"),
+        "{}",
+        again.log()
+    );
+}

@@ -487,6 +487,55 @@ fn a_killed_run_resumes_conflicting_flags_are_refused_and_a_finished_run_is_left
             "--resume of a finished run changed files"
         );
     }
+    // The learner alone, resumed without --config, continues the run's saved configuration:
+    // finished, it changes nothing (it used to train on to the defaults' total and rewrite
+    // config.toml).
+    let (st, _, log) = run_with_timeout(
+        "finished-learner",
+        &mut learner_cmd(&id, &run, &["--resume"]),
+        &dir,
+        Duration::from_secs(20),
+    );
+    assert_eq!(st.code(), Some(0), "{log}");
+    assert!(log.contains("already complete"), "{log}");
+    // Every file but run.lock, where each holder of the directory writes its pid.
+    let data = |d: &std::path::Path| {
+        let mut s = snapshot(d);
+        s.remove(&d.join(quadgain_protocol::run_dir::RUN_LOCK));
+        s
+    };
+    let mut before = before;
+    before.remove(&run.join(quadgain_protocol::run_dir::RUN_LOCK));
+    assert!(data(&run) == before, "the learner's --resume changed files");
+    // Its latest.ckpt lost, a run whose files record updates is refused, exit 2, with nothing
+    // changed: started again from update 0, its updates would be overwritten.
+    let lost = dir.join("lost");
+    let cp = std::process::Command::new("cp")
+        .arg("-a")
+        .arg(&run)
+        .arg(&lost)
+        .status()
+        .expect("cp runs");
+    assert!(cp.success());
+    std::fs::remove_file(lost.join("checkpoints/latest.ckpt")).expect("the copy has one");
+    let lost_before = data(&lost);
+    let lost_s = lost.to_str().expect("test paths are UTF-8");
+    let lost_id = run_id("lost-ckpt");
+    for (what, mut cmd) in [
+        (
+            "launcher",
+            launcher_cmd(&["--resume", lost_s, "--run-id", &lost_id]),
+        ),
+        ("learner", learner_cmd(&lost_id, &lost, &["--resume"])),
+    ] {
+        let (st, _, log) = run_with_timeout(what, &mut cmd, &dir, Duration::from_secs(20));
+        assert_eq!(st.code(), Some(2), "{what}: {log}");
+        assert!(
+            log.contains("latest.ckpt is missing, but the run records 150 update(s)"),
+            "{what}: {log}"
+        );
+        assert!(data(&lost) == lost_before, "{what} changed the run");
+    }
     // A stop after the last update leaves the run's domain with its session token (no sweep
     // without --all takes it): the resume that finds the run complete removes the domain. It
     // never touches another run's, named by --run-id: that one may be unfinished.

@@ -399,7 +399,10 @@ impl ActorHost<'_> {
         if joined {
             // A new local subscriber gets the history (newest weights and control) only when
             // the publisher updates its connections, as the learner does at every join.
-            let ports = self.ports.as_ref().expect("checked above");
+            let ports = self
+                .ports
+                .as_ref()
+                .expect("ports were opened above and are never set back to None");
             ports.update_broadcast_connections()?;
             let _ = ports.wake_actors.notify();
         }
@@ -407,7 +410,10 @@ impl ActorHost<'_> {
             if !self.flush_held()? || self.window.is_full() {
                 return Ok(());
             }
-            let ports = self.ports.as_ref().expect("checked above");
+            let ports = self
+                .ports
+                .as_ref()
+                .expect("ports were opened above and are never set back to None");
             // The fragment first, then every state waiting: a fragment's state was sent before
             // it, so it is among them and goes first in the stream.
             let fragment = ports

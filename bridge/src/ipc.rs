@@ -84,7 +84,10 @@ impl Remote {
             let p = self.ports.fragment_publisher(n)?;
             self.fragments = Some((p, n.max(1)));
         }
-        let (publisher, _) = self.fragments.as_ref().expect("made above");
+        let (publisher, _) = self
+            .fragments
+            .as_ref()
+            .expect("the publisher was made just above when missing");
         let mut sample = publisher
             .loan_slice_uninit(n)
             .map_err(port("loan fragment"))?;

@@ -339,7 +339,7 @@ impl LearnerHost<'_> {
             }
             self.pending
                 .get_mut(&key)
-                .expect("front exists")
+                .expect("the key's queue was found with a front just above")
                 .pop_front();
             self.link.send(&LinkMsg::Ack {
                 host,

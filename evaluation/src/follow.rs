@@ -463,14 +463,20 @@ impl Curve {
             if self.hold_last && self.pending.len() == 1 && !all {
                 break;
             }
-            let front = self.pending.front_mut().expect("checked non-empty");
+            let front = self
+                .pending
+                .front_mut()
+                .expect("the loop runs only while pending is non-empty");
             if front.env_steps.is_none() {
                 front.env_steps = self.index.get(front.policy_version);
             }
             if front.env_steps.is_none() && !all {
                 break;
             }
-            let line = self.pending.pop_front().expect("front exists");
+            let line = self
+                .pending
+                .pop_front()
+                .expect("front_mut found a front just above");
             if line.env_steps.is_none() {
                 tracing::warn!(
                     version = line.policy_version,

@@ -484,6 +484,7 @@ pub fn run_selection(job: &SelectJob) -> Result<SelectOutcome, SelectError> {
 mod finite_or_null {
     use serde::{Deserialize, Deserializer, Serializer};
 
+    /// A finite `x` as a number, any other as `null`.
     pub fn serialize<S: Serializer>(x: &f64, s: S) -> Result<S::Ok, S::Error> {
         if x.is_finite() {
             s.serialize_f64(*x)
@@ -492,6 +493,7 @@ mod finite_or_null {
         }
     }
 
+    /// A number as itself, `null` as `+∞`.
     pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
         Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::INFINITY))
     }

@@ -108,18 +108,22 @@ pub fn read_records(bytes: &[u8]) -> Result<Vec<&[u8]>, RecordError> {
             return Err(RecordError::Truncated(at));
         }
         let len_bytes = &rest[..8];
-        let len_crc = u32::from_le_bytes(rest[8..12].try_into().expect("4 bytes"));
+        let len_crc = u32::from_le_bytes(rest[8..12].try_into().expect("rest[8..12] is 4 bytes"));
         if masked_crc32c(len_bytes) != len_crc {
             return Err(RecordError::LengthCrc(at));
         }
-        let len = u64::from_le_bytes(len_bytes.try_into().expect("8 bytes"));
+        let len = u64::from_le_bytes(len_bytes.try_into().expect("rest[..8] is 8 bytes"));
         let len = usize::try_from(len).map_err(|_| RecordError::Truncated(at))?;
         let end = len
             .checked_add(16)
             .filter(|&e| e <= rest.len())
             .ok_or(RecordError::Truncated(at))?;
         let data = &rest[12..12 + len];
-        let data_crc = u32::from_le_bytes(rest[12 + len..end].try_into().expect("4 bytes"));
+        let data_crc = u32::from_le_bytes(
+            rest[12 + len..end]
+                .try_into()
+                .expect("end = 12 + len + 4: 4 bytes"),
+        );
         if masked_crc32c(data) != data_crc {
             return Err(RecordError::DataCrc(at));
         }

@@ -3,7 +3,7 @@
 //! of ~1e-7, the size of one rounding difference), for several weights, and tabulates the
 //! evaluations.
 //!
-//! `cargo run --release -p quadgain-learner --example rounding_lottery -- [SEED] [VARIANTS]`
+//! `cargo run --release --example rounding_lottery -- [SEED] [VARIANTS]`
 //! (defaults: seed 1, 20 variants; the weights moved are `policy.w1[0..VARIANTS]`). The
 //! unperturbed run must reproduce `quadgain-train-inproc --seeds SEED` bit for bit: the example
 //! checks it against a fresh trainer before it reports anything.

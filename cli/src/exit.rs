@@ -12,6 +12,7 @@
 //! usage error (2).
 
 use std::fmt;
+use std::io::Write;
 use std::process::ExitCode;
 
 /// The exit codes, as each binary's `--help` ends (`#[command(after_help = EXIT_CODES)]`).
@@ -75,8 +76,21 @@ impl<E: Into<anyhow::Error>> From<E> for Failure {
 }
 
 impl fmt::Display for Failure {
+    /// The error and its chain of causes, `outer: inner: …`; a cause whose words the text
+    /// already ends with is left out (an error that quotes its source, as `cannot read F:
+    /// {source}` does, would otherwise print the OS error twice).
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{:#}", self.error())
+        let mut text = String::new();
+        for cause in self.error().chain() {
+            let words = cause.to_string();
+            if text.is_empty() {
+                text = words;
+            } else if !text.ends_with(&words) {
+                text.push_str(": ");
+                text.push_str(&words);
+            }
+        }
+        f.write_str(&text)
     }
 }
 
@@ -98,7 +112,8 @@ pub fn finish(prog: &str, result: Result<(), Failure>) -> ExitCode {
     match result {
         Ok(()) => ExitCode::from(OK),
         Err(f) => {
-            eprintln!("{}", message(prog, &f));
+            // A closed stderr loses the line, not the exit code.
+            let _ = writeln!(std::io::stderr(), "{}", message(prog, &f));
             ExitCode::from(f.code())
         }
     }
@@ -158,5 +173,21 @@ mod tests {
             .usage()
             .unwrap_err();
         assert_eq!(e.to_string(), "--config a.toml: inner cause");
+        // A cause the message already quotes is not repeated.
+        #[derive(Debug)]
+        struct Quoting(std::io::Error);
+        impl fmt::Display for Quoting {
+            fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                write!(f, "cannot read f: {}", self.0)
+            }
+        }
+        impl std::error::Error for Quoting {
+            fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+                Some(&self.0)
+            }
+        }
+        let io = std::io::Error::new(std::io::ErrorKind::NotFound, "No such file");
+        let e = Failure::from(Quoting(io));
+        assert_eq!(e.to_string(), "cannot read f: No such file");
     }
 }

@@ -197,15 +197,15 @@ async fn wait_follower(child: &mut Child, interrupted: bool, log: &Path) {
     let status = match tokio::time::timeout(Duration::from_secs(60), child.wait()).await {
         Ok(st) => st.ok(),
         Err(_) => {
-            eprintln!("quadgain: the live evaluator did not finish within 60 s; stopping it");
+            tracing::warn!("the live evaluator did not finish within 60 s; stopping it");
             let _ = child.start_kill();
             child.wait().await.ok()
         }
     };
     let ok = status.is_some_and(|s| s.success() || (interrupted && s.code() == Some(130)));
     if !ok {
-        eprintln!(
-            "quadgain: the live evaluator failed ({}); see {}",
+        tracing::warn!(
+            "the live evaluator failed ({}); see {}",
             status
                 .map(|s| describe(&s))
                 .unwrap_or_else(|| "lost".into()),
@@ -229,7 +229,7 @@ async fn stop_bridge(child: &mut Child, learner_exit: Instant) {
         .await
         .is_err()
     {
-        eprintln!("quadgain: the bridge did not stop within 5 s of SIGTERM; killing it");
+        tracing::warn!("the bridge did not stop within 5 s of SIGTERM; killing it");
         let _ = child.start_kill();
         let _ = child.wait().await;
     }
@@ -348,8 +348,8 @@ pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
         .and_then(|mut f| f.write_all(launch_record(&cfg).as_bytes()))
         .map_err(io_err(&launches))?;
     for ch in cfg.resume_record.iter().flat_map(|r| &r.changed) {
-        eprintln!(
-            "quadgain: resume changes {} from {} to {} (recorded in {})",
+        tracing::info!(
+            "resume changes {} from {} to {} (recorded in {})",
             ch.key,
             ch.from,
             ch.to,
@@ -389,8 +389,8 @@ pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
         });
     }
     let mut learner = spawn("learner", &mut learner_cmd)?;
-    eprintln!(
-        "quadgain: run {} in {} — learner pid {}, {} actor(s) × {} env(s), {:?} mode",
+    tracing::info!(
+        "run {} in {} — learner pid {}, {} actor(s) × {} env(s), {:?} mode",
         cfg.run_id,
         run_dir.display(),
         learner.id().unwrap_or(0),
@@ -412,8 +412,8 @@ pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
                 _ => "none".to_owned(),
             };
             let (local, total) = (cfg.local_actors, cfg.config.run.actors);
-            eprintln!(
-                "quadgain: learner-host bridge pid {} listening on {} ({}); local actors: {}, \
+            tracing::info!(
+                "learner-host bridge pid {} listening on {} ({}); local actors: {}, \
                  remote actors expected: {} — log {}",
                 child.id().unwrap_or(0),
                 b.endpoint,
@@ -496,8 +496,8 @@ pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
                     .as_ref()
                     .map(describe)
                     .unwrap_or_else(|e| e.to_string());
-                eprintln!(
-                    "quadgain: actor {id} exited ({how}); restarting it in {:.1} s",
+                tracing::warn!(
+                    "actor {id} exited ({how}); restarting it in {:.1} s",
                     backoff.as_secs_f64()
                 );
                 tokio::select! {
@@ -508,7 +508,7 @@ pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
                 match make_cmd().and_then(|mut c| c.kill_on_drop(true).spawn()) {
                     Ok(c) => child = c,
                     Err(e) => {
-                        eprintln!("quadgain: cannot restart actor {id}: {e}");
+                        tracing::warn!("cannot restart actor {id}: {e}");
                         return (id, None);
                     }
                 }
@@ -542,9 +542,9 @@ pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
                 .map(|s| describe(&s))
                 .unwrap_or_else(|| "lost".to_owned());
             if during_training {
-                eprintln!("quadgain: actor {id} exited ({how}); the run goes on without it");
+                tracing::warn!("actor {id} exited ({how}); the run goes on without it");
             } else {
-                eprintln!("quadgain: actor {id} did not exit cleanly ({how})");
+                tracing::warn!("actor {id} did not exit cleanly ({how})");
             }
         }
     };
@@ -570,7 +570,7 @@ pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
                     interrupted = true;
                 } else {
                     let how = st.map(|s| describe(&s)).unwrap_or_else(|e| e.to_string());
-                    eprintln!("quadgain: the bridge exited ({how}); stopping the learner");
+                    tracing::warn!("the bridge exited ({how}); stopping the learner");
                     bridge_failed = Some(how);
                 }
                 send_signal(&learner, libc::SIGINT);
@@ -631,8 +631,8 @@ pub async fn launch(cfg: LaunchConfig) -> Result<LaunchOutcome, LaunchError> {
         return Err(LaunchError::Actors(failed, run_dir.display().to_string()));
     }
     if failed > 0 {
-        eprintln!(
-            "quadgain: {failed} actor(s) failed (logs in {}/logs/); training completed without them",
+        tracing::warn!(
+            "{failed} actor(s) failed (logs in {}/logs/); training completed without them",
             run_dir.display()
         );
     }

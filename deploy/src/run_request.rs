@@ -94,6 +94,18 @@ pub enum RunRequestError {
         /// A live holder's pid, as `run.lock` names it.
         holder: Option<u32>,
     },
+    /// Another live run (in another directory) has the run id: a learner holds its lock.
+    /// Nothing was written.
+    #[error(
+        "run id {run_id} is in use by a live run{}; nothing was written (give another --run-id)",
+        .holder.map_or_else(String::new, |p| format!(" (learner pid {p})"))
+    )]
+    RunIdInUse {
+        /// The run id.
+        run_id: String,
+        /// The live learner's pid, as its lock file names it.
+        holder: Option<u32>,
+    },
     /// The run directory's lock could not be taken.
     #[error(transparent)]
     Lock(LockError),
@@ -424,11 +436,16 @@ impl RunRequest {
             (Some(_), None) => config.run.actors,
             (None, _) => config.run.actors - remote,
         };
-        config.validate("command line")?;
+        // The merged configuration: the file's values (validated on load) with the flags'.
+        let origin = match &self.config {
+            Some(p) => format!("{} with the command line", p.display()),
+            None => "command line".to_owned(),
+        };
+        config.validate(&origin)?;
         // A run has up to 1024 actors across hosts; one host starts at most MAX_ACTORS.
         if local_actors > quadgain_protocol::transport::MAX_ACTORS {
             return Err(RunConfigError::Range {
-                path: "command line".to_owned(),
+                path: origin,
                 key: "run.actors".to_owned(),
                 value: local_actors.to_string(),
                 allowed: format!(
@@ -448,7 +465,7 @@ impl RunRequest {
             .unwrap_or_else(|| run_id_for_dir(&run_dir));
         let run_id = self.run_id.unwrap_or_else(|| own_run_id.clone());
         let mode = config.run.mode;
-        RunDomain::new(&run_id)?;
+        let domain = RunDomain::new(&run_id)?;
         let bin_dir = match self.bin_dir {
             Some(d) => d,
             None => std::env::current_exe()
@@ -459,6 +476,11 @@ impl RunRequest {
         };
         let own = (run_id == own_run_id).then_some(own_run_id.as_str());
         let (mut lock, resume_record) = lock_and_check(&run_dir, own, &config, changes)?;
+        // A live learner of this id (another directory's run) would refuse ours only after
+        // this directory got its config.toml; ask its lock now.
+        if let Some(holder) = domain.live_learner() {
+            return Err(RunRequestError::RunIdInUse { run_id, holder });
+        }
         lock.record_holder().map_err(RunRequestError::Lock)?;
         Ok(LaunchConfig {
             run_dir,

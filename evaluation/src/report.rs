@@ -87,13 +87,27 @@ pub enum ReportError {
         /// The I/O error.
         source: std::io::Error,
     },
+    /// The directory holds no training run (no `metrics.jsonl`): nothing is drawn or made in
+    /// it.
+    #[error("RUN_DIR {0}: not a training run (it has no metrics.jsonl); nothing was written")]
+    NotARun(PathBuf),
 }
 
 impl ReportError {
-    /// Whether the run's configuration is at fault (its `config.toml` unusable), not the
-    /// making of the report: a usage error of `quadgain-report`.
-    pub fn is_config(&self) -> bool {
-        matches!(self, Self::Config(_))
+    /// Whether the run's files are at fault (not a run, or its `config.toml`, `metrics.jsonl`,
+    /// `static.json` or a checkpoint unreadable or malformed), not the making of the report: a
+    /// usage error of `quadgain-report` (exit 2), as a bad input file is for every binary.
+    pub fn is_input(&self) -> bool {
+        matches!(
+            self,
+            Self::Config(_)
+                | Self::Read { .. }
+                | Self::BadMetrics { .. }
+                | Self::NoUpdates(_)
+                | Self::Checkpoint(_)
+                | Self::StaticFile(_)
+                | Self::NotARun(_)
+        )
     }
 }
 
@@ -102,6 +116,15 @@ impl ReportError {
 pub fn check_outputs(run_dir: &Path) -> Result<(), OutputError> {
     output::check_existing_dir("RUN_DIR", run_dir)?;
     output::check_dir("RUN_DIR", &RunDir::new(run_dir).report())
+}
+
+/// `run_dir` holds a training run (its `metrics.jsonl`): checked before [`check_outputs`]
+/// makes `report/` in it.
+pub fn check_run(run_dir: &Path) -> Result<(), ReportError> {
+    if run_dir.is_dir() && !RunDir::new(run_dir).metrics().is_file() {
+        return Err(ReportError::NotARun(run_dir.to_path_buf()));
+    }
+    Ok(())
 }
 
 /// One line of a panel: label, colour and points.

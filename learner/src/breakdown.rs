@@ -3,7 +3,7 @@
 //! report and `metrics.jsonl`.
 
 use hdrhistogram::Histogram;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Latency samples in µs, in bounded memory whatever the run's length: an HDR histogram with
 /// 3 significant digits (values below 2048 µs are exact, larger ones within 0.1 %), from 1 µs to
@@ -84,8 +84,8 @@ pub fn percentile(xs: &[f64], p: f64) -> f64 {
     v[rank.clamp(1, v.len()) - 1]
 }
 
-/// The breakdown as written into the learner's summary.
-#[derive(Debug, Clone, Serialize)]
+/// The breakdown as written into the learner's summary (and read back from it to print).
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct BreakdownSummary {
     /// Wall time of the learner process, s.
     pub wall_s: f64,

@@ -260,11 +260,18 @@ impl RunConfig {
                 "0..=2 (0 = automatic)",
             ));
         }
-        if self.ppo.n_steps > quadgain_protocol::message::MAX_STEPS_PER_FRAGMENT {
+        if !(1..=quadgain_protocol::message::MAX_STEPS_PER_FRAGMENT).contains(&self.ppo.n_steps) {
             return Err(range(
                 "ppo.n_steps",
                 self.ppo.n_steps.to_string(),
                 "1..=8192 (steps per env in one fragment)",
+            ));
+        }
+        if self.ppo.seed > i64::MAX as u64 {
+            return Err(range(
+                "ppo.seed",
+                self.ppo.seed.to_string(),
+                "0..=9223372036854775807 (TOML's integer range: the run's config.toml must hold it)",
             ));
         }
         self.ppo.validate().map_err(|e| RunConfigError::Range {
@@ -358,6 +365,25 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("ppo.n_steps") && err.contains("8192"), "{err}");
+        let err = RunConfig::from_toml("[ppo]\nn_steps = 0\n", "f.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("ppo.n_steps = 0") && err.contains("1..=8192"),
+            "{err}"
+        );
+        // A seed config.toml cannot hold is refused, not a panic when the run writes it.
+        let mut c = RunConfig::default();
+        c.ppo.seed = u64::MAX;
+        let err = c.validate("command line").unwrap_err().to_string();
+        assert!(
+            err.contains("ppo.seed = 18446744073709551615")
+                && err.contains("0..=9223372036854775807"),
+            "{err}"
+        );
+        c.ppo.seed = i64::MAX as u64;
+        assert!(c.validate("command line").is_ok());
+        assert!(RunConfig::from_toml(&c.to_toml(), "f.toml").is_ok());
         let err = RunConfig::from_toml("[run]\nmode = \"fast\"\n", "f.toml")
             .unwrap_err()
             .to_string();

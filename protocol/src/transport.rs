@@ -436,6 +436,20 @@ impl RunDomain {
         ExclusiveLock::acquire(&root.join(LEARNER_LOCK))
     }
 
+    /// Whether a live learner of this run id holds its lock: `Some`, with the pid the lock
+    /// file names if it names one. Asks without taking anything or creating anything (a
+    /// launch asks before it writes a run of this id into another directory).
+    pub fn live_learner(&self) -> Option<Option<u32>> {
+        let path = self.root_dir().join(LEARNER_LOCK);
+        if !path.is_file() {
+            return None;
+        }
+        match ExclusiveLock::try_lock(&path) {
+            Err(LockError::Held { holder, .. }) => Some(holder),
+            _ => None,
+        }
+    }
+
     /// The run's root directory, made 0700 if missing and verified (owner, not a link, mode).
     /// Only this user's processes can make anything in the verified owner-only runtime
     /// directory, so a root of this user that iceoryx2 made 0750 (an actor that started before
@@ -854,7 +868,6 @@ fn is_sampler_file(name: &str) -> bool {
 /// (`actor-<id>.resume`): the actor's state from the checkpoint.
 pub const RESUME_SUFFIX: &str = ".resume";
 
-/// Why a resume file was not used.
 mod empty_segments;
 
 /// What a process logs, and the launcher prints, for each empty shared-memory file it removed
@@ -862,6 +875,7 @@ mod empty_segments;
 pub const EMPTY_SEGMENT_REMOVED: &str =
     "removed an empty shared-memory file a killed process had not finished making";
 
+/// Why a resume file was not used.
 #[derive(Debug, thiserror::Error)]
 pub enum ResumeFileError {
     /// It could not be read safely (a link, another owner, too open) or written.

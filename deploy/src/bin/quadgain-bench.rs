@@ -143,6 +143,8 @@ fn config(args: Args) -> Result<(BenchConfig, Option<PathBuf>, Option<PathBuf>)>
 }
 
 fn main() -> ExitCode {
+    // The launches' status lines (a run's warnings), "quadgain: …" on stderr.
+    quadgain_cli::init_status_lines("quadgain");
     finish("quadgain-bench", bench_main(Args::parse()))
 }
 

@@ -32,7 +32,9 @@ struct Args {
     /// sync (the paper's semantics) or async.
     #[arg(long)]
     mode: Option<Mode>,
-    /// Total environment steps (rounded up to whole updates).
+    /// Total steps to train for, rounded up to whole updates: environment steps, or with
+    /// `ppo.action_repeat` > 1 (deploy/real-mix.toml) the policy's decisions
+    /// (`ppo.total_timesteps`).
     #[arg(long)]
     steps: Option<u64>,
     /// Seed of the run.
@@ -51,7 +53,8 @@ struct Args {
     /// A run that is complete is left as it is (exit 0).
     #[arg(long, value_name = "DIR")]
     resume: Option<PathBuf>,
-    /// TOML configuration [default: deploy/paper.toml]; the flags above override it.
+    /// TOML configuration; the flags above override it [default: the built-in settings, the
+    /// paper's; deploy/run-local.sh passes deploy/paper.toml].
     #[arg(long)]
     config: Option<PathBuf>,
     /// Skip the evaluation after training.
@@ -72,7 +75,11 @@ struct Args {
     /// Remove the iceoryx2 resources (`/dev/shm`, the user's runtime directory) of every quadgain run on
     /// this host that no process serves and that has not changed for a minute, then exit.
     /// Runs that did not finish keep theirs for `--resume` unless `--all`.
-    #[arg(long, conflicts_with_all = ["resume", "run_dir", "config"])]
+    #[arg(long, conflicts_with_all = [
+        "resume", "run_dir", "config", "actors", "envs_per_actor", "mode", "steps", "seed",
+        "run_id", "no_eval", "restart_actors", "live_eval", "actor_nice", "bridge_listen",
+        "remote_actors", "tls_cert", "tls_key", "tls_ca", "insecure_plain_tcp",
+    ])]
     clean: bool,
     /// With `--clean`: also remove unfinished runs' resume state (the session token and the
     /// actors' sampler positions; their checkpoints stay and `--resume` still works, with
@@ -151,7 +158,7 @@ fn remove_complete_runs_domain(run_id: Option<&str>) {
 /// every later cleanup of its run).
 fn print_empty_segments(report: &SweepReport) {
     for path in &report.empty_segments {
-        eprintln!("quadgain: {EMPTY_SEGMENT_REMOVED}: {}", path.display());
+        tracing::warn!("{EMPTY_SEGMENT_REMOVED}: {}", path.display());
     }
 }
 
@@ -160,17 +167,24 @@ fn print_empty_segments(report: &SweepReport) {
 fn clean(all: bool) -> Result<(), SweepTimedOut> {
     let r = sweep_within(Duration::from_secs(60), all, CLEAN_SWEEP_LIMIT)?;
     print_empty_segments(&r);
-    eprintln!(
-        "quadgain: removed {} stale run domain(s) and {} orphaned shared-memory file(s); kept {} \
+    tracing::info!(
+        "removed {} stale run domain(s) and {} orphaned shared-memory file(s); kept {} \
          with a live process, {} changed in the last minute, {} unfinished (for --resume; \
          --all removes them)",
-        r.removed, r.orphan_files, r.alive, r.recent, r.resumable
+        r.removed,
+        r.orphan_files,
+        r.alive,
+        r.recent,
+        r.resumable
     );
     Ok(())
 }
 
 fn main() -> ExitCode {
     quadgain_protocol::transport::owner_only_files();
+    // The launcher's status lines, "quadgain: …" on stderr (a closed stderr loses them, not the
+    // run: its learner and evaluation go on, and the run directory holds what they did).
+    quadgain_cli::init_status_lines("quadgain");
     finish("quadgain-run", run(Args::parse()))
 }
 
@@ -193,15 +207,16 @@ fn run(args: Args) -> Result<(), Failure> {
         Ok(swept) => {
             print_empty_segments(&swept);
             if swept.removed + swept.orphan_files > 0 {
-                eprintln!(
-                    "quadgain: removed the leftovers of {} finished or crashed run(s) ({} \
+                tracing::info!(
+                    "removed the leftovers of {} finished or crashed run(s) ({} \
                      orphaned file(s))",
-                    swept.removed, swept.orphan_files
+                    swept.removed,
+                    swept.orphan_files
                 );
             }
         }
         // Other runs' housekeeping: this run's own domain is cleaned by its learner.
-        Err(e) => eprintln!("quadgain: warning: {e}; starting the run without it"),
+        Err(e) => tracing::warn!("{e}; starting the run without it"),
     }
     let request = args.request();
     let (evaluate, bin_dir) = (request.evaluate, request.bin_dir.clone());
@@ -212,8 +227,8 @@ fn run(args: Args) -> Result<(), Failure> {
         {
             remove_complete_runs_domain(run_id.as_deref());
             // Training finished but its evaluation did not (stopped meanwhile): do that now.
-            eprintln!(
-                "quadgain: {} finished training; its evaluation did not finish: evaluating it",
+            tracing::info!(
+                "{} finished training; its evaluation did not finish: evaluating it",
                 dir.display()
             );
             let bin_dir = match bin_dir {
@@ -232,7 +247,7 @@ fn run(args: Args) -> Result<(), Failure> {
         }
         Err(e @ RunRequestError::Complete { .. }) => {
             // Asked to continue a run that is done: it is in the state asked for.
-            eprintln!("quadgain: {e}");
+            tracing::info!("{e}");
             if let RunRequestError::Complete { run_id, .. } = &e {
                 remove_complete_runs_domain(run_id.as_deref());
             }
@@ -250,9 +265,10 @@ fn run(args: Args) -> Result<(), Failure> {
     let summary_path = RunDir::new(&cfg.run_dir).summary();
     let out = rt.block_on(launch(cfg)).map_err(failure)?;
     print_ledger(&summary_path);
-    eprintln!(
-        "quadgain: training {:.1} s, evaluation {:.1} s",
-        out.train_s, out.eval_s
+    tracing::info!(
+        "training {:.1} s, evaluation {:.1} s",
+        out.train_s,
+        out.eval_s
     );
     Ok(())
 }
@@ -272,11 +288,8 @@ fn print_ledger(summary_path: &std::path::Path) {
         .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).map_err(|e| e.to_string()))
         .and_then(|v| ledger_table(&v).map_err(|e| e.to_string()));
     match summary {
-        Ok(table) => eprint!("quadgain: the learner's fragment ledger\n{table}"),
-        Err(e) => eprintln!(
-            "quadgain: no ledger to show ({}: {e})",
-            summary_path.display()
-        ),
+        Ok(table) => tracing::info!("the learner's fragment ledger\n{table}"),
+        Err(e) => tracing::info!("no ledger to show ({}: {e})", summary_path.display()),
     }
 }
 

@@ -34,9 +34,11 @@ fn main() -> ExitCode {
     finish("quadgain-report", make(&Args::parse()))
 }
 
-/// The report of `args.run_dir`: a missing run directory, an unwritable `report/` or an
-/// unusable `config.toml` is a usage error (exit 2), a failure while drawing a runtime one.
+/// The report of `args.run_dir`: a missing directory or one without a run, an unwritable
+/// `report/` or an unusable run file (`config.toml`, `metrics.jsonl`, `static.json`, a
+/// checkpoint) is a usage error (exit 2), a failure while drawing or searching a runtime one.
 fn make(args: &Args) -> Result<(), Failure> {
+    report::check_run(&args.run_dir).usage()?;
     report::check_outputs(&args.run_dir).usage()?;
     let options = ReportOptions {
         early: args.early,
@@ -44,7 +46,7 @@ fn make(args: &Args) -> Result<(), Failure> {
         ..ReportOptions::default()
     };
     let written = write_report(&args.run_dir, &options).map_err(|e| {
-        if e.is_config() {
+        if e.is_input() {
             Failure::usage(e)
         } else {
             Failure::from(e)

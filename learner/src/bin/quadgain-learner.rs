@@ -1,6 +1,6 @@
 //! `quadgain-learner`: the PPO learner process of a run; actors join it over iceoryx2.
 
-use std::io::IsTerminal;
+use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::Arc;
@@ -9,6 +9,7 @@ use std::sync::atomic::AtomicBool;
 use anyhow::Context;
 use clap::Parser;
 use quadgain_cli::{Failure, UsageContext, finish};
+use quadgain_learner::breakdown::BreakdownSummary;
 use quadgain_learner::run_config::{Mode, RunConfig};
 use quadgain_learner::service::{LearnerError, LearnerOptions, run_learner};
 use quadgain_protocol::run_dir::RunDir;
@@ -72,7 +73,11 @@ fn options(
     if let Some(m) = args.mode {
         config.run.mode = m;
     }
-    config.validate("command line")?;
+    let origin = match &args.config {
+        Some(p) => format!("{} with the command line", p.display()),
+        None => "command line".to_owned(),
+    };
+    config.validate(&origin)?;
     Ok(LearnerOptions {
         run_id: args.run_id,
         run_dir: args.run_dir,
@@ -103,11 +108,19 @@ fn learn() -> Result<(), Failure> {
             .context("cannot install the signal handler")?;
     }
     let run_dir = opts.run_dir.clone();
-    let summary = match run_learner(opts, stop) {
+    let result = run_learner(opts, stop);
+    if matches!(result, Ok(_) | Err(LearnerError::Interrupted { .. })) {
+        print_breakdown(&run_dir);
+    }
+    let summary = match result {
         Ok(summary) => summary,
         Err(e @ LearnerError::RunComplete { .. }) => {
             // Asked to continue a run that is done: it is in the state asked for.
-            eprintln!("quadgain-learner: learner of {}: {e}", run_dir.display());
+            let _ = writeln!(
+                std::io::stderr(),
+                "quadgain-learner: learner of {}: {e}",
+                run_dir.display()
+            );
             return Ok(());
         }
         Err(e) => {
@@ -123,9 +136,24 @@ fn learn() -> Result<(), Failure> {
             ));
         }
     };
-    println!(
+    // A closed stdout loses the line, not the run: summary.json holds it.
+    let _ = writeln!(
+        std::io::stdout(),
         "{}",
         serde_json::to_string(&summary).expect("the summary is plain data")
     );
     Ok(())
+}
+
+/// The time breakdown of the run's `summary.json` (written at a finished or interrupted run's
+/// end; absent when the learner did not get that far) on stderr. A closed stderr loses the
+/// table, not the run.
+fn print_breakdown(run_dir: &std::path::Path) {
+    let breakdown = std::fs::read_to_string(RunDir::new(run_dir).summary())
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .and_then(|v| serde_json::from_value::<BreakdownSummary>(v["breakdown"].clone()).ok());
+    if let Some(b) = breakdown {
+        let _ = write!(std::io::stderr(), "{}", b.table());
+    }
 }

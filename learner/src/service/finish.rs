@@ -68,7 +68,7 @@ impl Learner {
             // delivered fragment is in the ledger (listed first, as in `keep_roster`).
             let alive = self.alive_actor_ids()?;
             self.drain_late_fragments()?;
-            self.forget_dead(&alive);
+            self.forget_dead(&alive, true);
         }
         self.drain_late_fragments()
     }
@@ -128,11 +128,9 @@ impl Learner {
         }
     }
 
-    /// The time breakdown on stderr and the summary into `summary.json`.
+    /// The summary into `summary.json` (the learner binary prints its time breakdown from
+    /// there, interrupted or not).
     fn write_summary(&self, summary: &LearnerSummary) -> Result<(), LearnerError> {
-        if let Some(b) = &summary.breakdown {
-            eprint!("{}", b.table());
-        }
         let summary_path = RunDir::new(&self.opts.run_dir).summary();
         let json = serde_json::to_string_pretty(summary).expect("the summary is plain data");
         quadgain_protocol::checkpoint::write_atomically(&summary_path, json.as_bytes())?;

@@ -321,8 +321,9 @@ impl Learner {
     }
 
     /// Take the members that `alive` (from [`Self::alive_actor_ids`]) does not list out of
-    /// the roster.
-    pub(super) fn forget_dead(&mut self, alive: &[u32]) {
+    /// the roster; after the shutdown order (`shutting_down`) that is how an actor ends whose
+    /// leave message did not come first, and it is no warning.
+    pub(super) fn forget_dead(&mut self, alive: &[u32], shutting_down: bool) {
         let dead: Vec<u32> = self
             .roster
             .keys()
@@ -331,11 +332,19 @@ impl Learner {
             .collect();
         for id in dead {
             if let Some(m) = self.roster.remove(&id) {
-                tracing::warn!(target: LOG_TARGET,
-                    actor_id = id,
-                    pid = m.pid,
-                    "actor is gone (its node is dead or absent); carrying on without it"
-                );
+                if shutting_down {
+                    tracing::info!(target: LOG_TARGET,
+                        actor_id = id,
+                        pid = m.pid,
+                        "actor ended after the shutdown order"
+                    );
+                } else {
+                    tracing::warn!(target: LOG_TARGET,
+                        actor_id = id,
+                        pid = m.pid,
+                        "actor is gone (its node is dead or absent); carrying on without it"
+                    );
+                }
                 self.forget(id, m, Departure::Died);
             }
         }

@@ -490,18 +490,30 @@ impl Learner {
                 // n_steps.
                 let c = &self.opts.config.ppo;
                 bar.set_length(c.n_updates() * c.rollout_size() as u64);
-                bar.set_draw_target(indicatif::ProgressDrawTarget::stderr());
                 bar.clone()
             }
             None => indicatif::ProgressBar::hidden(),
         };
         bar.set_style(
             indicatif::ProgressStyle::with_template(
-                "{elapsed_precise} [{bar:40}] {pos}/{len} steps ({per_sec}) {msg}",
+                "{elapsed_precise} [{bar:40}] {pos}/{len} steps ({rate}) {msg}",
             )
-            .expect("the progress template is a valid constant"),
+            .expect("the progress template is a valid constant")
+            // Whole steps per second, not indicatif's four decimals.
+            .with_key(
+                "rate",
+                |s: &indicatif::ProgressState, w: &mut dyn std::fmt::Write| {
+                    let _ = write!(w, "{}/s", indicatif::HumanCount(s.per_sec() as u64));
+                },
+            ),
         );
         bar.set_position(self.env_steps);
+        // A resume's steps so far were not made now: the rate counts from here (and the
+        // line is drawn only from here, so no frame shows the jump as a rate).
+        bar.reset_eta();
+        if self.opts.progress.is_some() {
+            bar.set_draw_target(indicatif::ProgressDrawTarget::stderr());
+        }
         bar
     }
 }

@@ -138,7 +138,7 @@ impl Learner {
             let alive = self.alive_actor_ids()?;
             self.drain_states()?;
             self.drain_fragments()?;
-            self.forget_dead(&alive);
+            self.forget_dead(&alive, false);
             self.check_stalls();
             // A subscriber that came without joining (a restarted bridge's, a live evaluator)
             // gets the newest weights and control within half a second, not at the next

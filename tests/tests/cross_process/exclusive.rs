@@ -198,6 +198,32 @@ fn a_second_run_into_a_live_run_dir_is_refused_naming_the_pid_and_touches_nothin
             "{name} changed the live run's directory"
         );
     }
+    // The live run's id in another directory: refused before that directory gets a config.toml
+    // (it used to fail with exit 1 once its learner met the live one's lock, leaving a
+    // directory that "already holds a run").
+    let elsewhere = dir.join("elsewhere");
+    let elsewhere_s = elsewhere.to_str().expect("test paths are UTF-8");
+    let (st, _, log) = run_with_timeout(
+        "same-id",
+        &mut launcher_cmd(&["--config", cfg_s, "--run-dir", elsewhere_s, "--run-id", id]),
+        dir,
+        Duration::from_secs(20),
+    );
+    assert_eq!(st.code(), Some(2), "{log}");
+    assert!(
+        log.contains(&format!("run id {} is in use by a live run", &**id)),
+        "{log}"
+    );
+    let layout = quadgain_protocol::run_dir::RunDir::new(&elsewhere);
+    assert_eq!(
+        layout.existing_run_file(),
+        None,
+        "nothing of a run was written"
+    );
+    assert!(
+        snapshot(run) == before,
+        "the live run's directory is as it was"
+    );
 
     assert_eq!(stop_or_continue(&actor, false), 1);
     let (st, _) = first.expect_exit(Duration::from_secs(120));

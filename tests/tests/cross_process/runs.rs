@@ -296,7 +296,7 @@ fn ctrl_c_leaves_a_resumable_checkpoint_and_resume_reaches_the_same_total() {
 #[test]
 fn bad_flags_and_config_values_name_the_key_and_the_allowed_range() {
     let dir = temp_dir("badcfg");
-    let cases: [(&[&str], &str, &str); 4] = [
+    let cases: [(&[&str], &str, &str); 6] = [
         (
             &["--envs-per-actor", "0"],
             "run.envs_per_actor = 0",
@@ -305,6 +305,18 @@ fn bad_flags_and_config_values_name_the_key_and_the_allowed_range() {
         (&["--actors", "65"], "run.actors = 65", "0..=64"),
         (&["--mode", "fast"], "fast", "sync, async"),
         (&["--all"], "--all is an option", "--clean"),
+        // config.toml must hold the seed: TOML's integers end at i64::MAX (it used to panic).
+        (
+            &["--seed", "18446744073709551615"],
+            "ppo.seed = 18446744073709551615",
+            "0..=9223372036854775807",
+        ),
+        // --clean starts no run: a run's flag beside it is refused, not ignored.
+        (
+            &["--clean", "--steps", "5"],
+            "--clean",
+            "cannot be used with",
+        ),
     ];
     for (args, key, range) in cases {
         let out = deploy_script("run-local.sh")
@@ -603,4 +615,53 @@ fn one_async_actor_runs_what_is_printed_and_recorded() {
         m.iter().all(|l| l["samples"] == 256),
         "one env per update: {m:?}"
     );
+}
+
+/// A run whose stderr reader goes away (`quadgain-run … 2>&1 | head -1`) trains to its end: a
+/// closed stderr loses the log lines, not the run (the learner's time breakdown and the
+/// launcher's lines used to panic on EPIPE, the learner before it wrote summary.json).
+#[test]
+fn a_run_whose_stderr_is_closed_still_trains_to_its_end() {
+    use std::io::BufRead;
+    use std::os::unix::process::CommandExt;
+    let dir = temp_dir("closed-stderr");
+    let cfg = small_config(&dir, 256, 3, 3, "sync");
+    let run = dir.join("run");
+    let id = run_id("closed-stderr");
+    let mut child = launcher_cmd(&[
+        "--run-id",
+        &id,
+        "--config",
+        cfg.to_str().expect("test paths are UTF-8"),
+        "--run-dir",
+        run.to_str().expect("test paths are UTF-8"),
+        "--no-eval",
+    ])
+    .stdout(std::process::Stdio::null())
+    .stderr(std::process::Stdio::piped())
+    .process_group(0)
+    .spawn()
+    .expect("the launcher starts");
+    let mut first = String::new();
+    std::io::BufReader::new(child.stderr.take().expect("stderr is piped"))
+        .read_line(&mut first)
+        .expect("the launcher writes a line");
+    // The reader (and with it the pipe's only read end) is dropped here.
+    assert!(first.starts_with("quadgain: run "), "{first}");
+    let exited = wait_until(Duration::from_secs(60), || {
+        matches!(child.try_wait(), Ok(Some(_)))
+    });
+    if !exited {
+        // SAFETY: kill(2) of the launcher's own process group, which this test made.
+        unsafe {
+            libc::kill(-(child.id() as libc::pid_t), libc::SIGKILL);
+        }
+        let _ = child.wait();
+        panic!("the launcher did not end within 60 s");
+    }
+    let st = child.wait().expect("the launcher was reaped");
+    assert!(st.success(), "exit {st:?}");
+    assert_eq!(metrics(&run).len(), 3, "every update");
+    let layout = quadgain_protocol::run_dir::RunDir::new(&run);
+    assert!(layout.summary().is_file(), "the learner wrote its summary");
 }

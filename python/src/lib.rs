@@ -26,5 +26,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("OBS_DIM", quadgain_mdp::OBS_DIM)?;
     m.add("ACT_DIM", quadgain_mdp::ACT_DIM)?;
     m.add("DT_S", quadgain_mdp::DT_S)?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

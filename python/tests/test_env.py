@@ -182,3 +182,11 @@ def test_the_native_vector_env_refuses_arrays_it_would_misread_or_cannot_write()
     expected = outputs()
     w.step(actions, *expected)
     assert all(np.array_equal(a, b) for a, b in zip(out, expected))
+
+
+def test_the_package_says_its_version_and_ships_its_type_hints():
+    from importlib import resources
+    from importlib.metadata import version
+
+    assert quadgain.__version__ == version("quadgain")
+    assert resources.files("quadgain").joinpath("py.typed").is_file()

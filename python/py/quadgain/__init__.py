@@ -37,6 +37,8 @@ __all__ = [
     "OUTCOMES",
 ]
 
+#: The package's version (the Rust crates' version it was built from).
+__version__: str = _core.__version__
 OBS_DIM: int = _core.OBS_DIM
 ACT_DIM: int = _core.ACT_DIM
 #: The control step, s.
@@ -256,6 +258,9 @@ class QuadGainVectorEnv(VectorEnv):
         return self._obs.copy(), info
 
     def step(self, actions):
+        """One control step of every env with its row of ``actions`` (``num_envs × 6``,
+        clipped to [-1, 1]); an env whose episode ended starts its next one in the same step
+        (``info["final_obs"]`` holds where it ended)."""
         a = np.ascontiguousarray(actions, dtype=np.float64)
         if a.shape != (self.num_envs, ACT_DIM):
             raise ValueError(f"actions: shape {a.shape}, expected ({self.num_envs}, {ACT_DIM})")

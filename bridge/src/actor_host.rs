@@ -29,7 +29,7 @@ use quadgain_protocol::transport::{
 use crate::ledger::{Newest, SendWindow, StreamId, WindowFull};
 use crate::link::{Link, Received};
 use crate::wire::{
-    Bytes, Hello, HostRole, LinkMsg, WIRE_VERSION, header_bytes, header_from_bytes,
+    Bytes, Hello, HostRole, LinkMsg, WIRE_VERSION, WireError, header_bytes, header_from_bytes,
     params_from_bytes, slice_bytes,
 };
 use crate::{BridgeConfig, BridgeError, End, STOP_CHECK, ServeReport, ipc, kind};
@@ -316,21 +316,49 @@ impl ActorHost<'_> {
                 let (Some(ports), Some(session)) = (&self.ports, self.session) else {
                     return Ok(());
                 };
+                // Decoded before its version counts: a malformed broadcast is dropped and
+                // counted, and a good copy of the same version still goes out.
+                let decoded = header_from_bytes::<WeightsHeader>("weights header", &header.0)
+                    .and_then(|h| Ok((h, params_from_bytes(&params.0)?)))
+                    .and_then(|(h, p)| {
+                        if p.len() == N_PARAMS {
+                            Ok((h, p))
+                        } else {
+                            Err(WireError::Length {
+                                kind: "weights parameters",
+                                got: p.len(),
+                                expected: N_PARAMS,
+                            })
+                        }
+                    });
+                let (h, params) = match decoded {
+                    Ok(d) => d,
+                    Err(e) => {
+                        self.report.malformed += 1;
+                        tracing::warn!(error = %e, "malformed weights dropped");
+                        return Ok(());
+                    }
+                };
                 if !self.weights.offer(session, version) {
                     return Ok(());
                 }
-                let h: WeightsHeader = header_from_bytes("weights header", &header.0)?;
-                let params = params_from_bytes(&params.0)?;
                 ipc::publish_weights(ports, &h, &params)?;
             }
             LinkMsg::Control { version, msg } => {
                 let (Some(ports), Some(session)) = (&self.ports, self.session) else {
                     return Ok(());
                 };
+                let c: ControlMsg = match header_from_bytes("control message", &msg.0) {
+                    Ok(c) => c,
+                    Err(e) => {
+                        self.report.malformed += 1;
+                        tracing::warn!(error = %e, "malformed control message dropped");
+                        return Ok(());
+                    }
+                };
                 if !self.control.offer(session, version) {
                     return Ok(());
                 }
-                let c: ControlMsg = header_from_bytes("control message", &msg.0)?;
                 ipc::publish_control(ports, &c)?;
                 if c.state == run_state::SHUTDOWN && self.shutdown_at.is_none() {
                     tracing::info!("the learner ordered the run's end: passed on");

@@ -223,6 +223,23 @@ pub fn write(d: &Deployment, dir: &Path) -> Result<Vec<PathBuf>, CertError> {
         files.push((dir.join(format!("{stem}.pem")), h.cert_pem.as_str()));
         files.push((dir.join(format!("{stem}.key")), h.key_pem.as_str()));
     }
+    // Two files of one name (a host whose first name is "ca", or two hosts with the same
+    // first name) would have the second write fail halfway, after the first ones were made.
+    for (i, (p, _)) in files.iter().enumerate() {
+        if files[..i].iter().any(|(q, _)| q == p) {
+            let stem = p
+                .file_stem()
+                .map_or_else(String::new, |s| s.to_string_lossy().into_owned());
+            return Err(CertError::BadHost {
+                value: stem,
+                why: format!(
+                    "two files would be {}: each host's first name must differ from the \
+                     others' and from \"ca\" (the CA's file)",
+                    p.display()
+                ),
+            });
+        }
+    }
     if let Some((p, _)) = files.iter().find(|(p, _)| p.exists()) {
         return Err(CertError::Exists(p.clone()));
     }
@@ -301,6 +318,20 @@ mod tests {
         // Another deployment's CA does not vouch for these certificates.
         let other = generate(&hosts(&["10.214.1.1"])).expect("credentials");
         assert!(verify(&other.ca_der, &d.hosts[0].cert_der, "10.214.1.1").is_err());
+    }
+
+    #[test]
+    fn hosts_whose_files_would_clash_are_refused_before_anything_is_written() {
+        let base = std::env::temp_dir().join(format!("qg-certs-clash-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&base);
+        // (Two hosts of one first name are refused by `generate` already.)
+        for clash in [&["ca", "actor-a"][..], &["actor-a", "ca,10.0.0.2"][..]] {
+            let d = generate(&hosts(clash)).expect("credentials");
+            let e = write(&d, &base).expect_err("a clash is refused");
+            assert!(matches!(e, CertError::BadHost { .. }), "{clash:?}: {e}");
+            assert!(e.to_string().contains("must differ"), "{e}");
+            assert!(!base.exists(), "{clash:?}: nothing written");
+        }
     }
 
     #[test]

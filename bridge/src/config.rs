@@ -42,6 +42,10 @@ pub struct Flags {
 /// learner sees them gone (its own stall timeout drops a silent member earlier anyway).
 pub const DEFAULT_HOST_LEASE_S: f64 = 10.0;
 
+/// The largest `--window`: unacknowledged items an actor host holds, each up to a fragment of
+/// a few MB (a larger window only holds more memory, and `--window` sizes the link's inbox).
+pub const MAX_WINDOW: usize = 4096;
+
 /// A bad flag value.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error("{flag}: {reason}")]
@@ -150,8 +154,14 @@ impl BridgeConfig {
                 ));
             }
         };
-        let window =
-            NonZeroUsize::new(flags.window).ok_or_else(|| bad("--window", "must be at least 1"))?;
+        let window = NonZeroUsize::new(flags.window)
+            .filter(|w| w.get() <= MAX_WINDOW)
+            .ok_or_else(|| {
+                bad(
+                    "--window",
+                    format!("{}: allowed 1..={MAX_WINDOW}", flags.window),
+                )
+            })?;
         let lease = flags.host_lease_s.unwrap_or(DEFAULT_HOST_LEASE_S);
         if !(lease.is_finite() && (0.1..=3600.0).contains(&lease)) {
             return Err(bad(

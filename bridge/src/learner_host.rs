@@ -32,7 +32,7 @@ use crate::ipc::Remote;
 use crate::ledger::{Accept, Newest, ReceiveLedger, StreamId};
 use crate::link::{Link, Received};
 use crate::wire::{
-    Hello, HostId, HostRole, LinkMsg, WIRE_VERSION, header_bytes, header_from_bytes,
+    Hello, HostId, HostRole, LinkMsg, WIRE_VERSION, WireError, header_bytes, header_from_bytes,
     records_from_bytes, slice_bytes,
 };
 use crate::{BridgeConfig, BridgeError, End, STOP_CHECK, ServeReport, kind};
@@ -131,6 +131,16 @@ fn broadcasts(
         }
     }
     Ok(())
+}
+
+/// A waiting item decoded for the learner.
+enum Item {
+    State(StateHeader, Vec<u8>),
+    /// The header boxed: 864 bytes beside a state's few.
+    Fragment(
+        Box<FragmentHeader>,
+        Vec<quadgain_protocol::message::StepRecord>,
+    ),
 }
 
 /// An item waiting to be handed to the learner.
@@ -246,8 +256,15 @@ impl LearnerHost<'_> {
             }
             LinkMsg::Member { host, stream, msg } => {
                 self.hosts.insert(host, Instant::now());
-                let m: MemberMsg = header_from_bytes("member", &msg.0)?;
-                self.remote(host, stream.actor)?.member(&m)?;
+                if !self.plausible(stream) {
+                    return Ok(());
+                }
+                match header_from_bytes::<MemberMsg>("member", &msg.0) {
+                    Ok(m) => {
+                        self.remote(host, stream.actor)?.member(&m)?;
+                    }
+                    Err(e) => self.malformed(&e),
+                }
             }
             LinkMsg::State {
                 host, stream, seq, ..
@@ -256,6 +273,9 @@ impl LearnerHost<'_> {
                 host, stream, seq, ..
             } => {
                 self.hosts.insert(host, Instant::now());
+                if !self.plausible(stream) {
+                    return Ok(());
+                }
                 let ledger = self.ledgers.entry(host).or_default();
                 let next = ledger.ack_upto(stream).unwrap_or(0);
                 let key = (host, stream);
@@ -303,7 +323,31 @@ impl LearnerHost<'_> {
         Ok(())
     }
 
+    /// A malformed message from an actor host (a header or payload of the wrong length):
+    /// counted and logged, never the end of the bridge. The learner judges what it receives;
+    /// what cannot even be handed to it is the link's to refuse.
+    fn malformed(&mut self, e: &WireError) {
+        self.report.malformed += 1;
+        tracing::warn!(error = %e, "malformed message dropped");
+    }
+
+    /// Whether `stream` names an actor id a run can have (`0..MAX_ACTOR_ID`); another is a
+    /// malformed message, refused before it opens a node for that id.
+    fn plausible(&mut self, stream: StreamId) -> bool {
+        if stream.actor < quadgain_protocol::message::MAX_ACTOR_ID {
+            return true;
+        }
+        self.report.malformed += 1;
+        tracing::warn!(
+            actor = stream.actor,
+            "message for an actor id no run has: dropped"
+        );
+        false
+    }
+
     /// Hand the waiting items of `(host, stream)` to the learner in order until one is refused.
+    /// An item that does not decode is dropped as malformed and acknowledged like a delivered
+    /// one, so the stream goes on (its sender holds nothing the learner could take).
     fn deliver(&mut self, key: (HostId, StreamId)) -> Result<(), BridgeError> {
         let (host, stream) = key;
         loop {
@@ -312,30 +356,37 @@ impl LearnerHost<'_> {
             };
             let seq = front.seq;
             let fragment = matches!(front.msg, LinkMsg::Fragment { .. });
-            let taken = match &front.msg {
+            let decoded = match &front.msg {
                 LinkMsg::State { header, bytes, .. } => {
-                    let h: StateHeader = header_from_bytes("state header", &header.0)?;
-                    let bytes = bytes.0.clone();
-                    self.remote(host, stream.actor)?.state(&h, &bytes)?
+                    header_from_bytes::<StateHeader>("state header", &header.0)
+                        .map(|h| Item::State(h, bytes.0.clone()))
                 }
                 LinkMsg::Fragment {
                     header, records, ..
-                } => {
-                    let h: FragmentHeader = header_from_bytes("fragment header", &header.0)?;
-                    let records = records_from_bytes(&records.0)?;
+                } => header_from_bytes::<FragmentHeader>("fragment header", &header.0)
+                    .and_then(|h| Ok(Item::Fragment(Box::new(h), records_from_bytes(&records.0)?))),
+                _ => unreachable!("only states and fragments wait"),
+            };
+            let delivered = decoded.is_ok();
+            let taken = match decoded {
+                Ok(Item::State(h, bytes)) => self.remote(host, stream.actor)?.state(&h, &bytes)?,
+                Ok(Item::Fragment(h, records)) => {
                     self.remote(host, stream.actor)?.fragment(&h, &records)?
                 }
-                _ => unreachable!("only states and fragments wait"),
+                Err(e) => {
+                    self.malformed(&e);
+                    true
+                }
             };
             if !taken {
                 return Ok(());
             }
             let accepted = self.ledgers.entry(host).or_default().accept(stream, seq);
             debug_assert_eq!(accepted, Accept::Deliver);
-            if fragment {
-                self.report.fragments += 1;
-            } else {
-                self.report.states += 1;
+            match (delivered, fragment) {
+                (false, _) => {}
+                (true, true) => self.report.fragments += 1,
+                (true, false) => self.report.states += 1,
             }
             self.pending
                 .get_mut(&key)

@@ -16,7 +16,7 @@ fn run(args: &[&str]) -> (Option<i32>, String) {
 #[test]
 fn bad_flags_exit_2_naming_the_flag() {
     let base = ["--run-id", "r1", "--connect", "tcp/127.0.0.1:9"];
-    let cases: [(&[&str], &str); 5] = [
+    let cases: [(&[&str], &str); 6] = [
         (&["--role", "router", "--insecure-plain-tcp"], "--role"),
         (&["--role", "actor-host"], "--tls-cert"),
         (
@@ -36,6 +36,16 @@ fn bad_flags_exit_2_naming_the_flag() {
                 "--insecure-plain-tcp",
                 "--window",
                 "0",
+            ],
+            "--window",
+        ),
+        (
+            &[
+                "--role",
+                "actor-host",
+                "--insecure-plain-tcp",
+                "--window",
+                "18446744073709551615",
             ],
             "--window",
         ),

@@ -392,3 +392,198 @@ fn bytes_that_are_no_message_arrive_as_malformed_and_the_link_goes_on() {
     raw.close().wait().expect("close");
     learner.close().expect("close");
 }
+
+/// A malformed broadcast from the learner host (a header or a parameter vector of the wrong
+/// length) is dropped and counted by the actor host, which serves on: it used to end the
+/// bridge, and with it the host's every actor.
+#[test]
+fn an_actor_host_counts_malformed_broadcasts_and_serves_on() {
+    use quadgain_bridge::wire::{Hello, WIRE_VERSION};
+    use quadgain_bridge::{BridgeConfig, Flags};
+    use quadgain_protocol::layout::N_PARAMS;
+    use quadgain_protocol::message::WeightsHeader;
+    use quadgain_protocol::transport::RunDomain;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let port = free_port();
+    let run_id = format!("malformed-test-{}", std::process::id());
+    let actor = BridgeConfig::from_flags(&Flags {
+        run_id: run_id.clone(),
+        role: "actor-host".into(),
+        connect: vec![format!("tcp/127.0.0.1:{port}")],
+        insecure_plain_tcp: true,
+        window: 4,
+        ..Flags::default()
+    })
+    .expect("good flags");
+    let learner = Link::open(&LinkConfig {
+        run_key: actor.link.run_key,
+        ..config(HostRole::LearnerHost, port, Security::InsecurePlainTcp)
+    })
+    .expect("open");
+    let domain = RunDomain::new(&run_id).expect("a valid run id");
+    let stop = AtomicBool::new(false);
+    let header = std::mem::size_of::<WeightsHeader>();
+    let report = std::thread::scope(|s| {
+        let a = s.spawn(|| quadgain_bridge::serve(&actor, &stop));
+        assert!(
+            recv_where(&learner, WAIT, |m| matches!(m, LinkMsg::Hello(_))).is_some(),
+            "no hello from the actor host"
+        );
+        learner
+            .send(&LinkMsg::Hello(Hello {
+                wire_version: WIRE_VERSION,
+                host: 99,
+                role: HostRole::LearnerHost,
+                run_key: actor.link.run_key,
+                session: 0x77,
+                streams: Vec::new(),
+            }))
+            .expect("send");
+        // Its services are up once it reports liveness.
+        assert!(
+            recv_where(&learner, WAIT, |m| matches!(m, LinkMsg::Alive { .. })).is_some(),
+            "no liveness report"
+        );
+        let bad = [
+            LinkMsg::Weights {
+                version: 1,
+                header: Bytes(vec![0; header - 1]),
+                params: Bytes(vec![0; 4 * N_PARAMS]),
+            },
+            LinkMsg::Weights {
+                version: 1,
+                header: Bytes(vec![0; header]),
+                params: Bytes(vec![0; 4 * (N_PARAMS + 1)]),
+            },
+            LinkMsg::Control {
+                version: 1,
+                msg: Bytes(vec![0; 3]),
+            },
+        ];
+        for m in &bad {
+            learner.send(m).expect("send");
+        }
+        // Still serving: it goes on reporting liveness after all three.
+        std::thread::sleep(Duration::from_millis(500));
+        assert!(
+            !a.is_finished(),
+            "the actor host ended on a malformed broadcast"
+        );
+        assert!(
+            recv_where(&learner, WAIT, |m| matches!(m, LinkMsg::Alive { .. })).is_some(),
+            "no liveness report after the malformed broadcasts"
+        );
+        stop.store(true, Ordering::Relaxed);
+        a.join().expect("the actor-host bridge does not panic")
+    });
+    let report = report.expect("serve ends cleanly");
+    assert_eq!(report.malformed, 3, "{report:?}");
+    learner.close().expect("close");
+    domain.remove_if_unused(true);
+}
+
+/// A malformed item from an actor host (a fragment header of the wrong length, a membership
+/// message of the wrong length, an actor id no run has) is dropped and counted by the learner
+/// host, which serves on; the fragment is acknowledged, so its stream goes on. Each of these
+/// used to end the bridge, and with it the run.
+#[test]
+fn a_learner_host_counts_malformed_items_acknowledges_them_and_serves_on() {
+    use quadgain_bridge::wire::{Hello, WIRE_VERSION};
+    use quadgain_bridge::{BridgeConfig, Flags};
+    use quadgain_protocol::layout::N_PARAMS;
+    use quadgain_protocol::transport::{LearnerPorts, RunDomain, create_session_token};
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let port = free_port();
+    let run_id = format!("malformed-lh-{}", std::process::id());
+    let bridge = BridgeConfig::from_flags(&Flags {
+        run_id: run_id.clone(),
+        role: "learner-host".into(),
+        listen: vec![format!("tcp/127.0.0.1:{port}")],
+        insecure_plain_tcp: true,
+        window: 64,
+        ..Flags::default()
+    })
+    .expect("good flags");
+    // The learner's side: its session token and services, as the learner makes them.
+    let domain = RunDomain::new(&run_id).expect("a valid run id");
+    create_session_token(&domain).expect("the test owns the domain");
+    let services = LearnerPorts::create(&domain, N_PARAMS).expect("the services open");
+    let actor_host = Link::open(&LinkConfig {
+        run_key: bridge.link.run_key,
+        ..config(HostRole::ActorHost, port, Security::InsecurePlainTcp)
+    })
+    .expect("open");
+    let stop = AtomicBool::new(false);
+    let stream = StreamId {
+        actor: 1,
+        incarnation: 9,
+    };
+    let report = std::thread::scope(|s| {
+        let b = s.spawn(|| quadgain_bridge::serve(&bridge, &stop));
+        actor_host.wait_for_peer(WAIT).expect("open");
+        actor_host
+            .send(&LinkMsg::Hello(Hello {
+                wire_version: WIRE_VERSION,
+                host: 5,
+                role: HostRole::ActorHost,
+                run_key: bridge.link.run_key,
+                session: 0,
+                streams: Vec::new(),
+            }))
+            .expect("send");
+        assert!(
+            recv_where(&actor_host, WAIT, |m| matches!(m, LinkMsg::Hello(_))).is_some(),
+            "no hello from the learner host"
+        );
+        let bad = [
+            LinkMsg::Fragment {
+                host: 5,
+                stream,
+                seq: 0,
+                header: Bytes(vec![0; 3]),
+                records: Bytes(vec![0; 72 * 4]),
+            },
+            LinkMsg::Member {
+                host: 5,
+                stream,
+                msg: Bytes(vec![0; 3]),
+            },
+            LinkMsg::Fragment {
+                host: 5,
+                stream: StreamId {
+                    actor: 5000,
+                    incarnation: 9,
+                },
+                seq: 0,
+                header: Bytes(vec![0; 3]),
+                records: Bytes(Vec::new()),
+            },
+        ];
+        for m in &bad {
+            actor_host.send(m).expect("send");
+        }
+        let ack = recv_where(&actor_host, WAIT, |m| matches!(m, LinkMsg::Ack { .. }));
+        assert_eq!(
+            ack,
+            Some(LinkMsg::Ack {
+                host: 5,
+                stream,
+                upto: 1
+            }),
+            "the malformed fragment is acknowledged"
+        );
+        std::thread::sleep(Duration::from_millis(300));
+        assert!(
+            !b.is_finished(),
+            "the learner host ended on a malformed item"
+        );
+        stop.store(true, Ordering::Relaxed);
+        b.join().expect("the learner-host bridge does not panic")
+    });
+    let report = report.expect("serve ends cleanly");
+    assert_eq!(report.malformed, 3, "{report:?}");
+    assert_eq!(report.fragments, 0, "nothing malformed reached the learner");
+    drop(services);
+    actor_host.close().expect("close");
+    domain.remove_if_unused(true);
+}

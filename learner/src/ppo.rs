@@ -624,6 +624,35 @@ mod tests {
     }
 
     #[test]
+    fn a_last_minibatch_of_one_to_five_samples_trains_on_one_thread_and_two() {
+        // The backward pass of a minibatch of ≤ 5 samples takes the small-shape path of
+        // protocol::gemm with a transposed W: nalgebra's own small path wrote out of bounds
+        // there (a segfault, or a corrupted heap and non-finite weights). Every remainder 1..=5.
+        let rollout_size = small().rollout_size();
+        for rest in 1..=5 {
+            // A minibatch size leaving `rest` samples for the last minibatch.
+            let batch = (rest + 1..=rollout_size)
+                .find(|b| rollout_size % b == rest)
+                .expect("some minibatch size leaves each remainder 1..=5");
+            for threads in [1, 2] {
+                let mut ppo = Ppo::new(PpoConfig {
+                    batch_size: batch,
+                    ..small()
+                })
+                .expect("valid config");
+                ppo.set_threads(threads);
+                let mut rng = ChaCha8Rng::seed_from_u64(3);
+                let buf = rollout(&ppo, &mut rng);
+                ppo.update(&buf);
+                assert!(
+                    ppo.params().iter().all(|p| p.is_finite()),
+                    "batch {batch} (last minibatch {rest}), {threads} thread(s)"
+                );
+            }
+        }
+    }
+
+    #[test]
     fn wide_simd_gives_bit_identical_updates() {
         // The forward, backward and Adam loops compiled for AVX2 (where the CPU has it) vs
         // the baseline SSE2 build of the same loops: every bit of the state must agree.

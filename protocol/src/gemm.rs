@@ -56,7 +56,60 @@ pub fn gemm<T, SA, SB, SC>(
     } else {
         Layout::shape("gemm", c, a, b);
     }
-    c.gemm(T::one(), a, b, beta);
+    let (m, k) = a.shape();
+    if m > SMALL_DIM && c.ncols() > SMALL_DIM && k > SMALL_DIM {
+        c.gemm(T::one(), a, b, beta);
+    } else {
+        small_gemm(c, a, b, beta);
+    }
+}
+
+/// `C ← A·B + β·C` for a shape with a dimension ≤ [`SMALL_DIM`], by nalgebra's own arithmetic
+/// for such shapes: one column `y` of C at a time, `y ← A₀·x₀ + β·y` (β·y left out for β = 0),
+/// then `y ← A_p·x_p + y` for each further term, each product and each sum rounded once; so
+/// the same bits as nalgebra's `gemm`. nalgebra 0.33's own small path is not used: it reads a
+/// column of A that is strided in memory (a transposed view) past its end
+/// (`axcpy_uninit` loops over the column's span, not its length), which corrupted memory in the
+/// backward pass of a minibatch of 1 to 5 samples.
+fn small_gemm<T, SA, SB, SC>(
+    c: &mut Matrix<T, Dyn, Dyn, SC>,
+    a: &Matrix<T, Dyn, Dyn, SA>,
+    b: &Matrix<T, Dyn, Dyn, SB>,
+    beta: T,
+) where
+    T: RealField + Copy,
+    SA: Storage<T, Dyn, Dyn>,
+    SB: Storage<T, Dyn, Dyn>,
+    SC: StorageMut<T, Dyn, Dyn>,
+{
+    let (m, k) = a.shape();
+    for j in 0..b.ncols() {
+        if k == 0 {
+            for i in 0..m {
+                c[(i, j)] = if beta.is_zero() {
+                    T::zero()
+                } else {
+                    c[(i, j)] * beta
+                };
+            }
+            continue;
+        }
+        let x0 = b[(0, j)];
+        for i in 0..m {
+            let first = a[(i, 0)] * x0;
+            c[(i, j)] = if beta.is_zero() {
+                first
+            } else {
+                first + beta * c[(i, j)]
+            };
+        }
+        for p in 1..k {
+            let xp = b[(p, j)];
+            for i in 0..m {
+                c[(i, j)] = a[(i, p)] * xp + c[(i, j)];
+            }
+        }
+    }
 }
 
 static OWN_KERNEL: AtomicBool = AtomicBool::new(true);
@@ -933,6 +986,55 @@ mod tests {
                     .filter(|(x, y)| x.to_bits() != y.to_bits())
                     .count();
                 assert_eq!(diff, 0, "{m}×{k}·{k}×{n} (ta {ta}, tb {tb}, β {beta})");
+            }
+        }
+    }
+
+    /// Shapes with a dimension ≤ 5 (a minibatch of 1 to 5 samples, the one-row value head):
+    /// nalgebra's bits where its own small path is sound (A's columns contiguous), and with a
+    /// transposed A (strided columns, which nalgebra's small path read past their end) the bits
+    /// nalgebra gives for the same A stored contiguously; β 0, 1 and another.
+    #[test]
+    fn small_shapes_give_nalgebras_bits_and_a_transposed_a_is_read_in_bounds() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        for (m, k, n) in [
+            (64, 64, 4),
+            (64, 64, 1),
+            (64, 6, 5),
+            (6, 64, 3),
+            (1, 64, 2),
+            (5, 5, 5),
+            (64, 0, 3),
+        ] {
+            let a = random(&mut rng, m * k);
+            let b = random(&mut rng, k * n);
+            let b_view =
+                MatrixView::from_slice_with_strides_generic(&b, Dyn(k), Dyn(n), Dyn(1), Dyn(k));
+            // A stored transposed (row-major): its columns are k apart in memory.
+            let at: Vec<f32> = (0..m * k).map(|x| a[(x % k) * m + x / k]).collect();
+            let a_strided =
+                MatrixView::from_slice_with_strides_generic(&at, Dyn(m), Dyn(k), Dyn(k), Dyn(1));
+            let a_plain =
+                MatrixView::from_slice_with_strides_generic(&a, Dyn(m), Dyn(k), Dyn(1), Dyn(m));
+            assert_eq!(a_strided, a_plain, "the same matrix, stored two ways");
+            for beta in [0.0f32, 1.0, 0.5] {
+                let c0 = random(&mut rng, m * n);
+                let mut want = DMatrix::from_column_slice(m, n, &c0);
+                want.gemm(1.0, &a_plain, &b_view, beta);
+                for (a_view, how) in [(&a_plain, "contiguous"), (&a_strided, "transposed")] {
+                    let mut got = c0.clone();
+                    gemm(
+                        &mut DMatrixViewMut::from_slice(&mut got, m, n),
+                        a_view,
+                        &b_view,
+                        beta,
+                    );
+                    let same = got
+                        .iter()
+                        .zip(want.as_slice())
+                        .all(|(x, y)| x.to_bits() == y.to_bits());
+                    assert!(same, "{m}×{k}·{k}×{n}, A {how}, β {beta}");
+                }
             }
         }
     }

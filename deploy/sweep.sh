@@ -14,8 +14,11 @@
 #
 # Columns: config, seed, env steps, wall s (training only), ISE per trajectory, % vs the
 # reference per trajectory and their mean, and the safety envelope's divergences (of 80).
-# A run that fails is recorded as "failed" and the sweep goes on. Reproducible: the configs
-# are files (deploy/sweep/*.toml) and every run's seed is in the table.
+# A run that fails is recorded as "failed" and the sweep goes on; an interrupted one (Ctrl-C,
+# SIGTERM) stops the sweep, exit 130, each finished row kept in sweep.csv (the interrupted run
+# resumes with quadgain-run --resume DIR). An --out that already holds a sweep is refused
+# (exit 2): its table is not overwritten. Reproducible: the configs are files
+# (deploy/sweep/*.toml) and every run's seed is in the table.
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 root="$(dirname "$here")"
@@ -25,13 +28,16 @@ seeds="0 1 2"
 steps=""
 ref="0.095,0.143,0.179"
 configs=()
+value() { # a flag and what follows it: exit 2 naming the flag if nothing does
+  [ $# -ge 2 ] || { echo "sweep.sh: $1 needs a value (see --help)" >&2; exit 2; }
+}
 while [ $# -gt 0 ]; do
   case "$1" in
-    --out) out="$2"; shift 2 ;;
-    --seeds) seeds="$2"; shift 2 ;;
-    --steps) steps="$2"; shift 2 ;;
-    --ref) ref="$2"; shift 2 ;;
-    -h|--help) sed -n '2,18p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    --out) value "$@"; out="$2"; shift 2 ;;
+    --seeds) value "$@"; seeds="$2"; shift 2 ;;
+    --steps) value "$@"; steps="$2"; shift 2 ;;
+    --ref) value "$@"; ref="$2"; shift 2 ;;
+    -h|--help) sed -n '2,21p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
     -*) echo "sweep.sh: unknown option $1 (see --help)" >&2; exit 2 ;;
     *) configs+=("$1"); shift ;;
   esac
@@ -45,12 +51,24 @@ for c in "${configs[@]}"; do
 done
 IFS=, read -r ref_wp ref_ci ref_f8 <<<"$ref"
 for r in "$ref_wp" "$ref_ci" "$ref_f8"; do
-  [[ "$r" =~ ^[0-9]*\.?[0-9]+$ ]] || { echo "sweep.sh: --ref needs three positive numbers, got $ref" >&2; exit 2; }
+  # Positive: a reference of 0 would divide by zero in every row.
+  { [[ "$r" =~ ^[0-9]*\.?[0-9]+$ ]] && [ "$(echo "$r > 0" | bc -l)" = 1 ]; } ||
+    { echo "sweep.sh: --ref needs three positive numbers, got $ref" >&2; exit 2; }
 done
+for s in $seeds; do
+  [[ "$s" =~ ^[0-9]+$ ]] || { echo "sweep.sh: --seeds needs whole numbers, got $s" >&2; exit 2; }
+done
+[ -z "$steps" ] || [[ "$steps" =~ ^[1-9][0-9]*$ ]] ||
+  { echo "sweep.sh: --steps needs a positive whole number, got $steps" >&2; exit 2; }
+if [ -e "$out/sweep.csv" ]; then
+  echo "sweep.sh: $out already holds a sweep (sweep.csv); give another --out" >&2
+  exit 2
+fi
 
 cargo build --release --quiet --manifest-path "$root/Cargo.toml" --bins >&2
-run="$root/target/release/quadgain-run"
-evalbin="$root/target/release/quadgain-eval"
+bin="${CARGO_TARGET_DIR:-$root/target}/release"
+run="$bin/quadgain-run"
+evalbin="$bin/quadgain-eval"
 
 mkdir -p "$out"
 csv="$out/sweep.csv"
@@ -64,7 +82,13 @@ for c in "${configs[@]}"; do
     [ -n "$steps" ] && extra+=(--steps "$steps")
     echo "sweep: $name seed $s -> $dir" >&2
     t0=$(date +%s.%N)
-    if ! "$run" --config "$c" --seed "$s" --run-dir "$dir" --no-eval "${extra[@]}" >"$dir.log" 2>&1; then
+    rc=0
+    "$run" --config "$c" --seed "$s" --run-dir "$dir" --no-eval "${extra[@]}" >"$dir.log" 2>&1 || rc=$?
+    if [ "$rc" = 130 ]; then
+      echo "sweep: interrupted during $name seed $s (resume it: quadgain-run --resume $dir); the finished rows are in $csv" >&2
+      exit 130
+    fi
+    if [ "$rc" != 0 ]; then
       echo "$name,$s,failed,,,,,,,,," >>"$csv"
       echo "sweep: $name seed $s failed (see $dir.log)" >&2
       continue

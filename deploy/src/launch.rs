@@ -691,7 +691,8 @@ async fn evaluate_with(
     eval_step("static-gain search", &mut tune, run_dir, signals).await?;
     // The paper's figures and table of the run, into run_dir/report/ (report.md last).
     let mut report = Command::new(bin_dir.join("quadgain-report"));
-    report.arg(run_dir);
+    // Under this launch's run lock: the report need not wait for the run to end.
+    report.arg(run_dir).arg("--in-run");
     eval_step("report", &mut report, run_dir, signals).await
 }
 

@@ -91,6 +91,19 @@ pub enum ReportError {
     /// it.
     #[error("RUN_DIR {0}: not a training run (it has no metrics.jsonl); nothing was written")]
     NotARun(PathBuf),
+    /// A live run holds the directory: its checkpoints and metrics are still being written.
+    #[error(
+        "RUN_DIR {}: a live run is training in it{} (its metrics and checkpoints are not final); \
+         nothing was written: report it once the run has ended",
+        .dir.display(),
+        .holder.map_or_else(String::new, |p| format!(" (pid {p})"))
+    )]
+    Live {
+        /// The run directory.
+        dir: PathBuf,
+        /// The live holder's pid, as `run.lock` names it.
+        holder: Option<u32>,
+    },
 }
 
 impl ReportError {
@@ -107,6 +120,7 @@ impl ReportError {
                 | Self::Checkpoint(_)
                 | Self::StaticFile(_)
                 | Self::NotARun(_)
+                | Self::Live { .. }
         )
     }
 }
@@ -118,11 +132,22 @@ pub fn check_outputs(run_dir: &Path) -> Result<(), OutputError> {
     output::check_dir("RUN_DIR", &RunDir::new(run_dir).report())
 }
 
-/// `run_dir` holds a training run (its `metrics.jsonl`): checked before [`check_outputs`]
-/// makes `report/` in it.
-pub fn check_run(run_dir: &Path) -> Result<(), ReportError> {
-    if run_dir.is_dir() && !RunDir::new(run_dir).metrics().is_file() {
+/// `run_dir` holds a training run (its `metrics.jsonl`) that no live process holds
+/// (`run.lock`), unless `in_run` (the launcher's own report, made under the run's lock once
+/// training is over): checked before [`check_outputs`] makes `report/` in it.
+pub fn check_run(run_dir: &Path, in_run: bool) -> Result<(), ReportError> {
+    let layout = RunDir::new(run_dir);
+    if run_dir.is_dir() && !layout.metrics().is_file() {
         return Err(ReportError::NotARun(run_dir.to_path_buf()));
+    }
+    let holder = (!in_run)
+        .then(|| quadgain_protocol::lock::ExclusiveLock::holder(&layout.run_lock()))
+        .flatten();
+    if let Some(holder) = holder {
+        return Err(ReportError::Live {
+            dir: run_dir.to_path_buf(),
+            holder,
+        });
     }
     Ok(())
 }

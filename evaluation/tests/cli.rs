@@ -867,8 +867,31 @@ fn report_and_select_refuse_bad_flags_and_unwritable_run_dirs_with_exit_2() {
     std::fs::create_dir_all(&blocked).unwrap();
     std::fs::write(blocked.join("report"), "in the way").unwrap();
     std::fs::write(blocked.join("metrics.jsonl"), "").unwrap();
+    // A directory without a run, and a run a live process holds (this test, by run.lock).
+    let empty = dir.join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    let live = dir.join("live");
+    std::fs::create_dir_all(&live).unwrap();
+    std::fs::write(live.join("metrics.jsonl"), "").unwrap();
+    let mut held = quadgain_protocol::lock::ExclusiveLock::try_lock(&live.join("run.lock"))
+        .expect("the test takes the run's lock");
+    held.record_holder().expect("the test writes its pid");
     let (m, b) = (missing.to_str().unwrap(), blocked.to_str().unwrap());
+    let (e, l) = (empty.to_str().unwrap(), live.to_str().unwrap());
     for (exe, args, needles) in [
+        (
+            report,
+            vec![e],
+            vec![format!("RUN_DIR {e}: not a training run")],
+        ),
+        (
+            report,
+            vec![l],
+            vec![format!(
+                "RUN_DIR {l}: a live run is training in it (pid {})",
+                std::process::id()
+            )],
+        ),
         (
             report,
             vec![m],
@@ -925,5 +948,12 @@ fn report_and_select_refuse_bad_flags_and_unwritable_run_dirs_with_exit_2() {
         .collect();
     left.sort();
     assert_eq!(left, ["metrics.jsonl", "report"], "nothing written");
+    assert_eq!(
+        std::fs::read_dir(&empty).unwrap().count(),
+        0,
+        "nothing made in a non-run"
+    );
+    assert!(!live.join("report").exists(), "nothing made in a live run");
+    drop(held);
     std::fs::remove_dir_all(&dir).ok();
 }

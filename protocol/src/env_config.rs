@@ -419,13 +419,20 @@ impl EnvConfig {
         self.setup().map(|_| ())
     }
 
-    /// Read the `[env]` table of a TOML document (other tables are ignored; a missing `[env]`
-    /// is the default, `ideal`). `origin` names the source in errors.
+    /// Read the `[env]` table of a TOML document, a run configuration (its `[run]` and `[ppo]`
+    /// tables are not read here; any other table or top-level key is refused, as a run refuses
+    /// it, so a misspelt `[envv]` is not silently the ideal plant; a missing `[env]` is the
+    /// default, `ideal`). `origin` names the source in errors.
     pub fn from_toml_table(text: &str, origin: &str) -> Result<EnvConfig, String> {
         #[derive(Deserialize)]
+        #[serde(deny_unknown_fields)]
         struct Doc {
             #[serde(default)]
             env: EnvConfig,
+            #[serde(default, rename = "run")]
+            _run: Option<toml::Value>,
+            #[serde(default, rename = "ppo")]
+            _ppo: Option<toml::Value>,
         }
         let doc: Doc = toml::from_str(text).map_err(|e| format!("{origin}: {}", e.message()))?;
         doc.env.validate().map_err(|e| format!("{origin}: {e}"))?;
@@ -555,6 +562,13 @@ mod tests {
             EnvConfig::from_toml_table("", "f").unwrap(),
             EnvConfig::default()
         );
+        for misplaced in ["[envv]\nplant = \"real\"\n", "plant = \"real\"\n"] {
+            let e = EnvConfig::from_toml_table(misplaced, "f").unwrap_err();
+            assert!(
+                e.contains("unknown field") && e.contains("env"),
+                "{misplaced:?}: {e}"
+            );
+        }
         let e = EnvConfig::from_toml_table("[env]\nplant = \"moon\"\n", "f").unwrap_err();
         assert!(e.contains("moon"), "{e}");
         let e = EnvConfig::from_toml_table("[env]\nrotor_tau = 1\n", "f").unwrap_err();

@@ -440,14 +440,7 @@ impl RunDomain {
     /// file names if it names one. Asks without taking anything or creating anything (a
     /// launch asks before it writes a run of this id into another directory).
     pub fn live_learner(&self) -> Option<Option<u32>> {
-        let path = self.root_dir().join(LEARNER_LOCK);
-        if !path.is_file() {
-            return None;
-        }
-        match ExclusiveLock::try_lock(&path) {
-            Err(LockError::Held { holder, .. }) => Some(holder),
-            _ => None,
-        }
+        ExclusiveLock::holder(&self.root_dir().join(LEARNER_LOCK))
     }
 
     /// The run's root directory, made 0700 if missing and verified (owner, not a link, mode).

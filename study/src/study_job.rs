@@ -219,6 +219,15 @@ pub fn run_study(
 ) -> Result<StudyOutcome, StudyError> {
     let out_dir = &config.out_dir;
     std::fs::create_dir_all(out_dir).map_err(io_err(format!("creating {}", out_dir.display())))?;
+    // An earlier study's summary goes before the first seed trains: a study stopped halfway
+    // leaves no study.json that disagrees with the checkpoints beside it.
+    let path = out_dir.join("study.json");
+    match std::fs::remove_file(&path) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+            return Err(io_err(format!("removing {}", path.display()))(e));
+        }
+        _ => {}
+    }
     // One seed at a time: give its updates both cores (results do not depend on it).
     let threads = if config.jobs == 1 || config.seeds.len() == 1 {
         2
@@ -233,7 +242,6 @@ pub fn run_study(
     let summary = summarise(&rows);
     // The whole study for scripts: the configuration, every seed's outcome and the summary.
     let study = serde_json::json!({ "config": config.base, "seeds": rows, "summary": summary });
-    let path = out_dir.join("study.json");
     let mut bytes = serde_json::to_vec_pretty(&study).map_err(StudyError::Serialise)?;
     bytes.push(b'\n');
     write_atomically(&path, &bytes).map_err(|source| StudyError::WriteStudy {
@@ -327,6 +335,33 @@ mod tests {
             jobs: Some(1),
             ..StudyRequest::default()
         }
+    }
+
+    #[test]
+    fn an_earlier_studys_summary_is_gone_before_the_first_seed_trains() {
+        let dir = std::env::temp_dir().join(format!("qg-study-stale-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let study = dir.join("study.json");
+        std::fs::write(&study, "{\"from\": \"an earlier study\"}").unwrap();
+        let config = StudyRequest {
+            seeds: vec![0],
+            out_dir: dir.clone(),
+            total_timesteps: Some(6144),
+            ..request()
+        }
+        .resolve()
+        .unwrap();
+        // The first event comes from the first seed's training: by then the old summary is
+        // gone (a study stopped there leaves none).
+        let seen = std::sync::Mutex::new(None);
+        run_study(&config, &|_| {
+            seen.lock().unwrap().get_or_insert(study.exists());
+        })
+        .unwrap();
+        assert_eq!(*seen.lock().unwrap(), Some(false));
+        let text = std::fs::read_to_string(&study).unwrap();
+        assert!(text.contains("\"seeds\""), "the new summary: {text}");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

@@ -27,6 +27,10 @@ struct Args {
     /// Update of the late policy (the paper: 28).
     #[arg(long, default_value_t = 28)]
     late: u64,
+    /// The launcher's own report of its run, made under the run's lock once training is over
+    /// (a live run's directory is refused otherwise).
+    #[arg(long, hide = true)]
+    in_run: bool,
 }
 
 fn main() -> ExitCode {
@@ -38,7 +42,7 @@ fn main() -> ExitCode {
 /// `report/` or an unusable run file (`config.toml`, `metrics.jsonl`, `static.json`, a
 /// checkpoint) is a usage error (exit 2), a failure while drawing or searching a runtime one.
 fn make(args: &Args) -> Result<(), Failure> {
-    report::check_run(&args.run_dir).usage()?;
+    report::check_run(&args.run_dir, args.in_run).usage()?;
     report::check_outputs(&args.run_dir).usage()?;
     let options = ReportOptions {
         early: args.early,

@@ -206,6 +206,13 @@ impl LinkConfig {
         set("scouting/multicast/enabled", "false")?;
         set("listen/endpoints", &self.locators(&self.listen))?;
         set("connect/endpoints", &self.locators(&self.connect))?;
+        // zenoh reassembles and queues a message up to this size before our decoder sees it
+        // (its default is 1 GiB): no larger than the largest message the decoder takes, with
+        // room for zenoh's own framing.
+        set(
+            "transport/link/rx/max_message_size",
+            &(crate::wire::MAX_LINK_MSG_BYTES + (1 << 20)).to_string(),
+        )?;
         // Reconnect within 2 s of a peer coming back (zenoh doubles the wait up to this).
         set(
             "connect/retry",
@@ -467,5 +474,30 @@ impl Link {
             .close()
             .wait()
             .map_err(zenoh_err("close the session"))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn zenoh_reassembles_no_message_larger_than_the_decoder_takes() {
+        let config = LinkConfig {
+            role: HostRole::LearnerHost,
+            run_key: 1,
+            listen: vec!["tcp/127.0.0.1:7447".parse().expect("an endpoint")],
+            connect: Vec::new(),
+            security: Security::InsecurePlainTcp,
+            inbox: 16,
+        };
+        let z = config.zenoh_config().expect("a valid link config");
+        let max: usize = z
+            .get_json("transport/link/rx/max_message_size")
+            .expect("the key is set")
+            .parse()
+            .expect("a number");
+        assert_eq!(max, crate::wire::MAX_LINK_MSG_BYTES + (1 << 20));
+        assert!(max < 1 << 30, "below zenoh's default of 1 GiB");
     }
 }

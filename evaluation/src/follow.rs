@@ -424,12 +424,22 @@ struct Curve {
     /// The newest pending line lacks its safety envelope and may be the final version's:
     /// it stays pending until a newer version is scored or the run ends.
     hold_last: bool,
+    /// The newest version the file holds: a resumed run broadcasts its checkpoint's version
+    /// again, and the curve keeps one line per version, in rising order.
+    written_upto: Option<u64>,
 }
 
 impl Curve {
     fn open(run_dir: &Path) -> Result<Self, FollowError> {
         std::fs::create_dir_all(run_dir).map_err(io_err(run_dir))?;
         let path = RunDir::new(run_dir).eval_curve();
+        // A line torn by a kill does not parse and is passed over.
+        let written_upto = std::fs::read_to_string(&path)
+            .unwrap_or_default()
+            .lines()
+            .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+            .filter_map(|v| v["policy_version"].as_u64())
+            .max();
         let file = OpenOptions::new()
             .create(true)
             .append(true)
@@ -441,15 +451,26 @@ impl Curve {
             index: StepsIndex::new(run_dir),
             pending: VecDeque::new(),
             hold_last: false,
+            written_upto,
         })
     }
 
+    /// Append `line`, unless the file has that version (or a newer one) already.
     fn write(&mut self, line: &CurveLine) -> Result<(), FollowError> {
+        if self.written_upto >= Some(line.policy_version) {
+            tracing::debug!(
+                version = line.policy_version,
+                "the curve has this version already"
+            );
+            return Ok(());
+        }
         let mut json = serde_json::to_string(line).expect("a curve line is plain data");
         json.push('\n');
         self.file
             .write_all(json.as_bytes())
-            .map_err(io_err(&self.path))
+            .map_err(io_err(&self.path))?;
+        self.written_upto = Some(line.policy_version);
+        Ok(())
     }
 
     /// Write the pending lines, in version order, whose steps are known; with `all`, also the
@@ -645,17 +666,27 @@ fn lower_priority() {
 /// SIGINT/SIGTERM.
 pub fn follow(cfg: &FollowConfig, stop: &AtomicBool) -> Result<FollowSummary, FollowError> {
     let domain = RunDomain::new(&cfg.run_id)?;
-    let mut curve = Curve::open(&cfg.run_dir)?;
-    let Some(ports) = open_with_retry(&domain, cfg, stop)? else {
-        curve.flush(true)?;
-        return Ok(FollowSummary {
-            evaluated: 0,
-            skipped: 0,
-            last_version: None,
-            end: FollowEnd::Interrupted,
-            rejected: BTreeMap::new(),
-        });
+    // No learner joined (stopped meanwhile, or gone past the join timeout): nothing is left
+    // behind, neither the curve's file nor this node's records in the run's domain (a
+    // resumable run's state stays: `remove_if_unused(false)`).
+    let ports = match open_with_retry(&domain, cfg, stop) {
+        Ok(Some(ports)) => ports,
+        Ok(None) => {
+            domain.remove_if_unused(false);
+            return Ok(FollowSummary {
+                evaluated: 0,
+                skipped: 0,
+                last_version: None,
+                end: FollowEnd::Interrupted,
+                rejected: BTreeMap::new(),
+            });
+        }
+        Err(e) => {
+            domain.remove_if_unused(false);
+            return Err(e);
+        }
     };
+    let curve = Curve::open(&cfg.run_dir)?;
     tracing::info!(run_id = %cfg.run_id, curve = %curve.path.display(), "following");
     // The learner writes its session token before it creates its services, so it is there.
     let session = read_session_token(&domain)?;
@@ -829,6 +860,14 @@ mod tests {
                 .collect::<Vec<_>>(),
             [(0, Some(0)), (1, None), (2, Some(20))]
         );
+        // A resumed run's follower opens the curve again and scores the checkpoint's version
+        // (2) once more: the file keeps one line per version; a newer one is appended.
+        drop(c);
+        let mut again = Curve::open(&d).unwrap();
+        again.pending.extend([line(2), line(3)]);
+        again.flush(true).unwrap();
+        let versions: Vec<u64> = read().iter().map(|l| l.policy_version).collect();
+        assert_eq!(versions, [0, 1, 2, 3]);
         std::fs::remove_dir_all(&d).ok();
     }
 

@@ -135,8 +135,9 @@ pub enum SelectError {
 }
 
 impl SelectError {
-    /// Whether a setting, the run directory or its configuration is at fault (nothing was
-    /// scored): a usage error of `quadgain-select`.
+    /// Whether a setting or the run's files are at fault (its configuration, its
+    /// `checkpoints/` missing or unreadable, a checkpoint damaged or of another layout): a
+    /// usage error of `quadgain-select` (exit 2), as a bad input file is for every binary.
     pub fn is_usage(&self) -> bool {
         matches!(
             self,
@@ -145,6 +146,9 @@ impl SelectError {
                 | Self::RunConfig { .. }
                 | Self::Env(_)
                 | Self::Plant(_)
+                | Self::Read { .. }
+                | Self::Checkpoint(_)
+                | Self::Layout { .. }
         )
     }
 }

@@ -199,6 +199,18 @@ fn a_follower_without_a_learner_gives_up_and_sigint_stops_one_that_waits() {
         log.contains("no learner") && log.contains("within 1 s"),
         "{log}"
     );
+    // It leaves nothing: no curve file, and nothing of its node in the run's domain (it used
+    // to leave an empty eval_curve.jsonl, the domain's directory and a shared-memory file).
+    assert!(
+        !dir.join("eval_curve.jsonl").exists(),
+        "no curve without a learner"
+    );
+    let domain = quadgain_protocol::transport::RunDomain::new(&id).expect("a test id is valid");
+    assert!(
+        !domain.root_dir().exists(),
+        "{} is left",
+        domain.root_dir().display()
+    );
 
     let mut p = Proc::spawn("follow-sigint", &mut follow(&[]), &dir);
     // It waits for the learner's services (none come); SIGINT ends the wait.

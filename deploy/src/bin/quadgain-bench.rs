@@ -61,7 +61,7 @@ struct Args {
     real_mix: Option<PathBuf>,
     /// With --real-mix: alternated sync / async pairs of that seed, 1..=5; the targets judge
     /// the medians.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, requires = "real_mix")]
     real_mix_pairs: usize,
     /// Also copy the date line, the targets table and the scaling tables into FILE (the
     /// README), replacing what stands between `<!-- bench:begin -->` and `<!-- bench:end -->`.
@@ -115,6 +115,11 @@ fn config(args: Args) -> Result<(BenchConfig, Option<PathBuf>, Option<PathBuf>)>
         args.scaling_updates,
         bench::SCALING_UPDATES,
     )?;
+    // The real-mix configuration is read now, not after the paper benchmarks' minutes.
+    if let Some(path) = &args.real_mix {
+        quadgain_learner::run_config::RunConfig::load(path)
+            .with_context(|| format!("--real-mix {}", path.display()))?;
+    }
     let work_dir = match &args.work_dir {
         Some(d) => d.clone(),
         None => std::env::temp_dir().join(format!("quadgain-bench-{}", std::process::id())),
@@ -202,8 +207,13 @@ mod tests {
                 "--live-eval-pairs 11 is out of range: allowed 0..=10",
             ),
             (
-                &["--real-mix-pairs", "0"],
+                // (Unit tests run in the package's directory: deploy/.)
+                &["--real-mix", "real-mix.toml", "--real-mix-pairs", "0"],
                 "--real-mix-pairs 0 is out of range: allowed 1..=5",
+            ),
+            (
+                &["--real-mix", "/nonexistent/real-mix.toml"],
+                "--real-mix /nonexistent/real-mix.toml",
             ),
             (
                 &["--learning-seeds", "21"],
@@ -221,5 +231,9 @@ mod tests {
             let e = parse(flags).unwrap_err().to_string();
             assert_eq!(e, msg, "{flags:?}");
         }
+        // Pairs of a real-mix run that is not asked for: refused, not ignored.
+        let e = parse(&["--real-mix-pairs", "2"]).unwrap_err().to_string();
+        assert!(e.contains("--real-mix"), "{e}");
+        assert!(parse(&["--real-mix", "real-mix.toml", "--real-mix-pairs", "2"]).is_ok());
     }
 }

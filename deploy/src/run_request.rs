@@ -110,7 +110,7 @@ pub enum RunRequestError {
     #[error(transparent)]
     Lock(LockError),
     /// The run directory could not be created.
-    #[error("{}: {source}", .path.display())]
+    #[error("the run directory {} cannot be made: {source}", .path.display())]
     Io {
         /// The directory.
         path: PathBuf,

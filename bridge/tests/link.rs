@@ -272,30 +272,42 @@ fn recv_where(link: &Link, timeout: Duration, pick: impl Fn(&LinkMsg) -> bool) -
     None
 }
 
-#[test]
-fn an_actor_host_says_hello_installs_the_learners_token_and_reports_liveness() {
-    use quadgain_bridge::wire::{Hello, WIRE_VERSION};
-    use quadgain_bridge::{BridgeConfig, Flags};
-    use quadgain_protocol::transport::{RunDomain, read_session_token};
-    use std::sync::atomic::{AtomicBool, Ordering};
+/// An actor-host bridge's configuration for run `tag-<pid>` (insecure, on a free loopback
+/// port), the bare link of that run's learner host it will connect to, and the run's domain.
+fn actor_host_under_test(
+    tag: &str,
+) -> (
+    quadgain_bridge::BridgeConfig,
+    Link,
+    quadgain_protocol::transport::RunDomain,
+) {
     let port = free_port();
-    let run_id = format!("serve-test-{}", std::process::id());
-    let actor = BridgeConfig::from_flags(&Flags {
+    let run_id = format!("{tag}-{}", std::process::id());
+    let actor = quadgain_bridge::BridgeConfig::from_flags(&quadgain_bridge::Flags {
         run_id: run_id.clone(),
         role: "actor-host".into(),
         connect: vec![format!("tcp/127.0.0.1:{port}")],
         insecure_plain_tcp: true,
         window: 4,
-        ..Flags::default()
+        ..quadgain_bridge::Flags::default()
     })
     .expect("good flags");
-    // The learner host's side: a bare link of the run.
     let learner = Link::open(&LinkConfig {
         run_key: actor.link.run_key,
         ..config(HostRole::LearnerHost, port, Security::InsecurePlainTcp)
     })
     .expect("open");
-    let domain = RunDomain::new(&run_id).expect("a valid run id");
+    let domain = quadgain_protocol::transport::RunDomain::new(&run_id).expect("a valid run id");
+    (actor, learner, domain)
+}
+
+#[test]
+fn an_actor_host_says_hello_installs_the_learners_token_and_reports_liveness() {
+    use quadgain_bridge::wire::{Hello, WIRE_VERSION};
+    use quadgain_protocol::transport::read_session_token;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    // The learner host's side: a bare link of the run.
+    let (actor, learner, domain) = actor_host_under_test("serve-test");
     let stop = AtomicBool::new(false);
     const TOKEN: u64 = 0x0123_4567_89ab_cdef;
     let report = std::thread::scope(|s| {
@@ -399,28 +411,10 @@ fn bytes_that_are_no_message_arrive_as_malformed_and_the_link_goes_on() {
 #[test]
 fn an_actor_host_counts_malformed_broadcasts_and_serves_on() {
     use quadgain_bridge::wire::{Hello, WIRE_VERSION};
-    use quadgain_bridge::{BridgeConfig, Flags};
     use quadgain_protocol::layout::N_PARAMS;
     use quadgain_protocol::message::WeightsHeader;
-    use quadgain_protocol::transport::RunDomain;
     use std::sync::atomic::{AtomicBool, Ordering};
-    let port = free_port();
-    let run_id = format!("malformed-test-{}", std::process::id());
-    let actor = BridgeConfig::from_flags(&Flags {
-        run_id: run_id.clone(),
-        role: "actor-host".into(),
-        connect: vec![format!("tcp/127.0.0.1:{port}")],
-        insecure_plain_tcp: true,
-        window: 4,
-        ..Flags::default()
-    })
-    .expect("good flags");
-    let learner = Link::open(&LinkConfig {
-        run_key: actor.link.run_key,
-        ..config(HostRole::LearnerHost, port, Security::InsecurePlainTcp)
-    })
-    .expect("open");
-    let domain = RunDomain::new(&run_id).expect("a valid run id");
+    let (actor, learner, domain) = actor_host_under_test("malformed-test");
     let stop = AtomicBool::new(false);
     let header = std::mem::size_of::<WeightsHeader>();
     let report = std::thread::scope(|s| {

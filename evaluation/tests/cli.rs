@@ -917,12 +917,12 @@ fn report_and_select_refuse_bad_flags_and_unwritable_run_dirs_with_exit_2() {
         (
             select,
             vec![b, "--episodes", "0"],
-            vec!["episodes = 0".to_owned(), "[1, 10000]".to_owned()],
+            vec!["--episodes 0 is out of range: allowed [1, 10000]".to_owned()],
         ),
         (
             select,
             vec![b, "--margin", "11"],
-            vec!["margin".to_owned(), "11".to_owned()],
+            vec!["--margin 11 is out of range".to_owned()],
         ),
         (
             select,

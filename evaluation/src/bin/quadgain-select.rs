@@ -6,10 +6,10 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::Parser;
 use quadgain_cli::{Failure, UsageContext, finish};
-use quadgain_evaluation::select::{self, SelectJob, SelectSettings, run_selection};
+use quadgain_evaluation::select::{self, SelectError, SelectJob, SelectSettings, run_selection};
 
 /// Score a run's numbered checkpoints on the mix objective the tuned controllers were
 /// searched with (64 seeded mix episodes, ISE/ISE_baseline) and on the 80-step safety
@@ -51,7 +51,24 @@ fn config(cli: &Cli) -> Result<SelectJob> {
         seed_base: cli.seed_base.unwrap_or(d.seed_base),
         margin_m: cli.margin.unwrap_or(d.margin_m),
     };
-    settings.validate().context("invalid option")?;
+    // The library names its fields; the user gave flags.
+    settings.validate().map_err(|e| match e {
+        SelectError::Setting {
+            field,
+            value,
+            range,
+        } => {
+            let flag = match field {
+                "episodes" => "--episodes",
+                "safety_seeds" => "--validation-seeds",
+                "seed_base" => "--seed-base",
+                "margin_m" => "--margin",
+                other => other,
+            };
+            anyhow::anyhow!("{flag} {value} is out of range: allowed {range}")
+        }
+        other => anyhow::Error::new(other).context("invalid option"),
+    })?;
     Ok(SelectJob {
         run_dir: cli.run_dir.clone(),
         from_update: cli.from_update,

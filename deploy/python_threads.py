@@ -1,10 +1,13 @@
 """What the package's long calls leave to other Python threads, and what a Python controller's
 suite costs (docs/python.md): a thread that sleeps 1 ms and counts runs beside the vector env's
 construction and 20 steps of 65 536 envs, then ``evaluate(callable, suite=True)`` is timed three
-times. Run with the package's venv: ``target/python-venv/bin/python deploy/python_threads.py``
-(``deploy/python-test.sh`` builds it).
+times, then a SIGINT is sent 1.0 s into the suite of a controller that sleeps 0.5 ms per call and
+the time ``KeyboardInterrupt`` arrives is printed. Run with the package's venv:
+``target/python-venv/bin/python deploy/python_threads.py`` (``deploy/python-test.sh`` builds it).
 """
 
+import os
+import signal
 import threading
 import time
 
@@ -50,6 +53,18 @@ def main():
         t0 = time.perf_counter()
         quadgain.evaluate(lambda obs: zeros, suite=True)
         print(f"evaluate(callable, suite=True): {time.perf_counter() - t0:.2f} s")
+
+    def slow(obs):
+        time.sleep(0.0005)
+        return zeros
+
+    threading.Timer(1.0, lambda: os.kill(os.getpid(), signal.SIGINT)).start()
+    t0 = time.perf_counter()
+    try:
+        quadgain.evaluate(slow, suite=True)
+        print("SIGINT at 1.0 s: the suite ended without KeyboardInterrupt")
+    except KeyboardInterrupt:
+        print(f"SIGINT at 1.0 s: KeyboardInterrupt at {time.perf_counter() - t0:.2f} s")
 
 
 if __name__ == "__main__":

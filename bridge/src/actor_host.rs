@@ -47,6 +47,13 @@ const STATUS_EVERY: Duration = Duration::from_millis(100);
 /// How often a `Hello` is repeated while no learner `Hello` has come back.
 const HELLO_RETRY: Duration = Duration::from_secs(2);
 
+/// How long unacknowledged items may wait without any acknowledgement before they are sent
+/// again; doubled after each resend that brings none, up to [`RESEND_MAX`].
+const RESEND_AFTER: Duration = Duration::from_secs(5);
+
+/// The longest wait between two resends without progress.
+const RESEND_MAX: Duration = Duration::from_secs(60);
+
 /// What the link reader hands to the main thread.
 enum Inbound {
     Msg(LinkMsg),
@@ -161,6 +168,11 @@ struct ActorHost<'a> {
     actors_gone_at: Option<Instant>,
     /// The status last written, and when.
     status: Option<(Status, Instant)>,
+    /// When an acknowledgement last released an item (or the window was last resent), and the
+    /// wait before the next resend: an item the learner host lost with no change of peer
+    /// (a learner-host bridge restarted between its puts, a lost Hello) is sent again, so
+    /// its stream, and the window all streams share, cannot stall for good.
+    progress: (Instant, Duration),
     report: ServeReport,
 }
 
@@ -291,21 +303,17 @@ impl ActorHost<'_> {
                     // Another host's streams are unknown here: nothing to release.
                     let _ = self.window.ack(p.stream, p.seq);
                 }
-                let mut resent = 0u64;
-                for (stream, seq, item) in self.window.unacked() {
-                    self.link
-                        .send(&item.to_msg(self.config.host, stream, seq))?;
-                    resent += 1;
-                }
-                self.report.resent += resent;
+                let resent = self.resend()?;
                 if resent > 0 {
                     tracing::info!(resent, "resent the unacknowledged items");
                 }
             }
             LinkMsg::Hello(_) => {}
             LinkMsg::Ack { host, stream, upto } if host == self.config.host => {
-                if let Err(e) = self.window.ack(stream, upto) {
-                    tracing::warn!(error = %e, "bad acknowledgement ignored");
+                match self.window.ack(stream, upto) {
+                    Ok(0) => {}
+                    Ok(_) => self.progress = (Instant::now(), RESEND_AFTER),
+                    Err(e) => tracing::warn!(error = %e, "bad acknowledgement ignored"),
                 }
             }
             LinkMsg::Weights {
@@ -483,7 +491,32 @@ impl ActorHost<'_> {
     /// acknowledged streams of gone incarnations. Returns whether the run is over here: the
     /// shutdown order was passed on, the local actors have left and the window is empty (or
     /// the graces passed).
+    /// Send every unacknowledged item again, in order; the count sent.
+    fn resend(&mut self) -> Result<u64, BridgeError> {
+        let mut resent = 0u64;
+        for (stream, seq, item) in self.window.unacked() {
+            self.link
+                .send(&item.to_msg(self.config.host, stream, seq))?;
+            resent += 1;
+        }
+        self.report.resent += resent;
+        self.progress.0 = Instant::now();
+        Ok(resent)
+    }
+
     fn tick(&mut self) -> Result<bool, BridgeError> {
+        if self.window.is_empty() {
+            self.progress = (Instant::now(), RESEND_AFTER);
+        } else if self.session.is_some() && self.progress.0.elapsed() >= self.progress.1 {
+            let waited = self.progress.0.elapsed();
+            let resent = self.resend()?;
+            self.progress.1 = (self.progress.1 * 2).min(RESEND_MAX);
+            tracing::info!(
+                resent,
+                waited_s = format_args!("{:.1}", waited.as_secs_f64()),
+                "no acknowledgement came: resent the unacknowledged items"
+            );
+        }
         let Some(ports) = &self.ports else {
             return Ok(false);
         };
@@ -561,6 +594,7 @@ pub(crate) fn serve(
             shutdown_at: None,
             actors_gone_at: None,
             status: None,
+            progress: (Instant::now(), RESEND_AFTER),
             report: ServeReport::default(),
         };
         let result = main_loop(&mut host, &rx, &ready, stop);

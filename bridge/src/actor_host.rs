@@ -126,10 +126,7 @@ fn read_link(
                 }
                 got = true;
             }
-            Received::Malformed(e) => {
-                report.malformed += 1;
-                tracing::warn!(error = %e, "malformed message dropped");
-            }
+            Received::Malformed(e) => report.malformed(&e),
             Received::Timeout => {}
         }
         if got && ready.load(Ordering::Acquire) {
@@ -342,8 +339,7 @@ impl ActorHost<'_> {
                 let (h, params) = match decoded {
                     Ok(d) => d,
                     Err(e) => {
-                        self.report.malformed += 1;
-                        tracing::warn!(error = %e, "malformed weights dropped");
+                        self.report.malformed(&e);
                         return Ok(());
                     }
                 };
@@ -359,8 +355,7 @@ impl ActorHost<'_> {
                 let c: ControlMsg = match header_from_bytes("control message", &msg.0) {
                     Ok(c) => c,
                     Err(e) => {
-                        self.report.malformed += 1;
-                        tracing::warn!(error = %e, "malformed control message dropped");
+                        self.report.malformed(&e);
                         return Ok(());
                     }
                 };

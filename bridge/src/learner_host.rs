@@ -32,7 +32,7 @@ use crate::ipc::Remote;
 use crate::ledger::{Accept, Newest, ReceiveLedger, StreamId};
 use crate::link::{Link, Received};
 use crate::wire::{
-    Hello, HostId, HostRole, LinkMsg, WIRE_VERSION, WireError, header_bytes, header_from_bytes,
+    Hello, HostId, HostRole, LinkMsg, WIRE_VERSION, header_bytes, header_from_bytes,
     records_from_bytes, slice_bytes,
 };
 use crate::{BridgeConfig, BridgeError, End, STOP_CHECK, ServeReport, kind};
@@ -263,7 +263,7 @@ impl LearnerHost<'_> {
                     Ok(m) => {
                         self.remote(host, stream.actor)?.member(&m)?;
                     }
-                    Err(e) => self.malformed(&e),
+                    Err(e) => self.report.malformed(&e),
                 }
             }
             LinkMsg::State {
@@ -323,14 +323,6 @@ impl LearnerHost<'_> {
         Ok(())
     }
 
-    /// A malformed message from an actor host (a header or payload of the wrong length):
-    /// counted and logged, never the end of the bridge. The learner judges what it receives;
-    /// what cannot even be handed to it is the link's to refuse.
-    fn malformed(&mut self, e: &WireError) {
-        self.report.malformed += 1;
-        tracing::warn!(error = %e, "malformed message dropped");
-    }
-
     /// Whether `stream` names an actor id a run can have (`0..MAX_ACTOR_ID`); another is a
     /// malformed message, refused before it opens a node for that id.
     fn plausible(&mut self, stream: StreamId) -> bool {
@@ -373,8 +365,10 @@ impl LearnerHost<'_> {
                 Ok(Item::Fragment(h, records)) => {
                     self.remote(host, stream.actor)?.fragment(&h, &records)?
                 }
+                // The learner judges what it receives; what cannot even be handed to it is
+                // the link's to refuse.
                 Err(e) => {
-                    self.malformed(&e);
+                    self.report.malformed(&e);
                     true
                 }
             };
@@ -551,10 +545,7 @@ fn main_loop(
                 host.report.received += 1;
                 host.handle(m)?;
             }
-            Received::Malformed(e) => {
-                host.report.malformed += 1;
-                tracing::warn!(error = %e, "malformed message dropped");
-            }
+            Received::Malformed(e) => host.report.malformed(&e),
             Received::Timeout => {}
         }
         if host.any_pending() || last_tick.elapsed() >= STOP_CHECK {

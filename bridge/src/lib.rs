@@ -111,6 +111,13 @@ pub struct ServeReport {
 }
 
 impl ServeReport {
+    /// A message dropped as malformed (`why`: what did not decode): counted and logged, never
+    /// the end of the bridge.
+    fn malformed(&mut self, why: &dyn std::fmt::Display) {
+        self.malformed += 1;
+        tracing::warn!(error = %why, "malformed message dropped");
+    }
+
     /// Add the link reader's counts.
     fn absorb(&mut self, o: &ServeReport) {
         self.received += o.received;

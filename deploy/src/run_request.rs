@@ -437,10 +437,7 @@ impl RunRequest {
             (None, _) => config.run.actors - remote,
         };
         // The merged configuration: the file's values (validated on load) with the flags'.
-        let origin = match &self.config {
-            Some(p) => format!("{} with the command line", p.display()),
-            None => "command line".to_owned(),
-        };
+        let origin = RunConfig::flags_origin(self.config.as_deref());
         config.validate(&origin)?;
         // A run has up to 1024 actors across hosts; one host starts at most MAX_ACTORS.
         if local_actors > quadgain_protocol::transport::MAX_ACTORS {
@@ -528,8 +525,7 @@ fn lock_and_check(
         return Ok((lock, None));
     };
     let latest = layout.latest_checkpoint();
-    let updates = layout.updates_on_record();
-    if !latest.exists() && updates >= 2 {
+    if let Some(updates) = layout.lost_checkpoint() {
         return Err(RunRequestError::CheckpointLost { latest, updates });
     }
     if !latest.exists() {

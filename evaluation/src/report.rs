@@ -140,16 +140,16 @@ pub fn check_run(run_dir: &Path, in_run: bool) -> Result<(), ReportError> {
     if run_dir.is_dir() && !layout.metrics().is_file() {
         return Err(ReportError::NotARun(run_dir.to_path_buf()));
     }
-    let holder = (!in_run)
-        .then(|| quadgain_protocol::lock::ExclusiveLock::holder(&layout.run_lock()))
-        .flatten();
-    if let Some(holder) = holder {
-        return Err(ReportError::Live {
+    if in_run {
+        return Ok(());
+    }
+    match quadgain_protocol::lock::ExclusiveLock::holder(&layout.run_lock()) {
+        Some(holder) => Err(ReportError::Live {
             dir: run_dir.to_path_buf(),
             holder,
-        });
+        }),
+        None => Ok(()),
     }
-    Ok(())
 }
 
 /// One line of a panel: label, colour and points.

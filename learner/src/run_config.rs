@@ -204,6 +204,16 @@ impl RunConfig {
         Self::from_toml(&text, &path.display().to_string())
     }
 
+    /// The origin [`Self::validate`] names for a configuration merged from the file `file`
+    /// (validated on its own when loaded) and a binary's flags: "FILE with the command line",
+    /// or "command line" without a file.
+    pub fn flags_origin(file: Option<&Path>) -> String {
+        match file {
+            Some(p) => format!("{} with the command line", p.display()),
+            None => "command line".to_owned(),
+        }
+    }
+
     /// Check every value; the error names the first bad key and its allowed range.
     pub fn validate(&self, origin: &str) -> Result<(), RunConfigError> {
         let range = |key: &str, value: String, allowed: &str| RunConfigError::Range {

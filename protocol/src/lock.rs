@@ -86,13 +86,6 @@ impl ExclusiveLock {
         Ok(lock)
     }
 
-    /// Take the lock of `path` (created owner-only if missing; never through a symlink)
-    /// without waiting, leaving the file's content as it is (see [`Self::record_holder`]): a
-    /// taker that may find it has nothing to do changes no byte.
-    pub fn try_lock(path: &Path) -> Result<Self, LockError> {
-        Self::try_lock_inner(path)
-    }
-
     /// Whether a live process holds the lock at `path`: `Some`, with the pid the file names if
     /// it names one. Asks without creating the file or keeping the lock (a missing file is no
     /// holder).
@@ -100,13 +93,16 @@ impl ExclusiveLock {
         if !path.is_file() {
             return None;
         }
-        match Self::try_lock_inner(path) {
+        match Self::try_lock(path) {
             Err(LockError::Held { holder, .. }) => Some(holder),
             _ => None,
         }
     }
 
-    fn try_lock_inner(path: &Path) -> Result<Self, LockError> {
+    /// Take the lock of `path` (created owner-only if missing; never through a symlink)
+    /// without waiting, leaving the file's content as it is (see [`Self::record_holder`]): a
+    /// taker that may find it has nothing to do changes no byte.
+    pub fn try_lock(path: &Path) -> Result<Self, LockError> {
         let io = |source| LockError::Io {
             path: path.to_path_buf(),
             source,

@@ -211,6 +211,17 @@ impl RunDir {
         lines.max(numbered)
     }
 
+    /// The updates the run records ([`Self::updates_on_record`]) if its `latest.ckpt` is
+    /// missing although they are 2 or more: the checkpoint was lost, and a resume from update 0
+    /// would overwrite them. `None` while `latest.ckpt` exists (nothing else is read then) or
+    /// the run never got past its first update.
+    pub fn lost_checkpoint(&self) -> Option<u64> {
+        if self.latest_checkpoint().exists() {
+            return None;
+        }
+        Some(self.updates_on_record()).filter(|&u| u >= 2)
+    }
+
     /// `eval_curve.jsonl`.
     pub fn eval_curve(&self) -> PathBuf {
         self.0.join(EVAL_CURVE)
@@ -279,6 +290,13 @@ mod tests {
             std::fs::write(d.checkpoints().join(name), "").unwrap();
         }
         assert_eq!(d.updates_on_record(), 8, "the newest numbered checkpoint");
+        assert_eq!(
+            d.lost_checkpoint(),
+            Some(8),
+            "no latest.ckpt beside 8 updates"
+        );
+        std::fs::write(d.latest_checkpoint(), "").unwrap();
+        assert_eq!(d.lost_checkpoint(), None, "latest.ckpt is there");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

@@ -73,11 +73,7 @@ fn options(
     if let Some(m) = args.mode {
         config.run.mode = m;
     }
-    let origin = match &args.config {
-        Some(p) => format!("{} with the command line", p.display()),
-        None => "command line".to_owned(),
-    };
-    config.validate(&origin)?;
+    config.validate(&RunConfig::flags_origin(args.config.as_deref()))?;
     Ok(LearnerOptions {
         run_id: args.run_id,
         run_dir: args.run_dir,

@@ -284,10 +284,10 @@ fn start_or_resume(opts: &LearnerOptions) -> Result<Start, LearnerError> {
     // A run stopped before its first checkpoint (its config.toml written, no update saved)
     // resumes from update 0: exactly a new run with its saved configuration. One whose files
     // record later updates lost its checkpoint instead, and is refused.
-    if opts.resume && !latest.exists() && dir.updates_on_record() >= 2 {
+    if let Some(updates) = dir.lost_checkpoint().filter(|_| opts.resume) {
         return Err(LearnerError::CheckpointLost {
             latest: latest.display().to_string(),
-            updates: dir.updates_on_record(),
+            updates,
         });
     }
     let fresh = opts.resume && !latest.exists() && dir.config().exists();
